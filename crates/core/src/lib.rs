@@ -24,7 +24,7 @@ pub mod pattern;
 pub mod plane;
 
 pub use bayer::CfaPattern;
-pub use calibration::{Calibration, Extrinsics};
+pub use calibration::{Calibration, DepthRange, Extrinsics};
 pub use camera::{BrownDistortion, PinholeCamera};
 pub use error::CoreError;
 pub use pattern::{FringeAxis, PatternGroup, PatternSet, PhaseShiftGroup};

@@ -1,0 +1,344 @@
+//! The per-frame sensing pipeline: fringe images → wrapped phases, modulation and texture →
+//! mask → absolute phase (enhanced two-frequency with Φmin) → jump fix → XYZ.
+//!
+//! [`Reconstructor`] owns every per-pixel map (built once per calibration and pattern set) and
+//! every scratch buffer, so processing a frame allocates nothing.
+
+use std::f64::consts::PI;
+
+use fringecast_core::{Calibration, CfaPattern, FringeAxis, PatternGroup, PatternSet, PhaseShiftGroup};
+use fringecast_phase::demosaic::{demosaic_mhc, grey_to_rgb};
+use fringecast_phase::unwrap::{jump_fix, two_frequency, TwoFrequency};
+use fringecast_phase::wrap::{wrap, ShiftTable, Wrapped};
+use fringecast_phase::Sample;
+
+use crate::error::GeometryError;
+use crate::maps::{DepthRangeReport, ReferencePhase, TriangulationMaps};
+
+/// Thresholds and options of the sensing pipeline.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SensorConfig {
+    /// The Φmin plane (mm). `None`: the calibration's `depth_range.z_min`.
+    pub z_min: Option<f64>,
+    /// Smallest fringe amplitude `I''` (DN) in both frequencies for a valid pixel.
+    pub min_amplitude: f32,
+    /// Smallest data modulation `γ = I''/I'` in both frequencies for a valid pixel.
+    pub min_modulation: f32,
+    /// Sample value at which the sensor clips (255 for 8-bit captures).
+    pub saturation: f32,
+    /// Apply the 3×3 median jump fix.
+    pub jump_fix: bool,
+    /// Erode the valid mask by this many pixels (removes mixed pixels at edges).
+    pub erode: usize,
+}
+
+impl Default for SensorConfig {
+    fn default() -> Self {
+        Self {
+            z_min: None,
+            min_amplitude: 8.0,
+            min_modulation: 0.15,
+            saturation: 255.0,
+            jump_fix: true,
+            erode: 1,
+        }
+    }
+}
+
+/// One reconstructed frame, organised like the camera image.
+#[derive(Clone, Debug)]
+pub struct Frame3d {
+    pub width: usize,
+    pub height: usize,
+    /// Absolute phase of the high-frequency group (`2π c / T1`), NaN where invalid.
+    pub phase: Vec<f32>,
+    /// Interleaved XYZ (mm, camera frame), `3 · width · height`, NaN where invalid.
+    pub xyz: Vec<f32>,
+    /// Interleaved RGB8 texture, `3 · width · height`.
+    pub texture: Vec<u8>,
+}
+
+impl Frame3d {
+    /// An empty frame of the given size.
+    pub fn new(width: usize, height: usize) -> Self {
+        let n = width * height;
+        Self {
+            width,
+            height,
+            phase: vec![f32::NAN; n],
+            xyz: vec![f32::NAN; 3 * n],
+            texture: vec![0; 3 * n],
+        }
+    }
+
+    /// Number of pixels with a 3D point.
+    pub fn valid_count(&self) -> usize {
+        self.xyz.chunks_exact(3).filter(|p| p[2].is_finite()).count()
+    }
+}
+
+/// Per-frame counters.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct FrameStats {
+    /// Pixels that passed the mask.
+    pub valid: usize,
+    /// Valid pixels whose low-frequency phase lies within 2 % of a period of the depth-range
+    /// limits (points there may be outside the usable range and be off by a whole period).
+    pub near_limit: usize,
+    /// Pixels changed by the jump fix.
+    pub jump_fixed: usize,
+}
+
+#[derive(Debug)]
+struct Group {
+    offset: usize,
+    group: PhaseShiftGroup,
+    table: ShiftTable,
+}
+
+#[derive(Debug)]
+struct Scratch {
+    phi_h: Vec<f32>,
+    amp_h: Vec<f32>,
+    mean_h: Vec<f32>,
+    phi_l: Vec<f32>,
+    amp_l: Vec<f32>,
+    mean_l: Vec<f32>,
+    raw: Vec<f32>,
+    mask: Vec<u8>,
+    mask_tmp: Vec<u8>,
+}
+
+/// The sensing pipeline for one calibration and pattern set.
+#[derive(Debug)]
+pub struct Reconstructor {
+    width: usize,
+    height: usize,
+    cfa: Option<CfaPattern>,
+    high: Group,
+    low: Group,
+    image_count: usize,
+    params: TwoFrequency,
+    maps: TriangulationMaps,
+    reference: ReferencePhase,
+    cfg: SensorConfig,
+    s: Scratch,
+}
+
+fn find_two_frequency(set: &PatternSet) -> Result<(FringeAxis, (usize, PhaseShiftGroup), (usize, PhaseShiftGroup)), GeometryError> {
+    let offsets = set.group_offsets();
+    let groups: Vec<(usize, &PhaseShiftGroup)> = offsets
+        .iter()
+        .zip(&set.groups)
+        .map(|(&o, g)| match g {
+            PatternGroup::PhaseShift(p) => (o, p),
+        })
+        .collect();
+    if groups.len() != 2 || groups[0].1.axis != groups[1].1.axis {
+        return Err(GeometryError::Patterns(format!(
+            "the enhanced two-frequency method needs exactly two phase-shift groups along one axis, \
+             found {} group(s)",
+            groups.len()
+        )));
+    }
+    let (a, b) = (groups[0], groups[1]);
+    let (hi, lo) = if a.1.period < b.1.period { (a, b) } else { (b, a) };
+    if hi.1.period == lo.1.period {
+        return Err(GeometryError::Patterns("the two phase-shift groups have the same period".into()));
+    }
+    Ok((a.1.axis, (hi.0, hi.1.clone()), (lo.0, lo.1.clone())))
+}
+
+impl Reconstructor {
+    /// Build every map for a calibration and pattern set. The calibration's camera must match
+    /// the capture size and its projector the pattern set's projector size.
+    pub fn new(
+        calib: &Calibration,
+        patterns: &PatternSet,
+        width: usize,
+        height: usize,
+        cfa: Option<CfaPattern>,
+        cfg: SensorConfig,
+    ) -> Result<Self, GeometryError> {
+        calib.validate()?;
+        patterns.validate().map_err(GeometryError::Calibration)?;
+        if (calib.camera.width, calib.camera.height) != (width, height) {
+            return Err(GeometryError::Mismatch {
+                what: "calibration camera size",
+                expected: format!("{width}×{height} (the capture)"),
+                actual: format!("{}×{}", calib.camera.width, calib.camera.height),
+            });
+        }
+        if (calib.projector.width, calib.projector.height) != (patterns.projector_width, patterns.projector_height) {
+            return Err(GeometryError::Mismatch {
+                what: "calibration projector size",
+                expected: format!(
+                    "{}×{} (the pattern set)",
+                    patterns.projector_width, patterns.projector_height
+                ),
+                actual: format!("{}×{}", calib.projector.width, calib.projector.height),
+            });
+        }
+        let (axis, (ho, hg), (lo, lg)) = find_two_frequency(patterns)?;
+        let z_min = cfg
+            .z_min
+            .or(calib.depth_range.map(|d| d.z_min))
+            .ok_or_else(|| GeometryError::Parameter {
+                what: "z_min",
+                value: f64::NAN,
+                expected: "a depth for the Φmin plane: set depth_range in the calibration or pass z_min",
+            })?;
+        let maps = TriangulationMaps::new(calib, axis)?;
+        let reference = ReferencePhase::new(calib, &maps, lg.period, z_min)?;
+        let params = TwoFrequency::new(hg.period, lg.period, reference.direction)?;
+        let n = width * height;
+        let s = Scratch {
+            phi_h: vec![0.0; n],
+            amp_h: vec![0.0; n],
+            mean_h: vec![0.0; n],
+            phi_l: vec![0.0; n],
+            amp_l: vec![0.0; n],
+            mean_l: vec![0.0; n],
+            raw: vec![0.0; n],
+            mask: vec![0; n],
+            mask_tmp: vec![0; n],
+        };
+        Ok(Self {
+            width,
+            height,
+            cfa,
+            high: Group { offset: ho, table: ShiftTable::new(&hg)?, group: hg },
+            low: Group { offset: lo, table: ShiftTable::new(&lg)?, group: lg },
+            image_count: patterns.image_count(),
+            params,
+            maps,
+            reference,
+            cfg,
+            s,
+        })
+    }
+
+    /// The usable depth range of the geometric constraint.
+    pub fn depth_range(&self) -> DepthRangeReport {
+        self.reference.range
+    }
+
+    /// The triangulation maps.
+    pub fn maps(&self) -> &TriangulationMaps {
+        &self.maps
+    }
+
+    /// The high-frequency period `T1` (projector pixels).
+    pub fn high_period(&self) -> f64 {
+        self.high.group.period
+    }
+
+    /// The number of steps of the high-frequency group.
+    pub fn high_steps(&self) -> usize {
+        self.high.group.steps
+    }
+
+    /// The fringe amplitude `I''` of the high-frequency group in the last processed frame.
+    pub fn high_amplitude(&self) -> &[f32] {
+        &self.s.amp_h
+    }
+
+    /// Images per 3D frame.
+    pub fn image_count(&self) -> usize {
+        self.image_count
+    }
+
+    /// Process one frame: `images` are the captures in pattern-set order.
+    pub fn process<T: Sample>(&mut self, images: &[&[T]], out: &mut Frame3d) -> Result<FrameStats, GeometryError> {
+        let (w, h) = (self.width, self.height);
+        let n = w * h;
+        if images.len() != self.image_count {
+            return Err(GeometryError::Mismatch {
+                what: "number of images",
+                expected: self.image_count.to_string(),
+                actual: images.len().to_string(),
+            });
+        }
+        if let Some(bad) = images.iter().position(|i| i.len() != n) {
+            return Err(GeometryError::Mismatch {
+                what: "image pixel count",
+                expected: format!("{n} ({w}×{h})"),
+                actual: format!("{} (image {bad})", images[bad].len()),
+            });
+        }
+        if (out.width, out.height) != (w, h) {
+            *out = Frame3d::new(w, h);
+        }
+        let s = &mut self.s;
+        let hi = &images[self.high.offset..self.high.offset + self.high.group.steps];
+        let lo = &images[self.low.offset..self.low.offset + self.low.group.steps];
+        wrap(&self.high.table, hi, w, self.cfg.saturation, Wrapped { phase: &mut s.phi_h, amplitude: &mut s.amp_h, mean: &mut s.mean_h })?;
+        wrap(&self.low.table, lo, w, self.cfg.saturation, Wrapped { phase: &mut s.phi_l, amplitude: &mut s.amp_l, mean: &mut s.mean_l })?;
+
+        // Mask.
+        let (bmin, gmin) = (self.cfg.min_amplitude, self.cfg.min_modulation);
+        for i in 0..n {
+            let ok = s.phi_h[i].is_finite()
+                && s.phi_l[i].is_finite()
+                && s.amp_h[i] >= bmin
+                && s.amp_l[i] >= bmin
+                && s.amp_h[i] >= gmin * s.mean_h[i]
+                && s.amp_l[i] >= gmin * s.mean_l[i];
+            s.mask[i] = u8::from(ok);
+        }
+        for _ in 0..self.cfg.erode {
+            erode3x3(&s.mask, w, h, &mut s.mask_tmp);
+            std::mem::swap(&mut s.mask, &mut s.mask_tmp);
+        }
+        let mut valid = 0;
+        for i in 0..n {
+            if s.mask[i] == 0 {
+                s.phi_h[i] = f32::NAN;
+                s.phi_l[i] = f32::NAN;
+            } else {
+                valid += 1;
+            }
+        }
+
+        // Absolute phase.
+        let near_limit = two_frequency(&self.params, &s.phi_h, &s.phi_l, &self.reference.phase, &mut s.raw)?;
+        let jump_fixed = if self.cfg.jump_fix {
+            jump_fix(&s.raw, w, h, &mut out.phase)?
+        } else {
+            out.phase.copy_from_slice(&s.raw);
+            0
+        };
+
+        // XYZ.
+        let scale = (self.high.group.period / (2.0 * PI)) as f32;
+        self.maps.phase_to_xyz(&out.phase, scale, &mut out.xyz)?;
+
+        // Texture: the mean of every fringe image.
+        let (nh, nl) = (self.high.group.steps as f32, self.low.group.steps as f32);
+        let (wh, wl) = (nh / (nh + nl), nl / (nh + nl));
+        for i in 0..n {
+            s.raw[i] = wh * s.mean_h[i] + wl * s.mean_l[i];
+        }
+        let tex_scale = 255.0 / self.cfg.saturation.max(1.0);
+        match self.cfa {
+            Some(cfa) => demosaic_mhc(&s.raw, w, h, cfa, tex_scale, &mut out.texture)?,
+            None => grey_to_rgb(&s.raw, tex_scale, &mut out.texture)?,
+        }
+        Ok(FrameStats { valid, near_limit, jump_fixed })
+    }
+}
+
+/// 3×3 erosion of a 0/1 mask (pixels outside the image count as valid).
+fn erode3x3(mask: &[u8], w: usize, h: usize, out: &mut [u8]) {
+    for y in 0..h {
+        for x in 0..w {
+            let mut m = 1u8;
+            for yy in y.saturating_sub(1)..=(y + 1).min(h - 1) {
+                for xx in x.saturating_sub(1)..=(x + 1).min(w - 1) {
+                    m &= mask[yy * w + xx];
+                }
+            }
+            out[y * w + x] = m;
+        }
+    }
+}
