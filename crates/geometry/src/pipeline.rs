@@ -36,7 +36,7 @@ impl Default for SensorConfig {
     fn default() -> Self {
         Self {
             z_min: None,
-            min_amplitude: 8.0,
+            min_amplitude: 15.0,
             min_modulation: 0.15,
             saturation: 255.0,
             jump_fix: true,

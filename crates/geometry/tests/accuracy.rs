@@ -1,0 +1,145 @@
+//! Ground-truth accuracy of the whole sensing path on the default virtual rig (σ = 1 DN).
+//!
+//! The noise-propagated bound: for three-step phase shifting with independent noise σ per
+//! image, the wrapped phase has standard deviation `σ_φ = √(2/3) · σ_eff / I''` (I'' the fringe
+//! amplitude), where `σ_eff² = σ² + 1/12` adds 8-bit quantisation. The projector coordinate
+//! error is `σ_c = σ_φ · T1 / 2π`, and the 3D error `σ_X = σ_c · |dX/dc|` with the rig's
+//! per-pixel sensitivity. The bound reported is the RMS of `σ_X` over the compared pixels,
+//! using the true (noise-free) amplitude measured from a noise-free render.
+
+use fringecast_core::{FringeAxis, PatternSet};
+use fringecast_geometry::{Frame3d, Reconstructor, SensorConfig};
+use fringecast_sim::render::Renderer;
+use fringecast_sim::{default_rig, RenderOptions, SceneKind};
+
+struct Score {
+    rms: f64,
+    bound: f64,
+    gross: usize,
+    compared: usize,
+    coverage: f64,
+}
+
+/// Pixels within `band` of a depth edge (a neighbour differing by more than 3 mm in z) or of
+/// no-surface pixels.
+fn near_depth_edge(truth: &[f32], w: usize, h: usize, band: usize) -> Vec<bool> {
+    let mut edge = vec![false; w * h];
+    for y in 0..h {
+        for x in 0..w {
+            let z = truth[3 * (y * w + x) + 2];
+            let mut e = !z.is_finite();
+            for (dx, dy) in [(1i64, 0i64), (0, 1), (-1, 0), (0, -1)] {
+                let (xx, yy) = (x as i64 + dx, y as i64 + dy);
+                if xx >= 0 && yy >= 0 && (xx as usize) < w && (yy as usize) < h {
+                    let zn = truth[3 * (yy as usize * w + xx as usize) + 2];
+                    e |= !zn.is_finite() || (zn - z).abs() > 3.0;
+                }
+            }
+            edge[y * w + x] = e;
+        }
+    }
+    let mut out = edge.clone();
+    for y in 0..h {
+        for x in 0..w {
+            if edge[y * w + x] {
+                for yy in y.saturating_sub(band)..=(y + band).min(h - 1) {
+                    for xx in x.saturating_sub(band)..=(x + band).min(w - 1) {
+                        out[yy * w + xx] = true;
+                    }
+                }
+            }
+        }
+    }
+    out
+}
+
+fn score(scene: SceneKind, frames: &[f64]) -> Score {
+    let rig = default_rig();
+    let set = PatternSet::two_frequency(1140, 912, FringeAxis::X, 36.0, 380.0);
+    let (w, h) = (640, 480);
+    let noisy = Renderer::new(&rig, &set, RenderOptions::default()).unwrap();
+    let clean = Renderer::new(&rig, &set, RenderOptions { noise: 0.0, ..Default::default() }).unwrap();
+    let mut rec = Reconstructor::new(&rig, &set, w, h, None, SensorConfig::default()).unwrap();
+    let mut rec_clean = Reconstructor::new(&rig, &set, w, h, None, SensorConfig::default()).unwrap();
+    let mut out = Frame3d::new(w, h);
+    let mut out_clean = Frame3d::new(w, h);
+    let (mut se, mut sb, mut gross, mut compared, mut eligible, mut got) = (0.0, 0.0, 0, 0, 0usize, 0usize);
+    let sigma_eff = (1.0f64 + 1.0 / 12.0).sqrt();
+    for (fi, &t) in frames.iter().enumerate() {
+        let s = scene.build(t);
+        let f = noisy.render(&s, fi as u64);
+        let fc = clean.render(&s, fi as u64);
+        let imgs: Vec<&[u8]> = f.images.iter().map(|p| p.as_slice()).collect();
+        rec.process(&imgs, &mut out).unwrap();
+        let imgs_c: Vec<&[u8]> = fc.images.iter().map(|p| p.as_slice()).collect();
+        rec_clean.process(&imgs_c, &mut out_clean).unwrap();
+        let amp = rec_clean.high_amplitude();
+        let edge = near_depth_edge(&f.truth_xyz, w, h, 2);
+        for i in 0..w * h {
+            if f.lit[i] != 255 || edge[i] {
+                continue;
+            }
+            eligible += 1;
+            let p = &out.xyz[3 * i..3 * i + 3];
+            if !p[2].is_finite() {
+                continue;
+            }
+            got += 1;
+            let t = &f.truth_xyz[3 * i..3 * i + 3];
+            let e2: f64 = (0..3).map(|k| ((p[k] - t[k]) as f64).powi(2)).sum();
+            if e2.sqrt() > 1.0 {
+                gross += 1;
+                continue;
+            }
+            let c = out.phase[i] as f64 * 36.0 / (2.0 * std::f64::consts::PI);
+            let sens = rec.maps().sensitivity(i, c);
+            let sigma_c = (2.0f64 / 3.0).sqrt() * sigma_eff / amp[i] as f64 * 36.0 / (2.0 * std::f64::consts::PI);
+            se += e2;
+            sb += (sigma_c * sens).powi(2);
+            compared += 1;
+        }
+    }
+    Score {
+        rms: (se / compared as f64).sqrt(),
+        bound: (sb / compared as f64).sqrt(),
+        gross,
+        compared,
+        coverage: got as f64 / eligible as f64,
+    }
+}
+
+fn check(scene: SceneKind, frames: &[f64]) {
+    let s = score(scene, frames);
+    eprintln!(
+        "{}: RMS {:.4} mm, bound {:.4} mm, ratio {:.3}, gross {} of {} ({:.5} %), coverage {:.3} %",
+        scene.name(),
+        s.rms,
+        s.bound,
+        s.rms / s.bound,
+        s.gross,
+        s.compared,
+        100.0 * s.gross as f64 / s.compared as f64,
+        100.0 * s.coverage
+    );
+    assert!(s.rms <= 1.2 * s.bound, "RMS {} above 1.2 × bound {}", s.rms, s.bound);
+    // The RMS bound is pulled up by dark and grazing pixels; a white surface facing the rig at
+    // 700 mm has a bound of about 0.053 mm.
+    assert!(s.bound > 0.03 && s.bound < 0.15, "bound {} far from the expected 0.05–0.1 mm", s.bound);
+    assert!((s.gross as f64) < 1e-4 * s.compared as f64, "{} gross errors in {}", s.gross, s.compared);
+    assert!(s.coverage >= 0.97, "coverage {}", s.coverage);
+}
+
+#[test]
+fn sphere_meets_the_noise_bound() {
+    check(SceneKind::Sphere, &[0.0, 0.7]);
+}
+
+#[test]
+fn steps_meet_the_noise_bound() {
+    check(SceneKind::Steps, &[0.0]);
+}
+
+#[test]
+fn bust_meets_the_noise_bound() {
+    check(SceneKind::Bust, &[0.0, 0.9]);
+}
