@@ -1,0 +1,28 @@
+#!/usr/bin/env bash
+# Installs what fringecast needs on Debian 12, idempotently: the C libraries behind the FFmpeg
+# (video) and OpenCV (calibration) bindings, clang for bindgen, ffmpeg/ffprobe for tests, and
+# Chromium for the browser tests. Safe to run again: it only installs what is missing.
+set -euo pipefail
+
+PKGS=(
+  pkg-config clang libclang-dev
+  ffmpeg libavcodec-dev libavformat-dev libavutil-dev libswscale-dev libavfilter-dev
+  libavdevice-dev libswresample-dev libx264-dev
+  libopencv-dev
+  chromium fonts-liberation
+)
+
+missing=()
+for p in "${PKGS[@]}"; do
+  if ! dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed"; then
+    missing+=("$p")
+  fi
+done
+
+if [ ${#missing[@]} -gt 0 ]; then
+  echo "install-deps: installing ${missing[*]}"
+  SUDO=""
+  if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
+  $SUDO apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+fi
