@@ -1,0 +1,259 @@
+//! The capture manifest (`capture.json`) and capture folders.
+//!
+//! # `capture.json` (format `fringecast-capture`, version 1)
+//!
+//! | field | meaning |
+//! | --- | --- |
+//! | `format`, `version` | `"fringecast-capture"`, `1` |
+//! | `width`, `height` | camera image size in pixels |
+//! | `bit_depth` | 8 or 16 bits per sample |
+//! | `bayer` | `null` (monochrome) or the CFA layout `"rggb"`, `"bggr"`, `"grbg"`, `"gbrg"` |
+//! | `frames` | number of 3D frames |
+//! | `frame_rate` | 3D frames per second (for replay and video) |
+//! | `patterns` | the pattern set: `projector_width`, `projector_height`, and `groups` in capture order; a group `{"kind": "phase_shift", "axis": "x"\|"y", "period": T, "steps": N, "shifts": [δ_k rad], "phase_offset": φ0}` shows `I_k(c) = ½ + ½ cos(2πc/T + φ0 + δ_k)` |
+//! | `frame_dir` | folder of frame `i`, a template with `{frame}` or `{frame:0N}` (default `frame_{frame:06}`) |
+//! | `image_name` | file of image `k` (0-based, in pattern order) in a frame folder, with `{index}` or `{index:0N}` (default `img_{index:02}.png`) |
+//! | `source` | free-form description (the virtual rig writes its scene and options) |
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use fringecast_core::{CfaPattern, PatternSet};
+
+use crate::error::IoError;
+use crate::limits::{read_limited, MAX_JSON_BYTES};
+
+/// The `format` value of a capture manifest.
+pub const CAPTURE_FORMAT: &str = "fringecast-capture";
+
+fn default_frame_dir() -> String {
+    "frame_{frame:06}".into()
+}
+fn default_image_name() -> String {
+    "img_{index:02}.png".into()
+}
+
+/// The manifest of a capture folder.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CaptureManifest {
+    pub format: String,
+    pub version: u32,
+    pub width: usize,
+    pub height: usize,
+    pub bit_depth: u8,
+    #[serde(default)]
+    pub bayer: Option<CfaPattern>,
+    pub frames: usize,
+    pub frame_rate: f64,
+    pub patterns: PatternSet,
+    #[serde(default = "default_frame_dir")]
+    pub frame_dir: String,
+    #[serde(default = "default_image_name")]
+    pub image_name: String,
+    #[serde(default)]
+    pub source: serde_json::Value,
+}
+
+/// Substitute `{name}` / `{name:0N}` in a template.
+pub fn fill_template(template: &str, name: &str, value: usize) -> Result<String, String> {
+    let mut out = String::new();
+    let mut rest = template;
+    let mut found = false;
+    while let Some(start) = rest.find('{') {
+        out.push_str(&rest[..start]);
+        let end = rest[start..].find('}').ok_or_else(|| format!("unclosed '{{' in {template:?}"))? + start;
+        let spec = &rest[start + 1..end];
+        let (key, fmt) = spec.split_once(':').unwrap_or((spec, ""));
+        if key != name {
+            return Err(format!("unknown placeholder {{{spec}}} in {template:?} (expected {{{name}}})"));
+        }
+        found = true;
+        if fmt.is_empty() {
+            out.push_str(&value.to_string());
+        } else {
+            let width: usize = fmt
+                .strip_prefix('0')
+                .and_then(|w| w.parse().ok())
+                .filter(|w| *w <= 12)
+                .ok_or_else(|| format!("bad format {{{spec}}} in {template:?} (expected e.g. {{{name}:06}})"))?;
+            out.push_str(&format!("{value:0width$}"));
+        }
+        rest = &rest[end + 1..];
+    }
+    out.push_str(rest);
+    if !found {
+        return Err(format!("{template:?} has no {{{name}}} placeholder"));
+    }
+    if out.contains('/') || out.contains('\\') || out == ".." || out.starts_with('.') && out.len() <= 2 {
+        return Err(format!("{template:?} must name a plain file or folder, not a path"));
+    }
+    Ok(out)
+}
+
+impl CaptureManifest {
+    /// A manifest with the default file naming.
+    pub fn new(width: usize, height: usize, bayer: Option<CfaPattern>, frames: usize, frame_rate: f64, patterns: PatternSet) -> Self {
+        Self {
+            format: CAPTURE_FORMAT.into(),
+            version: 1,
+            width,
+            height,
+            bit_depth: 8,
+            bayer,
+            frames,
+            frame_rate,
+            patterns,
+            frame_dir: default_frame_dir(),
+            image_name: default_image_name(),
+            source: serde_json::Value::Null,
+        }
+    }
+
+    /// Check every field; the message says what was expected.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.format != CAPTURE_FORMAT {
+            return Err(format!("format is {:?}, expected {CAPTURE_FORMAT:?}", self.format));
+        }
+        if self.version != 1 {
+            return Err(format!("version is {}, expected 1", self.version));
+        }
+        fringecast_core::plane::check_size(self.width, self.height).map_err(|e| e.to_string())?;
+        if self.bit_depth != 8 && self.bit_depth != 16 {
+            return Err(format!("bit_depth is {}, expected 8 or 16", self.bit_depth));
+        }
+        if self.frames == 0 || self.frames > 10_000_000 {
+            return Err(format!("frames is {}, expected 1 to 10,000,000", self.frames));
+        }
+        if !(self.frame_rate.is_finite() && self.frame_rate > 0.0 && self.frame_rate <= 10_000.0) {
+            return Err(format!("frame_rate is {}, expected 0 to 10,000 frames per second", self.frame_rate));
+        }
+        self.patterns.validate().map_err(|e| e.to_string())?;
+        fill_template(&self.frame_dir, "frame", 0).map_err(|e| format!("frame_dir: {e}"))?;
+        fill_template(&self.image_name, "index", 0).map_err(|e| format!("image_name: {e}"))?;
+        Ok(())
+    }
+
+    /// Images per 3D frame.
+    pub fn images_per_frame(&self) -> usize {
+        self.patterns.image_count()
+    }
+}
+
+/// An opened capture folder.
+#[derive(Clone, Debug)]
+pub struct CaptureFolder {
+    pub root: PathBuf,
+    pub manifest: CaptureManifest,
+}
+
+impl CaptureFolder {
+    /// Open `dir` and validate its `capture.json`.
+    pub fn open(dir: &Path) -> Result<Self, IoError> {
+        let path = dir.join("capture.json");
+        if !dir.is_dir() {
+            return Err(IoError::Invalid {
+                path: dir.to_path_buf(),
+                message: "not a directory (expected a capture folder with capture.json)".into(),
+            });
+        }
+        let bytes = read_limited(&path, MAX_JSON_BYTES)?;
+        let manifest: CaptureManifest = serde_json::from_slice(&bytes).map_err(|e| IoError::Json {
+            path: path.clone(),
+            message: e.to_string(),
+        })?;
+        manifest.validate().map_err(|message| IoError::Invalid { path, message })?;
+        Ok(Self {
+            root: dir.to_path_buf(),
+            manifest,
+        })
+    }
+
+    /// Folder of frame `i`.
+    pub fn frame_dir(&self, i: usize) -> PathBuf {
+        // validated in `open`
+        self.root.join(fill_template(&self.manifest.frame_dir, "frame", i).unwrap_or_default())
+    }
+
+    /// Path of image `k` of frame `i`.
+    pub fn image_path(&self, i: usize, k: usize) -> PathBuf {
+        self.frame_dir(i)
+            .join(fill_template(&self.manifest.image_name, "index", k).unwrap_or_default())
+    }
+
+    /// Check that every image file of every frame exists (before any output is written).
+    pub fn check_files(&self) -> Result<(), IoError> {
+        for i in 0..self.manifest.frames {
+            for k in 0..self.manifest.images_per_frame() {
+                let p = self.image_path(i, k);
+                if !p.is_file() {
+                    return Err(IoError::Invalid {
+                        path: p,
+                        message: format!(
+                            "missing: capture.json lists {} frames of {} images",
+                            self.manifest.frames,
+                            self.manifest.images_per_frame()
+                        ),
+                    });
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Write `capture.json` into `dir`.
+    pub fn write_manifest(dir: &Path, m: &CaptureManifest) -> Result<(), IoError> {
+        let path = dir.join("capture.json");
+        let s = serde_json::to_string_pretty(m).map_err(|e| IoError::Json {
+            path: path.clone(),
+            message: e.to_string(),
+        })?;
+        crate::output::write_file(&path, s.as_bytes())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use fringecast_core::FringeAxis;
+
+    #[test]
+    fn templates() {
+        assert_eq!(fill_template("frame_{frame:06}", "frame", 42).unwrap(), "frame_000042");
+        assert_eq!(fill_template("pat{index}.png", "index", 7).unwrap(), "pat7.png");
+        assert!(fill_template("x", "index", 1).is_err());
+        assert!(fill_template("{frame}", "index", 1).is_err());
+        assert!(fill_template("../{index}", "index", 1).is_err());
+        assert!(fill_template("{index:6}", "index", 1).is_err());
+    }
+
+    #[test]
+    fn manifest_round_trip_and_validation() {
+        let m = CaptureManifest::new(640, 480, Some(CfaPattern::Rggb), 3, 30.0,
+            PatternSet::two_frequency(1140, 912, FringeAxis::X, 36.0, 380.0));
+        m.validate().unwrap();
+        let s = serde_json::to_string(&m).unwrap();
+        let back: CaptureManifest = serde_json::from_str(&s).unwrap();
+        assert_eq!(back, m);
+        let mut bad = m.clone();
+        bad.bit_depth = 12;
+        assert!(bad.validate().unwrap_err().contains("bit_depth"));
+        let mut bad = m.clone();
+        bad.frames = 0;
+        assert!(bad.validate().is_err());
+        assert!(serde_json::from_str::<CaptureManifest>(&s.replace("\"frames\"", "\"framez\"")).is_err());
+    }
+
+    #[test]
+    fn open_reports_missing_images() {
+        let dir = tempfile::tempdir().unwrap();
+        let m = CaptureManifest::new(8, 8, None, 1, 30.0, PatternSet::two_frequency(1140, 912, FringeAxis::X, 36.0, 380.0));
+        CaptureFolder::write_manifest(dir.path(), &m).unwrap();
+        let c = CaptureFolder::open(dir.path()).unwrap();
+        let e = c.check_files().unwrap_err().to_string();
+        assert!(e.contains("img_00.png") && e.contains("missing"), "{e}");
+        std::fs::write(dir.path().join("capture.json"), b"{").unwrap();
+        assert!(CaptureFolder::open(dir.path()).unwrap_err().to_string().contains("capture.json"));
+    }
+}
