@@ -1,0 +1,5 @@
+//! One module per subcommand.
+
+pub mod patterns;
+pub mod reconstruct;
+pub mod simulate;

@@ -1,0 +1,107 @@
+//! `fringecast simulate`: render a capture folder with the virtual rig.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::Parser;
+
+use fringecast_core::{CfaPattern, FringeAxis, PatternSet};
+use fringecast_io::{image, npy, CaptureFolder, CaptureManifest, StagedDir};
+use fringecast_sim::render::Renderer;
+use fringecast_sim::{default_rig, RenderOptions, SceneKind};
+
+/// Frame rate of simulated sequences (3D frames per second).
+pub const SIM_FPS: f64 = 30.0;
+
+#[derive(Debug, Parser)]
+pub struct Args {
+    /// Scene: sphere, steps or bust.
+    #[arg(long)]
+    scene: String,
+    /// Number of 3D frames (more than one gives motion, at 30 frames per second).
+    #[arg(long, default_value_t = 1)]
+    frames: usize,
+    /// Gaussian sensor noise (DN).
+    #[arg(long, default_value_t = 1.0)]
+    noise: f64,
+    /// Noise seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Projector gamma (1 = linear).
+    #[arg(long, default_value_t = 1.0)]
+    gamma: f64,
+    /// Projector defocus blur, Gaussian σ in projector pixels.
+    #[arg(long, default_value_t = 0.0)]
+    blur: f64,
+    /// Ambient light (DN on a white surface).
+    #[arg(long, default_value_t = 10.0)]
+    ambient: f64,
+    /// Bayer colour camera layout (rggb, bggr, grbg, gbrg); monochrome when absent.
+    #[arg(long)]
+    bayer: Option<String>,
+    /// Output capture folder.
+    #[arg(long)]
+    out: PathBuf,
+    /// Replace the output folder if it exists.
+    #[arg(long)]
+    force: bool,
+}
+
+/// The pattern set of the paper: three steps at T1 = 36 and three at T2 = 380 projector pixels,
+/// vertical fringes.
+pub fn paper_patterns() -> PatternSet {
+    PatternSet::two_frequency(1140, 912, FringeAxis::X, 36.0, 380.0)
+}
+
+pub fn run(a: Args) -> Result<()> {
+    let scene = SceneKind::parse(&a.scene)?;
+    anyhow::ensure!(a.frames >= 1 && a.frames <= 100_000, "--frames is {}, expected 1 to 100000", a.frames);
+    let bayer = a.bayer.as_deref().map(CfaPattern::parse).transpose()?;
+    let rig = default_rig();
+    let patterns = paper_patterns();
+    let opts = RenderOptions {
+        noise: a.noise,
+        ambient: a.ambient,
+        gamma: a.gamma,
+        blur: a.blur,
+        bayer,
+        seed: a.seed,
+        ..Default::default()
+    };
+    let renderer = Renderer::new(&rig, &patterns, opts.clone())?;
+    let (w, h) = (rig.camera.width, rig.camera.height);
+    let out = StagedDir::new(&a.out, a.force)?;
+    fringecast_io::write_calibration(&out.join("rig.json"), &rig)?;
+    let mut m = CaptureManifest::new(w, h, bayer, a.frames, SIM_FPS, patterns);
+    m.source = serde_json::json!({
+        "kind": "virtual-rig",
+        "scene": scene.name(),
+        "noise_dn": opts.noise,
+        "ambient_dn": opts.ambient,
+        "gain_dn": opts.gain,
+        "gamma": opts.gamma,
+        "blur_px": opts.blur,
+        "seed": opts.seed,
+    });
+    CaptureFolder::write_manifest(out.path(), &m)?;
+    let folder = CaptureFolder { root: out.path().to_path_buf(), manifest: m };
+    let pb = crate::progress::bar(a.frames as u64, "simulate");
+    for i in 0..a.frames {
+        let t = i as f64 / SIM_FPS;
+        let frame = renderer.render(&scene.build(t), i as u64);
+        let dir = folder.frame_dir(i);
+        std::fs::create_dir(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        for (k, img) in frame.images.iter().enumerate() {
+            image::write_grey8(&folder.image_path(i, k), img)?;
+        }
+        npy::write_xyz(&dir.join("truth_xyz.npy"), w, h, &frame.truth_xyz)?;
+        image::write_rgb8(&dir.join("truth_texture.png"), w, h, &frame.truth_texture)?;
+        let lit = fringecast_core::Plane::from_vec(w, h, frame.lit)?;
+        image::write_grey8(&dir.join("truth_lit.png"), &lit)?;
+        pb.inc(1);
+    }
+    pb.finish_and_clear();
+    let path = out.commit()?;
+    tracing::info!("simulated {} frame(s) of {:?} into {}", a.frames, scene.name(), path.display());
+    Ok(())
+}

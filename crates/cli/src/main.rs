@@ -1,0 +1,68 @@
+//! The `fringecast` command line: glue over the library crates.
+
+mod cmd;
+mod progress;
+
+use clap::{Parser, Subcommand};
+
+/// fringecast — digital fringe projection 3D sensing, compression and streaming.
+#[derive(Debug, Parser)]
+#[command(name = "fringecast", version, about, long_about = None)]
+struct Cli {
+    /// Log more (repeat for more detail); RUST_LOG overrides.
+    #[arg(short, long, action = clap::ArgAction::Count, global = true)]
+    verbose: u8,
+    /// Worker threads for the compute stages (default: all cores).
+    #[arg(long, global = true)]
+    threads: Option<usize>,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Render a capture folder with the virtual rig (exact ground truth included).
+    Simulate(cmd::simulate::Args),
+    /// Reconstruct every frame of a capture folder: PLY per frame, optional NPY and texture.
+    Reconstruct(cmd::reconstruct::Args),
+    /// Write the projector images of a pattern set, for a real rig.
+    Patterns(cmd::patterns::Args),
+}
+
+fn main() -> std::process::ExitCode {
+    let cli = Cli::parse();
+    init_logging(cli.verbose);
+    if let Some(n) = cli.threads {
+        if let Err(e) = rayon::ThreadPoolBuilder::new().num_threads(n.max(1)).build_global() {
+            eprintln!("error: cannot start {n} threads: {e}");
+            return std::process::ExitCode::FAILURE;
+        }
+    }
+    let result = match cli.command {
+        Command::Simulate(a) => cmd::simulate::run(a),
+        Command::Reconstruct(a) => cmd::reconstruct::run(a),
+        Command::Patterns(a) => cmd::patterns::run(a),
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn init_logging(verbose: u8) {
+    use tracing_subscriber::EnvFilter;
+    let level = match verbose {
+        0 => "info",
+        1 => "debug",
+        _ => "trace",
+    };
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new(level));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .try_init();
+}
