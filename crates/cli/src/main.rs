@@ -27,13 +27,18 @@ enum Command {
     Reconstruct(cmd::reconstruct::Args),
     /// Write the projector images of a pattern set, for a real rig.
     Patterns(cmd::patterns::Args),
+    /// Run the virtual rig live and serve it on 127.0.0.1 (prints the URL).
+    Demo(cmd::demo::Args),
 }
 
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     init_logging(cli.verbose);
     if let Some(n) = cli.threads {
-        if let Err(e) = rayon::ThreadPoolBuilder::new().num_threads(n.max(1)).build_global() {
+        if let Err(e) = rayon::ThreadPoolBuilder::new()
+            .num_threads(n.max(1))
+            .build_global()
+        {
             eprintln!("error: cannot start {n} threads: {e}");
             return std::process::ExitCode::FAILURE;
         }
@@ -42,6 +47,7 @@ fn main() -> std::process::ExitCode {
         Command::Simulate(a) => cmd::simulate::run(a),
         Command::Reconstruct(a) => cmd::reconstruct::run(a),
         Command::Patterns(a) => cmd::patterns::run(a),
+        Command::Demo(a) => cmd::demo::run(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

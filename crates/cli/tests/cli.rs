@@ -36,12 +36,24 @@ fn simulate_then_reconstruct_matches_the_truth() {
     let tmp = tempfile::tempdir().unwrap();
     let cap = tmp.path().join("cap");
     simulate(&cap, "sphere", &["--frames", "2", "--seed", "7"]);
-    for f in ["rig.json", "capture.json", "frame_000001/img_05.png", "frame_000000/truth_xyz.npy",
-              "frame_000000/truth_texture.png", "frame_000000/truth_lit.png"] {
+    for f in [
+        "rig.json",
+        "capture.json",
+        "frame_000001/img_05.png",
+        "frame_000000/truth_xyz.npy",
+        "frame_000000/truth_texture.png",
+        "frame_000000/truth_lit.png",
+    ] {
         assert!(cap.join(f).is_file(), "{f} missing");
     }
     let out = tmp.path().join("rec");
-    fc().args(["reconstruct"]).arg(&cap).arg("--out").arg(&out).arg("--xyz").assert().success();
+    fc().args(["reconstruct"])
+        .arg(&cap)
+        .arg("--out")
+        .arg(&out)
+        .arg("--xyz")
+        .assert()
+        .success();
     for i in 0..2 {
         let (w, h, rec) = read_npy(&out.join(format!("frame_{i:06}_xyz.npy")));
         let (_, _, truth) = read_npy(&cap.join(format!("frame_{i:06}/truth_xyz.npy")));
@@ -49,7 +61,10 @@ fn simulate_then_reconstruct_matches_the_truth() {
         let (mut n, mut se, mut gross) = (0usize, 0f64, 0usize);
         for (r, t) in rec.chunks_exact(3).zip(truth.chunks_exact(3)) {
             if r[2].is_finite() {
-                let e: f64 = (0..3).map(|k| ((r[k] - t[k]) as f64).powi(2)).sum::<f64>().sqrt();
+                let e: f64 = (0..3)
+                    .map(|k| ((r[k] - t[k]) as f64).powi(2))
+                    .sum::<f64>()
+                    .sqrt();
                 n += 1;
                 se += e * e;
                 gross += usize::from(e > 1.0);
@@ -65,12 +80,29 @@ fn simulate_then_reconstruct_matches_the_truth() {
         assert_eq!(pts.len(), n);
         assert!(out.join(format!("frame_{i:06}_texture.png")).is_file());
     }
-    let summary: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
-    assert!(summary["depth_range_mm"]["z_max_guaranteed"].as_f64().unwrap() > 900.0);
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+    assert!(
+        summary["depth_range_mm"]["z_max_guaranteed"]
+            .as_f64()
+            .unwrap()
+            > 900.0
+    );
     // Existing output is not overwritten without --force.
-    fc().args(["reconstruct"]).arg(&cap).arg("--out").arg(&out).assert().failure()
+    fc().args(["reconstruct"])
+        .arg(&cap)
+        .arg("--out")
+        .arg(&out)
+        .assert()
+        .failure()
         .stderr(predicates_str("--force"));
-    fc().args(["reconstruct"]).arg(&cap).arg("--out").arg(&out).arg("--force").assert().success();
+    fc().args(["reconstruct"])
+        .arg(&cap)
+        .arg("--out")
+        .arg(&out)
+        .arg("--force")
+        .assert()
+        .success();
 }
 
 fn predicates_str(s: &'static str) -> impl predicates_core::Predicate<[u8]> {
@@ -95,9 +127,19 @@ impl predicates_core::Predicate<[u8]> for StrContains {
 fn fails_cleanly(cap: &Path, extra: &[&str], needle: &'static str) {
     let outs = tempfile::tempdir().unwrap();
     let out = outs.path().join("rec");
-    fc().args(["reconstruct"]).arg(cap).arg("--out").arg(&out).args(extra).assert().failure()
+    fc().args(["reconstruct"])
+        .arg(cap)
+        .arg("--out")
+        .arg(&out)
+        .args(extra)
+        .assert()
+        .failure()
         .stderr(predicates_str(needle));
-    assert!(entries(outs.path()).is_empty(), "left behind: {:?}", entries(outs.path()));
+    assert!(
+        entries(outs.path()).is_empty(),
+        "left behind: {:?}",
+        entries(outs.path())
+    );
 }
 
 fn copy_dir(from: &Path, to: &Path) {
@@ -125,10 +167,14 @@ fn bad_input_fails_with_a_clear_message_and_no_output() {
         c
     };
     // a missing image (of the second frame: found before any output is written)
-    let c = case("missing", &|c| std::fs::remove_file(c.join("frame_000001/img_03.png")).unwrap());
+    let c = case("missing", &|c| {
+        std::fs::remove_file(c.join("frame_000001/img_03.png")).unwrap()
+    });
     fails_cleanly(&c, &[], "frame_000001/img_03.png");
     // an unreadable image
-    let c = case("corrupt", &|c| std::fs::write(c.join("frame_000001/img_02.png"), b"\x89PNG garbage").unwrap());
+    let c = case("corrupt", &|c| {
+        std::fs::write(c.join("frame_000001/img_02.png"), b"\x89PNG garbage").unwrap()
+    });
     fails_cleanly(&c, &[], "img_02.png");
     // an image of the wrong size
     let c = case("size", &|c| {
@@ -139,33 +185,45 @@ fn bad_input_fails_with_a_clear_message_and_no_output() {
     // a manifest that promises more frames than there are
     let c = case("count", &|c| {
         let p = c.join("capture.json");
-        let s = std::fs::read_to_string(&p).unwrap().replace("\"frames\": 2", "\"frames\": 3");
+        let s = std::fs::read_to_string(&p)
+            .unwrap()
+            .replace("\"frames\": 2", "\"frames\": 3");
         std::fs::write(p, s).unwrap();
     });
     fails_cleanly(&c, &[], "frame_000002");
     // a manifest with an impossible field
     let c = case("manifest", &|c| {
         let p = c.join("capture.json");
-        let s = std::fs::read_to_string(&p).unwrap().replace("\"bit_depth\": 8", "\"bit_depth\": 12");
+        let s = std::fs::read_to_string(&p)
+            .unwrap()
+            .replace("\"bit_depth\": 8", "\"bit_depth\": 12");
         std::fs::write(p, s).unwrap();
     });
     fails_cleanly(&c, &[], "bit_depth");
     // a calibration with impossible values
     let c = case("calib", &|c| {
         let p = c.join("rig.json");
-        let s = std::fs::read_to_string(&p).unwrap().replacen("\"fx\": 1500.0", "\"fx\": -1500.0", 1);
+        let s =
+            std::fs::read_to_string(&p)
+                .unwrap()
+                .replacen("\"fx\": 1500.0", "\"fx\": -1500.0", 1);
         std::fs::write(p, s).unwrap();
     });
     fails_cleanly(&c, &[], "camera focal length fx");
     // a calibration for another camera
     let c = case("othercam", &|c| {
         let p = c.join("rig.json");
-        let s = std::fs::read_to_string(&p).unwrap().replacen("\"width\": 640", "\"width\": 1280", 1);
+        let s =
+            std::fs::read_to_string(&p)
+                .unwrap()
+                .replacen("\"width\": 640", "\"width\": 1280", 1);
         std::fs::write(p, s).unwrap();
     });
     fails_cleanly(&c, &[], "640×480");
     // no calibration at all
-    let c = case("nocalib", &|c| std::fs::remove_file(c.join("rig.json")).unwrap());
+    let c = case("nocalib", &|c| {
+        std::fs::remove_file(c.join("rig.json")).unwrap()
+    });
     fails_cleanly(&c, &[], "--calib");
     // not a capture folder
     fails_cleanly(tmp.path(), &[], "capture.json");
@@ -175,24 +233,41 @@ fn bad_input_fails_with_a_clear_message_and_no_output() {
 fn patterns_writes_projector_images_in_capture_order() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("pat");
-    fc().args(["patterns", "--out"]).arg(&out).assert().success();
+    fc().args(["patterns", "--out"])
+        .arg(&out)
+        .assert()
+        .success();
     for k in 0..6 {
-        let (w, h, _) = fringecast_io::image::read_rgb8(&out.join(format!("pat_{k:02}.png"))).unwrap();
+        let (w, h, _) =
+            fringecast_io::image::read_rgb8(&out.join(format!("pat_{k:02}.png"))).unwrap();
         assert_eq!((w, h), (1140, 912));
     }
-    let set: fringecast_core::PatternSet = serde_json::from_slice(&std::fs::read(out.join("patterns.json")).unwrap()).unwrap();
+    let set: fringecast_core::PatternSet =
+        serde_json::from_slice(&std::fs::read(out.join("patterns.json")).unwrap()).unwrap();
     assert_eq!(set.image_count(), 6);
-    fc().args(["patterns", "--axis", "z", "--out"]).arg(tmp.path().join("bad")).assert().failure();
+    fc().args(["patterns", "--axis", "z", "--out"])
+        .arg(tmp.path().join("bad"))
+        .assert()
+        .failure();
 }
 
 #[test]
 fn simulate_rejects_unknown_scenes_and_options() {
     let tmp = tempfile::tempdir().unwrap();
-    fc().args(["simulate", "--scene", "teapot", "--out"]).arg(tmp.path().join("x")).assert().failure()
+    fc().args(["simulate", "--scene", "teapot", "--out"])
+        .arg(tmp.path().join("x"))
+        .assert()
+        .failure()
         .stderr(predicates_str("sphere, steps, bust"));
-    fc().args(["simulate", "--scene", "sphere", "--bayer", "rgbx", "--out"]).arg(tmp.path().join("x")).assert().failure()
+    fc().args(["simulate", "--scene", "sphere", "--bayer", "rgbx", "--out"])
+        .arg(tmp.path().join("x"))
+        .assert()
+        .failure()
         .stderr(predicates_str("rggb"));
-    fc().args(["simulate", "--scene", "sphere", "--gamma", "0", "--out"]).arg(tmp.path().join("x")).assert().failure()
+    fc().args(["simulate", "--scene", "sphere", "--gamma", "0", "--out"])
+        .arg(tmp.path().join("x"))
+        .assert()
+        .failure()
         .stderr(predicates_str("gamma"));
     assert!(entries(tmp.path()).is_empty());
 }

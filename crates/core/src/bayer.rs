@@ -60,7 +60,12 @@ mod tests {
 
     #[test]
     fn every_layout_has_one_red_one_blue_two_green() {
-        for p in [CfaPattern::Rggb, CfaPattern::Bggr, CfaPattern::Grbg, CfaPattern::Gbrg] {
+        for p in [
+            CfaPattern::Rggb,
+            CfaPattern::Bggr,
+            CfaPattern::Grbg,
+            CfaPattern::Gbrg,
+        ] {
             let mut n = [0; 3];
             for y in 0..2 {
                 for x in 0..2 {

@@ -107,8 +107,7 @@ impl Calibration {
             });
         }
         if let Some(d) = self.depth_range {
-            if !(d.z_min.is_finite() && d.z_max.is_finite() && d.z_min > 0.0 && d.z_max > d.z_min)
-            {
+            if !(d.z_min.is_finite() && d.z_max.is_finite() && d.z_min > 0.0 && d.z_max > d.z_min) {
                 return Err(CoreError::Parameter {
                     what: "depth_range z_min (mm)".into(),
                     value: d.z_min,
@@ -188,9 +187,16 @@ mod tests {
         assert!(c.validate().unwrap_err().to_string().contains("baseline"));
         let mut c = calib();
         c.projector.fy = 0.0;
-        assert!(c.validate().unwrap_err().to_string().contains("projector focal length fy"));
+        assert!(c
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("projector focal length fy"));
         let mut c = calib();
-        c.depth_range = Some(DepthRange { z_min: 900.0, z_max: 800.0 });
+        c.depth_range = Some(DepthRange {
+            z_min: 900.0,
+            z_max: 800.0,
+        });
         assert!(c.validate().is_err());
     }
 

@@ -329,6 +329,9 @@ mod tests {
         cam.distortion.k1 = f64::NAN;
         assert!(cam.validate("camera").is_err());
         cam.distortion.k1 = -40.0;
-        assert!(cam.validate("camera").is_err(), "non-invertible lens accepted");
+        assert!(
+            cam.validate("camera").is_err(),
+            "non-invertible lens accepted"
+        );
     }
 }

@@ -26,28 +26,51 @@ fn bench(c: &mut Criterion) {
     let table = ShiftTable::new(&PhaseShiftGroup::new(FringeAxis::X, 36.0, 3)).expect("group");
     let (mut p, mut a, mut m) = (vec![0f32; n], vec![0f32; n], vec![0f32; n]);
     g.bench_function("wrapped_phase_one_group", |b| {
-        b.iter(|| wrap(&table, &imgs[..3], w, 255.0, Wrapped { phase: &mut p, amplitude: &mut a, mean: &mut m }))
+        b.iter(|| {
+            wrap(
+                &table,
+                &imgs[..3],
+                w,
+                255.0,
+                Wrapped {
+                    phase: &mut p,
+                    amplitude: &mut a,
+                    mean: &mut m,
+                },
+            )
+        })
     });
 
     let reference: Vec<f32> = p.iter().map(|v| v - 1.0).collect();
     let params = TwoFrequency::new(36.0, 380.0, Direction::Increasing).expect("periods");
     let mut abs = vec![0f32; n];
-    g.bench_function("unwrap_two_frequency", |b| b.iter(|| two_frequency(&params, &p, &p, &reference, &mut abs)));
+    g.bench_function("unwrap_two_frequency", |b| {
+        b.iter(|| two_frequency(&params, &p, &p, &reference, &mut abs))
+    });
 
     let mut fixed = vec![0f32; n];
-    g.bench_function("jump_fix_3x3", |b| b.iter(|| jump_fix(&abs, w, h, &mut fixed)));
+    g.bench_function("jump_fix_3x3", |b| {
+        b.iter(|| jump_fix(&abs, w, h, &mut fixed))
+    });
 
     let maps = TriangulationMaps::new(&rig, FringeAxis::X).expect("maps");
     let phase: Vec<f32> = (0..n).map(|i| 60.0 + (i % w) as f32 * 0.2).collect();
     let mut xyz = vec![0f32; 3 * n];
-    g.bench_function("phase_to_xyz", |b| b.iter(|| maps.phase_to_xyz(&phase, 36.0 / std::f32::consts::TAU, &mut xyz)));
+    g.bench_function("phase_to_xyz", |b| {
+        b.iter(|| maps.phase_to_xyz(&phase, 36.0 / std::f32::consts::TAU, &mut xyz))
+    });
 
     let mut rgb = vec![0u8; 3 * n];
-    g.bench_function("demosaic_mhc", |b| b.iter(|| demosaic_mhc(&m, w, h, CfaPattern::Rggb, 1.0, &mut rgb)));
+    g.bench_function("demosaic_mhc", |b| {
+        b.iter(|| demosaic_mhc(&m, w, h, CfaPattern::Rggb, 1.0, &mut rgb))
+    });
 
-    let mut rec = Reconstructor::new(&rig, &set, w, h, None, SensorConfig::default()).expect("reconstructor");
+    let mut rec =
+        Reconstructor::new(&rig, &set, w, h, None, SensorConfig::default()).expect("reconstructor");
     let mut out = Frame3d::new(w, h);
-    g.bench_function("whole_path_six_images_to_xyz_texture", |b| b.iter(|| rec.process(&imgs, &mut out)));
+    g.bench_function("whole_path_six_images_to_xyz_texture", |b| {
+        b.iter(|| rec.process(&imgs, &mut out))
+    });
     g.finish();
 }
 

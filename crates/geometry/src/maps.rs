@@ -69,14 +69,25 @@ impl RayCoefficients {
 
 /// The projector coordinate along `axis` (with projector distortion) of the point at depth `z`
 /// on the camera ray `(x, y, 1)`. `None` behind the projector.
-pub fn projector_coordinate(calib: &Calibration, axis: FringeAxis, ray: [f64; 2], z: f64) -> Option<f64> {
+pub fn projector_coordinate(
+    calib: &Calibration,
+    axis: FringeAxis,
+    ray: [f64; 2],
+    z: f64,
+) -> Option<f64> {
     let p = calib.extrinsics.apply([ray[0] * z, ray[1] * z, z]);
     calib.projector.project(p).map(|(u, v)| axis.pick(u, v))
 }
 
 /// Solve `projector_coordinate(z) = c` by secant steps from `z0`. Returns `None` when it does
 /// not converge.
-fn refine_depth(calib: &Calibration, axis: FringeAxis, ray: [f64; 2], c: f64, z0: f64) -> Option<f64> {
+fn refine_depth(
+    calib: &Calibration,
+    axis: FringeAxis,
+    ray: [f64; 2],
+    c: f64,
+    z0: f64,
+) -> Option<f64> {
     let g = |z: f64| projector_coordinate(calib, axis, ray, z).map(|v| v - c);
     let (mut za, mut zb) = (z0, z0 + 0.5);
     let (mut ga, mut gb) = (g(za)?, g(zb)?);
@@ -175,7 +186,9 @@ impl TriangulationMaps {
     /// The stored coefficients of pixel `i` as `(n0, n1, d0, d1, dx, dy)`, for a coordinate
     /// measured relative to [`c_ref`](Self::c_ref).
     pub fn coefficients(&self, i: usize) -> [f32; 6] {
-        [self.n0[i], self.n1[i], self.d0[i], self.d1[i], self.dx[i], self.dy[i]]
+        [
+            self.n0[i], self.n1[i], self.d0[i], self.d1[i], self.dx[i], self.dy[i],
+        ]
     }
 
     /// The map-wide reference coordinate that stored coefficients are relative to.
@@ -186,7 +199,8 @@ impl TriangulationMaps {
     /// Depth of pixel `i` for projector coordinate `c` (exact, `f64`).
     pub fn depth_exact(&self, i: usize, c: f64) -> Option<f64> {
         let cr = c - self.c_ref as f64;
-        let z0 = (self.n0[i] as f64 + self.n1[i] as f64 * cr) / (self.d0[i] as f64 + self.d1[i] as f64 * cr);
+        let z0 = (self.n0[i] as f64 + self.n1[i] as f64 * cr)
+            / (self.d0[i] as f64 + self.d1[i] as f64 * cr);
         match &self.exact {
             None => (z0.is_finite() && z0 > 0.0).then_some(z0),
             Some((calib, rays)) => refine_depth(calib, self.axis, rays[i], c, z0),
@@ -219,7 +233,12 @@ impl TriangulationMaps {
     }
 
     /// [`phase_to_xyz_scalar`](Self::phase_to_xyz_scalar) over the whole image, in parallel.
-    pub fn phase_to_xyz(&self, phase: &[f32], scale: f32, xyz: &mut [f32]) -> Result<(), GeometryError> {
+    pub fn phase_to_xyz(
+        &self,
+        phase: &[f32],
+        scale: f32,
+        xyz: &mut [f32],
+    ) -> Result<(), GeometryError> {
         let n = self.width * self.height;
         if phase.len() != n || xyz.len() != 3 * n {
             return Err(GeometryError::Mismatch {
@@ -306,7 +325,10 @@ impl ReferencePhase {
                 let c0 = projector_coordinate(calib, axis, ray, z_min).unwrap_or(f64::NAN);
                 let c1 = projector_coordinate(calib, axis, ray, z_min + 1.0).unwrap_or(f64::NAN);
                 let s = (c1 - c0).signum();
-                let far = maps.depth_exact(i, c0 + s * period).filter(|z| *z > z_min).unwrap_or(f64::INFINITY);
+                let far = maps
+                    .depth_exact(i, c0 + s * period)
+                    .filter(|z| *z > z_min)
+                    .unwrap_or(f64::INFINITY);
                 (c0, s, far)
             })
             .collect();
@@ -329,7 +351,11 @@ impl ReferencePhase {
                  projector's centre is inside the camera's view, so the geometric constraint cannot be used"
             )));
         }
-        let direction = if inc > 0 { Direction::Increasing } else { Direction::Decreasing };
+        let direction = if inc > 0 {
+            Direction::Increasing
+        } else {
+            Direction::Decreasing
+        };
         let phase = per_pixel
             .iter()
             .map(|&(c0, _, _)| (2.0 * PI * c0 / period) as f32)
@@ -366,7 +392,13 @@ mod tests {
                 fy: 151.0,
                 cx: 31.7,
                 cy: 24.2,
-                distortion: BrownDistortion { k1: -0.1, k2: 0.05, p1: 0.001, p2: -0.001, k3: 0.0 },
+                distortion: BrownDistortion {
+                    k1: -0.1,
+                    k2: 0.05,
+                    p1: 0.001,
+                    p2: -0.001,
+                    k3: 0.0,
+                },
             },
             projector: PinholeCamera {
                 width: 114,
@@ -376,7 +408,13 @@ mod tests {
                 cx: 57.0,
                 cy: 45.0,
                 distortion: if proj_dist {
-                    BrownDistortion { k1: -0.05, k2: 0.02, p1: 0.0005, p2: 0.0, k3: 0.0 }
+                    BrownDistortion {
+                        k1: -0.05,
+                        k2: 0.02,
+                        p1: 0.0005,
+                        p2: 0.0,
+                        k3: 0.0,
+                    }
                 } else {
                     BrownDistortion::default()
                 },
@@ -385,7 +423,10 @@ mod tests {
                 rotation: rotation_from_rodrigues([0.01, 0.31, -0.02]),
                 translation: [-220.0, 3.0, 40.0],
             },
-            depth_range: Some(DepthRange { z_min: 600.0, z_max: 900.0 }),
+            depth_range: Some(DepthRange {
+                z_min: 600.0,
+                z_max: 900.0,
+            }),
         }
     }
 
@@ -433,8 +474,13 @@ mod tests {
                 want[3 * i..3 * i + 3].copy_from_slice(&[r[0] * z, r[1] * z, z]);
             }
             let mut xyz = vec![0f32; 3 * n];
-            maps.phase_to_xyz(&phase, (period / (2.0 * PI)) as f32, &mut xyz).unwrap();
-            let worst = xyz.iter().zip(&want).map(|(a, b)| (*a as f64 - b).abs()).fold(0.0, f64::max);
+            maps.phase_to_xyz(&phase, (period / (2.0 * PI)) as f32, &mut xyz)
+                .unwrap();
+            let worst = xyz
+                .iter()
+                .zip(&want)
+                .map(|(a, b)| (*a as f64 - b).abs())
+                .fold(0.0, f64::max);
             // f32 phase of ~60 rad has ~4e-6 rad resolution → ~0.03 mm at this toy rig's scale
             assert!(worst < 0.05, "distortion {dist}: worst error {worst} mm");
         }

@@ -6,7 +6,9 @@
 
 use std::f64::consts::PI;
 
-use fringecast_core::{Calibration, CfaPattern, FringeAxis, PatternGroup, PatternSet, PhaseShiftGroup};
+use fringecast_core::{
+    Calibration, CfaPattern, FringeAxis, PatternGroup, PatternSet, PhaseShiftGroup,
+};
 use fringecast_phase::demosaic::{demosaic_mhc, grey_to_rgb};
 use fringecast_phase::unwrap::{jump_fix, two_frequency, TwoFrequency};
 use fringecast_phase::wrap::{wrap, ShiftTable, Wrapped};
@@ -73,7 +75,10 @@ impl Frame3d {
 
     /// Number of pixels with a 3D point.
     pub fn valid_count(&self) -> usize {
-        self.xyz.chunks_exact(3).filter(|p| p[2].is_finite()).count()
+        self.xyz
+            .chunks_exact(3)
+            .filter(|p| p[2].is_finite())
+            .count()
     }
 }
 
@@ -125,7 +130,16 @@ pub struct Reconstructor {
     s: Scratch,
 }
 
-fn find_two_frequency(set: &PatternSet) -> Result<(FringeAxis, (usize, PhaseShiftGroup), (usize, PhaseShiftGroup)), GeometryError> {
+fn find_two_frequency(
+    set: &PatternSet,
+) -> Result<
+    (
+        FringeAxis,
+        (usize, PhaseShiftGroup),
+        (usize, PhaseShiftGroup),
+    ),
+    GeometryError,
+> {
     let offsets = set.group_offsets();
     let groups: Vec<(usize, &PhaseShiftGroup)> = offsets
         .iter()
@@ -142,9 +156,15 @@ fn find_two_frequency(set: &PatternSet) -> Result<(FringeAxis, (usize, PhaseShif
         )));
     }
     let (a, b) = (groups[0], groups[1]);
-    let (hi, lo) = if a.1.period < b.1.period { (a, b) } else { (b, a) };
+    let (hi, lo) = if a.1.period < b.1.period {
+        (a, b)
+    } else {
+        (b, a)
+    };
     if hi.1.period == lo.1.period {
-        return Err(GeometryError::Patterns("the two phase-shift groups have the same period".into()));
+        return Err(GeometryError::Patterns(
+            "the two phase-shift groups have the same period".into(),
+        ));
     }
     Ok((a.1.axis, (hi.0, hi.1.clone()), (lo.0, lo.1.clone())))
 }
@@ -169,7 +189,9 @@ impl Reconstructor {
                 actual: format!("{}×{}", calib.camera.width, calib.camera.height),
             });
         }
-        if (calib.projector.width, calib.projector.height) != (patterns.projector_width, patterns.projector_height) {
+        if (calib.projector.width, calib.projector.height)
+            != (patterns.projector_width, patterns.projector_height)
+        {
             return Err(GeometryError::Mismatch {
                 what: "calibration projector size",
                 expected: format!(
@@ -186,7 +208,8 @@ impl Reconstructor {
             .ok_or_else(|| GeometryError::Parameter {
                 what: "z_min",
                 value: f64::NAN,
-                expected: "a depth for the Φmin plane: set depth_range in the calibration or pass z_min",
+                expected:
+                    "a depth for the Φmin plane: set depth_range in the calibration or pass z_min",
             })?;
         let maps = TriangulationMaps::new(calib, axis)?;
         let reference = ReferencePhase::new(calib, &maps, lg.period, z_min)?;
@@ -207,8 +230,16 @@ impl Reconstructor {
             width,
             height,
             cfa,
-            high: Group { offset: ho, table: ShiftTable::new(&hg)?, group: hg },
-            low: Group { offset: lo, table: ShiftTable::new(&lg)?, group: lg },
+            high: Group {
+                offset: ho,
+                table: ShiftTable::new(&hg)?,
+                group: hg,
+            },
+            low: Group {
+                offset: lo,
+                table: ShiftTable::new(&lg)?,
+                group: lg,
+            },
             image_count: patterns.image_count(),
             params,
             maps,
@@ -249,7 +280,11 @@ impl Reconstructor {
     }
 
     /// Process one frame: `images` are the captures in pattern-set order.
-    pub fn process<T: Sample>(&mut self, images: &[&[T]], out: &mut Frame3d) -> Result<FrameStats, GeometryError> {
+    pub fn process<T: Sample>(
+        &mut self,
+        images: &[&[T]],
+        out: &mut Frame3d,
+    ) -> Result<FrameStats, GeometryError> {
         let (w, h) = (self.width, self.height);
         let n = w * h;
         if images.len() != self.image_count {
@@ -272,8 +307,28 @@ impl Reconstructor {
         let s = &mut self.s;
         let hi = &images[self.high.offset..self.high.offset + self.high.group.steps];
         let lo = &images[self.low.offset..self.low.offset + self.low.group.steps];
-        wrap(&self.high.table, hi, w, self.cfg.saturation, Wrapped { phase: &mut s.phi_h, amplitude: &mut s.amp_h, mean: &mut s.mean_h })?;
-        wrap(&self.low.table, lo, w, self.cfg.saturation, Wrapped { phase: &mut s.phi_l, amplitude: &mut s.amp_l, mean: &mut s.mean_l })?;
+        wrap(
+            &self.high.table,
+            hi,
+            w,
+            self.cfg.saturation,
+            Wrapped {
+                phase: &mut s.phi_h,
+                amplitude: &mut s.amp_h,
+                mean: &mut s.mean_h,
+            },
+        )?;
+        wrap(
+            &self.low.table,
+            lo,
+            w,
+            self.cfg.saturation,
+            Wrapped {
+                phase: &mut s.phi_l,
+                amplitude: &mut s.amp_l,
+                mean: &mut s.mean_l,
+            },
+        )?;
 
         // Mask.
         let (bmin, gmin) = (self.cfg.min_amplitude, self.cfg.min_modulation);
@@ -301,7 +356,13 @@ impl Reconstructor {
         }
 
         // Absolute phase.
-        let near_limit = two_frequency(&self.params, &s.phi_h, &s.phi_l, &self.reference.phase, &mut s.raw)?;
+        let near_limit = two_frequency(
+            &self.params,
+            &s.phi_h,
+            &s.phi_l,
+            &self.reference.phase,
+            &mut s.raw,
+        )?;
         let jump_fixed = if self.cfg.jump_fix {
             jump_fix(&s.raw, w, h, &mut out.phase)?
         } else {
@@ -324,7 +385,11 @@ impl Reconstructor {
             Some(cfa) => demosaic_mhc(&s.raw, w, h, cfa, tex_scale, &mut out.texture)?,
             None => grey_to_rgb(&s.raw, tex_scale, &mut out.texture)?,
         }
-        Ok(FrameStats { valid, near_limit, jump_fixed })
+        Ok(FrameStats {
+            valid,
+            near_limit,
+            jump_fixed,
+        })
     }
 }
 

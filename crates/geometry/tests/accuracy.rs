@@ -58,12 +58,22 @@ fn score(scene: SceneKind, frames: &[f64]) -> Score {
     let set = PatternSet::two_frequency(1140, 912, FringeAxis::X, 36.0, 380.0);
     let (w, h) = (640, 480);
     let noisy = Renderer::new(&rig, &set, RenderOptions::default()).unwrap();
-    let clean = Renderer::new(&rig, &set, RenderOptions { noise: 0.0, ..Default::default() }).unwrap();
+    let clean = Renderer::new(
+        &rig,
+        &set,
+        RenderOptions {
+            noise: 0.0,
+            ..Default::default()
+        },
+    )
+    .unwrap();
     let mut rec = Reconstructor::new(&rig, &set, w, h, None, SensorConfig::default()).unwrap();
-    let mut rec_clean = Reconstructor::new(&rig, &set, w, h, None, SensorConfig::default()).unwrap();
+    let mut rec_clean =
+        Reconstructor::new(&rig, &set, w, h, None, SensorConfig::default()).unwrap();
     let mut out = Frame3d::new(w, h);
     let mut out_clean = Frame3d::new(w, h);
-    let (mut se, mut sb, mut gross, mut compared, mut eligible, mut got) = (0.0, 0.0, 0, 0, 0usize, 0usize);
+    let (mut se, mut sb, mut gross, mut compared, mut eligible, mut got) =
+        (0.0, 0.0, 0, 0, 0usize, 0usize);
     let sigma_eff = (1.0f64 + 1.0 / 12.0).sqrt();
     for (fi, &t) in frames.iter().enumerate() {
         let s = scene.build(t);
@@ -93,7 +103,8 @@ fn score(scene: SceneKind, frames: &[f64]) -> Score {
             }
             let c = out.phase[i] as f64 * 36.0 / (2.0 * std::f64::consts::PI);
             let sens = rec.maps().sensitivity(i, c);
-            let sigma_c = (2.0f64 / 3.0).sqrt() * sigma_eff / amp[i] as f64 * 36.0 / (2.0 * std::f64::consts::PI);
+            let sigma_c = (2.0f64 / 3.0).sqrt() * sigma_eff / amp[i] as f64 * 36.0
+                / (2.0 * std::f64::consts::PI);
             se += e2;
             sb += (sigma_c * sens).powi(2);
             compared += 1;
@@ -121,11 +132,25 @@ fn check(scene: SceneKind, frames: &[f64]) {
         100.0 * s.gross as f64 / s.compared as f64,
         100.0 * s.coverage
     );
-    assert!(s.rms <= 1.2 * s.bound, "RMS {} above 1.2 × bound {}", s.rms, s.bound);
+    assert!(
+        s.rms <= 1.2 * s.bound,
+        "RMS {} above 1.2 × bound {}",
+        s.rms,
+        s.bound
+    );
     // The RMS bound is pulled up by dark and grazing pixels; a white surface facing the rig at
     // 700 mm has a bound of about 0.053 mm.
-    assert!(s.bound > 0.03 && s.bound < 0.15, "bound {} far from the expected 0.05–0.1 mm", s.bound);
-    assert!((s.gross as f64) < 1e-4 * s.compared as f64, "{} gross errors in {}", s.gross, s.compared);
+    assert!(
+        s.bound > 0.03 && s.bound < 0.15,
+        "bound {} far from the expected 0.05–0.1 mm",
+        s.bound
+    );
+    assert!(
+        (s.gross as f64) < 1e-4 * s.compared as f64,
+        "{} gross errors in {}",
+        s.gross,
+        s.compared
+    );
     assert!(s.coverage >= 0.97, "coverage {}", s.coverage);
 }
 

@@ -63,11 +63,16 @@ pub fn fill_template(template: &str, name: &str, value: usize) -> Result<String,
     let mut found = false;
     while let Some(start) = rest.find('{') {
         out.push_str(&rest[..start]);
-        let end = rest[start..].find('}').ok_or_else(|| format!("unclosed '{{' in {template:?}"))? + start;
+        let end = rest[start..]
+            .find('}')
+            .ok_or_else(|| format!("unclosed '{{' in {template:?}"))?
+            + start;
         let spec = &rest[start + 1..end];
         let (key, fmt) = spec.split_once(':').unwrap_or((spec, ""));
         if key != name {
-            return Err(format!("unknown placeholder {{{spec}}} in {template:?} (expected {{{name}}})"));
+            return Err(format!(
+                "unknown placeholder {{{spec}}} in {template:?} (expected {{{name}}})"
+            ));
         }
         found = true;
         if fmt.is_empty() {
@@ -77,7 +82,9 @@ pub fn fill_template(template: &str, name: &str, value: usize) -> Result<String,
                 .strip_prefix('0')
                 .and_then(|w| w.parse().ok())
                 .filter(|w| *w <= 12)
-                .ok_or_else(|| format!("bad format {{{spec}}} in {template:?} (expected e.g. {{{name}:06}})"))?;
+                .ok_or_else(|| {
+                    format!("bad format {{{spec}}} in {template:?} (expected e.g. {{{name}:06}})")
+                })?;
             out.push_str(&format!("{value:0width$}"));
         }
         rest = &rest[end + 1..];
@@ -86,15 +93,28 @@ pub fn fill_template(template: &str, name: &str, value: usize) -> Result<String,
     if !found {
         return Err(format!("{template:?} has no {{{name}}} placeholder"));
     }
-    if out.contains('/') || out.contains('\\') || out == ".." || out.starts_with('.') && out.len() <= 2 {
-        return Err(format!("{template:?} must name a plain file or folder, not a path"));
+    if out.contains('/')
+        || out.contains('\\')
+        || out == ".."
+        || out.starts_with('.') && out.len() <= 2
+    {
+        return Err(format!(
+            "{template:?} must name a plain file or folder, not a path"
+        ));
     }
     Ok(out)
 }
 
 impl CaptureManifest {
     /// A manifest with the default file naming.
-    pub fn new(width: usize, height: usize, bayer: Option<CfaPattern>, frames: usize, frame_rate: f64, patterns: PatternSet) -> Self {
+    pub fn new(
+        width: usize,
+        height: usize,
+        bayer: Option<CfaPattern>,
+        frames: usize,
+        frame_rate: f64,
+        patterns: PatternSet,
+    ) -> Self {
         Self {
             format: CAPTURE_FORMAT.into(),
             version: 1,
@@ -114,7 +134,10 @@ impl CaptureManifest {
     /// Check every field; the message says what was expected.
     pub fn validate(&self) -> Result<(), String> {
         if self.format != CAPTURE_FORMAT {
-            return Err(format!("format is {:?}, expected {CAPTURE_FORMAT:?}", self.format));
+            return Err(format!(
+                "format is {:?}, expected {CAPTURE_FORMAT:?}",
+                self.format
+            ));
         }
         if self.version != 1 {
             return Err(format!("version is {}, expected 1", self.version));
@@ -124,10 +147,16 @@ impl CaptureManifest {
             return Err(format!("bit_depth is {}, expected 8 or 16", self.bit_depth));
         }
         if self.frames == 0 || self.frames > 10_000_000 {
-            return Err(format!("frames is {}, expected 1 to 10,000,000", self.frames));
+            return Err(format!(
+                "frames is {}, expected 1 to 10,000,000",
+                self.frames
+            ));
         }
         if !(self.frame_rate.is_finite() && self.frame_rate > 0.0 && self.frame_rate <= 10_000.0) {
-            return Err(format!("frame_rate is {}, expected 0 to 10,000 frames per second", self.frame_rate));
+            return Err(format!(
+                "frame_rate is {}, expected 0 to 10,000 frames per second",
+                self.frame_rate
+            ));
         }
         self.patterns.validate().map_err(|e| e.to_string())?;
         fill_template(&self.frame_dir, "frame", 0).map_err(|e| format!("frame_dir: {e}"))?;
@@ -159,11 +188,14 @@ impl CaptureFolder {
             });
         }
         let bytes = read_limited(&path, MAX_JSON_BYTES)?;
-        let manifest: CaptureManifest = serde_json::from_slice(&bytes).map_err(|e| IoError::Json {
-            path: path.clone(),
-            message: e.to_string(),
-        })?;
-        manifest.validate().map_err(|message| IoError::Invalid { path, message })?;
+        let manifest: CaptureManifest =
+            serde_json::from_slice(&bytes).map_err(|e| IoError::Json {
+                path: path.clone(),
+                message: e.to_string(),
+            })?;
+        manifest
+            .validate()
+            .map_err(|message| IoError::Invalid { path, message })?;
         Ok(Self {
             root: dir.to_path_buf(),
             manifest,
@@ -173,7 +205,8 @@ impl CaptureFolder {
     /// Folder of frame `i`.
     pub fn frame_dir(&self, i: usize) -> PathBuf {
         // validated in `open`
-        self.root.join(fill_template(&self.manifest.frame_dir, "frame", i).unwrap_or_default())
+        self.root
+            .join(fill_template(&self.manifest.frame_dir, "frame", i).unwrap_or_default())
     }
 
     /// Path of image `k` of frame `i`.
@@ -220,8 +253,14 @@ mod tests {
 
     #[test]
     fn templates() {
-        assert_eq!(fill_template("frame_{frame:06}", "frame", 42).unwrap(), "frame_000042");
-        assert_eq!(fill_template("pat{index}.png", "index", 7).unwrap(), "pat7.png");
+        assert_eq!(
+            fill_template("frame_{frame:06}", "frame", 42).unwrap(),
+            "frame_000042"
+        );
+        assert_eq!(
+            fill_template("pat{index}.png", "index", 7).unwrap(),
+            "pat7.png"
+        );
         assert!(fill_template("x", "index", 1).is_err());
         assert!(fill_template("{frame}", "index", 1).is_err());
         assert!(fill_template("../{index}", "index", 1).is_err());
@@ -230,8 +269,14 @@ mod tests {
 
     #[test]
     fn manifest_round_trip_and_validation() {
-        let m = CaptureManifest::new(640, 480, Some(CfaPattern::Rggb), 3, 30.0,
-            PatternSet::two_frequency(1140, 912, FringeAxis::X, 36.0, 380.0));
+        let m = CaptureManifest::new(
+            640,
+            480,
+            Some(CfaPattern::Rggb),
+            3,
+            30.0,
+            PatternSet::two_frequency(1140, 912, FringeAxis::X, 36.0, 380.0),
+        );
         m.validate().unwrap();
         let s = serde_json::to_string(&m).unwrap();
         let back: CaptureManifest = serde_json::from_str(&s).unwrap();
@@ -242,18 +287,31 @@ mod tests {
         let mut bad = m.clone();
         bad.frames = 0;
         assert!(bad.validate().is_err());
-        assert!(serde_json::from_str::<CaptureManifest>(&s.replace("\"frames\"", "\"framez\"")).is_err());
+        assert!(
+            serde_json::from_str::<CaptureManifest>(&s.replace("\"frames\"", "\"framez\""))
+                .is_err()
+        );
     }
 
     #[test]
     fn open_reports_missing_images() {
         let dir = tempfile::tempdir().unwrap();
-        let m = CaptureManifest::new(8, 8, None, 1, 30.0, PatternSet::two_frequency(1140, 912, FringeAxis::X, 36.0, 380.0));
+        let m = CaptureManifest::new(
+            8,
+            8,
+            None,
+            1,
+            30.0,
+            PatternSet::two_frequency(1140, 912, FringeAxis::X, 36.0, 380.0),
+        );
         CaptureFolder::write_manifest(dir.path(), &m).unwrap();
         let c = CaptureFolder::open(dir.path()).unwrap();
         let e = c.check_files().unwrap_err().to_string();
         assert!(e.contains("img_00.png") && e.contains("missing"), "{e}");
         std::fs::write(dir.path().join("capture.json"), b"{").unwrap();
-        assert!(CaptureFolder::open(dir.path()).unwrap_err().to_string().contains("capture.json"));
+        assert!(CaptureFolder::open(dir.path())
+            .unwrap_err()
+            .to_string()
+            .contains("capture.json"));
     }
 }

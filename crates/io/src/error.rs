@@ -13,7 +13,11 @@ pub enum IoError {
         source: std::io::Error,
     },
     #[error("{path}: file is {size} bytes, larger than the limit of {limit} bytes for this kind of file")]
-    TooLarge { path: PathBuf, size: u64, limit: u64 },
+    TooLarge {
+        path: PathBuf,
+        size: u64,
+        limit: u64,
+    },
     #[error("{path}: not valid JSON for this file: {message}")]
     Json { path: PathBuf, message: String },
     #[error("{path}: {message}")]

@@ -76,7 +76,9 @@ pub fn decode_png(path: &Path, bytes: &[u8], max_bytes: u64) -> Result<DecodedPn
         .output_buffer_size()
         .ok_or_else(|| err("image too large for this platform".into()))?;
     let mut data = vec![0u8; size];
-    let frame = reader.next_frame(&mut data).map_err(|e| err(e.to_string()))?;
+    let frame = reader
+        .next_frame(&mut data)
+        .map_err(|e| err(e.to_string()))?;
     data.truncate(frame.buffer_size());
     Ok(DecodedPng {
         width: w,
@@ -155,15 +157,29 @@ pub fn read_rgb8(path: &Path) -> Result<(usize, usize, Vec<u8>), IoError> {
     }
     let rgb = match d.channels {
         1 => d.data.iter().flat_map(|&v| [v, v, v]).collect(),
-        2 => d.data.chunks_exact(2).flat_map(|p| [p[0], p[0], p[0]]).collect(),
+        2 => d
+            .data
+            .chunks_exact(2)
+            .flat_map(|p| [p[0], p[0], p[0]])
+            .collect(),
         3 => d.data,
-        _ => d.data.chunks_exact(4).flat_map(|p| [p[0], p[1], p[2]]).collect(),
+        _ => d
+            .data
+            .chunks_exact(4)
+            .flat_map(|p| [p[0], p[1], p[2]])
+            .collect(),
     };
     Ok((d.width, d.height, rgb))
 }
 
 /// Encode an 8-bit PNG (`channels` 1 = grey, 3 = RGB).
-pub fn encode_png8(width: usize, height: usize, channels: usize, data: &[u8], fast: bool) -> Result<Vec<u8>, String> {
+pub fn encode_png8(
+    width: usize,
+    height: usize,
+    channels: usize,
+    data: &[u8],
+    fast: bool,
+) -> Result<Vec<u8>, String> {
     if data.len() != width * height * channels {
         return Err(format!(
             "buffer has {} bytes, expected {width}×{height}×{channels}",
@@ -189,9 +205,11 @@ pub fn encode_png8(width: usize, height: usize, channels: usize, data: &[u8], fa
 
 /// Write an 8-bit grey PNG.
 pub fn write_grey8(path: &Path, img: &Plane<u8>) -> Result<(), IoError> {
-    let bytes = encode_png8(img.width(), img.height(), 1, img.as_slice(), true).map_err(|m| IoError::Png {
-        path: path.to_path_buf(),
-        message: m,
+    let bytes = encode_png8(img.width(), img.height(), 1, img.as_slice(), true).map_err(|m| {
+        IoError::Png {
+            path: path.to_path_buf(),
+            message: m,
+        }
     })?;
     write_file(path, &bytes)
 }
@@ -215,26 +233,37 @@ mod tests {
         let p = dir.path().join("a.png");
         let img = Plane::from_vec(5, 3, (0..15u8).collect()).unwrap();
         write_grey8(&p, &img).unwrap();
-        assert_eq!(read_grey(&p, Some((5, 3))).unwrap(), GreyImage::U8(img.clone()));
+        assert_eq!(
+            read_grey(&p, Some((5, 3))).unwrap(),
+            GreyImage::U8(img.clone())
+        );
         let e = read_grey(&p, Some((6, 3))).unwrap_err().to_string();
         assert!(e.contains("expected 6×3"), "{e}");
         let rgb: Vec<u8> = (0..45u8).collect();
         let q = dir.path().join("b.png");
         write_rgb8(&q, 5, 3, &rgb).unwrap();
         assert_eq!(read_rgb8(&q).unwrap(), (5, 3, rgb));
-        assert!(read_grey(&q, None).unwrap_err().to_string().contains("single-channel"));
+        assert!(read_grey(&q, None)
+            .unwrap_err()
+            .to_string()
+            .contains("single-channel"));
         // truncated file
         let bytes = std::fs::read(&p).unwrap();
         std::fs::write(&p, &bytes[..bytes.len() / 2]).unwrap();
         assert!(read_grey(&p, None).is_err());
         std::fs::write(&p, b"not a png").unwrap();
-        assert!(read_grey(&p, None).unwrap_err().to_string().contains("cannot decode PNG"));
+        assert!(read_grey(&p, None)
+            .unwrap_err()
+            .to_string()
+            .contains("cannot decode PNG"));
     }
 
     #[test]
     fn oversized_images_are_refused_before_decoding() {
         let bytes = encode_png8(4000, 4000, 1, &vec![0u8; 16_000_000], true).unwrap();
-        let e = decode_png(Path::new("big.png"), &bytes, 1 << 20).unwrap_err().to_string();
+        let e = decode_png(Path::new("big.png"), &bytes, 1 << 20)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("big.png"), "{e}");
     }
 }

@@ -49,7 +49,9 @@ pub fn read_xyz(path: &Path) -> Result<(usize, usize, Vec<f32>), IoError> {
     }
     let n = shape.iter().product::<u64>();
     if n * 4 > bytes.len() as u64 {
-        return Err(err(format!("shape {shape:?} needs more data than the file holds")));
+        return Err(err(format!(
+            "shape {shape:?} needs more data than the file holds"
+        )));
     }
     match npy.dtype() {
         npyz::DType::Plain(t) if t.type_char() == npyz::TypeChar::Float && t.size_field() == 4 => {}
@@ -67,7 +69,9 @@ mod tests {
     fn round_trip_keeps_nan_and_shape() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("x.npy");
-        let v: Vec<f32> = (0..24).map(|i| if i == 5 { f32::NAN } else { i as f32 * 0.5 }).collect();
+        let v: Vec<f32> = (0..24)
+            .map(|i| if i == 5 { f32::NAN } else { i as f32 * 0.5 })
+            .collect();
         write_xyz(&p, 4, 2, &v).unwrap();
         let (w, h, back) = read_xyz(&p).unwrap();
         assert_eq!((w, h), (4, 2));

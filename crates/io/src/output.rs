@@ -79,9 +79,12 @@ impl StagedDir {
                     path: self.target.clone(),
                 });
             }
-            let old = self.target.with_extension(format!("old-{}", std::process::id()));
+            let old = self
+                .target
+                .with_extension(format!("old-{}", std::process::id()));
             std::fs::rename(&self.target, &old).map_err(|e| IoError::os(&self.target, e))?;
-            std::fs::rename(&self.staging, &self.target).map_err(|e| IoError::os(&self.target, e))?;
+            std::fs::rename(&self.staging, &self.target)
+                .map_err(|e| IoError::os(&self.target, e))?;
             let r = if old.is_dir() {
                 std::fs::remove_dir_all(&old)
             } else {
@@ -89,7 +92,8 @@ impl StagedDir {
             };
             r.map_err(|e| IoError::os(&old, e))?;
         } else {
-            std::fs::rename(&self.staging, &self.target).map_err(|e| IoError::os(&self.target, e))?;
+            std::fs::rename(&self.staging, &self.target)
+                .map_err(|e| IoError::os(&self.target, e))?;
         }
         self.committed = true;
         Ok(self.target.clone())
@@ -120,7 +124,10 @@ mod tests {
         let s = StagedDir::new(&t, false).unwrap();
         write_file(&s.join("a"), b"1").unwrap();
         s.commit().unwrap();
-        assert!(matches!(StagedDir::new(&t, false), Err(IoError::Exists { .. })));
+        assert!(matches!(
+            StagedDir::new(&t, false),
+            Err(IoError::Exists { .. })
+        ));
         let s = StagedDir::new(&t, true).unwrap();
         write_file(&s.join("b"), b"2").unwrap();
         s.commit().unwrap();

@@ -9,9 +9,16 @@ use crate::output::write_file;
 /// Encode the valid points of an organised cloud (interleaved XYZ and RGB8) as binary PLY.
 pub fn encode_ply(xyz: &[f32], rgb: &[u8]) -> Result<Vec<u8>, String> {
     if xyz.len() != rgb.len() {
-        return Err(format!("{} XYZ values but {} RGB values", xyz.len(), rgb.len()));
+        return Err(format!(
+            "{} XYZ values but {} RGB values",
+            xyz.len(),
+            rgb.len()
+        ));
     }
-    let valid = xyz.chunks_exact(3).filter(|p| p.iter().all(|v| v.is_finite())).count();
+    let valid = xyz
+        .chunks_exact(3)
+        .filter(|p| p.iter().all(|v| v.is_finite()))
+        .count();
     let header = format!(
         "ply\nformat binary_little_endian 1.0\ncomment fringecast: mm, camera frame (OpenCV axes)\n\
          element vertex {valid}\nproperty float x\nproperty float y\nproperty float z\n\
@@ -60,7 +67,11 @@ pub fn decode_ply(bytes: &[u8]) -> Result<(Vec<[f32; 3]>, Vec<[u8; 3]>), String>
         .map_err(|e: std::num::ParseIntError| e.to_string())?;
     let body = &bytes[pos + end.len()..];
     if body.len() != n * 15 {
-        return Err(format!("body has {} bytes, expected {} for {n} vertices", body.len(), n * 15));
+        return Err(format!(
+            "body has {} bytes, expected {} for {n} vertices",
+            body.len(),
+            n * 15
+        ));
     }
     let mut pts = Vec::with_capacity(n);
     let mut cols = Vec::with_capacity(n);

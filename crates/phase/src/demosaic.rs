@@ -64,7 +64,8 @@ pub fn demosaic_mhc_rows(
             // Common neighbourhood sums.
             let n4 = at(xi - 1, yi) + at(xi + 1, yi) + at(xi, yi - 1) + at(xi, yi + 1);
             let far4 = at(xi - 2, yi) + at(xi + 2, yi) + at(xi, yi - 2) + at(xi, yi + 2);
-            let diag = at(xi - 1, yi - 1) + at(xi + 1, yi - 1) + at(xi - 1, yi + 1) + at(xi + 1, yi + 1);
+            let diag =
+                at(xi - 1, yi - 1) + at(xi + 1, yi - 1) + at(xi - 1, yi + 1) + at(xi + 1, yi + 1);
             let h2 = at(xi - 1, yi) + at(xi + 1, yi);
             let v2 = at(xi, yi - 1) + at(xi, yi + 1);
             let hfar = at(xi - 2, yi) + at(xi + 2, yi);
@@ -125,7 +126,12 @@ pub fn demosaic_mhc(
 mod tests {
     use super::*;
 
-    fn mosaic(w: usize, h: usize, cfa: CfaPattern, f: impl Fn(usize, usize) -> [f32; 3]) -> Vec<f32> {
+    fn mosaic(
+        w: usize,
+        h: usize,
+        cfa: CfaPattern,
+        f: impl Fn(usize, usize) -> [f32; 3],
+    ) -> Vec<f32> {
         (0..w * h)
             .map(|i| {
                 let (x, y) = (i % w, i / w);
@@ -137,7 +143,12 @@ mod tests {
     #[test]
     fn constant_colour_is_exact_for_every_layout() {
         let (w, h) = (16, 12);
-        for cfa in [CfaPattern::Rggb, CfaPattern::Bggr, CfaPattern::Grbg, CfaPattern::Gbrg] {
+        for cfa in [
+            CfaPattern::Rggb,
+            CfaPattern::Bggr,
+            CfaPattern::Grbg,
+            CfaPattern::Gbrg,
+        ] {
             let raw = mosaic(w, h, cfa, |_, _| [200.0, 120.0, 40.0]);
             let mut out = vec![0u8; w * h * 3];
             demosaic_mhc(&raw, w, h, cfa, 1.0, &mut out).unwrap();

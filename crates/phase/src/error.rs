@@ -26,7 +26,11 @@ pub enum PhaseError {
     Core(#[from] fringecast_core::CoreError),
 }
 
-pub(crate) fn check_len(what: &'static str, expected: usize, actual: usize) -> Result<(), PhaseError> {
+pub(crate) fn check_len(
+    what: &'static str,
+    expected: usize,
+    actual: usize,
+) -> Result<(), PhaseError> {
     if expected == actual {
         Ok(())
     } else {

@@ -67,8 +67,8 @@ mod tests {
         assert_eq!(img.at(0, 0), 255); // δ = 0 → cos 0 = 1
         assert_eq!(img.at(18, 5), 0); // half a period → cos π = −1
         assert_eq!(img.row(0), img.row(911));
-        let h = render_phase_shift(&PhaseShiftGroup::new(FringeAxis::Y, 36.0, 3), 1, 100, 100)
-            .unwrap();
+        let h =
+            render_phase_shift(&PhaseShiftGroup::new(FringeAxis::Y, 36.0, 3), 1, 100, 100).unwrap();
         assert_eq!(h.at(0, 18), 0);
         assert!(h.row(18).iter().all(|&v| v == 0));
     }
@@ -79,6 +79,8 @@ mod tests {
         let imgs = render_set(&set).unwrap();
         assert_eq!(imgs.len(), 6);
         assert!(imgs.iter().all(|i| i.size() == (1140, 912)));
-        assert!(render_phase_shift(&PhaseShiftGroup::new(FringeAxis::X, 36.0, 3), 3, 8, 8).is_err());
+        assert!(
+            render_phase_shift(&PhaseShiftGroup::new(FringeAxis::X, 36.0, 3), 3, 8, 8).is_err()
+        );
     }
 }

@@ -262,12 +262,20 @@ mod tests {
             if i == 0 || i == 3 * w + 12 {
                 continue;
             }
-            assert!((out[i] - truth[i]).abs() < 1e-5, "pixel {i}: {} vs {}", out[i], truth[i]);
+            assert!(
+                (out[i] - truth[i]).abs() < 1e-5,
+                "pixel {i}: {} vs {}",
+                out[i],
+                truth[i]
+            );
         }
         assert!(out[3 * w + 12].is_nan());
         // parallel and scalar agree
         let mut scalar = vec![0f32; w * h];
         jump_fix_rows(&bad, w, h, 0, &mut scalar);
-        assert!(scalar.iter().zip(&out).all(|(a, b)| a.to_bits() == b.to_bits()));
+        assert!(scalar
+            .iter()
+            .zip(&out)
+            .all(|(a, b)| a.to_bits() == b.to_bits()));
     }
 }

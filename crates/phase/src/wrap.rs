@@ -180,7 +180,14 @@ mod tests {
         let t = ShiftTable::new(&g).unwrap();
         let (i1, i2, i3) = (100.0f32, 180.0f32, 40.0f32);
         let (mut p, mut a, mut m) = ([0f32], [0f32], [0f32]);
-        wrap_scalar(&t, &[&[i1][..], &[i2], &[i3]], f32::INFINITY, &mut p, &mut a, &mut m);
+        wrap_scalar(
+            &t,
+            &[&[i1][..], &[i2], &[i3]],
+            f32::INFINITY,
+            &mut p,
+            &mut a,
+            &mut m,
+        );
         let want = (3f32.sqrt() * (i1 - i3)).atan2(2.0 * i2 - i1 - i3);
         assert!((p[0] - want).abs() < 1e-5);
         let amp = (3.0 * (i1 - i3).powi(2) + (2.0 * i2 - i1 - i3).powi(2)).sqrt() / 3.0;
@@ -199,7 +206,18 @@ mod tests {
         let refs: Vec<&[u8]> = imgs.iter().map(|v| v.as_slice()).collect();
         let mut a = vec![0f32; w * h];
         let (mut p1, mut a1, mut m1) = (a.clone(), a.clone(), a.clone());
-        wrap(&t, &refs, w, 255.0, Wrapped { phase: &mut p1, amplitude: &mut a1, mean: &mut m1 }).unwrap();
+        wrap(
+            &t,
+            &refs,
+            w,
+            255.0,
+            Wrapped {
+                phase: &mut p1,
+                amplitude: &mut a1,
+                mean: &mut m1,
+            },
+        )
+        .unwrap();
         let (mut p2, mut m2) = (a.clone(), a.clone());
         wrap_scalar(&t, &refs, 255.0, &mut p2, &mut a, &mut m2);
         for i in 0..w * h {
@@ -210,8 +228,18 @@ mod tests {
         assert_eq!(a1, a);
         assert_eq!(m1, m2);
         let short = vec![0u8; 10];
-        let e = wrap(&t, &[&short[..], &short, &short], w, 255.0,
-            Wrapped { phase: &mut p1, amplitude: &mut a1, mean: &mut m1 }).unwrap_err();
+        let e = wrap(
+            &t,
+            &[&short[..], &short, &short],
+            w,
+            255.0,
+            Wrapped {
+                phase: &mut p1,
+                amplitude: &mut a1,
+                mean: &mut m1,
+            },
+        )
+        .unwrap_err();
         assert!(e.to_string().contains("expected"), "{e}");
     }
 }

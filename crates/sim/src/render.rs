@@ -5,7 +5,9 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use rayon::prelude::*;
 
-use fringecast_core::{Calibration, CfaPattern, FringeAxis, PatternGroup, PatternSet, PhaseShiftGroup, Plane};
+use fringecast_core::{
+    Calibration, CfaPattern, FringeAxis, PatternGroup, PatternSet, PhaseShiftGroup, Plane,
+};
 
 use crate::error::SimError;
 use crate::scene::Scene;
@@ -51,14 +53,43 @@ impl RenderOptions {
             if ok {
                 Ok(())
             } else {
-                Err(SimError::Option { what, value, expected })
+                Err(SimError::Option {
+                    what,
+                    value,
+                    expected,
+                })
             }
         };
-        check(self.noise.is_finite() && (0.0..=100.0).contains(&self.noise), "noise (DN)", self.noise, "0 to 100")?;
-        check(self.ambient.is_finite() && (0.0..=255.0).contains(&self.ambient), "ambient (DN)", self.ambient, "0 to 255")?;
-        check(self.gain.is_finite() && self.gain > 0.0 && self.gain <= 1000.0, "gain (DN)", self.gain, "0 to 1000")?;
-        check(self.gamma.is_finite() && (0.2..=5.0).contains(&self.gamma), "projector gamma", self.gamma, "0.2 to 5")?;
-        check(self.blur.is_finite() && (0.0..=50.0).contains(&self.blur), "defocus blur (px)", self.blur, "0 to 50 projector pixels")?;
+        check(
+            self.noise.is_finite() && (0.0..=100.0).contains(&self.noise),
+            "noise (DN)",
+            self.noise,
+            "0 to 100",
+        )?;
+        check(
+            self.ambient.is_finite() && (0.0..=255.0).contains(&self.ambient),
+            "ambient (DN)",
+            self.ambient,
+            "0 to 255",
+        )?;
+        check(
+            self.gain.is_finite() && self.gain > 0.0 && self.gain <= 1000.0,
+            "gain (DN)",
+            self.gain,
+            "0 to 1000",
+        )?;
+        check(
+            self.gamma.is_finite() && (0.2..=5.0).contains(&self.gamma),
+            "projector gamma",
+            self.gamma,
+            "0.2 to 5",
+        )?;
+        check(
+            self.blur.is_finite() && (0.0..=50.0).contains(&self.blur),
+            "defocus blur (px)",
+            self.blur,
+            "0 to 50 projector pixels",
+        )?;
         Ok(())
     }
 }
@@ -84,7 +115,12 @@ enum PatternEval {
     Exact(PhaseShiftGroup, usize),
     /// Tabulated profile with gamma and blur applied: value at `c` is interpolated from
     /// `values[(c − start) / step]`.
-    Table { axis: FringeAxis, start: f64, step: f64, values: Vec<f32> },
+    Table {
+        axis: FringeAxis,
+        start: f64,
+        step: f64,
+        values: Vec<f32>,
+    },
 }
 
 impl PatternEval {
@@ -99,7 +135,12 @@ impl PatternEval {
     fn value(&self, c: f64) -> f64 {
         match self {
             PatternEval::Exact(g, k) => g.value(*k, c),
-            PatternEval::Table { start, step, values, .. } => {
+            PatternEval::Table {
+                start,
+                step,
+                values,
+                ..
+            } => {
                 let x = (c - start) / step;
                 let i = x.floor();
                 if i < 0.0 || i as usize + 1 >= values.len() {
@@ -115,7 +156,12 @@ impl PatternEval {
 
 const TABLE_SAMPLES_PER_PX: f64 = 8.0;
 
-fn build_eval(group: &PhaseShiftGroup, k: usize, extent: usize, opts: &RenderOptions) -> PatternEval {
+fn build_eval(
+    group: &PhaseShiftGroup,
+    k: usize,
+    extent: usize,
+    opts: &RenderOptions,
+) -> PatternEval {
     if opts.gamma == 1.0 && opts.blur == 0.0 {
         return PatternEval::Exact(group.clone(), k);
     }
@@ -136,7 +182,9 @@ fn build_eval(group: &PhaseShiftGroup, k: usize, extent: usize, opts: &RenderOpt
     let values = if opts.blur > 0.0 {
         let s = opts.blur * TABLE_SAMPLES_PER_PX;
         let r = (4.0 * s).ceil() as isize;
-        let kernel: Vec<f64> = (-r..=r).map(|i| (-(i * i) as f64 / (2.0 * s * s)).exp()).collect();
+        let kernel: Vec<f64> = (-r..=r)
+            .map(|i| (-(i * i) as f64 / (2.0 * s * s)).exp())
+            .collect();
         let norm: f64 = kernel.iter().sum();
         (0..n as isize)
             .map(|j| {
@@ -153,7 +201,12 @@ fn build_eval(group: &PhaseShiftGroup, k: usize, extent: usize, opts: &RenderOpt
     } else {
         raw.iter().map(|&v| v as f32).collect()
     };
-    PatternEval::Table { axis: group.axis, start, step, values }
+    PatternEval::Table {
+        axis: group.axis,
+        start,
+        step,
+        values,
+    }
 }
 
 fn stream_seed(seed: u64, frame: u64, image: u64, row: u64) -> u64 {
@@ -180,11 +233,17 @@ const LUMA: [f64; 3] = [0.299, 0.587, 0.114];
 
 impl Renderer {
     /// Prepare rendering of `patterns` with the rig `calib`.
-    pub fn new(calib: &Calibration, patterns: &PatternSet, opts: RenderOptions) -> Result<Self, SimError> {
+    pub fn new(
+        calib: &Calibration,
+        patterns: &PatternSet,
+        opts: RenderOptions,
+    ) -> Result<Self, SimError> {
         calib.validate()?;
         patterns.validate()?;
         opts.validate()?;
-        if (patterns.projector_width, patterns.projector_height) != (calib.projector.width, calib.projector.height) {
+        if (patterns.projector_width, patterns.projector_height)
+            != (calib.projector.width, calib.projector.height)
+        {
             return Err(SimError::Option {
                 what: "pattern set projector width",
                 value: patterns.projector_width as f64,
@@ -195,7 +254,9 @@ impl Renderer {
         let mut rays = Vec::with_capacity(cam.width * cam.height);
         for v in 0..cam.height {
             for u in 0..cam.width {
-                let (x, y) = cam.pixel_to_normalized(u as f64, v as f64).ok_or(SimError::Undistort(u, v))?;
+                let (x, y) = cam
+                    .pixel_to_normalized(u as f64, v as f64)
+                    .ok_or(SimError::Undistort(u, v))?;
                 let n = (x * x + y * y + 1.0).sqrt();
                 rays.push([x / n, y / n, 1.0 / n]);
             }
@@ -204,14 +265,21 @@ impl Renderer {
         for g in &patterns.groups {
             match g {
                 PatternGroup::PhaseShift(p) => {
-                    let extent = p.axis.extent(patterns.projector_width, patterns.projector_height);
+                    let extent = p
+                        .axis
+                        .extent(patterns.projector_width, patterns.projector_height);
                     for k in 0..p.steps {
                         evals.push(build_eval(p, k, extent, &opts));
                     }
                 }
             }
         }
-        Ok(Self { calib: calib.clone(), rays, patterns: evals, opts })
+        Ok(Self {
+            calib: calib.clone(),
+            rays,
+            patterns: evals,
+            opts,
+        })
     }
 
     /// Render frame `index` of `scene` (the index only selects the noise stream).
@@ -224,7 +292,9 @@ impl Renderer {
             .into_par_iter()
             .map(|y| {
                 let mut rngs: Vec<ChaCha8Rng> = (0..nimg)
-                    .map(|k| ChaCha8Rng::seed_from_u64(stream_seed(o.seed, index, k as u64, y as u64)))
+                    .map(|k| {
+                        ChaCha8Rng::seed_from_u64(stream_seed(o.seed, index, k as u64, y as u64))
+                    })
                     .collect();
                 let mut imgs = vec![vec![0u8; w]; nimg];
                 let mut xyz = vec![f32::NAN; 3 * w];
@@ -237,9 +307,14 @@ impl Renderer {
                     let mut mean_rgb = [0f64; 3];
                     if let Some(hit) = scene.intersect([0.0; 3], d, 1e5) {
                         let p = [d[0] * hit.t, d[1] * hit.t, d[2] * hit.t];
-                        xyz[3 * x..3 * x + 3].copy_from_slice(&[p[0] as f32, p[1] as f32, p[2] as f32]);
+                        xyz[3 * x..3 * x + 3].copy_from_slice(&[
+                            p[0] as f32,
+                            p[1] as f32,
+                            p[2] as f32,
+                        ]);
                         let to_p = [cp[0] - p[0], cp[1] - p[1], cp[2] - p[2]];
-                        let dist = (to_p[0] * to_p[0] + to_p[1] * to_p[1] + to_p[2] * to_p[2]).sqrt();
+                        let dist =
+                            (to_p[0] * to_p[0] + to_p[1] * to_p[1] + to_p[2] * to_p[2]).sqrt();
                         let l = [to_p[0] / dist, to_p[1] / dist, to_p[2] / dist];
                         let n = hit.normal;
                         let cos_i = n[0] * l[0] + n[1] * l[1] + n[2] * l[2];
@@ -247,7 +322,11 @@ impl Renderer {
                         let mut lit_here = false;
                         if let Some((up, vp)) = proj {
                             if cos_i > 0.0 && self.calib.projector.contains(up, vp) {
-                                let start = [p[0] + 0.01 * n[0] + 0.01 * l[0], p[1] + 0.01 * n[1] + 0.01 * l[1], p[2] + 0.01 * n[2] + 0.01 * l[2]];
+                                let start = [
+                                    p[0] + 0.01 * n[0] + 0.01 * l[0],
+                                    p[1] + 0.01 * n[1] + 0.01 * l[1],
+                                    p[2] + 0.01 * n[2] + 0.01 * l[2],
+                                ];
                                 if !scene.occluded(start, l, dist - 1.0) {
                                     lit_here = true;
                                     for (r, e) in radiance.iter_mut().zip(&self.patterns) {
@@ -355,7 +434,10 @@ mod tests {
         let a = render_frame(&c, &p, RenderOptions::default(), &scene, 0).unwrap();
         let b = render_frame(&c, &p, RenderOptions::default(), &scene, 0).unwrap();
         assert_eq!(a.images, b.images);
-        let o = RenderOptions { seed: 2, ..Default::default() };
+        let o = RenderOptions {
+            seed: 2,
+            ..Default::default()
+        };
         let d = render_frame(&c, &p, o, &scene, 0).unwrap();
         assert_ne!(a.images, d.images);
         assert_eq!(a.truth_texture, d.truth_texture);
@@ -365,21 +447,29 @@ mod tests {
     fn noise_free_images_follow_the_formation_model() {
         let (c, p) = small();
         let scene = SceneKind::Steps.build(0.0);
-        let o = RenderOptions { noise: 0.0, ..Default::default() };
+        let o = RenderOptions {
+            noise: 0.0,
+            ..Default::default()
+        };
         let f = render_frame(&c, &p, o, &scene, 0).unwrap();
         // At a lit pixel, the three high-frequency images satisfy the three-step model with the
         // true projector coordinate.
         let (w, _) = (160, 120);
         let i = 60 * w + 80;
         assert_eq!(f.lit[i], 255);
-        let pt = [f.truth_xyz[3 * i] as f64, f.truth_xyz[3 * i + 1] as f64, f.truth_xyz[3 * i + 2] as f64];
+        let pt = [
+            f.truth_xyz[3 * i] as f64,
+            f.truth_xyz[3 * i + 1] as f64,
+            f.truth_xyz[3 * i + 2] as f64,
+        ];
         let (up, _) = c.projector.project(c.extrinsics.apply(pt)).unwrap();
         let i1 = f.images[0].as_slice()[i] as f64;
         let i2 = f.images[1].as_slice()[i] as f64;
         let i3 = f.images[2].as_slice()[i] as f64;
         let phi = (3f64.sqrt() * (i1 - i3)).atan2(2.0 * i2 - i1 - i3);
         let want = (2.0 * std::f64::consts::PI * up / 36.0).rem_euclid(2.0 * std::f64::consts::PI);
-        let d = (phi - want + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI;
+        let d = (phi - want + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI)
+            - std::f64::consts::PI;
         assert!(d.abs() < 0.02, "phase error {d} (8-bit rounding only)");
         assert!(f.lit.iter().any(|&v| v == 128), "the steps cast shadows");
     }
@@ -388,12 +478,58 @@ mod tests {
     fn gamma_and_blur_change_the_profile_and_bayer_samples_channels() {
         let (c, p) = small();
         let scene = SceneKind::Bust.build(0.0);
-        let base = render_frame(&c, &p, RenderOptions { noise: 0.0, ..Default::default() }, &scene, 0).unwrap();
-        let g = render_frame(&c, &p, RenderOptions { noise: 0.0, gamma: 2.2, blur: 1.5, ..Default::default() }, &scene, 0).unwrap();
+        let base = render_frame(
+            &c,
+            &p,
+            RenderOptions {
+                noise: 0.0,
+                ..Default::default()
+            },
+            &scene,
+            0,
+        )
+        .unwrap();
+        let g = render_frame(
+            &c,
+            &p,
+            RenderOptions {
+                noise: 0.0,
+                gamma: 2.2,
+                blur: 1.5,
+                ..Default::default()
+            },
+            &scene,
+            0,
+        )
+        .unwrap();
         assert_ne!(base.images[0], g.images[0]);
-        let b = render_frame(&c, &p, RenderOptions { noise: 0.0, bayer: Some(CfaPattern::Rggb), ..Default::default() }, &scene, 0).unwrap();
+        let b = render_frame(
+            &c,
+            &p,
+            RenderOptions {
+                noise: 0.0,
+                bayer: Some(CfaPattern::Rggb),
+                ..Default::default()
+            },
+            &scene,
+            0,
+        )
+        .unwrap();
         // colour truth texture is not grey on the bust
-        assert!(b.truth_texture.chunks_exact(3).any(|t| t[0] as i32 - t[2] as i32 > 30));
-        assert!(render_frame(&c, &p, RenderOptions { gamma: 0.0, ..Default::default() }, &scene, 0).is_err());
+        assert!(b
+            .truth_texture
+            .chunks_exact(3)
+            .any(|t| t[0] as i32 - t[2] as i32 > 30));
+        assert!(render_frame(
+            &c,
+            &p,
+            RenderOptions {
+                gamma: 0.0,
+                ..Default::default()
+            },
+            &scene,
+            0
+        )
+        .is_err());
     }
 }

@@ -80,7 +80,13 @@ mod tests {
         assert!((15.0..=20.0).contains(&angle), "{angle}");
         // the projector's axis crosses the camera axis at 700 mm: that point is near the
         // projector's principal point
-        let (u, v) = r.projector.project(r.extrinsics.apply([0.0, 0.0, 700.0])).unwrap();
-        assert!((u - 569.5).abs() < 1e-6 && (v - 455.5).abs() < 1e-6, "{u} {v}");
+        let (u, v) = r
+            .projector
+            .project(r.extrinsics.apply([0.0, 0.0, 700.0]))
+            .unwrap();
+        assert!(
+            (u - 569.5).abs() < 1e-6 && (v - 455.5).abs() < 1e-6,
+            "{u} {v}"
+        );
     }
 }

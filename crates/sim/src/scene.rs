@@ -128,7 +128,9 @@ impl Surface for Sphere {
             return None;
         }
         let s = disc.sqrt();
-        let t = [-b - s, -b + s].into_iter().find(|&t| t > 1e-6 && t < t_max)?;
+        let t = [-b - s, -b + s]
+            .into_iter()
+            .find(|&t| t > 1e-6 && t < t_max)?;
         let p = add_scaled(o, d, t);
         let n = normalize(sub(p, self.frame.origin));
         let l = self.frame.dir_to_local(n);
@@ -219,7 +221,11 @@ impl Surface for HeightField {
         } else {
             let t_front = (-self.h_max - 1.0 - ol[2]) / dl[2];
             let t_back = -ol[2] / dl[2];
-            let (a, b) = if t_front < t_back { (t_front, t_back) } else { (t_back, t_front) };
+            let (a, b) = if t_front < t_back {
+                (t_front, t_back)
+            } else {
+                (t_back, t_front)
+            };
             (a.max(1e-6), b.min(t_max))
         };
         if ta >= tb {
@@ -311,7 +317,9 @@ impl Scene {
 
     /// True when anything lies on the segment from `o` along `d` shorter than `t_max`.
     pub fn occluded(&self, o: Vec3, d: Vec3, t_max: f64) -> bool {
-        self.surfaces.iter().any(|s| s.intersect(o, d, t_max).is_some())
+        self.surfaces
+            .iter()
+            .any(|s| s.intersect(o, d, t_max).is_some())
     }
 }
 
@@ -387,7 +395,11 @@ fn sphere_scene(t: f64) -> Scene {
         radius: 70.0,
         albedo: Arc::new(|lon, lat| {
             let band = 0.5 + 0.5 * (6.0 * lon).sin() * (4.0 * lat).cos();
-            [(0.9 - 0.2 * band) as f32, (0.75 + 0.1 * band) as f32, (0.55 + 0.2 * band) as f32]
+            [
+                (0.9 - 0.2 * band) as f32,
+                (0.75 + 0.1 * band) as f32,
+                (0.55 + 0.2 * band) as f32,
+            ]
         }),
     };
     Scene {
@@ -422,7 +434,9 @@ fn steps_scene() -> Scene {
 
 /// Height of the bust (mm toward the camera) at local `(x, y)` (mm; `y` down).
 pub fn bust_height(x: f64, y: f64) -> f64 {
-    let g = |dx: f64, dy: f64, sx: f64, sy: f64| (-(dx * dx) / (2.0 * sx * sx) - (dy * dy) / (2.0 * sy * sy)).exp();
+    let g = |dx: f64, dy: f64, sx: f64, sy: f64| {
+        (-(dx * dx) / (2.0 * sx * sx) - (dy * dy) / (2.0 * sy * sy)).exp()
+    };
     let q = (x / 70.0).powi(2) + ((y + 20.0) / 92.0).powi(2);
     let head = if q < 1.0 {
         let inside = (1.0 - q).sqrt();
@@ -439,9 +453,17 @@ pub fn bust_height(x: f64, y: f64) -> f64 {
         0.0
     };
     let qs = (x / 165.0).powi(2) + ((y - 175.0) / 95.0).powi(2);
-    let shoulders = if qs < 1.0 { 48.0 * (1.0 - qs).sqrt() } else { 0.0 };
+    let shoulders = if qs < 1.0 {
+        48.0 * (1.0 - qs).sqrt()
+    } else {
+        0.0
+    };
     let neck_q = (x / 38.0).powi(2);
-    let neck = if neck_q < 1.0 && y > 40.0 && y < 130.0 { 55.0 * (1.0 - neck_q).sqrt() } else { 0.0 };
+    let neck = if neck_q < 1.0 && y > 40.0 && y < 130.0 {
+        55.0 * (1.0 - neck_q).sqrt()
+    } else {
+        0.0
+    };
     head.max(shoulders).max(neck)
 }
 
@@ -459,10 +481,18 @@ fn bust_albedo(x: f64, y: f64) -> [f32; 3] {
             [0.86 + 0.04 * n, 0.66 + 0.04 * n, 0.55 + 0.03 * n] // skin
         }
     } else if y > 40.0 {
-        let stripe = if ((x + 0.3 * y) / 12.0).sin() > 0.0 { 1.0 } else { 0.85 };
+        let stripe = if ((x + 0.3 * y) / 12.0).sin() > 0.0 {
+            1.0
+        } else {
+            0.85
+        };
         [0.58 * stripe, 0.7 * stripe, 0.92 * stripe] // shirt
     } else {
-        let grid = if (x / 25.0).sin().abs() < 0.05 || (y / 25.0).sin().abs() < 0.05 { 0.85 } else { 1.0 };
+        let grid = if (x / 25.0).sin().abs() < 0.05 || (y / 25.0).sin().abs() < 0.05 {
+            0.85
+        } else {
+            1.0
+        };
         [0.8 * grid, 0.8 * grid, 0.82 * grid] // backdrop
     };
     [rgb[0] as f32, rgb[1] as f32, rgb[2] as f32]
@@ -471,7 +501,10 @@ fn bust_albedo(x: f64, y: f64) -> [f32; 3] {
 fn bust_scene(t: f64) -> Scene {
     let yaw = 20f64.to_radians() * (2.0 * PI * 0.3 * t).sin();
     let nod = 5f64.to_radians() * (2.0 * PI * 0.2 * t).sin();
-    let frame = Frame::new([6.0 * (2.0 * PI * 0.1 * t).sin(), 10.0, 790.0], [nod, yaw, 0.0]);
+    let frame = Frame::new(
+        [6.0 * (2.0 * PI * 0.1 * t).sin(), 10.0, 790.0],
+        [nod, yaw, 0.0],
+    );
     Scene {
         surfaces: vec![Box::new(HeightField {
             frame,
@@ -502,7 +535,9 @@ mod tests {
             albedo: Arc::new(|_, _| [1.0; 3]),
         };
         assert!((b.intersect([0.0; 3], [0.0, 0.0, 1.0], 1e4).unwrap().t - 795.0).abs() < 1e-9);
-        assert!(b.intersect([0.0; 3], normalize([0.1, 0.0, 1.0]), 1e4).is_none());
+        assert!(b
+            .intersect([0.0; 3], normalize([0.1, 0.0, 1.0]), 1e4)
+            .is_none());
     }
 
     #[test]

@@ -1,5 +1,6 @@
 //! One module per subcommand.
 
+pub mod demo;
 pub mod patterns;
 pub mod reconstruct;
 pub mod simulate;

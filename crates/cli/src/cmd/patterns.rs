@@ -55,8 +55,17 @@ pub fn run(a: Args) -> Result<()> {
     for (k, img) in imgs.iter().enumerate() {
         image::write_grey8(&out.join(format!("pat_{k:02}.png")), img)?;
     }
-    fringecast_io::output::write_file(&out.join("patterns.json"), serde_json::to_string_pretty(&set)?.as_bytes())?;
+    fringecast_io::output::write_file(
+        &out.join("patterns.json"),
+        serde_json::to_string_pretty(&set)?.as_bytes(),
+    )?;
     let path = out.commit()?;
-    tracing::info!("wrote {} patterns ({}×{}) to {}", imgs.len(), a.width, a.height, path.display());
+    tracing::info!(
+        "wrote {} patterns ({}×{}) to {}",
+        imgs.len(),
+        a.width,
+        a.height,
+        path.display()
+    );
     Ok(())
 }

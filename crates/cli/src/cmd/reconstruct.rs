@@ -99,7 +99,13 @@ pub fn run(a: Args) -> Result<()> {
         cfg.min_modulation = v;
     }
     let mut rec = Reconstructor::new(&calib, &m.patterns, m.width, m.height, m.bayer, cfg)
-        .with_context(|| format!("calibration {} does not fit capture {}", calib_path.display(), a.dir.display()))?;
+        .with_context(|| {
+            format!(
+                "calibration {} does not fit capture {}",
+                calib_path.display(),
+                a.dir.display()
+            )
+        })?;
     cap.check_files()?;
     let range = rec.depth_range();
     tracing::info!(
@@ -141,10 +147,24 @@ pub fn run(a: Args) -> Result<()> {
                 range.z_max_guaranteed
             );
         }
-        ply::write_ply(&out.join(format!("frame_{i:06}.ply")), &frame.xyz, &frame.texture)?;
-        fringecast_io::image::write_rgb8(&out.join(format!("frame_{i:06}_texture.png")), m.width, m.height, &frame.texture)?;
+        ply::write_ply(
+            &out.join(format!("frame_{i:06}.ply")),
+            &frame.xyz,
+            &frame.texture,
+        )?;
+        fringecast_io::image::write_rgb8(
+            &out.join(format!("frame_{i:06}_texture.png")),
+            m.width,
+            m.height,
+            &frame.texture,
+        )?;
         if a.xyz {
-            npy::write_xyz(&out.join(format!("frame_{i:06}_xyz.npy")), m.width, m.height, &frame.xyz)?;
+            npy::write_xyz(
+                &out.join(format!("frame_{i:06}_xyz.npy")),
+                m.width,
+                m.height,
+                &frame.xyz,
+            )?;
         }
         stats.push(s);
         pb.inc(1);
@@ -163,7 +183,10 @@ pub fn run(a: Args) -> Result<()> {
             "valid": s.valid, "near_limit": s.near_limit, "jump_fixed": s.jump_fixed,
         })).collect::<Vec<_>>(),
     });
-    fringecast_io::output::write_file(&out.join("summary.json"), serde_json::to_string_pretty(&summary)?.as_bytes())?;
+    fringecast_io::output::write_file(
+        &out.join("summary.json"),
+        serde_json::to_string_pretty(&summary)?.as_bytes(),
+    )?;
     let path = out.commit()?;
     let valid: usize = stats.iter().map(|s| s.valid).sum();
     tracing::info!(

@@ -55,7 +55,11 @@ pub fn paper_patterns() -> PatternSet {
 
 pub fn run(a: Args) -> Result<()> {
     let scene = SceneKind::parse(&a.scene)?;
-    anyhow::ensure!(a.frames >= 1 && a.frames <= 100_000, "--frames is {}, expected 1 to 100000", a.frames);
+    anyhow::ensure!(
+        a.frames >= 1 && a.frames <= 100_000,
+        "--frames is {}, expected 1 to 100000",
+        a.frames
+    );
     let bayer = a.bayer.as_deref().map(CfaPattern::parse).transpose()?;
     let rig = default_rig();
     let patterns = paper_patterns();
@@ -84,7 +88,10 @@ pub fn run(a: Args) -> Result<()> {
         "seed": opts.seed,
     });
     CaptureFolder::write_manifest(out.path(), &m)?;
-    let folder = CaptureFolder { root: out.path().to_path_buf(), manifest: m };
+    let folder = CaptureFolder {
+        root: out.path().to_path_buf(),
+        manifest: m,
+    };
     let pb = crate::progress::bar(a.frames as u64, "simulate");
     for i in 0..a.frames {
         let t = i as f64 / SIM_FPS;
@@ -102,6 +109,11 @@ pub fn run(a: Args) -> Result<()> {
     }
     pb.finish_and_clear();
     let path = out.commit()?;
-    tracing::info!("simulated {} frame(s) of {:?} into {}", a.frames, scene.name(), path.display());
+    tracing::info!(
+        "simulated {} frame(s) of {:?} into {}",
+        a.frames,
+        scene.name(),
+        path.display()
+    );
     Ok(())
 }
