@@ -25,6 +25,7 @@
 //! depth by a few secant steps on the exact (distorted) projection (the slow path).
 
 pub mod error;
+mod fast;
 pub mod maps;
 pub mod pipeline;
 

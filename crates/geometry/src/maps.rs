@@ -191,6 +191,11 @@ impl TriangulationMaps {
         ]
     }
 
+    /// The undistorted camera rays `(d_x, d_y)` of every pixel as `f32` maps.
+    pub fn rays(&self) -> (&[f32], &[f32]) {
+        (&self.dx, &self.dy)
+    }
+
     /// The map-wide reference coordinate that stored coefficients are relative to.
     pub fn c_ref(&self) -> f32 {
         self.c_ref

@@ -32,6 +32,9 @@ pub struct SensorConfig {
     pub jump_fix: bool,
     /// Erode the valid mask by this many pixels (removes mixed pixels at edges).
     pub erode: usize,
+    /// Use the fused fast path when it applies (8-bit images, two three-step groups, a
+    /// projector without lens distortion); `false` forces the scalar oracle.
+    pub fast: bool,
 }
 
 impl Default for SensorConfig {
@@ -43,6 +46,7 @@ impl Default for SensorConfig {
             saturation: 255.0,
             jump_fix: true,
             erode: 1,
+            fast: true,
         }
     }
 }
@@ -128,6 +132,7 @@ pub struct Reconstructor {
     reference: ReferencePhase,
     cfg: SensorConfig,
     s: Scratch,
+    fast: Option<crate::fast::FastPlan>,
 }
 
 fn find_two_frequency(
@@ -214,6 +219,26 @@ impl Reconstructor {
         let maps = TriangulationMaps::new(calib, axis)?;
         let reference = ReferencePhase::new(calib, &maps, lg.period, z_min)?;
         let params = TwoFrequency::new(hg.period, lg.period, reference.direction)?;
+        let fast = (crate::fast::eligible(&hg) && crate::fast::eligible(&lg) && !maps.is_refined())
+            .then(|| {
+                crate::fast::FastPlan::new(
+                    calib,
+                    axis,
+                    maps.rays(),
+                    &reference.phase,
+                    reference.direction,
+                    (ho, &hg),
+                    (lo, &lg),
+                    crate::fast::FastThresholds {
+                        min_amplitude: cfg.min_amplitude,
+                        min_modulation: cfg.min_modulation,
+                        saturation: cfg.saturation,
+                        erode: cfg.erode,
+                        jump_fix: cfg.jump_fix,
+                        limit_margin: params.limit_margin,
+                    },
+                )
+            });
         let n = width * height;
         let s = Scratch {
             phi_h: vec![0.0; n],
@@ -246,7 +271,13 @@ impl Reconstructor {
             reference,
             cfg,
             s,
+            fast,
         })
+    }
+
+    /// True when frames of 8-bit images take the fused fast path.
+    pub fn uses_fast_path(&self) -> bool {
+        self.cfg.fast && self.fast.is_some()
     }
 
     /// The usable depth range of the geometric constraint.
@@ -303,6 +334,37 @@ impl Reconstructor {
         }
         if (out.width, out.height) != (w, h) {
             *out = Frame3d::new(w, h);
+        }
+        let tex_scale = 255.0 / self.cfg.saturation.max(1.0);
+        if self.cfg.fast {
+            if let Some(plan) = self.fast.as_mut() {
+                let mut bytes: [&[u8]; 64] = [&[]; 64];
+                let mut all = images.len() <= 64;
+                for (slot, img) in bytes.iter_mut().zip(images) {
+                    match T::as_bytes(img) {
+                        Some(b) => *slot = b,
+                        None => all = false,
+                    }
+                }
+                if all {
+                    let c = plan.run(
+                        &bytes[..images.len()],
+                        &mut out.phase,
+                        &mut out.xyz,
+                        &mut out.texture,
+                        self.cfa.map(|_| &mut self.s.raw[..]),
+                        tex_scale,
+                    );
+                    if let Some(cfa) = self.cfa {
+                        demosaic_mhc(&self.s.raw, w, h, cfa, tex_scale, &mut out.texture)?;
+                    }
+                    return Ok(FrameStats {
+                        valid: c.valid,
+                        near_limit: c.near_limit,
+                        jump_fixed: c.jump_fixed,
+                    });
+                }
+            }
         }
         let s = &mut self.s;
         let hi = &images[self.high.offset..self.high.offset + self.high.group.steps];
@@ -380,7 +442,6 @@ impl Reconstructor {
         for i in 0..n {
             s.raw[i] = wh * s.mean_h[i] + wl * s.mean_l[i];
         }
-        let tex_scale = 255.0 / self.cfg.saturation.max(1.0);
         match self.cfa {
             Some(cfa) => demosaic_mhc(&s.raw, w, h, cfa, tex_scale, &mut out.texture)?,
             None => grey_to_rgb(&s.raw, tex_scale, &mut out.texture)?,

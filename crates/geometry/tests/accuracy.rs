@@ -53,7 +53,7 @@ fn near_depth_edge(truth: &[f32], w: usize, h: usize, band: usize) -> Vec<bool> 
     out
 }
 
-fn score(scene: SceneKind, frames: &[f64]) -> Score {
+fn score(scene: SceneKind, frames: &[f64], fast: bool) -> Score {
     let rig = default_rig();
     let set = PatternSet::two_frequency(1140, 912, FringeAxis::X, 36.0, 380.0);
     let (w, h) = (640, 480);
@@ -67,7 +67,12 @@ fn score(scene: SceneKind, frames: &[f64]) -> Score {
         },
     )
     .unwrap();
-    let mut rec = Reconstructor::new(&rig, &set, w, h, None, SensorConfig::default()).unwrap();
+    let cfg = SensorConfig {
+        fast,
+        ..Default::default()
+    };
+    let mut rec = Reconstructor::new(&rig, &set, w, h, None, cfg).unwrap();
+    assert_eq!(rec.uses_fast_path(), fast);
     let mut rec_clean =
         Reconstructor::new(&rig, &set, w, h, None, SensorConfig::default()).unwrap();
     let mut out = Frame3d::new(w, h);
@@ -120,10 +125,17 @@ fn score(scene: SceneKind, frames: &[f64]) -> Score {
 }
 
 fn check(scene: SceneKind, frames: &[f64]) {
-    let s = score(scene, frames);
+    for fast in [true, false] {
+        check_one(scene, frames, fast);
+    }
+}
+
+fn check_one(scene: SceneKind, frames: &[f64], fast: bool) {
+    let s = score(scene, frames, fast);
     eprintln!(
-        "{}: RMS {:.4} mm, bound {:.4} mm, ratio {:.3}, gross {} of {} ({:.5} %), coverage {:.3} %",
+        "{} ({}): RMS {:.4} mm, bound {:.4} mm, ratio {:.3}, gross {} of {} ({:.5} %), coverage {:.3} %",
         scene.name(),
+        if fast { "fast path" } else { "scalar oracle" },
         s.rms,
         s.bound,
         s.rms / s.bound,

@@ -16,6 +16,7 @@
 
 pub mod demosaic;
 pub mod error;
+pub mod fastmath;
 pub mod pattern;
 pub mod unwrap;
 pub mod wrap;
@@ -26,12 +27,22 @@ pub use error::PhaseError;
 pub trait Sample: Copy + Send + Sync + 'static {
     /// The value as `f32` digital numbers.
     fn to_f32(self) -> f32;
+
+    /// The slice itself when the samples are bytes (lets 8-bit fast paths take over).
+    fn as_bytes(slice: &[Self]) -> Option<&[u8]> {
+        let _ = slice;
+        None
+    }
 }
 
 impl Sample for u8 {
     #[inline(always)]
     fn to_f32(self) -> f32 {
         self as f32
+    }
+
+    fn as_bytes(slice: &[Self]) -> Option<&[u8]> {
+        Some(slice)
     }
 }
 

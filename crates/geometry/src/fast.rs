@@ -1,0 +1,471 @@
+//! The fused fast path of the sensing pipeline for two three-step groups (the paper's six
+//! images): one pass per row strip computes both wrapped phases (branch-free `atan2`),
+//! the mask, the absolute phase and the texture into strip-local buffers, then the mask
+//! erosion, the jump fix and XYZ, with a halo of `erode + 1` rows so that strips are
+//! independent. Strip scratch is allocated once with the plan.
+//!
+//! It gives the same result as the scalar oracle ([`crate::pipeline`] with
+//! `SensorConfig::fast = false`) up to the fast `atan2` error (≤ 4·10⁻⁷ rad) and float
+//! reassociation; the tests compare them pixel by pixel.
+//!
+//! Triangulation needs only the pixel's undistorted ray `(d_x, d_y)`: the coefficients of
+//! `z = (n0 + n1 c') / (D0 + D1 c')` are global constants except `D0, D1`, which are affine in
+//! `(d_x, d_y)` (`r = R·(d_x, d_y, 1)`), so the per-pixel maps are two floats plus the Φmin
+//! reference. Used only when the projector has no lens distortion.
+
+#![allow(unsafe_code)]
+
+use std::f32::consts::PI;
+
+use rayon::prelude::*;
+
+use fringecast_core::{mat3_mul_vec, Calibration, FringeAxis, PhaseShiftGroup};
+use fringecast_phase::fastmath::atan2_fast;
+use fringecast_phase::unwrap::Direction;
+
+const TWO_PI: f32 = 2.0 * PI;
+const INV_TWO_PI: f32 = 1.0 / (2.0 * PI);
+const SQRT3: f32 = 1.732_050_8;
+const STRIP: usize = 32;
+
+/// Per-strip scratch: `rows` halo-extended rows of absolute phase, mask and mean intensity.
+#[derive(Debug)]
+struct StripScratch {
+    raw: Vec<f32>,
+    mask: Vec<u8>,
+    tmp: Vec<u8>,
+    mean: Vec<f32>,
+}
+
+/// Per-frame counts from the fast path.
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct FastCounts {
+    pub valid: usize,
+    pub near_limit: usize,
+    pub jump_fixed: usize,
+}
+
+/// Thresholds of the fast path (squared forms of the oracle's tests).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct FastThresholds {
+    pub min_amplitude: f32,
+    pub min_modulation: f32,
+    pub saturation: f32,
+    pub erode: usize,
+    pub jump_fix: bool,
+    pub limit_margin: f32,
+}
+
+/// The precomputed plan of the fast path.
+#[derive(Debug)]
+pub(crate) struct FastPlan {
+    w: usize,
+    h: usize,
+    /// image indices (I1, I2, I3) of the high and low groups, and their total phase offsets
+    hi: [usize; 3],
+    lo: [usize; 3],
+    off_h: f32,
+    off_l: f32,
+    ratio: f32,
+    increasing: bool,
+    scale: f32,
+    c_ref: f32,
+    n0: f32,
+    n1: f32,
+    a: [f32; 3],
+    b: [f32; 3],
+    dx: Vec<f32>,
+    dy: Vec<f32>,
+    reference: Vec<f32>,
+    t: FastThresholds,
+    strips: Vec<StripScratch>,
+}
+
+/// True when a group can use the fast path (three steps).
+pub(crate) fn eligible(g: &PhaseShiftGroup) -> bool {
+    g.steps == 3
+}
+
+impl FastPlan {
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn new(
+        calib: &Calibration,
+        axis: FringeAxis,
+        rays: (&[f32], &[f32]),
+        reference: &[f32],
+        direction: Direction,
+        high: (usize, &PhaseShiftGroup),
+        low: (usize, &PhaseShiftGroup),
+        t: FastThresholds,
+    ) -> Self {
+        let (w, h) = (calib.camera.width, calib.camera.height);
+        let p = &calib.projector;
+        let r = &calib.extrinsics.rotation;
+        let tr = calib.extrinsics.translation;
+        let (f, c0, ra, ta) = match axis {
+            FringeAxis::X => (p.fx, p.cx, 0usize, tr[0]),
+            FringeAxis::Y => (p.fy, p.cy, 1usize, tr[1]),
+        };
+        let c_ref = axis.extent(p.width, p.height) as f64 / 2.0;
+        // d0 = −(c0 r_z + f r_a), d1 = r_z, with r = R (dx, dy, 1); relative to c_ref:
+        // D0 = d0 + d1 c_ref, D1 = d1.
+        let col = |j: usize| {
+            mat3_mul_vec(
+                r,
+                &[
+                    (j == 0) as u8 as f64,
+                    (j == 1) as u8 as f64,
+                    (j == 2) as u8 as f64,
+                ],
+            )
+        };
+        let (e0, e1, e2) = (col(0), col(1), col(2));
+        let d0 = |e: [f64; 3]| -(c0 * e[2] + f * e[ra]);
+        let a = [
+            (d0(e2) + e2[2] * c_ref) as f32,
+            (d0(e0) + e0[2] * c_ref) as f32,
+            (d0(e1) + e1[2] * c_ref) as f32,
+        ];
+        let b = [e2[2] as f32, e0[2] as f32, e1[2] as f32];
+        let n0 = f * ta + c0 * tr[2];
+        let n1 = -tr[2];
+        let halo = t.erode + 1;
+        let rows = STRIP + 2 * halo;
+        let nstrips = h.div_ceil(STRIP);
+        let strips = (0..nstrips)
+            .map(|_| StripScratch {
+                raw: vec![0.0; rows * w],
+                mask: vec![0; rows * w],
+                tmp: vec![0; rows * w],
+                mean: vec![0.0; rows * w],
+            })
+            .collect();
+        let offset = |g: &PhaseShiftGroup| (g.phase_offset + g.shifts[1]) as f32;
+        Self {
+            w,
+            h,
+            hi: [high.0, high.0 + 1, high.0 + 2],
+            lo: [low.0, low.0 + 1, low.0 + 2],
+            off_h: offset(high.1),
+            off_l: offset(low.1),
+            ratio: (low.1.period / high.1.period) as f32,
+            increasing: direction == Direction::Increasing,
+            scale: (high.1.period / (2.0 * std::f64::consts::PI)) as f32,
+            c_ref: c_ref as f32,
+            n0: (n0 + n1 * c_ref) as f32,
+            n1: n1 as f32,
+            a,
+            b,
+            dx: rays.0.to_vec(),
+            dy: rays.1.to_vec(),
+            reference: reference.to_vec(),
+            t,
+            strips,
+        }
+    }
+
+    /// Run the fast path. `mean_out` receives the mean intensity for demosaicing when `Some`;
+    /// otherwise the texture is written as grey.
+    pub(crate) fn run(
+        &mut self,
+        images: &[&[u8]],
+        phase: &mut [f32],
+        xyz: &mut [f32],
+        texture: &mut [u8],
+        mean_out: Option<&mut [f32]>,
+        tex_scale: f32,
+    ) -> FastCounts {
+        let w = self.w;
+        let mut strips = std::mem::take(&mut self.strips);
+        let plan = &*self;
+        let mean_chunks: Vec<Option<&mut [f32]>> = match mean_out {
+            Some(m) => m.chunks_mut(STRIP * w).map(Some).collect(),
+            None => (0..strips.len()).map(|_| None).collect(),
+        };
+        let counts = phase
+            .par_chunks_mut(STRIP * w)
+            .zip(xyz.par_chunks_mut(3 * STRIP * w))
+            .zip(texture.par_chunks_mut(3 * STRIP * w))
+            .zip(strips.par_iter_mut())
+            .zip(mean_chunks.into_par_iter())
+            .enumerate()
+            .map(|(j, ((((ph, xy), tex), scratch), mean))| {
+                plan.strip(j * STRIP, images, scratch, ph, xy, tex, mean, tex_scale)
+            })
+            .reduce(FastCounts::default, |a, b| FastCounts {
+                valid: a.valid + b.valid,
+                near_limit: a.near_limit + b.near_limit,
+                jump_fixed: a.jump_fixed + b.jump_fixed,
+            });
+        self.strips = strips;
+        counts
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn strip(
+        &self,
+        y0: usize,
+        images: &[&[u8]],
+        s: &mut StripScratch,
+        phase: &mut [f32],
+        xyz: &mut [f32],
+        texture: &mut [u8],
+        mean_out: Option<&mut [f32]>,
+        tex_scale: f32,
+    ) -> FastCounts {
+        let (w, h) = (self.w, self.h);
+        let y1 = y0 + phase.len() / w;
+        let halo = self.t.erode + 1;
+        let ya = y0.saturating_sub(halo);
+        let yb = (y1 + halo).min(h);
+        // A: wrapped phases, mask, absolute phase, mean — rows [ya, yb)
+        for y in ya..yb {
+            let o = (y - ya) * w;
+            let g = y * w;
+            self.row_a(
+                images,
+                g,
+                &mut s.raw[o..o + w],
+                &mut s.mask[o..o + w],
+                &mut s.mean[o..o + w],
+            );
+        }
+        // B: erosion of bit 0, rows [ya, yb) (clipped at the buffer; rows needed are exact)
+        let rows = yb - ya;
+        for _ in 0..self.t.erode {
+            erode_bit0(&s.mask[..rows * w], w, rows, &mut s.tmp[..rows * w]);
+            std::mem::swap(&mut s.mask, &mut s.tmp);
+        }
+        // C: apply the mask to rows [y0−1, y1+1) ∩ image
+        let (yc0, yc1) = (y0.saturating_sub(1), (y1 + 1).min(h));
+        for i in (yc0 - ya) * w..(yc1 - ya) * w {
+            if s.mask[i] & 1 == 0 {
+                s.raw[i] = f32::NAN;
+            }
+        }
+        // D: jump fix + XYZ + texture for rows [y0, y1)
+        let mut c = FastCounts::default();
+        for y in y0..y1 {
+            let lo = (y - ya) * w;
+            let out = (y - y0) * w;
+            for i in 0..w {
+                let m = s.mask[lo + i];
+                c.valid += (m & 1) as usize;
+                c.near_limit += ((m & 1) & (m >> 1)) as usize;
+            }
+            c.jump_fixed += self.row_d(&s.raw, ya, y, &mut phase[out..out + w]);
+            self.row_xyz(
+                y * w,
+                &phase[out..out + w],
+                &mut xyz[3 * out..3 * out + 3 * w],
+            );
+            let mrow = &s.mean[lo..lo + w];
+            let trow = &mut texture[3 * out..3 * out + 3 * w];
+            for (t, &m) in trow.chunks_exact_mut(3).zip(mrow) {
+                let v = (m * tex_scale).round_ties_even().clamp(0.0, 255.0) as u8;
+                t.copy_from_slice(&[v, v, v]);
+            }
+        }
+        if let Some(mo) = mean_out {
+            let n = (y1 - y0) * w;
+            mo[..n].copy_from_slice(&s.mean[(y0 - ya) * w..(y0 - ya) * w + n]);
+        }
+        c
+    }
+
+    fn row_a(
+        &self,
+        images: &[&[u8]],
+        g: usize,
+        raw: &mut [f32],
+        mask: &mut [u8],
+        mean: &mut [f32],
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma")
+            {
+                // SAFETY: the CPU supports AVX2 and FMA (checked just above).
+                unsafe { self.row_a_avx2(images, g, raw, mask, mean) };
+                return;
+            }
+        }
+        self.row_a_generic(images, g, raw, mask, mean);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn row_a_avx2(
+        &self,
+        images: &[&[u8]],
+        g: usize,
+        raw: &mut [f32],
+        mask: &mut [u8],
+        mean: &mut [f32],
+    ) {
+        self.row_a_generic(images, g, raw, mask, mean);
+    }
+
+    #[inline(always)]
+    fn row_a_generic(
+        &self,
+        images: &[&[u8]],
+        g: usize,
+        raw: &mut [f32],
+        mask: &mut [u8],
+        mean: &mut [f32],
+    ) {
+        let w = raw.len();
+        let sl = |k: usize| &images[k][g..g + w];
+        let (h1, h2, h3) = (sl(self.hi[0]), sl(self.hi[1]), sl(self.hi[2]));
+        let (l1, l2, l3) = (sl(self.lo[0]), sl(self.lo[1]), sl(self.lo[2]));
+        let reference = &self.reference[g..g + w];
+        let amp2 = 9.0 * self.t.min_amplitude * self.t.min_amplitude;
+        let gam2 = self.t.min_modulation * self.t.min_modulation;
+        let sat = self.t.saturation;
+        let (lo_m, hi_m) = (self.t.limit_margin, 1.0 - self.t.limit_margin);
+        for i in 0..w {
+            let (a1, a2, a3) = (h1[i] as f32, h2[i] as f32, h3[i] as f32);
+            let (b1, b2, b3) = (l1[i] as f32, l2[i] as f32, l3[i] as f32);
+            let nh = SQRT3 * (a1 - a3);
+            let dh = 2.0 * a2 - a1 - a3;
+            let sh = a1 + a2 + a3;
+            let nl = SQRT3 * (b1 - b3);
+            let dl = 2.0 * b2 - b1 - b3;
+            let sl = b1 + b2 + b3;
+            let rh = nh * nh + dh * dh;
+            let rl = nl * nl + dl * dl;
+            let mx = a1.max(a2).max(a3).max(b1).max(b2).max(b3);
+            let ok = rh >= amp2
+                && rl >= amp2
+                && rh >= gam2 * sh * sh
+                && rl >= gam2 * sl * sl
+                && mx < sat;
+            let phi_h = atan2_fast(nh, dh) - self.off_h;
+            let phi_l = atan2_fast(nl, dl) - self.off_l;
+            let r = reference[i];
+            let k = (r - phi_l) * INV_TWO_PI;
+            let k = if self.increasing { k.ceil() } else { k.floor() };
+            let abs_l = phi_l + TWO_PI * k;
+            let frac = ((abs_l - r) * INV_TWO_PI).abs();
+            let near = frac < lo_m || frac > hi_m;
+            let kh = ((abs_l * self.ratio - phi_h) * INV_TWO_PI).round_ties_even();
+            let abs_h = phi_h + TWO_PI * kh;
+            raw[i] = if ok { abs_h } else { f32::NAN };
+            mask[i] = (ok as u8) | ((near as u8) << 1);
+            mean[i] = (sh + sl) * (1.0 / 6.0);
+        }
+    }
+
+    /// Jump fix of image row `y` from the strip buffer (whose first row is image row `ya`).
+    fn row_d(&self, raw: &[f32], ya: usize, y: usize, out: &mut [f32]) -> usize {
+        let (w, h) = (self.w, self.h);
+        let row = |yy: usize| &raw[(yy - ya) * w..(yy - ya) * w + w];
+        let cur = row(y);
+        if !self.t.jump_fix {
+            out.copy_from_slice(cur);
+            return 0;
+        }
+        let up = if y > 0 { Some(row(y - 1)) } else { None };
+        let dn = if y + 1 < h { Some(row(y + 1)) } else { None };
+        let mut changed = 0;
+        for x in 0..w {
+            let c = cur[x];
+            out[x] = c;
+            if !c.is_finite() {
+                continue;
+            }
+            // exact shortcut: if every finite neighbour is within π, the median is too, and
+            // round((c − median)/2π) = 0
+            let (xa, xb) = (x.saturating_sub(1), (x + 1).min(w - 1));
+            let mut far = false;
+            for r in [up, Some(cur), dn].into_iter().flatten() {
+                for &v in &r[xa..=xb] {
+                    far |= (v - c).abs() >= PI;
+                }
+            }
+            if !far {
+                continue;
+            }
+            let mut vals = [0f32; 9];
+            let mut n = 0;
+            for r in [up, Some(cur), dn].into_iter().flatten() {
+                for &v in &r[xa..=xb] {
+                    if v.is_finite() {
+                        vals[n] = v;
+                        n += 1;
+                    }
+                }
+            }
+            if n < 5 {
+                continue;
+            }
+            let v = &mut vals[..n];
+            v.sort_unstable_by(|a, b| a.total_cmp(b));
+            let med = v[(n - 1) / 2];
+            let fixed = c - TWO_PI * ((c - med) * INV_TWO_PI).round();
+            if fixed.to_bits() != c.to_bits() {
+                out[x] = fixed;
+                changed += 1;
+            }
+        }
+        changed
+    }
+
+    fn row_xyz(&self, g: usize, phase: &[f32], xyz: &mut [f32]) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma")
+            {
+                // SAFETY: the CPU supports AVX2 and FMA (checked just above).
+                unsafe { self.row_xyz_avx2(g, phase, xyz) };
+                return;
+            }
+        }
+        self.row_xyz_generic(g, phase, xyz);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn row_xyz_avx2(&self, g: usize, phase: &[f32], xyz: &mut [f32]) {
+        self.row_xyz_generic(g, phase, xyz);
+    }
+
+    #[inline(always)]
+    fn row_xyz_generic(&self, g: usize, phase: &[f32], xyz: &mut [f32]) {
+        let w = phase.len();
+        let (dx, dy) = (&self.dx[g..g + w], &self.dy[g..g + w]);
+        let [a0, ax, ay] = self.a;
+        let [b0, bx, by] = self.b;
+        for ((o, &p), (&ex, &ey)) in xyz.chunks_exact_mut(3).zip(phase).zip(dx.iter().zip(dy)) {
+            let c = p * self.scale - self.c_ref;
+            let d0 = a0 + ax * ex + ay * ey;
+            let d1 = b0 + bx * ex + by * ey;
+            let z = (self.n0 + self.n1 * c) / (d0 + d1 * c);
+            let ok = z > 0.0 && z.is_finite();
+            let z = if ok { z } else { f32::NAN };
+            o[0] = z * ex;
+            o[1] = z * ey;
+            o[2] = z;
+        }
+    }
+}
+
+/// 3×3 erosion of bit 0 (other bits kept), clipping at the buffer's edges.
+fn erode_bit0(mask: &[u8], w: usize, h: usize, out: &mut [u8]) {
+    for y in 0..h {
+        let (ya, yb) = (y.saturating_sub(1), (y + 1).min(h - 1));
+        for x in 0..w {
+            let (xa, xb) = (x.saturating_sub(1), (x + 1).min(w - 1));
+            let mut m = 1u8;
+            for yy in ya..=yb {
+                for xx in xa..=xb {
+                    m &= mask[yy * w + xx];
+                }
+            }
+            out[y * w + x] = (mask[y * w + x] & !1) | (m & 1);
+        }
+    }
+}

@@ -1,0 +1,114 @@
+//! The fused fast path against the scalar oracle, pixel by pixel, on virtual-rig frames
+//! (monochrome and Bayer, with and without the jump fix and erosion).
+
+use fringecast_core::{CfaPattern, FringeAxis, PatternSet};
+use fringecast_geometry::{Frame3d, Reconstructor, SensorConfig};
+use fringecast_sim::render::Renderer;
+use fringecast_sim::{default_rig, RenderOptions, SceneKind};
+
+fn compare(scene: SceneKind, t: f64, bayer: Option<CfaPattern>, cfg: SensorConfig, noise: f64) {
+    let rig = default_rig();
+    let set = PatternSet::two_frequency(1140, 912, FringeAxis::X, 36.0, 380.0);
+    let (w, h) = (640, 480);
+    let f = Renderer::new(
+        &rig,
+        &set,
+        RenderOptions {
+            bayer,
+            noise,
+            ..Default::default()
+        },
+    )
+    .unwrap()
+    .render(&scene.build(t), 3);
+    let imgs: Vec<&[u8]> = f.images.iter().map(|p| p.as_slice()).collect();
+    let mut fast = Reconstructor::new(
+        &rig,
+        &set,
+        w,
+        h,
+        bayer,
+        SensorConfig {
+            fast: true,
+            ..cfg.clone()
+        },
+    )
+    .unwrap();
+    let mut slow =
+        Reconstructor::new(&rig, &set, w, h, bayer, SensorConfig { fast: false, ..cfg }).unwrap();
+    assert!(fast.uses_fast_path() && !slow.uses_fast_path());
+    let (mut a, mut b) = (Frame3d::new(w, h), Frame3d::new(w, h));
+    let sa = fast.process(&imgs, &mut a).unwrap();
+    let sb = slow.process(&imgs, &mut b).unwrap();
+    let n = w * h;
+    let (mut mask_diff, mut phase_diff, mut worst_xyz, mut tex_diff) = (0usize, 0usize, 0f32, 0i32);
+    for i in 0..n {
+        let (pa, pb) = (a.phase[i], b.phase[i]);
+        if pa.is_finite() != pb.is_finite() {
+            mask_diff += 1;
+            continue;
+        }
+        if pa.is_finite() {
+            if (pa - pb).abs() > 1e-3 {
+                phase_diff += 1;
+                continue;
+            }
+            for k in 0..3 {
+                worst_xyz = worst_xyz.max((a.xyz[3 * i + k] - b.xyz[3 * i + k]).abs());
+            }
+        }
+    }
+    for (x, y) in a.texture.iter().zip(&b.texture) {
+        tex_diff = tex_diff.max((*x as i32 - *y as i32).abs());
+    }
+    eprintln!("{scene:?} bayer {bayer:?}: mask diff {mask_diff}, phase diff {phase_diff}, worst xyz {worst_xyz} mm, texture {tex_diff}, stats {sa:?} vs {sb:?}");
+    // Threshold tests in squared form and the fast atan2 may flip pixels that sit exactly on a
+    // threshold or rounding boundary: allow a handful in 307,200.
+    assert!(mask_diff <= 10, "{mask_diff} pixels differ in validity");
+    assert!(
+        phase_diff <= 10,
+        "{phase_diff} pixels differ in phase by more than 1e-3 rad"
+    );
+    assert!(worst_xyz < 2e-3, "XYZ differs by {worst_xyz} mm");
+    assert!(tex_diff <= 1, "texture differs by {tex_diff}");
+    assert!(sa.valid.abs_diff(sb.valid) <= 10);
+}
+
+#[test]
+fn fast_path_matches_the_oracle_mono() {
+    compare(SceneKind::Bust, 0.3, None, SensorConfig::default(), 1.0);
+    compare(SceneKind::Steps, 0.0, None, SensorConfig::default(), 1.0);
+}
+
+#[test]
+fn fast_path_matches_the_oracle_bayer_and_options() {
+    compare(
+        SceneKind::Sphere,
+        0.5,
+        Some(CfaPattern::Grbg),
+        SensorConfig::default(),
+        1.0,
+    );
+    compare(
+        SceneKind::Bust,
+        0.0,
+        None,
+        SensorConfig {
+            erode: 0,
+            jump_fix: false,
+            ..Default::default()
+        },
+        2.0,
+    );
+    compare(
+        SceneKind::Sphere,
+        0.0,
+        None,
+        SensorConfig {
+            erode: 2,
+            min_modulation: 0.3,
+            ..Default::default()
+        },
+        4.0,
+    );
+}
