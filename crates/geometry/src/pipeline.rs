@@ -300,7 +300,8 @@ impl Reconstructor {
         self.high.group.steps
     }
 
-    /// The fringe amplitude `I''` of the high-frequency group in the last processed frame.
+    /// The fringe amplitude `I''` of the high-frequency group in the last frame processed by
+    /// the scalar path (the fused fast path does not keep it).
     pub fn high_amplitude(&self) -> &[f32] {
         &self.s.amp_h
     }

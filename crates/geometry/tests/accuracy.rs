@@ -73,8 +73,18 @@ fn score(scene: SceneKind, frames: &[f64], fast: bool) -> Score {
     };
     let mut rec = Reconstructor::new(&rig, &set, w, h, None, cfg).unwrap();
     assert_eq!(rec.uses_fast_path(), fast);
-    let mut rec_clean =
-        Reconstructor::new(&rig, &set, w, h, None, SensorConfig::default()).unwrap();
+    let mut rec_clean = Reconstructor::new(
+        &rig,
+        &set,
+        w,
+        h,
+        None,
+        SensorConfig {
+            fast: false,
+            ..Default::default()
+        },
+    )
+    .unwrap();
     let mut out = Frame3d::new(w, h);
     let mut out_clean = Frame3d::new(w, h);
     let (mut se, mut sb, mut gross, mut compared, mut eligible, mut got) =
