@@ -29,6 +29,8 @@ enum Command {
     Patterns(cmd::patterns::Args),
     /// Run the virtual rig live and serve it on 127.0.0.1 (prints the URL).
     Demo(cmd::demo::Args),
+    /// Per-stage and whole-path speed on in-memory virtual-rig frames.
+    Bench(cmd::bench::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -48,6 +50,7 @@ fn main() -> std::process::ExitCode {
         Command::Reconstruct(a) => cmd::reconstruct::run(a),
         Command::Patterns(a) => cmd::patterns::run(a),
         Command::Demo(a) => cmd::demo::run(a),
+        Command::Bench(a) => cmd::bench::run(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

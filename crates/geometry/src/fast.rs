@@ -32,9 +32,14 @@ const STRIP: usize = 32;
 #[derive(Debug)]
 struct StripScratch {
     raw: Vec<f32>,
+    /// 1 where the pixel passes the thresholds (then eroded)
     mask: Vec<u8>,
+    /// 1 where the low-frequency phase is near the depth-range limits
+    near: Vec<u8>,
     tmp: Vec<u8>,
     mean: Vec<f32>,
+    /// per-row flags of the jump-fix shortcut
+    far: Vec<u8>,
 }
 
 /// Per-frame counts from the fast path.
@@ -136,8 +141,10 @@ impl FastPlan {
             .map(|_| StripScratch {
                 raw: vec![0.0; rows * w],
                 mask: vec![0; rows * w],
+                near: vec![0; rows * w],
                 tmp: vec![0; rows * w],
                 mean: vec![0.0; rows * w],
+                far: vec![0; w],
             })
             .collect();
         let offset = |g: &PhaseShiftGroup| (g.phase_offset + g.shifts[1]) as f32;
@@ -202,6 +209,7 @@ impl FastPlan {
     }
 
     #[allow(clippy::too_many_arguments)]
+    #[allow(clippy::too_many_arguments)]
     fn strip(
         &self,
         y0: usize,
@@ -221,50 +229,49 @@ impl FastPlan {
         // A: wrapped phases, mask, absolute phase, mean — rows [ya, yb)
         for y in ya..yb {
             let o = (y - ya) * w;
-            let g = y * w;
             self.row_a(
                 images,
-                g,
-                &mut s.raw[o..o + w],
-                &mut s.mask[o..o + w],
-                &mut s.mean[o..o + w],
+                y * w,
+                RowA {
+                    raw: &mut s.raw[o..o + w],
+                    mask: &mut s.mask[o..o + w],
+                    near: &mut s.near[o..o + w],
+                    mean: &mut s.mean[o..o + w],
+                },
             );
         }
-        // B: erosion of bit 0, rows [ya, yb) (clipped at the buffer; rows needed are exact)
+        // B: erosion (clipped at the buffer; the rows that are used are exact)
         let rows = yb - ya;
         for _ in 0..self.t.erode {
-            erode_bit0(&s.mask[..rows * w], w, rows, &mut s.tmp[..rows * w]);
-            std::mem::swap(&mut s.mask, &mut s.tmp);
+            erode(&mut s.mask[..rows * w], w, rows, &mut s.tmp[..rows * w]);
         }
         // C: apply the mask to rows [y0−1, y1+1) ∩ image
         let (yc0, yc1) = (y0.saturating_sub(1), (y1 + 1).min(h));
-        for i in (yc0 - ya) * w..(yc1 - ya) * w {
-            if s.mask[i] & 1 == 0 {
-                s.raw[i] = f32::NAN;
-            }
+        let range = (yc0 - ya) * w..(yc1 - ya) * w;
+        for (r, &m) in s.raw[range.clone()].iter_mut().zip(&s.mask[range]) {
+            *r = if m != 0 { *r } else { f32::NAN };
         }
         // D: jump fix + XYZ + texture for rows [y0, y1)
         let mut c = FastCounts::default();
         for y in y0..y1 {
             let lo = (y - ya) * w;
             let out = (y - y0) * w;
-            for i in 0..w {
-                let m = s.mask[lo + i];
-                c.valid += (m & 1) as usize;
-                c.near_limit += ((m & 1) & (m >> 1)) as usize;
-            }
-            c.jump_fixed += self.row_d(&s.raw, ya, y, &mut phase[out..out + w]);
-            self.row_xyz(
+            let (m, nr) = (&s.mask[lo..lo + w], &s.near[lo..lo + w]);
+            c.valid += m.iter().map(|&v| v as usize).sum::<usize>();
+            c.near_limit += m
+                .iter()
+                .zip(nr)
+                .map(|(&a, &b)| (a & b) as usize)
+                .sum::<usize>();
+            c.jump_fixed += self.row_d(&s.raw, ya, y, &mut phase[out..out + w], &mut s.far);
+            self.row_xyz_tex(
                 y * w,
                 &phase[out..out + w],
+                &s.mean[lo..lo + w],
+                tex_scale,
                 &mut xyz[3 * out..3 * out + 3 * w],
+                &mut texture[3 * out..3 * out + 3 * w],
             );
-            let mrow = &s.mean[lo..lo + w];
-            let trow = &mut texture[3 * out..3 * out + 3 * w];
-            for (t, &m) in trow.chunks_exact_mut(3).zip(mrow) {
-                let v = (m * tex_scale).round_ties_even().clamp(0.0, 255.0) as u8;
-                t.copy_from_slice(&[v, v, v]);
-            }
         }
         if let Some(mo) = mean_out {
             let n = (y1 - y0) * w;
@@ -273,54 +280,38 @@ impl FastPlan {
         c
     }
 
-    fn row_a(
-        &self,
-        images: &[&[u8]],
-        g: usize,
-        raw: &mut [f32],
-        mask: &mut [u8],
-        mean: &mut [f32],
-    ) {
+    fn row_a(&self, images: &[&[u8]], g: usize, out: RowA<'_>) {
         #[cfg(target_arch = "x86_64")]
         {
-            if std::arch::is_x86_feature_detected!("avx2")
-                && std::arch::is_x86_feature_detected!("fma")
-            {
+            if has_avx2_fma() {
                 // SAFETY: the CPU supports AVX2 and FMA (checked just above).
-                unsafe { self.row_a_avx2(images, g, raw, mask, mean) };
+                unsafe { self.row_a_avx2(images, g, out) };
                 return;
             }
         }
-        self.row_a_generic(images, g, raw, mask, mean);
+        self.row_a_generic(images, g, out);
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
-    unsafe fn row_a_avx2(
-        &self,
-        images: &[&[u8]],
-        g: usize,
-        raw: &mut [f32],
-        mask: &mut [u8],
-        mean: &mut [f32],
-    ) {
-        self.row_a_generic(images, g, raw, mask, mean);
+    unsafe fn row_a_avx2(&self, images: &[&[u8]], g: usize, out: RowA<'_>) {
+        self.row_a_generic(images, g, out);
     }
 
     #[inline(always)]
-    fn row_a_generic(
-        &self,
-        images: &[&[u8]],
-        g: usize,
-        raw: &mut [f32],
-        mask: &mut [u8],
-        mean: &mut [f32],
-    ) {
+    fn row_a_generic(&self, images: &[&[u8]], g: usize, out: RowA<'_>) {
+        let RowA {
+            raw,
+            mask,
+            near,
+            mean,
+        } = out;
         let w = raw.len();
         let sl = |k: usize| &images[k][g..g + w];
         let (h1, h2, h3) = (sl(self.hi[0]), sl(self.hi[1]), sl(self.hi[2]));
         let (l1, l2, l3) = (sl(self.lo[0]), sl(self.lo[1]), sl(self.lo[2]));
         let reference = &self.reference[g..g + w];
+        let (mask, near, mean) = (&mut mask[..w], &mut near[..w], &mut mean[..w]);
         let amp2 = 9.0 * self.t.min_amplitude * self.t.min_amplitude;
         let gam2 = self.t.min_modulation * self.t.min_modulation;
         let sat = self.t.saturation;
@@ -349,48 +340,43 @@ impl FastPlan {
             let k = if self.increasing { k.ceil() } else { k.floor() };
             let abs_l = phi_l + TWO_PI * k;
             let frac = ((abs_l - r) * INV_TWO_PI).abs();
-            let near = frac < lo_m || frac > hi_m;
+            let is_near = frac < lo_m || frac > hi_m;
             let kh = ((abs_l * self.ratio - phi_h) * INV_TWO_PI).round_ties_even();
             let abs_h = phi_h + TWO_PI * kh;
             raw[i] = if ok { abs_h } else { f32::NAN };
-            mask[i] = (ok as u8) | ((near as u8) << 1);
+            mask[i] = ok as u8;
+            near[i] = is_near as u8;
             mean[i] = (sh + sl) * (1.0 / 6.0);
         }
     }
 
     /// Jump fix of image row `y` from the strip buffer (whose first row is image row `ya`).
-    fn row_d(&self, raw: &[f32], ya: usize, y: usize, out: &mut [f32]) -> usize {
+    fn row_d(&self, raw: &[f32], ya: usize, y: usize, out: &mut [f32], far: &mut [u8]) -> usize {
         let (w, h) = (self.w, self.h);
         let row = |yy: usize| &raw[(yy - ya) * w..(yy - ya) * w + w];
         let cur = row(y);
+        out.copy_from_slice(cur);
         if !self.t.jump_fix {
-            out.copy_from_slice(cur);
             return 0;
         }
-        let up = if y > 0 { Some(row(y - 1)) } else { None };
-        let dn = if y + 1 < h { Some(row(y + 1)) } else { None };
+        let up = if y > 0 { row(y - 1) } else { cur };
+        let dn = if y + 1 < h { row(y + 1) } else { cur };
+        // Exact shortcut: if every finite neighbour is within π of the pixel, so is the median,
+        // and round((c − median)/2π) = 0. NaN compares false, so invalid neighbours never set
+        // the flag; a row outside the image is replaced by the pixel's own row (never far).
+        far_flags(up, cur, dn, far);
         let mut changed = 0;
         for x in 0..w {
+            if far[x] == 0 || !cur[x].is_finite() {
+                continue;
+            }
             let c = cur[x];
-            out[x] = c;
-            if !c.is_finite() {
-                continue;
-            }
-            // exact shortcut: if every finite neighbour is within π, the median is too, and
-            // round((c − median)/2π) = 0
             let (xa, xb) = (x.saturating_sub(1), (x + 1).min(w - 1));
-            let mut far = false;
-            for r in [up, Some(cur), dn].into_iter().flatten() {
-                for &v in &r[xa..=xb] {
-                    far |= (v - c).abs() >= PI;
-                }
-            }
-            if !far {
-                continue;
-            }
             let mut vals = [0f32; 9];
             let mut n = 0;
-            for r in [up, Some(cur), dn].into_iter().flatten() {
+            let rows: [Option<&[f32]>; 3] =
+                [(y > 0).then_some(up), Some(cur), (y + 1 < h).then_some(dn)];
+            for r in rows.into_iter().flatten() {
                 for &v in &r[xa..=xb] {
                     if v.is_finite() {
                         vals[n] = v;
@@ -413,28 +399,50 @@ impl FastPlan {
         changed
     }
 
-    fn row_xyz(&self, g: usize, phase: &[f32], xyz: &mut [f32]) {
+    fn row_xyz_tex(
+        &self,
+        g: usize,
+        phase: &[f32],
+        mean: &[f32],
+        tex_scale: f32,
+        xyz: &mut [f32],
+        tex: &mut [u8],
+    ) {
         #[cfg(target_arch = "x86_64")]
         {
-            if std::arch::is_x86_feature_detected!("avx2")
-                && std::arch::is_x86_feature_detected!("fma")
-            {
+            if has_avx2_fma() {
                 // SAFETY: the CPU supports AVX2 and FMA (checked just above).
-                unsafe { self.row_xyz_avx2(g, phase, xyz) };
+                unsafe { self.row_xyz_tex_avx2(g, phase, mean, tex_scale, xyz, tex) };
                 return;
             }
         }
-        self.row_xyz_generic(g, phase, xyz);
+        self.row_xyz_tex_generic(g, phase, mean, tex_scale, xyz, tex);
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
-    unsafe fn row_xyz_avx2(&self, g: usize, phase: &[f32], xyz: &mut [f32]) {
-        self.row_xyz_generic(g, phase, xyz);
+    unsafe fn row_xyz_tex_avx2(
+        &self,
+        g: usize,
+        phase: &[f32],
+        mean: &[f32],
+        tex_scale: f32,
+        xyz: &mut [f32],
+        tex: &mut [u8],
+    ) {
+        self.row_xyz_tex_generic(g, phase, mean, tex_scale, xyz, tex);
     }
 
     #[inline(always)]
-    fn row_xyz_generic(&self, g: usize, phase: &[f32], xyz: &mut [f32]) {
+    fn row_xyz_tex_generic(
+        &self,
+        g: usize,
+        phase: &[f32],
+        mean: &[f32],
+        tex_scale: f32,
+        xyz: &mut [f32],
+        tex: &mut [u8],
+    ) {
         let w = phase.len();
         let (dx, dy) = (&self.dx[g..g + w], &self.dy[g..g + w]);
         let [a0, ax, ay] = self.a;
@@ -450,22 +458,97 @@ impl FastPlan {
             o[1] = z * ey;
             o[2] = z;
         }
+        for (t, &m) in tex.chunks_exact_mut(3).zip(mean) {
+            let v = (m * tex_scale).round_ties_even().clamp(0.0, 255.0) as u8;
+            t[0] = v;
+            t[1] = v;
+            t[2] = v;
+        }
     }
 }
 
-/// 3×3 erosion of bit 0 (other bits kept), clipping at the buffer's edges.
-fn erode_bit0(mask: &[u8], w: usize, h: usize, out: &mut [u8]) {
-    for y in 0..h {
-        let (ya, yb) = (y.saturating_sub(1), (y + 1).min(h - 1));
+/// The outputs of the first pass for one row.
+struct RowA<'a> {
+    raw: &'a mut [f32],
+    mask: &'a mut [u8],
+    near: &'a mut [u8],
+    mean: &'a mut [f32],
+}
+
+#[cfg(target_arch = "x86_64")]
+fn has_avx2_fma() -> bool {
+    std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+}
+
+/// `far[x] = 1` where some pixel of the 3×3 neighbourhood (rows `up`, `cur`, `dn`, columns
+/// clipped) differs from `cur[x]` by π or more.
+fn far_flags(up: &[f32], cur: &[f32], dn: &[f32], far: &mut [u8]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if has_avx2_fma() {
+            // SAFETY: the CPU supports AVX2 and FMA (checked just above).
+            unsafe { far_flags_avx2(up, cur, dn, far) };
+            return;
+        }
+    }
+    far_flags_generic(up, cur, dn, far);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn far_flags_avx2(up: &[f32], cur: &[f32], dn: &[f32], far: &mut [u8]) {
+    far_flags_generic(up, cur, dn, far);
+}
+
+#[inline(always)]
+fn far_flags_generic(up: &[f32], cur: &[f32], dn: &[f32], far: &mut [u8]) {
+    let w = cur.len();
+    far.fill(0);
+    if w < 3 {
         for x in 0..w {
             let (xa, xb) = (x.saturating_sub(1), (x + 1).min(w - 1));
-            let mut m = 1u8;
-            for yy in ya..=yb {
-                for xx in xa..=xb {
-                    m &= mask[yy * w + xx];
-                }
+            far[x] = [up, cur, dn]
+                .iter()
+                .any(|r| r[xa..=xb].iter().any(|&v| (v - cur[x]).abs() >= PI))
+                as u8;
+        }
+        return;
+    }
+    for r in [up, cur, dn] {
+        for ((f, &v), &c) in far.iter_mut().zip(r).zip(cur) {
+            *f |= ((v - c).abs() >= PI) as u8;
+        }
+        // left neighbour (x − 1) for x ≥ 1, right neighbour (x + 1) for x ≤ w − 2
+        for ((f, &v), &c) in far[1..].iter_mut().zip(&r[..w - 1]).zip(&cur[1..]) {
+            *f |= ((v - c).abs() >= PI) as u8;
+        }
+        for ((f, &v), &c) in far[..w - 1].iter_mut().zip(&r[1..]).zip(&cur[..w - 1]) {
+            *f |= ((v - c).abs() >= PI) as u8;
+        }
+    }
+}
+
+/// 3×3 erosion of a 0/1 mask in place (separable: rows, then columns), clipping at the
+/// buffer's edges. `tmp` is scratch of the same size.
+fn erode(mask: &mut [u8], w: usize, h: usize, tmp: &mut [u8]) {
+    for (t, m) in tmp.chunks_exact_mut(w).zip(mask.chunks_exact(w)) {
+        t.copy_from_slice(m);
+        if w >= 2 {
+            for (tt, (&a, &b)) in t[1..w - 1].iter_mut().zip(m[..w - 2].iter().zip(&m[2..])) {
+                *tt &= a & b;
             }
-            out[y * w + x] = (mask[y * w + x] & !1) | (m & 1);
+            t[0] &= m[1];
+            t[w - 1] &= m[w - 2];
+        }
+    }
+    for y in 0..h {
+        let (ya, yb) = (y.saturating_sub(1), (y + 1).min(h - 1));
+        let out = &mut mask[y * w..(y + 1) * w];
+        out.copy_from_slice(&tmp[y * w..(y + 1) * w]);
+        for yy in [ya, yb] {
+            for (o, &v) in out.iter_mut().zip(&tmp[yy * w..(yy + 1) * w]) {
+                *o &= v;
+            }
         }
     }
 }

@@ -27,5 +27,5 @@ pub mod scene;
 
 pub use error::SimError;
 pub use render::{render_frame, RenderOptions, RenderedFrame};
-pub use rig::default_rig;
+pub use rig::{default_rig, rig_with_camera};
 pub use scene::{Scene, SceneKind};

@@ -65,6 +65,21 @@ pub fn default_rig() -> Calibration {
     }
 }
 
+/// The default rig with a camera of `width × height` pixels and the same field of view (the
+/// focal length scales with the width; the principal point keeps its relative position).
+pub fn rig_with_camera(width: usize, height: usize) -> Calibration {
+    let mut r = default_rig();
+    let s = width as f64 / r.camera.width as f64;
+    let c = &mut r.camera;
+    c.cx = (c.cx + 0.5) * s - 0.5;
+    c.cy = (c.cy + 0.5) * (height as f64 / c.height as f64) - 0.5;
+    c.fx *= s;
+    c.fy *= s;
+    c.width = width;
+    c.height = height;
+    r
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

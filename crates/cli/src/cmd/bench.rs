@@ -1,0 +1,347 @@
+//! `fringecast bench`: per-stage and whole-path speed on in-memory virtual-rig frames, with the
+//! memory-copy bound measured in the same run (and optionally a numpy implementation).
+
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result};
+use clap::Parser;
+use rayon::prelude::*;
+use serde::Serialize;
+
+use fringecast_core::{CfaPattern, FringeAxis, PatternSet, PhaseShiftGroup};
+use fringecast_geometry::{Frame3d, Reconstructor, SensorConfig, TriangulationMaps};
+use fringecast_phase::demosaic::{demosaic_mhc, grey_to_rgb};
+use fringecast_phase::unwrap::{jump_fix, two_frequency, TwoFrequency};
+use fringecast_phase::wrap::{wrap, ShiftTable, Wrapped};
+use fringecast_sim::render::Renderer;
+use fringecast_sim::{rig_with_camera, RenderOptions, SceneKind};
+
+#[derive(Debug, Parser)]
+pub struct Args {
+    /// Camera size WxH.
+    #[arg(long, default_value = "640x480")]
+    size: String,
+    /// Seconds to spend on each stage (at least 5 iterations).
+    #[arg(long, default_value_t = 1.0)]
+    seconds: f64,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    json: bool,
+    /// Also time a vectorised numpy implementation of the same six-image pipeline (python3 with
+    /// numpy must be installed).
+    #[arg(long)]
+    numpy: bool,
+}
+
+#[derive(Debug, Serialize)]
+struct Stage {
+    name: String,
+    ms_per_frame: f64,
+    frames_per_second: f64,
+    ns_per_pixel: f64,
+}
+
+#[derive(Debug, Serialize)]
+struct Report {
+    width: usize,
+    height: usize,
+    threads: usize,
+    cpu: String,
+    stages: Vec<Stage>,
+    /// Bytes the sensing path must read (6 images) and write (phase, XYZ, RGB texture).
+    path_bytes: usize,
+    memcpy_ms: f64,
+    fast_path_over_memcpy: f64,
+    numpy_ms: Option<f64>,
+}
+
+fn time(seconds: f64, mut f: impl FnMut()) -> f64 {
+    f(); // warm up
+    let mut times = Vec::new();
+    let start = Instant::now();
+    while times.len() < 5
+        || (start.elapsed() < Duration::from_secs_f64(seconds) && times.len() < 10_000)
+    {
+        let t = Instant::now();
+        f();
+        times.push(t.elapsed().as_secs_f64());
+    }
+    times.sort_by(f64::total_cmp);
+    times[times.len() / 2] * 1e3
+}
+
+fn parse_size(s: &str) -> Result<(usize, usize)> {
+    let (w, h) = s.split_once('x').context("--size must look like 640x480")?;
+    let (w, h): (usize, usize) = (w.parse()?, h.parse()?);
+    anyhow::ensure!(
+        (16..=8192).contains(&w) && (16..=8192).contains(&h),
+        "--size {w}x{h}: expected 16 to 8192 per side"
+    );
+    Ok((w, h))
+}
+
+fn cpu_name() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown".into())
+}
+
+pub fn run(a: Args) -> Result<()> {
+    let (w, h) = parse_size(&a.size)?;
+    let n = w * h;
+    let rig = rig_with_camera(w, h);
+    let set = PatternSet::two_frequency(1140, 912, FringeAxis::X, 36.0, 380.0);
+    if !a.json {
+        eprintln!("rendering a {w}×{h} frame with the virtual rig…");
+    }
+    let frame =
+        Renderer::new(&rig, &set, RenderOptions::default())?.render(&SceneKind::Bust.build(0.0), 0);
+    let imgs: Vec<&[u8]> = frame.images.iter().map(|p| p.as_slice()).collect();
+    let mut stages = Vec::new();
+    let mut add = |name: &str, ms: f64| {
+        stages.push(Stage {
+            name: name.into(),
+            ms_per_frame: ms,
+            frames_per_second: 1e3 / ms,
+            ns_per_pixel: ms * 1e6 / n as f64,
+        })
+    };
+
+    let t1 = ShiftTable::new(&PhaseShiftGroup::new(FringeAxis::X, 36.0, 3))?;
+    let t2 = ShiftTable::new(&PhaseShiftGroup::new(FringeAxis::X, 380.0, 3))?;
+    let (mut ph, mut ah, mut mh) = (vec![0f32; n], vec![0f32; n], vec![0f32; n]);
+    let (mut pl, mut al, mut ml) = (vec![0f32; n], vec![0f32; n], vec![0f32; n]);
+    add(
+        "wrapped phase, both groups (scalar kernel)",
+        time(a.seconds, || {
+            let _ = wrap(
+                &t1,
+                &imgs[..3],
+                w,
+                255.0,
+                Wrapped {
+                    phase: &mut ph,
+                    amplitude: &mut ah,
+                    mean: &mut mh,
+                },
+            );
+            let _ = wrap(
+                &t2,
+                &imgs[3..],
+                w,
+                255.0,
+                Wrapped {
+                    phase: &mut pl,
+                    amplitude: &mut al,
+                    mean: &mut ml,
+                },
+            );
+        }),
+    );
+    let maps = TriangulationMaps::new(&rig, FringeAxis::X)?;
+    let reference = fringecast_geometry::ReferencePhase::new(&rig, &maps, 380.0, 600.0)?;
+    let params = TwoFrequency::new(36.0, 380.0, reference.direction)?;
+    let mut abs = vec![0f32; n];
+    add(
+        "unwrap, two-frequency (scalar kernel)",
+        time(a.seconds, || {
+            let _ = two_frequency(&params, &ph, &pl, &reference.phase, &mut abs);
+        }),
+    );
+    let mut fixed = vec![0f32; n];
+    add(
+        "jump fix, 3×3 median (scalar kernel)",
+        time(a.seconds, || {
+            let _ = jump_fix(&abs, w, h, &mut fixed);
+        }),
+    );
+    let mut xyz = vec![0f32; 3 * n];
+    add(
+        "phase → XYZ (scalar kernel)",
+        time(a.seconds, || {
+            let _ = maps.phase_to_xyz(&fixed, 36.0 / std::f32::consts::TAU, &mut xyz);
+        }),
+    );
+    let mut rgb = vec![0u8; 3 * n];
+    add(
+        "texture, grey → RGB",
+        time(a.seconds, || {
+            let _ = grey_to_rgb(&mh, 1.0, &mut rgb);
+        }),
+    );
+    add(
+        "texture, Bayer demosaic (Malvar–He–Cutler)",
+        time(a.seconds, || {
+            let _ = demosaic_mhc(&mh, w, h, CfaPattern::Rggb, 1.0, &mut rgb);
+        }),
+    );
+    let mut out = Frame3d::new(w, h);
+    let mut slow = Reconstructor::new(
+        &rig,
+        &set,
+        w,
+        h,
+        None,
+        SensorConfig {
+            fast: false,
+            ..Default::default()
+        },
+    )?;
+    add(
+        "sensing path, scalar oracle (6 images → XYZ + texture)",
+        time(a.seconds, || {
+            let _ = slow.process(&imgs, &mut out);
+        }),
+    );
+    let mut fast = Reconstructor::new(&rig, &set, w, h, None, SensorConfig::default())?;
+    anyhow::ensure!(
+        fast.uses_fast_path(),
+        "the fast path does not apply to this rig"
+    );
+    let fast_ms = time(a.seconds, || {
+        let _ = fast.process(&imgs, &mut out);
+    });
+    add(
+        "sensing path, fused fast (6 images → XYZ + texture)",
+        fast_ms,
+    );
+
+    // The memory bound: copy the input once and write the output once, in parallel strips.
+    let path_bytes = 6 * n + 4 * n + 12 * n + 3 * n;
+    let src_in: Vec<u8> = imgs.concat();
+    let mut dst_in = vec![0u8; 6 * n];
+    let src_out = vec![1u8; 19 * n];
+    let mut dst_out = vec![0u8; 19 * n];
+    let chunk = 1 << 16;
+    let memcpy_ms = time(a.seconds, || {
+        dst_in
+            .par_chunks_mut(chunk)
+            .zip(src_in.par_chunks(chunk))
+            .for_each(|(d, s)| d.copy_from_slice(s));
+        dst_out
+            .par_chunks_mut(chunk)
+            .zip(src_out.par_chunks(chunk))
+            .for_each(|(d, s)| d.copy_from_slice(s));
+    });
+    add(
+        "memcpy of the path's bytes (read 6 B + write 19 B per pixel)",
+        memcpy_ms,
+    );
+
+    let numpy_ms = if a.numpy {
+        Some(numpy(&imgs, &maps, &reference.phase, w, h)?)
+    } else {
+        None
+    };
+    if let Some(ms) = numpy_ms {
+        add("numpy, same six-image pipeline (python3, vectorised)", ms);
+    }
+    let report = Report {
+        width: w,
+        height: h,
+        threads: rayon::current_num_threads(),
+        cpu: cpu_name(),
+        stages,
+        path_bytes,
+        memcpy_ms,
+        fast_path_over_memcpy: fast_ms / memcpy_ms,
+        numpy_ms,
+    };
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        println!(
+            "fringecast bench: {w}×{h}, {} threads, {}",
+            report.threads, report.cpu
+        );
+        println!(
+            "{:<62} {:>10} {:>10} {:>9}",
+            "stage", "ms/frame", "frames/s", "ns/px"
+        );
+        for s in &report.stages {
+            println!(
+                "{:<62} {:>10.3} {:>10.1} {:>9.2}",
+                s.name, s.ms_per_frame, s.frames_per_second, s.ns_per_pixel
+            );
+        }
+        println!(
+            "fast path / memcpy of the same {} bytes: {:.2}× (target ≤ 2×)",
+            report.path_bytes, report.fast_path_over_memcpy
+        );
+    }
+    Ok(())
+}
+
+/// Time `bench/numpy_pipeline.py` on the same frame and maps.
+fn numpy(
+    imgs: &[&[u8]],
+    maps: &TriangulationMaps,
+    reference: &[f32],
+    w: usize,
+    h: usize,
+) -> Result<f64> {
+    let dir = tempfile_dir()?;
+    let stack: Vec<f32> = (0..w * h)
+        .flat_map(|i| imgs.iter().map(move |im| im[i] as f32))
+        .collect();
+    // images as H×W×6 (stored through the H×W×3 writer as two halves)
+    let (first, second): (Vec<f32>, Vec<f32>) = stack
+        .chunks_exact(6)
+        .map(|p| ([p[0], p[1], p[2]], [p[3], p[4], p[5]]))
+        .fold(
+            (Vec::with_capacity(3 * w * h), Vec::with_capacity(3 * w * h)),
+            |(mut a, mut b), (x, y)| {
+                a.extend_from_slice(&x);
+                b.extend_from_slice(&y);
+                (a, b)
+            },
+        );
+    fringecast_io::npy::write_xyz(&dir.join("high.npy"), w, h, &first)?;
+    fringecast_io::npy::write_xyz(&dir.join("low.npy"), w, h, &second)?;
+    let (dx, dy) = maps.rays();
+    let aux: Vec<f32> = (0..w * h)
+        .flat_map(|i| [dx[i], dy[i], reference[i]])
+        .collect();
+    fringecast_io::npy::write_xyz(&dir.join("aux.npy"), w, h, &aux)?;
+    let coeff: Vec<f32> = (0..w * h)
+        .flat_map(|i| {
+            let c = maps.coefficients(i);
+            [c[0], c[1], c[2]]
+        })
+        .collect();
+    let coeff2: Vec<f32> = (0..w * h)
+        .flat_map(|i| {
+            let c = maps.coefficients(i);
+            [c[3], maps.c_ref(), 0.0]
+        })
+        .collect();
+    fringecast_io::npy::write_xyz(&dir.join("coeff.npy"), w, h, &coeff)?;
+    fringecast_io::npy::write_xyz(&dir.join("coeff2.npy"), w, h, &coeff2)?;
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../../bench/numpy_pipeline.py");
+    let out = std::process::Command::new("python3")
+        .arg(script)
+        .arg(&dir)
+        .output()
+        .context("running python3 bench/numpy_pipeline.py")?;
+    let _ = std::fs::remove_dir_all(&dir);
+    anyhow::ensure!(
+        out.status.success(),
+        "numpy benchmark failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout)?;
+    v["ms_per_frame"]
+        .as_f64()
+        .context("numpy benchmark printed no ms_per_frame")
+}
+
+fn tempfile_dir() -> Result<std::path::PathBuf> {
+    let d = std::env::temp_dir().join(format!("fringecast-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&d)?;
+    Ok(d)
+}
