@@ -1,0 +1,390 @@
+//! Frame layouts (where the sin, cos and texture samples of each camera pixel live in the
+//! encoded image) and the per-pixel encode/decode kernels.
+//!
+//! Every kernel has a plain scalar form over a strip of rows (`*_rows`, the oracle); the
+//! whole-image drivers run the same function on row strips in parallel, so they produce
+//! bit-identical results.
+
+use std::f32::consts::PI;
+
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use fringecast_phase::unwrap::{constrain, Direction};
+
+use crate::error::CodecError;
+use crate::params::TextureMode;
+
+const TWO_PI: f32 = 2.0 * PI;
+
+/// Tiles of multi-tile layouts start on multiples of this many columns, so no 8×8 (JPEG) or
+/// 16×16 (H.264 macroblock) block straddles two tiles.
+pub const TILE_ALIGN: usize = 16;
+
+/// Rows per parallel work item.
+const STRIP_ROWS: usize = 16;
+
+/// How the samples of a frame are arranged in the encoded image. See the crate docs for the
+/// full wire format of each layout.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+#[non_exhaustive]
+pub enum FrameLayout {
+    /// Bell & Zhang's layout: one `W×H` RGB image, R = sin, G = cos, B = texture.
+    Paper,
+    /// One grey image of three tiles side by side, `sin | cos | texture`, each `W'×H` with
+    /// `W' = ⌈W/16⌉·16` (padding columns repeat the tile's last column).
+    LumaTiles,
+    /// The paper's 4:2:0 video variant: a `2W'×H` RGB image, left tile R = sin, G = cos,
+    /// B = 128; right tile R = G = B = texture (the "mosaic to the right").
+    PaperMosaic,
+}
+
+impl FrameLayout {
+    /// Every layout this crate implements.
+    pub const ALL: [FrameLayout; 3] = [FrameLayout::Paper, FrameLayout::LumaTiles, FrameLayout::PaperMosaic];
+
+    /// The name used in JSON and on command lines.
+    pub fn name(self) -> &'static str {
+        match self {
+            FrameLayout::Paper => "paper",
+            FrameLayout::LumaTiles => "luma_tiles",
+            FrameLayout::PaperMosaic => "paper_mosaic",
+        }
+    }
+
+    /// Parse a [`name`](Self::name).
+    pub fn parse(s: &str) -> Result<Self, CodecError> {
+        Self::ALL.into_iter().find(|l| l.name() == s).ok_or_else(|| CodecError::Mismatch {
+            what: "frame layout name",
+            expected: "paper, luma_tiles or paper_mosaic".into(),
+            actual: format!("{s:?}"),
+        })
+    }
+
+    /// Where everything lives for a `width × height` camera image.
+    pub fn geometry(self, width: usize, height: usize) -> LayoutGeometry {
+        let tw = width.div_ceil(TILE_ALIGN) * TILE_ALIGN;
+        match self {
+            FrameLayout::Paper => {
+                let row = 3 * width;
+                LayoutGeometry {
+                    layout: self,
+                    width,
+                    height,
+                    image_width: width,
+                    image_height: height,
+                    channels: 3,
+                    tile_width: width,
+                    sin: View { offset: 0, step: 3, row },
+                    cos: View { offset: 1, step: 3, row },
+                    texture: vec![View { offset: 2, step: 3, row }],
+                    constant: vec![],
+                }
+            }
+            FrameLayout::LumaTiles => {
+                let row = 3 * tw;
+                LayoutGeometry {
+                    layout: self,
+                    width,
+                    height,
+                    image_width: 3 * tw,
+                    image_height: height,
+                    channels: 1,
+                    tile_width: tw,
+                    sin: View { offset: 0, step: 1, row },
+                    cos: View { offset: tw, step: 1, row },
+                    texture: vec![View { offset: 2 * tw, step: 1, row }],
+                    constant: vec![],
+                }
+            }
+            FrameLayout::PaperMosaic => {
+                let row = 3 * 2 * tw;
+                let right = 3 * tw;
+                LayoutGeometry {
+                    layout: self,
+                    width,
+                    height,
+                    image_width: 2 * tw,
+                    image_height: height,
+                    channels: 3,
+                    tile_width: tw,
+                    sin: View { offset: 0, step: 3, row },
+                    cos: View { offset: 1, step: 3, row },
+                    texture: (0..3).map(|c| View { offset: right + c, step: 3, row }).collect(),
+                    constant: vec![(View { offset: 2, step: 3, row }, 128)],
+                }
+            }
+        }
+    }
+}
+
+/// Where one kind of sample lives: sample `(x, y)` is byte `offset + y·row + x·step`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct View {
+    pub offset: usize,
+    pub step: usize,
+    pub row: usize,
+}
+
+impl View {
+    /// Byte index of sample `(x, y)` counted from the start of row `y0`.
+    #[inline(always)]
+    fn at(&self, x: usize, y_rel: usize) -> usize {
+        self.offset + y_rel * self.row + x * self.step
+    }
+}
+
+/// The encoded image geometry of a layout for one camera size.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct LayoutGeometry {
+    pub layout: FrameLayout,
+    /// Camera image size.
+    pub width: usize,
+    pub height: usize,
+    /// Encoded image size and samples per pixel (1 grey, 3 RGB).
+    pub image_width: usize,
+    pub image_height: usize,
+    pub channels: usize,
+    /// Columns per tile including padding (`width` when there is a single tile).
+    pub tile_width: usize,
+    pub sin: View,
+    pub cos: View,
+    /// Every copy of the texture sample (the decoder averages them).
+    pub texture: Vec<View>,
+    /// Samples that hold a constant.
+    pub constant: Vec<(View, u8)>,
+}
+
+impl LayoutGeometry {
+    /// Bytes of one encoded image row.
+    pub fn row_bytes(&self) -> usize {
+        self.image_width * self.channels
+    }
+
+    /// Bytes of the whole encoded image.
+    pub fn image_bytes(&self) -> usize {
+        self.row_bytes() * self.image_height
+    }
+}
+
+/// An 8-bit image buffer: `channels` interleaved samples per pixel, rows tightly packed.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct EncodedImage {
+    pub width: usize,
+    pub height: usize,
+    /// 1 (grey) or 3 (RGB).
+    pub channels: usize,
+    pub data: Vec<u8>,
+}
+
+impl EncodedImage {
+    /// Resize (reusing the allocation) to hold a `width × height × channels` image.
+    pub fn reshape(&mut self, width: usize, height: usize, channels: usize) {
+        self.width = width;
+        self.height = height;
+        self.channels = channels;
+        self.data.resize(width * height * channels, 0);
+    }
+}
+
+/// The texture given to the encoder.
+#[derive(Clone, Copy, Debug)]
+pub enum Texture<'a> {
+    /// Interleaved RGB8 (e.g. [`Frame3d::texture`](fringecast_geometry::Frame3d)). Grey mode
+    /// stores its BT.601 luma `(77R + 150G + 29B + 128) >> 8` (exact for R = G = B); Bayer
+    /// mode stores the channel the colour filter has at each pixel, which for a
+    /// Malvar–He–Cutler-demosaiced texture is the raw value itself.
+    Rgb(&'a [u8]),
+    /// One 8-bit sample per pixel, stored as is (grey level, or raw Bayer value).
+    Plane(&'a [u8]),
+    /// One `f32` sample per pixel in DN (e.g. the mean of the fringe images), rounded and
+    /// clamped to 0–255.
+    PlaneF32(&'a [f32]),
+}
+
+impl Texture<'_> {
+    pub(crate) fn check(&self, n: usize) -> Result<(), CodecError> {
+        let (what, expected, actual) = match self {
+            Texture::Rgb(t) => ("RGB texture length", 3 * n, t.len()),
+            Texture::Plane(t) => ("texture plane length", n, t.len()),
+            Texture::PlaneF32(t) => ("texture plane length", n, t.len()),
+        };
+        crate::error::check_len(what, expected, actual)
+    }
+
+    #[inline(always)]
+    fn value(&self, mode: TextureMode, i: usize, x: usize, y: usize) -> u8 {
+        match *self {
+            Texture::Rgb(t) => match mode {
+                TextureMode::Grey => {
+                    let (r, g, b) = (t[3 * i] as u32, t[3 * i + 1] as u32, t[3 * i + 2] as u32);
+                    ((77 * r + 150 * g + 29 * b + 128) >> 8) as u8
+                }
+                TextureMode::Bayer { cfa } => t[3 * i + cfa.channel_at(x, y)],
+            },
+            Texture::Plane(t) => t[i],
+            // NaN → 0 by the saturating cast
+            Texture::PlaneF32(t) => t[i].round().clamp(0.0, 255.0) as u8,
+        }
+    }
+}
+
+/// Quantise `sin` or `cos` to 8 bits: `round(127.5 + 127.5·v)`.
+#[inline(always)]
+pub fn quantise(v: f32) -> u8 {
+    (127.5 + 127.5 * v).round().clamp(0.0, 255.0) as u8
+}
+
+/// The per-pixel constants of the encoder.
+#[derive(Clone, Copy, Debug)]
+pub struct EncodeKernel<'a> {
+    pub geometry: &'a LayoutGeometry,
+    /// `1/s`.
+    pub inv_scale: f32,
+    /// The decoder's reference `Φ̃ref` per camera pixel (encoded-phase units, margin applied).
+    pub reference: &'a [f32],
+    pub direction: Direction,
+    /// Mark pixels whose encoded phase lies within `guard` rad of the edges of the decodable
+    /// range (or outside it) as invalid instead of encoding them.
+    pub drop_out_of_range: bool,
+    pub guard: f32,
+    pub sentinel: u8,
+    pub texture_mode: TextureMode,
+}
+
+/// Counters of one encoded frame.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct EncodeStats {
+    /// Pixels encoded as valid.
+    pub valid: usize,
+    /// Pixels with a finite phase outside the decodable range (written as invalid when
+    /// `drop_out_of_range`, else encoded anyway and counted here).
+    pub out_of_range: usize,
+}
+
+impl std::ops::Add for EncodeStats {
+    type Output = Self;
+    fn add(self, o: Self) -> Self {
+        Self { valid: self.valid + o.valid, out_of_range: self.out_of_range + o.out_of_range }
+    }
+}
+
+/// Scalar oracle: encode camera rows `y0 .. y0 + out.len()/row_bytes` into `out` (those rows of
+/// the encoded image). `phase` and `texture` cover the whole camera image.
+pub fn encode_rows(k: &EncodeKernel<'_>, phase: &[f32], texture: Texture<'_>, y0: usize, out: &mut [u8]) -> EncodeStats {
+    let g = k.geometry;
+    let w = g.width;
+    let rows = out.len() / g.row_bytes();
+    let sign = match k.direction {
+        Direction::Increasing => 1.0f32,
+        Direction::Decreasing => -1.0,
+    };
+    let hi = TWO_PI - k.guard;
+    let mut st = EncodeStats::default();
+    for r in 0..rows {
+        let y = y0 + r;
+        for x in 0..w {
+            let i = y * w + x;
+            let phi = phase[i];
+            let (s, c) = if phi.is_finite() {
+                let t = phi * k.inv_scale;
+                let d = (t - k.reference[i]) * sign;
+                let inside = d >= k.guard && d <= hi;
+                if !inside {
+                    st.out_of_range += 1;
+                }
+                if inside || !k.drop_out_of_range {
+                    st.valid += 1;
+                    let (sn, cs) = t.sin_cos();
+                    (quantise(sn), quantise(cs))
+                } else {
+                    (k.sentinel, k.sentinel)
+                }
+            } else {
+                (k.sentinel, k.sentinel)
+            };
+            out[g.sin.at(x, r)] = s;
+            out[g.cos.at(x, r)] = c;
+            let tv = texture.value(k.texture_mode, i, x, y);
+            for v in &g.texture {
+                out[v.at(x, r)] = tv;
+            }
+            for (v, c) in &g.constant {
+                out[v.at(x, r)] = *c;
+            }
+        }
+        // Padding columns repeat the last column of their tile.
+        for x in w..g.tile_width {
+            for v in [g.sin, g.cos].iter().chain(&g.texture).chain(g.constant.iter().map(|(v, _)| v)) {
+                out[v.at(x, r)] = out[v.at(w - 1, r)];
+            }
+        }
+    }
+    st
+}
+
+/// [`encode_rows`] over the whole image in parallel row strips. `out` must hold
+/// [`LayoutGeometry::image_bytes`].
+pub fn encode_image(k: &EncodeKernel<'_>, phase: &[f32], texture: Texture<'_>, out: &mut [u8]) -> EncodeStats {
+    let rb = k.geometry.row_bytes();
+    out.par_chunks_mut(rb * STRIP_ROWS)
+        .enumerate()
+        .map(|(j, o)| encode_rows(k, phase, texture, j * STRIP_ROWS, o))
+        .reduce(EncodeStats::default, |a, b| a + b)
+}
+
+/// The per-pixel constants of the decoder.
+#[derive(Clone, Copy, Debug)]
+pub struct DecodeKernel<'a> {
+    pub geometry: &'a LayoutGeometry,
+    pub reference: &'a [f32],
+    pub direction: Direction,
+    /// Squared minimum sin/cos radius (DN²).
+    pub min_radius_sq: f32,
+}
+
+/// Scalar oracle: decode camera rows `y0 .. y0 + phase.len()/width` of `image` (the whole
+/// encoded image) into the encoded-phase units `Φ̃ = Φ/s` (NaN where invalid) and the texture
+/// sample (DN). Returns the number of valid pixels.
+pub fn decode_rows(k: &DecodeKernel<'_>, image: &[u8], y0: usize, phase: &mut [f32], texture: &mut [f32]) -> usize {
+    let g = k.geometry;
+    let w = g.width;
+    let rows = phase.len() / w;
+    let base = y0 * g.row_bytes();
+    let img = &image[base..];
+    let inv_tex = 1.0 / g.texture.len() as f32;
+    let mut valid = 0;
+    for r in 0..rows {
+        let y = y0 + r;
+        for x in 0..w {
+            let i = y * w + x;
+            let a = img[g.sin.at(x, r)] as f32 - 127.5;
+            let b = img[g.cos.at(x, r)] as f32 - 127.5;
+            let o = r * w + x;
+            phase[o] = if a * a + b * b >= k.min_radius_sq {
+                valid += 1;
+                constrain(a.atan2(b), k.reference[i], k.direction)
+            } else {
+                f32::NAN
+            };
+            let mut t = 0u32;
+            for v in &g.texture {
+                t += img[v.at(x, r)] as u32;
+            }
+            texture[o] = t as f32 * inv_tex;
+        }
+    }
+    valid
+}
+
+/// [`decode_rows`] over the whole image in parallel row strips.
+pub fn decode_image(k: &DecodeKernel<'_>, image: &[u8], phase: &mut [f32], texture: &mut [f32]) -> usize {
+    let w = k.geometry.width;
+    phase
+        .par_chunks_mut(w * STRIP_ROWS)
+        .zip(texture.par_chunks_mut(w * STRIP_ROWS))
+        .enumerate()
+        .map(|(j, (p, t))| decode_rows(k, image, j * STRIP_ROWS, p, t))
+        .sum()
+}
