@@ -49,8 +49,8 @@ pub enum PngCompression {
 #[serde(tag = "container", rename_all = "snake_case")]
 pub enum Container {
     Png { compression: PngCompression },
-    /// Quality 1–100 (jpeg-encoder's libjpeg-style scaling of the standard tables), optimised
-    /// Huffman tables, baseline.
+    /// Quality 1–100 (jpeg-encoder's libjpeg-style scaling of the standard tables), baseline,
+    /// optimised Huffman tables (standard tables for 4:2:0, see [`write_jpeg`]).
     Jpeg { quality: u8, subsampling: ChromaSubsampling },
 }
 
@@ -165,7 +165,10 @@ pub fn write_jpeg(header: &FrameHeader, img: &EncodedImage, quality: u8, subsamp
     let mut body = Vec::with_capacity(img.data.len() / 8);
     {
         let mut enc = jpeg_encoder::Encoder::new(&mut body, quality);
-        enc.set_optimized_huffman_tables(true);
+        // Optimised Huffman tables for grey and 4:4:4. Not for 4:2:0: zune-jpeg 0.5.15
+        // misdecodes jpeg-encoder 0.6.1's optimised-table 4:2:0 files (other decoders read
+        // them), so those use the standard tables.
+        enc.set_optimized_huffman_tables(img.channels == 1 || subsampling == ChromaSubsampling::S444);
         enc.set_sampling_factor(match subsampling {
             ChromaSubsampling::S444 => jpeg_encoder::SamplingFactor::R_4_4_4,
             ChromaSubsampling::S420 => jpeg_encoder::SamplingFactor::R_4_2_0,
