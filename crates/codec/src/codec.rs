@@ -260,6 +260,16 @@ impl Decoder {
         &self.maps
     }
 
+    /// The reference map `Φ̃ref` (encoded-phase units, margin applied), one per camera pixel.
+    pub fn reference(&self) -> &[f32] {
+        &self.reference
+    }
+
+    /// Whether phase grows or shrinks with depth.
+    pub fn direction(&self) -> Direction {
+        self.direction
+    }
+
     fn check_image(&self, img: &EncodedImage) -> Result<(), CodecError> {
         let g = &self.geometry;
         if (img.width, img.height, img.channels) != (g.image_width, g.image_height, g.channels)

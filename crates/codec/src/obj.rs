@@ -72,14 +72,14 @@ pub fn obj_bytes(frame: &Frame3d, mtl_file: Option<&str>) -> Result<(Vec<u8>, Ob
     if let Some(m) = mtl_file {
         let _ = writeln!(s, "mtllib {m}\nusemtl {MATERIAL_NAME}");
     }
-    for i in 0..n {
-        if index[i] != 0 {
+    for (i, &ix) in index.iter().enumerate() {
+        if ix != 0 {
             let p = &frame.xyz[3 * i..3 * i + 3];
             let _ = writeln!(s, "v {:.6} {:.6} {:.6}", p[0], p[1], p[2]);
         }
     }
-    for i in 0..n {
-        if index[i] != 0 {
+    for (i, &ix) in index.iter().enumerate() {
+        if ix != 0 {
             let (x, y) = (i % w, i / w);
             let u = (x as f64 + 0.5) / w as f64;
             let v = 1.0 - (y as f64 + 0.5) / h as f64;

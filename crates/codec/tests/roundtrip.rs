@@ -1,5 +1,7 @@
 //! PNG and JPEG round trips on the full-size rig with scenes at 620–900 mm.
 
+#![allow(clippy::unwrap_used)]
+
 mod common;
 
 use common::*;
