@@ -8,8 +8,8 @@ use fringecast_phase::demosaic::{demosaic_mhc, grey_to_rgb};
 use fringecast_phase::unwrap::{jump_fix, Direction};
 
 use crate::error::{check_len, CodecError};
-use crate::layout::{decode_image, encode_image, DecodeKernel, EncodeKernel, EncodeStats, EncodedImage, FrameLayout, LayoutGeometry, Texture};
-use crate::params::{calibration_fingerprint, CodecParams, Sentinel, TextureMode, DEFAULT_MARGIN_PERIODS, FORMAT_NAME, FORMAT_VERSION};
+use crate::layout::{combine, decode_image, encode_image, DecodeKernel, EncodeKernel, EncodeStats, EncodedImage, FrameLayout, LayoutGeometry, Texture};
+use crate::params::{calibration_fingerprint, CodecParams, Sentinel, TextureMode, DEFAULT_FINE_FACTOR, DEFAULT_MARGIN_PERIODS, FORMAT_NAME, FORMAT_VERSION};
 
 /// Encoded-phase distance (rad) from the edges of the decodable range inside which the encoder
 /// drops a pixel: twice the 8-bit quantisation bound ([`QUANTISATION_BOUND`]) so that every
@@ -39,6 +39,8 @@ pub struct EncoderConfig {
     pub z_min: Option<f64>,
     pub texture: TextureMode,
     pub sentinel: Sentinel,
+    /// `k` of the fine pair of `luma_tiles_dual` (default 4).
+    pub fine_factor: f64,
     /// Tell the decoder to apply the 3×3 median fringe-order fix (default true).
     pub jump_fix: bool,
     /// Write pixels outside (or within [`EDGE_GUARD`] of the edges of) the decodable range as
@@ -60,6 +62,7 @@ impl EncoderConfig {
             z_min: None,
             texture: TextureMode::Grey,
             sentinel: Sentinel::default(),
+            fine_factor: DEFAULT_FINE_FACTOR,
             jump_fix: true,
             drop_out_of_range: true,
         }
@@ -137,6 +140,7 @@ impl Encoder {
             z_min,
             sentinel: cfg.sentinel,
             texture: cfg.texture,
+            fine_factor: cfg.fine_factor,
             jump_fix: cfg.jump_fix,
             calibration: calibration_fingerprint(calib),
         };
@@ -179,6 +183,7 @@ impl Encoder {
             guard: EDGE_GUARD,
             sentinel: self.params.sentinel.value,
             texture_mode: self.params.texture,
+            fine_factor: self.params.fine_factor as f32,
         };
         Ok(encode_image(&k, phase, texture, &mut out.data))
     }
@@ -223,6 +228,7 @@ pub struct Decoder {
     reference: Vec<f32>,
     direction: Direction,
     encoded: Vec<f32>,
+    fine: Vec<f32>,
     texture: Vec<f32>,
 }
 
@@ -246,6 +252,7 @@ impl Decoder {
             reference,
             direction,
             encoded: vec![0.0; n],
+            fine: vec![0.0; n],
             texture: vec![0.0; n],
         })
     }
@@ -305,17 +312,18 @@ impl Decoder {
             direction: self.direction,
             min_radius_sq: r * r,
         };
-        let valid = decode_image(&k, &img.data, &mut self.encoded, &mut self.texture);
+        let valid = decode_image(&k, &img.data, &mut self.encoded, &mut self.fine, &mut self.texture);
+        // The jump fix works on the coarse encoded phase (whole 2π steps of Φ/s); `phase` holds
+        // the fixed coarse phase until `combine` turns it into Φ in place.
         let jump_fixed = if self.params.jump_fix {
             jump_fix(&self.encoded, w, h, phase)?
         } else {
             phase.copy_from_slice(&self.encoded);
             0
         };
-        let s = self.params.scale as f32;
-        for v in phase.iter_mut() {
-            *v *= s;
-        }
+        self.encoded.copy_from_slice(phase);
+        let fine = self.geometry.fine.is_some().then_some(&self.fine[..]);
+        combine(&self.encoded, fine, self.params.scale as f32, self.params.fine_factor as f32, phase);
         Ok(DecodeStats { valid, jump_fixed, with_xyz: 0 })
     }
 

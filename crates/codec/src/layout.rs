@@ -38,11 +38,15 @@ pub enum FrameLayout {
     /// The paper's 4:2:0 video variant: a `2W'×H` RGB image, left tile R = sin, G = cos,
     /// B = 128; right tile R = G = B = texture (the "mosaic to the right").
     PaperMosaic,
+    /// Two scaled phases in one grey image of five tiles, `sin | cos | sin_f | cos_f | texture`
+    /// (`5W'×H`): the coarse pair of `Φ/s` carries the fringe order, the fine pair of
+    /// `k·Φ/s` (`k` = `fine_factor`) the precision, `k` times finer than one pair.
+    LumaTilesDual,
 }
 
 impl FrameLayout {
     /// Every layout this crate implements.
-    pub const ALL: [FrameLayout; 3] = [FrameLayout::Paper, FrameLayout::LumaTiles, FrameLayout::PaperMosaic];
+    pub const ALL: [FrameLayout; 4] = [FrameLayout::Paper, FrameLayout::LumaTiles, FrameLayout::PaperMosaic, FrameLayout::LumaTilesDual];
 
     /// The name used in JSON and on command lines.
     pub fn name(self) -> &'static str {
@@ -50,6 +54,7 @@ impl FrameLayout {
             FrameLayout::Paper => "paper",
             FrameLayout::LumaTiles => "luma_tiles",
             FrameLayout::PaperMosaic => "paper_mosaic",
+            FrameLayout::LumaTilesDual => "luma_tiles_dual",
         }
     }
 
@@ -57,7 +62,7 @@ impl FrameLayout {
     pub fn parse(s: &str) -> Result<Self, CodecError> {
         Self::ALL.into_iter().find(|l| l.name() == s).ok_or_else(|| CodecError::Mismatch {
             what: "frame layout name",
-            expected: "paper, luma_tiles or paper_mosaic".into(),
+            expected: "paper, luma_tiles, paper_mosaic or luma_tiles_dual".into(),
             actual: format!("{s:?}"),
         })
     }
@@ -78,6 +83,7 @@ impl FrameLayout {
                     tile_width: width,
                     sin: View { offset: 0, step: 3, row },
                     cos: View { offset: 1, step: 3, row },
+                    fine: None,
                     texture: vec![View { offset: 2, step: 3, row }],
                     constant: vec![],
                 }
@@ -94,6 +100,7 @@ impl FrameLayout {
                     tile_width: tw,
                     sin: View { offset: 0, step: 1, row },
                     cos: View { offset: tw, step: 1, row },
+                    fine: None,
                     texture: vec![View { offset: 2 * tw, step: 1, row }],
                     constant: vec![],
                 }
@@ -111,8 +118,26 @@ impl FrameLayout {
                     tile_width: tw,
                     sin: View { offset: 0, step: 3, row },
                     cos: View { offset: 1, step: 3, row },
+                    fine: None,
                     texture: (0..3).map(|c| View { offset: right + c, step: 3, row }).collect(),
                     constant: vec![(View { offset: 2, step: 3, row }, 128)],
+                }
+            }
+            FrameLayout::LumaTilesDual => {
+                let row = 5 * tw;
+                LayoutGeometry {
+                    layout: self,
+                    width,
+                    height,
+                    image_width: 5 * tw,
+                    image_height: height,
+                    channels: 1,
+                    tile_width: tw,
+                    sin: View { offset: 0, step: 1, row },
+                    cos: View { offset: tw, step: 1, row },
+                    fine: Some((View { offset: 2 * tw, step: 1, row }, View { offset: 3 * tw, step: 1, row })),
+                    texture: vec![View { offset: 4 * tw, step: 1, row }],
+                    constant: vec![],
                 }
             }
         }
@@ -150,6 +175,8 @@ pub struct LayoutGeometry {
     pub tile_width: usize,
     pub sin: View,
     pub cos: View,
+    /// The fine `(sin, cos)` pair of `k·Φ/s`, for layouts that have one.
+    pub fine: Option<(View, View)>,
     /// Every copy of the texture sample (the decoder averages them).
     pub texture: Vec<View>,
     /// Samples that hold a constant.
@@ -251,6 +278,8 @@ pub struct EncodeKernel<'a> {
     pub guard: f32,
     pub sentinel: u8,
     pub texture_mode: TextureMode,
+    /// `k` of the fine pair (used only by layouts with one).
+    pub fine_factor: f32,
 }
 
 /// Counters of one encoded frame.
@@ -297,6 +326,11 @@ pub fn encode_rows(k: &EncodeKernel<'_>, phase: &[f32], texture: Texture<'_>, y0
                 if inside || !k.drop_out_of_range {
                     st.valid += 1;
                     let (sn, cs) = t.sin_cos();
+                    if let Some((fs, fc)) = g.fine {
+                        let (sn, cs) = (t * k.fine_factor).sin_cos();
+                        out[fs.at(x, r)] = quantise(sn);
+                        out[fc.at(x, r)] = quantise(cs);
+                    }
                     (quantise(sn), quantise(cs))
                 } else {
                     (k.sentinel, k.sentinel)
@@ -306,6 +340,10 @@ pub fn encode_rows(k: &EncodeKernel<'_>, phase: &[f32], texture: Texture<'_>, y0
             };
             out[g.sin.at(x, r)] = s;
             out[g.cos.at(x, r)] = c;
+            if let (Some((fs, fc)), true) = (g.fine, s == k.sentinel && c == k.sentinel) {
+                out[fs.at(x, r)] = k.sentinel;
+                out[fc.at(x, r)] = k.sentinel;
+            }
             let tv = texture.value(k.texture_mode, i, x, y);
             for v in &g.texture {
                 out[v.at(x, r)] = tv;
@@ -316,7 +354,8 @@ pub fn encode_rows(k: &EncodeKernel<'_>, phase: &[f32], texture: Texture<'_>, y0
         }
         // Padding columns repeat the last column of their tile.
         for x in w..g.tile_width {
-            for v in [g.sin, g.cos].iter().chain(&g.texture).chain(g.constant.iter().map(|(v, _)| v)) {
+            let fine = g.fine.map(|(a, b)| [a, b]);
+            for v in [g.sin, g.cos].iter().chain(fine.iter().flatten()).chain(&g.texture).chain(g.constant.iter().map(|(v, _)| v)) {
                 out[v.at(x, r)] = out[v.at(w - 1, r)];
             }
         }
@@ -345,9 +384,10 @@ pub struct DecodeKernel<'a> {
 }
 
 /// Scalar oracle: decode camera rows `y0 .. y0 + phase.len()/width` of `image` (the whole
-/// encoded image) into the encoded-phase units `Φ̃ = Φ/s` (NaN where invalid) and the texture
-/// sample (DN). Returns the number of valid pixels.
-pub fn decode_rows(k: &DecodeKernel<'_>, image: &[u8], y0: usize, phase: &mut [f32], texture: &mut [f32]) -> usize {
+/// encoded image) into the encoded-phase units `Φ̃ = Φ/s` (NaN where invalid), the wrapped
+/// fine phase `k·Φ/s` (layouts with a fine pair; NaN otherwise) and the texture sample (DN).
+/// Returns the number of valid pixels.
+pub fn decode_rows(k: &DecodeKernel<'_>, image: &[u8], y0: usize, phase: &mut [f32], fine: &mut [f32], texture: &mut [f32]) -> usize {
     let g = k.geometry;
     let w = g.width;
     let rows = phase.len() / w;
@@ -362,7 +402,17 @@ pub fn decode_rows(k: &DecodeKernel<'_>, image: &[u8], y0: usize, phase: &mut [f
             let a = img[g.sin.at(x, r)] as f32 - 127.5;
             let b = img[g.cos.at(x, r)] as f32 - 127.5;
             let o = r * w + x;
-            phase[o] = if a * a + b * b >= k.min_radius_sq {
+            let mut ok = a * a + b * b >= k.min_radius_sq;
+            fine[o] = f32::NAN;
+            if let Some((fs, fc)) = g.fine {
+                let fa = img[fs.at(x, r)] as f32 - 127.5;
+                let fb = img[fc.at(x, r)] as f32 - 127.5;
+                ok &= fa * fa + fb * fb >= k.min_radius_sq;
+                if ok {
+                    fine[o] = fa.atan2(fb);
+                }
+            }
+            phase[o] = if ok {
                 valid += 1;
                 constrain(a.atan2(b), k.reference[i], k.direction)
             } else {
@@ -379,12 +429,33 @@ pub fn decode_rows(k: &DecodeKernel<'_>, image: &[u8], y0: usize, phase: &mut [f
 }
 
 /// [`decode_rows`] over the whole image in parallel row strips.
-pub fn decode_image(k: &DecodeKernel<'_>, image: &[u8], phase: &mut [f32], texture: &mut [f32]) -> usize {
+pub fn decode_image(k: &DecodeKernel<'_>, image: &[u8], phase: &mut [f32], fine: &mut [f32], texture: &mut [f32]) -> usize {
     let w = k.geometry.width;
     phase
         .par_chunks_mut(w * STRIP_ROWS)
+        .zip(fine.par_chunks_mut(w * STRIP_ROWS))
         .zip(texture.par_chunks_mut(w * STRIP_ROWS))
         .enumerate()
-        .map(|(j, (p, t))| decode_rows(k, image, j * STRIP_ROWS, p, t))
+        .map(|(j, ((p, f), t))| decode_rows(k, image, j * STRIP_ROWS, p, f, t))
         .sum()
+}
+
+/// Scalar: absolute phase `Φ` from the (jump-fixed) coarse encoded phase `Φ̃` and, for layouts
+/// with a fine pair, the wrapped fine phase `φ_f`:
+/// `Φ = (s/k)·(φ_f + 2π·round((k·Φ̃ − φ_f)/2π))`; without one `Φ = s·Φ̃`.
+pub fn combine(coarse: &[f32], fine: Option<&[f32]>, scale: f32, fine_factor: f32, out: &mut [f32]) {
+    match fine {
+        None => {
+            for (o, &c) in out.iter_mut().zip(coarse) {
+                *o = c * scale;
+            }
+        }
+        Some(f) => {
+            let s_f = scale / fine_factor;
+            for ((o, &c), &pf) in out.iter_mut().zip(coarse).zip(f) {
+                let kf = ((c * fine_factor - pf) * (1.0 / TWO_PI)).round();
+                *o = s_f * (pf + TWO_PI * kf);
+            }
+        }
+    }
 }

@@ -58,7 +58,8 @@
 //! `s·5.577·10⁻³` rad (+ `f32` rounding, < `10⁻⁴` rad): 0.0650 rad or 0.372 projector pixels
 //! (T1 = 36) for the default `s`. The RMS error is about `s/(√12·127.5)` = 0.0264 rad
 //! (0.151 px). That bound is far below the `π·s` a fringe-order error needs, so a PNG round
-//! trip has none.
+//! trip has none. For `luma_tiles_dual` the fine pair divides both by `k`: `(s/k)·5.577·10⁻³`
+//! = 0.0163 rad (0.093 px) worst case for `k = 4`.
 //!
 //! # Layouts (wire formats)
 //!
@@ -71,6 +72,7 @@
 //! | `paper` | `W × H` RGB | R = S, G = C, B = texture |
 //! | `luma_tiles` | `3W' × H` grey | columns `[0, W')` S, `[W', 2W')` C, `[2W', 3W')` texture |
 //! | `paper_mosaic` | `2W' × H` RGB | left tile R = S, G = C, B = 128; right tile R = G = B = texture |
+//! | `luma_tiles_dual` | `5W' × H` grey | tiles S, C, S_f, C_f, texture (each `W'` wide, in that order) |
 //!
 //! * `paper` is the published layout. Under JPEG (and any Y′CbCr codec) the texture in B mixes
 //!   into the luma that also carries S and C, and chroma quantisation/subsampling hits S and C.
@@ -82,6 +84,13 @@
 //! * `paper_mosaic` is our reading of the paper's 4:2:0 H.264 layout (texture "in a mosaic
 //!   fashion to the right"): the texture is grey so it lives in luma; S and C still pass
 //!   through chroma. The decoder averages the three texture copies.
+//! * `luma_tiles_dual` is ours, for precision: besides S and C of `Φ/s` (the fringe order, as
+//!   above) it stores `S_f, C_f = round(127.5 + 127.5·sin/cos(k·Φ/s))` with `k` = `fine_factor`
+//!   (default 4). The decoder takes `Φ̃` from the coarse pair (steps 1–3), then
+//!   `Φ = (s/k)·(φ_f + 2π·round((k·Φ̃ − φ_f)/2π))`, `φ_f = atan2(S_f − 127.5, C_f − 127.5)`;
+//!   this needs the coarse error below `π/k` rad, and makes the quantisation error `k` times
+//!   smaller. Invalid pixels have the sentinel in both pairs; both radii must pass. It costs
+//!   about 1.5× the bytes of `luma_tiles` for a quarter of the error (see the crate tests).
 //!
 //! Texture samples ([`TextureMode`]): `grey` (one grey level), or `bayer` with a CFA layout
 //! (the raw mosaic value, e.g. the mean of the fringe images on a colour sensor; demosaiced on
@@ -91,7 +100,8 @@
 //!
 //! Every frame carries a [`FrameHeader`] as compact JSON: [`CodecParams`] (`format`
 //! `"fringecast-frame"`, `version` 1, `layout`, camera `width`/`height`, `axis`, `t1`, `t2`,
-//! `scale`, `margin_periods`, `z_min`, `sentinel {value, min_radius}`, `texture`, `jump_fix`,
+//! `scale`, `margin_periods`, `z_min`, `sentinel {value, min_radius}`, `texture`,
+//! `fine_factor`, `jump_fix`,
 //! and the `calibration` fingerprint) and, optionally, the whole
 //! [`Calibration`](fringecast_core::Calibration) (`calibration`, about 0.6 KB) so the frame
 //! decodes stand-alone. The decoder needs from the calibration: the camera model (rays), the

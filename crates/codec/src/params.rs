@@ -15,6 +15,13 @@ pub const FORMAT_VERSION: u32 = 1;
 /// Default safety margin on each side of the decodable range, in `T1` periods (see
 /// [`CodecParams::default_scale`]).
 pub const DEFAULT_MARGIN_PERIODS: f64 = 0.55;
+/// Default `k` of the fine pair of `luma_tiles_dual`.
+pub const DEFAULT_FINE_FACTOR: f64 = 4.0;
+
+fn default_fine_factor() -> f64 {
+    DEFAULT_FINE_FACTOR
+}
+
 /// Default validity threshold on the sin/cos radius (DN): half the 127.5 DN amplitude.
 pub const DEFAULT_VALID_RADIUS: f64 = 63.75;
 /// The value written into both the sin and the cos sample of an invalid pixel.
@@ -81,6 +88,10 @@ pub struct CodecParams {
     pub sentinel: Sentinel,
     /// What the texture samples hold.
     pub texture: TextureMode,
+    /// `k` of layouts with a fine phase pair (`luma_tiles_dual`): the fine pair holds `k·Φ/s`.
+    /// Ignored by other layouts.
+    #[serde(default = "default_fine_factor")]
+    pub fine_factor: f64,
     /// Whether the decoder applies the 3×3 median fringe-order fix to the decoded phase.
     pub jump_fix: bool,
     /// [`calibration_fingerprint`] of the calibration used to encode.
@@ -139,6 +150,12 @@ impl CodecParams {
             self.margin_periods,
             self.margin_periods.is_finite() && self.margin_periods >= 0.0 && 2.0 * self.margin_periods < self.scale,
             "0 ≤ margin < s/2",
+        )?;
+        p(
+            "fine_factor k",
+            self.fine_factor,
+            self.fine_factor.is_finite() && (1.0..=64.0).contains(&self.fine_factor),
+            "1 ≤ k ≤ 64",
         )?;
         p("z_min (mm)", self.z_min, self.z_min.is_finite() && self.z_min > 0.0, "a positive depth")?;
         p(

@@ -56,6 +56,13 @@ fn round_trip(layout: usize, phase: &[f32], container: Container) -> (EncodeStat
     (st, out)
 }
 
+/// The quantisation bound on Φ of a layout: `s·B`, or `(s/k)·B` with a fine pair.
+fn bound_of(layout: usize) -> f32 {
+    let p = rig_state().coders[layout].0.params();
+    let eff = if p.layout == FrameLayout::LumaTilesDual { p.scale / p.fine_factor } else { p.scale };
+    (eff * QUANTISATION_BOUND) as f32 + 1e-4
+}
+
 fn wrap(x: f32) -> f32 {
     (x + PI).rem_euclid(2.0 * PI) - PI
 }
@@ -67,7 +74,7 @@ proptest! {
     /// pixels: every valid pixel decodes within the quantisation bound, invalid stay invalid.
     #[test]
     fn random_maps_inside_the_range_round_trip(
-        layout in 0usize..3,
+        layout in 0usize..4,
         seed in proptest::collection::vec((0.0f32..1.0, 0u8..10), 64 * 48),
     ) {
         let r = rig_state();
@@ -80,7 +87,7 @@ proptest! {
         }).collect();
         let (st, out) = round_trip(layout, &phase, Container::parse("png").unwrap());
         prop_assert_eq!(st.out_of_range, 0);
-        let bound = s * QUANTISATION_BOUND as f32 + 1e-4;
+        let bound = bound_of(layout);
         for (a, b) in phase.iter().zip(&out) {
             prop_assert_eq!(a.is_finite(), b.is_finite());
             if a.is_finite() {
@@ -94,7 +101,7 @@ proptest! {
     /// is decodable, and decodes within the quantisation bound.
     #[test]
     fn every_correctly_captured_pixel_is_decodable(
-        layout in 0usize..3,
+        layout in 0usize..4,
         seed in proptest::collection::vec((-1.6f32..1.6, 0.0f32..1.0, -1.0f32..1.0, -0.15f32..0.15), 64 * 48),
     ) {
         let r = rig_state();
@@ -119,8 +126,7 @@ proptest! {
         two_frequency_scalar(&tf, &phi_h, &phi_l, &r.pmin_l, &mut captured);
         let correct: Vec<bool> = captured.iter().zip(&truth).map(|(c, t)| (c - t).abs() < 1e-2).collect();
         let (_, out) = round_trip(layout, &captured, Container::parse("png").unwrap());
-        let s = r.coders[layout].0.params().scale as f32;
-        let bound = s * QUANTISATION_BOUND as f32 + 1e-4;
+        let bound = bound_of(layout);
         let mut n_correct = 0;
         for i in 0..seed.len() {
             if correct[i] {
@@ -137,7 +143,7 @@ proptest! {
 
     /// Parallel and scalar kernels agree bit for bit.
     #[test]
-    fn parallel_kernels_equal_scalar(layout in 0usize..3, seed in proptest::collection::vec(0.0f32..1.0, 64 * 48)) {
+    fn parallel_kernels_equal_scalar(layout in 0usize..4, seed in proptest::collection::vec(0.0f32..1.0, 64 * 48)) {
         let r = rig_state();
         let enc = &r.coders[layout].0;
         let g = enc.geometry().clone();
@@ -152,17 +158,19 @@ proptest! {
         };
         let k = fringecast_codec::layout::EncodeKernel {
             geometry: &g, inv_scale: (1.0 / enc.params().scale) as f32, reference: &reference, direction,
-            drop_out_of_range: true, guard: EDGE_GUARD, sentinel: 128, texture_mode: TextureMode::Grey,
+            drop_out_of_range: true, guard: EDGE_GUARD, sentinel: 128, texture_mode: TextureMode::Grey, fine_factor: 4.0,
         };
         let mut scalar = vec![0u8; g.image_bytes()];
         fringecast_codec::layout::encode_rows(&k, &phase, Texture::Plane(&tex), 0, &mut scalar);
         prop_assert_eq!(&scalar, &par.data);
         let dk = fringecast_codec::layout::DecodeKernel { geometry: &g, reference: &reference, direction, min_radius_sq: 63.75 * 63.75 };
         let n = g.width * g.height;
-        let (mut p1, mut t1, mut p2, mut t2) = (vec![0f32; n], vec![0f32; n], vec![0f32; n], vec![0f32; n]);
-        fringecast_codec::layout::decode_rows(&dk, &par.data, 0, &mut p1, &mut t1);
-        fringecast_codec::layout::decode_image(&dk, &par.data, &mut p2, &mut t2);
+        let (mut p1, mut f1, mut t1) = (vec![0f32; n], vec![0f32; n], vec![0f32; n]);
+        let (mut p2, mut f2, mut t2) = (vec![0f32; n], vec![0f32; n], vec![0f32; n]);
+        fringecast_codec::layout::decode_rows(&dk, &par.data, 0, &mut p1, &mut f1, &mut t1);
+        fringecast_codec::layout::decode_image(&dk, &par.data, &mut p2, &mut f2, &mut t2);
         prop_assert!(p1.iter().zip(&p2).all(|(a, b)| a.to_bits() == b.to_bits()));
+        prop_assert!(f1.iter().zip(&f2).all(|(a, b)| a.to_bits() == b.to_bits()));
         prop_assert!(t1.iter().zip(&t2).all(|(a, b)| a.to_bits() == b.to_bits()));
     }
 

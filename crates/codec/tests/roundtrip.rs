@@ -65,7 +65,8 @@ fn png_round_trip_is_within_the_quantisation_bound_with_no_order_errors() {
                 let ds = dec.decode(&img2, &mut out).unwrap();
                 assert_eq!(ds.valid, finite);
                 assert_eq!(ds.jump_fixed, 0);
-                let bound = (s * QUANTISATION_BOUND + 1e-4) as f32;
+                let eff = if layout == FrameLayout::LumaTilesDual { s / enc.params().fine_factor } else { s };
+                let bound = (eff * QUANTISATION_BOUND + 1e-4) as f32;
                 let mut worst = 0f32;
                 let mut order_errors = 0;
                 for i in 0..n {
@@ -96,7 +97,8 @@ fn png_round_trip_is_within_the_quantisation_bound_with_no_order_errors() {
                 assert_eq!(e.outliers, 0);
                 assert_eq!(e.missing, 0);
                 assert_eq!(e.extra, 0);
-                assert!(e.dist.mean < 0.3 && e.max_dist < 1.0, "{name} {layout:?}: {e:?}");
+                let mm = if layout == FrameLayout::LumaTilesDual { 0.25 } else { 1.0 };
+                assert!(e.dist.mean < 0.3 * mm && e.max_dist < mm, "{name} {layout:?}: {e:?}");
                 if tm == TextureMode::Grey {
                     eprintln!(
                         "PNG {name:16} {:12} {:>7} B  worst |ΔΦ| {worst:.4} rad (bound {bound:.4})  mean|Δz| {:.4} mm  mean dist {:.4} ± {:.4} mm  max {:.3}",
@@ -159,7 +161,8 @@ fn jpeg_decodes_with_bounded_error() {
     // (layout, container, max mean 3D error mm, max outlier fraction, max texture MAE)
     // Measured (sphere on plane, busy texture): paper q100 0.44 mm / 9 % outliers, q95 0.59 /
     // 17 %, q90 4:2:0 1.6 / 57 %; luma_tiles q100 0.20 / 0.3 %, q95 0.25 / 1.4 %, q85 0.35 /
-    // 2.7 %; paper_mosaic q95 0.47 / 10 %, q90 4:2:0 0.99 / 30 %.
+    // 2.7 %; paper_mosaic q95 0.47 / 10 %, q90 4:2:0 0.99 / 30 %; luma_tiles_dual q100 0.056 /
+    // 0 %, q95 0.070 / 0.03 %, q85 0.156 / 0.5 %.
     let cases = [
         (FrameLayout::Paper, "jpeg:100", 0.6, 0.15, 2.0),
         (FrameLayout::Paper, "jpeg:95", 0.8, 0.25, 4.0),
@@ -169,6 +172,9 @@ fn jpeg_decodes_with_bounded_error() {
         (FrameLayout::LumaTiles, "jpeg:85", 0.5, 0.05, 3.0),
         (FrameLayout::PaperMosaic, "jpeg:95", 0.65, 0.15, 2.0),
         (FrameLayout::PaperMosaic, "jpeg:90:420", 1.5, 0.4, 3.0),
+        (FrameLayout::LumaTilesDual, "jpeg:100", 0.1, 0.001, 1.0),
+        (FrameLayout::LumaTilesDual, "jpeg:95", 0.12, 0.002, 2.0),
+        (FrameLayout::LumaTilesDual, "jpeg:85", 0.25, 0.01, 3.0),
     ];
     for (layout, spec, max_mean, max_out, max_tex) in cases {
         let enc = Encoder::new(&c, &cfg(layout, TextureMode::Grey)).unwrap();
