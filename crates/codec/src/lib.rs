@@ -37,7 +37,7 @@
 //!
 //! A pixel is decodable iff `Φ − Φmin(T1) ∈ [−2π·margin, 2π·(s − margin))` (for increasing
 //! phase). The encoder knows the same reference, so it writes pixels outside that range (or
-//! within [`EDGE_GUARD`](codec::EDGE_GUARD) of its edges) as invalid instead of as a wrong
+//! within [`EDGE_GUARD`] of its edges) as invalid instead of as a wrong
 //! fringe order, and counts them.
 //!
 //! # The scale
@@ -54,7 +54,7 @@
 //!
 //! Rounding each sample moves the point by at most `√½` DN off the radius-127.5 circle, so the
 //! decoded `Φ/s` is within `asin(√½/(127.5 − √½)) = 5.577·10⁻³` rad
-//! ([`QUANTISATION_BOUND`](codec::QUANTISATION_BOUND)) of the encoded one, and `Φ` within
+//! ([`QUANTISATION_BOUND`]) of the encoded one, and `Φ` within
 //! `s·5.577·10⁻³` rad (+ `f32` rounding, < `10⁻⁴` rad): 0.0650 rad or 0.372 projector pixels
 //! (T1 = 36) for the default `s`. The RMS error is about `s/(√12·127.5)` = 0.0264 rad
 //! (0.151 px). That bound is far below the `π·s` a fringe-order error needs, so a PNG round
@@ -103,7 +103,7 @@
 //! `scale`, `margin_periods`, `z_min`, `sentinel {value, min_radius}`, `texture`,
 //! `fine_factor`, `jump_fix`,
 //! and the `calibration` fingerprint) and, optionally, the whole
-//! [`Calibration`](fringecast_core::Calibration) (`calibration`, about 0.6 KB) so the frame
+//! [`Calibration`] (`calibration`, about 0.6 KB) so the frame
 //! decodes stand-alone. The decoder needs from the calibration: the camera model (rays), the
 //! projector model and the extrinsics (Φmin map and triangulation); the depth range is not
 //! used (`z_min` travels in the parameters). A calibration whose fingerprint differs from the
