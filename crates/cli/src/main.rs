@@ -29,6 +29,12 @@ enum Command {
     Patterns(cmd::patterns::Args),
     /// Run the virtual rig live and serve it on 127.0.0.1 (prints the URL).
     Demo(cmd::demo::Args),
+    /// Reconstruct a capture and encode every frame as a phase-encoded PNG or JPEG.
+    Encode(cmd::codec::EncodeArgs),
+    /// Decode phase-encoded frames back to PLY (+ NPY) and texture.
+    Decode(cmd::codec::DecodeArgs),
+    /// Compression ratio versus OBJ and 3D error of each codec on a capture.
+    Eval(cmd::codec::EvalArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -48,6 +54,9 @@ fn main() -> std::process::ExitCode {
         Command::Reconstruct(a) => cmd::reconstruct::run(a),
         Command::Patterns(a) => cmd::patterns::run(a),
         Command::Demo(a) => cmd::demo::run(a),
+        Command::Encode(a) => cmd::codec::encode(a),
+        Command::Decode(a) => cmd::codec::decode(a),
+        Command::Eval(a) => cmd::codec::eval(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

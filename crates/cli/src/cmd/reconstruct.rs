@@ -56,12 +56,12 @@ pub fn load_calibration(dir: &Path, calib: Option<&Path>) -> Result<(PathBuf, Ca
 }
 
 /// Read image `k` of frame `i` as the capture's sample type, into one of two buffers.
-enum Buffers {
+pub(crate) enum Buffers {
     U8(Vec<Vec<u8>>),
     U16(Vec<Vec<u16>>),
 }
 
-fn read_frame(cap: &CaptureFolder, i: usize, bufs: &mut Buffers) -> Result<()> {
+pub(crate) fn read_frame(cap: &CaptureFolder, i: usize, bufs: &mut Buffers) -> Result<()> {
     let m = &cap.manifest;
     for k in 0..m.images_per_frame() {
         let p = cap.image_path(i, k);
