@@ -1,7 +1,7 @@
 //! One module per subcommand.
 
-pub mod demo;
 pub mod codec;
+pub mod demo;
 pub mod patterns;
 pub mod reconstruct;
 pub mod simulate;
