@@ -8,8 +8,14 @@ use fringecast_phase::demosaic::{demosaic_mhc, grey_to_rgb};
 use fringecast_phase::unwrap::{jump_fix, Direction};
 
 use crate::error::{check_len, CodecError};
-use crate::layout::{combine, decode_image, encode_image, DecodeKernel, EncodeKernel, EncodeStats, EncodedImage, FrameLayout, LayoutGeometry, Texture};
-use crate::params::{calibration_fingerprint, CodecParams, Sentinel, TextureMode, DEFAULT_FINE_FACTOR, DEFAULT_MARGIN_PERIODS, FORMAT_NAME, FORMAT_VERSION};
+use crate::layout::{
+    combine, decode_image, encode_image, DecodeKernel, EncodeKernel, EncodeStats, EncodedImage,
+    FrameLayout, LayoutGeometry, Texture,
+};
+use crate::params::{
+    calibration_fingerprint, CodecParams, Sentinel, TextureMode, DEFAULT_FINE_FACTOR,
+    DEFAULT_MARGIN_PERIODS, FORMAT_NAME, FORMAT_VERSION,
+};
 
 /// Encoded-phase distance (rad) from the edges of the decodable range inside which the encoder
 /// drops a pixel: twice the 8-bit quantisation bound ([`QUANTISATION_BOUND`]) so that every
@@ -70,7 +76,11 @@ impl EncoderConfig {
 }
 
 /// The decoder's reference map `Φ̃ref = Φmin(s·T1) ∓ 2π·margin/s` and its direction.
-fn reference(calib: &Calibration, maps: &TriangulationMaps, p: &CodecParams) -> Result<(Vec<f32>, Direction), CodecError> {
+fn reference(
+    calib: &Calibration,
+    maps: &TriangulationMaps,
+    p: &CodecParams,
+) -> Result<(Vec<f32>, Direction), CodecError> {
     let r = ReferencePhase::new(calib, maps, p.encoded_period(), p.z_min)?;
     let off = (2.0 * PI * p.margin_periods / p.scale) as f32;
     let off = match r.direction {
@@ -110,22 +120,26 @@ pub struct Encoder {
 impl Encoder {
     /// Build the encoder (computes the Φmin map of the encoded period once).
     pub fn new(calib: &Calibration, cfg: &EncoderConfig) -> Result<Self, CodecError> {
-        let scale = match (cfg.scale, cfg.t2) {
-            (Some(s), _) => s,
-            (None, Some(t2)) => CodecParams::default_scale(cfg.t1, t2, cfg.margin_periods),
-            (None, None) => {
-                return Err(CodecError::Parameter {
+        let scale =
+            match (cfg.scale, cfg.t2) {
+                (Some(s), _) => s,
+                (None, Some(t2)) => CodecParams::default_scale(cfg.t1, t2, cfg.margin_periods),
+                (None, None) => return Err(CodecError::Parameter {
                     what: "scale s",
                     value: f64::NAN,
-                    expected: "a scale, or the capture's T2 to derive the default s = T2/T1 + 2·margin",
-                })
-            }
-        };
-        let z_min = cfg.z_min.or(calib.depth_range.map(|d| d.z_min)).ok_or(CodecError::Parameter {
-            what: "z_min (mm)",
-            value: f64::NAN,
-            expected: "a Φmin plane depth: set depth_range in the calibration or z_min in the config",
-        })?;
+                    expected:
+                        "a scale, or the capture's T2 to derive the default s = T2/T1 + 2·margin",
+                }),
+            };
+        let z_min =
+            cfg.z_min
+                .or(calib.depth_range.map(|d| d.z_min))
+                .ok_or(CodecError::Parameter {
+                what: "z_min (mm)",
+                value: f64::NAN,
+                expected:
+                    "a Φmin plane depth: set depth_range in the calibration or z_min in the config",
+            })?;
         let params = CodecParams {
             format: FORMAT_NAME.into(),
             version: FORMAT_VERSION,
@@ -168,7 +182,12 @@ impl Encoder {
     }
 
     /// Encode an absolute phase map (`2π c / T1`, NaN where invalid) and a texture.
-    pub fn encode(&self, phase: &[f32], texture: Texture<'_>, out: &mut EncodedImage) -> Result<EncodeStats, CodecError> {
+    pub fn encode(
+        &self,
+        phase: &[f32],
+        texture: Texture<'_>,
+        out: &mut EncodedImage,
+    ) -> Result<EncodeStats, CodecError> {
         let g = &self.geometry;
         let n = g.width * g.height;
         check_len("phase map length", n, phase.len())?;
@@ -189,7 +208,11 @@ impl Encoder {
     }
 
     /// Encode a reconstructed frame (its phase and RGB texture).
-    pub fn encode_frame(&self, frame: &Frame3d, out: &mut EncodedImage) -> Result<EncodeStats, CodecError> {
+    pub fn encode_frame(
+        &self,
+        frame: &Frame3d,
+        out: &mut EncodedImage,
+    ) -> Result<EncodeStats, CodecError> {
         check_frame_size(frame, &self.params)?;
         self.encode(&frame.phase, Texture::Rgb(&frame.texture), out)
     }
@@ -240,7 +263,10 @@ impl Decoder {
         check_calibration(calib, params)?;
         let fp = calibration_fingerprint(calib);
         if fp != params.calibration {
-            return Err(CodecError::CalibrationMismatch { expected: params.calibration.clone(), actual: fp });
+            return Err(CodecError::CalibrationMismatch {
+                expected: params.calibration.clone(),
+                actual: fp,
+            });
         }
         let maps = TriangulationMaps::new(calib, params.axis)?;
         let (reference, direction) = reference(calib, &maps, params)?;
@@ -293,7 +319,13 @@ impl Decoder {
                     g.width,
                     g.height
                 ),
-                actual: format!("{}×{}×{} ({} bytes)", img.width, img.height, img.channels, img.data.len()),
+                actual: format!(
+                    "{}×{}×{} ({} bytes)",
+                    img.width,
+                    img.height,
+                    img.channels,
+                    img.data.len()
+                ),
             });
         }
         Ok(())
@@ -301,7 +333,11 @@ impl Decoder {
 
     /// Decode the absolute phase only (`2π c / T1`, NaN where invalid) into `phase`; the
     /// texture samples (DN) stay in the decoder (see [`decode`](Self::decode)).
-    pub fn decode_phase(&mut self, img: &EncodedImage, phase: &mut [f32]) -> Result<DecodeStats, CodecError> {
+    pub fn decode_phase(
+        &mut self,
+        img: &EncodedImage,
+        phase: &mut [f32],
+    ) -> Result<DecodeStats, CodecError> {
         self.check_image(img)?;
         let (w, h) = (self.params.width, self.params.height);
         check_len("phase output length", w * h, phase.len())?;
@@ -312,7 +348,13 @@ impl Decoder {
             direction: self.direction,
             min_radius_sq: r * r,
         };
-        let valid = decode_image(&k, &img.data, &mut self.encoded, &mut self.fine, &mut self.texture);
+        let valid = decode_image(
+            &k,
+            &img.data,
+            &mut self.encoded,
+            &mut self.fine,
+            &mut self.texture,
+        );
         // The jump fix works on the coarse encoded phase (whole 2π steps of Φ/s); `phase` holds
         // the fixed coarse phase until `combine` turns it into Φ in place.
         let jump_fixed = if self.params.jump_fix {
@@ -323,15 +365,33 @@ impl Decoder {
         };
         self.encoded.copy_from_slice(phase);
         let fine = self.geometry.fine.is_some().then_some(&self.fine[..]);
-        combine(&self.encoded, fine, self.params.scale as f32, self.params.fine_factor as f32, phase);
-        Ok(DecodeStats { valid, jump_fixed, with_xyz: 0 })
+        combine(
+            &self.encoded,
+            fine,
+            self.params.scale as f32,
+            self.params.fine_factor as f32,
+            phase,
+        );
+        Ok(DecodeStats {
+            valid,
+            jump_fixed,
+            with_xyz: 0,
+        })
     }
 
     /// Decode a frame: absolute phase, XYZ (mm, camera frame; NaN where invalid) and the RGB
     /// texture (demosaiced when the texture is Bayer). `out` is resized when its size differs.
-    pub fn decode(&mut self, img: &EncodedImage, out: &mut Frame3d) -> Result<DecodeStats, CodecError> {
+    pub fn decode(
+        &mut self,
+        img: &EncodedImage,
+        out: &mut Frame3d,
+    ) -> Result<DecodeStats, CodecError> {
         let (w, h) = (self.params.width, self.params.height);
-        if (out.width, out.height) != (w, h) || out.phase.len() != w * h || out.xyz.len() != 3 * w * h || out.texture.len() != 3 * w * h {
+        if (out.width, out.height) != (w, h)
+            || out.phase.len() != w * h
+            || out.xyz.len() != 3 * w * h
+            || out.texture.len() != 3 * w * h
+        {
             *out = Frame3d::new(w, h);
         }
         let mut st = self.decode_phase(img, &mut out.phase)?;
@@ -340,7 +400,9 @@ impl Decoder {
         st.with_xyz = out.xyz.chunks_exact(3).filter(|p| p[2].is_finite()).count();
         match self.params.texture {
             TextureMode::Grey => grey_to_rgb(&self.texture, 1.0, &mut out.texture)?,
-            TextureMode::Bayer { cfa } => demosaic_mhc(&self.texture, w, h, cfa, 1.0, &mut out.texture)?,
+            TextureMode::Bayer { cfa } => {
+                demosaic_mhc(&self.texture, w, h, cfa, 1.0, &mut out.texture)?
+            }
         }
         Ok(st)
     }

@@ -22,16 +22,27 @@ pub enum CodecError {
     Jpeg(String),
     /// The image carries no fringecast parameters at all.
     #[error("no fringecast codec parameters in this {container} (expected {where_}): not a fringecast frame")]
-    MissingParams { container: &'static str, where_: &'static str },
+    MissingParams {
+        container: &'static str,
+        where_: &'static str,
+    },
     /// The image carries parameters that are not ours, of another version, or malformed.
     #[error("foreign or malformed fringecast codec parameters: {0}")]
     ForeignParams(String),
     /// The stored checksum does not match the data.
     #[error("{container} checksum mismatch (stored {stored:08x}, computed {computed:08x}): the file is truncated or corrupted")]
-    Checksum { container: &'static str, stored: u32, computed: u32 },
+    Checksum {
+        container: &'static str,
+        stored: u32,
+        computed: u32,
+    },
     /// A size from the input exceeds a caller-given limit (checked before allocating).
     #[error("{what} is {value}, above the limit of {limit}")]
-    TooLarge { what: &'static str, value: u64, limit: u64 },
+    TooLarge {
+        what: &'static str,
+        value: u64,
+        limit: u64,
+    },
     /// The calibration given to the decoder is not the one the frame was encoded with.
     #[error("calibration mismatch: the frame was encoded with calibration {expected}, the one given is {actual}")]
     CalibrationMismatch { expected: String, actual: String },
@@ -40,10 +51,18 @@ pub enum CodecError {
     NoCalibration,
     /// Sizes or kinds of buffers, images and parameters disagree.
     #[error("{what} is {actual}, expected {expected}")]
-    Mismatch { what: &'static str, expected: String, actual: String },
+    Mismatch {
+        what: &'static str,
+        expected: String,
+        actual: String,
+    },
     /// A parameter is out of range.
     #[error("{what} is {value}, expected {expected}")]
-    Parameter { what: &'static str, value: f64, expected: &'static str },
+    Parameter {
+        what: &'static str,
+        value: f64,
+        expected: &'static str,
+    },
     /// A container specification string could not be parsed.
     #[error("unknown codec {0:?}: expected png, jpeg:Q (Q = 1..=100) or jpeg:Q:420 / jpeg:Q:444")]
     ContainerName(String),
@@ -55,10 +74,18 @@ pub enum CodecError {
     Core(#[from] CoreError),
 }
 
-pub(crate) fn check_len(what: &'static str, expected: usize, actual: usize) -> Result<(), CodecError> {
+pub(crate) fn check_len(
+    what: &'static str,
+    expected: usize,
+    actual: usize,
+) -> Result<(), CodecError> {
     if expected == actual {
         Ok(())
     } else {
-        Err(CodecError::Mismatch { what, expected: expected.to_string(), actual: actual.to_string() })
+        Err(CodecError::Mismatch {
+            what,
+            expected: expected.to_string(),
+            actual: actual.to_string(),
+        })
     }
 }

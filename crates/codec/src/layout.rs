@@ -46,7 +46,12 @@ pub enum FrameLayout {
 
 impl FrameLayout {
     /// Every layout this crate implements.
-    pub const ALL: [FrameLayout; 4] = [FrameLayout::Paper, FrameLayout::LumaTiles, FrameLayout::PaperMosaic, FrameLayout::LumaTilesDual];
+    pub const ALL: [FrameLayout; 4] = [
+        FrameLayout::Paper,
+        FrameLayout::LumaTiles,
+        FrameLayout::PaperMosaic,
+        FrameLayout::LumaTilesDual,
+    ];
 
     /// The name used in JSON and on command lines.
     pub fn name(self) -> &'static str {
@@ -60,11 +65,14 @@ impl FrameLayout {
 
     /// Parse a [`name`](Self::name).
     pub fn parse(s: &str) -> Result<Self, CodecError> {
-        Self::ALL.into_iter().find(|l| l.name() == s).ok_or_else(|| CodecError::Mismatch {
-            what: "frame layout name",
-            expected: "paper, luma_tiles, paper_mosaic or luma_tiles_dual".into(),
-            actual: format!("{s:?}"),
-        })
+        Self::ALL
+            .into_iter()
+            .find(|l| l.name() == s)
+            .ok_or_else(|| CodecError::Mismatch {
+                what: "frame layout name",
+                expected: "paper, luma_tiles, paper_mosaic or luma_tiles_dual".into(),
+                actual: format!("{s:?}"),
+            })
     }
 
     /// Where everything lives for a `width × height` camera image.
@@ -81,10 +89,22 @@ impl FrameLayout {
                     image_height: height,
                     channels: 3,
                     tile_width: width,
-                    sin: View { offset: 0, step: 3, row },
-                    cos: View { offset: 1, step: 3, row },
+                    sin: View {
+                        offset: 0,
+                        step: 3,
+                        row,
+                    },
+                    cos: View {
+                        offset: 1,
+                        step: 3,
+                        row,
+                    },
                     fine: None,
-                    texture: vec![View { offset: 2, step: 3, row }],
+                    texture: vec![View {
+                        offset: 2,
+                        step: 3,
+                        row,
+                    }],
                     constant: vec![],
                 }
             }
@@ -98,10 +118,22 @@ impl FrameLayout {
                     image_height: height,
                     channels: 1,
                     tile_width: tw,
-                    sin: View { offset: 0, step: 1, row },
-                    cos: View { offset: tw, step: 1, row },
+                    sin: View {
+                        offset: 0,
+                        step: 1,
+                        row,
+                    },
+                    cos: View {
+                        offset: tw,
+                        step: 1,
+                        row,
+                    },
                     fine: None,
-                    texture: vec![View { offset: 2 * tw, step: 1, row }],
+                    texture: vec![View {
+                        offset: 2 * tw,
+                        step: 1,
+                        row,
+                    }],
                     constant: vec![],
                 }
             }
@@ -116,11 +148,32 @@ impl FrameLayout {
                     image_height: height,
                     channels: 3,
                     tile_width: tw,
-                    sin: View { offset: 0, step: 3, row },
-                    cos: View { offset: 1, step: 3, row },
+                    sin: View {
+                        offset: 0,
+                        step: 3,
+                        row,
+                    },
+                    cos: View {
+                        offset: 1,
+                        step: 3,
+                        row,
+                    },
                     fine: None,
-                    texture: (0..3).map(|c| View { offset: right + c, step: 3, row }).collect(),
-                    constant: vec![(View { offset: 2, step: 3, row }, 128)],
+                    texture: (0..3)
+                        .map(|c| View {
+                            offset: right + c,
+                            step: 3,
+                            row,
+                        })
+                        .collect(),
+                    constant: vec![(
+                        View {
+                            offset: 2,
+                            step: 3,
+                            row,
+                        },
+                        128,
+                    )],
                 }
             }
             FrameLayout::LumaTilesDual => {
@@ -133,10 +186,33 @@ impl FrameLayout {
                     image_height: height,
                     channels: 1,
                     tile_width: tw,
-                    sin: View { offset: 0, step: 1, row },
-                    cos: View { offset: tw, step: 1, row },
-                    fine: Some((View { offset: 2 * tw, step: 1, row }, View { offset: 3 * tw, step: 1, row })),
-                    texture: vec![View { offset: 4 * tw, step: 1, row }],
+                    sin: View {
+                        offset: 0,
+                        step: 1,
+                        row,
+                    },
+                    cos: View {
+                        offset: tw,
+                        step: 1,
+                        row,
+                    },
+                    fine: Some((
+                        View {
+                            offset: 2 * tw,
+                            step: 1,
+                            row,
+                        },
+                        View {
+                            offset: 3 * tw,
+                            step: 1,
+                            row,
+                        },
+                    )),
+                    texture: vec![View {
+                        offset: 4 * tw,
+                        step: 1,
+                        row,
+                    }],
                     constant: vec![],
                 }
             }
@@ -295,13 +371,22 @@ pub struct EncodeStats {
 impl std::ops::Add for EncodeStats {
     type Output = Self;
     fn add(self, o: Self) -> Self {
-        Self { valid: self.valid + o.valid, out_of_range: self.out_of_range + o.out_of_range }
+        Self {
+            valid: self.valid + o.valid,
+            out_of_range: self.out_of_range + o.out_of_range,
+        }
     }
 }
 
 /// Scalar oracle: encode camera rows `y0 .. y0 + out.len()/row_bytes` into `out` (those rows of
 /// the encoded image). `phase` and `texture` cover the whole camera image.
-pub fn encode_rows(k: &EncodeKernel<'_>, phase: &[f32], texture: Texture<'_>, y0: usize, out: &mut [u8]) -> EncodeStats {
+pub fn encode_rows(
+    k: &EncodeKernel<'_>,
+    phase: &[f32],
+    texture: Texture<'_>,
+    y0: usize,
+    out: &mut [u8],
+) -> EncodeStats {
     let g = k.geometry;
     let w = g.width;
     let rows = out.len() / g.row_bytes();
@@ -355,7 +440,12 @@ pub fn encode_rows(k: &EncodeKernel<'_>, phase: &[f32], texture: Texture<'_>, y0
         // Padding columns repeat the last column of their tile.
         for x in w..g.tile_width {
             let fine = g.fine.map(|(a, b)| [a, b]);
-            for v in [g.sin, g.cos].iter().chain(fine.iter().flatten()).chain(&g.texture).chain(g.constant.iter().map(|(v, _)| v)) {
+            for v in [g.sin, g.cos]
+                .iter()
+                .chain(fine.iter().flatten())
+                .chain(&g.texture)
+                .chain(g.constant.iter().map(|(v, _)| v))
+            {
                 out[v.at(x, r)] = out[v.at(w - 1, r)];
             }
         }
@@ -365,7 +455,12 @@ pub fn encode_rows(k: &EncodeKernel<'_>, phase: &[f32], texture: Texture<'_>, y0
 
 /// [`encode_rows`] over the whole image in parallel row strips. `out` must hold
 /// [`LayoutGeometry::image_bytes`].
-pub fn encode_image(k: &EncodeKernel<'_>, phase: &[f32], texture: Texture<'_>, out: &mut [u8]) -> EncodeStats {
+pub fn encode_image(
+    k: &EncodeKernel<'_>,
+    phase: &[f32],
+    texture: Texture<'_>,
+    out: &mut [u8],
+) -> EncodeStats {
     let rb = k.geometry.row_bytes();
     out.par_chunks_mut(rb * STRIP_ROWS)
         .enumerate()
@@ -387,7 +482,14 @@ pub struct DecodeKernel<'a> {
 /// encoded image) into the encoded-phase units `Φ̃ = Φ/s` (NaN where invalid), the wrapped
 /// fine phase `k·Φ/s` (layouts with a fine pair; NaN otherwise) and the texture sample (DN).
 /// Returns the number of valid pixels.
-pub fn decode_rows(k: &DecodeKernel<'_>, image: &[u8], y0: usize, phase: &mut [f32], fine: &mut [f32], texture: &mut [f32]) -> usize {
+pub fn decode_rows(
+    k: &DecodeKernel<'_>,
+    image: &[u8],
+    y0: usize,
+    phase: &mut [f32],
+    fine: &mut [f32],
+    texture: &mut [f32],
+) -> usize {
     let g = k.geometry;
     let w = g.width;
     let rows = phase.len() / w;
@@ -429,7 +531,13 @@ pub fn decode_rows(k: &DecodeKernel<'_>, image: &[u8], y0: usize, phase: &mut [f
 }
 
 /// [`decode_rows`] over the whole image in parallel row strips.
-pub fn decode_image(k: &DecodeKernel<'_>, image: &[u8], phase: &mut [f32], fine: &mut [f32], texture: &mut [f32]) -> usize {
+pub fn decode_image(
+    k: &DecodeKernel<'_>,
+    image: &[u8],
+    phase: &mut [f32],
+    fine: &mut [f32],
+    texture: &mut [f32],
+) -> usize {
     let w = k.geometry.width;
     phase
         .par_chunks_mut(w * STRIP_ROWS)
@@ -443,7 +551,13 @@ pub fn decode_image(k: &DecodeKernel<'_>, image: &[u8], phase: &mut [f32], fine:
 /// Scalar: absolute phase `Φ` from the (jump-fixed) coarse encoded phase `Φ̃` and, for layouts
 /// with a fine pair, the wrapped fine phase `φ_f`:
 /// `Φ = (s/k)·(φ_f + 2π·round((k·Φ̃ − φ_f)/2π))`; without one `Φ = s·Φ̃`.
-pub fn combine(coarse: &[f32], fine: Option<&[f32]>, scale: f32, fine_factor: f32, out: &mut [f32]) {
+pub fn combine(
+    coarse: &[f32],
+    fine: Option<&[f32]>,
+    scale: f32,
+    fine_factor: f32,
+    out: &mut [f32],
+) {
     match fine {
         None => {
             for (o, &c) in out.iter_mut().zip(coarse) {

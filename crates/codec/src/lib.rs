@@ -134,7 +134,9 @@ pub use error::CodecError;
 pub use layout::{EncodeStats, EncodedImage, FrameLayout, LayoutGeometry, Texture};
 pub use metrics::{compare, compare_with, CompareOptions, ErrorStats, FrameEval, RateStats};
 pub use obj::{mtl_bytes, obj_bytes, texture_png, ObjCounts};
-pub use params::{calibration_fingerprint, CodecParams, FrameHeader, Limits, Sentinel, TextureMode};
+pub use params::{
+    calibration_fingerprint, CodecParams, FrameHeader, Limits, Sentinel, TextureMode,
+};
 
 use fringecast_core::Calibration;
 use fringecast_geometry::Frame3d;
@@ -151,14 +153,21 @@ pub fn encode_frame_bytes(
     let enc = Encoder::new(calib, cfg)?;
     let mut img = EncodedImage::default();
     let st = enc.encode_frame(frame, &mut img)?;
-    let header = FrameHeader { params: enc.params().clone(), calibration: embed_calibration.then(|| calib.clone()) };
+    let header = FrameHeader {
+        params: enc.params().clone(),
+        calibration: embed_calibration.then(|| calib.clone()),
+    };
     Ok((write(&header, &img, container)?, st))
 }
 
 /// Decode container bytes into a frame in one call (builds a [`Decoder`]). `calib`: the
 /// calibration to use, checked against the frame's fingerprint; `None`: the calibration
 /// embedded in the frame ([`CodecError::NoCalibration`] when there is none).
-pub fn decode_frame_bytes(bytes: &[u8], calib: Option<&Calibration>, limits: &Limits) -> Result<(FrameHeader, Frame3d, DecodeStats), CodecError> {
+pub fn decode_frame_bytes(
+    bytes: &[u8],
+    calib: Option<&Calibration>,
+    limits: &Limits,
+) -> Result<(FrameHeader, Frame3d, DecodeStats), CodecError> {
     let (header, img) = read(bytes, limits)?;
     let c = match (calib, &header.calibration) {
         (Some(c), _) => c,

@@ -31,7 +31,10 @@ pub struct CompareOptions {
 
 impl Default for CompareOptions {
     fn default() -> Self {
-        Self { erosion: 2, outlier_mm: 1.0 }
+        Self {
+            erosion: 2,
+            outlier_mm: 1.0,
+        }
     }
 }
 
@@ -58,9 +61,15 @@ impl Acc {
     }
     fn get(&self) -> MeanStd {
         if self.n == 0 {
-            return MeanStd { mean: f64::NAN, std: f64::NAN };
+            return MeanStd {
+                mean: f64::NAN,
+                std: f64::NAN,
+            };
         }
-        MeanStd { mean: self.mean, std: (self.m2 / self.n as f64).sqrt() }
+        MeanStd {
+            mean: self.mean,
+            std: (self.m2 / self.n as f64).sqrt(),
+        }
     }
 }
 
@@ -101,7 +110,11 @@ pub fn erode_mask(mask: &[u8], width: usize, height: usize, r: usize) -> Vec<u8>
             let mut run = 0usize; // consecutive set samples ending at i
             let mut runs = vec![0usize; len];
             for (i, slot) in runs.iter_mut().enumerate() {
-                run = if src[base + i * step] != 0 { run + 1 } else { 0 };
+                run = if src[base + i * step] != 0 {
+                    run + 1
+                } else {
+                    0
+                };
                 *slot = run;
             }
             for i in 0..len {
@@ -117,22 +130,55 @@ pub fn erode_mask(mask: &[u8], width: usize, height: usize, r: usize) -> Vec<u8>
 }
 
 /// [`compare_with`] with the default outlier threshold (1 mm).
-pub fn compare(reference_xyz: &[f32], decoded_xyz: &[f32], width: usize, height: usize, erosion: usize) -> Result<ErrorStats, CodecError> {
-    compare_with(reference_xyz, decoded_xyz, width, height, &CompareOptions { erosion, ..CompareOptions::default() })
+pub fn compare(
+    reference_xyz: &[f32],
+    decoded_xyz: &[f32],
+    width: usize,
+    height: usize,
+    erosion: usize,
+) -> Result<ErrorStats, CodecError> {
+    compare_with(
+        reference_xyz,
+        decoded_xyz,
+        width,
+        height,
+        &CompareOptions {
+            erosion,
+            ..CompareOptions::default()
+        },
+    )
 }
 
 /// Compare interleaved XYZ maps (mm, NaN invalid) of one `width × height` frame.
-pub fn compare_with(reference_xyz: &[f32], decoded_xyz: &[f32], width: usize, height: usize, opts: &CompareOptions) -> Result<ErrorStats, CodecError> {
+pub fn compare_with(
+    reference_xyz: &[f32],
+    decoded_xyz: &[f32],
+    width: usize,
+    height: usize,
+    opts: &CompareOptions,
+) -> Result<ErrorStats, CodecError> {
     let n = width * height;
     check_len("reference XYZ length", 3 * n, reference_xyz.len())?;
     check_len("decoded XYZ length", 3 * n, decoded_xyz.len())?;
     if !(opts.outlier_mm.is_finite() && opts.outlier_mm > 0.0) {
-        return Err(CodecError::Parameter { what: "outlier threshold (mm)", value: opts.outlier_mm, expected: "a positive distance" });
+        return Err(CodecError::Parameter {
+            what: "outlier threshold (mm)",
+            value: opts.outlier_mm,
+            expected: "a positive distance",
+        });
     }
     let ok = |p: &[f32]| p.iter().all(|v| v.is_finite());
-    let mask: Vec<u8> = reference_xyz.chunks_exact(3).map(|p| u8::from(ok(p))).collect();
+    let mask: Vec<u8> = reference_xyz
+        .chunks_exact(3)
+        .map(|p| u8::from(ok(p)))
+        .collect();
     let eroded = erode_mask(&mask, width, height, opts.erosion);
-    let (mut dz, mut dd, mut idz, mut idd) = (Acc::default(), Acc::default(), Acc::default(), Acc::default());
+    let (mut dz, mut dd, mut idz, mut idd) = (
+        Acc::default(),
+        Acc::default(),
+        Acc::default(),
+        Acc::default(),
+    );
     let (mut missing, mut extra, mut outliers) = (0, 0, 0);
     let (mut sq, mut max) = (0.0f64, 0.0f64);
     for i in 0..n {
@@ -174,7 +220,11 @@ pub fn compare_with(reference_xyz: &[f32], decoded_xyz: &[f32], width: usize, he
         outliers,
         abs_dz: dz.get(),
         dist: dd.get(),
-        rms_dist: if compared > 0 { (sq / compared as f64).sqrt() } else { f64::NAN },
+        rms_dist: if compared > 0 {
+            (sq / compared as f64).sqrt()
+        } else {
+            f64::NAN
+        },
         max_dist: if compared > 0 { max } else { f64::NAN },
         inlier_abs_dz: idz.get(),
         inlier_dist: idd.get(),

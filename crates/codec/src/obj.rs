@@ -42,7 +42,10 @@ fn check_frame(frame: &Frame3d) -> Result<usize, CodecError> {
 
 /// The ASCII OBJ of a frame (see the module docs for the exact format). `mtl_file`: the
 /// material file to reference (e.g. `frame_000000.mtl`), or `None` for geometry only.
-pub fn obj_bytes(frame: &Frame3d, mtl_file: Option<&str>) -> Result<(Vec<u8>, ObjCounts), CodecError> {
+pub fn obj_bytes(
+    frame: &Frame3d,
+    mtl_file: Option<&str>,
+) -> Result<(Vec<u8>, ObjCounts), CodecError> {
     let n = check_frame(frame)?;
     let (w, h) = (frame.width, frame.height);
     let valid = |i: usize| frame.xyz[3 * i..3 * i + 3].iter().all(|v| v.is_finite());
@@ -95,7 +98,13 @@ pub fn obj_bytes(frame: &Frame3d, mtl_file: Option<&str>) -> Result<(Vec<u8>, Ob
             }
         }
     }
-    Ok((s.into_bytes(), ObjCounts { vertices: nv as usize, faces }))
+    Ok((
+        s.into_bytes(),
+        ObjCounts {
+            vertices: nv as usize,
+            faces,
+        },
+    ))
 }
 
 /// The material file referencing the texture image `texture_file`.
@@ -111,8 +120,11 @@ pub fn texture_png(frame: &Frame3d) -> Result<Vec<u8>, CodecError> {
         let mut enc = png::Encoder::new(&mut out, frame.width as u32, frame.height as u32);
         enc.set_color(png::ColorType::Rgb);
         enc.set_depth(png::BitDepth::Eight);
-        let mut w = enc.write_header().map_err(|e| CodecError::Png(e.to_string()))?;
-        w.write_image_data(&frame.texture).map_err(|e| CodecError::Png(e.to_string()))?;
+        let mut w = enc
+            .write_header()
+            .map_err(|e| CodecError::Png(e.to_string()))?;
+        w.write_image_data(&frame.texture)
+            .map_err(|e| CodecError::Png(e.to_string()))?;
         w.finish().map_err(|e| CodecError::Png(e.to_string()))?;
     }
     Ok(out)

@@ -51,7 +51,10 @@ pub struct Sentinel {
 
 impl Default for Sentinel {
     fn default() -> Self {
-        Self { value: SENTINEL_VALUE, min_radius: DEFAULT_VALID_RADIUS }
+        Self {
+            value: SENTINEL_VALUE,
+            min_radius: DEFAULT_VALID_RADIUS,
+        }
     }
 }
 
@@ -137,18 +140,39 @@ impl CodecParams {
             if ok {
                 Ok(())
             } else {
-                Err(CodecError::Parameter { what, value, expected })
+                Err(CodecError::Parameter {
+                    what,
+                    value,
+                    expected,
+                })
             }
         };
-        p("t1 (projector px)", self.t1, self.t1.is_finite() && (3.0..=1e6).contains(&self.t1), "a period of 3 to 1e6 projector pixels")?;
+        p(
+            "t1 (projector px)",
+            self.t1,
+            self.t1.is_finite() && (3.0..=1e6).contains(&self.t1),
+            "a period of 3 to 1e6 projector pixels",
+        )?;
         if let Some(t2) = self.t2 {
-            p("t2 (projector px)", t2, t2.is_finite() && t2 > self.t1 && t2 <= 1e7, "a period above t1")?;
+            p(
+                "t2 (projector px)",
+                t2,
+                t2.is_finite() && t2 > self.t1 && t2 <= 1e7,
+                "a period above t1",
+            )?;
         }
-        p("scale s", self.scale, self.scale.is_finite() && (0.05..=1e4).contains(&self.scale), "0.05 ≤ s ≤ 10000")?;
+        p(
+            "scale s",
+            self.scale,
+            self.scale.is_finite() && (0.05..=1e4).contains(&self.scale),
+            "0.05 ≤ s ≤ 10000",
+        )?;
         p(
             "margin_periods",
             self.margin_periods,
-            self.margin_periods.is_finite() && self.margin_periods >= 0.0 && 2.0 * self.margin_periods < self.scale,
+            self.margin_periods.is_finite()
+                && self.margin_periods >= 0.0
+                && 2.0 * self.margin_periods < self.scale,
             "0 ≤ margin < s/2",
         )?;
         p(
@@ -157,11 +181,18 @@ impl CodecParams {
             self.fine_factor.is_finite() && (1.0..=64.0).contains(&self.fine_factor),
             "1 ≤ k ≤ 64",
         )?;
-        p("z_min (mm)", self.z_min, self.z_min.is_finite() && self.z_min > 0.0, "a positive depth")?;
+        p(
+            "z_min (mm)",
+            self.z_min,
+            self.z_min.is_finite() && self.z_min > 0.0,
+            "a positive depth",
+        )?;
         p(
             "sentinel min_radius (DN)",
             self.sentinel.min_radius,
-            self.sentinel.min_radius.is_finite() && self.sentinel.min_radius > 1.0 && self.sentinel.min_radius < 126.0,
+            self.sentinel.min_radius.is_finite()
+                && self.sentinel.min_radius > 1.0
+                && self.sentinel.min_radius < 126.0,
             "between 1 and 126 DN (the sentinel sits at 0.71, valid pixels at 127.5)",
         )?;
         let sv = self.sentinel.value as f64 - 127.5;
@@ -212,7 +243,10 @@ impl FrameHeader {
         // Check the format name first so that foreign JSON gets a precise message.
         let v: serde_json::Value = serde_json::from_slice(bytes)
             .map_err(|e| CodecError::ForeignParams(format!("not JSON: {e}")))?;
-        let format = v.get("params").and_then(|p| p.get("format")).and_then(|f| f.as_str());
+        let format = v
+            .get("params")
+            .and_then(|p| p.get("format"))
+            .and_then(|f| f.as_str());
         if format != Some(FORMAT_NAME) {
             return Err(CodecError::ForeignParams(format!(
                 "params.format is {format:?}, expected {FORMAT_NAME:?}"
@@ -239,7 +273,8 @@ impl FrameHeader {
 /// extrinsics; not the depth range): `fnv1a64:` + 16 hex digits of the 64-bit FNV-1a hash of
 /// their compact JSON. It detects a wrong calibration; it is not a cryptographic hash.
 pub fn calibration_fingerprint(calib: &Calibration) -> String {
-    let json = serde_json::to_vec(&(&calib.camera, &calib.projector, &calib.extrinsics)).unwrap_or_default();
+    let json = serde_json::to_vec(&(&calib.camera, &calib.projector, &calib.extrinsics))
+        .unwrap_or_default();
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
     for b in json {
         h ^= b as u64;
@@ -260,6 +295,9 @@ pub struct Limits {
 impl Default for Limits {
     /// 32 Mpx (a 3×-tiled 4K frame fits) and 64 KiB of header.
     fn default() -> Self {
-        Self { max_pixels: 32 << 20, max_header_bytes: 64 << 10 }
+        Self {
+            max_pixels: 32 << 20,
+            max_header_bytes: 64 << 10,
+        }
     }
 }

@@ -14,7 +14,11 @@ fn small_frame() -> Frame3d {
             if (x, y) == (2, 1) || (x == 4 && y == 3) {
                 continue; // invalid pixels
             }
-            f.xyz[3 * i..3 * i + 3].copy_from_slice(&[x as f32 * 1.25 - 3.0, y as f32 * 0.5 + 0.123_456_7, 700.0 + x as f32 * 0.01]);
+            f.xyz[3 * i..3 * i + 3].copy_from_slice(&[
+                x as f32 * 1.25 - 3.0,
+                y as f32 * 0.5 + 0.123_456_7,
+                700.0 + x as f32 * 0.01,
+            ]);
             f.texture[3 * i..3 * i + 3].copy_from_slice(&[x as u8 * 40, y as u8 * 50, 9]);
         }
     }
@@ -27,12 +31,28 @@ fn obj_parses_back() {
     let (bytes, counts) = obj_bytes(&f, Some("frame.mtl")).unwrap();
     let text = String::from_utf8(bytes).unwrap();
     let lines: Vec<&str> = text.lines().collect();
-    let v: Vec<Vec<f64>> = lines.iter().filter(|l| l.starts_with("v ")).map(|l| l[2..].split(' ').map(|t| t.parse().unwrap()).collect()).collect();
-    let vt: Vec<&str> = lines.iter().copied().filter(|l| l.starts_with("vt ")).collect();
+    let v: Vec<Vec<f64>> = lines
+        .iter()
+        .filter(|l| l.starts_with("v "))
+        .map(|l| l[2..].split(' ').map(|t| t.parse().unwrap()).collect())
+        .collect();
+    let vt: Vec<&str> = lines
+        .iter()
+        .copied()
+        .filter(|l| l.starts_with("vt "))
+        .collect();
     let faces: Vec<Vec<(usize, usize)>> = lines
         .iter()
         .filter(|l| l.starts_with("f "))
-        .map(|l| l[2..].split(' ').map(|t| { let (a, b) = t.split_once('/').unwrap(); (a.parse().unwrap(), b.parse().unwrap()) }).collect())
+        .map(|l| {
+            l[2..]
+                .split(' ')
+                .map(|t| {
+                    let (a, b) = t.split_once('/').unwrap();
+                    (a.parse().unwrap(), b.parse().unwrap())
+                })
+                .collect()
+        })
         .collect();
     // 20 pixels, 2 invalid → 18 vertices. Cells (4×3 = 12) touching an invalid pixel: (1,0),(2,0),
     // (1,1),(2,1) around (2,1) and (3,2) around (4,3) → 7 full cells, 14 triangles.
@@ -40,7 +60,13 @@ fn obj_parses_back() {
     assert_eq!((counts.vertices, counts.faces), (18, 14));
     assert!(lines.contains(&"mtllib frame.mtl") && lines.contains(&"usemtl fringecast_texture"));
     // 6-decimal fixed format, values round-trip to 5e-7.
-    assert!(lines.iter().filter(|l| l.starts_with("v ")).all(|l| l.split(' ').skip(1).all(|t| t.split('.').nth(1).map(str::len) == Some(6))));
+    assert!(lines
+        .iter()
+        .filter(|l| l.starts_with("v "))
+        .all(|l| l
+            .split(' ')
+            .skip(1)
+            .all(|t| t.split('.').nth(1).map(str::len) == Some(6))));
     assert!((v[0][1] - 0.123_457).abs() < 1e-9, "{:?}", v[0]);
     for f in &faces {
         assert_eq!(f.len(), 3);
@@ -113,7 +139,11 @@ fn erosion_matches_brute_force() {
                     for dx in -(r as isize)..=r as isize {
                         let (xx, yy) = (x as isize + dx, y as isize + dy);
                         let inside = xx >= 0 && yy >= 0 && (xx as usize) < w && (yy as usize) < h;
-                        want &= if inside { mask[yy as usize * w + xx as usize] } else { 0 };
+                        want &= if inside {
+                            mask[yy as usize * w + xx as usize]
+                        } else {
+                            0
+                        };
                     }
                 }
                 assert_eq!(got[y * w + x], want, "r {r} at ({x},{y})");

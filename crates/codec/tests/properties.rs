@@ -32,13 +32,22 @@ fn rig_state() -> &'static Rig {
             .into_iter()
             .map(|l| {
                 // Random maps are not smooth: no median jump fix.
-                let cfg = EncoderConfig { jump_fix: false, ..EncoderConfig::new(l, FringeAxis::X, T1, T2) };
+                let cfg = EncoderConfig {
+                    jump_fix: false,
+                    ..EncoderConfig::new(l, FringeAxis::X, T1, T2)
+                };
                 let e = Encoder::new(&calib, &cfg).unwrap();
                 let d = Decoder::new(&calib, e.params()).unwrap();
                 (e, Mutex::new(d))
             })
             .collect();
-        Rig { calib, pmin_h, pmin_l, sign: if inc { 1.0 } else { -1.0 }, coders }
+        Rig {
+            calib,
+            pmin_h,
+            pmin_l,
+            sign: if inc { 1.0 } else { -1.0 },
+            coders,
+        }
     })
 }
 
@@ -47,8 +56,13 @@ fn round_trip(layout: usize, phase: &[f32], container: Container) -> (EncodeStat
     let (enc, dec) = &r.coders[layout];
     let n = phase.len();
     let mut img = EncodedImage::default();
-    let st = enc.encode(phase, Texture::Plane(&vec![77; n]), &mut img).unwrap();
-    let header = FrameHeader { params: enc.params().clone(), calibration: None };
+    let st = enc
+        .encode(phase, Texture::Plane(&vec![77; n]), &mut img)
+        .unwrap();
+    let header = FrameHeader {
+        params: enc.params().clone(),
+        calibration: None,
+    };
     let bytes = write(&header, &img, container).unwrap();
     let (_, img2) = read(&bytes, &Limits::default()).unwrap();
     let mut out = vec![0f32; n];
@@ -59,7 +73,11 @@ fn round_trip(layout: usize, phase: &[f32], container: Container) -> (EncodeStat
 /// The quantisation bound on Φ of a layout: `s·B`, or `(s/k)·B` with a fine pair.
 fn bound_of(layout: usize) -> f32 {
     let p = rig_state().coders[layout].0.params();
-    let eff = if p.layout == FrameLayout::LumaTilesDual { p.scale / p.fine_factor } else { p.scale };
+    let eff = if p.layout == FrameLayout::LumaTilesDual {
+        p.scale / p.fine_factor
+    } else {
+        p.scale
+    };
     (eff * QUANTISATION_BOUND) as f32 + 1e-4
 }
 

@@ -6,8 +6,8 @@ use anyhow::{Context, Result};
 use clap::Parser;
 
 use fringecast_codec::{
-    compare, decode_frame_bytes, obj_bytes, read, Container, Decoder, EncodedImage, Encoder, EncoderConfig, ErrorStats, FrameEval,
-    FrameHeader, FrameLayout, Limits, RateStats, TextureMode,
+    compare, decode_frame_bytes, obj_bytes, read, Container, Decoder, EncodedImage, Encoder,
+    EncoderConfig, ErrorStats, FrameEval, FrameHeader, FrameLayout, Limits, RateStats, TextureMode,
 };
 use fringecast_core::{Calibration, FringeAxis, PatternGroup};
 use fringecast_geometry::{Frame3d, Reconstructor, SensorConfig};
@@ -50,7 +50,13 @@ impl Sensing {
             ..Default::default()
         };
         let rec = Reconstructor::new(&calib, &m.patterns, m.width, m.height, m.bayer, sc)
-            .with_context(|| format!("calibration {} does not fit capture {}", calib_path.display(), dir.display()))?;
+            .with_context(|| {
+                format!(
+                    "calibration {} does not fit capture {}",
+                    calib_path.display(),
+                    dir.display()
+                )
+            })?;
         cap.check_files()?;
         let periods: Vec<(FringeAxis, f64)> = m
             .patterns
@@ -68,10 +74,25 @@ impl Sensing {
             (Some(cfa), false) => TextureMode::Bayer { cfa },
             _ => TextureMode::Grey,
         };
-        let cfg = EncoderConfig { scale: o.scale, texture, ..EncoderConfig::new(layout, axis, t1, t2) };
+        let cfg = EncoderConfig {
+            scale: o.scale,
+            texture,
+            ..EncoderConfig::new(layout, axis, t1, t2)
+        };
         let n = m.images_per_frame();
-        let bufs = if m.bit_depth == 16 { Buffers::U16(vec![Vec::new(); n]) } else { Buffers::U8(vec![Vec::new(); n]) };
-        Ok(Self { frame: Frame3d::new(m.width, m.height), cap, calib, rec, bufs, cfg })
+        let bufs = if m.bit_depth == 16 {
+            Buffers::U16(vec![Vec::new(); n])
+        } else {
+            Buffers::U8(vec![Vec::new(); n])
+        };
+        Ok(Self {
+            frame: Frame3d::new(m.width, m.height),
+            cap,
+            calib,
+            rec,
+            bufs,
+            cfg,
+        })
     }
 
     fn reconstruct(&mut self, i: usize) -> Result<()> {
@@ -117,7 +138,10 @@ pub fn encode(a: EncodeArgs) -> Result<()> {
     let container = Container::parse(&a.codec)?;
     let mut s = Sensing::open(&a.dir, a.calib.as_deref(), &a.opts)?;
     let enc = Encoder::new(&s.calib, &s.cfg)?;
-    let header = FrameHeader { params: enc.params().clone(), calibration: (!a.no_embed_calib).then(|| s.calib.clone()) };
+    let header = FrameHeader {
+        params: enc.params().clone(),
+        calibration: (!a.no_embed_calib).then(|| s.calib.clone()),
+    };
     let out = StagedDir::new(&a.out, a.force)?;
     let frames = s.cap.manifest.frames;
     let mut img = EncodedImage::default();
@@ -127,13 +151,19 @@ pub fn encode(a: EncodeArgs) -> Result<()> {
         s.reconstruct(i)?;
         let st = enc.encode_frame(&s.frame, &mut img)?;
         let bytes = fringecast_codec::write(&header, &img, container)?;
-        fringecast_io::output::write_file(&out.join(format!("frame_{i:06}.{}", container.extension())), &bytes)?;
+        fringecast_io::output::write_file(
+            &out.join(format!("frame_{i:06}.{}", container.extension())),
+            &bytes,
+        )?;
         per_frame.push(serde_json::json!({ "bytes": bytes.len(), "valid": st.valid, "out_of_range": st.out_of_range }));
         pb.inc(1);
     }
     pb.finish_and_clear();
     let summary = serde_json::json!({ "capture": a.dir, "container": container, "params": enc.params(), "frames": per_frame });
-    fringecast_io::output::write_file(&out.join("codec.json"), serde_json::to_string_pretty(&summary)?.as_bytes())?;
+    fringecast_io::output::write_file(
+        &out.join("codec.json"),
+        serde_json::to_string_pretty(&summary)?.as_bytes(),
+    )?;
     let path = out.commit()?;
     tracing::info!("encoded {frames} frame(s) into {}", path.display());
     Ok(())
@@ -166,7 +196,10 @@ pub fn decode(a: DecodeArgs) -> Result<()> {
             .with_context(|| format!("cannot list {}", a.input.display()))?
             .filter_map(|e| e.ok().map(|e| e.path()))
             .filter(|p| {
-                let n = p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+                let n = p
+                    .file_name()
+                    .map(|n| n.to_string_lossy().into_owned())
+                    .unwrap_or_default();
                 n.starts_with("frame_") && (n.ends_with(".png") || n.ends_with(".jpg"))
             })
             .collect()
@@ -174,18 +207,35 @@ pub fn decode(a: DecodeArgs) -> Result<()> {
         vec![a.input.clone()]
     };
     inputs.sort();
-    anyhow::ensure!(!inputs.is_empty(), "{} holds no frame_NNNNNN.png or .jpg", a.input.display());
-    let calib = a.calib.as_deref().map(fringecast_io::read_calibration).transpose()?;
+    anyhow::ensure!(
+        !inputs.is_empty(),
+        "{} holds no frame_NNNNNN.png or .jpg",
+        a.input.display()
+    );
+    let calib = a
+        .calib
+        .as_deref()
+        .map(fringecast_io::read_calibration)
+        .transpose()?;
     let out = StagedDir::new(&a.out, a.force)?;
     let limits = Limits::default();
     let pb = crate::progress::bar(inputs.len() as u64, "decode");
     for p in &inputs {
         let bytes = fringecast_io::limits::read_limited(p, MAX_FRAME_BYTES)?;
-        let (header, frame, _) = decode_frame_bytes(&bytes, calib.as_ref(), &limits).with_context(|| format!("{}", p.display()))?;
-        let stem = p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "frame".into());
+        let (header, frame, _) = decode_frame_bytes(&bytes, calib.as_ref(), &limits)
+            .with_context(|| format!("{}", p.display()))?;
+        let stem = p
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "frame".into());
         let (w, h) = (header.params.width, header.params.height);
         ply::write_ply(&out.join(format!("{stem}.ply")), &frame.xyz, &frame.texture)?;
-        fringecast_io::image::write_rgb8(&out.join(format!("{stem}_texture.png")), w, h, &frame.texture)?;
+        fringecast_io::image::write_rgb8(
+            &out.join(format!("{stem}_texture.png")),
+            w,
+            h,
+            &frame.texture,
+        )?;
         if a.xyz {
             npy::write_xyz(&out.join(format!("{stem}_xyz.npy")), w, h, &frame.xyz)?;
         }
@@ -218,22 +268,39 @@ pub struct EvalArgs {
 }
 
 pub fn eval(a: EvalArgs) -> Result<()> {
-    let containers: Vec<Container> = a.codec.iter().map(|c| Container::parse(c)).collect::<Result<_, _>>()?;
+    let containers: Vec<Container> = a
+        .codec
+        .iter()
+        .map(|c| Container::parse(c))
+        .collect::<Result<_, _>>()?;
     let mut s = Sensing::open(&a.dir, a.calib.as_deref(), &a.opts)?;
     let enc = Encoder::new(&s.calib, &s.cfg)?;
     let mut dec = Decoder::new(&s.calib, enc.params())?;
-    let header = FrameHeader { params: enc.params().clone(), calibration: None };
+    let header = FrameHeader {
+        params: enc.params().clone(),
+        calibration: None,
+    };
     let (w, h) = (s.frame.width, s.frame.height);
     let frames = s.cap.manifest.frames;
     let mut img = EncodedImage::default();
     let mut decoded = Frame3d::new(w, h);
-    let mut rows: Vec<(String, Vec<FrameEval>)> = containers.iter().map(|c| (container_name(c), Vec::new())).collect();
+    let mut rows: Vec<(String, Vec<FrameEval>)> = containers
+        .iter()
+        .map(|c| (container_name(c), Vec::new()))
+        .collect();
     for i in 0..frames {
         s.reconstruct(i)?;
         let (obj, _) = obj_bytes(&s.frame, None)?;
         let truth_path = s.cap.frame_dir(i).join("truth_xyz.npy");
-        let truth = if truth_path.is_file() { Some(npy::read_xyz(&truth_path)?.2) } else { None };
-        let rec_vs_truth = truth.as_ref().map(|t| compare(t, &s.frame.xyz, w, h, a.erosion)).transpose()?;
+        let truth = if truth_path.is_file() {
+            Some(npy::read_xyz(&truth_path)?.2)
+        } else {
+            None
+        };
+        let rec_vs_truth = truth
+            .as_ref()
+            .map(|t| compare(t, &s.frame.xyz, w, h, a.erosion))
+            .transpose()?;
         enc.encode_frame(&s.frame, &mut img)?;
         for (c, (_, evals)) in containers.iter().zip(rows.iter_mut()) {
             let bytes = fringecast_codec::write(&header, &img, *c)?;
@@ -242,7 +309,10 @@ pub fn eval(a: EvalArgs) -> Result<()> {
             evals.push(FrameEval {
                 rate: RateStats::new(bytes.len(), obj.len(), w * h),
                 vs_reconstruction: compare(&s.frame.xyz, &decoded.xyz, w, h, a.erosion)?,
-                vs_truth: truth.as_ref().map(|t| compare(t, &decoded.xyz, w, h, a.erosion)).transpose()?,
+                vs_truth: truth
+                    .as_ref()
+                    .map(|t| compare(t, &decoded.xyz, w, h, a.erosion))
+                    .transpose()?,
                 reconstruction_vs_truth: rec_vs_truth,
             });
         }
@@ -253,12 +323,25 @@ pub fn eval(a: EvalArgs) -> Result<()> {
         enc.params().scale,
         a.erosion
     );
-    println!("{:<14} {:>10} {:>9} {:>12} {:>12} {:>12} {:>10} {:>12}", "codec", "bytes", "ratio", "mean|dz| mm", "std|dz| mm", "mean 3D mm", "outliers", "vs truth mm");
+    println!(
+        "{:<14} {:>10} {:>9} {:>12} {:>12} {:>12} {:>10} {:>12}",
+        "codec",
+        "bytes",
+        "ratio",
+        "mean|dz| mm",
+        "std|dz| mm",
+        "mean 3D mm",
+        "outliers",
+        "vs truth mm"
+    );
     for (name, evals) in &rows {
         let nf = evals.len().max(1) as f64;
         let avg = |f: &dyn Fn(&FrameEval) -> f64| evals.iter().map(f).sum::<f64>() / nf;
         let truth = if evals.iter().all(|e| e.vs_truth.is_some()) && !evals.is_empty() {
-            format!("{:.4}", avg(&|e| e.vs_truth.map_or(0.0, |t: ErrorStats| t.dist.mean)))
+            format!(
+                "{:.4}",
+                avg(&|e| e.vs_truth.map_or(0.0, |t: ErrorStats| t.dist.mean))
+            )
         } else {
             "-".into()
         };
@@ -281,7 +364,8 @@ pub fn eval(a: EvalArgs) -> Result<()> {
         });
         let tmp = p.with_extension("json.partial");
         fringecast_io::output::write_file(&tmp, serde_json::to_string_pretty(&report)?.as_bytes())?;
-        std::fs::rename(&tmp, p).with_context(|| format!("cannot move the report to {}", p.display()))?;
+        std::fs::rename(&tmp, p)
+            .with_context(|| format!("cannot move the report to {}", p.display()))?;
     }
     Ok(())
 }
@@ -289,7 +373,10 @@ pub fn eval(a: EvalArgs) -> Result<()> {
 fn container_name(c: &Container) -> String {
     match c {
         Container::Png { .. } => "png".into(),
-        Container::Jpeg { quality, subsampling } => match subsampling {
+        Container::Jpeg {
+            quality,
+            subsampling,
+        } => match subsampling {
             fringecast_codec::ChromaSubsampling::S444 => format!("jpeg:{quality}"),
             fringecast_codec::ChromaSubsampling::S420 => format!("jpeg:{quality}:420"),
         },

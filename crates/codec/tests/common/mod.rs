@@ -4,7 +4,10 @@
 
 use std::f64::consts::PI;
 
-use fringecast_core::{rotation_from_rodrigues, BrownDistortion, Calibration, DepthRange, Extrinsics, FringeAxis, PinholeCamera};
+use fringecast_core::{
+    rotation_from_rodrigues, BrownDistortion, Calibration, DepthRange, Extrinsics, FringeAxis,
+    PinholeCamera,
+};
 use fringecast_geometry::maps::projector_coordinate;
 use fringecast_geometry::{camera_rays, ReferencePhase, TriangulationMaps};
 
@@ -29,7 +32,13 @@ pub fn rig_scaled(k: usize) -> Calibration {
             fy: 1500.0 / kf,
             cx: (w as f64 - 1.0) / 2.0 + 0.3,
             cy: (h as f64 - 1.0) / 2.0 - 0.2,
-            distortion: BrownDistortion { k1: -0.08, k2: 0.1, p1: 0.0004, p2: -0.0003, k3: 0.0 },
+            distortion: BrownDistortion {
+                k1: -0.08,
+                k2: 0.1,
+                p1: 0.0004,
+                p2: -0.0003,
+                k3: 0.0,
+            },
         },
         projector: PinholeCamera {
             width: 1140,
@@ -40,8 +49,14 @@ pub fn rig_scaled(k: usize) -> Calibration {
             cy: 455.5,
             distortion: BrownDistortion::default(),
         },
-        extrinsics: Extrinsics { rotation: rot, translation: [-rc[0], -rc[1], -rc[2]] },
-        depth_range: Some(DepthRange { z_min: Z_MIN, z_max: 1000.0 }),
+        extrinsics: Extrinsics {
+            rotation: rot,
+            translation: [-rc[0], -rc[1], -rc[2]],
+        },
+        depth_range: Some(DepthRange {
+            z_min: Z_MIN,
+            z_max: 1000.0,
+        }),
     }
 }
 
@@ -53,7 +68,13 @@ pub fn rig() -> Calibration {
 pub type Scene = dyn Fn([f64; 2]) -> Option<f64>;
 
 /// A sphere of radius `r` centred at `c` in front of a plane `z = zp + ax·X + ay·Y`.
-pub fn sphere_on_plane(c: [f64; 3], r: f64, zp: f64, ax: f64, ay: f64) -> impl Fn([f64; 2]) -> Option<f64> {
+pub fn sphere_on_plane(
+    c: [f64; 3],
+    r: f64,
+    zp: f64,
+    ax: f64,
+    ay: f64,
+) -> impl Fn([f64; 2]) -> Option<f64> {
     move |ray: [f64; 2]| {
         let d = [ray[0], ray[1], 1.0];
         let dd = d[0] * d[0] + d[1] * d[1] + 1.0;
@@ -96,7 +117,11 @@ pub fn texture(w: usize, h: usize) -> Vec<u8> {
     (0..w * h)
         .map(|i| {
             let (x, y) = ((i % w) as f64, (i / w) as f64);
-            (128.0 + 80.0 * (x / 23.0).sin() * (y / 17.0).cos() + 30.0 * ((x + 2.0 * y) / 3.1).sin()).round().clamp(0.0, 255.0) as u8
+            (128.0
+                + 80.0 * (x / 23.0).sin() * (y / 17.0).cos()
+                + 30.0 * ((x + 2.0 * y) / 3.1).sin())
+            .round()
+            .clamp(0.0, 255.0) as u8
         })
         .collect()
 }
@@ -105,13 +130,17 @@ pub fn texture(w: usize, h: usize) -> Vec<u8> {
 pub fn phi_min(calib: &Calibration, period: f64) -> (Vec<f32>, bool) {
     let maps = TriangulationMaps::new(calib, FringeAxis::X).expect("maps");
     let r = ReferencePhase::new(calib, &maps, period, Z_MIN).expect("reference");
-    (r.phase, r.direction == fringecast_phase::unwrap::Direction::Increasing)
+    (
+        r.phase,
+        r.direction == fringecast_phase::unwrap::Direction::Increasing,
+    )
 }
 
 /// XYZ of a phase map through the triangulation maps.
 pub fn xyz_of(calib: &Calibration, phase: &[f32]) -> Vec<f32> {
     let maps = TriangulationMaps::new(calib, FringeAxis::X).expect("maps");
     let mut xyz = vec![0f32; 3 * phase.len()];
-    maps.phase_to_xyz(phase, (T1 / (2.0 * PI)) as f32, &mut xyz).expect("xyz");
+    maps.phase_to_xyz(phase, (T1 / (2.0 * PI)) as f32, &mut xyz)
+        .expect("xyz");
     xyz
 }
