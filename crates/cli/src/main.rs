@@ -31,6 +31,12 @@ enum Command {
     Demo(cmd::demo::Args),
     /// Per-stage and whole-path speed on in-memory virtual-rig frames.
     Bench(cmd::bench::Args),
+    /// Reconstruct a capture and encode every frame as a phase-encoded PNG or JPEG.
+    Encode(cmd::codec::EncodeArgs),
+    /// Decode phase-encoded frames back to PLY (+ NPY) and texture.
+    Decode(cmd::codec::DecodeArgs),
+    /// Compression ratio versus OBJ and 3D error of each codec on a capture.
+    Eval(cmd::codec::EvalArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -51,6 +57,9 @@ fn main() -> std::process::ExitCode {
         Command::Patterns(a) => cmd::patterns::run(a),
         Command::Demo(a) => cmd::demo::run(a),
         Command::Bench(a) => cmd::bench::run(a),
+        Command::Encode(a) => cmd::codec::encode(a),
+        Command::Decode(a) => cmd::codec::decode(a),
+        Command::Eval(a) => cmd::codec::eval(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

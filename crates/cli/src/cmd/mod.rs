@@ -1,6 +1,7 @@
 //! One module per subcommand.
 
 pub mod bench;
+pub mod codec;
 pub mod demo;
 pub mod patterns;
 pub mod reconstruct;
