@@ -27,8 +27,10 @@ enum Command {
     Reconstruct(cmd::reconstruct::Args),
     /// Write the projector images of a pattern set, for a real rig.
     Patterns(cmd::patterns::Args),
-    /// Run the virtual rig live and serve it on 127.0.0.1 (prints the URL).
-    Demo(cmd::demo::Args),
+    /// Serve live 3D video streams over HTTP, WebSocket and HLS.
+    Serve(cmd::demo::ServeArgs),
+    /// The virtual rig end to end, served on 127.0.0.1 (prints the URL).
+    Demo(cmd::demo::DemoArgs),
     /// Per-stage and whole-path speed on in-memory virtual-rig frames.
     Bench(cmd::bench::Args),
     /// Reconstruct a capture and encode every frame as a phase-encoded PNG or JPEG.
@@ -55,7 +57,8 @@ fn main() -> std::process::ExitCode {
         Command::Simulate(a) => cmd::simulate::run(a),
         Command::Reconstruct(a) => cmd::reconstruct::run(a),
         Command::Patterns(a) => cmd::patterns::run(a),
-        Command::Demo(a) => cmd::demo::run(a),
+        Command::Serve(a) => cmd::demo::serve(a),
+        Command::Demo(a) => cmd::demo::demo(a),
         Command::Bench(a) => cmd::bench::run(a),
         Command::Encode(a) => cmd::codec::encode(a),
         Command::Decode(a) => cmd::codec::decode(a),

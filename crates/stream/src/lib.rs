@@ -1,16 +1,25 @@
-//! The live side of fringecast: a pipeline that runs a source (the virtual rig) through the
-//! sensing path at its frame rate, and an HTTP server on top of it.
+//! The live side of fringecast: sources of fringe captures, the per-stream pipeline
+//! (capture → absolute phase → frame encoding → video encoding → delivery) on its own threads
+//! with bounded queues, and the HTTP/WebSocket/HLS server. The wire protocol is specified in
+//! `docs/streaming.md` at the repository root and in [`protocol`].
 //!
-//! This first version serves the live reconstruction as images (texture and a colour-coded
-//! depth map) and statistics; the HLS/WebSocket 3D video stream builds on the same pipeline.
+//! A slow or stalled client never slows the pipeline: every client reads from a bounded
+//! broadcast ring; a client that falls behind loses access units, is told how many, and
+//! resumes at the next key frame.
 
-pub mod live;
+pub mod hub;
+pub mod pipeline;
+pub mod protocol;
 pub mod server;
+pub mod source;
+pub mod video;
 
-pub use live::{LiveConfig, LivePipeline, Snapshot};
-pub use server::{router, serve};
+pub use hub::{Hub, Metrics};
+pub use pipeline::{Stream, StreamConfig};
+pub use server::{router, serve, ServerConfig};
+pub use source::{Capture, Source, SourceSpec};
 
-/// Errors of the live pipeline and the server.
+/// Errors of sources, pipelines and the server.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum StreamError {
@@ -18,6 +27,10 @@ pub enum StreamError {
     Sim(#[from] fringecast_sim::SimError),
     #[error(transparent)]
     Geometry(#[from] fringecast_geometry::GeometryError),
+    #[error(transparent)]
+    Codec(#[from] fringecast_codec::CodecError),
+    #[error(transparent)]
+    Io(#[from] fringecast_io::IoError),
     #[error("cannot listen on {addr}: {source}")]
     Listen {
         addr: String,

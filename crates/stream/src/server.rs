@@ -1,102 +1,501 @@
-//! HTTP endpoints over a [`LivePipeline`].
+//! The HTTP API (specified in `docs/streaming.md`):
+//!
+//! * `GET /` — the viewer page (a placeholder listing the streams until the browser viewer
+//!   lands);
+//! * `GET /streams` — JSON list of streams;
+//! * `GET /ws/{id}` — WebSocket: init message, then the low-latency channel on request;
+//! * `GET /hls/{id}/index.m3u8`, `GET /hls/{id}/seg_N.ts` — live HLS (H.264 streams only);
+//! * `GET /healthz`, `GET /metrics` (Prometheus text).
+//!
+//! Limits: WebSocket connections per IP, requests per second per IP (token bucket), client
+//! message size; an optional token required on every endpoint (`Authorization: Bearer T` or
+//! `?token=T`). Nothing is served from the file system, so no path can escape.
 
+use std::collections::HashMap;
+use std::net::{IpAddr, SocketAddr};
 use std::sync::atomic::Ordering;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
 
-use axum::extract::State;
-use axum::http::{header, StatusCode};
+use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
+use axum::extract::{ConnectInfo, Path, Request, State};
+use axum::http::{header, HeaderMap, StatusCode};
+use axum::middleware::{self, Next};
 use axum::response::{Html, IntoResponse, Response};
 use axum::routing::get;
 use axum::{Json, Router};
+use tokio::sync::broadcast::error::RecvError;
 
-use crate::live::LivePipeline;
+use crate::hub::{Hub, STAGES};
+use crate::protocol::{au_header, ClientMessage, MAX_CLIENT_MESSAGE};
 use crate::StreamError;
 
-const PAGE: &str = r#"<!doctype html>
-<html><head><meta charset="utf-8"><title>fringecast</title>
-<style>body{font:14px system-ui;background:#111;color:#ddd;margin:2em}img{width:480px;margin-right:1em}</style>
-</head><body>
-<h1>fringecast — live virtual rig</h1>
-<p id="stats">…</p>
-<img id="tex" alt="texture"><img id="dep" alt="depth">
-<script>
-async function tick(){
-  try{
-    const s = await (await fetch('/stats')).json();
-    document.getElementById('stats').textContent =
-      `frame ${s.frames} · ${s.valid} valid points · z ${s.z_min.toFixed(1)}–${s.z_max.toFixed(1)} mm · sensing ${s.process_ms.toFixed(1)} ms/frame`;
-    const t = Date.now();
-    document.getElementById('tex').src = '/frame/texture.png?' + t;
-    document.getElementById('dep').src = '/frame/depth.png?' + t;
-  }catch(e){ document.getElementById('stats').textContent = 'server gone: ' + e; }
-}
-setInterval(tick, 500); tick();
-</script></body></html>"#;
-
-/// The routes: `/`, `/healthz`, `/stats`, `/frame/texture.png`, `/frame/depth.png`.
-pub fn router(live: Arc<LivePipeline>) -> Router {
-    Router::new()
-        .route("/", get(|| async { Html(PAGE) }))
-        .route("/healthz", get(|| async { "ok\n" }))
-        .route("/stats", get(stats))
-        .route("/frame/texture.png", get(texture))
-        .route("/frame/depth.png", get(depth))
-        .with_state(live)
+/// Server limits and options.
+#[derive(Clone, Debug)]
+pub struct ServerConfig {
+    pub token: Option<String>,
+    pub max_ws_per_ip: usize,
+    pub requests_per_second: f64,
+    pub burst: f64,
+    /// A client whose socket accepts nothing for this long is disconnected.
+    pub send_timeout: Duration,
 }
 
-async fn stats(State(live): State<Arc<LivePipeline>>) -> Response {
-    let s = match live.latest.read() {
-        Ok(s) => s.clone(),
-        Err(_) => return StatusCode::INTERNAL_SERVER_ERROR.into_response(),
-    };
-    Json(serde_json::json!({
-        "frames": live.frames.load(Ordering::Relaxed),
-        "snapshot_frame": s.frame,
-        "width": s.width,
-        "height": s.height,
-        "valid": s.valid,
-        "z_min": s.z_range.0,
-        "z_max": s.z_range.1,
-        "process_ms": s.process_ms,
-    }))
-    .into_response()
-}
-
-fn png(bytes: Vec<u8>) -> Response {
-    if bytes.is_empty() {
-        return (StatusCode::SERVICE_UNAVAILABLE, "no frame yet\n").into_response();
+impl Default for ServerConfig {
+    fn default() -> Self {
+        Self {
+            token: None,
+            max_ws_per_ip: 128,
+            requests_per_second: 500.0,
+            burst: 1000.0,
+            send_timeout: Duration::from_secs(10),
+        }
     }
-    (
-        [
-            (header::CONTENT_TYPE, "image/png"),
-            (header::CACHE_CONTROL, "no-store"),
-        ],
-        bytes,
+}
+
+#[derive(Debug)]
+struct AppState {
+    hubs: Vec<Arc<Hub>>,
+    cfg: ServerConfig,
+    ws_per_ip: Mutex<HashMap<IpAddr, usize>>,
+    buckets: Mutex<HashMap<IpAddr, (f64, Instant)>>,
+}
+
+type Shared = Arc<AppState>;
+
+impl AppState {
+    fn hub(&self, id: &str) -> Option<Arc<Hub>> {
+        self.hubs.iter().find(|h| h.id == id).cloned()
+    }
+}
+
+/// The router over a set of streams.
+pub fn router(hubs: Vec<Arc<Hub>>, cfg: ServerConfig) -> Router {
+    let state = Arc::new(AppState {
+        hubs,
+        cfg,
+        ws_per_ip: Mutex::new(HashMap::new()),
+        buckets: Mutex::new(HashMap::new()),
+    });
+    Router::new()
+        .route("/", get(index))
+        .route("/healthz", get(|| async { "ok\n" }))
+        .route("/metrics", get(metrics))
+        .route("/streams", get(streams))
+        .route("/ws/{id}", get(ws))
+        .route("/hls/{id}/{file}", get(hls))
+        .layer(middleware::from_fn_with_state(state.clone(), guard))
+        .with_state(state)
+}
+
+fn peer(req: &Request) -> IpAddr {
+    req.extensions()
+        .get::<ConnectInfo<SocketAddr>>()
+        .map(|c| c.0.ip())
+        .unwrap_or(IpAddr::from([127, 0, 0, 1]))
+}
+
+fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+}
+
+/// Token check and per-IP request rate limit.
+async fn guard(State(st): State<Shared>, req: Request, next: Next) -> Response {
+    if let Some(tok) = &st.cfg.token {
+        let from_header = req
+            .headers()
+            .get(header::AUTHORIZATION)
+            .and_then(|v| v.to_str().ok())
+            .and_then(|v| v.strip_prefix("Bearer "))
+            .map(str::to_string);
+        let from_query = req.uri().query().and_then(|q| {
+            q.split('&')
+                .find_map(|kv| kv.strip_prefix("token="))
+                .map(str::to_string)
+        });
+        let ok = [from_header, from_query]
+            .into_iter()
+            .flatten()
+            .any(|t| constant_time_eq(t.as_bytes(), tok.as_bytes()));
+        if !ok {
+            return (
+                StatusCode::UNAUTHORIZED,
+                "a token is required: Authorization: Bearer TOKEN or ?token=TOKEN\n",
+            )
+                .into_response();
+        }
+    }
+    let ip = peer(&req);
+    let allowed = match st.buckets.lock() {
+        Ok(mut b) => {
+            let now = Instant::now();
+            let e = b.entry(ip).or_insert((st.cfg.burst, now));
+            e.0 = (e.0 + now.duration_since(e.1).as_secs_f64() * st.cfg.requests_per_second)
+                .min(st.cfg.burst);
+            e.1 = now;
+            if e.0 >= 1.0 {
+                e.0 -= 1.0;
+                true
+            } else {
+                false
+            }
+        }
+        Err(_) => true,
+    };
+    if !allowed {
+        return (
+            StatusCode::TOO_MANY_REQUESTS,
+            [(header::RETRY_AFTER, "1")],
+            "too many requests\n",
+        )
+            .into_response();
+    }
+    next.run(req).await
+}
+
+async fn index(State(st): State<Shared>) -> Html<String> {
+    let mut rows = String::new();
+    for h in &st.hubs {
+        rows.push_str(&format!(
+            "<li><b>{id}</b> — {w}×{hh} at {fps} fps, {codec}, {layout} layout · <a href=\"/ws/{id}\">/ws/{id}</a>{hls}</li>",
+            id = h.id,
+            w = h.width,
+            hh = h.height,
+            fps = h.fps,
+            codec = h.codec,
+            layout = h.layout,
+            hls = if h.hls_enabled { format!(" · <a href=\"/hls/{}/index.m3u8\">HLS</a>", h.id) } else { String::new() },
+        ));
+    }
+    Html(format!(
+        "<!doctype html><html><head><meta charset=\"utf-8\"><title>fringecast</title></head>\
+         <body style=\"font:14px system-ui;margin:2em\"><h1>fringecast</h1>\
+         <p>Live 3D video streams (the browser viewer is served here once built):</p><ul>{rows}</ul>\
+         <p><a href=\"/streams\">/streams</a> · <a href=\"/metrics\">/metrics</a></p></body></html>"
+    ))
+}
+
+async fn streams(State(st): State<Shared>) -> Json<serde_json::Value> {
+    let list: Vec<_> = st
+        .hubs
+        .iter()
+        .map(|h| {
+            serde_json::json!({
+                "id": h.id, "width": h.width, "height": h.height, "fps": h.fps,
+                "codec": h.codec, "layout": h.layout,
+                "websocket": format!("/ws/{}", h.id),
+                "hls": h.hls_enabled.then(|| format!("/hls/{}/index.m3u8", h.id)),
+            })
+        })
+        .collect();
+    Json(serde_json::json!({ "streams": list }))
+}
+
+async fn metrics(State(st): State<Shared>) -> Response {
+    let mut s = String::new();
+    let mut metric = |name: &str, kind: &str, help: &str, values: Vec<(String, u64)>| {
+        s.push_str(&format!("# HELP {name} {help}\n# TYPE {name} {kind}\n"));
+        for (labels, v) in values {
+            s.push_str(&format!("{name}{{{labels}}} {v}\n"));
+        }
+    };
+    let per = |f: &dyn Fn(&Hub) -> u64| {
+        st.hubs
+            .iter()
+            .map(|h| (format!("stream=\"{}\"", h.id), f(h)))
+            .collect::<Vec<_>>()
+    };
+    let ld = |a: &std::sync::atomic::AtomicU64| a.load(Ordering::Relaxed);
+    metric(
+        "fringecast_frames_captured_total",
+        "counter",
+        "3D frames taken from the source",
+        per(&|h| ld(&h.metrics.frames_captured)),
+    );
+    metric(
+        "fringecast_frames_sensed_total",
+        "counter",
+        "3D frames reconstructed",
+        per(&|h| ld(&h.metrics.frames_sensed)),
+    );
+    metric(
+        "fringecast_frames_encoded_total",
+        "counter",
+        "3D frames encoded",
+        per(&|h| ld(&h.metrics.frames_encoded)),
+    );
+    metric(
+        "fringecast_frames_dropped_total",
+        "counter",
+        "frames dropped because processing fell behind",
+        per(&|h| ld(&h.metrics.frames_dropped_capture)),
+    );
+    metric(
+        "fringecast_client_units_dropped_total",
+        "counter",
+        "access units lagging clients lost",
+        per(&|h| ld(&h.metrics.units_dropped_clients)),
+    );
+    metric(
+        "fringecast_clients",
+        "gauge",
+        "open WebSocket clients",
+        per(&|h| ld(&h.metrics.clients_ws)),
+    );
+    metric(
+        "fringecast_lowlatency_clients",
+        "gauge",
+        "low-latency subscribers",
+        per(&|h| ld(&h.metrics.clients_lowlatency)),
+    );
+    metric(
+        "fringecast_bytes_sent_total",
+        "counter",
+        "bytes sent over WebSocket and HLS",
+        st.hubs
+            .iter()
+            .flat_map(|h| {
+                [
+                    (
+                        format!("stream=\"{}\",channel=\"websocket\"", h.id),
+                        ld(&h.metrics.bytes_sent_ws),
+                    ),
+                    (
+                        format!("stream=\"{}\",channel=\"hls\"", h.id),
+                        ld(&h.metrics.bytes_sent_hls),
+                    ),
+                ]
+            })
+            .collect(),
+    );
+    metric(
+        "fringecast_stage_latency_microseconds",
+        "gauge",
+        "last frame's time per pipeline stage",
+        st.hubs
+            .iter()
+            .flat_map(|h| {
+                STAGES
+                    .iter()
+                    .enumerate()
+                    .map(|(i, name)| {
+                        (
+                            format!("stream=\"{}\",stage=\"{name}\"", h.id),
+                            ld(&h.metrics.stage_us[i]),
+                        )
+                    })
+                    .collect::<Vec<_>>()
+            })
+            .collect(),
+    );
+    metric(
+        "fringecast_pipeline_latency_microseconds",
+        "gauge",
+        "last frame's capture to publish time",
+        per(&|h| ld(&h.metrics.pipeline_us)),
+    );
+    ([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], s).into_response()
+}
+
+async fn hls(State(st): State<Shared>, Path((id, file)): Path<(String, String)>) -> Response {
+    let Some(hub) = st.hub(&id) else {
+        return (StatusCode::NOT_FOUND, "no such stream\n").into_response();
+    };
+    if !hub.hls_enabled {
+        return (
+            StatusCode::NOT_FOUND,
+            "this stream's codec cannot be carried by HLS\n",
+        )
+            .into_response();
+    }
+    Hub::add(&hub.metrics.hls_requests, 1);
+    if file == "index.m3u8" {
+        return match hub.playlist() {
+            Some(p) => {
+                Hub::add(&hub.metrics.bytes_sent_hls, p.len() as u64);
+                (
+                    [
+                        (header::CONTENT_TYPE, "application/vnd.apple.mpegurl"),
+                        (header::CACHE_CONTROL, "no-cache"),
+                    ],
+                    p,
+                )
+                    .into_response()
+            }
+            None => (
+                StatusCode::SERVICE_UNAVAILABLE,
+                [(header::RETRY_AFTER, "1")],
+                "no segment yet\n",
+            )
+                .into_response(),
+        };
+    }
+    let seq = file
+        .strip_prefix("seg_")
+        .and_then(|f| f.strip_suffix(".ts"))
+        .and_then(|n| n.parse::<u64>().ok());
+    match seq.and_then(|s| hub.segment(s)) {
+        Some(bytes) => {
+            Hub::add(&hub.metrics.bytes_sent_hls, bytes.len() as u64);
+            (
+                [
+                    (header::CONTENT_TYPE, "video/mp2t"),
+                    (header::CACHE_CONTROL, "max-age=60"),
+                ],
+                bytes.as_ref().clone(),
+            )
+                .into_response()
+        }
+        None => (
+            StatusCode::NOT_FOUND,
+            "no such segment (it may have left the window)\n",
+        )
+            .into_response(),
+    }
+}
+
+/// Releases a per-IP WebSocket slot.
+struct Slot {
+    st: Shared,
+    ip: IpAddr,
+}
+
+impl Drop for Slot {
+    fn drop(&mut self) {
+        if let Ok(mut m) = self.st.ws_per_ip.lock() {
+            if let Some(n) = m.get_mut(&self.ip) {
+                *n = n.saturating_sub(1);
+                if *n == 0 {
+                    m.remove(&self.ip);
+                }
+            }
+        }
+    }
+}
+
+async fn ws(
+    State(st): State<Shared>,
+    Path(id): Path<String>,
+    ConnectInfo(addr): ConnectInfo<SocketAddr>,
+    _headers: HeaderMap,
+    up: WebSocketUpgrade,
+) -> Response {
+    let Some(hub) = st.hub(&id) else {
+        return (StatusCode::NOT_FOUND, "no such stream\n").into_response();
+    };
+    let ip = addr.ip();
+    {
+        let Ok(mut m) = st.ws_per_ip.lock() else {
+            return StatusCode::INTERNAL_SERVER_ERROR.into_response();
+        };
+        let n = m.entry(ip).or_insert(0);
+        if *n >= st.cfg.max_ws_per_ip {
+            return (
+                StatusCode::TOO_MANY_REQUESTS,
+                "too many WebSocket connections from this address\n",
+            )
+                .into_response();
+        }
+        *n += 1;
+    }
+    let slot = Slot { st: st.clone(), ip };
+    let timeout = st.cfg.send_timeout;
+    up.max_message_size(MAX_CLIENT_MESSAGE)
+        .max_frame_size(MAX_CLIENT_MESSAGE)
+        .on_upgrade(move |socket| async move {
+            tracing::info!("client {addr} connected to stream {}", hub.id);
+            Hub::add(&hub.metrics.clients_ws, 1);
+            session(socket, &hub, timeout).await;
+            hub.metrics.clients_ws.fetch_sub(1, Ordering::Relaxed);
+            drop(slot);
+            tracing::info!("client {addr} left stream {}", hub.id);
+        })
+}
+
+async fn send(socket: &mut WebSocket, msg: Message, timeout: Duration) -> bool {
+    matches!(
+        tokio::time::timeout(timeout, socket.send(msg)).await,
+        Ok(Ok(()))
     )
-        .into_response()
 }
 
-async fn texture(State(live): State<Arc<LivePipeline>>) -> Response {
-    png(live
-        .latest
-        .read()
-        .map(|s| s.texture_png.clone())
-        .unwrap_or_default())
-}
-
-async fn depth(State(live): State<Arc<LivePipeline>>) -> Response {
-    png(live
-        .latest
-        .read()
-        .map(|s| s.depth_png.clone())
-        .unwrap_or_default())
+async fn session(mut socket: WebSocket, hub: &Hub, timeout: Duration) {
+    if !send(&mut socket, Message::Text(hub.init.clone().into()), timeout).await {
+        return;
+    }
+    Hub::add(&hub.metrics.bytes_sent_ws, hub.init.len() as u64);
+    let mut rx: Option<tokio::sync::broadcast::Receiver<Arc<crate::hub::AccessUnit>>> = None;
+    let mut want_key = true;
+    loop {
+        tokio::select! {
+            msg = socket.recv() => match msg {
+                Some(Ok(Message::Text(t))) => match serde_json::from_str::<ClientMessage>(&t) {
+                    Ok(ClientMessage::Subscribe { channel }) if channel == "lowlatency" => {
+                        if rx.is_none() {
+                            let (r, cfg) = hub.subscribe();
+                            rx = Some(r);
+                            want_key = true;
+                            Hub::add(&hub.metrics.clients_lowlatency, 1);
+                            if let Some(c) = cfg {
+                                let mut b = au_header(c.flags, c.index, c.capture_us).to_vec();
+                                b.extend_from_slice(&c.data);
+                                if !send(&mut socket, Message::Binary(b.into()), timeout).await { break; }
+                            }
+                        }
+                    }
+                    Ok(ClientMessage::Unsubscribe) => {
+                        if rx.take().is_some() {
+                            hub.metrics.clients_lowlatency.fetch_sub(1, Ordering::Relaxed);
+                        }
+                    }
+                    _ => {
+                        let e = serde_json::json!({"type": "error", "message": "expected {\"type\":\"subscribe\",\"channel\":\"lowlatency\"} or {\"type\":\"unsubscribe\"}"});
+                        if !send(&mut socket, Message::Text(e.to_string().into()), timeout).await { break; }
+                    }
+                },
+                Some(Ok(Message::Ping(_))) | Some(Ok(Message::Pong(_))) => {}
+                Some(Ok(Message::Binary(_))) => {
+                    let e = serde_json::json!({"type": "error", "message": "clients send text messages only"});
+                    let _ = send(&mut socket, Message::Text(e.to_string().into()), timeout).await;
+                    break;
+                }
+                _ => break,
+            },
+            au = async { match rx.as_mut() { Some(r) => r.recv().await, None => std::future::pending().await } } => match au {
+                Ok(au) => {
+                    if want_key && au.flags & crate::protocol::FLAG_KEY == 0 {
+                        continue;
+                    }
+                    want_key = false;
+                    let mut b = au_header(au.flags, au.index, au.capture_us).to_vec();
+                    b.extend_from_slice(&au.data);
+                    let n = b.len() as u64;
+                    if !send(&mut socket, Message::Binary(b.into()), timeout).await { break; }
+                    Hub::add(&hub.metrics.bytes_sent_ws, n);
+                }
+                Err(RecvError::Lagged(n)) => {
+                    Hub::add(&hub.metrics.units_dropped_clients, n);
+                    want_key = true;
+                    let m = serde_json::json!({"type": "dropped", "frames": n});
+                    if !send(&mut socket, Message::Text(m.to_string().into()), timeout).await { break; }
+                }
+                Err(RecvError::Closed) => break,
+            },
+        }
+    }
+    if rx.is_some() {
+        hub.metrics
+            .clients_lowlatency
+            .fetch_sub(1, Ordering::Relaxed);
+    }
 }
 
 /// Serve until SIGINT/SIGTERM. `on_ready` receives the bound address.
 pub async fn serve(
     listen: &str,
-    live: Arc<LivePipeline>,
-    on_ready: impl FnOnce(std::net::SocketAddr),
+    hubs: Vec<Arc<Hub>>,
+    cfg: ServerConfig,
+    on_ready: impl FnOnce(SocketAddr),
 ) -> Result<(), StreamError> {
     let listener = tokio::net::TcpListener::bind(listen)
         .await
@@ -106,10 +505,13 @@ pub async fn serve(
         })?;
     let addr = listener.local_addr().map_err(StreamError::Server)?;
     on_ready(addr);
-    axum::serve(listener, router(live))
-        .with_graceful_shutdown(shutdown_signal())
-        .await
-        .map_err(StreamError::Server)
+    axum::serve(
+        listener,
+        router(hubs, cfg).into_make_service_with_connect_info::<SocketAddr>(),
+    )
+    .with_graceful_shutdown(shutdown_signal())
+    .await
+    .map_err(StreamError::Server)
 }
 
 async fn shutdown_signal() {

@@ -1,16 +1,49 @@
-//! The server answers on a free loopback port with live data.
+//! The server on a free loopback port: stream list, init message, the low-latency channel
+//! (whose frames decode to the same 3D as a local decode), many clients at once with one that
+//! reads nothing, tokens, limits and unknown paths.
 
+use std::net::SocketAddr;
 use std::sync::Arc;
+use std::time::Duration;
+
+use futures_util::{SinkExt, StreamExt};
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio_tungstenite::tungstenite::Message;
 
 use fringecast_sim::SceneKind;
-use fringecast_stream::{router, LiveConfig, LivePipeline};
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use fringecast_stream::protocol::{parse_au_header, InitMessage, FLAG_KEY, FLAG_PNG};
+use fringecast_stream::{router, ServerConfig, SourceSpec, Stream, StreamConfig};
 
-async fn get(addr: std::net::SocketAddr, path: &str) -> (String, Vec<u8>) {
-    let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
-    s.write_all(format!("GET {path} HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n").as_bytes())
+async fn start(cfg: ServerConfig) -> (SocketAddr, Stream) {
+    let spec = SourceSpec::Sim {
+        scene: SceneKind::Sphere,
+        loop_frames: 2,
+    };
+    let stream = Stream::start(&spec, &StreamConfig::default()).unwrap();
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    let app = router(vec![stream.hub.clone()], cfg);
+    tokio::spawn(async move {
+        axum::serve(
+            listener,
+            app.into_make_service_with_connect_info::<SocketAddr>(),
+        )
         .await
-        .unwrap();
+        .unwrap()
+    });
+    (addr, stream)
+}
+
+async fn get(addr: SocketAddr, path: &str, auth: Option<&str>) -> (String, Vec<u8>) {
+    let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
+    let a = auth
+        .map(|t| format!("Authorization: Bearer {t}\r\n"))
+        .unwrap_or_default();
+    s.write_all(
+        format!("GET {path} HTTP/1.1\r\nHost: x\r\n{a}Connection: close\r\n\r\n").as_bytes(),
+    )
+    .await
+    .unwrap();
     let mut buf = Vec::new();
     s.read_to_end(&mut buf).await.unwrap();
     let split = buf.windows(4).position(|w| w == b"\r\n\r\n").unwrap();
@@ -20,37 +53,225 @@ async fn get(addr: std::net::SocketAddr, path: &str) -> (String, Vec<u8>) {
     )
 }
 
+type Ws =
+    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+
+async fn connect(addr: SocketAddr, id: &str) -> (Ws, InitMessage) {
+    let (mut ws, _) = tokio_tungstenite::connect_async(format!("ws://{addr}/ws/{id}"))
+        .await
+        .unwrap();
+    let first = ws.next().await.unwrap().unwrap();
+    let init: InitMessage = serde_json::from_str(first.to_text().unwrap()).unwrap();
+    (ws, init)
+}
+
+async fn next_binary(ws: &mut Ws) -> Vec<u8> {
+    loop {
+        match tokio::time::timeout(Duration::from_secs(20), ws.next())
+            .await
+            .unwrap()
+            .unwrap()
+            .unwrap()
+        {
+            Message::Binary(b) => return b.to_vec(),
+            _ => continue,
+        }
+    }
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn serves_health_stats_and_live_images() {
-    let live = Arc::new(
-        LivePipeline::start(LiveConfig {
-            scene: SceneKind::Sphere,
-            loop_frames: 2,
-            fps: 30.0,
-        })
-        .unwrap(),
-    );
-    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let addr = listener.local_addr().unwrap();
-    tokio::spawn(async move { axum::serve(listener, router(live)).await.unwrap() });
-    let (h, body) = get(addr, "/healthz").await;
+async fn init_message_and_lowlatency_frames_rebuild_3d() {
+    let (addr, stream) = start(ServerConfig::default()).await;
+    let (h, body) = get(addr, "/streams", None).await;
     assert!(h.starts_with("HTTP/1.1 200"), "{h}");
-    assert_eq!(body, b"ok\n");
-    // wait for the pipeline to publish
-    let mut frames = 0;
-    for _ in 0..100 {
-        let (_, body) = get(addr, "/stats").await;
-        let v: serde_json::Value = serde_json::from_slice(&body).unwrap();
-        frames = v["frames"].as_u64().unwrap();
-        if frames > 3 && v["valid"].as_u64().unwrap() > 200_000 {
+    let v: serde_json::Value = serde_json::from_slice(&body).unwrap();
+    assert_eq!(v["streams"][0]["id"], "sphere");
+    assert_eq!(v["streams"][0]["websocket"], "/ws/sphere");
+
+    let (mut ws, init) = connect(addr, "sphere").await;
+    assert_eq!(init.kind, "init");
+    assert_eq!(init.protocol, 1);
+    assert_eq!((init.width, init.height), (640, 480));
+    assert_eq!(init.fps, 30.0);
+    assert!(init.encoding.z_min > 0.0 && init.encoding.scale > 10.0);
+    init.calibration.validate().unwrap();
+
+    ws.send(Message::Text(
+        r#"{"type":"subscribe","channel":"lowlatency"}"#.into(),
+    ))
+    .await
+    .unwrap();
+    let b = next_binary(&mut ws).await;
+    let (flags, index, cap_us) = parse_au_header(&b).unwrap();
+    assert!(flags & FLAG_KEY != 0 && flags & FLAG_PNG != 0);
+    assert!(cap_us > 1_600_000_000_000_000);
+    // The frame decodes with the init message's calibration alone …
+    let (_, decoded, _) = fringecast_codec::decode_frame_bytes(
+        &b[24..],
+        Some(&init.calibration),
+        &fringecast_codec::Limits::default(),
+    )
+    .unwrap();
+    // … to the same 3D as encoding and decoding the same capture locally.
+    let src = fringecast_stream::Source::load(&SourceSpec::Sim {
+        scene: SceneKind::Sphere,
+        loop_frames: 2,
+    })
+    .unwrap();
+    let imgs: Vec<&[u8]> = src.frames[(index % 2) as usize]
+        .iter()
+        .map(|p| p.as_slice())
+        .collect();
+    let mut rec = fringecast_geometry::Reconstructor::new(
+        &src.calibration,
+        &src.patterns,
+        640,
+        480,
+        None,
+        Default::default(),
+    )
+    .unwrap();
+    let mut f = fringecast_geometry::Frame3d::new(640, 480);
+    rec.process(&imgs, &mut f).unwrap();
+    let cfg = fringecast_codec::EncoderConfig::new(
+        fringecast_codec::FrameLayout::LumaTiles,
+        fringecast_core::FringeAxis::X,
+        36.0,
+        380.0,
+    );
+    let (bytes, _) = fringecast_codec::encode_frame_bytes(
+        &src.calibration,
+        &cfg,
+        &f,
+        fringecast_codec::Container::parse("png").unwrap(),
+        false,
+    )
+    .unwrap();
+    let (_, local, _) =
+        fringecast_codec::decode_frame_bytes(&bytes, Some(&src.calibration), &Default::default())
+            .unwrap();
+    let same = decoded
+        .xyz
+        .iter()
+        .zip(&local.xyz)
+        .all(|(a, b)| a.to_bits() == b.to_bits());
+    assert!(same, "stream frame differs from the local decode");
+    assert!(decoded.valid_count() > 250_000);
+
+    // a bad client message gets an error, not a crash
+    ws.send(Message::Text("hello".into())).await.unwrap();
+    loop {
+        let m = ws.next().await.unwrap().unwrap();
+        if let Message::Text(t) = m {
+            assert!(t.contains("error"), "{t}");
             break;
         }
-        tokio::time::sleep(std::time::Duration::from_millis(100)).await;
     }
-    assert!(frames > 3, "pipeline did not run");
-    let (h, body) = get(addr, "/frame/texture.png").await;
-    assert!(h.contains("image/png"), "{h}");
-    assert_eq!(&body[1..4], b"PNG");
-    let (h, _) = get(addr, "/nope").await;
+    // metrics and health
+    let (_, body) = get(addr, "/metrics", None).await;
+    let text = String::from_utf8(body).unwrap();
+    assert!(
+        text.contains("fringecast_frames_captured_total{stream=\"sphere\"}"),
+        "{text}"
+    );
+    assert!(
+        text.contains("fringecast_stage_latency_microseconds{stream=\"sphere\",stage=\"sensing\"}")
+    );
+    let (h, _) = get(addr, "/healthz", None).await;
+    assert!(h.starts_with("HTTP/1.1 200"));
+    assert!(
+        tokio_tungstenite::connect_async(format!("ws://{addr}/ws/nope"))
+            .await
+            .is_err()
+    );
+    let (h, _) = get(addr, "/nope", None).await;
     assert!(h.starts_with("HTTP/1.1 404"), "{h}");
+    let (h, _) = get(addr, "/hls/sphere/../../etc/passwd", None).await;
+    assert!(h.starts_with("HTTP/1.1 404"), "{h}");
+    drop(stream);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn many_clients_and_a_stalled_one_do_not_slow_the_pipeline() {
+    let (addr, stream) = start(ServerConfig::default()).await;
+    // one client subscribes and never reads
+    let (mut stalled, _) = connect(addr, "sphere").await;
+    stalled
+        .send(Message::Text(
+            r#"{"type":"subscribe","channel":"lowlatency"}"#.into(),
+        ))
+        .await
+        .unwrap();
+    let mut tasks = Vec::new();
+    for _ in 0..50 {
+        tasks.push(tokio::spawn(async move {
+            let (mut ws, _) = connect(addr, "sphere").await;
+            ws.send(Message::Text(
+                r#"{"type":"subscribe","channel":"lowlatency"}"#.into(),
+            ))
+            .await
+            .unwrap();
+            let mut got = 0;
+            while got < 20 {
+                let b = next_binary(&mut ws).await;
+                assert!(parse_au_header(&b).is_some());
+                got += 1;
+            }
+            got
+        }));
+    }
+    let hub = stream.hub.clone();
+    let c0 = hub
+        .metrics
+        .frames_captured
+        .load(std::sync::atomic::Ordering::Relaxed);
+    let t0 = std::time::Instant::now();
+    for t in tasks {
+        assert_eq!(t.await.unwrap(), 20);
+    }
+    let elapsed = t0.elapsed().as_secs_f64();
+    let captured = hub
+        .metrics
+        .frames_captured
+        .load(std::sync::atomic::Ordering::Relaxed)
+        - c0;
+    // the capture thread keeps pace with the clock (30 Hz) whatever the clients do
+    assert!(
+        captured as f64 >= 0.8 * 30.0 * elapsed - 2.0,
+        "{captured} frames in {elapsed:.2} s"
+    );
+    drop(stalled);
+    drop(stream);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn token_and_connection_limits() {
+    let cfg = ServerConfig {
+        token: Some("s3cret".into()),
+        max_ws_per_ip: 2,
+        ..Default::default()
+    };
+    let (addr, _stream) = start(cfg).await;
+    let (h, _) = get(addr, "/streams", None).await;
+    assert!(h.starts_with("HTTP/1.1 401"), "{h}");
+    let (h, _) = get(addr, "/streams", Some("wrong")).await;
+    assert!(h.starts_with("HTTP/1.1 401"), "{h}");
+    let (h, _) = get(addr, "/streams", Some("s3cret")).await;
+    assert!(h.starts_with("HTTP/1.1 200"), "{h}");
+    let (h, _) = get(addr, "/streams?token=s3cret", None).await;
+    assert!(h.starts_with("HTTP/1.1 200"), "{h}");
+    let url = format!("ws://{addr}/ws/sphere?token=s3cret");
+    let a = tokio_tungstenite::connect_async(&url).await.unwrap();
+    let b = tokio_tungstenite::connect_async(&url).await.unwrap();
+    assert!(
+        tokio_tungstenite::connect_async(&url).await.is_err(),
+        "third connection from one address accepted"
+    );
+    drop((a, b));
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    assert!(
+        tokio_tungstenite::connect_async(&url).await.is_ok(),
+        "slot not released on disconnect"
+    );
+    let _ = Arc::new(());
 }

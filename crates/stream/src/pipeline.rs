@@ -1,0 +1,237 @@
+//! One live stream: a capture thread paced at the source's frame rate and a processing thread
+//! (sensing → frame encoding → video encoding → publishing), joined by a bounded queue. When
+//! processing falls behind, the capture thread drops frames (counted) instead of queueing them.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{sync_channel, TrySendError};
+use std::sync::Arc;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use fringecast_codec::{EncodedImage, Encoder, EncoderConfig, FrameHeader, FrameLayout};
+use fringecast_core::{PatternGroup, Plane};
+use fringecast_geometry::{Frame3d, Reconstructor, SensorConfig};
+
+use crate::hub::{AccessUnit, Hub};
+use crate::protocol::{InitMessage, FLAG_CONFIG, FLAG_KEY, FLAG_PNG, PROTOCOL_VERSION};
+use crate::source::{Source, SourceSpec};
+use crate::video::{PngStage, Unit, VideoStage};
+use crate::StreamError;
+
+/// Options of a stream.
+#[derive(Clone, Debug)]
+pub struct StreamConfig {
+    pub layout: FrameLayout,
+    /// HLS window (segments kept).
+    pub hls_window: usize,
+}
+
+impl Default for StreamConfig {
+    fn default() -> Self {
+        Self {
+            layout: FrameLayout::LumaTiles,
+            hls_window: 6,
+        }
+    }
+}
+
+/// A running stream; dropping it stops its threads.
+#[derive(Debug)]
+pub struct Stream {
+    pub hub: Arc<Hub>,
+    stop: Arc<AtomicBool>,
+    threads: Vec<std::thread::JoinHandle<()>>,
+}
+
+fn now_us() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.as_micros() as u64)
+        .unwrap_or(0)
+}
+
+impl Stream {
+    /// Load the source and start the pipeline.
+    pub fn start(spec: &SourceSpec, cfg: &StreamConfig) -> Result<Self, StreamError> {
+        let src = Source::load(spec)?;
+        Self::start_with(spec.id(), src, cfg)
+    }
+
+    /// Start the pipeline on a loaded source.
+    pub fn start_with(id: String, src: Source, cfg: &StreamConfig) -> Result<Self, StreamError> {
+        let (axis, t1, t2) = two_frequency_periods(&src)?;
+        let mut rec = Reconstructor::new(
+            &src.calibration,
+            &src.patterns,
+            src.width,
+            src.height,
+            src.bayer,
+            SensorConfig::default(),
+        )?;
+        // The texture travels as grey (for Bayer captures: the demosaiced colour's grey); the
+        // init message's `bayer` field still names the sensor layout.
+        let ecfg = EncoderConfig::new(cfg.layout, axis, t1, t2);
+        let encoder = Encoder::new(&src.calibration, &ecfg)?;
+        let header = FrameHeader {
+            params: encoder.params().clone(),
+            calibration: None,
+        };
+        let mut video: Box<dyn VideoStage> = Box::new(PngStage::new(header));
+        let hls_enabled = video.is_h264();
+        let init = InitMessage {
+            kind: "init".into(),
+            protocol: PROTOCOL_VERSION,
+            stream: id.clone(),
+            width: src.width,
+            height: src.height,
+            bayer: src.bayer,
+            fps: src.fps,
+            codec: video.describe(),
+            encoding: encoder.params().clone(),
+            calibration: src.calibration.clone(),
+            hls: hls_enabled.then(|| format!("/hls/{id}/index.m3u8")),
+            lowlatency: serde_json::json!({ "subscribe": { "type": "subscribe", "channel": "lowlatency" }, "header_bytes": crate::protocol::AU_HEADER }),
+        };
+        let init_text =
+            serde_json::to_string(&init).map_err(|e| StreamError::Config(e.to_string()))?;
+        let codec_name = init.codec["name"].as_str().unwrap_or("unknown").to_string();
+        let hub = Arc::new(Hub::new(
+            id,
+            init_text,
+            src.width,
+            src.height,
+            src.fps,
+            codec_name,
+            cfg.layout.name().into(),
+            hls_enabled,
+            cfg.hls_window,
+        ));
+        let stop = Arc::new(AtomicBool::new(false));
+        let (tx, rx) = sync_channel::<(u64, Arc<Vec<Plane<u8>>>, Instant, u64)>(2);
+
+        let (hub_c, stop_c) = (hub.clone(), stop.clone());
+        let frames = src.frames.clone();
+        let period = Duration::from_secs_f64(1.0 / src.fps);
+        let capture = std::thread::Builder::new()
+            .name(format!("capture-{}", hub.id))
+            .spawn(move || {
+                let mut next = Instant::now();
+                let mut i = 0u64;
+                while !stop_c.load(Ordering::Relaxed) {
+                    let f = frames[(i as usize) % frames.len()].clone();
+                    Hub::add(&hub_c.metrics.frames_captured, 1);
+                    match tx.try_send((i, f, Instant::now(), now_us())) {
+                        Ok(()) => {}
+                        Err(TrySendError::Full(_)) => {
+                            Hub::add(&hub_c.metrics.frames_dropped_capture, 1)
+                        }
+                        Err(TrySendError::Disconnected(_)) => return,
+                    }
+                    i += 1;
+                    next += period;
+                    let now = Instant::now();
+                    if next > now {
+                        std::thread::sleep(next - now);
+                    } else {
+                        next = now;
+                    }
+                }
+            })
+            .map_err(StreamError::Server)?;
+
+        let hub_p = hub.clone();
+        let process = std::thread::Builder::new()
+            .name(format!("process-{}", hub.id))
+            .spawn(move || {
+                let (w, h) = (src.width, src.height);
+                let mut frame = Frame3d::new(w, h);
+                let mut img = EncodedImage::default();
+                let mut units: Vec<Unit> = Vec::new();
+                let m = &hub_p.metrics;
+                while let Ok((index, imgs, t_cap, cap_us)) = rx.recv() {
+                    let t0 = Instant::now();
+                    let refs: Vec<&[u8]> = imgs.iter().map(|p| p.as_slice()).collect();
+                    if let Err(e) = rec.process(&refs, &mut frame) {
+                        tracing::error!("stream {}: sensing failed: {e}", hub_p.id);
+                        return;
+                    }
+                    let t1 = Instant::now();
+                    Hub::add(&m.frames_sensed, 1);
+                    if let Err(e) = encoder.encode_frame(&frame, &mut img) {
+                        tracing::error!("stream {}: frame encoding failed: {e}", hub_p.id);
+                        return;
+                    }
+                    let t2 = Instant::now();
+                    units.clear();
+                    if let Err(e) = video.encode(&img, index, &mut units) {
+                        tracing::error!("stream {}: video encoding failed: {e}", hub_p.id);
+                        return;
+                    }
+                    let t3 = Instant::now();
+                    Hub::add(&m.frames_encoded, 1);
+                    let png = !video.is_h264();
+                    for u in units.drain(..) {
+                        let flags = (if u.key { FLAG_KEY } else { 0 })
+                            | (if u.config { FLAG_CONFIG } else { 0 })
+                            | (if png { FLAG_PNG } else { 0 });
+                        hub_p.publish(AccessUnit {
+                            index,
+                            capture_us: cap_us,
+                            flags,
+                            data: u.data,
+                        });
+                    }
+                    let us = |a: Instant, b: Instant| b.duration_since(a).as_micros() as u64;
+                    m.stage_us[0].store(us(t_cap, t0), Ordering::Relaxed);
+                    m.stage_us[1].store(us(t0, t1), Ordering::Relaxed);
+                    m.stage_us[2].store(us(t1, t2), Ordering::Relaxed);
+                    m.stage_us[3].store(us(t2, t3), Ordering::Relaxed);
+                    m.pipeline_us
+                        .store(us(t_cap, Instant::now()), Ordering::Relaxed);
+                }
+            })
+            .map_err(StreamError::Server)?;
+        tracing::info!(
+            "stream {} started ({}×{} at {} fps, {} layout)",
+            hub.id,
+            hub.width,
+            hub.height,
+            hub.fps,
+            hub.layout
+        );
+        Ok(Self {
+            hub,
+            stop,
+            threads: vec![capture, process],
+        })
+    }
+}
+
+fn two_frequency_periods(
+    src: &Source,
+) -> Result<(fringecast_core::FringeAxis, f64, f64), StreamError> {
+    let ps: Vec<_> = src
+        .patterns
+        .groups
+        .iter()
+        .map(|g| match g {
+            PatternGroup::PhaseShift(p) => (p.axis, p.period),
+        })
+        .collect();
+    if ps.len() != 2 {
+        return Err(StreamError::Config(
+            "live streaming needs the two-frequency pattern set".into(),
+        ));
+    }
+    let (a, b) = (ps[0], ps[1]);
+    Ok((a.0, a.1.min(b.1), a.1.max(b.1)))
+}
+
+impl Drop for Stream {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        for t in self.threads.drain(..) {
+            let _ = t.join();
+        }
+        tracing::info!("stream {} stopped", self.hub.id);
+    }
+}

@@ -1,0 +1,145 @@
+//! Sources of fringe captures: the virtual rig (a pre-rendered moving sequence, looped) and
+//! capture folders (replayed at their frame rate, looped).
+
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use fringecast_core::{Calibration, CfaPattern, FringeAxis, PatternSet, Plane};
+use fringecast_io::CaptureFolder;
+use fringecast_sim::render::Renderer;
+use fringecast_sim::{default_rig, RenderOptions, SceneKind};
+
+use crate::StreamError;
+
+/// What `--source` names.
+#[derive(Clone, Debug, PartialEq)]
+pub enum SourceSpec {
+    /// `sim:SCENE` — the virtual rig.
+    Sim {
+        scene: SceneKind,
+        loop_frames: usize,
+    },
+    /// A capture folder.
+    Folder(PathBuf),
+}
+
+impl SourceSpec {
+    /// Parse `sim:SCENE` or a capture-folder path.
+    pub fn parse(s: &str, loop_frames: usize) -> Result<Self, StreamError> {
+        if let Some(scene) = s.strip_prefix("sim:") {
+            return Ok(SourceSpec::Sim {
+                scene: SceneKind::parse(scene)?,
+                loop_frames,
+            });
+        }
+        let p = PathBuf::from(s);
+        if p.is_dir() {
+            return Ok(SourceSpec::Folder(p));
+        }
+        Err(StreamError::Config(format!(
+            "--source {s:?}: expected sim:SCENE (sphere, steps, bust) or a capture folder with capture.json"
+        )))
+    }
+
+    /// A short id for URLs.
+    pub fn id(&self) -> String {
+        match self {
+            SourceSpec::Sim { scene, .. } => scene.name().to_string(),
+            SourceSpec::Folder(p) => p
+                .file_name()
+                .map(|n| {
+                    n.to_string_lossy()
+                        .chars()
+                        .filter(|c| c.is_ascii_alphanumeric() || *c == '-' || *c == '_')
+                        .collect()
+                })
+                .filter(|s: &String| !s.is_empty())
+                .unwrap_or_else(|| "capture".into()),
+        }
+    }
+}
+
+/// One 3D frame's captures.
+#[derive(Debug)]
+pub struct Capture {
+    pub index: u64,
+    pub images: Vec<Plane<u8>>,
+}
+
+/// A loaded source: its calibration, pattern set, frame rate and frames (looped).
+#[derive(Debug)]
+pub struct Source {
+    pub calibration: Calibration,
+    pub patterns: PatternSet,
+    pub width: usize,
+    pub height: usize,
+    pub bayer: Option<CfaPattern>,
+    pub fps: f64,
+    pub frames: Vec<Arc<Vec<Plane<u8>>>>,
+}
+
+impl Source {
+    /// Load (render, or read) every frame of the source into memory.
+    pub fn load(spec: &SourceSpec) -> Result<Self, StreamError> {
+        match spec {
+            SourceSpec::Sim { scene, loop_frames } => {
+                let n = (*loop_frames).clamp(1, 3600);
+                let rig = default_rig();
+                let patterns = PatternSet::two_frequency(1140, 912, FringeAxis::X, 36.0, 380.0);
+                let r = Renderer::new(&rig, &patterns, RenderOptions::default())?;
+                let fps = 30.0;
+                let frames = (0..n)
+                    .map(|i| Arc::new(r.render(&scene.build(i as f64 / fps), i as u64).images))
+                    .collect();
+                Ok(Self {
+                    width: rig.camera.width,
+                    height: rig.camera.height,
+                    calibration: rig,
+                    patterns,
+                    bayer: None,
+                    fps,
+                    frames,
+                })
+            }
+            SourceSpec::Folder(dir) => {
+                let cap = CaptureFolder::open(dir)?;
+                let m = cap.manifest.clone();
+                if m.bit_depth != 8 {
+                    return Err(StreamError::Config(format!(
+                        "{}: live streaming takes 8-bit captures",
+                        dir.display()
+                    )));
+                }
+                cap.check_files()?;
+                let calibration = fringecast_io::read_calibration(&dir.join("rig.json"))?;
+                let mut frames = Vec::with_capacity(m.frames.min(3600));
+                for i in 0..m.frames.min(3600) {
+                    let mut imgs = Vec::with_capacity(m.images_per_frame());
+                    for k in 0..m.images_per_frame() {
+                        let mut buf = Vec::new();
+                        fringecast_io::image::read_grey8_into(
+                            &cap.image_path(i, k),
+                            m.width,
+                            m.height,
+                            &mut buf,
+                        )?;
+                        imgs.push(
+                            Plane::from_vec(m.width, m.height, buf)
+                                .map_err(|e| StreamError::Config(e.to_string()))?,
+                        );
+                    }
+                    frames.push(Arc::new(imgs));
+                }
+                Ok(Self {
+                    calibration,
+                    patterns: m.patterns,
+                    width: m.width,
+                    height: m.height,
+                    bayer: m.bayer,
+                    fps: m.frame_rate,
+                    frames,
+                })
+            }
+        }
+    }
+}
