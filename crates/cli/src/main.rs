@@ -31,6 +31,8 @@ enum Command {
     Serve(cmd::demo::ServeArgs),
     /// The virtual rig end to end, served on 127.0.0.1 (prints the URL).
     Demo(cmd::demo::DemoArgs),
+    /// Load/soak run: N low-latency clients on loopback for M seconds; frames, latency, memory, CPU.
+    Soak(cmd::demo::SoakArgs),
     /// Per-stage and whole-path speed on in-memory virtual-rig frames.
     Bench(cmd::bench::Args),
     /// Reconstruct a capture and encode every frame as a phase-encoded PNG or JPEG.
@@ -59,6 +61,7 @@ fn main() -> std::process::ExitCode {
         Command::Patterns(a) => cmd::patterns::run(a),
         Command::Serve(a) => cmd::demo::serve(a),
         Command::Demo(a) => cmd::demo::demo(a),
+        Command::Soak(a) => cmd::demo::soak(a),
         Command::Bench(a) => cmd::bench::run(a),
         Command::Encode(a) => cmd::codec::encode(a),
         Command::Decode(a) => cmd::codec::decode(a),

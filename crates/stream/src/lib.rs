@@ -11,6 +11,7 @@ pub mod hub;
 pub mod pipeline;
 pub mod protocol;
 pub mod server;
+pub mod soak;
 pub mod source;
 pub mod video;
 

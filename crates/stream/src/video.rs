@@ -4,7 +4,7 @@
 //! frame) is the fallback that needs no video codec; it serves the low-latency channel but not
 //! HLS. The H.264 stage plugs in behind the same trait.
 
-use fringecast_codec::{container, Container, EncodedImage, FrameHeader};
+use fringecast_codec::{container, Container, EncodedImage, FrameHeader, PngCompression};
 
 use crate::StreamError;
 
@@ -55,7 +55,8 @@ impl VideoStage for PngStage {
         _index: u64,
         out: &mut Vec<Unit>,
     ) -> Result<(), StreamError> {
-        let bytes = container::write(&self.header, img, Container::parse("png")?)?;
+        // fast deflate: this stage is on the live path
+        let bytes = container::write(&self.header, img, Container::Png { compression: PngCompression::Fast })?;
         out.push(Unit {
             data: bytes,
             key: true,

@@ -93,3 +93,81 @@ pub fn demo(a: DemoArgs) -> Result<()> {
         max_clients_per_ip: 128,
     })
 }
+
+#[derive(Debug, Parser)]
+pub struct SoakArgs {
+    /// The source to stream.
+    #[arg(long, default_value = "sim:bust")]
+    source: String,
+    /// Low-latency WebSocket clients that read everything.
+    #[arg(long, default_value_t = 100)]
+    clients: usize,
+    /// Extra clients that subscribe and never read.
+    #[arg(long, default_value_t = 1)]
+    stalled: usize,
+    /// How long to run, in seconds.
+    #[arg(long, default_value_t = 60.0)]
+    seconds: f64,
+    /// Frames the virtual rig pre-renders and loops.
+    #[arg(long, default_value_t = 30)]
+    loop_frames: usize,
+    /// Frame layout.
+    #[arg(long, default_value = "luma_tiles")]
+    layout: String,
+    /// Print JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn soak(a: SoakArgs) -> Result<()> {
+    anyhow::ensure!(
+        a.seconds > 0.0 && a.seconds <= 86_400.0,
+        "--seconds is {}, expected 0 to 86400",
+        a.seconds
+    );
+    anyhow::ensure!(
+        a.clients <= 2000,
+        "--clients is {}, expected at most 2000",
+        a.clients
+    );
+    let layout = FrameLayout::parse(&a.layout)?;
+    let spec = SourceSpec::parse(&a.source, a.loop_frames)?;
+    let stream = Stream::start(
+        &spec,
+        &StreamConfig {
+            layout,
+            ..Default::default()
+        },
+    )?;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    let cfg = fringecast_stream::soak::SoakConfig {
+        clients: a.clients,
+        stalled: a.stalled,
+        duration: std::time::Duration::from_secs_f64(a.seconds),
+    };
+    tracing::info!(
+        "soak: {} clients (+{} stalled) for {} s on 127.0.0.1",
+        a.clients,
+        a.stalled,
+        a.seconds
+    );
+    let r = rt.block_on(fringecast_stream::soak::run(stream.hub.clone(), cfg))?;
+    drop(stream);
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+    } else {
+        println!(
+            "soak {} s, {} clients + {} stalled: pipeline captured {} / encoded {} frames ({} dropped); \
+             clients received {} units ({:.1} per client per second, {} reported lost); \
+             latency capture→client p50 {:.1} ms, p95 {:.1} ms, max {:.1} ms; \
+             RSS {:.0} → {:.0} MiB; CPU {:.1} s ({:.2} cores)",
+            r.seconds, r.clients, r.stalled, r.frames_captured, r.frames_encoded, r.frames_dropped_pipeline,
+            r.units_received_total, r.units_per_client_per_second, r.units_dropped_reported,
+            r.latency_ms_p50, r.latency_ms_p95, r.latency_ms_max, r.rss_mib_start, r.rss_mib_end, r.cpu_seconds, r.cpu_cores_used
+        );
+    }
+    Ok(())
+}
