@@ -127,6 +127,7 @@ pub mod layout;
 pub mod metrics;
 pub mod obj;
 pub mod params;
+pub mod video;
 
 pub use codec::{DecodeStats, Decoder, Encoder, EncoderConfig, EDGE_GUARD, QUANTISATION_BOUND};
 pub use container::{read, read_into, write, ChromaSubsampling, Container, PngCompression};

@@ -1,0 +1,150 @@
+//! [`H264Decoder`]: H.264 access units → encoded images (FFmpeg's decoder).
+
+use ffmpeg_next::codec::{self, threading};
+use ffmpeg_next::util::frame;
+use ffmpeg_next::{Dictionary, Packet};
+
+use super::planes::read_frame;
+use super::{ff, init};
+use crate::error::CodecError;
+use crate::layout::{EncodedImage, LayoutGeometry};
+
+/// Decodes an H.264 stream back into the encoded images of one layout geometry.
+///
+/// Feed access units with [`send`](Self::send) (Annex-B, or the samples of the stream the
+/// decoder was opened for) and take pictures with [`receive`](Self::receive) until it returns
+/// `None`; at the end [`send_eof`](Self::send_eof) and receive the rest. Pictures come out in
+/// presentation order. Bitstream errors are errors (FFmpeg's `err_detect=explode`), never
+/// concealed pictures; pictures of another size than the layout's are refused.
+pub struct H264Decoder {
+    dec: ffmpeg_next::decoder::Video,
+    frame: frame::Video,
+    width: usize,
+    height: usize,
+    channels: usize,
+}
+
+impl std::fmt::Debug for H264Decoder {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("H264Decoder")
+            .field("width", &self.width)
+            .field("height", &self.height)
+            .field("channels", &self.channels)
+            .finish_non_exhaustive()
+    }
+}
+
+impl H264Decoder {
+    /// A decoder for Annex-B access units of `geometry`'s images, with frame threads (some
+    /// frames of delay).
+    pub fn new(geometry: &LayoutGeometry) -> Result<Self, CodecError> {
+        Self::with_options(
+            geometry.image_width,
+            geometry.image_height,
+            geometry.channels,
+            false,
+        )
+    }
+
+    /// A decoder for Annex-B access units of `width × height × channels` images.
+    /// `low_latency`: slice threads only, so each access unit in gives its picture out at once.
+    pub fn with_options(
+        width: usize,
+        height: usize,
+        channels: usize,
+        low_latency: bool,
+    ) -> Result<Self, CodecError> {
+        init()?;
+        let codec = ffmpeg_next::decoder::find(codec::Id::H264)
+            .ok_or_else(|| CodecError::Video("this FFmpeg has no H.264 decoder".into()))?;
+        let ctx = codec::Context::new_with_codec(codec);
+        Self::open(ctx, width, height, channels, low_latency)
+    }
+
+    fn open(
+        mut ctx: codec::Context,
+        width: usize,
+        height: usize,
+        channels: usize,
+        low_latency: bool,
+    ) -> Result<Self, CodecError> {
+        if channels != 1 && channels != 3 {
+            return Err(CodecError::Mismatch {
+                what: "channels of the decoded images",
+                expected: "1 or 3".into(),
+                actual: channels.to_string(),
+            });
+        }
+        ctx.set_threading(threading::Config {
+            kind: if low_latency {
+                threading::Type::Slice
+            } else {
+                threading::Type::Frame
+            },
+            count: 0,
+            ..Default::default()
+        });
+        let codec = ffmpeg_next::decoder::find(codec::Id::H264)
+            .ok_or_else(|| CodecError::Video("this FFmpeg has no H.264 decoder".into()))?;
+        let mut opts = Dictionary::new();
+        opts.set("err_detect", "crccheck+bitstream+buffer+explode");
+        opts.set("ec", "0");
+        let dec = ctx
+            .decoder()
+            .open_as_with(codec, opts)
+            .and_then(|o| o.video())
+            .map_err(|e| ff("cannot open the H.264 decoder", e))?;
+        Ok(Self {
+            dec,
+            frame: frame::Video::empty(),
+            width,
+            height,
+            channels,
+        })
+    }
+
+    /// Give the decoder one access unit (or MP4 sample) with its presentation time.
+    pub fn send(&mut self, data: &[u8], pts: i64) -> Result<(), CodecError> {
+        let mut p = Packet::copy(data);
+        p.set_pts(Some(pts));
+        self.dec
+            .send_packet(&p)
+            .map_err(|e| ff("H.264 decoding failed (corrupt or not H.264)", e))
+    }
+
+    /// Signal the end of the stream (then [`receive`](Self::receive) the delayed pictures).
+    pub fn send_eof(&mut self) -> Result<(), CodecError> {
+        match self.dec.send_eof() {
+            Ok(()) | Err(ffmpeg_next::Error::Eof) => Ok(()),
+            Err(e) => Err(ff("H.264 decoder end of stream", e)),
+        }
+    }
+
+    /// The next decoded picture into `out`, with its timestamp; `None` when the decoder needs
+    /// more input (or has none left after [`send_eof`](Self::send_eof)).
+    pub fn receive(&mut self, out: &mut EncodedImage) -> Result<Option<i64>, CodecError> {
+        match self.dec.receive_frame(&mut self.frame) {
+            Ok(()) => {}
+            Err(ffmpeg_next::Error::Eof) => return Ok(None),
+            Err(ffmpeg_next::Error::Other { errno }) if errno == ffmpeg_next::error::EAGAIN => {
+                return Ok(None)
+            }
+            Err(e) => return Err(ff("H.264 decoding failed (corrupt or not H.264)", e)),
+        }
+        if self.frame.is_corrupt() || self.frame.has_decode_errors() {
+            return Err(CodecError::Video(
+                "H.264 decoding failed: the decoder flagged a corrupt picture".into(),
+            ));
+        }
+        let (w, h) = (self.frame.width() as usize, self.frame.height() as usize);
+        if (w, h) != (self.width, self.height) {
+            return Err(CodecError::Mismatch {
+                what: "decoded picture size",
+                expected: format!("{}×{} (the layout's image)", self.width, self.height),
+                actual: format!("{w}×{h}"),
+            });
+        }
+        read_frame(&self.frame, self.channels, out)?;
+        Ok(Some(self.frame.timestamp().or(self.frame.pts()).unwrap_or(0)))
+    }
+}

@@ -1,0 +1,423 @@
+//! H.264 video of encoded frames (x264 and FFmpeg's decoder through `ffmpeg-next`), MP4
+//! recordings that carry their own parameters, MPEG-TS segments and HLS playlists.
+//!
+//! The frame codec ([`Encoder`](crate::Encoder)) turns each 3D frame into an
+//! [`EncodedImage`]; this module puts a sequence of them through H.264 and back:
+//!
+//! ```text
+//! EncodedImage ──H264Encoder──► AccessUnit (Annex-B) ──► Mp4Writer (rec.mp4)
+//!                                        │              └► TsSegmenter → HLS segments
+//!                                        └─► low-latency channel (one AU per frame)
+//! rec.mp4 / HLS / AUs ──► H264Decoder ──► EncodedImage ──Decoder──► phase, XYZ, texture
+//! ```
+//!
+//! # How the encoded image becomes planes ([`PixelMode`])
+//!
+//! | pixel mode | image | planes | colour signalling |
+//! | --- | --- | --- | --- |
+//! | `gbr` | RGB layouts (`paper`, `paper_mosaic`) | 4:4:4, Y = G, U = B, V = R: the three channels straight to planes, no matrix | matrix 0 (GBR, like libx264rgb), full range |
+//! | `yuv420p` | RGB layouts | BT.601 full-range Y′CbCr, chroma the 2×2 mean (centre-sited), decoded with bilinear upsampling | BT.601, full range |
+//! | `yuv420p` | grey layouts (`luma_tiles`, `luma_tiles_dual`) | Y = the samples, U = V = 128 | BT.601, full range |
+//! | `gray` | grey layouts | 4:0:0, Y = the samples | full range |
+//! | `yuv420p10`, `gray10` | as their 8-bit forms | 10-bit: every 8-bit sample `v` becomes `4v` (matrix outputs are rounded in 10 bits); decoded as `⌊(y + 2)/4⌋` | as their 8-bit forms |
+//!
+//! The decoder does not need the pixel mode: it follows from the decoded picture's format
+//! (4:4:4 with matrix 0 → GBR; 4:2:0 → BT.601 for RGB layouts, luma for grey ones; 4:0:0 →
+//! luma; 10-bit by the format) and the layout's channel count.
+//!
+//! [`VideoMode::Lossless`] is x264 at QP 0 (transform bypass, High 4:4:4 Predictive): with `gbr`
+//! for RGB layouts and any luma mode for grey layouts it returns exactly the encoded images
+//! (tested by hash). `yuv420p` with an RGB layout is refused for lossless (the matrix and the
+//! chroma subsampling lose information).
+//!
+//! # Access units and time
+//!
+//! Timestamps are in ticks of [`CLOCK_HZ`] (90 kHz, the MPEG-TS clock); frame `i` of a
+//! `fps` stream has `pts = round(i · 90000 / fps)` ([`VideoConfig::pts_of`]). Every
+//! [`AccessUnit`] is Annex-B (start codes), with an access-unit delimiter first and the SPS and
+//! PPS before the slices of every key frame, so a key frame starts a self-contained stream.
+//! Key frames come every `keyint` frames (default: one second, fixed: no scene-cut key
+//! frames) so that streams cut into one-GOP segments. With `zerolatency` there are no B-frames
+//! and no look-ahead: each frame in gives exactly one access unit out, `dts == pts`.
+//!
+//! # Recordings ([`mp4`])
+//!
+//! An MP4 with one H.264 track and a [`RecordingHeader`] JSON (the frame codec's
+//! [`FrameHeader`](crate::FrameHeader): codec parameters and calibration, plus the
+//! [`VideoConfig`]) in the metadata tag `fringecast` (an `mdta` key in `moov/meta`, written
+//! with FFmpeg's `use_metadata_tags`; `ffprobe -show_format` shows it). Such a file decodes
+//! with nothing else.
+//!
+//! # Streaming ([`hls`])
+//!
+//! [`TsSegmenter`] cuts access units into MPEG-TS segments in memory (one per GOP, each
+//! starting with PAT, PMT and a key frame); [`HlsPlaylist`] renders a rolling or VOD media
+//! playlist. Reading HLS back ([`hls::HlsSource`]) takes a local media playlist and its
+//! segment files; the parameters come from a sidecar JSON (see [`hls::find_frame_header`]).
+
+pub mod hls;
+pub mod mp4;
+pub mod nal;
+
+mod decoder;
+mod encoder;
+mod ffi;
+mod planes;
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::CodecError;
+use crate::layout::{FrameLayout, LayoutGeometry};
+
+pub use decoder::H264Decoder;
+pub use encoder::H264Encoder;
+pub use hls::{HlsPlaylist, TsSegment, TsSegmenter};
+pub use mp4::{AccessUnitSource, Mp4Reader, Mp4Writer, RecordingHeader, VideoReader};
+
+/// The clock of all video timestamps (ticks per second): 90 kHz, as MPEG-TS.
+pub const CLOCK_HZ: i64 = 90_000;
+
+/// Rate control.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(tag = "mode", content = "value", rename_all = "snake_case")]
+pub enum VideoMode {
+    /// x264 at QP 0: lossless (transform bypass).
+    Lossless,
+    /// x264 constant rate factor (0–51; lower is better).
+    Crf(u8),
+}
+
+/// How the encoded image is mapped to H.264 planes (see the module docs).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PixelMode {
+    /// 4:4:4, the three channels straight to the planes (G, B, R), no colour matrix.
+    Gbr,
+    /// 4:2:0; BT.601 full-range matrix for RGB layouts, luma only for grey ones.
+    Yuv420p,
+    /// 4:2:0 at 10 bits per sample.
+    Yuv420p10,
+    /// 4:0:0 (luma only); grey layouts only.
+    Gray,
+    /// 4:0:0 at 10 bits per sample.
+    Gray10,
+}
+
+impl PixelMode {
+    /// Every pixel mode.
+    pub const ALL: [PixelMode; 5] = [
+        PixelMode::Gbr,
+        PixelMode::Yuv420p,
+        PixelMode::Yuv420p10,
+        PixelMode::Gray,
+        PixelMode::Gray10,
+    ];
+
+    /// The name used in JSON and on command lines.
+    pub fn name(self) -> &'static str {
+        match self {
+            PixelMode::Gbr => "gbr",
+            PixelMode::Yuv420p => "yuv420p",
+            PixelMode::Yuv420p10 => "yuv420p10",
+            PixelMode::Gray => "gray",
+            PixelMode::Gray10 => "gray10",
+        }
+    }
+
+    /// Parse a [`name`](Self::name).
+    pub fn parse(s: &str) -> Result<Self, CodecError> {
+        Self::ALL
+            .into_iter()
+            .find(|p| p.name() == s)
+            .ok_or_else(|| CodecError::Mismatch {
+                what: "pixel mode",
+                expected: "gbr, yuv420p, yuv420p10, gray or gray10".into(),
+                actual: format!("{s:?}"),
+            })
+    }
+
+    /// Bits per sample in the H.264 stream.
+    pub fn bit_depth(self) -> u32 {
+        match self {
+            PixelMode::Yuv420p10 | PixelMode::Gray10 => 10,
+            _ => 8,
+        }
+    }
+
+    /// The default for a layout with `channels` samples per pixel: `gbr` for lossless RGB
+    /// layouts, `yuv420p` otherwise (the most widely decodable).
+    pub fn default_for(channels: usize, mode: VideoMode) -> Self {
+        match (channels, mode) {
+            (3, VideoMode::Lossless) => PixelMode::Gbr,
+            _ => PixelMode::Yuv420p,
+        }
+    }
+}
+
+/// Everything the H.264 encoder needs.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct VideoConfig {
+    /// Size of the encoded image (the layout's image, not the camera's).
+    pub width: usize,
+    pub height: usize,
+    /// Samples per pixel of the encoded image (1 grey, 3 RGB).
+    pub channels: usize,
+    /// Frames per second.
+    pub fps: f64,
+    pub mode: VideoMode,
+    pub pixel: PixelMode,
+    /// Frames between key frames (fixed; `0`: one second, `round(fps)`).
+    pub keyint: u32,
+    /// No B-frames, no look-ahead, sliced threads: one access unit out per frame in.
+    pub zerolatency: bool,
+    /// x264 preset (ultrafast … placebo).
+    pub preset: String,
+    /// x264 tune besides `zerolatency` (film, animation, grain, stillimage, psnr, ssim,
+    /// fastdecode), if any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tune: Option<String>,
+    /// Extra x264 options, `key=value:key=value` (x264's own syntax, e.g.
+    /// `aq-mode=0:psy-rd=0,0:deblock=-1,-1`). Applied after ours.
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub x264_params: String,
+    /// Encoder threads (`0`: x264's default).
+    #[serde(default)]
+    pub threads: usize,
+}
+
+impl VideoConfig {
+    /// Defaults for the encoded images of `geometry`: 1 s key-frame interval, preset
+    /// `medium`, no zerolatency, the [default pixel mode](PixelMode::default_for).
+    pub fn for_layout(geometry: &LayoutGeometry, fps: f64, mode: VideoMode) -> Self {
+        Self {
+            width: geometry.image_width,
+            height: geometry.image_height,
+            channels: geometry.channels,
+            fps,
+            mode,
+            pixel: PixelMode::default_for(geometry.channels, mode),
+            keyint: 0,
+            zerolatency: false,
+            preset: "medium".into(),
+            tune: None,
+            x264_params: String::new(),
+            threads: 0,
+        }
+    }
+
+    /// The key-frame interval in frames (`keyint`, or one second when 0).
+    pub fn gop(&self) -> u32 {
+        if self.keyint > 0 {
+            self.keyint
+        } else {
+            (self.fps.round() as u32).max(1)
+        }
+    }
+
+    /// The timestamp ([`CLOCK_HZ`] ticks) of frame `index`.
+    pub fn pts_of(&self, index: u64) -> i64 {
+        (index as f64 * CLOCK_HZ as f64 / self.fps).round() as i64
+    }
+
+    /// One frame's duration in ticks (at least 1).
+    pub fn frame_ticks(&self) -> i64 {
+        ((CLOCK_HZ as f64 / self.fps).round() as i64).max(1)
+    }
+
+    /// Check the configuration (sizes, rates, mode/pixel/layout combinations).
+    pub fn validate(&self) -> Result<(), CodecError> {
+        let bad = |what, value: f64, expected| {
+            Err(CodecError::Parameter {
+                what,
+                value,
+                expected,
+            })
+        };
+        if !(self.fps.is_finite() && self.fps > 0.0 && self.fps <= 1000.0) {
+            return bad("fps", self.fps, "0 < fps ≤ 1000");
+        }
+        if self.channels != 1 && self.channels != 3 {
+            return bad(
+                "channels",
+                self.channels as f64,
+                "1 (grey) or 3 (RGB) samples per pixel",
+            );
+        }
+        if self.width < 16 || self.height < 16 || self.width > 16384 || self.height > 16384 {
+            return Err(CodecError::Mismatch {
+                what: "video image size",
+                expected: "16 to 16384 pixels a side".into(),
+                actual: format!("{}×{}", self.width, self.height),
+            });
+        }
+        let subsampled = matches!(self.pixel, PixelMode::Yuv420p | PixelMode::Yuv420p10);
+        if subsampled && (self.width % 2 != 0 || self.height % 2 != 0) {
+            return Err(CodecError::Mismatch {
+                what: "4:2:0 image size",
+                expected: "even width and height".into(),
+                actual: format!("{}×{}", self.width, self.height),
+            });
+        }
+        match (self.channels, self.pixel, self.mode) {
+            (1, PixelMode::Gbr, _) => Err(CodecError::Mismatch {
+                what: "pixel mode for a grey layout",
+                expected: "yuv420p, yuv420p10, gray or gray10".into(),
+                actual: "gbr".into(),
+            }),
+            (3, PixelMode::Gray | PixelMode::Gray10, _) => Err(CodecError::Mismatch {
+                what: "pixel mode for an RGB layout",
+                expected: "gbr, yuv420p or yuv420p10".into(),
+                actual: self.pixel.name().into(),
+            }),
+            (3, PixelMode::Yuv420p | PixelMode::Yuv420p10, VideoMode::Lossless) => {
+                Err(CodecError::Mismatch {
+                    what: "pixel mode for lossless video of an RGB layout",
+                    expected: "gbr (4:2:0 and the colour matrix lose information)".into(),
+                    actual: self.pixel.name().into(),
+                })
+            }
+            (_, _, VideoMode::Crf(c)) if c > 51 => bad("CRF", c as f64, "0 to 51"),
+            _ => Ok(()),
+        }
+    }
+}
+
+/// One encoded H.264 access unit (one frame).
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct AccessUnit {
+    /// Annex-B NAL units (access-unit delimiter first; SPS and PPS before every key frame).
+    pub data: Vec<u8>,
+    /// Presentation and decoding timestamps ([`CLOCK_HZ`] ticks).
+    pub pts: i64,
+    pub dts: i64,
+    /// An IDR frame: decoding can start here.
+    pub key: bool,
+}
+
+/// A parsed `h264:…` codec specification (the command line's `--codec`).
+///
+/// Grammar: `h264:lossless` or `h264:crf=N`, then optional `:key=value` options —
+/// `pix=gbr|yuv420p|yuv420p10|gray|gray10`, `preset=P`, `tune=T`, `keyint=K`, `zerolatency`,
+/// `layout=L` (overrides the command's `--layout`), `fine=K` (fine factor of
+/// `luma_tiles_dual`), and last `x264=…` (the rest of the string, x264's own `k=v:k=v`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct VideoSpec {
+    /// The string it was parsed from.
+    pub text: String,
+    pub mode: VideoMode,
+    pub pixel: Option<PixelMode>,
+    pub preset: Option<String>,
+    pub tune: Option<String>,
+    pub keyint: Option<u32>,
+    pub zerolatency: bool,
+    pub layout: Option<FrameLayout>,
+    pub fine_factor: Option<f64>,
+    pub x264_params: String,
+}
+
+impl VideoSpec {
+    /// True when `s` names a video codec (starts with `h264`).
+    pub fn is_video(s: &str) -> bool {
+        s == "h264" || s.starts_with("h264:")
+    }
+
+    /// Parse a specification (see the type docs).
+    pub fn parse(s: &str) -> Result<Self, CodecError> {
+        let bad = |why: &str| {
+            CodecError::Video(format!(
+                "codec {s:?}: {why}; expected h264:lossless or h264:crf=N, then options \
+                 :pix=…:preset=…:tune=…:keyint=K:zerolatency:layout=…:fine=K:x264=…"
+            ))
+        };
+        let rest = s.strip_prefix("h264:").ok_or_else(|| bad("not h264"))?;
+        let (head, x264) = match rest.find("x264=") {
+            Some(i) => (&rest[..i], rest[i + 5..].to_string()),
+            None => (rest, String::new()),
+        };
+        let mut spec = VideoSpec {
+            text: s.to_string(),
+            mode: VideoMode::Lossless,
+            pixel: None,
+            preset: None,
+            tune: None,
+            keyint: None,
+            zerolatency: false,
+            layout: None,
+            fine_factor: None,
+            x264_params: x264,
+        };
+        let mut mode = None;
+        for part in head.split(':').filter(|p| !p.is_empty()) {
+            let (k, v) = part.split_once('=').unwrap_or((part, ""));
+            match k {
+                "lossless" if v.is_empty() => mode = Some(VideoMode::Lossless),
+                "crf" => {
+                    let c: u8 = v.parse().map_err(|_| bad("CRF must be 0–51"))?;
+                    if c > 51 {
+                        return Err(bad("CRF must be 0–51"));
+                    }
+                    mode = Some(VideoMode::Crf(c));
+                }
+                "pix" => spec.pixel = Some(PixelMode::parse(v)?),
+                "preset" if !v.is_empty() => spec.preset = Some(v.into()),
+                "tune" if !v.is_empty() => spec.tune = Some(v.into()),
+                "keyint" => {
+                    spec.keyint = Some(
+                        v.parse()
+                            .ok()
+                            .filter(|&k| k > 0)
+                            .ok_or_else(|| bad("keyint must be a positive frame count"))?,
+                    )
+                }
+                "zerolatency" if v.is_empty() => spec.zerolatency = true,
+                "layout" => spec.layout = Some(FrameLayout::parse(v)?),
+                "fine" => {
+                    spec.fine_factor = Some(
+                        v.parse()
+                            .ok()
+                            .filter(|k: &f64| k.is_finite() && *k >= 1.0)
+                            .ok_or_else(|| bad("fine must be a number ≥ 1"))?,
+                    )
+                }
+                _ => return Err(bad(&format!("unknown option {part:?}"))),
+            }
+        }
+        spec.mode = mode.ok_or_else(|| bad("give lossless or crf=N"))?;
+        Ok(spec)
+    }
+
+    /// The encoder configuration for the images of `geometry` at `fps`.
+    pub fn config(&self, geometry: &LayoutGeometry, fps: f64) -> VideoConfig {
+        let mut c = VideoConfig::for_layout(geometry, fps, self.mode);
+        if let Some(p) = self.pixel {
+            c.pixel = p;
+        }
+        if let Some(p) = &self.preset {
+            c.preset = p.clone();
+        }
+        c.tune = self.tune.clone();
+        if let Some(k) = self.keyint {
+            c.keyint = k;
+        }
+        c.zerolatency = self.zerolatency;
+        c.x264_params = self.x264_params.clone();
+        c
+    }
+}
+
+/// FFmpeg's error as ours.
+pub(crate) fn ff(context: &str, e: ffmpeg_next::Error) -> CodecError {
+    CodecError::Video(format!("{context}: {e}"))
+}
+
+/// Initialise FFmpeg once (quiet logging: errors come back as [`CodecError`]s).
+pub(crate) fn init() -> Result<(), CodecError> {
+    static INIT: std::sync::OnceLock<Result<(), String>> = std::sync::OnceLock::new();
+    INIT.get_or_init(|| {
+        ffmpeg_next::init().map_err(|e| e.to_string())?;
+        ffmpeg_next::util::log::set_level(ffmpeg_next::util::log::Level::Fatal);
+        Ok(())
+    })
+    .clone()
+    .map_err(|e| CodecError::Video(format!("cannot initialise FFmpeg: {e}")))
+}
