@@ -17,6 +17,7 @@
 pub mod demosaic;
 pub mod error;
 pub mod fastmath;
+pub mod hierarchical;
 pub mod pattern;
 pub mod unwrap;
 pub mod wrap;

@@ -20,6 +20,7 @@
 //! The projector is modelled as showing the continuous pattern (its pixel grid is not
 //! rendered), which is what a slightly defocused real projector shows.
 
+pub mod board;
 pub mod error;
 pub mod render;
 pub mod rig;

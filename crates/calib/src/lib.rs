@@ -1,0 +1,58 @@
+//! System calibration of a camera + projector rig (Zhang & Huang, Opt. Eng. 45(8) 083601,
+//! 2006): the projector "captures" the board through absolute phase maps, so it is
+//! calibrated like a camera, then the pair is stereo-calibrated. Uses OpenCV (calib3d,
+//! imgproc).
+//!
+//! # Pipeline ([`calibrate`])
+//!
+//! 1. For each board pose: a white-lit image and vertical + horizontal fringe sets whose phase
+//!    is absolute without calibration (a single-period group plus finer groups per axis,
+//!    [`capture::absolute_phase_chain`]).
+//! 2. The board's corners are found in the white image with `findChessboardCornersSB`
+//!    (`CALIB_CB_ACCURACY`, sub-pixel), [`detect`].
+//! 3. Both fringe directions are unwrapped hierarchically (`fringecast_phase::hierarchical`)
+//!    into projector-coordinate maps `u^p(u, v)`, `v^p(u, v)`, which are sampled at every
+//!    corner ([`correspondence`]): the corner as the projector "sees" it.
+//! 4. `calibrateCamera` for the camera (corners) and for the projector (sampled projector
+//!    points), each with its own distortion model; then `stereoCalibrate` with
+//!    `CALIB_FIX_INTRINSIC` gives `R, t`.
+//! 5. Views whose board is not found or whose phase is invalid at any feature are rejected
+//!    and reported with the reason; per-view and overall reprojection RMS are reported for both
+//!    devices ([`CalibrationReport`]).
+//!
+//! # Conventions
+//!
+//! Those of `fringecast-core`: millimetres; pixel coordinates with the centre of the top-left
+//! pixel at `(0, 0)` (OpenCV's, so no half-pixel shifts anywhere); the world frame is the
+//! camera frame; `X_p = R X_c + t` (OpenCV `stereoCalibrate`'s `R, T` with the camera as the
+//! first device, the projector the second); distortion is OpenCV's `k1, k2, p1, p2, k3`.
+//! Projector coordinates are the projector pixel whose pattern value the camera sees,
+//! `c = Φ · T / 2π` along each fringe axis (pattern offsets removed).
+//!
+//! Checkerboard corners are used rather than circle centres: the imaged centre of a tilted
+//! circle is not the projection of its centre (for 5 mm circles at 700 mm and 30° that bias is
+//! a few hundredths of a pixel, as large as the accuracy wanted here), while a corner is a
+//! point and projects exactly.
+//!
+//! The crate does no I/O: images come in as [`fringecast_core::Plane`]s, and calibration files
+//! as text ([`yaml`] for OpenCV FileStorage, [`file::CalibrationFile`] for fringecast's JSON
+//! through serde).
+
+pub mod capture;
+pub mod correspondence;
+pub mod detect;
+pub mod error;
+pub mod file;
+pub mod solve;
+pub mod yaml;
+
+pub use capture::{BoardGeometry, CalibCapture};
+pub use correspondence::DecodeOptions;
+pub use detect::CornerRefinement;
+pub use error::CalibError;
+pub use file::{CalibrationFile, FringeInfo};
+pub use solve::{
+    calibrate, CalibrateOptions, CalibrationReport, CalibrationResult, DistortionModel, View,
+    ViewReport,
+};
+pub use yaml::{from_opencv_yaml, to_opencv_yaml};

@@ -1,0 +1,487 @@
+//! Import and export of calibrations as OpenCV `FileStorage` text (YAML, or XML on import),
+//! so that calibrations from other tools can be used and ours elsewhere.
+//!
+//! # Written keys and conventions
+//!
+//! ```yaml
+//! %YAML:1.0
+//! ---
+//! camera_width: 640          # image sizes (pixels)
+//! camera_height: 480
+//! projector_width: 1140
+//! projector_height: 912
+//! K1: !!opencv-matrix        # camera matrix [fx 0 cx; 0 fy cy; 0 0 1] (pixels)
+//! D1: !!opencv-matrix        # camera distortion 1×5 (k1, k2, p1, p2, k3), OpenCV's model
+//! K2: !!opencv-matrix        # projector matrix
+//! D2: !!opencv-matrix        # projector distortion 1×5
+//! R: !!opencv-matrix         # 3×3 rotation, camera → projector: X_p = R X_c + T
+//! T: !!opencv-matrix         # 3×1 translation (millimetres)
+//! z_min: 600.                # optional working volume (camera z, mm)
+//! z_max: 950.
+//! ```
+//!
+//! These are exactly the outputs of OpenCV's `stereoCalibrate(…, K1, D1, K2, D2, …, R, T)`
+//! with the camera as the first device and the projector as the second. Pixel coordinates use
+//! OpenCV's convention (the centre of the top-left pixel is `(0, 0)`), which is
+//! `fringecast-core`'s, so no half-pixel shift is applied either way. Doubles are written with
+//! 17 significant digits, so a round trip preserves every parameter exactly.
+//!
+//! # Accepted on import
+//!
+//! The keys above, or the common alternatives: `camera_matrix`/`cameraMatrix1`/`M1` for `K1`,
+//! `dist_coeffs`/`distortion_coefficients`/`distCoeffs1` for `D1`, `projector_matrix`/
+//! `cameraMatrix2`/`M2` for `K2`, `projector_dist_coeffs`/`distCoeffs2` for `D2`; `R` may be a
+//! 3×1 rotation vector (Rodrigues); sizes as `*_width`/`*_height` pairs or as
+//! `image_size`/`imageSize`/`camera_size` and `projector_size` sequences `[w, h]`.
+//! Distortion vectors of 4, 5, 8, 12 or 14 coefficients are accepted when every term past
+//! `k3` is zero (the rational and thin-prism models are not supported). Matrices of `float`
+//! or `double` are accepted.
+
+use opencv::core::{FileNode, FileStorage, Mat, CV_64F};
+use opencv::prelude::*;
+
+use fringecast_core::{BrownDistortion, Calibration, DepthRange, Extrinsics, PinholeCamera};
+
+use crate::error::{cv, CalibError};
+use crate::solve::{mat3, mat_from};
+
+/// The largest FileStorage text accepted on import.
+pub const MAX_YAML_BYTES: usize = 1 << 20;
+
+/// The calibration as OpenCV FileStorage YAML text (see the module docs).
+pub fn to_opencv_yaml(calib: &Calibration) -> Result<String, CalibError> {
+    calib.validate()?;
+    let mut fs = FileStorage::new(
+        ".yml",
+        opencv::core::FileStorage_WRITE | opencv::core::FileStorage_MEMORY,
+        "",
+    )
+    .map_err(cv("FileStorage (write)"))?;
+    let w = |fs: &mut FileStorage, name: &str, v: usize| {
+        fs.write_i32(name, v as i32)
+            .map_err(cv("FileStorage::write"))
+    };
+    w(&mut fs, "camera_width", calib.camera.width)?;
+    w(&mut fs, "camera_height", calib.camera.height)?;
+    w(&mut fs, "projector_width", calib.projector.width)?;
+    w(&mut fs, "projector_height", calib.projector.height)?;
+    let wm = |fs: &mut FileStorage, name: &str, m: &Mat| {
+        fs.write_mat(name, m).map_err(cv("FileStorage::write"))
+    };
+    wm(&mut fs, "K1", &mat3(&calib.camera.matrix())?)?;
+    wm(
+        &mut fs,
+        "D1",
+        &mat_from(&calib.camera.distortion.to_array(), 1, 5)?,
+    )?;
+    wm(&mut fs, "K2", &mat3(&calib.projector.matrix())?)?;
+    wm(
+        &mut fs,
+        "D2",
+        &mat_from(&calib.projector.distortion.to_array(), 1, 5)?,
+    )?;
+    wm(&mut fs, "R", &mat3(&calib.extrinsics.rotation)?)?;
+    wm(
+        &mut fs,
+        "T",
+        &mat_from(&calib.extrinsics.translation, 3, 1)?,
+    )?;
+    if let Some(d) = calib.depth_range {
+        fs.write_f64("z_min", d.z_min)
+            .map_err(cv("FileStorage::write"))?;
+        fs.write_f64("z_max", d.z_max)
+            .map_err(cv("FileStorage::write"))?;
+    }
+    fs.release_and_get_string()
+        .map_err(cv("FileStorage::releaseAndGetString"))
+}
+
+fn node(fs: &FileStorage, names: &[&str]) -> Result<Option<FileNode>, CalibError> {
+    for n in names {
+        let node = fs.get(n).map_err(cv("FileStorage::operator[]"))?;
+        if !node.is_none().map_err(cv("FileNode::isNone"))? {
+            return Ok(Some(node));
+        }
+    }
+    Ok(None)
+}
+
+fn matrix(fs: &FileStorage, names: &[&str]) -> Result<(Vec<f64>, i32, i32), CalibError> {
+    let n = node(fs, names)?.ok_or_else(|| {
+        CalibError::Yaml(format!(
+            "missing {} (expected an opencv-matrix)",
+            names.join(" / ")
+        ))
+    })?;
+    let m = n
+        .mat()
+        .map_err(|e| CalibError::Yaml(format!("{}: not a matrix ({})", names[0], e.message)))?;
+    if m.empty() {
+        return Err(CalibError::Yaml(format!(
+            "{}: empty or not a matrix",
+            names[0]
+        )));
+    }
+    if m.channels() != 1 {
+        return Err(CalibError::Yaml(format!(
+            "{}: {} channels, expected a single-channel matrix",
+            names[0],
+            m.channels()
+        )));
+    }
+    let mut d = Mat::default();
+    m.convert_to_def(&mut d, CV_64F)
+        .map_err(cv("Mat::convertTo"))?;
+    let d = if d.is_continuous() {
+        d
+    } else {
+        d.try_clone().map_err(cv("Mat::clone"))?
+    };
+    let v = d
+        .data_typed::<f64>()
+        .map_err(cv("Mat::data_typed"))?
+        .to_vec();
+    if v.iter().any(|x| !x.is_finite()) {
+        return Err(CalibError::Yaml(format!("{}: non-finite values", names[0])));
+    }
+    Ok((v, d.rows(), d.cols()))
+}
+
+fn integer(fs: &FileStorage, names: &[&str]) -> Result<Option<usize>, CalibError> {
+    let Some(n) = node(fs, names)? else {
+        return Ok(None);
+    };
+    let v = n.real().map_err(cv("FileNode::real"))?;
+    if !(v.is_finite() && v >= 1.0 && v <= 16_384.0 && v.fract() == 0.0) {
+        return Err(CalibError::Yaml(format!(
+            "{}: {v} (expected an image size of 1 to 16384 pixels)",
+            names[0]
+        )));
+    }
+    Ok(Some(v as usize))
+}
+
+fn size(
+    fs: &FileStorage,
+    wh: [&str; 2],
+    seq: &[&str],
+    what: &str,
+) -> Result<(usize, usize), CalibError> {
+    if let (Some(w), Some(h)) = (integer(fs, &[wh[0]])?, integer(fs, &[wh[1]])?) {
+        return Ok((w, h));
+    }
+    if let Some(n) = node(fs, seq)? {
+        let bad = || CalibError::Yaml(format!("{}: expected a sequence [width, height]", seq[0]));
+        if !n.is_seq().map_err(cv("FileNode::isSeq"))?
+            || n.size().map_err(cv("FileNode::size"))? != 2
+        {
+            return Err(bad());
+        }
+        let get = |i: i32| -> Result<usize, CalibError> {
+            let v = n
+                .at(i)
+                .map_err(cv("FileNode::at"))?
+                .real()
+                .map_err(cv("FileNode::real"))?;
+            if v.is_finite() && v >= 1.0 && v <= 16_384.0 && v.fract() == 0.0 {
+                Ok(v as usize)
+            } else {
+                Err(bad())
+            }
+        };
+        return Ok((get(0)?, get(1)?));
+    }
+    Err(CalibError::Yaml(format!(
+        "missing the {what} image size (expected {} and {}, or {} as [width, height])",
+        wh[0], wh[1], seq[0]
+    )))
+}
+
+fn camera(
+    k: (Vec<f64>, i32, i32),
+    d: (Vec<f64>, i32, i32),
+    size: (usize, usize),
+    what: &str,
+) -> Result<PinholeCamera, CalibError> {
+    let (k, kr, kc) = k;
+    if (kr, kc) != (3, 3) {
+        return Err(CalibError::Yaml(format!(
+            "{what} matrix is {kr}×{kc}, expected 3×3"
+        )));
+    }
+    if k[1].abs() > 1e-9 * k[0].abs()
+        || k[3] != 0.0
+        || k[6] != 0.0
+        || k[7] != 0.0
+        || (k[8] - 1.0).abs() > 1e-12
+    {
+        return Err(CalibError::Yaml(format!(
+            "{what} matrix {k:?} is not [fx 0 cx; 0 fy cy; 0 0 1] (skew is not supported)"
+        )));
+    }
+    let (d, dr, dc) = d;
+    let n = d.len();
+    if !(dr == 1 || dc == 1) || ![4, 5, 8, 12, 14].contains(&n) {
+        return Err(CalibError::Yaml(format!(
+            "{what} distortion is {dr}×{dc}, expected a vector of 4, 5, 8, 12 or 14 coefficients"
+        )));
+    }
+    if d.iter().skip(5).any(|&x| x != 0.0) {
+        return Err(CalibError::Yaml(format!(
+            "{what} distortion uses rational or thin-prism terms (coefficients past k3 are {:?}); only k1, k2, p1, p2, k3 are supported",
+            &d[5..]
+        )));
+    }
+    let g = |i: usize| d.get(i).copied().unwrap_or(0.0);
+    Ok(PinholeCamera {
+        width: size.0,
+        height: size.1,
+        fx: k[0],
+        fy: k[4],
+        cx: k[2],
+        cy: k[5],
+        distortion: BrownDistortion::from_array([g(0), g(1), g(2), g(3), g(4)]),
+    })
+}
+
+/// Read a calibration from OpenCV FileStorage text (YAML or XML; see the module docs).
+pub fn from_opencv_yaml(text: &str) -> Result<Calibration, CalibError> {
+    if text.len() > MAX_YAML_BYTES {
+        return Err(CalibError::Yaml(format!(
+            "{} bytes, expected at most {MAX_YAML_BYTES}",
+            text.len()
+        )));
+    }
+    if text.contains('\0') {
+        return Err(CalibError::Yaml("text contains a NUL byte".into()));
+    }
+    let trimmed = text.trim_start();
+    if !(trimmed.starts_with("%YAML")
+        || trimmed.starts_with("<?xml")
+        || trimmed.starts_with("<opencv_storage"))
+    {
+        return Err(CalibError::Yaml(
+            "not OpenCV FileStorage text (expected a %YAML:1.0 or <?xml header)".into(),
+        ));
+    }
+    let fs = FileStorage::new(
+        text,
+        opencv::core::FileStorage_READ | opencv::core::FileStorage_MEMORY,
+        "",
+    )
+    .map_err(|e| CalibError::Yaml(format!("cannot parse: {}", e.message)))?;
+    if !fs.is_opened().map_err(cv("FileStorage::isOpened"))? {
+        return Err(CalibError::Yaml("cannot parse the text".into()));
+    }
+    let cam_size = size(
+        &fs,
+        ["camera_width", "camera_height"],
+        &["image_size", "imageSize", "camera_size"],
+        "camera",
+    )?;
+    let proj_size = size(
+        &fs,
+        ["projector_width", "projector_height"],
+        &["projector_size", "projectorSize"],
+        "projector",
+    )?;
+    let k1 = matrix(&fs, &["K1", "camera_matrix", "cameraMatrix1", "M1"])?;
+    let d1 = matrix(
+        &fs,
+        &[
+            "D1",
+            "dist_coeffs",
+            "distortion_coefficients",
+            "distCoeffs1",
+        ],
+    )?;
+    let cam = camera(k1, d1, cam_size, "camera (K1)")?;
+    let k2 = matrix(&fs, &["K2", "projector_matrix", "cameraMatrix2", "M2"])?;
+    let d2 = matrix(
+        &fs,
+        &[
+            "D2",
+            "projector_dist_coeffs",
+            "projector_distortion_coefficients",
+            "distCoeffs2",
+        ],
+    )?;
+    let proj = camera(k2, d2, proj_size, "projector (K2)")?;
+    let (r, rr, rc) = matrix(&fs, &["R", "rotation"])?;
+    let rotation = match (rr, rc) {
+        (3, 3) => [[r[0], r[1], r[2]], [r[3], r[4], r[5]], [r[6], r[7], r[8]]],
+        (3, 1) | (1, 3) => fringecast_core::rotation_from_rodrigues([r[0], r[1], r[2]]),
+        _ => {
+            return Err(CalibError::Yaml(format!(
+                "R is {rr}×{rc}, expected a 3×3 matrix or a 3-vector"
+            )))
+        }
+    };
+    let (t, tr, tc) = matrix(&fs, &["T", "translation"])?;
+    if t.len() != 3 || !(tr == 1 || tc == 1) {
+        return Err(CalibError::Yaml(format!(
+            "T is {tr}×{tc}, expected a 3-vector"
+        )));
+    }
+    let depth_range = match (node(&fs, &["z_min"])?, node(&fs, &["z_max"])?) {
+        (Some(a), Some(b)) => Some(DepthRange {
+            z_min: a.real().map_err(cv("FileNode::real"))?,
+            z_max: b.real().map_err(cv("FileNode::real"))?,
+        }),
+        (None, None) => None,
+        _ => {
+            return Err(CalibError::Yaml(
+                "z_min and z_max must be given together".into(),
+            ))
+        }
+    };
+    let calib = Calibration {
+        camera: cam,
+        projector: proj,
+        extrinsics: Extrinsics {
+            rotation,
+            translation: [t[0], t[1], t[2]],
+        },
+        depth_range,
+    };
+    calib.validate()?;
+    Ok(calib)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use fringecast_core::rotation_from_rodrigues;
+
+    fn calib() -> Calibration {
+        Calibration {
+            camera: PinholeCamera {
+                width: 640,
+                height: 480,
+                fx: 1499.794_140_333_580_8,
+                fy: 1499.777_070_089_861_1,
+                cx: 319.009_986_387_941_7,
+                cy: 240.930_536_314_193_83,
+                distortion: BrownDistortion {
+                    k1: -0.081_141_070_013_327_72,
+                    k2: 0.089_586_691_306_040_8,
+                    p1: 0.000_572_386_992_802_094,
+                    p2: -0.000_372_666_094_727_518_65,
+                    k3: 1.234_567_890_123_456_7e-3,
+                },
+            },
+            projector: PinholeCamera {
+                width: 1140,
+                height: 912,
+                fx: 2099.680_683_754_354_5,
+                fy: 2099.562_018_756_791,
+                cx: 569.085_416_945_740_9,
+                cy: 456.118_677_063_285_4,
+                distortion: BrownDistortion {
+                    k1: -3.403_963_813_353_425e-4,
+                    k2: 0.020_578_021_192_059_315,
+                    p1: 1.027_770_710_646_893_9e-4,
+                    p2: -1.141_148_515_405_560_3e-4,
+                    k3: 0.0,
+                },
+            },
+            extrinsics: Extrinsics {
+                rotation: rotation_from_rodrigues([
+                    0.001_234_5,
+                    -0.314_159_265_358_979_3,
+                    0.000_987_6,
+                ]),
+                translation: [
+                    -216.294_734_908_382_57,
+                    -0.021_296_548_756_062_097,
+                    70.297_913_812_09,
+                ],
+            },
+            depth_range: Some(DepthRange {
+                z_min: 580.0,
+                z_max: 930.5,
+            }),
+        }
+    }
+
+    #[test]
+    fn round_trip_preserves_every_parameter_exactly() {
+        let c = calib();
+        let text = to_opencv_yaml(&c).unwrap();
+        assert!(text.starts_with("%YAML:1.0"), "{text}");
+        for key in [
+            "K1:",
+            "D1:",
+            "K2:",
+            "D2:",
+            "R:",
+            "T:",
+            "camera_width: 640",
+            "projector_height: 912",
+            "z_min:",
+        ] {
+            assert!(text.contains(key), "{key} missing in\n{text}");
+        }
+        let back = from_opencv_yaml(&text).unwrap();
+        assert_eq!(back, c, "\n{text}");
+        // without a depth range too
+        let mut c2 = c.clone();
+        c2.depth_range = None;
+        assert_eq!(from_opencv_yaml(&to_opencv_yaml(&c2).unwrap()).unwrap(), c2);
+    }
+
+    #[test]
+    fn reads_other_tools_key_names_rotation_vectors_and_float_matrices() {
+        let text = "%YAML:1.0\n---\nimage_size: [ 640, 480 ]\nprojector_size: [ 1140, 912 ]\n\
+cameraMatrix1: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: f\n   data: [ 1500., 0., 319.5, 0., 1500., 239.5, 0., 0., 1. ]\n\
+distCoeffs1: !!opencv-matrix\n   rows: 1\n   cols: 4\n   dt: d\n   data: [ -0.1, 0.05, 0., 0. ]\n\
+cameraMatrix2: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 2100., 0., 569.5, 0., 2100., 455.5, 0., 0., 1. ]\n\
+distCoeffs2: !!opencv-matrix\n   rows: 8\n   cols: 1\n   dt: d\n   data: [ 0., 0., 0., 0., 0., 0., 0., 0. ]\n\
+R: !!opencv-matrix\n   rows: 3\n   cols: 1\n   dt: d\n   data: [ 0., -0.3, 0. ]\n\
+T: !!opencv-matrix\n   rows: 1\n   cols: 3\n   dt: d\n   data: [ -200., 0., 60. ]\n";
+        let c = from_opencv_yaml(text).unwrap();
+        assert_eq!(
+            (
+                c.camera.width,
+                c.camera.height,
+                c.projector.width,
+                c.projector.height
+            ),
+            (640, 480, 1140, 912)
+        );
+        assert_eq!(c.camera.distortion.k1, -0.1_f64);
+        assert_eq!(c.camera.cx, 319.5);
+        assert_eq!(
+            c.extrinsics.rotation,
+            rotation_from_rodrigues([0.0, -0.3, 0.0])
+        );
+        assert_eq!(c.extrinsics.translation, [-200.0, 0.0, 60.0]);
+        assert_eq!(c.depth_range, None);
+    }
+
+    #[test]
+    fn bad_files_say_what_is_missing_or_wrong() {
+        let good = to_opencv_yaml(&calib()).unwrap();
+        let e = from_opencv_yaml("camera: 1").unwrap_err().to_string();
+        assert!(e.contains("%YAML"), "{e}");
+        let no_t: String = {
+            let i = good.find("T: !!opencv-matrix").unwrap();
+            let j = good[i..].find("]").unwrap() + i + 1;
+            format!("{}{}", &good[..i], &good[j..])
+        };
+        let e = from_opencv_yaml(&no_t).unwrap_err().to_string();
+        assert!(e.contains("missing T"), "{e}");
+        let no_size = good.replace("camera_width: 640\n", "");
+        let e = from_opencv_yaml(&no_size).unwrap_err().to_string();
+        assert!(e.contains("camera image size"), "{e}");
+        let rational = "%YAML:1.0\n---\ncamera_width: 640\ncamera_height: 480\nprojector_width: 1140\nprojector_height: 912\n\
+K1: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 1500., 0., 319.5, 0., 1500., 239.5, 0., 0., 1. ]\n\
+D1: !!opencv-matrix\n   rows: 1\n   cols: 8\n   dt: d\n   data: [ 0., 0., 0., 0., 0., 0.1, 0., 0. ]\n";
+        let e = from_opencv_yaml(rational).unwrap_err().to_string();
+        assert!(e.contains("rational or thin-prism"), "{e}");
+        let e = from_opencv_yaml("%YAML:1.0\n---\nK1: [ unclosed\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("OpenCV calibration file"), "{e}");
+    }
+}
