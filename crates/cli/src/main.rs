@@ -25,6 +25,8 @@ enum Command {
     Simulate(cmd::simulate::Args),
     /// Reconstruct every frame of a capture folder: PLY per frame, optional NPY and texture.
     Reconstruct(cmd::reconstruct::Args),
+    /// Calibrate camera + projector from board captures (Zhang & Huang): calibration.json.
+    Calibrate(cmd::calibrate::Args),
     /// Write the projector images of a pattern set, for a real rig.
     Patterns(cmd::patterns::Args),
     /// Serve live 3D video streams over HTTP, WebSocket and HLS.
@@ -58,6 +60,7 @@ fn main() -> std::process::ExitCode {
     let result = match cli.command {
         Command::Simulate(a) => cmd::simulate::run(a),
         Command::Reconstruct(a) => cmd::reconstruct::run(a),
+        Command::Calibrate(a) => cmd::calibrate::run(a),
         Command::Patterns(a) => cmd::patterns::run(a),
         Command::Serve(a) => cmd::demo::serve(a),
         Command::Demo(a) => cmd::demo::demo(a),

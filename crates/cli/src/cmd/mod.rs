@@ -2,6 +2,7 @@
 
 pub mod bench;
 pub mod codec;
+pub mod calibrate;
 pub mod demo;
 pub mod patterns;
 pub mod reconstruct;

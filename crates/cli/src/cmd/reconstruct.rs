@@ -14,7 +14,8 @@ use fringecast_io::{npy, ply, CaptureFolder, StagedDir};
 pub struct Args {
     /// Capture folder (with capture.json).
     dir: PathBuf,
-    /// Calibration file (default: DIR/rig.json).
+    /// Calibration file: JSON (rig.json, calibration.json) or OpenCV YAML/XML (default:
+    /// DIR/rig.json).
     #[arg(long)]
     calib: Option<PathBuf>,
     /// Output folder.
@@ -51,7 +52,7 @@ pub fn load_calibration(dir: &Path, calib: Option<&Path>) -> Result<(PathBuf, Ca
             p
         }
     };
-    let c = fringecast_io::read_calibration(&path)?;
+    let c = super::calibrate::read_any_calibration(&path)?;
     Ok((path, c))
 }
 

@@ -15,7 +15,7 @@ pub const SIM_FPS: f64 = 30.0;
 
 #[derive(Debug, Parser)]
 pub struct Args {
-    /// Scene: sphere, steps or bust.
+    /// Scene: sphere, steps or bust; or calibration (board poses for `fringecast calibrate`).
     #[arg(long)]
     scene: String,
     /// Number of 3D frames (more than one gives motion, at 30 frames per second).
@@ -54,6 +54,26 @@ pub fn paper_patterns() -> PatternSet {
 }
 
 pub fn run(a: Args) -> Result<()> {
+    if a.scene == super::calibrate::CALIBRATION_SCENE {
+        anyhow::ensure!(
+            a.frames == 1,
+            "--frames does not apply to --scene calibration (it renders a fixed set of board poses)"
+        );
+        let bayer = a.bayer.as_deref().map(CfaPattern::parse).transpose()?;
+        return super::calibrate::simulate_board(super::calibrate::BoardSim {
+            opts: RenderOptions {
+                noise: a.noise,
+                ambient: a.ambient,
+                gamma: a.gamma,
+                blur: a.blur,
+                bayer,
+                seed: a.seed,
+                ..Default::default()
+            },
+            out: &a.out,
+            force: a.force,
+        });
+    }
     let scene = SceneKind::parse(&a.scene)?;
     anyhow::ensure!(
         a.frames >= 1 && a.frames <= 100_000,

@@ -1,0 +1,365 @@
+//! `fringecast calibrate`: board captures → `calibration.json` (Zhang & Huang 2006), and the
+//! board captures of the virtual rig (`fringecast simulate --scene calibration`).
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use clap::Parser;
+
+use fringecast_calib::capture::MANIFEST_NAME;
+use fringecast_calib::{
+    calibrate, BoardGeometry, CalibCapture, CalibrateOptions, CalibrationFile, DistortionModel,
+    FringeInfo, View,
+};
+use fringecast_core::{DepthRange, FringeAxis, Plane};
+use fringecast_io::image::{read_grey, GreyImage};
+use fringecast_io::StagedDir;
+use fringecast_sim::board::{calibration_patterns, calibration_poses, BoardRenderer, BoardSpec};
+use fringecast_sim::{default_rig, RenderOptions};
+
+/// The scene name of board captures for `fringecast simulate`.
+pub const CALIBRATION_SCENE: &str = "calibration";
+
+/// Render options of `simulate --scene calibration`.
+#[derive(Debug)]
+pub struct BoardSim<'a> {
+    pub opts: RenderOptions,
+    pub out: &'a Path,
+    pub force: bool,
+}
+
+/// Render the board poses of the virtual rig into a calibration capture folder:
+/// `rig.json` (the true rig), `calib_capture.json`, `pose_NN/img_KK.png` (`img_00` white, then
+/// the fringe images in pattern order) and `pose_NN/truth_corners.json` (true camera and
+/// projector pixels of every corner).
+pub fn simulate_board(s: BoardSim<'_>) -> Result<()> {
+    anyhow::ensure!(
+        s.opts.bayer.is_none(),
+        "--bayer is not supported for --scene calibration (board captures are monochrome)"
+    );
+    let rig = default_rig();
+    let spec = BoardSpec::default();
+    let patterns = calibration_patterns(rig.projector.width, rig.projector.height);
+    let renderer = BoardRenderer::new(&rig, spec, &patterns, s.opts.clone())?;
+    let poses = calibration_poses();
+    let names: Vec<String> = (0..poses.len()).map(|i| format!("pose_{i:02}")).collect();
+    let board = BoardGeometry::Chessboard {
+        inner_cols: spec.inner_cols,
+        inner_rows: spec.inner_rows,
+        square_mm: spec.square,
+    };
+    let manifest = CalibCapture::new(
+        rig.camera.width,
+        rig.camera.height,
+        board,
+        patterns,
+        names.clone(),
+    );
+    manifest.validate()?;
+    let out = StagedDir::new(s.out, s.force)?;
+    fringecast_io::write_calibration(&out.join("rig.json"), &rig)?;
+    fringecast_io::output::write_file(
+        &out.join(MANIFEST_NAME),
+        serde_json::to_string_pretty(&manifest)?.as_bytes(),
+    )?;
+    let pb = crate::progress::bar(poses.len() as u64, "simulate");
+    for (i, (frame, name)) in poses.into_iter().zip(&names).enumerate() {
+        let cap = renderer.render(frame, i as u64);
+        let dir = out.join(name);
+        std::fs::create_dir(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        for (k, img) in std::iter::once(&cap.white).chain(&cap.fringes).enumerate() {
+            fringecast_io::image::write_grey8(&dir.join(CalibCapture::image_name(k)), img)?;
+        }
+        let truth = serde_json::json!({
+            "camera_px": cap.camera_corners,
+            "projector_px": cap.projector_corners,
+        });
+        fringecast_io::output::write_file(
+            &dir.join("truth_corners.json"),
+            serde_json::to_string(&truth)?.as_bytes(),
+        )?;
+        pb.inc(1);
+    }
+    pb.finish_and_clear();
+    let path = out.commit()?;
+    tracing::info!(
+        "simulated {} calibration board poses ({}×{} inner corners, {} mm squares) into {}",
+        names.len(),
+        spec.inner_cols,
+        spec.inner_rows,
+        spec.square,
+        path.display()
+    );
+    Ok(())
+}
+
+fn parse_model(s: &str) -> Result<DistortionModel, String> {
+    match s {
+        "none" => Ok(DistortionModel::None),
+        "k1" => Ok(DistortionModel::Radial1),
+        "k1k2" => Ok(DistortionModel::Radial2),
+        "k1k2p1p2" => Ok(DistortionModel::Radial2Tangential),
+        "full" => Ok(DistortionModel::Full),
+        _ => Err(format!(
+            "unknown distortion model {s:?} (expected none, k1, k1k2, k1k2p1p2 or full)"
+        )),
+    }
+}
+
+fn parse_axis(s: &str) -> Result<FringeAxis, String> {
+    match s {
+        "x" => Ok(FringeAxis::X),
+        "y" => Ok(FringeAxis::Y),
+        _ => Err(format!("unknown fringe axis {s:?} (expected x or y)")),
+    }
+}
+
+#[derive(Debug, Parser)]
+pub struct Args {
+    /// Calibration capture folder (with calib_capture.json).
+    dir: PathBuf,
+    /// Output calibration file (JSON).
+    #[arg(long)]
+    out: PathBuf,
+    /// Also export the calibration as OpenCV FileStorage YAML (K1, D1, K2, D2, R, T).
+    #[arg(long)]
+    yaml: Option<PathBuf>,
+    /// Fewest usable board views accepted.
+    #[arg(long, default_value_t = 5)]
+    min_views: usize,
+    /// Camera distortion terms: none, k1, k1k2, k1k2p1p2 or full.
+    #[arg(long, default_value = "k1k2p1p2", value_parser = parse_model)]
+    camera_model: DistortionModel,
+    /// Projector distortion terms: none, k1, k1k2, k1k2p1p2 or full.
+    #[arg(long, default_value = "k1k2p1p2", value_parser = parse_model)]
+    projector_model: DistortionModel,
+    /// Refine both devices' intrinsics in the stereo step instead of fixing them.
+    #[arg(long)]
+    joint: bool,
+    /// Nearest depth (mm) of the working volume (the Φmin plane); default: the boards' range.
+    #[arg(long, requires = "z_max")]
+    z_min: Option<f64>,
+    /// Farthest depth (mm) of the working volume.
+    #[arg(long, requires = "z_min")]
+    z_max: Option<f64>,
+    /// Fringe axis of the measurement patterns, recorded in the file (x or y).
+    #[arg(long, default_value = "x", value_parser = parse_axis)]
+    fringe_axis: FringeAxis,
+    /// Periods of the measurement patterns (projector px), high frequency first.
+    #[arg(long, value_delimiter = ',', default_value = "36,380")]
+    periods: Vec<f64>,
+    /// Replace the output files if they exist.
+    #[arg(long)]
+    force: bool,
+}
+
+/// Write `bytes` to `target` through a hidden sibling, renamed into place only when whole.
+fn write_staged_file(target: &Path, bytes: &[u8], force: bool) -> Result<()> {
+    anyhow::ensure!(
+        force || !target.exists(),
+        "{} already exists (pass --force to replace it)",
+        target.display()
+    );
+    let name = target
+        .file_name()
+        .with_context(|| format!("{}: output path has no file name", target.display()))?
+        .to_string_lossy()
+        .into_owned();
+    let parent = match target.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    anyhow::ensure!(
+        parent.is_dir(),
+        "{}: the output's parent directory does not exist",
+        parent.display()
+    );
+    let tmp = parent.join(format!(".{name}.partial-{}", std::process::id()));
+    let r = fringecast_io::output::write_file(&tmp, bytes)
+        .map_err(anyhow::Error::from)
+        .and_then(|()| {
+            std::fs::rename(&tmp, target)
+                .with_context(|| format!("renaming to {}", target.display()))
+        });
+    if r.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    r
+}
+
+/// Read a calibration capture folder's manifest.
+pub fn read_manifest(dir: &Path) -> Result<CalibCapture> {
+    let path = dir.join(MANIFEST_NAME);
+    anyhow::ensure!(
+        path.is_file(),
+        "{} has no {MANIFEST_NAME}: expected a calibration capture folder (made by `fringecast simulate --scene calibration` or by a rig)",
+        dir.display()
+    );
+    let bytes = fringecast_io::limits::read_limited(&path, fringecast_io::limits::MAX_JSON_BYTES)?;
+    let m: CalibCapture = serde_json::from_slice(&bytes).with_context(|| {
+        format!(
+            "{}: not a valid calibration capture manifest",
+            path.display()
+        )
+    })?;
+    m.validate()
+        .with_context(|| format!("{}", path.display()))?;
+    Ok(m)
+}
+
+fn read_image(path: &Path, w: usize, h: usize) -> Result<Plane<u8>> {
+    match read_grey(path, None)? {
+        GreyImage::U8(p) => {
+            anyhow::ensure!(
+                p.size() == (w, h),
+                "{}: image is {}×{} pixels, expected {w}×{h} (camera_width × camera_height in {MANIFEST_NAME})",
+                path.display(),
+                p.width(),
+                p.height()
+            );
+            Ok(p)
+        }
+        GreyImage::U16(_) => anyhow::bail!(
+            "{}: 16-bit image; calibration captures must be 8-bit grey",
+            path.display()
+        ),
+    }
+}
+
+pub fn run(a: Args) -> Result<()> {
+    anyhow::ensure!(
+        !a.periods.is_empty() && a.periods.iter().all(|t| t.is_finite() && *t >= 3.0),
+        "--periods {:?}: expected one or more periods of at least 3 projector pixels",
+        a.periods
+    );
+    let depth_range = match (a.z_min, a.z_max) {
+        (Some(z_min), Some(z_max)) => {
+            anyhow::ensure!(
+                z_min.is_finite() && z_max.is_finite() && 0.0 < z_min && z_min < z_max,
+                "--z-min {z_min} / --z-max {z_max}: expected 0 < z_min < z_max"
+            );
+            Some(DepthRange { z_min, z_max })
+        }
+        _ => None,
+    };
+    for p in std::iter::once(&a.out).chain(a.yaml.as_ref()) {
+        anyhow::ensure!(
+            a.force || !p.exists(),
+            "{} already exists (pass --force to replace it)",
+            p.display()
+        );
+    }
+    let m = read_manifest(&a.dir)?;
+    let (w, h) = (m.camera_width, m.camera_height);
+    let nimg = m.images_per_pose();
+    let pb = crate::progress::bar(m.poses.len() as u64, "read");
+    let mut poses: Vec<(Plane<u8>, Vec<Plane<u8>>)> = Vec::with_capacity(m.poses.len());
+    for name in &m.poses {
+        let dir = a.dir.join(name);
+        anyhow::ensure!(
+            dir.is_dir(),
+            "{}: pose folder listed in {MANIFEST_NAME} is missing",
+            dir.display()
+        );
+        let mut imgs = (0..nimg)
+            .map(|k| read_image(&dir.join(CalibCapture::image_name(k)), w, h))
+            .collect::<Result<Vec<_>>>()?;
+        let white = imgs.remove(0);
+        poses.push((white, imgs));
+        pb.inc(1);
+    }
+    pb.finish_and_clear();
+    let views: Vec<View<'_>> = poses
+        .iter()
+        .zip(&m.poses)
+        .map(|((white, fringes), name)| View {
+            name,
+            white,
+            fringes,
+        })
+        .collect();
+    let mut opts = CalibrateOptions {
+        min_views: a.min_views,
+        camera_model: a.camera_model,
+        projector_model: a.projector_model,
+        joint_refinement: a.joint,
+        depth_range,
+        ..Default::default()
+    };
+    opts.decode.saturation = m.saturation;
+    let result = calibrate(&m.board, &m.patterns, &views, &opts)
+        .with_context(|| format!("calibrating from {}", a.dir.display()))?;
+    let rep = &result.report;
+    for v in &rep.views {
+        match (&v.rejected, v.camera_rms, v.projector_rms) {
+            (Some(why), _, _) => tracing::warn!("{}: rejected: {why}", v.name),
+            (None, Some(c), Some(p)) => tracing::info!(
+                "{}: reprojection RMS camera {c:.4} px, projector {p:.4} px",
+                v.name
+            ),
+            _ => {}
+        }
+    }
+    let c = &result.calibration;
+    tracing::info!(
+        "{} of {} views used; reprojection RMS camera {:.4} px, projector {:.4} px, stereo {:.4} px",
+        rep.used_views,
+        rep.views.len(),
+        rep.camera_rms,
+        rep.projector_rms,
+        rep.stereo_rms
+    );
+    tracing::info!(
+        "camera f = ({:.2}, {:.2}) c = ({:.2}, {:.2}); projector f = ({:.2}, {:.2}) c = ({:.2}, {:.2}); baseline {:.3} mm; depth range {:?}",
+        c.camera.fx,
+        c.camera.fy,
+        c.camera.cx,
+        c.camera.cy,
+        c.projector.fx,
+        c.projector.fy,
+        c.projector.cx,
+        c.projector.cy,
+        c.extrinsics.baseline(),
+        c.depth_range
+    );
+    let file = CalibrationFile::new(
+        c.clone(),
+        Some(FringeInfo {
+            axis: a.fringe_axis,
+            periods: a.periods.clone(),
+            phase_offset: 0.0,
+        }),
+        Some(result.report.clone()),
+    );
+    let json = serde_json::to_string_pretty(&file)?;
+    let yaml = match &a.yaml {
+        Some(_) => Some(fringecast_calib::to_opencv_yaml(c)?),
+        None => None,
+    };
+    write_staged_file(&a.out, json.as_bytes(), a.force)?;
+    if let (Some(p), Some(y)) = (&a.yaml, &yaml) {
+        write_staged_file(p, y.as_bytes(), a.force)?;
+    }
+    tracing::info!("wrote {}", a.out.display());
+    Ok(())
+}
+
+/// Read a calibration file: fringecast JSON (`rig.json`, `calibration.json`) or, for
+/// `.yml`/`.yaml`/`.xml`, OpenCV FileStorage (K1, D1, K2, D2, R, T and image sizes).
+pub fn read_any_calibration(path: &Path) -> Result<fringecast_core::Calibration> {
+    let ext = path
+        .extension()
+        .map(|e| e.to_string_lossy().to_ascii_lowercase());
+    match ext.as_deref() {
+        Some("yml" | "yaml" | "xml") => {
+            let bytes = fringecast_io::limits::read_limited(
+                path,
+                fringecast_calib::yaml::MAX_YAML_BYTES as u64,
+            )?;
+            let text = String::from_utf8(bytes)
+                .with_context(|| format!("{}: not UTF-8 text", path.display()))?;
+            fringecast_calib::from_opencv_yaml(&text).with_context(|| format!("{}", path.display()))
+        }
+        _ => Ok(fringecast_io::read_calibration(path)?),
+    }
+}
