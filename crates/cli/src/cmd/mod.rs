@@ -1,8 +1,8 @@
 //! One module per subcommand.
 
 pub mod bench;
-pub mod codec;
 pub mod calibrate;
+pub mod codec;
 pub mod demo;
 pub mod patterns;
 pub mod reconstruct;
