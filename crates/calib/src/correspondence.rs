@@ -99,7 +99,7 @@ pub fn decode_axis(
             },
         )?;
         for (p, a) in phase.iter_mut().zip(&amp) {
-            if !(*a >= opts.min_amplitude) {
+            if a.is_nan() || *a < opts.min_amplitude {
                 *p = f32::NAN;
             }
         }
@@ -162,6 +162,7 @@ impl std::fmt::Display for SampleFailure {
 }
 
 /// Solve the symmetric positive 6×6 system `a x = b` (Cholesky); `None` if singular.
+#[allow(clippy::needless_range_loop)]
 fn solve6(a: &[[f64; 6]; 6], b: &[f64; 6]) -> Option<[f64; 6]> {
     let mut l = [[0f64; 6]; 6];
     for i in 0..6 {
@@ -171,7 +172,7 @@ fn solve6(a: &[[f64; 6]; 6], b: &[f64; 6]) -> Option<[f64; 6]> {
                 s -= l[i][k] * l[j][k];
             }
             if i == j {
-                if !(s > 1e-12 * a[0][0].abs().max(1e-300)) {
+                if s.is_nan() || s <= 1e-12 * a[0][0].abs().max(1e-300) {
                     return None;
                 }
                 l[i][i] = s.sqrt();
@@ -271,6 +272,7 @@ pub fn sample(
             }
         }
     }
+    #[allow(clippy::needless_range_loop)]
     let fit = |pts: &[(f64, f64, f64, f64)], keep: &dyn Fn(usize) -> bool| -> Option<[f64; 6]> {
         let mut a = [[0f64; 6]; 6];
         let mut b = [0f64; 6];
@@ -341,6 +343,7 @@ impl ProjectorMaps {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
 

@@ -152,7 +152,7 @@ fn integer(fs: &FileStorage, names: &[&str]) -> Result<Option<usize>, CalibError
         return Ok(None);
     };
     let v = n.real().map_err(cv("FileNode::real"))?;
-    if !(v.is_finite() && v >= 1.0 && v <= 16_384.0 && v.fract() == 0.0) {
+    if !(v.is_finite() && (1.0..=16_384.0).contains(&v) && v.fract() == 0.0) {
         return Err(CalibError::Yaml(format!(
             "{}: {v} (expected an image size of 1 to 16384 pixels)",
             names[0]
@@ -183,7 +183,7 @@ fn size(
                 .map_err(cv("FileNode::at"))?
                 .real()
                 .map_err(cv("FileNode::real"))?;
-            if v.is_finite() && v >= 1.0 && v <= 16_384.0 && v.fract() == 0.0 {
+            if v.is_finite() && (1.0..=16_384.0).contains(&v) && v.fract() == 0.0 {
                 Ok(v as usize)
             } else {
                 Err(bad())
@@ -349,6 +349,7 @@ pub fn from_opencv_yaml(text: &str) -> Result<Calibration, CalibError> {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
     use fringecast_core::rotation_from_rodrigues;
@@ -358,44 +359,36 @@ mod tests {
             camera: PinholeCamera {
                 width: 640,
                 height: 480,
-                fx: 1499.794_140_333_580_8,
-                fy: 1499.777_070_089_861_1,
-                cx: 319.009_986_387_941_7,
-                cy: 240.930_536_314_193_83,
+                fx: 1499.7941403335808,
+                fy: 1499.7770700898611,
+                cx: 319.0099863879417,
+                cy: 240.93053631419383,
                 distortion: BrownDistortion {
-                    k1: -0.081_141_070_013_327_72,
-                    k2: 0.089_586_691_306_040_8,
-                    p1: 0.000_572_386_992_802_094,
-                    p2: -0.000_372_666_094_727_518_65,
-                    k3: 1.234_567_890_123_456_7e-3,
+                    k1: -0.08114107001332772,
+                    k2: 0.0895866913060408,
+                    p1: 0.000572386992802094,
+                    p2: -0.00037266609472751865,
+                    k3: 1.2345678901234567e-3,
                 },
             },
             projector: PinholeCamera {
                 width: 1140,
                 height: 912,
-                fx: 2099.680_683_754_354_5,
-                fy: 2099.562_018_756_791,
-                cx: 569.085_416_945_740_9,
-                cy: 456.118_677_063_285_4,
+                fx: 2099.6806837543545,
+                fy: 2099.562018756791,
+                cx: 569.0854169457409,
+                cy: 456.1186770632854,
                 distortion: BrownDistortion {
-                    k1: -3.403_963_813_353_425e-4,
-                    k2: 0.020_578_021_192_059_315,
-                    p1: 1.027_770_710_646_893_9e-4,
-                    p2: -1.141_148_515_405_560_3e-4,
+                    k1: -3.403963813353425e-4,
+                    k2: 0.020578021192059315,
+                    p1: 1.0277707106468939e-4,
+                    p2: -1.1411485154055603e-4,
                     k3: 0.0,
                 },
             },
             extrinsics: Extrinsics {
-                rotation: rotation_from_rodrigues([
-                    0.001_234_5,
-                    -0.314_159_265_358_979_3,
-                    0.000_987_6,
-                ]),
-                translation: [
-                    -216.294_734_908_382_57,
-                    -0.021_296_548_756_062_097,
-                    70.297_913_812_09,
-                ],
+                rotation: rotation_from_rodrigues([0.0012345, -0.3141592653589793, 0.0009876]),
+                translation: [-216.29473490838257, -0.021296548756062097, 70.29791381209],
             },
             depth_range: Some(DepthRange {
                 z_min: 580.0,
@@ -449,7 +442,7 @@ T: !!opencv-matrix\n   rows: 1\n   cols: 3\n   dt: d\n   data: [ -200., 0., 60. 
             ),
             (640, 480, 1140, 912)
         );
-        assert_eq!(c.camera.distortion.k1, -0.1_f64);
+        assert_eq!(c.camera.distortion.k1, -0.1f64);
         assert_eq!(c.camera.cx, 319.5);
         assert_eq!(
             c.extrinsics.rotation,

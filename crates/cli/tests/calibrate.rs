@@ -1,6 +1,8 @@
 //! End to end: `simulate --scene calibration` → `calibrate` → `reconstruct --calib`, and bad
 //! calibration input that must fail with a clear message and write no calibration file.
 
+#![allow(clippy::unwrap_used)]
+
 use std::path::Path;
 
 use assert_cmd::Command;
