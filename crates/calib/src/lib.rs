@@ -34,6 +34,24 @@
 //! a few hundredths of a pixel, as large as the accuracy wanted here), while a corner is a
 //! point and projects exactly.
 //!
+//! # Accuracy on the virtual rig (σ = 1 DN, 15 poses; `tests/accuracy.rs`)
+//!
+//! Corner localisation: `findChessboardCornersSB` alone is off by about 0.1 px; `cornerSubPix`
+//! on the mean of all captures of a pose (white + fringes: more light, less noise, no 8-bit
+//! steps) brings it to about 0.018 px RMS against the truth. Projector points sampled at the
+//! true corners are within about 0.01 projector px. Measured: reprojection RMS 0.017 px
+//! (camera), 0.024 px (projector); focal lengths within 0.02 %, principal points within
+//! 0.35 px (camera) and 0.62 px (projector), baseline within 0.01 %.
+//!
+//! Reconstructing `sphere`, `steps` and `bust` with the estimated calibration gives a 3D error
+//! 1.01–1.02× that with the true calibration once the estimated camera frame is registered to
+//! the true one, but 2.8–3.5× without that registration: the estimated camera frame is rotated
+//! by `Δc / f` (about 2–3·10⁻⁴ rad for the 0.3 px principal-point error, which moves points at
+//! 750 mm by about 0.2 mm, more than the whole measurement noise of 0.08 mm). The principal
+//! point's uncertainty (OpenCV's estimate: 0.4–0.55 px) comes from its correlation with the
+//! tangential distortion terms, which the rig's camera has; without `p1, p2` the uncertainty
+//! drops to 0.2 px but the estimate is biased by 1.5–2 px.
+//!
 //! The crate does no I/O: images come in as [`fringecast_core::Plane`]s, and calibration files
 //! as text ([`yaml`] for OpenCV FileStorage, [`file::CalibrationFile`] for fringecast's JSON
 //! through serde).
