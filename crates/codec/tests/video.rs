@@ -26,7 +26,8 @@ fn sequence(layout: FrameLayout, n: usize) -> (Encoder, Vec<EncodedImage>) {
     let tex = texture(w, h);
     let images = (0..n)
         .map(|i| {
-            let scene = sphere_on_plane([-30.0 + 6.0 * i as f64, 5.0, 700.0], 60.0, 780.0, 0.1, 0.05);
+            let scene =
+                sphere_on_plane([-30.0 + 6.0 * i as f64, 5.0, 700.0], 60.0, 780.0, 0.1, 0.05);
             let (phase, _) = phase_map(&calib, &scene);
             let mut img = EncodedImage::default();
             enc.encode(&phase, Texture::Plane(&tex), &mut img).unwrap();
@@ -136,10 +137,17 @@ fn zerolatency_gives_one_access_unit_per_frame() {
         assert_eq!(out[0].pts, out[0].dts);
         assert_eq!(out[0].key, i % 3 == 0);
         if i == 0 {
-            assert!(out[0].data.windows(venc.extradata().len()).any(|w| w == venc.extradata()));
+            assert!(out[0]
+                .data
+                .windows(venc.extradata().len())
+                .any(|w| w == venc.extradata()));
         }
         dec.send(&out[0].data, out[0].pts).unwrap();
-        assert_eq!(dec.receive(&mut img).unwrap(), Some(out[0].pts), "frame {i}");
+        assert_eq!(
+            dec.receive(&mut img).unwrap(),
+            Some(out[0].pts),
+            "frame {i}"
+        );
     }
     let mut rest = Vec::new();
     venc.flush(&mut rest).unwrap();
@@ -179,9 +187,16 @@ fn lossy_luma_layouts_decode_without_fringe_order_errors() {
             eprintln!("{layout:?} {pixel:?}: {both} px, mean |ΔΦ| {mean:.4} rad, worst {worst:.3}");
             assert!(both > n / 3, "{layout:?}: {both} pixels in common");
             // A fringe-order error is a step of 2π·s (≈ 73 rad) in Φ: none may occur.
-            assert!(worst < std::f32::consts::PI * s, "{layout:?} {pixel:?}: worst |ΔΦ| {worst} rad");
+            assert!(
+                worst < std::f32::consts::PI * s,
+                "{layout:?} {pixel:?}: worst |ΔΦ| {worst} rad"
+            );
             // Codec noise: 4:2:0 chroma makes paper_mosaic far noisier than the luma layouts.
-            let limit = if layout == FrameLayout::PaperMosaic { 0.05 } else { 0.012 } * s as f64;
+            let limit = if layout == FrameLayout::PaperMosaic {
+                0.05
+            } else {
+                0.012
+            } * s as f64;
             assert!(mean < limit, "{layout:?} {pixel:?}: mean |ΔΦ| {mean} rad");
         }
     }
@@ -215,7 +230,10 @@ fn write_mp4(path: &Path, layout: FrameLayout, n: usize) -> (Vec<EncodedImage>, 
     (images, header)
 }
 
-fn read_all<S: AccessUnitSource>(source: S, g: &LayoutGeometry) -> Result<Vec<EncodedImage>, CodecError> {
+fn read_all<S: AccessUnitSource>(
+    source: S,
+    g: &LayoutGeometry,
+) -> Result<Vec<EncodedImage>, CodecError> {
     let mut r = VideoReader::new(source, g)?;
     let mut out = Vec::new();
     let mut img = EncodedImage::default();
@@ -260,7 +278,10 @@ fn ts_segments_form_a_readable_hls_stream() {
         segments.extend(seg.push(au).unwrap());
     }
     segments.extend(seg.finish());
-    assert_eq!(segments.iter().map(|s| s.frames).collect::<Vec<_>>(), [4, 4, 2]);
+    assert_eq!(
+        segments.iter().map(|s| s.frames).collect::<Vec<_>>(),
+        [4, 4, 2]
+    );
     for s in &segments {
         let name = segment_name(s.sequence);
         std::fs::write(tmp.path().join(&name), &s.data).unwrap();
@@ -283,7 +304,8 @@ fn ts_segments_form_a_readable_hls_stream() {
     );
     let h = find_frame_header(header.to_json().as_bytes(), 1 << 20).unwrap();
     assert_eq!(h, header.frame);
-    let init = serde_json::json!({ "type": "init", "codec": { "params": enc.params() }, "fps": 30 });
+    let init =
+        serde_json::json!({ "type": "init", "codec": { "params": enc.params() }, "fps": 30 });
     let h = find_frame_header(init.to_string().as_bytes(), 1 << 20).unwrap();
     assert_eq!(&h.params, enc.params());
     assert!(h.calibration.is_none());
@@ -341,13 +363,29 @@ fn bad_recordings_fail_clearly() {
     // Another codec.
     let p = tmp.path().join("mpeg4.mp4");
     let p4 = p.display().to_string();
-    ffmpeg(&["-f", "lavfi", "-i", "testsrc2=s=64x48:d=0.2", "-c:v", "mpeg4", &p4]);
+    ffmpeg(&[
+        "-f",
+        "lavfi",
+        "-i",
+        "testsrc2=s=64x48:d=0.2",
+        "-c:v",
+        "mpeg4",
+        &p4,
+    ]);
     let m = msg(open_and_read(&p));
     assert!(m.contains("expected H.264"), "{m}");
     // H.264 without our parameters.
     let p = tmp.path().join("plain.mp4");
     let ps = p.display().to_string();
-    ffmpeg(&["-f", "lavfi", "-i", "testsrc2=s=64x48:d=0.2", "-c:v", "libx264", &ps]);
+    ffmpeg(&[
+        "-f",
+        "lavfi",
+        "-i",
+        "testsrc2=s=64x48:d=0.2",
+        "-c:v",
+        "libx264",
+        &ps,
+    ]);
     let m = msg(open_and_read(&p));
     assert!(m.contains("no fringecast codec parameters"), "{m}");
 }
@@ -359,19 +397,30 @@ fn configurations_are_checked() {
     assert_eq!(c.pixel, PixelMode::Gbr);
     assert_eq!(c.gop(), 30);
     c.pixel = PixelMode::Yuv420p;
-    assert!(H264Encoder::new(&c).is_err(), "lossless RGB through a matrix");
+    assert!(
+        H264Encoder::new(&c).is_err(),
+        "lossless RGB through a matrix"
+    );
     c.pixel = PixelMode::Gray;
     assert!(c.validate().is_err());
     let gl = FrameLayout::LumaTiles.geometry(160, 120);
     let mut c = VideoConfig::for_layout(&gl, 30.0, VideoMode::Crf(12));
     c.pixel = PixelMode::Gbr;
     assert!(c.validate().is_err());
-    let s = VideoSpec::parse("h264:crf=12:pix=gray10:preset=slow:keyint=15:x264=aq-mode=0:psy-rd=0,0").unwrap();
+    let s =
+        VideoSpec::parse("h264:crf=12:pix=gray10:preset=slow:keyint=15:x264=aq-mode=0:psy-rd=0,0")
+            .unwrap();
     assert_eq!(s.mode, VideoMode::Crf(12));
     assert_eq!(s.pixel, Some(PixelMode::Gray10));
     assert_eq!(s.x264_params, "aq-mode=0:psy-rd=0,0");
     assert_eq!(s.config(&gl, 30.0).keyint, 15);
-    for bad in ["h264", "h264:crf=60", "h264:crf=x", "h264:lossless:pix=rgb", "h264:foo"] {
+    for bad in [
+        "h264",
+        "h264:crf=60",
+        "h264:crf=x",
+        "h264:lossless:pix=rgb",
+        "h264:foo",
+    ] {
         assert!(VideoSpec::parse(bad).is_err(), "{bad}");
     }
 }

@@ -56,7 +56,13 @@ impl VideoStage for PngStage {
         out: &mut Vec<Unit>,
     ) -> Result<(), StreamError> {
         // fast deflate: this stage is on the live path
-        let bytes = container::write(&self.header, img, Container::Png { compression: PngCompression::Fast })?;
+        let bytes = container::write(
+            &self.header,
+            img,
+            Container::Png {
+                compression: PngCompression::Fast,
+            },
+        )?;
         out.push(Unit {
             data: bytes,
             key: true,

@@ -145,6 +145,8 @@ impl H264Decoder {
             });
         }
         read_frame(&self.frame, self.channels, out)?;
-        Ok(Some(self.frame.timestamp().or(self.frame.pts()).unwrap_or(0)))
+        Ok(Some(
+            self.frame.timestamp().or(self.frame.pts()).unwrap_or(0),
+        ))
     }
 }

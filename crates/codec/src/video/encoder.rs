@@ -199,9 +199,7 @@ impl H264Encoder {
     pub fn flush(&mut self, out: &mut Vec<AccessUnit>) -> Result<(), CodecError> {
         if !self.flushed {
             self.flushed = true;
-            self.enc
-                .send_eof()
-                .map_err(|e| ff("libx264 send_eof", e))?;
+            self.enc.send_eof().map_err(|e| ff("libx264 send_eof", e))?;
         }
         self.drain(out)
     }

@@ -99,7 +99,12 @@ fn crc32_mpeg(data: &[u8]) -> u32 {
 
 fn psi_packet(out: &mut Vec<u8>, pid: u16, cc: &mut u8, section: &[u8]) {
     let start = out.len();
-    out.extend_from_slice(&[0x47, 0x40 | (pid >> 8) as u8, pid as u8, 0x10 | (*cc & 0x0f)]);
+    out.extend_from_slice(&[
+        0x47,
+        0x40 | (pid >> 8) as u8,
+        pid as u8,
+        0x10 | (*cc & 0x0f),
+    ]);
     *cc = cc.wrapping_add(1) & 0x0f;
     out.push(0); // pointer_field
     out.extend_from_slice(section);
@@ -362,7 +367,10 @@ impl HlsPlaylist {
             .fold(self.target_duration, f64::max);
         let first = self.entries.front().map_or(0, |e| e.sequence);
         let mut s = String::from("#EXTM3U\n#EXT-X-VERSION:3\n");
-        s += &format!("#EXT-X-TARGETDURATION:{}\n", longest.round().max(1.0) as u64);
+        s += &format!(
+            "#EXT-X-TARGETDURATION:{}\n",
+            longest.round().max(1.0) as u64
+        );
         s += &format!("#EXT-X-MEDIA-SEQUENCE:{first}\n");
         if self.window == 0 && self.ended {
             s += "#EXT-X-PLAYLIST-TYPE:VOD\n";
@@ -421,7 +429,8 @@ pub fn parse_playlist(text: &str, max_entries: usize) -> Result<Vec<HlsEntry>, C
             let p = Path::new(l);
             if l.contains("://")
                 || p.is_absolute()
-                || p.components().any(|c| matches!(c, std::path::Component::ParentDir))
+                || p.components()
+                    .any(|c| matches!(c, std::path::Component::ParentDir))
             {
                 return Err(bad(format!(
                     "segment URI {l:?}: only relative paths below the playlist's folder are read"
@@ -437,9 +446,9 @@ pub fn parse_playlist(text: &str, max_entries: usize) -> Result<Vec<HlsEntry>, C
             out.push(HlsEntry {
                 sequence,
                 uri: l.to_string(),
-                duration: duration.take().ok_or_else(|| {
-                    bad(format!("segment {l:?} has no #EXTINF before it"))
-                })?,
+                duration: duration
+                    .take()
+                    .ok_or_else(|| bad(format!("segment {l:?} has no #EXTINF before it")))?,
             });
             sequence += 1;
         }
@@ -563,7 +572,10 @@ mod tests {
         assert_eq!(seg.duration_ticks, 18000);
         assert!(seg.data.chunks(TS).all(|p| p[0] == 0x47));
         let last = s.finish().expect("a segment");
-        assert_eq!((last.sequence, last.frames, last.duration_ticks), (1, 1, 3000));
+        assert_eq!(
+            (last.sequence, last.frames, last.duration_ticks),
+            (1, 1, 3000)
+        );
     }
 
     #[test]

@@ -92,8 +92,9 @@ impl RecordingHeader {
             .map(|f| serde_json::to_vec(f).unwrap_or_default())
             .ok_or_else(|| CodecError::ForeignParams("recording header has no frame".into()))?;
         let frame = FrameHeader::from_json(&frame_json, limits.max_header_bytes)?;
-        let video: VideoConfig = serde_json::from_value(v.get("video").cloned().unwrap_or_default())
-            .map_err(|e| CodecError::ForeignParams(format!("recording header video: {e}")))?;
+        let video: VideoConfig =
+            serde_json::from_value(v.get("video").cloned().unwrap_or_default())
+                .map_err(|e| CodecError::ForeignParams(format!("recording header video: {e}")))?;
         let h = Self::new(frame, video);
         let g = h.geometry();
         if (g.image_width, g.image_height, g.channels)

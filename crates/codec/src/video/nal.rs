@@ -197,7 +197,10 @@ mod tests {
         let mut out = Vec::new();
         avcc_to_annexb(&sample, &cfg, true, &mut out).expect("valid");
         let n = split_annexb(&out);
-        assert_eq!(n.iter().map(|n| nal_type(n)).collect::<Vec<_>>(), [9, 7, 8, 5, 6]);
+        assert_eq!(
+            n.iter().map(|n| nal_type(n)).collect::<Vec<_>>(),
+            [9, 7, 8, 5, 6]
+        );
         assert!(avcc_to_annexb(&sample[..5], &cfg, true, &mut out).is_err());
         assert!(parse_avcc(&avcc[..9]).is_err());
     }

@@ -124,7 +124,14 @@ pub(crate) fn fill_frame(img: &EncodedImage, pixel: PixelMode, frame: &mut frame
                 for y in 0..h {
                     let row = &d[y * w..(y + 1) * w];
                     for (x, &v) in row.iter().enumerate() {
-                        put(plane, stride, x, y, if hi { 4 * v as u16 } else { v as u16 }, hi);
+                        put(
+                            plane,
+                            stride,
+                            x,
+                            y,
+                            if hi { 4 * v as u16 } else { v as u16 },
+                            hi,
+                        );
                     }
                 }
             }
@@ -224,7 +231,12 @@ pub(crate) fn read_frame(
             "a 4:0:0 (grey) stream cannot hold an RGB layout".into(),
         ));
     }
-    let (s1, p1, s2, p2) = (frame.stride(1), frame.data(1), frame.stride(2), frame.data(2));
+    let (s1, p1, s2, p2) = (
+        frame.stride(1),
+        frame.data(1),
+        frame.stride(2),
+        frame.data(2),
+    );
     if st == Structure::Gbr || (st == Structure::S444 && frame.color_space() == color::Space::RGB) {
         for y in 0..h {
             for x in 0..w {
