@@ -14,7 +14,7 @@ use fringecast_geometry::{Frame3d, Reconstructor, SensorConfig};
 use crate::hub::{AccessUnit, Hub};
 use crate::protocol::{InitMessage, FLAG_CONFIG, FLAG_KEY, FLAG_PNG, PROTOCOL_VERSION};
 use crate::source::{Source, SourceSpec};
-use crate::video::{PngStage, Unit, VideoStage};
+use crate::video::{H264Stage, PngStage, Unit, VideoStage};
 use crate::StreamError;
 
 /// Options of a stream.
@@ -23,13 +23,24 @@ pub struct StreamConfig {
     pub layout: FrameLayout,
     /// HLS window (segments kept).
     pub hls_window: usize,
+    /// `h264:…` video specification (the codec crate's `VideoSpec`), or `None` for the
+    /// lossless PNG-per-frame fallback (no HLS).
+    pub video: Option<String>,
+    /// Also record the stream as an MP4 carrying its parameters and calibration (H.264 only).
+    pub record: Option<std::path::PathBuf>,
 }
+
+/// The default live video: x264 CRF 12 at `ultrafast`, 4:2:0, no B-frames (zerolatency), 1 s
+/// GOPs.
+pub const DEFAULT_VIDEO: &str = "h264:crf=12:pix=yuv420p:preset=ultrafast:zerolatency";
 
 impl Default for StreamConfig {
     fn default() -> Self {
         Self {
             layout: FrameLayout::LumaTiles,
             hls_window: 6,
+            video: Some(DEFAULT_VIDEO.into()),
+            record: None,
         }
     }
 }
@@ -75,7 +86,27 @@ impl Stream {
             params: encoder.params().clone(),
             calibration: None,
         };
-        let mut video: Box<dyn VideoStage> = Box::new(PngStage::new(header));
+        let mut video: Box<dyn VideoStage> = match &cfg.video {
+            None => {
+                if cfg.record.is_some() {
+                    return Err(StreamError::Config(
+                        "--record needs an h264 video codec".into(),
+                    ));
+                }
+                Box::new(PngStage::new(header))
+            }
+            Some(spec) => {
+                let mut st = H264Stage::new(spec, encoder.geometry(), src.fps)?;
+                if let Some(path) = &cfg.record {
+                    let h = FrameHeader {
+                        params: encoder.params().clone(),
+                        calibration: Some(src.calibration.clone()),
+                    };
+                    st.record(path, h)?;
+                }
+                Box::new(st)
+            }
+        };
         let hls_enabled = video.is_h264();
         let init = InitMessage {
             kind: "init".into(),
@@ -105,6 +136,14 @@ impl Stream {
             hls_enabled,
             cfg.hls_window,
         ));
+        if let Some(ps) = video.parameter_sets() {
+            hub.publish(AccessUnit {
+                index: 0,
+                capture_us: now_us(),
+                flags: FLAG_CONFIG,
+                data: ps,
+            });
+        }
         let stop = Arc::new(AtomicBool::new(false));
         let (tx, rx) = sync_channel::<(u64, Arc<Vec<Plane<u8>>>, Instant, u64)>(2);
 
@@ -169,6 +208,13 @@ impl Stream {
                     let t3 = Instant::now();
                     Hub::add(&m.frames_encoded, 1);
                     let png = !video.is_h264();
+                    for s in video.take_segments() {
+                        hub_p.push_segment(crate::hub::Segment {
+                            sequence: s.sequence,
+                            duration: s.duration(),
+                            bytes: Arc::new(s.data),
+                        });
+                    }
                     for u in units.drain(..) {
                         let flags = (if u.key { FLAG_KEY } else { 0 })
                             | (if u.config { FLAG_CONFIG } else { 0 })
@@ -187,6 +233,9 @@ impl Stream {
                     m.stage_us[3].store(us(t2, t3), Ordering::Relaxed);
                     m.pipeline_us
                         .store(us(t_cap, Instant::now()), Ordering::Relaxed);
+                }
+                if let Err(e) = video.finish() {
+                    tracing::error!("stream {}: finishing the video failed: {e}", hub_p.id);
                 }
             })
             .map_err(StreamError::Server)?;

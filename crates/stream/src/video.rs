@@ -30,6 +30,18 @@ pub trait VideoStage: Send {
     ) -> Result<(), StreamError>;
     /// True when the units are H.264 that HLS segments can carry.
     fn is_h264(&self) -> bool;
+    /// HLS segments finished since the last call.
+    fn take_segments(&mut self) -> Vec<fringecast_codec::video::TsSegment> {
+        Vec::new()
+    }
+    /// The codec's parameter sets, sent first to new low-latency subscribers.
+    fn parameter_sets(&self) -> Option<Vec<u8>> {
+        None
+    }
+    /// End of stream: flush and close any recording.
+    fn finish(&mut self) -> Result<(), StreamError> {
+        Ok(())
+    }
 }
 
 /// Every frame as a PNG with its fringecast header.
@@ -73,5 +85,136 @@ impl VideoStage for PngStage {
 
     fn is_h264(&self) -> bool {
         false
+    }
+}
+
+/// H.264 through x264 (the codec crate's video module), cut into MPEG-TS segments for HLS
+/// at every key frame.
+pub struct H264Stage {
+    enc: fringecast_codec::video::H264Encoder,
+    cfg: fringecast_codec::video::VideoConfig,
+    seg: fringecast_codec::video::TsSegmenter,
+    aus: Vec<fringecast_codec::video::AccessUnit>,
+    segments: Vec<fringecast_codec::video::TsSegment>,
+    codec_string: String,
+    recorder: Option<fringecast_codec::video::Mp4Writer>,
+}
+
+impl std::fmt::Debug for H264Stage {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("H264Stage")
+            .field("cfg", &self.cfg)
+            .finish_non_exhaustive()
+    }
+}
+
+/// `avc1.PPCCLL` from the first SPS of Annex-B parameter sets.
+pub fn codec_string(parameter_sets: &[u8]) -> String {
+    use fringecast_codec::video::nal::{nal_type, split_annexb};
+    split_annexb(parameter_sets)
+        .into_iter()
+        .find(|n| nal_type(n) == 7 && n.len() >= 4)
+        .map(|sps| format!("avc1.{:02X}{:02X}{:02X}", sps[1], sps[2], sps[3]))
+        .unwrap_or_else(|| "avc1.640028".into())
+}
+
+impl H264Stage {
+    /// An encoder for the images of `geometry` at `fps` with an `h264:…` specification.
+    pub fn new(
+        spec: &str,
+        geometry: &fringecast_codec::LayoutGeometry,
+        fps: f64,
+    ) -> Result<Self, StreamError> {
+        let vs = fringecast_codec::video::VideoSpec::parse(spec)?;
+        let cfg = vs.config(geometry, fps);
+        let enc = fringecast_codec::video::H264Encoder::new(&cfg)?;
+        let codec_string = codec_string(enc.extradata());
+        Ok(Self {
+            seg: fringecast_codec::video::TsSegmenter::new(fps),
+            enc,
+            cfg,
+            aus: Vec::new(),
+            segments: Vec::new(),
+            codec_string,
+            recorder: None,
+        })
+    }
+
+    /// Also write every access unit into an MP4 recording that carries `header` (the frame
+    /// parameters and calibration), finished when the stream stops.
+    pub fn record(
+        &mut self,
+        path: &std::path::Path,
+        header: FrameHeader,
+    ) -> Result<(), StreamError> {
+        let h = fringecast_codec::video::RecordingHeader::new(header, self.cfg.clone());
+        self.recorder = Some(fringecast_codec::video::Mp4Writer::create(
+            path, &self.enc, &h,
+        )?);
+        Ok(())
+    }
+
+    /// The video configuration.
+    pub fn config(&self) -> &fringecast_codec::video::VideoConfig {
+        &self.cfg
+    }
+}
+
+impl VideoStage for H264Stage {
+    fn describe(&self) -> serde_json::Value {
+        serde_json::json!({
+            "name": "h264",
+            "codec_string": self.codec_string,
+            "video": self.cfg,
+        })
+    }
+
+    fn encode(
+        &mut self,
+        img: &EncodedImage,
+        index: u64,
+        out: &mut Vec<Unit>,
+    ) -> Result<(), StreamError> {
+        self.aus.clear();
+        self.enc
+            .encode(img, self.cfg.pts_of(index), &mut self.aus)?;
+        for au in self.aus.drain(..) {
+            if let Some(s) = self.seg.push(&au)? {
+                self.segments.push(s);
+            }
+            if let Some(r) = self.recorder.as_mut() {
+                r.write(&au)?;
+            }
+            out.push(Unit {
+                data: au.data,
+                key: au.key,
+                config: false,
+            });
+        }
+        Ok(())
+    }
+
+    fn is_h264(&self) -> bool {
+        true
+    }
+
+    fn take_segments(&mut self) -> Vec<fringecast_codec::video::TsSegment> {
+        std::mem::take(&mut self.segments)
+    }
+
+    fn parameter_sets(&self) -> Option<Vec<u8>> {
+        Some(self.enc.extradata().to_vec())
+    }
+
+    fn finish(&mut self) -> Result<(), StreamError> {
+        self.aus.clear();
+        self.enc.flush(&mut self.aus)?;
+        if let Some(mut r) = self.recorder.take() {
+            for au in &self.aus {
+                r.write(au)?;
+            }
+            r.finish()?;
+        }
+        Ok(())
     }
 }

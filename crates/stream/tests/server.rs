@@ -15,11 +15,22 @@ use fringecast_stream::protocol::{parse_au_header, InitMessage, FLAG_KEY, FLAG_P
 use fringecast_stream::{router, ServerConfig, SourceSpec, Stream, StreamConfig};
 
 async fn start(cfg: ServerConfig) -> (SocketAddr, Stream) {
+    start_with(
+        cfg,
+        StreamConfig {
+            video: None,
+            ..Default::default()
+        },
+    )
+    .await
+}
+
+async fn start_with(cfg: ServerConfig, scfg: StreamConfig) -> (SocketAddr, Stream) {
     let spec = SourceSpec::Sim {
         scene: SceneKind::Sphere,
         loop_frames: 2,
     };
-    let stream = Stream::start(&spec, &StreamConfig::default()).unwrap();
+    let stream = Stream::start(&spec, &scfg).unwrap();
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let addr = listener.local_addr().unwrap();
     let app = router(vec![stream.hub.clone()], cfg);
@@ -274,4 +285,96 @@ async fn token_and_connection_limits() {
         "slot not released on disconnect"
     );
     let _ = Arc::new(());
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn h264_stream_serves_a_live_hls_playlist_that_ffprobe_reads() {
+    let (addr, stream) = start_with(ServerConfig::default(), StreamConfig::default()).await;
+    let (mut ws, init) = connect(addr, "sphere").await;
+    assert_eq!(init.codec["name"], "h264");
+    assert!(init.codec["codec_string"]
+        .as_str()
+        .unwrap()
+        .starts_with("avc1."));
+    let hls = init.hls.clone().unwrap();
+    // low-latency: parameter sets, then a key frame
+    ws.send(Message::Text(
+        r#"{"type":"subscribe","channel":"lowlatency"}"#.into(),
+    ))
+    .await
+    .unwrap();
+    let first = next_binary(&mut ws).await;
+    let (flags, _, _) = parse_au_header(&first).unwrap();
+    assert!(
+        flags & fringecast_stream::protocol::FLAG_CONFIG != 0,
+        "parameter sets first"
+    );
+    let key = next_binary(&mut ws).await;
+    assert!(
+        parse_au_header(&key).unwrap().0 & FLAG_KEY != 0,
+        "then a key frame"
+    );
+    // HLS: wait for two 1-second segments
+    let mut playlist = String::new();
+    for _ in 0..150 {
+        let (h, body) = get(addr, &hls, None).await;
+        if h.starts_with("HTTP/1.1 200") {
+            assert!(h.contains("application/vnd.apple.mpegurl"), "{h}");
+            playlist = String::from_utf8(body).unwrap();
+            if playlist.matches("#EXTINF").count() >= 2 {
+                break;
+            }
+        }
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    assert!(
+        playlist.starts_with("#EXTM3U") && playlist.contains("#EXT-X-MEDIA-SEQUENCE"),
+        "{playlist}"
+    );
+    let seg = playlist
+        .lines()
+        .find(|l| l.ends_with(".ts"))
+        .unwrap()
+        .to_string();
+    let (h, bytes) = get(addr, &format!("/hls/sphere/{seg}"), None).await;
+    assert!(h.contains("video/mp2t"), "{h}");
+    assert_eq!(bytes.len() % 188, 0);
+    let dir = std::env::temp_dir().join(format!("fc-hls-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("seg.ts");
+    std::fs::write(&path, &bytes).unwrap();
+    let out = std::process::Command::new("ffprobe")
+        .args([
+            "-v",
+            "error",
+            "-select_streams",
+            "v:0",
+            "-count_frames",
+            "-show_entries",
+        ])
+        .args([
+            "stream=codec_name,width,height,nb_read_frames",
+            "-of",
+            "json",
+        ])
+        .arg(&path)
+        .output()
+        .expect("ffprobe is installed by scripts/install-deps.sh");
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let st = &v["streams"][0];
+    let g = init.encoding.layout.geometry(640, 480);
+    assert_eq!(st["codec_name"], "h264", "{v}");
+    assert_eq!(st["width"].as_u64().unwrap() as usize, g.image_width, "{v}");
+    assert_eq!(
+        st["height"].as_u64().unwrap() as usize,
+        g.image_height,
+        "{v}"
+    );
+    let frames: usize = st["nb_read_frames"]
+        .as_str()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(0);
+    assert!(frames >= 25, "a 1-second segment at 30 Hz: {v}");
+    let _ = std::fs::remove_dir_all(&dir);
+    drop(stream);
 }

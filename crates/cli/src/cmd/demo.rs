@@ -29,6 +29,26 @@ pub struct ServeArgs {
     /// Most WebSocket connections from one address.
     #[arg(long, default_value_t = 128)]
     max_clients_per_ip: usize,
+    /// Video codec: an h264:… specification (see `fringecast encode --help`) or `png` (lossless
+    /// frames, low-latency channel only).
+    #[arg(long, default_value = fringecast_stream::pipeline::DEFAULT_VIDEO)]
+    video: String,
+    /// Record the (first) stream to this MP4, finished on Ctrl-C/SIGTERM.
+    #[arg(long)]
+    record: Option<std::path::PathBuf>,
+}
+
+fn stream_config(
+    layout: FrameLayout,
+    video: &str,
+    record: Option<std::path::PathBuf>,
+) -> StreamConfig {
+    StreamConfig {
+        layout,
+        video: (video != "png").then(|| video.to_string()),
+        record,
+        ..Default::default()
+    }
 }
 
 #[derive(Debug, Parser)]
@@ -44,13 +64,12 @@ pub fn serve(a: ServeArgs) -> Result<()> {
     for s in &a.source {
         let spec = SourceSpec::parse(s, a.loop_frames)?;
         tracing::info!("loading source {s}…");
-        let st = Stream::start(
-            &spec,
-            &StreamConfig {
-                layout,
-                ..Default::default()
-            },
-        )?;
+        let record = if streams.is_empty() {
+            a.record.clone()
+        } else {
+            None
+        };
+        let st = Stream::start(&spec, &stream_config(layout, &a.video, record))?;
         anyhow::ensure!(
             streams.iter().all(|o: &Stream| o.hub.id != st.hub.id),
             "two sources have the id {:?}",
@@ -91,6 +110,8 @@ pub fn demo(a: DemoArgs) -> Result<()> {
         layout: "luma_tiles".into(),
         token: None,
         max_clients_per_ip: 128,
+        video: fringecast_stream::pipeline::DEFAULT_VIDEO.into(),
+        record: None,
     })
 }
 
@@ -114,6 +135,9 @@ pub struct SoakArgs {
     /// Frame layout.
     #[arg(long, default_value = "luma_tiles")]
     layout: String,
+    /// Video codec (h264:… or png).
+    #[arg(long, default_value = fringecast_stream::pipeline::DEFAULT_VIDEO)]
+    video: String,
     /// Print JSON.
     #[arg(long)]
     json: bool,
@@ -132,13 +156,7 @@ pub fn soak(a: SoakArgs) -> Result<()> {
     );
     let layout = FrameLayout::parse(&a.layout)?;
     let spec = SourceSpec::parse(&a.source, a.loop_frames)?;
-    let stream = Stream::start(
-        &spec,
-        &StreamConfig {
-            layout,
-            ..Default::default()
-        },
-    )?;
+    let stream = Stream::start(&spec, &stream_config(layout, &a.video, None))?;
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
