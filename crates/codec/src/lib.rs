@@ -113,6 +113,13 @@
 //! JPEG in an `APP11` segment (`fringecast\0`, CRC-32 of the JSON and the rest of the file,
 //! JSON). See [`container`].
 //!
+//! # Video
+//!
+//! [`video`] puts sequences of encoded images through H.264 (x264 and FFmpeg's decoder via
+//! `ffmpeg-next`): [`video::H264Encoder`] / [`video::H264Decoder`], self-describing MP4
+//! recordings ([`video::Mp4Writer`], [`video::Mp4Reader`]), MPEG-TS segments and HLS
+//! playlists ([`video::TsSegmenter`], [`video::HlsPlaylist`]).
+//!
 //! # Bad input
 //!
 //! Readers take [`Limits`] and refuse oversized images or headers before allocating;

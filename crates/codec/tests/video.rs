@@ -127,9 +127,11 @@ fn zerolatency_gives_one_access_unit_per_frame() {
     let mut cfg = VideoConfig::for_layout(&g, 30.0, VideoMode::Crf(18));
     cfg.zerolatency = true;
     cfg.keyint = 3;
+    cfg.threads = 2; // sliced threads: several slices per picture
     let mut venc = H264Encoder::new(&cfg).unwrap();
     let mut dec = H264Decoder::with_options(g.image_width, g.image_height, 1, true).unwrap();
     let mut img = EncodedImage::default();
+    let mut all = Vec::new();
     for (i, im) in images.iter().enumerate() {
         let mut out = Vec::new();
         venc.encode(im, cfg.pts_of(i as u64), &mut out).unwrap();
@@ -142,16 +144,24 @@ fn zerolatency_gives_one_access_unit_per_frame() {
                 .windows(venc.extradata().len())
                 .any(|w| w == venc.extradata()));
         }
+        let slices = split_annexb(&out[0].data)
+            .iter()
+            .filter(|n| matches!(nal_type(n), 1 | NAL_IDR))
+            .count();
+        assert!(slices >= 2, "frame {i}: {slices} slice(s)");
         dec.send(&out[0].data, out[0].pts).unwrap();
         assert_eq!(
             dec.receive(&mut img).unwrap(),
             Some(out[0].pts),
             "frame {i}"
         );
+        all.extend(out);
     }
     let mut rest = Vec::new();
     venc.flush(&mut rest).unwrap();
     assert!(rest.is_empty());
+    // The frame-threaded decoder accepts multi-slice pictures too.
+    assert_eq!(decode_all(&g, &all).len(), images.len());
 }
 
 #[test]
@@ -423,4 +433,21 @@ fn configurations_are_checked() {
     ] {
         assert!(VideoSpec::parse(bad).is_err(), "{bad}");
     }
+}
+
+#[test]
+fn b_frames_across_several_gops_decode_in_order() {
+    let (enc, images) = sequence(FrameLayout::LumaTilesDual, 14);
+    let g = enc.geometry().clone();
+    let mut cfg = VideoConfig::for_layout(&g, 30.0, VideoMode::Crf(20));
+    cfg.keyint = 4;
+    cfg.pixel = PixelMode::Gray10;
+    let (_, aus) = encode_all(&cfg, &images);
+    assert!(
+        aus.iter().any(|a| a.dts != a.pts),
+        "B-frames expected with preset medium"
+    );
+    let back = decode_all(&g, &aus);
+    let pts: Vec<i64> = back.iter().map(|b| b.0).collect();
+    assert_eq!(pts, (0..14).map(|i| cfg.pts_of(i)).collect::<Vec<_>>());
 }

@@ -88,7 +88,8 @@ impl H264Decoder {
             .ok_or_else(|| CodecError::Video("this FFmpeg has no H.264 decoder".into()))?;
         let mut opts = Dictionary::new();
         opts.set("err_detect", "crccheck+bitstream+buffer+explode");
-        opts.set("ec", "0");
+        // Not `ec=0`: FFmpeg 5.1 then flags every multi-slice picture (x264's sliced threads)
+        // with DECODE_SLICES although it decoded fully.
         let dec = ctx
             .decoder()
             .open_as_with(codec, opts)
@@ -132,9 +133,13 @@ impl H264Decoder {
             Err(e) => return Err(ff("H.264 decoding failed (corrupt or not H.264)", e)),
         }
         if self.frame.is_corrupt() || self.frame.has_decode_errors() {
-            return Err(CodecError::Video(
-                "H.264 decoding failed: the decoder flagged a corrupt picture".into(),
-            ));
+            return Err(CodecError::Video(format!(
+                "H.264 decoding failed: the decoder flagged a corrupt picture (pts {:?}, \
+                 corrupt {}, error flags {:?})",
+                self.frame.pts(),
+                self.frame.is_corrupt(),
+                self.frame.decode_error_flags()
+            )));
         }
         let (w, h) = (self.frame.width() as usize, self.frame.height() as usize);
         if (w, h) != (self.width, self.height) {
