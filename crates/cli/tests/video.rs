@@ -36,10 +36,17 @@ fn h264_encode_decode_hls_and_eval() {
     let t = tmp.path();
     let cap = t.join("cap");
     let frames = 6;
-    fc().args(["simulate", "--scene", "bust", "--frames", &frames.to_string(), "--out"])
-        .arg(&cap)
-        .assert()
-        .success();
+    fc().args([
+        "simulate",
+        "--scene",
+        "bust",
+        "--frames",
+        &frames.to_string(),
+        "--out",
+    ])
+    .arg(&cap)
+    .assert()
+    .success();
     // The same encoded images as PNG stills and as lossless H.264 (+ HLS).
     fc().arg("encode")
         .arg(&cap)
@@ -49,7 +56,14 @@ fn h264_encode_decode_hls_and_eval() {
         .success();
     fc().arg("encode")
         .arg(&cap)
-        .args(["--codec", "h264:lossless:keyint=4:preset=ultrafast", "--layout", "luma_tiles", "--hls", "--out"])
+        .args([
+            "--codec",
+            "h264:lossless:keyint=4:preset=ultrafast",
+            "--layout",
+            "luma_tiles",
+            "--hls",
+            "--out",
+        ])
         .arg(t.join("vid"))
         .assert()
         .success();
@@ -84,7 +98,19 @@ fn h264_encode_decode_hls_and_eval() {
     std::fs::create_dir(&ff).unwrap();
     let rec = t.join("vid/rec.mp4").display().to_string();
     let idx = ff.join("index.m3u8").display().to_string();
-    ffmpeg(&["-i", &rec, "-c", "copy", "-f", "hls", "-hls_time", "1", "-hls_playlist_type", "vod", &idx]);
+    ffmpeg(&[
+        "-i",
+        &rec,
+        "-c",
+        "copy",
+        "-f",
+        "hls",
+        "-hls_time",
+        "1",
+        "-hls_playlist_type",
+        "vod",
+        &idx,
+    ]);
     // Without parameters: a clear error, nothing written.
     let out = fc()
         .arg("decode")
@@ -94,7 +120,10 @@ fn h264_encode_decode_hls_and_eval() {
         .assert()
         .failure();
     let err = String::from_utf8_lossy(&out.get_output().stderr).into_owned();
-    assert!(err.contains("--params") && err.contains("init.json"), "{err}");
+    assert!(
+        err.contains("--params") && err.contains("init.json"),
+        "{err}"
+    );
     assert!(!t.join("d_ff0").exists());
     fc().arg("decode")
         .arg(ff.join("index.m3u8"))
@@ -106,7 +135,10 @@ fn h264_encode_decode_hls_and_eval() {
         .assert()
         .success();
     for i in 0..frames {
-        assert!(same_bits(&xyz(&t.join("d_png"), i), &xyz(&t.join("d_ff"), i)), "ffmpeg hls frame {i}");
+        assert!(
+            same_bits(&xyz(&t.join("d_png"), i), &xyz(&t.join("d_ff"), i)),
+            "ffmpeg hls frame {i}"
+        );
     }
 
     // eval: stills and video side by side.
@@ -131,17 +163,26 @@ fn h264_encode_decode_hls_and_eval() {
         .assert()
         .success();
     let stdout = String::from_utf8(out.get_output().stdout.clone()).unwrap();
-    assert!(stdout.contains("h264:crf=12:layout=paper_mosaic") && stdout.contains("Mbps"), "{stdout}");
+    assert!(
+        stdout.contains("h264:crf=12:layout=paper_mosaic") && stdout.contains("Mbps"),
+        "{stdout}"
+    );
     let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
     let r = v["results"].as_array().unwrap();
     assert_eq!(r.len(), 4);
     // Lossless H.264 decodes exactly what PNG does.
     assert_eq!(r[0]["mean_3d_mm"], r[1]["mean_3d_mm"]);
-    assert!(r[1]["bytes_per_frame"].as_f64().unwrap() < r[0]["bytes_per_frame"].as_f64().unwrap() * 2.0);
+    assert!(
+        r[1]["bytes_per_frame"].as_f64().unwrap() < r[0]["bytes_per_frame"].as_f64().unwrap() * 2.0
+    );
     for x in r {
         let m = x["mean_3d_mm"].as_f64().unwrap();
         assert!(m.is_finite() && m < 1.0, "{}: {m}", x["codec"]);
-        assert!(x["missing_percent"].as_f64().unwrap() < 1.0, "{}", x["codec"]);
+        assert!(
+            x["missing_percent"].as_f64().unwrap() < 1.0,
+            "{}",
+            x["codec"]
+        );
         assert_eq!(x["frames"].as_array().unwrap().len(), frames);
     }
     assert_eq!(r[3]["params"]["fine_factor"].as_f64(), Some(8.0));
@@ -165,10 +206,26 @@ fn bad_recordings_fail_and_leave_nothing() {
         assert!(!out_dir.exists());
     };
     let plain = t.join("plain.mp4");
-    ffmpeg(&["-f", "lavfi", "-i", "testsrc2=s=64x48:d=0.2", "-c:v", "libx264", &plain.display().to_string()]);
+    ffmpeg(&[
+        "-f",
+        "lavfi",
+        "-i",
+        "testsrc2=s=64x48:d=0.2",
+        "-c:v",
+        "libx264",
+        &plain.display().to_string(),
+    ]);
     bad(&plain, "no fringecast codec parameters");
     let other = t.join("mpeg4.mp4");
-    ffmpeg(&["-f", "lavfi", "-i", "testsrc2=s=64x48:d=0.2", "-c:v", "mpeg4", &other.display().to_string()]);
+    ffmpeg(&[
+        "-f",
+        "lavfi",
+        "-i",
+        "testsrc2=s=64x48:d=0.2",
+        "-c:v",
+        "mpeg4",
+        &other.display().to_string(),
+    ]);
     bad(&other, "expected H.264");
     let bytes = std::fs::read(&plain).unwrap();
     let cut = t.join("cut.mp4");

@@ -9,8 +9,8 @@ use clap::Parser;
 
 use fringecast_codec::video::hls::{find_frame_header, parse_playlist, segment_name, HlsSource};
 use fringecast_codec::video::{
-    AccessUnit, AccessUnitSource, H264Encoder, HlsPlaylist, Mp4Reader, Mp4Writer,
-    RecordingHeader, TsSegmenter, VideoReader, VideoSpec,
+    AccessUnit, AccessUnitSource, H264Encoder, HlsPlaylist, Mp4Reader, Mp4Writer, RecordingHeader,
+    TsSegmenter, VideoReader, VideoSpec,
 };
 use fringecast_codec::{
     compare, decode_frame_bytes, obj_bytes, read, CodecError, Container, Decoder, EncodedImage,
@@ -347,7 +347,10 @@ impl AccessUnitSource for VecSource {
 }
 
 /// Pooled mean and standard deviation over frames (weighted by compared pixels).
-fn pooled(evals: &[FrameEval], f: impl Fn(&ErrorStats) -> fringecast_codec::metrics::MeanStd) -> (f64, f64) {
+fn pooled(
+    evals: &[FrameEval],
+    f: impl Fn(&ErrorStats) -> fringecast_codec::metrics::MeanStd,
+) -> (f64, f64) {
     let (mut n, mut s1, mut s2) = (0f64, 0f64, 0f64);
     for e in evals {
         let st = &e.vs_reconstruction;
@@ -393,8 +396,8 @@ pub fn eval(a: EvalArgs) -> Result<()> {
             let spec = VideoSpec::parse(c)?;
             let cfg = encoder_config_for(&s.cfg, Some(&spec));
             let g = cfg.layout.geometry(s.frame.width, s.frame.height);
-            let venc = H264Encoder::new(&spec.config(&g, fps))
-                .with_context(|| format!("codec {c}"))?;
+            let venc =
+                H264Encoder::new(&spec.config(&g, fps)).with_context(|| format!("codec {c}"))?;
             (
                 cfg,
                 EvalKind::Video {
@@ -423,9 +426,13 @@ pub fn eval(a: EvalArgs) -> Result<()> {
     let mut img = EncodedImage::default();
     let mut back = EncodedImage::default();
     let mut decoded = Frame3d::new(w, h);
-    let pts_of = |i: usize| (i as f64 * fringecast_codec::video::CLOCK_HZ as f64 / fps).round() as i64;
+    let pts_of =
+        |i: usize| (i as f64 * fringecast_codec::video::CLOCK_HZ as f64 / fps).round() as i64;
     // Pass 1: the video encodes (the encoders hold frames back; decoding follows in pass 2).
-    if runs.iter().any(|r| matches!(r.kind, EvalKind::Video { .. })) {
+    if runs
+        .iter()
+        .any(|r| matches!(r.kind, EvalKind::Video { .. }))
+    {
         let pb = crate::progress::bar(frames as u64, "H.264 encode");
         for i in 0..frames {
             s.reconstruct(i)?;
@@ -451,7 +458,12 @@ pub fn eval(a: EvalArgs) -> Result<()> {
                 let t = Instant::now();
                 venc.flush(aus)?;
                 r.enc_time += t.elapsed();
-                anyhow::ensure!(aus.len() == frames, "{}: {} access units for {frames} frames", r.name, aus.len());
+                anyhow::ensure!(
+                    aus.len() == frames,
+                    "{}: {} access units for {frames} frames",
+                    r.name,
+                    aus.len()
+                );
                 for au in aus.iter() {
                     bytes_by_pts.insert(au.pts, au.data.len());
                 }
@@ -503,7 +515,11 @@ pub fn eval(a: EvalArgs) -> Result<()> {
                         .next_image(&mut back)
                         .with_context(|| format!("{}: decoding frame {i}", r.name))?
                         .with_context(|| format!("{}: the video ended at frame {i}", r.name))?;
-                    anyhow::ensure!(pts == pts_of(i), "{}: frame {i} decoded with pts {pts}", r.name);
+                    anyhow::ensure!(
+                        pts == pts_of(i),
+                        "{}: frame {i} decoded with pts {pts}",
+                        r.name
+                    );
                     r.dec.decode(&back, &mut decoded)?;
                     r.dec_time += t.elapsed();
                     bytes_by_pts.get(&pts).copied().unwrap_or(0)
@@ -531,7 +547,20 @@ pub fn eval(a: EvalArgs) -> Result<()> {
     );
     println!(
         "{:<34} {:<15} {:>6} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>7} {:>8} {:>7} {:>7}",
-        "codec", "layout", "scale", "bytes/fr", "ratio", "Mbps", "mean3D", "std3D", "mean|dz|", "std|dz|", "miss%", "vs truth", "enc fps", "dec fps"
+        "codec",
+        "layout",
+        "scale",
+        "bytes/fr",
+        "ratio",
+        "Mbps",
+        "mean3D",
+        "std3D",
+        "mean|dz|",
+        "std|dz|",
+        "miss%",
+        "vs truth",
+        "enc fps",
+        "dec fps"
     );
     let mut summary = Vec::new();
     for r in &runs {
@@ -541,11 +570,20 @@ pub fn eval(a: EvalArgs) -> Result<()> {
         let obj: f64 = e.iter().map(|e| e.rate.obj_bytes as f64).sum::<f64>() / nf;
         let (m3, s3) = pooled(e, |s| s.dist);
         let (mz, sz) = pooled(e, |s| s.abs_dz);
-        let missing: f64 = e.iter().map(|e| e.vs_reconstruction.missing as f64).sum::<f64>()
-            / e.iter().map(|e| e.vs_reconstruction.eroded_valid as f64).sum::<f64>().max(1.0)
+        let missing: f64 = e
+            .iter()
+            .map(|e| e.vs_reconstruction.missing as f64)
+            .sum::<f64>()
+            / e.iter()
+                .map(|e| e.vs_reconstruction.eroded_valid as f64)
+                .sum::<f64>()
+                .max(1.0)
             * 100.0;
         let truth = (e.iter().all(|e| e.vs_truth.is_some()) && !e.is_empty()).then(|| {
-            e.iter().map(|e| e.vs_truth.map_or(0.0, |t| t.dist.mean)).sum::<f64>() / nf
+            e.iter()
+                .map(|e| e.vs_truth.map_or(0.0, |t| t.dist.mean))
+                .sum::<f64>()
+                / nf
         });
         let enc_fps = nf / r.enc_time.as_secs_f64().max(1e-9);
         let dec_fps = nf / r.dec_time.as_secs_f64().max(1e-9);
@@ -614,7 +652,8 @@ fn encode_video(a: EncodeArgs) -> Result<()> {
     let mut mp4 = Mp4Writer::create(&out.join("rec.mp4"), &venc, &header)?;
     let mut hls = if a.hls {
         let dir = out.join("hls");
-        std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        std::fs::create_dir_all(&dir)
+            .with_context(|| format!("cannot create {}", dir.display()))?;
         Some((
             TsSegmenter::new(fps),
             HlsPlaylist::new(0, vcfg.gop() as f64 / fps),
@@ -712,7 +751,10 @@ fn decode_video(a: DecodeArgs, ext: &str) -> Result<()> {
     let name = a.input.display().to_string();
     let out = StagedDir::new(&a.out, a.force)?;
     let n = if ext == "mp4" {
-        anyhow::ensure!(a.params.is_none(), "--params is for HLS playlists; a recording carries its own");
+        anyhow::ensure!(
+            a.params.is_none(),
+            "--params is for HLS playlists; a recording carries its own"
+        );
         let r = Mp4Reader::open(&a.input, &limits).with_context(|| name.clone())?;
         let header = r.header().frame.clone();
         decode_frames(r, &header, calib.as_ref(), &out, a.xyz).with_context(|| name.clone())?
@@ -771,7 +813,12 @@ fn decode_frames<S: AccessUnitSource>(
             &frame.texture,
         )?;
         if xyz {
-            npy::write_xyz(&out.join(format!("{stem}_xyz.npy")), p.width, p.height, &frame.xyz)?;
+            npy::write_xyz(
+                &out.join(format!("{stem}_xyz.npy")),
+                p.width,
+                p.height,
+                &frame.xyz,
+            )?;
         }
         i += 1;
         pb.inc(1);
