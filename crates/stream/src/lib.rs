@@ -13,6 +13,7 @@ pub mod protocol;
 pub mod server;
 pub mod source;
 pub mod video;
+pub mod web;
 
 pub use hub::{Hub, Metrics};
 pub use pipeline::{Stream, StreamConfig};

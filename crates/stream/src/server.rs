@@ -1,7 +1,9 @@
 //! The HTTP API (specified in `docs/streaming.md`):
 //!
-//! * `GET /` — the viewer page (a placeholder listing the streams until the browser viewer
-//!   lands);
+//! * `GET /` — the browser viewer (`web/`, embedded at build time, see [`crate::web`]), or a
+//!   placeholder page listing the streams when the Rust build ran without the web bundle;
+//! * `GET /app/{file}` — the viewer's content-hashed scripts and styles (no token needed: they
+//!   are the same public code for everyone and carry no stream data);
 //! * `GET /streams` — JSON list of streams;
 //! * `GET /ws/{id}` — WebSocket: init message, then the low-latency channel on request;
 //! * `GET /hls/{id}/index.m3u8`, `GET /hls/{id}/seg_N.ts` — live HLS (H.264 streams only);
@@ -79,6 +81,7 @@ pub fn router(hubs: Vec<Arc<Hub>>, cfg: ServerConfig) -> Router {
     });
     Router::new()
         .route("/", get(index))
+        .route("/app/{*file}", get(app_file))
         .route("/healthz", get(|| async { "ok\n" }))
         .route("/metrics", get(metrics))
         .route("/streams", get(streams))
@@ -101,7 +104,8 @@ fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
 
 /// Token check and per-IP request rate limit.
 async fn guard(State(st): State<Shared>, req: Request, next: Next) -> Response {
-    if let Some(tok) = &st.cfg.token {
+    let public = req.uri().path().starts_with("/app/");
+    if let (Some(tok), false) = (&st.cfg.token, public) {
         let from_header = req
             .headers()
             .get(header::AUTHORIZATION)
@@ -153,7 +157,39 @@ async fn guard(State(st): State<Shared>, req: Request, next: Next) -> Response {
     next.run(req).await
 }
 
-async fn index(State(st): State<Shared>) -> Html<String> {
+async fn index(State(st): State<Shared>) -> Response {
+    if let Some(page) = crate::web::index() {
+        return (
+            [
+                (header::CONTENT_TYPE, crate::web::content_type("index.html")),
+                (header::CACHE_CONTROL, "no-cache"),
+            ],
+            page,
+        )
+            .into_response();
+    }
+    placeholder(&st).into_response()
+}
+
+/// A viewer asset (`/app/app-HASH.js`, …) from the embedded bundle.
+async fn app_file(Path(file): Path<String>) -> Response {
+    let path = format!("app/{file}");
+    match crate::web::file(&path) {
+        Some(bytes) => (
+            [
+                (header::CONTENT_TYPE, crate::web::content_type(&path)),
+                (header::CACHE_CONTROL, "public, max-age=31536000, immutable"),
+                (header::X_CONTENT_TYPE_OPTIONS, "nosniff"),
+            ],
+            bytes,
+        )
+            .into_response(),
+        None => (StatusCode::NOT_FOUND, "no such file\n").into_response(),
+    }
+}
+
+/// The page served at `/` when the viewer bundle was not built in.
+fn placeholder(st: &AppState) -> Html<String> {
     let mut rows = String::new();
     for h in &st.hubs {
         rows.push_str(&format!(
@@ -170,7 +206,8 @@ async fn index(State(st): State<Shared>) -> Html<String> {
     Html(format!(
         "<!doctype html><html><head><meta charset=\"utf-8\"><title>fringecast</title></head>\
          <body style=\"font:14px system-ui;margin:2em\"><h1>fringecast</h1>\
-         <p>Live 3D video streams (the browser viewer is served here once built):</p><ul>{rows}</ul>\
+         <p>Live 3D video streams. The browser viewer was not built into this binary: run \
+         <code>npm ci &amp;&amp; npm run build</code> in <code>web/</code>, then rebuild fringecast.</p><ul>{rows}</ul>\
          <p><a href=\"/streams\">/streams</a> · <a href=\"/metrics\">/metrics</a></p></body></html>"
     ))
 }

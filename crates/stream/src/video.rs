@@ -55,7 +55,13 @@ impl VideoStage for PngStage {
         _index: u64,
         out: &mut Vec<Unit>,
     ) -> Result<(), StreamError> {
-        let bytes = container::write(&self.header, img, Container::parse("png")?)?;
+        let bytes = container::write(
+            &self.header,
+            img,
+            Container::Png {
+                compression: fringecast_codec::PngCompression::Fast,
+            },
+        )?;
         out.push(Unit {
             data: bytes,
             key: true,

@@ -1,0 +1,122 @@
+// Decoded H.264 pictures (WebCodecs VideoFrame, from the low-latency channel or from an HLS
+// <video>) back to encoded-image bytes, exactly as the Rust decoder reads them
+// (crates/codec/src/video/planes.rs `read_frame`): the raw planes come from VideoFrame.copyTo()
+// (bit-exact in Chromium), never from a canvas draw (which applies its own colour conversion).
+//
+// * grey layouts: the Y plane is the image (10-bit: ⌊(y + 2)/4⌋; limited range expanded);
+// * RGB layouts, 4:4:4: Y = G, U = B, V = R (fringecast writes 4:4:4 only as GBR, matrix 0);
+// * RGB layouts, 4:2:0: BT.601 Y′CbCr → RGB, chroma bilinearly upsampled (centre-sited).
+
+const FORMATS = {
+  I420: { s: 420, hi: false }, I420P10: { s: 420, hi: true },
+  I420A: { s: 420, hi: false },
+  I422: { s: 422, hi: false }, I422P10: { s: 422, hi: true },
+  I444: { s: 444, hi: false }, I444P10: { s: 444, hi: true },
+  NV12: { s: 420, hi: false, nv12: true },
+};
+
+export function planeStructure(format) {
+  return FORMATS[format] || null;
+}
+
+/**
+ * Copy the planes of `frame` (a VideoFrame) and convert them to an image of `channels` samples
+ * per pixel. Returns {width, height, channels, data, format}. `scratch` keeps buffers between
+ * calls.
+ */
+export async function frameToImage(frame, channels, scratch = {}) {
+  const fmt = frame.format;
+  const st = planeStructure(fmt);
+  if (!st) throw new Error(`decoded pixel format ${fmt} is not one fringecast writes (8/10-bit 4:2:0 or 4:4:4)`);
+  const rect = frame.visibleRect;
+  const w = rect.width, h = rect.height;
+  const bps = st.hi ? 2 : 1;
+  const cw = st.s === 444 ? w : Math.ceil(w / 2);
+  const ch = st.s === 420 ? Math.ceil(h / 2) : h;
+  // Tight layout: Y (w·h), then the chroma planes.
+  let layout;
+  let size;
+  if (st.nv12) {
+    layout = [{ offset: 0, stride: w }, { offset: w * h, stride: 2 * cw }];
+    size = w * h + 2 * cw * ch;
+  } else {
+    layout = [
+      { offset: 0, stride: w * bps },
+      { offset: w * h * bps, stride: cw * bps },
+      { offset: w * h * bps + cw * ch * bps, stride: cw * bps },
+    ];
+    if (fmt === 'I420A') layout.push({ offset: w * h * bps + 2 * cw * ch * bps, stride: w * bps });
+    size = layout[layout.length - 1].offset + (fmt === 'I420A' ? w * h : cw * ch) * bps;
+  }
+  if (!scratch.buf || scratch.buf.byteLength < size) scratch.buf = new ArrayBuffer(size);
+  const buf = new Uint8Array(scratch.buf, 0, size);
+  await frame.copyTo(buf, { rect: { x: rect.x, y: rect.y, width: w, height: h }, layout });
+  const limited = frame.colorSpace && frame.colorSpace.fullRange === false;
+  const n = w * h;
+  const out = new Uint8Array(n * channels);
+  const Y = st.hi ? new Uint16Array(scratch.buf, 0, n) : buf.subarray(0, n);
+  const yv = (v) => {
+    const s = st.hi ? v * 0.25 : v;
+    return limited ? (s - 16) * (255 / 219) : s;
+  };
+  const r8 = (v) => Math.min(255, Math.max(0, Math.round(v)));
+  if (channels === 1) {
+    if (!st.hi && !limited) out.set(Y);
+    else if (st.hi && !limited) for (let i = 0; i < n; i++) out[i] = Math.min(255, (Y[i] + 2) >> 2);
+    else for (let i = 0; i < n; i++) out[i] = r8(yv(Y[i]));
+    return { width: w, height: h, channels, data: out, format: fmt };
+  }
+  let U, V;
+  if (st.nv12) {
+    U = new Uint8Array(cw * ch);
+    V = new Uint8Array(cw * ch);
+    const uv = buf.subarray(n);
+    for (let i = 0; i < cw * ch; i++) { U[i] = uv[2 * i]; V[i] = uv[2 * i + 1]; }
+  } else if (st.hi) {
+    U = new Uint16Array(scratch.buf, layout[1].offset, cw * ch);
+    V = new Uint16Array(scratch.buf, layout[2].offset, cw * ch);
+  } else {
+    U = buf.subarray(layout[1].offset, layout[1].offset + cw * ch);
+    V = buf.subarray(layout[2].offset, layout[2].offset + cw * ch);
+  }
+  if (st.s === 444 && !limited) {
+    const f = st.hi ? (v) => Math.min(255, (v + 2) >> 2) : (v) => v;
+    for (let i = 0; i < n; i++) {
+      out[3 * i] = f(V[i]);
+      out[3 * i + 1] = f(Y[i]);
+      out[3 * i + 2] = f(U[i]);
+    }
+    return { width: w, height: h, channels, data: out, format: fmt };
+  }
+  // BT.601 (full range unless signalled limited), chroma upsampled bilinearly.
+  const cv = (v) => {
+    const s = (st.hi ? v * 0.25 : v) - 128;
+    return limited ? s * (255 / 224) : s;
+  };
+  const f32 = Math.fround;
+  const K_R = f32(1.402), K_GB = f32(0.344136), K_GR = f32(0.714136), K_B = f32(1.772);
+  const Cb = new Float32Array(cw * ch), Cr = new Float32Array(cw * ch);
+  for (let i = 0; i < cw * ch; i++) { Cb[i] = cv(U[i]); Cr[i] = cv(V[i]); }
+  const tap = (i, nn) => {
+    const k = i >> 1;
+    return i % 2 === 0 ? [Math.max(0, k - 1), k, 0.75] : [k, Math.min(k + 1, nn - 1), 0.25];
+  };
+  const vertical = st.s === 420;
+  for (let y = 0; y < h; y++) {
+    const [y0, y1, fy] = vertical ? tap(y, ch) : [y, y, 0];
+    for (let x = 0; x < w; x++) {
+      const [x0, x1, fx] = st.s === 444 ? [x, x, 0] : tap(x, cw);
+      const samp = (c) => {
+        const row = (yy) => f32(f32(c[yy * cw + x0] * (1 - fx)) + f32(c[yy * cw + x1] * fx));
+        return f32(f32(row(y0) * (1 - fy)) + f32(row(y1) * fy));
+      };
+      const b = samp(Cb), r = samp(Cr);
+      const yy = yv(Y[y * w + x]);
+      const i = 3 * (y * w + x);
+      out[i] = r8(f32(yy + f32(K_R * r)));
+      out[i + 1] = r8(f32(f32(yy - f32(K_GB * b)) - f32(K_GR * r)));
+      out[i + 2] = r8(f32(yy + f32(K_B * b)));
+    }
+  }
+  return { width: w, height: h, channels, data: out, format: fmt };
+}

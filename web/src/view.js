@@ -1,0 +1,213 @@
+// The 3D view: a W×H grid (every `step`-th camera pixel) whose vertices the vertex shader moves to
+// the rebuilt XYZ; drawn as a textured or lit mesh or as points. Orbit, zoom and pan with mouse,
+// wheel or touch (three's OrbitControls), reset to the real camera's viewpoint.
+
+import * as THREE from 'three';
+import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
+
+const GRID_VS = `precision highp float;
+precision highp int;
+precision highp sampler2D;
+in vec3 position;            // (grid column, grid row, 0)
+uniform mat4 modelViewMatrix, projectionMatrix;
+uniform mat3 normalMatrix;
+uniform sampler2D uSurf, uNorm;
+uniform float uPointScale;
+out vec3 vCol;
+out vec3 vN;
+out vec3 vV;
+out float vOk;
+void main() {
+  ivec2 p = ivec2(position.xy);
+  vec4 S = texelFetch(uSurf, p, 0);
+  vec3 n = texelFetch(uNorm, p, 0).xyz;
+  vOk = S.w >= 0.0 ? 1.0 : 0.0;
+  float packed = max(S.w, 0.0);
+  float r = floor(packed / 65536.0);
+  float g = floor((packed - r * 65536.0) / 256.0);
+  float b = packed - r * 65536.0 - g * 256.0;
+  vCol = vec3(r, g, b) / 255.0;
+  vN = normalMatrix * n;
+  vec4 mv = modelViewMatrix * vec4(S.xyz, 1.0);
+  vV = mv.xyz;
+  gl_Position = projectionMatrix * mv;
+#ifdef POINTS
+  gl_PointSize = max(1.0, uPointScale / max(1.0, -mv.z));
+  if (vOk < 0.5) gl_Position = vec4(2.0, 2.0, 2.0, 1.0);
+#endif
+}
+`;
+
+const GRID_FS = `precision highp float;
+in vec3 vCol;
+in vec3 vN;
+in vec3 vV;
+in float vOk;
+uniform int uMode;   // 0 texture, 1 shaded, 2 texture × shading
+out vec4 fragColor;
+void main() {
+  if (vOk < 0.999) discard;
+  vec3 n = normalize(vN);
+  vec3 v = normalize(-vV);
+  float l = abs(dot(n, v));
+  float shade = 0.25 + 0.75 * l;
+  vec3 col;
+  if (uMode == 0) col = vCol;
+  else if (uMode == 1) col = vec3(0.86, 0.84, 0.80) * shade;
+  else col = vCol * (0.35 + 0.65 * l);
+  fragColor = vec4(col, 1.0);
+}
+`;
+
+export const RENDER_MODES = ['texture', 'shaded', 'lit texture', 'points'];
+
+export class View {
+  constructor(canvas) {
+    this.canvas = canvas;
+    this.renderer = new THREE.WebGLRenderer({
+      canvas, antialias: false, alpha: false, powerPreference: 'high-performance',
+      preserveDrawingBuffer: true,
+    });
+    this.renderer.setPixelRatio(Math.min(window.devicePixelRatio || 1, 2));
+    this.renderer.setClearColor(0x15171c, 1);
+    this.scene = new THREE.Scene();
+    // OpenCV camera frame (x right, y down, z forward) → three (y up, looking down −z).
+    this.world = new THREE.Group();
+    this.world.rotation.x = Math.PI;
+    this.scene.add(this.world);
+    this.camera = new THREE.PerspectiveCamera(40, 1, 5, 50000);
+    this.controls = new OrbitControls(this.camera, canvas);
+    this.controls.enableDamping = false;
+    this.controls.screenSpacePanning = true;
+    this.controls.addEventListener('change', () => { this.dirty = true; });
+    this.mode = 'texture';
+    this.step = 1;
+    this.dirty = true;
+    this.rec = null;
+    this.grid = null;
+    this.home = null;
+    this.resize();
+    window.addEventListener('resize', () => this.resize());
+  }
+
+  get gl() {
+    return this.renderer.getContext();
+  }
+
+  resize() {
+    const w = this.canvas.clientWidth || window.innerWidth;
+    const h = this.canvas.clientHeight || window.innerHeight;
+    this.renderer.setSize(w, h, false);
+    this.camera.aspect = w / Math.max(1, h);
+    this.camera.updateProjectionMatrix();
+    this.dirty = true;
+  }
+
+  /** Attach a Reconstructor (new init message or detail): build the grid, aim at the volume. */
+  attach(rec, init, step, keepView = false) {
+    this.detach();
+    this.rec = rec;
+    this.step = step;
+    rec.setGrid(step);
+    const nx = rec.nx, ny = rec.ny;
+    const pos = new Float32Array(3 * nx * ny);
+    for (let j = 0; j < ny; j++) {
+      for (let i = 0; i < nx; i++) {
+        const k = 3 * (j * nx + i);
+        pos[k] = i;
+        pos[k + 1] = j;
+      }
+    }
+    const idx = new Uint32Array(6 * (nx - 1) * (ny - 1));
+    let o = 0;
+    for (let j = 0; j + 1 < ny; j++) {
+      for (let i = 0; i + 1 < nx; i++) {
+        const a = j * nx + i, b = a + 1, c = a + nx, d = c + 1;
+        idx[o++] = a; idx[o++] = c; idx[o++] = b;
+        idx[o++] = b; idx[o++] = c; idx[o++] = d;
+      }
+    }
+    const geo = new THREE.BufferGeometry();
+    geo.setAttribute('position', new THREE.BufferAttribute(pos, 3));
+    const meshGeo = geo.clone();
+    meshGeo.setIndex(new THREE.BufferAttribute(idx, 1));
+    const cam = init.calibration.camera;
+    const uniforms = {
+      uSurf: { value: rec.rtSurf.textures[0] }, uNorm: { value: rec.rtSurf.textures[1] },
+      uPointScale: { value: 1.0 }, uMode: { value: 0 },
+    };
+    const material = (points) => new THREE.RawShaderMaterial({
+      glslVersion: THREE.GLSL3, vertexShader: GRID_VS, fragmentShader: GRID_FS, uniforms,
+      side: THREE.DoubleSide, defines: points ? { POINTS: 1 } : {},
+    });
+    this.uniforms = uniforms;
+    this.mesh = new THREE.Mesh(meshGeo, material(false));
+    this.points = new THREE.Points(geo, material(true));
+    this.mesh.frustumCulled = this.points.frustumCulled = false;
+    this.world.add(this.mesh);
+    this.world.add(this.points);
+    this.vertexCount = nx * ny;
+    // The real camera's field of view (a little wider); home = the camera's own viewpoint.
+    this.camera.fov = (2 * Math.atan(cam.height / 2 / cam.fy) * 180) / Math.PI * 1.15;
+    const zMid = 0.5 * (rec.zMin + rec.zMax);
+    const rx = (cam.width / 2 - cam.cx) / cam.fx, ry = (cam.height / 2 - cam.cy) / cam.fy;
+    this.home = { target: new THREE.Vector3(rx * zMid, -ry * zMid, -zMid), zMid };
+    this.camera.near = Math.max(1, rec.zMin * 0.02);
+    this.camera.far = rec.zMax * 20;
+    this.setMode(this.mode);
+    if (!keepView) this.resetView();
+    this._pointScale();
+  }
+
+  detach() {
+    if (this.mesh) {
+      this.world.remove(this.mesh);
+      this.world.remove(this.points);
+      this.mesh.geometry.dispose();
+      this.points.geometry.dispose();
+      this.mesh.material.dispose();
+      this.points.material.dispose();
+      this.mesh = this.points = null;
+    }
+    this.rec = null;
+  }
+
+  setMode(mode) {
+    this.mode = mode;
+    if (!this.mesh) return;
+    const points = mode === 'points';
+    this.mesh.visible = !points;
+    this.points.visible = points;
+    this.uniforms.uMode.value = mode === 'shaded' ? 1 : mode === 'lit texture' ? 2 : 0;
+    this._pointScale();
+    this.dirty = true;
+  }
+
+  _pointScale() {
+    if (!this.uniforms || !this.rec) return;
+    // About one camera pixel's footprint on screen at each point's depth.
+    const hpx = this.renderer.getDrawingBufferSize(new THREE.Vector2()).y;
+    const f = hpx / (2 * Math.tan((this.camera.fov * Math.PI) / 360));
+    const fy = this.rec.calib.camera.fy;
+    // size (px) = uPointScale / distance: `step` camera pixels span step·z/fy mm at depth z ≈ zMid.
+    this.uniforms.uPointScale.value = 1.3 * this.step * (f / fy) * this.home.zMid;
+  }
+
+  resetView() {
+    if (!this.home) return;
+    this.camera.position.set(0, 0, 0);
+    this.controls.target.copy(this.home.target);
+    this.camera.up.set(0, 1, 0);
+    this.camera.lookAt(this.home.target);
+    this.camera.updateProjectionMatrix();
+    this.controls.update();
+    this._pointScale();
+    this.dirty = true;
+  }
+
+  render() {
+    this.renderer.setRenderTarget(null);
+    this.renderer.render(this.scene, this.camera);
+    this.dirty = false;
+  }
+}
