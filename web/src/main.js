@@ -62,7 +62,7 @@ class App {
       state: 'starting', message: '', mode: null, codec: null, stream: null, layout: null,
       framesReceived: 0, framesDecoded: 0, framesRendered: 0, framesSkipped: 0, framesDropped: 0,
       fps: 0, renderFps: 0, bitrateKbps: 0, latencyMs: null, latencyLastMs: null,
-      latencyP50Ms: null, latencyP95Ms: null, latencyHow: null, vertices: 0, gridVertices: 0,
+      latencyP50Ms: null, latencyP95Ms: null, latencyHow: null, latencyParts: null, vertices: 0, gridVertices: 0,
       frameIndex: null, pixelFormat: null, width: 0, height: 0, errors: 0, lastError: null,
       reconnects: 0, mapsMs: null, renderer: null, connected: false,
     };
@@ -80,7 +80,10 @@ class App {
     this.init = null;
     this.streams = [];
     this.attempt = 0;
-    this.win = { frames: new Window(1), renders: new Window(1), bytes: new Window(2), lat: new Window(1), latLong: new Window(10) };
+    this.win = {
+      frames: new Window(1), renders: new Window(1), bytes: new Window(2), lat: new Window(1), latLong: new Window(10),
+      parts: new Window(2),
+    };
     this.awaitingDisplay = null;
   }
 
@@ -123,6 +126,10 @@ class App {
     const dbg = this.view.gl.getExtension('WEBGL_debug_renderer_info');
     this.stats.renderer = dbg ? this.view.gl.getParameter(dbg.UNMASKED_RENDERER_WEBGL) : 'unknown';
     this.view.mode = this.renderMode;
+    if (!params.get('step') && /swiftshader|llvmpipe|software/i.test(this.stats.renderer || '')) {
+      // A software rasteriser: every second camera pixel keeps the frame rate usable.
+      this.setStep(2);
+    }
     requestAnimationFrame((t) => this.loop(t));
     this.discover(true);
   }
@@ -225,7 +232,7 @@ class App {
     w.onmessage = (ev) => {
       const m = ev.data;
       switch (m.type) {
-        case 'init': this.onInit(m.init); break;
+        case 'init': this.initText = m.text; this.onInit(m.init); break;
         case 'frame': this.onImage(m.image, m.meta); break;
         case 'closed':
           this.closeConnection();
@@ -344,7 +351,7 @@ class App {
     this.pending = null;
     if (mode === 'lowlatency') {
       this.worker.postMessage({ type: 'subscribe', channels });
-      this.worker.postMessage({ type: 'want' });
+      this.wanted = false;
       this.source = null;
     } else {
       this.worker.postMessage({ type: 'unsubscribe' });
@@ -354,6 +361,7 @@ class App {
   }
 
   onImage(image, meta) {
+    if (meta.source === 'lowlatency') this.wanted = false;
     this.stats.framesDecoded++;
     if (this.pending) this.stats.framesSkipped++;
     this.pending = { image, meta };
@@ -363,23 +371,47 @@ class App {
   loop(t) {
     requestAnimationFrame((tt) => this.loop(tt));
     const now = performance.now();
+    if (!this.lastStats || now - this.lastStats > 250) {
+      this.lastStats = now;
+      this.updateStats(now);
+    }
+    const gl = this.view && this.view.gl;
+    if (this.fence) {
+      // At most one frame in flight on the GPU: a slow GPU then skips frames instead of queueing
+      // them (which would add latency).
+      if (gl.getSyncParameter(this.fence, gl.SYNC_STATUS) !== gl.SIGNALED) return;
+      gl.deleteSync(this.fence);
+      this.fence = null;
+    }
     if (this.awaitingDisplay) {
-      // The frame rendered in the previous animation frame has been presented by now.
+      // The GPU has finished the frame; the compositor shows it with the next vsync.
       const m = this.awaitingDisplay;
       this.awaitingDisplay = null;
       if (m.captureUs > 0) {
-        const lat = (nowUs() - m.captureUs) / 1000;
+        const t = nowUs() / 1000;
+        const lat = t - m.captureUs / 1000;
+        if (m.receivedAt && m.decodedAt && m.appliedAt) {
+          // capture → received (server pipeline + network), → decoded (worker), → applied
+          // (waiting for the GPU), → done on the GPU.
+          this.win.parts.push([m.receivedAt - m.captureUs / 1000, m.decodedAt - m.receivedAt, m.appliedAt - m.decodedAt, t - m.appliedAt], now);
+        }
         this.stats.latencyLastMs = round1(lat);
         this.stats.latencyHow = m.latencyHow || 'capture-time';
         this.win.lat.push(lat, now);
         this.win.latLong.push(lat, now);
       }
     }
+    if (this.stats.mode === 'lowlatency' && !this.pending && !this.wanted && this.worker && !this.frozen) {
+      // Ask the worker for its newest frame only now that the GPU is free, so that the frame
+      // applied next is as fresh as possible.
+      this.wanted = true;
+      this.worker.postMessage({ type: 'want' });
+    }
     let fresh = null;
     if (this.pending && !this.frozen && this.rec) {
       const { image, meta } = this.pending;
       this.pending = null;
-      if (meta.source === 'lowlatency' && this.stats.mode === 'lowlatency') this.worker.postMessage({ type: 'want' });
+      meta.appliedAt = nowUs() / 1000;
       try {
         this.rec.update(image);
         this.current = { meta, image };
@@ -400,10 +432,8 @@ class App {
         this.win.frames.push(1, now);
         this.awaitingDisplay = fresh;
       }
-    }
-    if (!this.lastStats || now - this.lastStats > 250) {
-      this.lastStats = now;
-      this.updateStats(now);
+      this.fence = gl.fenceSync(gl.SYNC_GPU_COMMANDS_COMPLETE, 0);
+      gl.flush();
     }
   }
 
@@ -414,6 +444,8 @@ class App {
     s.bitrateKbps = round1((this.win.bytes.rate(now) * 8) / 1000);
     const lv = this.win.lat.values(now);
     s.latencyMs = lv.length ? round1(lv.reduce((a, b) => a + b, 0) / lv.length) : null;
+    const parts = this.win.parts.values(now);
+    s.latencyParts = parts.length ? Object.fromEntries(['serverAndNetworkMs', 'decodeMs', 'waitMs', 'gpuMs'].map((k, i) => [k, round1(parts.reduce((a, p) => a + p[i], 0) / parts.length)])) : null;
     const ll = this.win.latLong.values(now);
     s.latencyP50Ms = round1(percentile(ll, 0.5));
     s.latencyP95Ms = round1(percentile(ll, 0.95));
@@ -432,7 +464,7 @@ class App {
     if (!this.rec || !this.current) return null;
     const gl = this.view.gl;
     const rec = this.rec;
-    const t = { sync: 0, upload: 0, decode: 0, geometry: 0, colour: 0, surface: 0, draw: 0, countValid: 0 };
+    const t = { empty: 0, sync: 0, upload: 0, decode: 0, geometry: 0, colour: 0, surface: 0, draw: 0, countValid: 0 };
     const f4 = new Float32Array(4), u4 = new Uint8Array(4);
     // readPixels of one pixel waits for the GPU (gl.finish does not, in Chromium).
     const sync = (rt) => {
@@ -442,6 +474,11 @@ class App {
     const img = this.current.image;
     for (let i = 0; i < n; i++) {
       let a = performance.now();
+      this.view.world.visible = false;
+      this.view.render(); sync(null);
+      this.view.world.visible = true;
+      t.empty += performance.now() - a;
+      a = performance.now();
       sync(rec.rtA);
       t.sync += performance.now() - a;
       a = performance.now();
@@ -452,11 +489,14 @@ class App {
       let b = performance.now(); t.upload += b - a; a = b;
       rec._pass(rec.decodeMat, rec.rtA); sync(rec.rtA);
       b = performance.now(); t.decode += b - a; a = b;
-      rec._pass(rec.geometryMat, rec.rtXYZ); sync(rec.rtXYZ);
+      rec.geometryMat.uniforms.uStep.value = rec.step;
+      rec._pass(rec.geometryMat, rec.rtGrid); sync(rec.rtGrid);
       b = performance.now(); t.geometry += b - a; a = b;
       if (rec.bayer) { rec._pass(rec.colourMat, rec.rtColour); sync(rec.rtColour); }
       b = performance.now(); t.colour += b - a; a = b;
-      rec._pass(rec.surfaceMat, rec.rtSurf); sync(rec.rtSurf);
+      rec._pass(rec.surfaceMat, rec.rtSurf);
+      this.view.copySurface();
+      sync(rec.rtSurf);
       b = performance.now(); t.surface += b - a; a = b;
       this.view.render(); sync(null);
       b = performance.now(); t.draw += b - a; a = b;
@@ -483,6 +523,8 @@ window.fringecast = {
   version: VERSION,
   get stats() { return app.stats; },
   get init() { return app.init; },
+  /** The init message exactly as received (floats as the server wrote them, e.g. −0.0). */
+  get initText() { return app.initText; },
   /** Rebuilt XYZ (mm, camera frame, OpenCV axes) at camera pixel (x, y) of the frame on screen;
    * null where invalid. {cpu: true} runs the CPU decode of the same bytes instead of reading the
    * GPU result. */

@@ -53,19 +53,7 @@ export async function frameToImage(frame, channels, scratch = {}) {
   await frame.copyTo(buf, { rect: { x: rect.x, y: rect.y, width: w, height: h }, layout });
   const limited = frame.colorSpace && frame.colorSpace.fullRange === false;
   const n = w * h;
-  const out = new Uint8Array(n * channels);
   const Y = st.hi ? new Uint16Array(scratch.buf, 0, n) : buf.subarray(0, n);
-  const yv = (v) => {
-    const s = st.hi ? v * 0.25 : v;
-    return limited ? (s - 16) * (255 / 219) : s;
-  };
-  const r8 = (v) => Math.min(255, Math.max(0, Math.round(v)));
-  if (channels === 1) {
-    if (!st.hi && !limited) out.set(Y);
-    else if (st.hi && !limited) for (let i = 0; i < n; i++) out[i] = Math.min(255, (Y[i] + 2) >> 2);
-    else for (let i = 0; i < n; i++) out[i] = r8(yv(Y[i]));
-    return { width: w, height: h, channels, data: out, format: fmt };
-  }
   let U, V;
   if (st.nv12) {
     U = new Uint8Array(cw * ch);
@@ -79,18 +67,43 @@ export async function frameToImage(frame, channels, scratch = {}) {
     U = buf.subarray(layout[1].offset, layout[1].offset + cw * ch);
     V = buf.subarray(layout[2].offset, layout[2].offset + cw * ch);
   }
-  if (st.s === 444 && !limited) {
-    const f = st.hi ? (v) => Math.min(255, (v + 2) >> 2) : (v) => v;
+  const data = planesToImage({ structure: st.s, hi: st.hi, width: w, height: h, Y, U, V, limited }, channels);
+  return { width: w, height: h, channels, data, format: fmt };
+}
+
+/**
+ * The conversion itself, on tightly packed planes (Y: w·h; U, V: the chroma planes of the
+ * structure 420, 422 or 444), 8-bit (Uint8Array) or 10-bit (Uint16Array, `hi`). Returns the
+ * image bytes (`channels` per pixel).
+ */
+export function planesToImage({ structure, hi, width: w, height: h, Y, U, V, limited }, channels) {
+  const n = w * h;
+  const cw = structure === 444 ? w : Math.ceil(w / 2);
+  const ch = structure === 420 ? Math.ceil(h / 2) : h;
+  const out = new Uint8Array(n * channels);
+  const yv = (v) => {
+    const s = hi ? v * 0.25 : v;
+    return limited ? (s - 16) * (255 / 219) : s;
+  };
+  const r8 = (v) => Math.min(255, Math.max(0, Math.round(v)));
+  if (channels === 1) {
+    if (!hi && !limited) out.set(Y);
+    else if (hi && !limited) for (let i = 0; i < n; i++) out[i] = Math.min(255, (Y[i] + 2) >> 2);
+    else for (let i = 0; i < n; i++) out[i] = r8(yv(Y[i]));
+    return out;
+  }
+  if (structure === 444 && !limited) {
+    const f = hi ? (v) => Math.min(255, (v + 2) >> 2) : (v) => v;
     for (let i = 0; i < n; i++) {
       out[3 * i] = f(V[i]);
       out[3 * i + 1] = f(Y[i]);
       out[3 * i + 2] = f(U[i]);
     }
-    return { width: w, height: h, channels, data: out, format: fmt };
+    return out;
   }
   // BT.601 (full range unless signalled limited), chroma upsampled bilinearly.
   const cv = (v) => {
-    const s = (st.hi ? v * 0.25 : v) - 128;
+    const s = (hi ? v * 0.25 : v) - 128;
     return limited ? s * (255 / 224) : s;
   };
   const f32 = Math.fround;
@@ -101,11 +114,11 @@ export async function frameToImage(frame, channels, scratch = {}) {
     const k = i >> 1;
     return i % 2 === 0 ? [Math.max(0, k - 1), k, 0.75] : [k, Math.min(k + 1, nn - 1), 0.25];
   };
-  const vertical = st.s === 420;
+  const vertical = structure === 420;
   for (let y = 0; y < h; y++) {
     const [y0, y1, fy] = vertical ? tap(y, ch) : [y, y, 0];
     for (let x = 0; x < w; x++) {
-      const [x0, x1, fx] = st.s === 444 ? [x, x, 0] : tap(x, cw);
+      const [x0, x1, fx] = structure === 444 ? [x, x, 0] : tap(x, cw);
       const samp = (c) => {
         const row = (yy) => f32(f32(c[yy * cw + x0] * (1 - fx)) + f32(c[yy * cw + x1] * fx));
         return f32(f32(row(y0) * (1 - fy)) + f32(row(y1) * fy));
@@ -118,5 +131,5 @@ export async function frameToImage(frame, channels, scratch = {}) {
       out[i + 2] = r8(f32(yy + f32(K_B * b)));
     }
   }
-  return { width: w, height: h, channels, data: out, format: fmt };
+  return out;
 }

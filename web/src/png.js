@@ -1,6 +1,6 @@
-// A small, exact PNG reader for fringecast frames (8-bit grey or RGB, not interlaced): chunks are
-// parsed here, IDAT is inflated by the browser's DecompressionStream('deflate') and the row
-// filters are undone here. Nothing passes through an image pipeline, so there is no colour
+// A small, exact PNG reader for fringecast frames (8-bit grey or RGB; also grey+alpha and RGBA;
+// not interlaced): chunks are parsed here, IDAT is inflated by the browser's
+// DecompressionStream('deflate') and the row filters are undone here. Nothing passes through an image pipeline, so there is no colour
 // management, premultiplication or resampling: the bytes are the server's bytes.
 
 const SIG = [137, 80, 78, 71, 13, 10, 26, 10];
@@ -56,13 +56,14 @@ export function parsePng(bytes) {
     o = body + len + 4;
   }
   if (!ihdr) throw new Error('PNG without IHDR');
-  if (ihdr.depth !== 8 || (ihdr.colour !== 0 && ihdr.colour !== 2) || ihdr.interlace !== 0) {
-    throw new Error(`PNG is not 8-bit grey/RGB non-interlaced (depth ${ihdr.depth}, colour type ${ihdr.colour}, interlace ${ihdr.interlace})`);
+  const CHANNELS = { 0: 1, 2: 3, 4: 2, 6: 4 };
+  if (ihdr.depth !== 8 || !CHANNELS[ihdr.colour] || ihdr.interlace !== 0) {
+    throw new Error(`PNG is not 8-bit grey/RGB(A) non-interlaced (depth ${ihdr.depth}, colour type ${ihdr.colour}, interlace ${ihdr.interlace})`);
   }
   if (ihdr.width * ihdr.height > MAX_PIXELS || ihdr.width === 0 || ihdr.height === 0) {
     throw new Error(`PNG of ${ihdr.width}×${ihdr.height} is outside the accepted size`);
   }
-  return { width: ihdr.width, height: ihdr.height, channels: ihdr.colour === 0 ? 1 : 3, idat, header };
+  return { width: ihdr.width, height: ihdr.height, channels: CHANNELS[ihdr.colour], idat, header };
 }
 
 async function inflate(parts) {

@@ -72,6 +72,7 @@ uniform sampler2D uA;     // pass 1
 uniform sampler2D uRays;  // dx, dy, Φ̃ref, ok
 uniform sampler2D uCoef;  // n0, n1, d0, d1
 uniform ivec2 uSize;
+uniform int uStep;        // fragment (i, j) rebuilds camera pixel (i·step, j·step)
 uniform float uScale, uFineK, uT1s, uCRef;
 uniform int uAxis;        // 0: x (columns), 1: y (rows)
 uniform mat3 uR;          // camera → projector rotation (uR * X = R·X)
@@ -111,7 +112,7 @@ float nb(ivec2 q, inout int n) {
   return ok ? B.x : BIG;
 }
 void main() {
-  ivec2 p = ivec2(gl_FragCoord.xy);
+  ivec2 p = ivec2(gl_FragCoord.xy) * uStep;
   vec4 A = texelFetch(uA, p, 0);
   if (A.w < 0.5) { fragColor = vec4(0.0); return; }
   float c = A.x;
@@ -159,21 +160,21 @@ precision highp sampler2D;
 layout(location = 0) out vec4 outSurf;
 layout(location = 1) out vec4 outNorm;
 uniform sampler2D uXYZ, uRays, uTexSrc;
-uniform ivec2 uSize;
+uniform ivec2 uGrid;      // uXYZ holds the grid: texel (i, j) = camera pixel (i·step, j·step)
 uniform int uStep;
 uniform float uEdge, uZMid;
 vec4 P(ivec2 q) {
-  bool inside = q.x >= 0 && q.y >= 0 && q.x < uSize.x && q.y < uSize.y;
-  vec4 v = texelFetch(uXYZ, clamp(q, ivec2(0), uSize - 1), 0);
+  bool inside = q.x >= 0 && q.y >= 0 && q.x < uGrid.x && q.y < uGrid.y;
+  vec4 v = texelFetch(uXYZ, clamp(q, ivec2(0), uGrid - 1), 0);
   return inside ? v : vec4(0.0);
 }
 void main() {
-  ivec2 p = ivec2(gl_FragCoord.xy) * uStep;
-  int s = uStep;
-  vec4 c = P(p);
-  vec4 xr = P(p + ivec2(s, 0)), xl = P(p - ivec2(s, 0));
-  vec4 yd = P(p + ivec2(0, s)), yu = P(p - ivec2(0, s));
-  float lim = uEdge * max(c.z, 1.0) * float(s);
+  ivec2 g = ivec2(gl_FragCoord.xy);
+  ivec2 p = g * uStep;
+  vec4 c = P(g);
+  vec4 xr = P(g + ivec2(1, 0)), xl = P(g - ivec2(1, 0));
+  vec4 yd = P(g + ivec2(0, 1)), yu = P(g - ivec2(0, 1));
+  float lim = uEdge * max(c.z, 1.0) * float(uStep);
   bool edge = (xr.w > 0.5 && abs(xr.z - c.z) > lim) || (xl.w > 0.5 && abs(xl.z - c.z) > lim)
            || (yd.w > 0.5 && abs(yd.z - c.z) > lim) || (yu.w > 0.5 && abs(yu.z - c.z) > lim);
   bool ok = c.w > 0.5 && !edge;
@@ -314,7 +315,7 @@ export class Reconstructor {
     if (this.maps.projectorDistorted) defines.REFINE = 1;
     this.geometryMat = pass(GEOMETRY_FS, {
       uA: { value: this.rtA.texture }, uRays: { value: this.raysTex }, uCoef: { value: this.coefTex },
-      uSize: { value: new THREE.Vector2(W, H) },
+      uSize: { value: new THREE.Vector2(W, H) }, uStep: { value: 1 },
       uScale: { value: Math.fround(enc.scale) }, uFineK: { value: Math.fround(enc.fine_factor || 4) },
       uT1s: { value: Math.fround(enc.t1 / (2 * Math.PI)) }, uCRef: { value: this.maps.cRef },
       uAxis: { value: this.maps.axis === 'x' ? 0 : 1 },
@@ -332,7 +333,7 @@ export class Reconstructor {
     this.surfaceMat = pass(SURFACE_FS, {
       uXYZ: { value: this.rtXYZ.texture }, uRays: { value: this.raysTex },
       uTexSrc: { value: this.bayer ? this.rtColour.texture : this.rtA.texture },
-      uSize: { value: new THREE.Vector2(W, H) }, uStep: { value: 1 },
+      uGrid: { value: new THREE.Vector2(W, H) }, uStep: { value: 1 },
       uEdge: { value: 0.02 }, uZMid: { value: 0.5 * (this.zMin + this.zMax) },
     }, this.bayer ? { BAYER: 1 } : {});
     this.quad = new THREE.Mesh(new THREE.PlaneGeometry(2, 2), this.decodeMat);
@@ -341,6 +342,7 @@ export class Reconstructor {
     this.quadScene.add(this.quad);
     this.quadCam = new THREE.OrthographicCamera(-1, 1, 1, -1, 0, 1);
     this.rtSurf = null;
+    this.onSurface = null;
     this.setGrid(1);
     this.frames = 0;
   }
@@ -351,12 +353,16 @@ export class Reconstructor {
     this.nx = Math.floor((this.width - 1) / step) + 1;
     this.ny = Math.floor((this.height - 1) / step) + 1;
     if (this.rtSurf) this.rtSurf.dispose();
+    if (this.rtGrid && this.rtGrid !== this.rtXYZ) this.rtGrid.dispose();
+    this.rtGrid = step === 1 ? this.rtXYZ : target(this.nx, this.ny, THREE.FloatType);
+    this.surfaceMat.uniforms.uXYZ.value = this.rtGrid.texture;
+    this.surfaceMat.uniforms.uGrid.value.set(this.nx, this.ny);
     this.rtSurf = new THREE.WebGLRenderTarget(this.nx, this.ny, {
       count: 2, type: THREE.FloatType, format: THREE.RGBAFormat, minFilter: THREE.NearestFilter,
       magFilter: THREE.NearestFilter, depthBuffer: false, stencilBuffer: false, generateMipmaps: false,
     });
     this.surfaceMat.uniforms.uStep.value = step;
-    if (this.frames > 0) this._surface();
+    if (this.frames > 0) this._display();
   }
 
   _pass(material, rt) {
@@ -365,10 +371,25 @@ export class Reconstructor {
     this.renderer.render(this.quadScene, this.quadCam);
   }
 
-  _surface() {
+  /** XYZ at grid resolution and the surface the view draws. */
+  _display() {
     const prev = this.renderer.getRenderTarget();
+    this.geometryMat.uniforms.uStep.value = this.step;
+    this._pass(this.geometryMat, this.rtGrid);
     this._pass(this.surfaceMat, this.rtSurf);
     this.renderer.setRenderTarget(prev);
+    if (this.onSurface) this.onSurface();
+    this.fullDirty = this.rtGrid !== this.rtXYZ;
+  }
+
+  /** XYZ of every camera pixel (only computed when asked for, unless the grid is full). */
+  _full() {
+    if (!this.fullDirty) return;
+    const prev = this.renderer.getRenderTarget();
+    this.geometryMat.uniforms.uStep.value = 1;
+    this._pass(this.geometryMat, this.rtXYZ);
+    this.renderer.setRenderTarget(prev);
+    this.fullDirty = false;
   }
 
   /**
@@ -393,10 +414,9 @@ export class Reconstructor {
     this.imgTex.needsUpdate = true;
     const prev = this.renderer.getRenderTarget();
     this._pass(this.decodeMat, this.rtA);
-    this._pass(this.geometryMat, this.rtXYZ);
     if (this.bayer) this._pass(this.colourMat, this.rtColour);
-    this._pass(this.surfaceMat, this.rtSurf);
     this.renderer.setRenderTarget(prev);
+    this._display();
     this.frames++;
   }
 
@@ -405,6 +425,7 @@ export class Reconstructor {
     x = Math.floor(x);
     y = Math.floor(y);
     if (!(x >= 0 && y >= 0 && x < this.width && y < this.height)) return null;
+    this._full();
     const px = new Float32Array(4);
     this.renderer.readRenderTargetPixels(this.rtXYZ, x, y, 1, 1, px);
     return px[3] > 0.5 ? [px[0], px[1], px[2]] : null;
@@ -412,6 +433,7 @@ export class Reconstructor {
 
   /** The whole XYZ target (Float32Array of W·H·4: x, y, z, valid), rows from camera row 0. */
   readXYZ() {
+    this._full();
     const px = new Float32Array(4 * this.width * this.height);
     this.renderer.readRenderTargetPixels(this.rtXYZ, 0, 0, this.width, this.height, px);
     return px;
@@ -434,6 +456,7 @@ export class Reconstructor {
 
   dispose() {
     for (const t of [this.raysTex, this.coefTex, this.imgTex]) if (t) t.dispose();
+    if (this.rtGrid && this.rtGrid !== this.rtXYZ) this.rtGrid.dispose();
     for (const r of [this.rtA, this.rtXYZ, this.rtColour, this.rtSurf]) if (r) r.dispose();
     for (const m of [this.decodeMat, this.geometryMat, this.colourMat, this.surfaceMat]) if (m) m.dispose();
     this.quad.geometry.dispose();

@@ -7,7 +7,7 @@
 //   canvas draw).
 //
 // Both call `sink(image, meta)` with image = {width, height, channels, data} (the encoded-image
-// bytes) and meta = {index, captureUs, receivedMs, bytes, source}.
+// bytes) and meta = {index, captureUs, receivedAt, decodedAt, bytes, source} (times in ms since the epoch).
 
 import { pngSupported } from './png.js';
 import { frameToImage } from './planes.js';
@@ -135,10 +135,12 @@ export class HlsSource {
       const mediaTime = md ? md.mediaTime : v.currentTime;
       frame = new VideoFrame(v, { timestamp: Math.round(mediaTime * 1e6) });
       const cap = this._captureUs();
+      const t0 = performance.timeOrigin + performance.now();
       const image = await frameToImage(frame, this.channels, this.scratch);
       const meta = {
         index: Math.round(mediaTime * (this.init.fps || 30)), captureUs: cap.us, latencyHow: cap.how,
-        receivedMs: performance.now(), source: 'hls', format: image.format,
+        decodedAt: performance.timeOrigin + performance.now(), grabbedAt: t0,
+        receivedAt: performance.timeOrigin + performance.now(), source: 'hls', format: image.format,
       };
       if (!this.closed) this.sink(image, meta);
     } catch (e) {

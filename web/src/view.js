@@ -8,19 +8,20 @@ import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
 const GRID_VS = `precision highp float;
 precision highp int;
 precision highp sampler2D;
-in vec3 position;            // (grid column, grid row, 0)
+// The surface pass's two targets, copied each frame into vertex buffers (a GPU-side copy):
+// vertex attributes are much cheaper than vertex texture fetches on software rasterisers.
+in vec4 surf;                // x, y, z (mm), packed RGB or −1 where not drawn
+in vec4 norm;                // normal (camera frame)
 uniform mat4 modelViewMatrix, projectionMatrix;
 uniform mat3 normalMatrix;
-uniform sampler2D uSurf, uNorm;
 uniform float uPointScale;
 out vec3 vCol;
 out vec3 vN;
 out vec3 vV;
 out float vOk;
 void main() {
-  ivec2 p = ivec2(position.xy);
-  vec4 S = texelFetch(uSurf, p, 0);
-  vec3 n = texelFetch(uNorm, p, 0).xyz;
+  vec4 S = surf;
+  vec3 n = norm.xyz;
   vOk = S.w >= 0.0 ? 1.0 : 0.0;
   float packed = max(S.w, 0.0);
   float r = floor(packed / 65536.0);
@@ -127,13 +128,27 @@ export class View {
         idx[o++] = b; idx[o++] = c; idx[o++] = d;
       }
     }
-    const geo = new THREE.BufferGeometry();
-    geo.setAttribute('position', new THREE.BufferAttribute(pos, 3));
-    const meshGeo = geo.clone();
-    meshGeo.setIndex(new THREE.BufferAttribute(idx, 1));
+    const gl = this.gl;
+    const n = nx * ny;
+    this.buffers = [gl.createBuffer(), gl.createBuffer()];
+    for (const b of this.buffers) {
+      gl.bindBuffer(gl.ARRAY_BUFFER, b);
+      gl.bufferData(gl.ARRAY_BUFFER, 16 * n, gl.DYNAMIC_COPY);
+    }
+    gl.bindBuffer(gl.ARRAY_BUFFER, null);
+    const makeGeo = (index) => {
+      const geo = new THREE.BufferGeometry();
+      geo.setAttribute('position', new THREE.BufferAttribute(pos, 3));
+      geo.setAttribute('surf', new THREE.GLBufferAttribute(this.buffers[0], gl.FLOAT, 4, 4, n));
+      geo.setAttribute('norm', new THREE.GLBufferAttribute(this.buffers[1], gl.FLOAT, 4, 4, n));
+      if (index) geo.setIndex(new THREE.BufferAttribute(index, 1));
+      return geo;
+    };
+    const geo = makeGeo(null);
+    const meshGeo = makeGeo(idx);
+    rec.onSurface = () => this.copySurface();
     const cam = init.calibration.camera;
     const uniforms = {
-      uSurf: { value: rec.rtSurf.textures[0] }, uNorm: { value: rec.rtSurf.textures[1] },
       uPointScale: { value: 1.0 }, uMode: { value: 0 },
     };
     const material = (points) => new THREE.RawShaderMaterial({
@@ -157,9 +172,32 @@ export class View {
     this.setMode(this.mode);
     if (!keepView) this.resetView();
     this._pointScale();
+    if (rec.frames > 0) this.copySurface();
+  }
+
+  /** Copy the surface targets into the vertex buffers (readPixels into a pixel-pack buffer). */
+  copySurface() {
+    const rec = this.rec;
+    if (!rec || !this.buffers) return;
+    const gl = this.gl;
+    const prev = this.renderer.getRenderTarget();
+    this.renderer.setRenderTarget(rec.rtSurf);
+    for (let i = 0; i < 2; i++) {
+      gl.readBuffer(gl.COLOR_ATTACHMENT0 + i);
+      gl.bindBuffer(gl.PIXEL_PACK_BUFFER, this.buffers[i]);
+      gl.readPixels(0, 0, rec.nx, rec.ny, gl.RGBA, gl.FLOAT, 0);
+    }
+    gl.bindBuffer(gl.PIXEL_PACK_BUFFER, null);
+    gl.readBuffer(gl.COLOR_ATTACHMENT0);
+    this.renderer.setRenderTarget(prev);
   }
 
   detach() {
+    if (this.rec) this.rec.onSurface = null;
+    if (this.buffers) {
+      for (const b of this.buffers) this.gl.deleteBuffer(b);
+      this.buffers = null;
+    }
     if (this.mesh) {
       this.world.remove(this.mesh);
       this.world.remove(this.points);

@@ -70,7 +70,7 @@ function makeDecoder() {
       try {
         const image = await frameToImage(frame, channels, scratch);
         meta.format = image.format;
-        meta.decodedMs = performance.now();
+        meta.decodedAt = performance.timeOrigin + performance.now();
         if (subscribed) deliver(image, meta);
       } catch (e) {
         error(e.message);
@@ -91,7 +91,7 @@ async function decodePngUnit(u, meta) {
   pngBusy = true;
   try {
     const img = await decodePng(u.payload);
-    meta.decodedMs = performance.now();
+    meta.decodedAt = performance.timeOrigin + performance.now();
     if (subscribed) deliver(img, meta);
   } catch (e) {
     error(`PNG frame ${u.index}: ${e.message}`);
@@ -180,7 +180,7 @@ self.onmessage = (e) => {
           if (j.type !== 'init') { error(`expected the init message, got ${j.type}`); return; }
           gotInit = true;
           init = j;
-          post({ type: 'init', init: j });
+          post({ type: 'init', init: j, text: ev.data });
         } else if (j.type === 'dropped') {
           waitKey = true;
           post({ type: 'dropped', frames: j.frames || 0 });

@@ -1,0 +1,40 @@
+// Debian's Chromium driven by playwright-core, launched as reference/platform.md §2 says: a
+// fresh profile through launchPersistentContext, headless, SwiftShader WebGL2. No browser is
+// ever downloaded.
+import fs from 'node:fs';
+import os from 'node:os';
+import path from 'node:path';
+import { chromium } from 'playwright-core';
+
+export const CHROMIUM = process.env.CHROMIUM || '/usr/bin/chromium';
+
+export const ARGS = [
+  '--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
+  '--disable-background-networking', '--disable-component-update', '--disable-sync',
+  '--autoplay-policy=no-user-gesture-required',
+  '--enable-unsafe-swiftshader', '--use-angle=swiftshader',
+];
+
+export async function launch({ extraArgs = [], viewport = { width: 960, height: 720 } } = {}) {
+  if (!fs.existsSync(CHROMIUM)) throw new Error(`${CHROMIUM} not found (apt-get install chromium, or set CHROMIUM)`);
+  const dir = fs.mkdtempSync(path.join(os.tmpdir(), 'chr-profile-'));
+  const ctx = await chromium.launchPersistentContext(dir, {
+    executablePath: CHROMIUM, headless: true, viewport, args: [...ARGS, ...extraArgs],
+  });
+  const close = async () => {
+    await ctx.close().catch(() => {});
+    fs.rmSync(dir, { recursive: true, force: true });
+  };
+  return { ctx, close };
+}
+
+/** A page of `ctx` that records console errors and page errors. */
+export async function openPage(ctx, url, { init } = {}) {
+  const page = ctx.pages()[0] || (await ctx.newPage());
+  const log = [];
+  page.on('console', (m) => { if (m.type() === 'error' || m.type() === 'warning') log.push(`${m.type()}: ${m.text()}`); });
+  page.on('pageerror', (e) => log.push(`pageerror: ${e.message}`));
+  if (init) await page.addInitScript(init);
+  await page.goto(url);
+  return { page, log };
+}
