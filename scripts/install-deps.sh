@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # Installs what fringecast needs on Debian 12, idempotently: the C libraries behind the FFmpeg
-# (video) and OpenCV (calibration) bindings, clang for bindgen, ffmpeg/ffprobe for tests, and
-# Chromium for the browser tests. Safe to run again: it only installs what is missing.
+# (video) and OpenCV (calibration) bindings, clang for bindgen, ffmpeg/ffprobe for tests,
+# Chromium for the browser tests, and Node.js + npm (Debian's, ≥ 18) for the browser viewer's
+# build and tests when no `node` is on the PATH. Safe to run again: it only installs what is
+# missing.
 set -euo pipefail
 
 PKGS=(
@@ -11,6 +13,9 @@ PKGS=(
   libopencv-dev
   chromium fonts-liberation
 )
+# Node.js: keep one that is already installed (e.g. a newer NodeSource build).
+if ! command -v node >/dev/null 2>&1; then PKGS+=(nodejs); fi
+if ! command -v npm >/dev/null 2>&1; then PKGS+=(npm); fi
 
 missing=()
 for p in "${PKGS[@]}"; do

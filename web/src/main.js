@@ -64,11 +64,15 @@ class App {
       fps: 0, renderFps: 0, bitrateKbps: 0, latencyMs: null, latencyLastMs: null,
       latencyP50Ms: null, latencyP95Ms: null, latencyHow: null, latencyParts: null, vertices: 0, gridVertices: 0,
       frameIndex: null, pixelFormat: null, width: 0, height: 0, errors: 0, lastError: null,
-      reconnects: 0, mapsMs: null, renderer: null, connected: false,
+      reconnects: 0, mapsMs: null, renderer: null, connected: false, step: 1,
     };
     this.modePref = ['auto', 'lowlatency', 'hls'].includes(params.get('mode')) ? params.get('mode') : 'auto';
     this.renderMode = RENDER_MODES.includes(params.get('render')) ? params.get('render') : 'texture';
+    // Grid step (every step-th camera pixel is a vertex); ?step=N fixes it, else "auto" adapts
+    // it to the GPU time per frame.
     this.step = params.get('step') ? Math.max(1, parseInt(params.get('step'), 10) || 1) : 1;
+    this.autoDetail = !params.get('step');
+    this.lastDetailChange = 0;
     this.frozen = false;
     this.pending = null;
     this.current = null;
@@ -127,8 +131,8 @@ class App {
     this.stats.renderer = dbg ? this.view.gl.getParameter(dbg.UNMASKED_RENDERER_WEBGL) : 'unknown';
     this.view.mode = this.renderMode;
     if (!params.get('step') && /swiftshader|llvmpipe|software/i.test(this.stats.renderer || '')) {
-      // A software rasteriser: every second camera pixel keeps the frame rate usable.
-      this.setStep(2);
+      // A software rasteriser: start at every second camera pixel.
+      this.setStep(2, this.autoDetail);
     }
     requestAnimationFrame((t) => this.loop(t));
     this.discover(true);
@@ -143,8 +147,12 @@ class App {
     render.value = this.renderMode;
     render.addEventListener('change', () => this.setRender(render.value));
     const detail = $('detail');
-    detail.value = String(this.step);
-    detail.addEventListener('change', () => this.setStep(parseInt(detail.value, 10)));
+    detail.value = this.autoDetail ? '0' : String(this.step);
+    detail.addEventListener('change', () => {
+      const v = parseInt(detail.value, 10);
+      this.autoDetail = v === 0;
+      if (v > 0) this.setStep(v);
+    });
     $('reset').addEventListener('click', () => this.view && this.view.resetView());
     $('stream').addEventListener('change', (e) => this.switchStream(e.target.value));
     window.addEventListener('keydown', (e) => {
@@ -165,9 +173,11 @@ class App {
     if (this.view) this.view.setMode(m);
   }
 
-  setStep(s) {
+  setStep(s, auto = false) {
+    if (!auto && s > 0) this.autoDetail = false;
     this.step = s;
-    $('detail').value = String(s);
+    this.stats.step = s;
+    $('detail').value = this.autoDetail ? '0' : String(s);
     if (this.rec && this.init) {
       this.view.attach(this.rec, this.init, s, true);
       this.stats.gridVertices = this.view.vertexCount;
@@ -395,6 +405,7 @@ class App {
           // (waiting for the GPU), → done on the GPU.
           this.win.parts.push([m.receivedAt - m.captureUs / 1000, m.decodedAt - m.receivedAt, m.appliedAt - m.decodedAt, t - m.appliedAt], now);
         }
+        if (m.appliedAt) this.adaptDetail(t - m.appliedAt, now);
         this.stats.latencyLastMs = round1(lat);
         this.stats.latencyHow = m.latencyHow || 'capture-time';
         this.win.lat.push(lat, now);
@@ -437,6 +448,23 @@ class App {
     }
   }
 
+  /** Auto detail: coarser grid when the GPU needs over 150 ms a frame, finer under 30 ms. */
+  adaptDetail(gpuMs, now) {
+    if (!this.autoDetail) return;
+    this.gpuTimes = this.gpuTimes || [];
+    this.gpuTimes.push(gpuMs);
+    if (this.gpuTimes.length < 6 || now - this.lastDetailChange < 3000) return;
+    const avg = this.gpuTimes.reduce((a, b) => a + b, 0) / this.gpuTimes.length;
+    this.gpuTimes = [];
+    let s = this.step;
+    if (avg > 150 && s < 4) s *= 2;
+    else if (avg < 30 && s > 1) s /= 2;
+    if (s !== this.step) {
+      this.lastDetailChange = now;
+      this.setStep(s, true);
+    }
+  }
+
   updateStats(now) {
     const s = this.stats;
     s.fps = round1(this.win.frames.count(now));
@@ -456,7 +484,7 @@ class App {
       `decoded ${s.framesDecoded}   skipped ${s.framesSkipped}   dropped ${s.framesDropped}`,
       `bitrate ${(s.bitrateKbps / 1000).toFixed(2)} Mbit/s`,
       `latency ${lat}`,
-      `vertices ${s.vertices.toLocaleString('en')} of ${s.width * s.height} (grid ${s.gridVertices})`,
+      `valid points ${s.vertices.toLocaleString('en')} of ${(s.width * s.height).toLocaleString('en')}, drawn grid ${s.gridVertices.toLocaleString('en')} vertices (step ${s.step}${this.autoDetail ? ', auto' : ''})`,
     ].join('\n');
   }
 
@@ -562,7 +590,8 @@ window.fringecast = {
   profile: (n = 5) => app.profile(n),
   setMode: (m) => app.setMode(m),
   setRender: (m) => app.setRender(m),
-  setDetail: (s) => app.setStep(s),
+  /** Grid step 1, 2 or 4 (0: automatic). */
+  setDetail: (s) => { if (s === 0) { app.autoDetail = true; $('detail').value = '0'; } else app.setStep(s); },
   resetView: () => app.view && app.view.resetView(),
 };
 app.start();

@@ -63,14 +63,15 @@ mod tests {
         assert_eq!(content_type("x.CSS"), "text/css; charset=utf-8");
         assert_eq!(content_type("noext"), "application/octet-stream");
         assert!(file("../Cargo.toml").is_none());
-        // Either nothing is bundled, or the page and every file it names are.
-        if let Some(page) = index() {
-            let page = std::str::from_utf8(page).unwrap();
+        // Either nothing is bundled, or every file is referenced by the page or by another file.
+        if index().is_some() {
             for p in paths().filter(|p| p.starts_with("app/")) {
-                assert!(
-                    page.contains(&format!("/{p}")) || !p.ends_with(".js") && !p.ends_with(".css"),
-                    "{p}"
-                );
+                let needle = format!("/{p}");
+                let referenced = paths().filter(|q| q != &p).any(|q| {
+                    let b = file(q).unwrap_or_default();
+                    b.windows(needle.len()).any(|w| w == needle.as_bytes())
+                });
+                assert!(referenced, "{p} is not referenced");
             }
         }
     }
