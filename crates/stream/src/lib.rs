@@ -14,6 +14,7 @@ pub mod server;
 pub mod soak;
 pub mod source;
 pub mod video;
+pub mod web;
 
 pub use hub::{Hub, Metrics};
 pub use pipeline::{Stream, StreamConfig};
