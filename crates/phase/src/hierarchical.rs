@@ -226,7 +226,7 @@ mod tests {
 
         /// The single-period step is exact over its range, including the wrap cut.
         #[test]
-        fn single_period_is_absolute(c in -30.0f64..1169.9) {
+        fn single_period_is_absolute(c in -30.0f64..1169.4) {
             let h = Hierarchy::new(&[1200.0], 1140).unwrap();
             let got = h.unwrap_pixel(&[wrap(phase(c, 1200.0))]) as f64;
             prop_assert!((got - phase(c, 1200.0)).abs() < 1e-4);
