@@ -317,6 +317,8 @@ pub struct EvalArgs {
 /// The rate the Mbps column is given at (the paper's 30 Hz).
 const MBPS_FPS: f64 = 30.0;
 
+/// One per evaluated codec (a few values: the size difference does not matter).
+#[allow(clippy::large_enum_variant)]
 enum EvalKind {
     Still(Container),
     Video {
