@@ -319,6 +319,11 @@ fn ts_segments_form_a_readable_hls_stream() {
     let h = find_frame_header(init.to_string().as_bytes(), 1 << 20).unwrap();
     assert_eq!(&h.params, enc.params());
     assert!(h.calibration.is_none());
+    // The server's WebSocket init message: `encoding` and `calibration` side by side.
+    let init = serde_json::json!({ "type": "init", "encoding": enc.params(),
+                                   "calibration": rig_scaled(4), "fps": 30 });
+    let h = find_frame_header(init.to_string().as_bytes(), 1 << 20).unwrap();
+    assert_eq!(h, header.frame);
     assert!(find_frame_header(b"{\"a\": 1}", 1 << 20).is_err());
 }
 

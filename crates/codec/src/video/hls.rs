@@ -18,9 +18,10 @@
 //! next to the playlist (the server writes `init.json`, its WebSocket init message;
 //! `fringecast encode --hls` writes a [`RecordingHeader`](super::RecordingHeader) there) or
 //! from files given on the command line. [`find_frame_header`] accepts any JSON that holds,
-//! at the top or nested in objects, an object with a `params` member (a
-//! [`CodecParams`](crate::CodecParams), `format` `"fringecast-frame"`) and optionally a
-//! `calibration` member beside it — i.e. a [`FrameHeader`] — or a bare `CodecParams`.
+//! at the top or nested in objects (up to 4 levels), an object with a member that is a
+//! [`CodecParams`](crate::CodecParams) (`format` `"fringecast-frame"`; under any key:
+//! `params` in a [`FrameHeader`], `encoding` in the server's init message) and optionally a
+//! `calibration` member beside it; or a bare `CodecParams`.
 
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
@@ -515,18 +516,20 @@ pub fn find_frame_header(bytes: &[u8], max_bytes: usize) -> Result<FrameHeader, 
         v.get("format").and_then(|f| f.as_str()) == Some(FORMAT_NAME)
     }
     fn search(v: &serde_json::Value, depth: usize) -> Option<serde_json::Value> {
-        let obj = v.as_object()?;
-        if obj.get("params").is_some_and(is_params) {
-            let mut h = serde_json::Map::new();
-            h.insert("params".into(), obj["params"].clone());
-            if let Some(c) = obj.get("calibration").filter(|c| c.is_object()) {
-                h.insert("calibration".into(), c.clone());
-            }
-            return Some(serde_json::Value::Object(h));
-        }
         if is_params(v) {
             let mut h = serde_json::Map::new();
             h.insert("params".into(), v.clone());
+            return Some(serde_json::Value::Object(h));
+        }
+        let obj = v.as_object()?;
+        // A member holding the parameters (`params`, the init message's `encoding` …), with
+        // the calibration beside it.
+        if let Some(p) = obj.values().find(|m| is_params(m)) {
+            let mut h = serde_json::Map::new();
+            h.insert("params".into(), p.clone());
+            if let Some(c) = obj.get("calibration").filter(|c| c.is_object()) {
+                h.insert("calibration".into(), c.clone());
+            }
             return Some(serde_json::Value::Object(h));
         }
         if depth == 0 {
@@ -536,7 +539,7 @@ pub fn find_frame_header(bytes: &[u8], max_bytes: usize) -> Result<FrameHeader, 
     }
     let found = search(&v, 4).ok_or(CodecError::MissingParams {
         container: "sidecar JSON",
-        where_: "an object with \"params\" (format \"fringecast-frame\") and optionally \"calibration\"",
+        where_: "an object with codec parameters (format \"fringecast-frame\") as a member, and optionally \"calibration\" beside it",
     })?;
     FrameHeader::from_json(&serde_json::to_vec(&found).unwrap_or_default(), max_bytes)
 }
