@@ -20,10 +20,19 @@ fn main() {
     let mut rec = Reconstructor::new(&rig, &set, 640, 480, None, SensorConfig::default())
         .expect("reconstructor");
     let mut out = Frame3d::new(640, 480);
-    let t = std::time::Instant::now();
-    for _ in 0..iters {
-        rec.process(&imgs, &mut out).expect("frame");
-    }
-    let ms = t.elapsed().as_secs_f64() * 1e3 / iters as f64;
-    println!("{ms:.3} ms/frame ({:.0} frames/s)", 1e3 / ms);
+    // the median and the minimum of per-frame times (the minimum is robust on a shared machine)
+    let mut times: Vec<f64> = (0..iters)
+        .map(|_| {
+            let t = std::time::Instant::now();
+            rec.process(&imgs, &mut out).expect("frame");
+            t.elapsed().as_secs_f64() * 1e3
+        })
+        .collect();
+    times.sort_by(f64::total_cmp);
+    let (med, min) = (times[times.len() / 2], times[0]);
+    println!(
+        "median {med:.3} ms/frame ({:.0} frames/s), min {min:.3} ms ({:.0} frames/s)",
+        1e3 / med,
+        1e3 / min
+    );
 }

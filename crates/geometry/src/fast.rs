@@ -23,6 +23,9 @@ use fringecast_core::{mat3_mul_vec, Calibration, FringeAxis, PhaseShiftGroup};
 use fringecast_phase::fastmath::atan2_fast;
 use fringecast_phase::unwrap::Direction;
 
+#[cfg(target_arch = "x86_64")]
+mod avx2;
+
 const TWO_PI: f32 = 2.0 * PI;
 const INV_TWO_PI: f32 = 1.0 / (2.0 * PI);
 const SQRT3: f32 = 1.732_050_8;
@@ -59,6 +62,8 @@ pub(crate) struct FastThresholds {
     pub erode: usize,
     pub jump_fix: bool,
     pub limit_margin: f32,
+    /// Use the AVX2 + FMA kernels when the CPU has them.
+    pub simd: bool,
 }
 
 /// The precomputed plan of the fast path.
@@ -83,6 +88,8 @@ pub(crate) struct FastPlan {
     dy: Vec<f32>,
     reference: Vec<f32>,
     t: FastThresholds,
+    /// The AVX2 + FMA kernels are used (asked for and supported by the CPU).
+    avx2: bool,
     strips: Vec<StripScratch>,
 }
 
@@ -166,6 +173,7 @@ impl FastPlan {
             dx: rays.0.to_vec(),
             dy: rays.1.to_vec(),
             reference: reference.to_vec(),
+            avx2: t.simd && has_avx2_fma(),
             t,
             strips,
         }
@@ -208,7 +216,6 @@ impl FastPlan {
         counts
     }
 
-    #[allow(clippy::too_many_arguments)]
     #[allow(clippy::too_many_arguments)]
     fn strip(
         &self,
@@ -283,18 +290,12 @@ impl FastPlan {
     fn row_a(&self, images: &[&[u8]], g: usize, out: RowA<'_>) {
         #[cfg(target_arch = "x86_64")]
         {
-            if has_avx2_fma() {
-                // SAFETY: the CPU supports AVX2 and FMA (checked just above).
-                unsafe { self.row_a_avx2(images, g, out) };
+            if self.avx2 {
+                // SAFETY: `avx2` is set only when the CPU supports AVX2 and FMA.
+                unsafe { avx2::row_a(self, images, g, out) };
                 return;
             }
         }
-        self.row_a_generic(images, g, out);
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,fma")]
-    unsafe fn row_a_avx2(&self, images: &[&[u8]], g: usize, out: RowA<'_>) {
         self.row_a_generic(images, g, out);
     }
 
@@ -410,26 +411,12 @@ impl FastPlan {
     ) {
         #[cfg(target_arch = "x86_64")]
         {
-            if has_avx2_fma() {
-                // SAFETY: the CPU supports AVX2 and FMA (checked just above).
-                unsafe { self.row_xyz_tex_avx2(g, phase, mean, tex_scale, xyz, tex) };
+            if self.avx2 {
+                // SAFETY: `avx2` is set only when the CPU supports AVX2 and FMA.
+                unsafe { avx2::row_xyz_tex(self, g, phase, mean, tex_scale, xyz, tex) };
                 return;
             }
         }
-        self.row_xyz_tex_generic(g, phase, mean, tex_scale, xyz, tex);
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,fma")]
-    unsafe fn row_xyz_tex_avx2(
-        &self,
-        g: usize,
-        phase: &[f32],
-        mean: &[f32],
-        tex_scale: f32,
-        xyz: &mut [f32],
-        tex: &mut [u8],
-    ) {
         self.row_xyz_tex_generic(g, phase, mean, tex_scale, xyz, tex);
     }
 
@@ -475,9 +462,15 @@ struct RowA<'a> {
     mean: &'a mut [f32],
 }
 
-#[cfg(target_arch = "x86_64")]
 fn has_avx2_fma() -> bool {
-    std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
 }
 
 /// `far[x] = 1` where some pixel of the 3×3 neighbourhood (rows `up`, `cur`, `dn`, columns

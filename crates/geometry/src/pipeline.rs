@@ -35,6 +35,9 @@ pub struct SensorConfig {
     /// Use the fused fast path when it applies (8-bit images, two three-step groups, a
     /// projector without lens distortion); `false` forces the scalar oracle.
     pub fast: bool,
+    /// Let the fast path use SIMD kernels (AVX2 + FMA) when the CPU has them; `false` keeps
+    /// it on the portable code (for testing both).
+    pub simd: bool,
 }
 
 impl Default for SensorConfig {
@@ -47,6 +50,7 @@ impl Default for SensorConfig {
             jump_fix: true,
             erode: 1,
             fast: true,
+            simd: true,
         }
     }
 }
@@ -236,6 +240,7 @@ impl Reconstructor {
                         erode: cfg.erode,
                         jump_fix: cfg.jump_fix,
                         limit_margin: params.limit_margin,
+                        simd: cfg.simd,
                     },
                 )
             });

@@ -7,9 +7,19 @@ use fringecast_sim::render::Renderer;
 use fringecast_sim::{default_rig, RenderOptions, SceneKind};
 
 fn compare(scene: SceneKind, t: f64, bayer: Option<CfaPattern>, cfg: SensorConfig, noise: f64) {
-    let rig = default_rig();
+    compare_at(default_rig(), scene, t, bayer, cfg, noise);
+}
+
+fn compare_at(
+    rig: fringecast_core::Calibration,
+    scene: SceneKind,
+    t: f64,
+    bayer: Option<CfaPattern>,
+    cfg: SensorConfig,
+    noise: f64,
+) {
     let set = PatternSet::two_frequency(1140, 912, FringeAxis::X, 36.0, 380.0);
-    let (w, h) = (640, 480);
+    let (w, h) = (rig.camera.width, rig.camera.height);
     let f = Renderer::new(
         &rig,
         &set,
@@ -34,13 +44,49 @@ fn compare(scene: SceneKind, t: f64, bayer: Option<CfaPattern>, cfg: SensorConfi
         },
     )
     .unwrap();
-    let mut slow =
-        Reconstructor::new(&rig, &set, w, h, bayer, SensorConfig { fast: false, ..cfg }).unwrap();
+    let mut slow = Reconstructor::new(
+        &rig,
+        &set,
+        w,
+        h,
+        bayer,
+        SensorConfig {
+            fast: false,
+            ..cfg.clone()
+        },
+    )
+    .unwrap();
     assert!(fast.uses_fast_path() && !slow.uses_fast_path());
     let (mut a, mut b) = (Frame3d::new(w, h), Frame3d::new(w, h));
     let sa = fast.process(&imgs, &mut a).unwrap();
     let sb = slow.process(&imgs, &mut b).unwrap();
-    let n = w * h;
+    check(scene, bayer, "simd", (&a, &sa), (&b, &sb));
+    // the portable kernels of the fast path (what CPUs without AVX2 + FMA run)
+    let mut portable = Reconstructor::new(
+        &rig,
+        &set,
+        w,
+        h,
+        bayer,
+        SensorConfig {
+            fast: true,
+            simd: false,
+            ..cfg
+        },
+    )
+    .unwrap();
+    let sc = portable.process(&imgs, &mut a).unwrap();
+    check(scene, bayer, "portable", (&a, &sc), (&b, &sb));
+}
+
+fn check(
+    scene: SceneKind,
+    bayer: Option<CfaPattern>,
+    kernels: &str,
+    (a, sa): (&Frame3d, &fringecast_geometry::FrameStats),
+    (b, sb): (&Frame3d, &fringecast_geometry::FrameStats),
+) {
+    let n = a.width * a.height;
     let (mut mask_diff, mut phase_diff, mut worst_xyz, mut tex_diff) = (0usize, 0usize, 0f32, 0i32);
     for i in 0..n {
         let (pa, pb) = (a.phase[i], b.phase[i]);
@@ -61,7 +107,7 @@ fn compare(scene: SceneKind, t: f64, bayer: Option<CfaPattern>, cfg: SensorConfi
     for (x, y) in a.texture.iter().zip(&b.texture) {
         tex_diff = tex_diff.max((*x as i32 - *y as i32).abs());
     }
-    eprintln!("{scene:?} bayer {bayer:?}: mask diff {mask_diff}, phase diff {phase_diff}, worst xyz {worst_xyz} mm, texture {tex_diff}, stats {sa:?} vs {sb:?}");
+    eprintln!("{scene:?} bayer {bayer:?} ({kernels}): mask diff {mask_diff}, phase diff {phase_diff}, worst xyz {worst_xyz} mm, texture {tex_diff}, stats {sa:?} vs {sb:?}");
     // Threshold tests in squared form and the fast atan2 may flip pixels that sit exactly on a
     // threshold or rounding boundary: allow a handful in 307,200.
     assert!(mask_diff <= 10, "{mask_diff} pixels differ in validity");
@@ -72,6 +118,19 @@ fn compare(scene: SceneKind, t: f64, bayer: Option<CfaPattern>, cfg: SensorConfi
     assert!(worst_xyz < 2e-3, "XYZ differs by {worst_xyz} mm");
     assert!(tex_diff <= 1, "texture differs by {tex_diff}");
     assert!(sa.valid.abs_diff(sb.valid) <= 10);
+}
+
+#[test]
+fn fast_path_matches_the_oracle_with_ragged_rows_and_strips() {
+    // 8-pixel SIMD steps leave a tail of 3 pixels per row; 401 rows leave a short last strip
+    compare_at(
+        fringecast_sim::rig_with_camera(635, 401),
+        SceneKind::Bust,
+        0.2,
+        None,
+        SensorConfig::default(),
+        1.0,
+    );
 }
 
 #[test]
