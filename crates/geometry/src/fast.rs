@@ -193,25 +193,38 @@ impl FastPlan {
         let w = self.w;
         let mut strips = std::mem::take(&mut self.strips);
         let plan = &*self;
-        let mean_chunks: Vec<Option<&mut [f32]>> = match mean_out {
-            Some(m) => m.chunks_mut(STRIP * w).map(Some).collect(),
-            None => (0..strips.len()).map(|_| None).collect(),
+        let work = |(j, ((((ph, xy), tex), scratch), mean)): (
+            usize,
+            (
+                (((&mut [f32], &mut [f32]), &mut [u8]), &mut StripScratch),
+                Option<&mut [f32]>,
+            ),
+        )| plan.strip(j * STRIP, images, scratch, ph, xy, tex, mean, tex_scale);
+        let sum = |a: FastCounts, b: FastCounts| FastCounts {
+            valid: a.valid + b.valid,
+            near_limit: a.near_limit + b.near_limit,
+            jump_fixed: a.jump_fixed + b.jump_fixed,
         };
-        let counts = phase
+        let outs = phase
             .par_chunks_mut(STRIP * w)
             .zip(xyz.par_chunks_mut(3 * STRIP * w))
             .zip(texture.par_chunks_mut(3 * STRIP * w))
-            .zip(strips.par_iter_mut())
-            .zip(mean_chunks.into_par_iter())
-            .enumerate()
-            .map(|(j, ((((ph, xy), tex), scratch), mean))| {
-                plan.strip(j * STRIP, images, scratch, ph, xy, tex, mean, tex_scale)
-            })
-            .reduce(FastCounts::default, |a, b| FastCounts {
-                valid: a.valid + b.valid,
-                near_limit: a.near_limit + b.near_limit,
-                jump_fixed: a.jump_fixed + b.jump_fixed,
-            });
+            .zip(strips.par_iter_mut());
+        // (two arms rather than a per-frame Vec of optional chunks: nothing is allocated)
+        let counts = match mean_out {
+            Some(m) => outs
+                .zip(m.par_chunks_mut(STRIP * w).map(Some))
+                .enumerate()
+                .map(work)
+                .reduce(FastCounts::default, sum),
+            None => {
+                let n = plan.h.div_ceil(STRIP);
+                outs.zip(rayon::iter::repeat_n((), n).map(|_| None))
+                    .enumerate()
+                    .map(work)
+                    .reduce(FastCounts::default, sum)
+            }
+        };
         self.strips = strips;
         counts
     }
@@ -264,12 +277,9 @@ impl FastPlan {
             let lo = (y - ya) * w;
             let out = (y - y0) * w;
             let (m, nr) = (&s.mask[lo..lo + w], &s.near[lo..lo + w]);
-            c.valid += m.iter().map(|&v| v as usize).sum::<usize>();
-            c.near_limit += m
-                .iter()
-                .zip(nr)
-                .map(|(&a, &b)| (a & b) as usize)
-                .sum::<usize>();
+            // (u32 sums vectorise; a row has far fewer than 2³² pixels)
+            c.valid += m.iter().map(|&v| v as u32).sum::<u32>() as usize;
+            c.near_limit += m.iter().zip(nr).map(|(&a, &b)| (a & b) as u32).sum::<u32>() as usize;
             c.jump_fixed += self.row_d(&s.raw, ya, y, &mut phase[out..out + w], &mut s.far);
             self.row_xyz_tex(
                 y * w,
@@ -351,6 +361,18 @@ impl FastPlan {
         }
     }
 
+    fn far_flags(&self, up: &[f32], cur: &[f32], dn: &[f32], far: &mut [u8]) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if self.avx2 {
+                // SAFETY: `avx2` is set only when the CPU supports AVX2 and FMA.
+                unsafe { avx2::far_flags(up, cur, dn, far) };
+                return;
+            }
+        }
+        far_flags_generic(up, cur, dn, far);
+    }
+
     /// Jump fix of image row `y` from the strip buffer (whose first row is image row `ya`).
     fn row_d(&self, raw: &[f32], ya: usize, y: usize, out: &mut [f32], far: &mut [u8]) -> usize {
         let (w, h) = (self.w, self.h);
@@ -365,36 +387,46 @@ impl FastPlan {
         // Exact shortcut: if every finite neighbour is within π of the pixel, so is the median,
         // and round((c − median)/2π) = 0. NaN compares false, so invalid neighbours never set
         // the flag; a row outside the image is replaced by the pixel's own row (never far).
-        far_flags(up, cur, dn, far);
+        self.far_flags(up, cur, dn, far);
         let mut changed = 0;
-        for x in 0..w {
-            if far[x] == 0 || !cur[x].is_finite() {
+        // eight flags at a time: most of a row is clear
+        for (x0, f8) in far[..w].chunks(8).enumerate().map(|(j, f)| (8 * j, f)) {
+            let clear = match <[u8; 8]>::try_from(f8) {
+                Ok(b) => u64::from_ne_bytes(b) == 0,
+                Err(_) => f8.iter().all(|&v| v == 0),
+            };
+            if clear {
                 continue;
             }
-            let c = cur[x];
-            let (xa, xb) = (x.saturating_sub(1), (x + 1).min(w - 1));
-            let mut vals = [0f32; 9];
-            let mut n = 0;
-            let rows: [Option<&[f32]>; 3] =
-                [(y > 0).then_some(up), Some(cur), (y + 1 < h).then_some(dn)];
-            for r in rows.into_iter().flatten() {
-                for &v in &r[xa..=xb] {
-                    if v.is_finite() {
-                        vals[n] = v;
-                        n += 1;
+            for x in x0..x0 + f8.len() {
+                if far[x] == 0 || !cur[x].is_finite() {
+                    continue;
+                }
+                let c = cur[x];
+                let (xa, xb) = (x.saturating_sub(1), (x + 1).min(w - 1));
+                let mut vals = [0f32; 9];
+                let mut n = 0;
+                let rows: [Option<&[f32]>; 3] =
+                    [(y > 0).then_some(up), Some(cur), (y + 1 < h).then_some(dn)];
+                for r in rows.into_iter().flatten() {
+                    for &v in &r[xa..=xb] {
+                        if v.is_finite() {
+                            vals[n] = v;
+                            n += 1;
+                        }
                     }
                 }
-            }
-            if n < 5 {
-                continue;
-            }
-            let v = &mut vals[..n];
-            v.sort_unstable_by(|a, b| a.total_cmp(b));
-            let med = v[(n - 1) / 2];
-            let fixed = c - TWO_PI * ((c - med) * INV_TWO_PI).round();
-            if fixed.to_bits() != c.to_bits() {
-                out[x] = fixed;
-                changed += 1;
+                if n < 5 {
+                    continue;
+                }
+                let v = &mut vals[..n];
+                v.sort_unstable_by(|a, b| a.total_cmp(b));
+                let med = v[(n - 1) / 2];
+                let fixed = c - TWO_PI * ((c - med) * INV_TWO_PI).round();
+                if fixed.to_bits() != c.to_bits() {
+                    out[x] = fixed;
+                    changed += 1;
+                }
             }
         }
         changed
@@ -473,37 +505,25 @@ fn has_avx2_fma() -> bool {
     }
 }
 
+/// 1 where some pixel of the 3×3 neighbourhood of column `x` (rows `up`, `cur`, `dn`,
+/// columns clipped) differs from `cur[x]` by π or more.
+#[inline(always)]
+fn far_at(up: &[f32], cur: &[f32], dn: &[f32], x: usize) -> u8 {
+    let w = cur.len();
+    let (xa, xb) = (x.saturating_sub(1), (x + 1).min(w - 1));
+    [up, cur, dn]
+        .iter()
+        .any(|r| r[xa..=xb].iter().any(|&v| (v - cur[x]).abs() >= PI)) as u8
+}
+
 /// `far[x] = 1` where some pixel of the 3×3 neighbourhood (rows `up`, `cur`, `dn`, columns
 /// clipped) differs from `cur[x]` by π or more.
-fn far_flags(up: &[f32], cur: &[f32], dn: &[f32], far: &mut [u8]) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if has_avx2_fma() {
-            // SAFETY: the CPU supports AVX2 and FMA (checked just above).
-            unsafe { far_flags_avx2(up, cur, dn, far) };
-            return;
-        }
-    }
-    far_flags_generic(up, cur, dn, far);
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn far_flags_avx2(up: &[f32], cur: &[f32], dn: &[f32], far: &mut [u8]) {
-    far_flags_generic(up, cur, dn, far);
-}
-
-#[inline(always)]
 fn far_flags_generic(up: &[f32], cur: &[f32], dn: &[f32], far: &mut [u8]) {
     let w = cur.len();
     far.fill(0);
     if w < 3 {
         for x in 0..w {
-            let (xa, xb) = (x.saturating_sub(1), (x + 1).min(w - 1));
-            far[x] = [up, cur, dn]
-                .iter()
-                .any(|r| r[xa..=xb].iter().any(|&v| (v - cur[x]).abs() >= PI))
-                as u8;
+            far[x] = far_at(up, cur, dn, x);
         }
         return;
     }

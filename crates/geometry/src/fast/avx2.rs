@@ -3,10 +3,11 @@
 //! auto-vectoriser's (whose NaN-exact `max`/`min`, branchy `atan2` sign logic and lack of
 //! FMA cost about 1.6× the instructions).
 //!
-//! Each kernel computes exactly what its portable twin in [`super`] computes, except that
-//! the `atan2` polynomial is evaluated with fused multiply-adds (its error bound, ≤ 4·10⁻⁷
-//! rad, holds either way) and `atan2(−0, x)` takes the sign of `−0` (the inputs here are
-//! differences of integers, so `−0` never occurs). Thresholds are evaluated with the same
+//! Each kernel computes what its portable twin in [`super`] computes, except that `atan2`
+//! uses shorter polynomials with fused multiply-adds (stated errors at [`ATAN_FINE`] and
+//! [`ATAN_COARSE`], tested here; the portable `atan2_fast` is ≤ 4·10⁻⁷ rad) and
+//! `atan2(−0, x)` takes the sign of `−0` (the inputs here are differences of integers, so
+//! `−0` never occurs). Thresholds are evaluated with the same
 //! separate multiplies and adds as the portable code, so validity decisions are the same.
 //! The tails of rows (`w mod 8` pixels) go through the portable code. The tests run both
 //! paths against the scalar oracle.
@@ -21,23 +22,28 @@
 use std::arch::x86_64::*;
 use std::f32::consts::{FRAC_PI_2, PI};
 
-use super::{FastPlan, RowA, INV_TWO_PI, SQRT3, TWO_PI};
+use super::{far_at, FastPlan, RowA, INV_TWO_PI, SQRT3, TWO_PI};
 
-/// The `atan2_fast` polynomial (Abramowitz & Stegun 4.4.49), highest power first.
-const ATAN_P: [f32; 8] = [
-    -0.002_866_225_7,
-    0.016_165_736_7,
-    -0.042_909_613_8,
-    0.075_289_640_0,
-    -0.106_562_639_3,
-    0.142_088_994_4,
-    -0.199_935_508_5,
-    0.333_331_452_8,
+/// Odd minimax-style polynomials `atan(a) ≈ a·Σ c_k a^{2k}` on `[0, 1]` (fitted by iteratively
+/// reweighted least squares), lowest power first. Maximum errors of `atan2_8` in `f32`
+/// (measured over a dense grid by the tests): [`ATAN_FINE`] 2·10⁻⁶ rad, for the
+/// high-frequency phase, whose noise is ~10⁻² rad; [`ATAN_COARSE`] 8.5·10⁻⁵ rad, for the
+/// low-frequency phase, which only picks the fringe order (its error, ×T2/T1 ≈ 10.6, stays
+/// far below the π that would change it).
+const ATAN_FINE: [f32; 6] = [
+    0.999_977_23,
+    -0.332_622_83,
+    0.193_540_36,
+    -0.116_426_46,
+    0.052_647_326,
+    -0.011_719_124,
 ];
+const ATAN_COARSE: [f32; 4] = [0.999_213_8, -0.321_174_95, 0.146_264_42, -0.038_986_482];
 
-/// Eight `atan2(y, x)` in `(−π, π]` with finite inputs (see the module docs for `−0`).
+/// Eight `atan2(y, x)` in `(−π, π]` with finite inputs (see the module docs for `−0`), by
+/// octant reduction and the polynomial `c`.
 #[inline(always)]
-unsafe fn atan2_8(y: __m256, x: __m256) -> __m256 {
+unsafe fn atan2_8<const N: usize>(y: __m256, x: __m256, c: &[f32; N]) -> __m256 {
     let sign = _mm256_set1_ps(-0.0);
     let ax = _mm256_andnot_ps(sign, x);
     let ay = _mm256_andnot_ps(sign, y);
@@ -45,12 +51,11 @@ unsafe fn atan2_8(y: __m256, x: __m256) -> __m256 {
     let mn = _mm256_min_ps(ax, ay);
     let a = _mm256_div_ps(mn, _mm256_max_ps(mx, _mm256_set1_ps(f32::MIN_POSITIVE)));
     let s = _mm256_mul_ps(a, a);
-    let mut p = _mm256_set1_ps(ATAN_P[0]);
-    for &c in &ATAN_P[1..] {
-        p = _mm256_fmadd_ps(p, s, _mm256_set1_ps(c));
+    let mut p = _mm256_set1_ps(c[N - 1]);
+    for &ck in c[..N - 1].iter().rev() {
+        p = _mm256_fmadd_ps(p, s, _mm256_set1_ps(ck));
     }
-    // atan(a) = a − a·s·p
-    let r = _mm256_fnmadd_ps(_mm256_mul_ps(a, s), p, a);
+    let r = _mm256_mul_ps(a, p);
     let swap = _mm256_cmp_ps::<_CMP_GT_OQ>(ay, ax);
     let r = _mm256_blendv_ps(r, _mm256_sub_ps(_mm256_set1_ps(FRAC_PI_2), r), swap);
     let xneg = _mm256_cmp_ps::<_CMP_LT_OQ>(x, _mm256_setzero_ps());
@@ -139,8 +144,8 @@ pub(super) unsafe fn row_a(plan: &FastPlan, images: &[&[u8]], g: usize, out: Row
                 _mm256_cmp_ps::<_CMP_LT_OQ>(mx, sat),
             ),
         );
-        let phi_h = _mm256_sub_ps(atan2_8(nh, dh), off_h);
-        let phi_l = _mm256_sub_ps(atan2_8(nl, dl), off_l);
+        let phi_h = _mm256_sub_ps(atan2_8(nh, dh, &ATAN_FINE), off_h);
+        let phi_l = _mm256_sub_ps(atan2_8(nl, dl, &ATAN_COARSE), off_l);
         let r = _mm256_loadu_ps(reference.add(i));
         // k = ceil or floor of (r − φ_l)/2π
         let u = _mm256_mul_ps(_mm256_sub_ps(r, phi_l), s_inv);
@@ -263,5 +268,107 @@ pub(super) unsafe fn row_xyz_tex(
             &mut xyz[3 * w8..3 * w],
             &mut tex[3 * w8..3 * w],
         );
+    }
+}
+
+/// The jump fix's shortcut flags (see `far_flags_generic`) in one pass: eight columns per
+/// step, nine unaligned loads and compares each; the first and last columns and the tail
+/// through `far_at`.
+#[target_feature(enable = "avx2,fma")]
+pub(super) unsafe fn far_flags(up: &[f32], cur: &[f32], dn: &[f32], far: &mut [u8]) {
+    let w = cur.len();
+    assert!(up.len() >= w && dn.len() >= w && far.len() >= w);
+    let sign = _mm256_set1_ps(-0.0);
+    let pi = _mm256_set1_ps(PI);
+    let rows = [up.as_ptr(), cur.as_ptr(), dn.as_ptr()];
+    let f = far.as_mut_ptr();
+    let mut x = 1;
+    // columns x − 1 ..= x + 8 must exist
+    while x + 9 <= w {
+        let c = _mm256_loadu_ps(cur.as_ptr().add(x));
+        let mut m = _mm256_setzero_ps();
+        for r in rows {
+            for v in [
+                _mm256_loadu_ps(r.add(x - 1)),
+                _mm256_loadu_ps(r.add(x)),
+                _mm256_loadu_ps(r.add(x + 1)),
+            ] {
+                let d = _mm256_andnot_ps(sign, _mm256_sub_ps(v, c));
+                m = _mm256_or_ps(m, _mm256_cmp_ps::<_CMP_GE_OQ>(d, pi));
+            }
+        }
+        store_mask8(f.add(x), m);
+        x += 8;
+    }
+    if w > 0 {
+        far[0] = far_at(up, cur, dn, 0);
+    }
+    for (xx, fl) in far.iter_mut().enumerate().take(w).skip(x.max(1)) {
+        *fl = far_at(up, cur, dn, xx);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn worst<const N: usize>(c: &[f32; N]) -> f64 {
+        if !super::super::has_avx2_fma() {
+            eprintln!("no AVX2 + FMA on this CPU: skipped");
+            return 0.0;
+        }
+        let mut worst = 0f64;
+        let mut ys = Vec::new();
+        let mut xs = Vec::new();
+        for i in 0..80_000 {
+            let t = (i as f64 / 80_000.0) * 2.0 * std::f64::consts::PI - std::f64::consts::PI;
+            for r in [0.7f64, 1.0, 150.0, 3e4] {
+                ys.push((r * t.sin()) as f32);
+                xs.push((r * t.cos()) as f32);
+            }
+        }
+        // the axes, the diagonals and integer inputs like the kernels see
+        for (y, x) in [
+            (0.0f32, 1.0f32),
+            (1.0, 0.0),
+            (0.0, -1.0),
+            (-1.0, 0.0),
+            (1.0, 1.0),
+        ] {
+            ys.push(y);
+            xs.push(x);
+        }
+        for a in -40i32..=40 {
+            for b in -40i32..=40 {
+                ys.push(SQRT3 * a as f32);
+                xs.push(b as f32);
+            }
+        }
+        let mut out = [0f32; 8];
+        for (yc, xc) in ys.chunks_exact(8).zip(xs.chunks_exact(8)) {
+            // SAFETY: AVX2 and FMA are present (checked above); the chunks hold 8 floats.
+            unsafe {
+                let r = atan2_8(
+                    _mm256_loadu_ps(yc.as_ptr()),
+                    _mm256_loadu_ps(xc.as_ptr()),
+                    c,
+                );
+                _mm256_storeu_ps(out.as_mut_ptr(), r);
+            }
+            for k in 0..8 {
+                let want = (yc[k] as f64).atan2(xc[k] as f64);
+                let d = (out[k] as f64 - want).abs();
+                worst = worst.max(d.min((d - 2.0 * std::f64::consts::PI).abs()));
+            }
+        }
+        worst
+    }
+
+    #[test]
+    fn simd_atan2_errors_are_below_the_stated_bounds() {
+        let (fine, coarse) = (worst(&ATAN_FINE), worst(&ATAN_COARSE));
+        eprintln!("atan2_8 worst error: fine {fine:e} rad, coarse {coarse:e} rad");
+        assert!(fine <= 2e-6, "fine: {fine:e} rad");
+        assert!(coarse <= 8.5e-5, "coarse: {coarse:e} rad");
     }
 }
