@@ -23,10 +23,12 @@ use crate::params::{
 pub const EDGE_GUARD: f32 = 0.0112;
 
 /// Largest error (rad) of the encoded phase `Φ/s` recovered from 8-bit sin/cos samples stored
-/// losslessly: `asin(√½ / (127.5 − √½))`. Rounding moves the point by at most `√½` DN off a
-/// circle of radius 127.5, so its angle moves by at most this much. In the absolute phase the
-/// bound is `s` times larger (plus `f32` rounding, below `1e-4` rad).
-pub const QUANTISATION_BOUND: f64 = 0.005_577_0;
+/// losslessly: `asin((√½ + e) / (127.5 − √½ − e))` with `e = 127.5·√2·4·10⁻⁷` DN. Rounding
+/// moves the point by at most `√½` DN off a circle of radius 127.5, and the encoder's fast
+/// sin/cos (≤ 4·10⁻⁷ per channel) by at most `e` more, so its angle moves by at most this
+/// much. In the absolute phase the bound is `s` times larger (plus `f32` rounding, below
+/// `1e-4` rad).
+pub const QUANTISATION_BOUND: f64 = 0.005_577_5;
 
 /// What the encoder needs besides the calibration.
 #[derive(Clone, Debug, PartialEq)]

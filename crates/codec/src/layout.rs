@@ -1,15 +1,19 @@
 //! Frame layouts (where the sin, cos and texture samples of each camera pixel live in the
 //! encoded image) and the per-pixel encode/decode kernels.
 //!
-//! Every kernel has a plain scalar form over a strip of rows (`*_rows`, the oracle); the
-//! whole-image drivers run the same function on row strips in parallel, so they produce
-//! bit-identical results.
+//! Every kernel has a plain scalar form over a strip of rows (`*_rows`, the oracle). The
+//! whole-image decoder runs the same function on row strips in parallel (bit-identical
+//! results); the whole-image encoder runs [`encode_rows_fast`] on row strips, which computes
+//! sin/cos with [`sin_cos_fast`] (≤ 4·10⁻⁷, i.e. 5·10⁻⁵ DN after scaling) in loops that
+//! vectorise, so a sample that sits on a rounding boundary may differ from the oracle's by
+//! 1 DN (tested: at most 1 DN, on a tiny fraction of samples).
 
 use std::f32::consts::PI;
 
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use fringecast_phase::fastmath::sin_cos_fast;
 use fringecast_phase::unwrap::{constrain, Direction};
 
 use crate::error::CodecError;
@@ -453,7 +457,159 @@ pub fn encode_rows(
     st
 }
 
-/// [`encode_rows`] over the whole image in parallel row strips. `out` must hold
+/// Pixels per chunk of [`encode_rows_fast`]'s row buffers (on the stack).
+const CHUNK: usize = 64;
+
+/// The fast twin of [`encode_rows`] (same arguments and result up to 1 DN at rounding
+/// boundaries, see the module docs): per chunk of a row, the phase → sin/cos → 8-bit math in
+/// branch-free loops over stack buffers (AVX2 + FMA code when the CPU has it), then the
+/// layout's stores.
+pub fn encode_rows_fast(
+    k: &EncodeKernel<'_>,
+    phase: &[f32],
+    texture: Texture<'_>,
+    y0: usize,
+    out: &mut [u8],
+) -> EncodeStats {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU supports AVX2 and FMA (checked just above); the function is
+            // otherwise safe code.
+            #[allow(unsafe_code)]
+            return unsafe { encode_rows_avx2(k, phase, texture, y0, out) };
+        }
+    }
+    encode_rows_portable(k, phase, texture, y0, out)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[allow(unsafe_code)]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn encode_rows_avx2(
+    k: &EncodeKernel<'_>,
+    phase: &[f32],
+    texture: Texture<'_>,
+    y0: usize,
+    out: &mut [u8],
+) -> EncodeStats {
+    encode_rows_portable(k, phase, texture, y0, out)
+}
+
+#[inline(always)]
+fn encode_rows_portable(
+    k: &EncodeKernel<'_>,
+    phase: &[f32],
+    texture: Texture<'_>,
+    y0: usize,
+    out: &mut [u8],
+) -> EncodeStats {
+    let g = k.geometry;
+    let w = g.width;
+    let rows = out.len() / g.row_bytes();
+    let sign = match k.direction {
+        Direction::Increasing => 1.0f32,
+        Direction::Decreasing => -1.0,
+    };
+    let hi = TWO_PI - k.guard;
+    let mut st = EncodeStats::default();
+    let (mut qs, mut qc, mut qfs, mut qfc, mut tv) = (
+        [0u8; CHUNK],
+        [0u8; CHUNK],
+        [0u8; CHUNK],
+        [0u8; CHUNK],
+        [0u8; CHUNK],
+    );
+    for r in 0..rows {
+        let y = y0 + r;
+        for x0 in (0..w).step_by(CHUNK) {
+            let n = CHUNK.min(w - x0);
+            let i0 = y * w + x0;
+            let ph = &phase[i0..i0 + n];
+            let rf = &k.reference[i0..i0 + n];
+            let (mut valid, mut oor) = (0u32, 0u32);
+            for j in 0..n {
+                let phi = ph[j];
+                let finite = phi.is_finite();
+                let t = phi * k.inv_scale;
+                let d = (t - rf[j]) * sign;
+                let inside = d >= k.guard && d <= hi;
+                let keep = finite && (inside || !k.drop_out_of_range);
+                oor += (finite && !inside) as u32;
+                valid += keep as u32;
+                let (sn, cs) = sin_cos_fast(t);
+                qs[j] = if keep { quantise(sn) } else { k.sentinel };
+                qc[j] = if keep { quantise(cs) } else { k.sentinel };
+            }
+            st.valid += valid as usize;
+            st.out_of_range += oor as usize;
+            if g.fine.is_some() {
+                for j in 0..n {
+                    let (sn, cs) = sin_cos_fast(ph[j] * k.inv_scale * k.fine_factor);
+                    let invalid = qs[j] == k.sentinel && qc[j] == k.sentinel;
+                    qfs[j] = if invalid { k.sentinel } else { quantise(sn) };
+                    qfc[j] = if invalid { k.sentinel } else { quantise(cs) };
+                }
+            }
+            match texture {
+                Texture::Rgb(t) => match k.texture_mode {
+                    TextureMode::Grey => {
+                        for (v, p) in tv[..n]
+                            .iter_mut()
+                            .zip(t[3 * i0..3 * (i0 + n)].chunks_exact(3))
+                        {
+                            let (r, g, b) = (p[0] as u32, p[1] as u32, p[2] as u32);
+                            *v = ((77 * r + 150 * g + 29 * b + 128) >> 8) as u8;
+                        }
+                    }
+                    TextureMode::Bayer { cfa } => {
+                        for (j, v) in tv[..n].iter_mut().enumerate() {
+                            *v = t[3 * (i0 + j) + cfa.channel_at(x0 + j, y)];
+                        }
+                    }
+                },
+                Texture::Plane(t) => tv[..n].copy_from_slice(&t[i0..i0 + n]),
+                // NaN → 0 by the saturating cast
+                Texture::PlaneF32(t) => {
+                    for (v, &f) in tv[..n].iter_mut().zip(&t[i0..i0 + n]) {
+                        *v = f.round().clamp(0.0, 255.0) as u8;
+                    }
+                }
+            }
+            for j in 0..n {
+                let x = x0 + j;
+                out[g.sin.at(x, r)] = qs[j];
+                out[g.cos.at(x, r)] = qc[j];
+                if let Some((fs, fc)) = g.fine {
+                    out[fs.at(x, r)] = qfs[j];
+                    out[fc.at(x, r)] = qfc[j];
+                }
+                for v in &g.texture {
+                    out[v.at(x, r)] = tv[j];
+                }
+                for (v, c) in &g.constant {
+                    out[v.at(x, r)] = *c;
+                }
+            }
+        }
+        // Padding columns repeat the last column of their tile.
+        for x in w..g.tile_width {
+            let fine = g.fine.map(|(a, b)| [a, b]);
+            for v in [g.sin, g.cos]
+                .iter()
+                .chain(fine.iter().flatten())
+                .chain(&g.texture)
+                .chain(g.constant.iter().map(|(v, _)| v))
+            {
+                out[v.at(x, r)] = out[v.at(w - 1, r)];
+            }
+        }
+    }
+    st
+}
+
+/// [`encode_rows_fast`] over the whole image in parallel row strips. `out` must hold
 /// [`LayoutGeometry::image_bytes`].
 pub fn encode_image(
     k: &EncodeKernel<'_>,
@@ -464,7 +620,7 @@ pub fn encode_image(
     let rb = k.geometry.row_bytes();
     out.par_chunks_mut(rb * STRIP_ROWS)
         .enumerate()
-        .map(|(j, o)| encode_rows(k, phase, texture, j * STRIP_ROWS, o))
+        .map(|(j, o)| encode_rows_fast(k, phase, texture, j * STRIP_ROWS, o))
         .reduce(EncodeStats::default, |a, b| a + b)
 }
 

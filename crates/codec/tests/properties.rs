@@ -159,7 +159,9 @@ proptest! {
         prop_assert!(n_correct > seed.len() / 2);
     }
 
-    /// Parallel and scalar kernels agree bit for bit.
+    /// The parallel fast encoder agrees with the scalar oracle to 1 DN (its sin/cos is within
+    /// 4e-7, so only samples on a rounding boundary may differ) and the parallel decoder
+    /// agrees with the scalar one bit for bit.
     #[test]
     fn parallel_kernels_equal_scalar(layout in 0usize..4, seed in proptest::collection::vec(0.0f32..1.0, 64 * 48)) {
         let r = rig_state();
@@ -180,7 +182,18 @@ proptest! {
         };
         let mut scalar = vec![0u8; g.image_bytes()];
         fringecast_codec::layout::encode_rows(&k, &phase, Texture::Plane(&tex), 0, &mut scalar);
-        prop_assert_eq!(&scalar, &par.data);
+        let diffs: Vec<i32> = scalar.iter().zip(&par.data).map(|(&a, &b)| a as i32 - b as i32).filter(|d| *d != 0).collect();
+        prop_assert!(diffs.iter().all(|d| d.abs() <= 1), "fast encoder differs by more than 1 DN: {:?}", &diffs[..diffs.len().min(8)]);
+        prop_assert!(diffs.len() * 500 <= scalar.len(), "{} of {} samples differ", diffs.len(), scalar.len());
+        // RGB texture (stored as its luma)
+        let rgb: Vec<u8> = seed.iter().flat_map(|&u| [(u * 255.0) as u8, (u * 200.0) as u8, (u * 90.0) as u8]).collect();
+        let mut par_rgb = EncodedImage::default();
+        enc.encode(&phase, Texture::Rgb(&rgb), &mut par_rgb).unwrap();
+        let mut scalar_rgb = vec![0u8; g.image_bytes()];
+        fringecast_codec::layout::encode_rows(&k, &phase, Texture::Rgb(&rgb), 0, &mut scalar_rgb);
+        let n_diff = scalar_rgb.iter().zip(&par_rgb.data).filter(|(a, b)| a != b).count();
+        prop_assert!(scalar_rgb.iter().zip(&par_rgb.data).all(|(&a, &b)| (a as i32 - b as i32).abs() <= 1));
+        prop_assert!(n_diff * 500 <= scalar_rgb.len(), "{} samples differ", n_diff);
         let dk = fringecast_codec::layout::DecodeKernel { geometry: &g, reference: &reference, direction, min_radius_sq: 63.75 * 63.75 };
         let n = g.width * g.height;
         let (mut p1, mut f1, mut t1) = (vec![0f32; n], vec![0f32; n], vec![0f32; n]);

@@ -44,6 +44,35 @@ pub fn atan2_fast(y: f32, x: f32) -> f32 {
     }
 }
 
+/// `(sin x, cos x)` for `|x| ≤ 10⁴` by quadrant reduction (three-part Cody–Waite `π/2`) and
+/// the Cephes minimax polynomials on `[−π/4, π/4]`, written without branches so that loops
+/// over it vectorise.
+///
+/// **Maximum error: 4·10⁻⁷** against `f64` (tested over `[−100, 100]`, where the codec uses
+/// it, and at random points up to 10⁴, where the reduction's error grows to ~10⁻⁶). NaN gives
+/// NaN.
+#[inline(always)]
+pub fn sin_cos_fast(x: f32) -> (f32, f32) {
+    const TWO_OVER_PI: f32 = std::f32::consts::FRAC_2_PI;
+    // π/2 = A + B + C with A exact in 8 bits, so q·A is exact for |q| < 2¹⁵
+    const A: f32 = 1.570_312_5;
+    const B: f32 = 4.837_513e-4;
+    const C: f32 = 7.549_79e-8;
+    let q = (x * TWO_OVER_PI).round_ties_even();
+    let r = ((x - q * A) - q * B) - q * C;
+    let r2 = r * r;
+    let sin_r = r + r * r2 * (-1.666_665_5e-1 + r2 * (8.332_161e-3 + r2 * -1.951_529_6e-4));
+    let cos_r =
+        1.0 - 0.5 * r2 + r2 * r2 * (4.166_664_6e-2 + r2 * (-1.388_731_6e-3 + r2 * 2.443_315_7e-5));
+    // NaN → 0 by the saturating cast; the NaN survives in r
+    let qi = q as i32;
+    let swap = qi & 1 != 0;
+    let (s, c) = if swap { (cos_r, sin_r) } else { (sin_r, cos_r) };
+    let s = if qi & 2 != 0 { -s } else { s };
+    let c = if (qi + 1) & 2 != 0 { -c } else { c };
+    (s, c)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -83,7 +112,35 @@ mod tests {
         assert!(atan2_fast(f32::NAN, 1.0).is_nan());
     }
 
+    fn sc_err(x: f32) -> f64 {
+        let (s, c) = sin_cos_fast(x);
+        let (ws, wc) = (x as f64).sin_cos();
+        (s as f64 - ws).abs().max((c as f64 - wc).abs())
+    }
+
+    #[test]
+    fn sin_cos_dense_grid_error_is_below_the_stated_bound() {
+        let mut worst = 0f64;
+        for i in -2_000_000..=2_000_000 {
+            worst = worst.max(sc_err(i as f32 * 5e-5));
+        }
+        for k in -64..=64 {
+            // the quadrant boundaries
+            let x = (k as f64 * std::f64::consts::FRAC_PI_2) as f32;
+            for d in [-1e-6f32, 0.0, 1e-6] {
+                worst = worst.max(sc_err(x + d));
+            }
+        }
+        assert!(worst <= 4e-7, "max error {worst:e}");
+        assert!(sin_cos_fast(f32::NAN).0.is_nan() && sin_cos_fast(f32::NAN).1.is_nan());
+    }
+
     proptest! {
+        #[test]
+        fn sin_cos_random_inputs_within_bound(x in -1e4f32..1e4) {
+            prop_assert!(sc_err(x) <= 2e-6, "{x}: {}", sc_err(x));
+        }
+
         #[test]
         fn random_inputs_within_bound(y in -1e4f32..1e4, x in -1e4f32..1e4) {
             prop_assume!(x != 0.0 || y != 0.0);

@@ -8,6 +8,8 @@ use clap::Parser;
 use rayon::prelude::*;
 use serde::Serialize;
 
+use fringecast_codec::video::{H264Decoder, H264Encoder, VideoSpec};
+use fringecast_codec::{Decoder, EncodedImage, Encoder, EncoderConfig, FrameLayout};
 use fringecast_core::{CfaPattern, FringeAxis, PatternSet, PhaseShiftGroup};
 use fringecast_geometry::{Frame3d, Reconstructor, SensorConfig, TriangulationMaps};
 use fringecast_phase::demosaic::{demosaic_mhc, grey_to_rgb};
@@ -31,12 +33,21 @@ pub struct Args {
     /// numpy must be installed).
     #[arg(long)]
     numpy: bool,
+    /// Frame layout of the frame-encoding and video stages (the live server's default).
+    #[arg(long, default_value = "luma_tiles")]
+    layout: String,
+    /// Video codec of the x264 stages (the live server's default).
+    #[arg(long, default_value = fringecast_stream::pipeline::DEFAULT_VIDEO)]
+    video: String,
 }
 
 #[derive(Debug, Serialize)]
 struct Stage {
     name: String,
+    /// Median over the repeats.
     ms_per_frame: f64,
+    /// Fastest repeat (the least disturbed by other load on a shared machine).
+    min_ms: f64,
     frames_per_second: f64,
     ns_per_pixel: f64,
 }
@@ -47,15 +58,27 @@ struct Report {
     height: usize,
     threads: usize,
     cpu: String,
+    layout: String,
+    video: String,
     stages: Vec<Stage>,
     /// Bytes the sensing path must read (6 images) and write (phase, XYZ, RGB texture).
     path_bytes: usize,
     memcpy_ms: f64,
+    /// Median fast-path time over median memcpy time.
     fast_path_over_memcpy: f64,
+    /// The same ratio of the fastest repeats.
+    fast_path_over_memcpy_min: f64,
     numpy_ms: Option<f64>,
 }
 
-fn time(seconds: f64, mut f: impl FnMut()) -> f64 {
+/// Median and minimum milliseconds per call of `f`.
+#[derive(Clone, Copy, Debug)]
+struct Timing {
+    median: f64,
+    min: f64,
+}
+
+fn time(seconds: f64, mut f: impl FnMut()) -> Timing {
     f(); // warm up
     let mut times = Vec::new();
     let start = Instant::now();
@@ -67,7 +90,10 @@ fn time(seconds: f64, mut f: impl FnMut()) -> f64 {
         times.push(t.elapsed().as_secs_f64());
     }
     times.sort_by(f64::total_cmp);
-    times[times.len() / 2] * 1e3
+    Timing {
+        median: times[times.len() / 2] * 1e3,
+        min: times[0] * 1e3,
+    }
 }
 
 fn parse_size(s: &str) -> Result<(usize, usize)> {
@@ -91,24 +117,47 @@ fn cpu_name() -> String {
         .unwrap_or_else(|| "unknown".into())
 }
 
+/// Like [`time`] for stages that can fail: the first error ends the stage.
+fn try_time(seconds: f64, mut f: impl FnMut() -> Result<()>) -> Result<Timing> {
+    let mut err = None;
+    let ms = time(seconds, || {
+        if err.is_none() {
+            if let Err(e) = f() {
+                err = Some(e);
+            }
+        }
+    });
+    match err {
+        Some(e) => Err(e),
+        None => Ok(ms),
+    }
+}
+
 pub fn run(a: Args) -> Result<()> {
     let (w, h) = parse_size(&a.size)?;
+    let layout = FrameLayout::parse(&a.layout)?;
+    let vspec = VideoSpec::parse(&a.video)?;
     let n = w * h;
     let rig = rig_with_camera(w, h);
     let set = PatternSet::two_frequency(1140, 912, FringeAxis::X, 36.0, 380.0);
     if !a.json {
         eprintln!("rendering a {w}×{h} frame with the virtual rig…");
     }
-    let frame =
-        Renderer::new(&rig, &set, RenderOptions::default())?.render(&SceneKind::Bust.build(0.0), 0);
+    let renderer = Renderer::new(&rig, &set, RenderOptions::default())?;
+    let frame = renderer.render(&SceneKind::Bust.build(0.0), 0);
     let imgs: Vec<&[u8]> = frame.images.iter().map(|p| p.as_slice()).collect();
+    // a second, moved frame: the video stages alternate between the two so that x264 codes
+    // motion rather than a still picture
+    let frame_b = renderer.render(&SceneKind::Bust.build(0.2), 1);
+    let imgs_b: Vec<&[u8]> = frame_b.images.iter().map(|p| p.as_slice()).collect();
     let mut stages = Vec::new();
-    let mut add = |name: &str, ms: f64| {
+    let mut add = |name: &str, t: Timing| {
         stages.push(Stage {
             name: name.into(),
-            ms_per_frame: ms,
-            frames_per_second: 1e3 / ms,
-            ns_per_pixel: ms * 1e6 / n as f64,
+            ms_per_frame: t.median,
+            min_ms: t.min,
+            frames_per_second: 1e3 / t.median,
+            ns_per_pixel: t.median * 1e6 / n as f64,
         })
     };
 
@@ -211,6 +260,89 @@ pub fn run(a: Args) -> Result<()> {
         fast_ms,
     );
 
+    // Frame encoding, x264 and decoding, on the two frames.
+    let mut out_b = Frame3d::new(w, h);
+    fast.process(&imgs, &mut out)?;
+    fast.process(&imgs_b, &mut out_b)?;
+    let encoder = Encoder::new(
+        &rig,
+        &EncoderConfig::new(layout, FringeAxis::X, 36.0, 380.0),
+    )?;
+    let (mut img_a, mut img_b) = (EncodedImage::default(), EncodedImage::default());
+    encoder.encode_frame(&out_b, &mut img_b)?;
+    add(
+        &format!(
+            "frame encoding, {} layout (phase + texture → image)",
+            layout.name()
+        ),
+        try_time(a.seconds, || {
+            encoder.encode_frame(&out, &mut img_a)?;
+            Ok(())
+        })?,
+    );
+    let vcfg = vspec.config(encoder.geometry(), 30.0);
+    let mut x264 = H264Encoder::new(&vcfg)?;
+    let (mut aus, mut gop) = (Vec::new(), Vec::new());
+    let mut k = 0u64;
+    add(
+        &format!("x264 encode ({})", a.video),
+        try_time(a.seconds, || {
+            aus.clear();
+            x264.encode(
+                if k % 2 == 0 { &img_a } else { &img_b },
+                vcfg.pts_of(k),
+                &mut aus,
+            )?;
+            k += 1;
+            Ok(())
+        })?,
+    );
+    // one key-frame interval of access units, then decode it round and round
+    let mut x264 = H264Encoder::new(&vcfg)?;
+    for k in 0..vcfg.gop() as u64 {
+        x264.encode(
+            if k % 2 == 0 { &img_a } else { &img_b },
+            vcfg.pts_of(k),
+            &mut gop,
+        )?;
+    }
+    x264.flush(&mut gop)?;
+    let mut h264 = H264Decoder::new(encoder.geometry())?;
+    let mut pic = EncodedImage::default();
+    let mut j = 0usize;
+    add(
+        "H.264 decode (FFmpeg)",
+        try_time(a.seconds, || {
+            h264.send(&gop[j % gop.len()].data, j as i64 * 3000)?;
+            while h264.receive(&mut pic)?.is_some() {}
+            j += 1;
+            Ok(())
+        })?,
+    );
+    let mut decoder = Decoder::new(&rig, encoder.params())?;
+    let mut decoded = Frame3d::new(w, h);
+    add(
+        "frame decoding (image → phase, XYZ, texture)",
+        try_time(a.seconds, || {
+            decoder.decode(&img_a, &mut decoded)?;
+            Ok(())
+        })?,
+    );
+    let mut x264 = H264Encoder::new(&vcfg)?;
+    let mut k = 0u64;
+    let mut img = EncodedImage::default();
+    add(
+        "live path: 6 images → 3D → frame encoding → x264 (per frame)",
+        try_time(a.seconds, || {
+            fast.process(if k % 2 == 0 { &imgs } else { &imgs_b }, &mut out)?;
+            encoder.encode_frame(&out, &mut img)?;
+            aus.clear();
+            x264.encode(&img, vcfg.pts_of(k), &mut aus)?;
+            k += 1;
+            Ok(())
+        })?,
+    );
+
     // The memory bound: copy the input once and write the output once, in parallel strips.
     let path_bytes = 6 * n + 4 * n + 12 * n + 3 * n;
     let src_in: Vec<u8> = imgs.concat();
@@ -239,39 +371,48 @@ pub fn run(a: Args) -> Result<()> {
         None
     };
     if let Some(ms) = numpy_ms {
-        add("numpy, same six-image pipeline (python3, vectorised)", ms);
+        add(
+            "numpy, same six-image pipeline (python3, vectorised)",
+            Timing {
+                median: ms,
+                min: ms,
+            },
+        );
     }
     let report = Report {
         width: w,
         height: h,
         threads: rayon::current_num_threads(),
         cpu: cpu_name(),
+        layout: layout.name().to_string(),
+        video: a.video.clone(),
         stages,
         path_bytes,
-        memcpy_ms,
-        fast_path_over_memcpy: fast_ms / memcpy_ms,
+        memcpy_ms: memcpy_ms.median,
+        fast_path_over_memcpy: fast_ms.median / memcpy_ms.median,
+        fast_path_over_memcpy_min: fast_ms.min / memcpy_ms.min,
         numpy_ms,
     };
     if a.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
         println!(
-            "fringecast bench: {w}×{h}, {} threads, {}",
-            report.threads, report.cpu
+            "fringecast bench: {w}×{h}, {} threads, {}; layout {}, video {}",
+            report.threads, report.cpu, report.layout, report.video
         );
         println!(
-            "{:<62} {:>10} {:>10} {:>9}",
-            "stage", "ms/frame", "frames/s", "ns/px"
+            "{:<62} {:>10} {:>10} {:>10} {:>9}",
+            "stage", "ms/frame", "min ms", "frames/s", "ns/px"
         );
         for s in &report.stages {
             println!(
-                "{:<62} {:>10.3} {:>10.1} {:>9.2}",
-                s.name, s.ms_per_frame, s.frames_per_second, s.ns_per_pixel
+                "{:<62} {:>10.3} {:>10.3} {:>10.1} {:>9.2}",
+                s.name, s.ms_per_frame, s.min_ms, s.frames_per_second, s.ns_per_pixel
             );
         }
         println!(
-            "fast path / memcpy of the same {} bytes: {:.2}× (target ≤ 2×)",
-            report.path_bytes, report.fast_path_over_memcpy
+            "fast path / memcpy of the same {} bytes: {:.2}× median, {:.2}× fastest (target ≤ 2×)",
+            report.path_bytes, report.fast_path_over_memcpy, report.fast_path_over_memcpy_min
         );
     }
     Ok(())
