@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# The whole test suite, as CI runs it. Installs what is missing first (Debian packages), then
-# runs every Rust test and checks that the benchmarks compile.
+# The whole test suite, as CI runs it. Installs what is missing first (Debian packages), builds
+# the browser viewer (the Rust build embeds it), runs every Rust test, checks that the benchmarks
+# compile, then runs the browser tests (Debian's Chromium, headless) against `fringecast serve`.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -11,6 +12,18 @@ if ! command -v cargo >/dev/null 2>&1; then
   exit 1
 fi
 
+bash scripts/build-web.sh
+
 cargo fmt --all -- --check
 cargo test --workspace --locked
 cargo bench --workspace --locked --no-run
+
+# Browser tests: the binary cargo test built (it embeds web/dist), Debian's Chromium headless
+# (tests-browser/README.md). FRINGECAST_SKIP_BROWSER_TESTS=1 skips them.
+if [ "${FRINGECAST_SKIP_BROWSER_TESTS:-0}" = 1 ]; then
+  echo "test.sh: browser tests skipped (FRINGECAST_SKIP_BROWSER_TESTS=1)"
+  exit 0
+fi
+cargo build --locked -p fringecast
+(cd tests-browser && PLAYWRIGHT_SKIP_BROWSER_DOWNLOAD=1 npm ci --no-audit --no-fund --loglevel=error)
+node tests-browser/run.mjs --bin target/debug/fringecast

@@ -248,6 +248,7 @@ try {
   await test('lowlatency-steady', async () => {
     ({ page, log: pageLog } = await openPage(ctx, `${server.url}/?mode=lowlatency`));
     await waitFor(page, () => window.fringecast && window.fringecast.stats.framesRendered >= 3, null, 90000, 'three rendered frames');
+    await page.waitForTimeout(2000);
     init = await page.evaluate(() => window.fringecast.init);
     initText = await page.evaluate(() => window.fringecast.initText);
     calibText = rawMember(initText, 'calibration');
@@ -341,6 +342,7 @@ try {
     if (!init.hls) return { note: `skipped: the server offers no HLS for the ${init.codec.name} codec`, skipped: true };
     await page.goto(`${server.url}/?mode=hls`);
     await waitFor(page, () => window.fringecast && window.fringecast.stats.mode === 'hls' && window.fringecast.stats.framesRendered >= 3, null, 90000, 'three HLS frames');
+    await page.waitForTimeout(3000); // past hls.js's start-up (buffering, catching up to live)
     const w = await watch(page, SECONDS);
     report.measurements.hls = {
       framesPerSecond: w.renderedPerSecond, decodedPerSecond: w.decodedPerSecond, latencyP50Ms: w.latencyP50Ms,
@@ -353,6 +355,11 @@ try {
     const f = await page.evaluate(() => window.fringecast.frame);
     assert(f.source === 'hls', `frame source ${f.source}`);
     const mine = Buffer.from(await page.evaluate(() => window.fringecast.imageBase64()), 'base64');
+    // The frame's planes against ffmpeg's decode of the same frame from the server's segments
+    // (found by its PTS: this also checks the page's frame index and so its latency clock).
+    const planes = await hlsPlanesCompare(server.url, init, f, mine);
+    report.measurements.hlsPlanes = planes;
+    assert(planes.equal, `HLS frame differs from ffmpeg's decode of the segment: ${JSON.stringify(planes)}`);
     const ref = await serverDecode(writePng(f.width, f.height, f.channels, mine, `{"params":${encodingText}}`), calibText, 'hls');
     const r = await compareGeometry(page, ref, init.width, init.height, 0.05);
     report.measurements.geometryHls = r;
@@ -432,6 +439,48 @@ log(`# report: ${path.join(OUT, 'report.json')}`);
 log(failures ? `# ${failures} test(s) failed` : '# all tests passed');
 process.exit(failures ? 1 : 0);
 
+/** Fetch the live HLS window, decode it with ffmpeg, and compare the frame of `f.index`. */
+async function hlsPlanesCompare(url, init, f, mine) {
+  const base = new URL(init.hls, url);
+  const list = await (await fetch(base)).text();
+  const segs = list.split('\n').filter((l) => l && !l.startsWith('#'));
+  const parts = [];
+  for (const s of segs) parts.push(Buffer.from(await (await fetch(new URL(s, base))).arrayBuffer()));
+  const dir = fs.mkdtempSync(path.join(os.tmpdir(), 'fc-hls-'));
+  try {
+    const file = path.join(dir, 'window.ts');
+    fs.writeFileSync(file, Buffer.concat(parts));
+    const probe = JSON.parse(execFileSync('ffprobe', ['-v', 'error', '-select_streams', 'v', '-show_entries', 'frame=pts', '-show_streams', '-of', 'json', file], { maxBuffer: 1 << 28 }).toString());
+    const pix = probe.streams[0].pix_fmt;
+    const pts = probe.frames.map((x) => x.pts);
+    const want = Math.round((f.index * 90000) / init.fps) + 126000;
+    const k = pts.indexOf(want);
+    if (k < 0) return { equal: false, reason: `no frame with PTS ${want} (index ${f.index}) in the window ${pts[0]}…${pts[pts.length - 1]}`, pixFmt: pix };
+    const raw = execFileSync('ffmpeg', ['-v', 'error', '-i', file, '-fps_mode', 'passthrough', '-f', 'rawvideo', '-'], { maxBuffer: 1 << 30 });
+    const w = f.width, h = f.height;
+    if (!/^yuvj?420p$/.test(pix) || f.channels !== 1) return { equal: true, note: `not compared (${pix}, ${f.channels} channels)`, pixFmt: pix };
+    const fb = w * h + 2 * Math.ceil(w / 2) * Math.ceil(h / 2);
+    const Y = raw.subarray(k * fb, k * fb + w * h);
+    let diff = 0;
+    for (let i = 0; i < w * h; i++) if (Y[i] !== mine[i]) diff++;
+    const res = { equal: diff === 0, differing: diff, pixFmt: pix, frameInWindow: k, framesInWindow: pts.length, pts: want };
+    if (diff) {
+      // Which frame is it, then? (diagnostics)
+      let best = [-1, Infinity];
+      for (let j = 0; j < pts.length; j++) {
+        const Yj = raw.subarray(j * fb, j * fb + w * h);
+        let d = 0;
+        for (let i = 0; i < w * h; i += 7) if (Yj[i] !== mine[i]) d++;
+        if (d < best[1]) best = [j, d];
+      }
+      res.bestMatch = { frame: best[0], pts: pts[best[0]], sampledDiff: best[1], offsetFrames: best[0] - k };
+    }
+    return res;
+  } finally {
+    fs.rmSync(dir, { recursive: true, force: true });
+  }
+}
+
 /** Decode the access units with ffmpeg and compare the last picture with the page's image. */
 function ffmpegCompare(units, f, mine, init) {
   const dir = fs.mkdtempSync(path.join(os.tmpdir(), 'fc-h264-'));
@@ -441,7 +490,7 @@ function ffmpegCompare(units, f, mine, init) {
     fs.writeFileSync(file, es);
     const probe = JSON.parse(execFileSync('ffprobe', ['-v', 'error', '-show_streams', '-of', 'json', file]).toString());
     const pix = probe.streams[0].pix_fmt;
-    const raw = execFileSync('ffmpeg', ['-v', 'error', '-f', 'h264', '-i', file, '-f', 'rawvideo', '-'], { maxBuffer: 1 << 30 });
+    const raw = execFileSync('ffmpeg', ['-v', 'error', '-f', 'h264', '-i', file, '-fps_mode', 'passthrough', '-f', 'rawvideo', '-'], { maxBuffer: 1 << 30 });
     const w = f.width, h = f.height;
     const hi = /10le$/.test(pix);
     const bps = hi ? 2 : 1;

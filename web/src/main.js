@@ -248,6 +248,7 @@ class App {
           this.closeConnection();
           this.scheduleReconnect(m.gotInit ? 'The connection to the server was lost.' : 'The server is not reachable.');
           break;
+        case 'anchor': this.anchor = { index: m.index, captureUs: m.captureUs, at: performance.now() }; break;
         case 'dropped': this.stats.framesDropped += m.frames; break;
         case 'skipped': this.stats.framesSkipped += m.n; break;
         case 'received': this.stats.framesReceived += m.n; break;
@@ -365,7 +366,12 @@ class App {
       this.source = null;
     } else {
       this.worker.postMessage({ type: 'unsubscribe' });
-      this.source = new HlsSource(init, withToken(init.hls), $('hlsvideo'), sink, events, Hls, token);
+      // The HLS clock: one low-latency unit header now and then (index ↔ capture time).
+      this.anchor = null;
+      this.worker.postMessage({ type: 'probe' });
+      clearInterval(this.probeTimer);
+      this.probeTimer = setInterval(() => { if (this.stats.mode === 'hls') this.worker.postMessage({ type: 'probe' }); }, 10000);
+      this.source = new HlsSource(init, withToken(init.hls), $('hlsvideo'), sink, events, Hls, token, () => this.anchor);
       this.source.start(channels, hs.native);
     }
   }
@@ -477,7 +483,8 @@ class App {
     const ll = this.win.latLong.values(now);
     s.latencyP50Ms = round1(percentile(ll, 0.5));
     s.latencyP95Ms = round1(percentile(ll, 0.95));
-    const lat = s.latencyMs === null ? '–' : `${s.latencyMs.toFixed(0)} ms${s.latencyHow === 'live-edge' ? ' (≈ live edge)' : ''}`;
+    const how = { 'live-edge': ' (≈ live edge)', pts: ' (PTS)', 'program-date-time': ' (PDT)' }[s.latencyHow] || '';
+    const lat = s.latencyMs === null ? '–' : `${s.latencyMs.toFixed(0)} ms${how}`;
     $('stats').textContent = [
       `${s.stream || '–'} · ${s.mode || '–'} · ${s.codec || '–'}${s.pixelFormat && s.codec !== 'png' ? ` (${s.pixelFormat})` : ''} · ${s.layout || '–'}`,
       `3D fps ${s.fps.toFixed(1)}   render fps ${s.renderFps.toFixed(1)}`,
@@ -588,6 +595,8 @@ window.fringecast = {
   xyzBase64: () => (app.rec && app.current ? b64(new Uint8Array(app.rec.readXYZ().buffer)) : null),
   /** Time the GPU work (ms, with gl.finish after each step) over `n` runs on the frame on screen. */
   profile: (n = 5) => app.profile(n),
+  /** HLS timing internals (segments' first PTS and media times, the last grabbed frame). */
+  hlsDebug: () => (app.source && app.source.frags ? { frags: [...app.source.frags.entries()], last: app.source.lastGrab, anchor: app.anchor } : null),
   setMode: (m) => app.setMode(m),
   setRender: (m) => app.setRender(m),
   /** Grid step 1, 2 or 4 (0: automatic). */

@@ -22,9 +22,9 @@ export function planeStructure(format) {
 /**
  * Copy the planes of `frame` (a VideoFrame) and convert them to an image of `channels` samples
  * per pixel. Returns {width, height, channels, data, format}. `scratch` keeps buffers between
- * calls.
+ * calls; `limited`: the stream is limited range (16–235).
  */
-export async function frameToImage(frame, channels, scratch = {}) {
+export async function frameToImage(frame, channels, scratch = {}, limited = false) {
   const fmt = frame.format;
   const st = planeStructure(fmt);
   if (!st) throw new Error(`decoded pixel format ${fmt} is not one fringecast writes (8/10-bit 4:2:0 or 4:4:4)`);
@@ -51,7 +51,9 @@ export async function frameToImage(frame, channels, scratch = {}) {
   if (!scratch.buf || scratch.buf.byteLength < size) scratch.buf = new ArrayBuffer(size);
   const buf = new Uint8Array(scratch.buf, 0, size);
   await frame.copyTo(buf, { rect: { x: rect.x, y: rect.y, width: w, height: h }, layout });
-  const limited = frame.colorSpace && frame.colorSpace.fullRange === false;
+  // fringecast's H.264 is full range (crates/codec video); Chromium's VideoFrame.colorSpace does
+  // not say so reliably (it reports limited range for full-range streams), so the range comes
+  // from the init message (`codec.range == "limited"`), not from the frame.
   const n = w * h;
   const Y = st.hi ? new Uint16Array(scratch.buf, 0, n) : buf.subarray(0, n);
   let U, V;

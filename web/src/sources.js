@@ -55,8 +55,35 @@ export function hlsSupport(init, Hls) {
   return { ok: false, reason: `this browser cannot play HLS with ${codec} (no MSE support and no native HLS)` };
 }
 
+/** The offset fringecast's MPEG-TS segmenter adds to every PTS (crates/codec video/hls.rs). */
+export const TS_OFFSET_TICKS = 126000;
+
+/** PTS (90 kHz) of the first video PES of an MPEG-TS segment, or null. */
+export function firstVideoPts(buf) {
+  const b = new Uint8Array(buf);
+  for (let o = 0; o + 188 <= b.length; o += 188) {
+    if (b[o] !== 0x47) return null;
+    const pusi = b[o + 1] & 0x40;
+    const afc = (b[o + 3] >> 4) & 3;
+    let p = o + 4;
+    if (afc === 3) p += 1 + b[p];
+    if (!pusi || afc === 0 || afc === 2 || p + 14 > o + 188) continue;
+    if (b[p] === 0 && b[p + 1] === 0 && b[p + 2] === 1 && (b[p + 3] & 0xf0) === 0xe0 && b[p + 7] & 0x80) {
+      const q = p + 9;
+      return ((b[q] >> 1) & 7) * 2 ** 30 + b[q + 1] * 2 ** 22 + (b[q + 2] >> 1) * 2 ** 15 + b[q + 3] * 2 ** 7 + (b[q + 4] >> 1);
+    }
+  }
+  return null;
+}
+
 export class HlsSource {
-  constructor(init, url, video, sink, events, Hls, token) {
+  /**
+   * `anchor()` returns the latest {index, captureUs} of a low-latency unit (or null): with the
+   * segments' PTS (`pts = round(index·90000/fps) + 1.4 s`, read from each segment's first PES and
+   * hls.js's media time of that segment) it gives each shown frame's index and capture time (the
+   * capture thread is paced at exactly 1/fps).
+   */
+  constructor(init, url, video, sink, events, Hls, token, anchor) {
     this.init = init;
     this.url = url;
     this.video = video;
@@ -68,6 +95,8 @@ export class HlsSource {
     this.scratch = {};
     this.busy = false;
     this.hls = null;
+    this.anchor = anchor || (() => null);
+    this.frags = new Map(); // sn → {pts: first PTS (90 kHz), start, end: media time (s)}
   }
 
   start(channels, native) {
@@ -90,6 +119,20 @@ export class HlsSource {
       this.hls.on(this.Hls.Events.FRAG_LOADED, (_, d) => {
         const n = d.frag && d.frag.stats ? d.frag.stats.total || d.frag.stats.loaded : 0;
         if (n) this.events.bytes(n);
+        // The segment's first PTS, to map media time back to stream PTS (hls.js re-bases the
+        // timeline and closes gaps between segments, so one global offset drifts).
+        const pts = d.payload ? firstVideoPts(d.payload) : null;
+        if (pts !== null && d.frag) {
+          this.frags.set(d.frag.sn, { pts, start: null, end: null });
+          while (this.frags.size > 32) this.frags.delete(this.frags.keys().next().value);
+        }
+      });
+      this.hls.on(this.Hls.Events.FRAG_PARSED, (_, d) => {
+        const e = d.frag && this.frags.get(d.frag.sn);
+        if (e && Number.isFinite(d.frag.startPTS)) {
+          e.start = d.frag.startPTS;
+          e.end = d.frag.endPTS;
+        }
       });
       this.hls.on(this.Hls.Events.ERROR, (_, d) => {
         if (!d.fatal) return;
@@ -118,9 +161,20 @@ export class HlsSource {
     }
   }
 
-  /** Estimated capture time (µs) of the frame now shown, and how it was estimated. */
-  _captureUs() {
+  /** Capture time (µs) and index of the frame at `mediaTime`, and how they were found. */
+  _captureUs(mediaTime) {
     const h = this.hls;
+    const fps = this.init.fps || 30;
+    const a = this.anchor();
+    let seg = null;
+    for (const e of this.frags.values()) {
+      if (e.start !== null && mediaTime >= e.start - 0.002 && mediaTime < e.end - 0.002) seg = e;
+    }
+    if (seg && a && Number.isFinite(mediaTime)) {
+      const pts = seg.pts + Math.round((mediaTime - seg.start) * 90000);
+      const index = Math.round(((pts - TS_OFFSET_TICKS) * fps) / 90000);
+      return { us: a.captureUs + ((index - a.index) * 1e6) / fps, how: 'pts', index };
+    }
     if (h && h.playingDate) return { us: h.playingDate.getTime() * 1000, how: 'program-date-time' };
     if (h && Number.isFinite(h.latency) && h.latency > 0) return { us: nowUs() - h.latency * 1e6, how: 'live-edge' };
     return { us: 0, how: 'unknown' };
@@ -133,12 +187,14 @@ export class HlsSource {
     let frame = null;
     try {
       const mediaTime = md ? md.mediaTime : v.currentTime;
-      frame = new VideoFrame(v, { timestamp: Math.round(mediaTime * 1e6) });
-      const cap = this._captureUs();
+      frame = new VideoFrame(v);
+      const cap = this._captureUs(mediaTime);
       const t0 = performance.timeOrigin + performance.now();
-      const image = await frameToImage(frame, this.channels, this.scratch);
+      const image = await frameToImage(frame, this.channels, this.scratch, this.init.codec.range === 'limited');
+      this.lastGrab = { mediaTime, currentTime: v.currentTime, frameTime: frame.timestamp / 1e6, cap, buffered: v.buffered.length ? [v.buffered.start(0), v.buffered.end(v.buffered.length - 1)] : null };
       const meta = {
-        index: Math.round(mediaTime * (this.init.fps || 30)), captureUs: cap.us, latencyHow: cap.how,
+        index: cap.index !== undefined ? cap.index : Math.round(mediaTime * (this.init.fps || 30)),
+        captureUs: cap.us, latencyHow: cap.how,
         decodedAt: performance.timeOrigin + performance.now(), grabbedAt: t0,
         receivedAt: performance.timeOrigin + performance.now(), source: 'hls', format: image.format,
       };

@@ -7,7 +7,9 @@
 //
 // page → worker: {type: 'connect', url} | {type: 'subscribe', channels} | {type: 'unsubscribe'}
 //                | {type: 'want'} | {type: 'gop', id, index} | {type: 'close'}
+//                | {type: 'probe'} (subscribe until one unit arrives: its index and capture time)
 // worker → page: {type: 'init', init} | {type: 'frame', image, meta} | {type: 'closed', gotInit}
+//                | {type: 'anchor', index, captureUs}
 //                | {type: 'dropped', frames} | {type: 'error', text} | {type: 'bytes', n}
 //                | {type: 'skipped', n} | {type: 'received', n} | {type: 'gop', id, units}
 
@@ -26,6 +28,7 @@ let waitKey = true;
 let config = null;
 let pngBusy = false;
 let pngQueued = null;
+let probing = false; // subscribed only to learn one unit's (index, capture time)
 const metaByTs = new Map();
 const history = []; // recent H.264 units {index, key, data}
 const scratch = {};
@@ -68,7 +71,7 @@ function makeDecoder() {
       const meta = metaByTs.get(frame.timestamp) || { index: -1, captureUs: 0 };
       metaByTs.delete(frame.timestamp);
       try {
-        const image = await frameToImage(frame, channels, scratch);
+        const image = await frameToImage(frame, channels, scratch, init.codec.range === 'limited');
         meta.format = image.format;
         meta.decodedAt = performance.timeOrigin + performance.now();
         if (subscribed) deliver(image, meta);
@@ -105,6 +108,16 @@ async function decodePngUnit(u, meta) {
 }
 
 function onBinary(buf) {
+  if (probing) {
+    const u = parseUnit(buf);
+    // Not the parameter-set unit: the server keeps that one from the start of the stream.
+    if (u && !(u.flags & FLAG_CONFIG)) {
+      probing = false;
+      if (!subscribed && ws && ws.readyState === WebSocket.OPEN) ws.send(JSON.stringify({ type: 'unsubscribe' }));
+      post({ type: 'anchor', index: u.index, captureUs: u.captureUs });
+    }
+    if (!subscribed) return;
+  }
   post({ type: 'received', n: 1 });
   post({ type: 'bytes', n: buf.byteLength });
   if (!subscribed) return;
@@ -197,6 +210,7 @@ self.onmessage = (e) => {
       break;
     }
     case 'subscribe':
+      probing = false;
       channels = m.channels;
       subscribed = true;
       waitKey = true;
@@ -206,6 +220,13 @@ self.onmessage = (e) => {
     case 'unsubscribe':
       stop();
       if (ws && ws.readyState === WebSocket.OPEN) ws.send(JSON.stringify({ type: 'unsubscribe' }));
+      break;
+    case 'probe':
+      // One unit header for the HLS clock: (frame index, capture time) of the live stream.
+      if (!subscribed && ws && ws.readyState === WebSocket.OPEN) {
+        probing = true;
+        ws.send(JSON.stringify({ type: 'subscribe', channel: 'lowlatency' }));
+      }
       break;
     case 'want':
       credit = 1;
