@@ -108,10 +108,11 @@ export class HlsSource {
     if (!native) {
       const token = this.token;
       this.hls = new this.Hls({
+        // Stay close to the live edge: fringecast's segments are one GOP (about a second).
         lowLatencyMode: true,
-        liveSyncDurationCount: 1,
-        liveMaxLatencyDurationCount: 4,
-        maxLiveSyncPlaybackRate: 1.2,
+        liveSyncDuration: 1.0,
+        liveMaxLatencyDuration: 4.0,
+        maxLiveSyncPlaybackRate: 1.5,
         backBufferLength: 4,
         enableWorker: true,
         xhrSetup: token ? (xhr) => xhr.setRequestHeader('Authorization', `Bearer ${token}`) : undefined,
