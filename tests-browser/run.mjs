@@ -18,6 +18,7 @@ import { launch, openPage } from './lib/browser.mjs';
 import { startServer, findBinary, metrics } from './lib/server.mjs';
 import { readNpy, writePng, decodePng } from './lib/files.mjs';
 import { planesToImage } from '../web/src/planes.js';
+import { startReplay } from './lib/replay.mjs';
 
 const here = path.dirname(fileURLToPath(import.meta.url));
 const argv = process.argv.slice(2);
@@ -168,9 +169,14 @@ async function serverDecode(pngBytes, calibrationText, tag) {
   const dir = fs.mkdtempSync(path.join(os.tmpdir(), `fc-decode-${tag}-`));
   const frame = path.join(dir, 'frame_000000.png');
   fs.writeFileSync(frame, pngBytes);
-  fs.writeFileSync(path.join(dir, 'calibration.json'), calibrationText);
+  const calib = [];
+  if (calibrationText) {
+    // (null: the frame carries its calibration)
+    fs.writeFileSync(path.join(dir, 'calibration.json'), calibrationText);
+    calib.push('--calib', path.join(dir, 'calibration.json'));
+  }
   const out = path.join(dir, 'out');
-  execFileSync(BIN, ['decode', frame, '--calib', path.join(dir, 'calibration.json'), '--out', out, '--xyz', '--force'], { stdio: ['ignore', 'pipe', 'pipe'] });
+  execFileSync(BIN, ['decode', frame, ...calib, '--out', out, '--xyz', '--force'], { stdio: ['ignore', 'pipe', 'pipe'] });
   const npy = readNpy(fs.readFileSync(path.join(out, 'frame_000000_xyz.npy')));
   const tex = await decodePng(new Uint8Array(fs.readFileSync(path.join(out, 'frame_000000_texture.png'))));
   fs.rmSync(dir, { recursive: true, force: true });
@@ -235,6 +241,42 @@ async function compareTexture(page, ref, W, H) {
   return worst;
 }
 
+/**
+ * Freeze the frame on screen and check it: PNG — the page's image bytes are the unit's PNG;
+ * H.264 — its planes equal ffmpeg's decode of the same access units; then the whole XYZ target
+ * and sampleXYZ against `fringecast decode` of that frame, and the texture.
+ */
+async function checkFrame(page, init, calibText, encodingText, tag) {
+  await page.evaluate(() => window.fringecast.freeze(true));
+  await page.waitForTimeout(300);
+  try {
+    let pngBytes;
+    let planesExact = null;
+    if (init.codec.name === 'png') {
+      const u = await page.evaluate(() => window.fringecast.unitBase64());
+      assert(u, 'no unit kept for the frame on screen');
+      pngBytes = Buffer.from(u.payload, 'base64');
+      const img = await decodePng(new Uint8Array(pngBytes));
+      const mine = Buffer.from(await page.evaluate(() => window.fringecast.imageBase64()), 'base64');
+      assert(Buffer.compare(Buffer.from(img.data), mine) === 0, 'the page\'s decoded image differs from the PNG\'s bytes');
+    } else {
+      const f = await page.evaluate(() => window.fringecast.frame);
+      const units = await page.evaluate(() => window.fringecast.gopBase64());
+      const mine = Buffer.from(await page.evaluate(() => window.fringecast.imageBase64()), 'base64');
+      planesExact = ffmpegCompare(units, f, mine, init);
+      assert(planesExact.equal, `decoded planes differ from ffmpeg's: ${JSON.stringify(planesExact)}`);
+      pngBytes = writePng(f.width, f.height, f.channels, mine, `{"params":${encodingText}}`);
+    }
+    const ref = await serverDecode(pngBytes, calibText, tag);
+    const r = await compareGeometry(page, ref, init.width, init.height, 0.05);
+    const texWorst = await compareTexture(page, ref, init.width, init.height);
+    assert(texWorst <= 1, `texture differs from the server's by ${texWorst} DN`);
+    return { ...r, textureWorstDn: texWorst, planesExact };
+  } finally {
+    await page.evaluate(() => window.fringecast.freeze(false));
+  }
+}
+
 // ---------------------------------------------------------------------------------------------
 log(`# fringecast browser tests — ${BIN}`);
 log('# starting fringecast serve --source sim:bust …');
@@ -272,36 +314,9 @@ try {
 
   await test('lowlatency-geometry-matches-server-decode', async () => {
     assert(page && init, 'needs the page of lowlatency-steady');
-    await page.evaluate(() => window.fringecast.freeze(true));
-    await page.waitForTimeout(300);
-    const W = init.width, H = init.height;
-    let pngBytes;
-    let planesExact = null;
-    if (init.codec.name === 'png') {
-      const u = await page.evaluate(() => window.fringecast.unitBase64());
-      assert(u, 'no unit kept for the frame on screen');
-      pngBytes = Buffer.from(u.payload, 'base64');
-      // The bytes the GPU got are the PNG's bytes.
-      const img = await decodePng(new Uint8Array(pngBytes));
-      const mine = Buffer.from(await page.evaluate(() => window.fringecast.imageBase64()), 'base64');
-      assert(Buffer.compare(Buffer.from(img.data), mine) === 0, 'the page\'s decoded image differs from the PNG\'s bytes');
-    } else {
-      // H.264: the page's exact planes (VideoFrame.copyTo) against ffmpeg's decode of the same
-      // access units, then the same image through `fringecast decode`.
-      const f = await page.evaluate(() => window.fringecast.frame);
-      const units = await page.evaluate(() => window.fringecast.gopBase64());
-      const mine = Buffer.from(await page.evaluate(() => window.fringecast.imageBase64()), 'base64');
-      planesExact = ffmpegCompare(units, f, mine, init);
-      assert(planesExact.equal, `decoded planes differ from ffmpeg's: ${JSON.stringify(planesExact)}`);
-      pngBytes = writePng(f.width, f.height, f.channels, mine, `{"params":${encodingText}}`);
-    }
-    const ref = await serverDecode(pngBytes, calibText, 'll');
-    const r = await compareGeometry(page, ref, W, H, 0.05);
-    const texWorst = await compareTexture(page, ref, W, H);
-    assert(texWorst <= 1, `texture differs from the server's by ${texWorst} DN`);
-    await page.evaluate(() => window.fringecast.freeze(false));
-    report.measurements.geometryLowLatency = { ...r, textureWorstDn: texWorst, planesExact };
-    return { note: `${r.bothValid} px valid in both, ${r.onlyGpu}+${r.onlyServer} disagree, max |Δ| ${r.maxErrMm.toExponential(2)} mm, 81 sampleXYZ pixels within ${r.sampledWorstMm.toExponential(2)} mm, texture ±${texWorst}` };
+    const r = await checkFrame(page, init, calibText, encodingText, 'll');
+    report.measurements.geometryLowLatency = r;
+    return { note: `${r.bothValid} px valid in both, ${r.onlyGpu}+${r.onlyServer} disagree, max |Δ| ${r.maxErrMm.toExponential(2)} mm, 81 sampleXYZ pixels within ${r.sampledWorstMm.toExponential(2)} mm, texture ±${r.textureWorstDn}` };
   });
 
   await test('screenshot-shows-object', async () => {
@@ -367,6 +382,78 @@ try {
     const s = await screenshotStats(page, path.join(OUT, 'hls-texture.png'));
     assertPicture(s, 'HLS view');
     return { note: `${w.renderedPerSecond.toFixed(1)} frames/s, latency p50 ${w.latencyP50Ms} ms (${w.latencyHow}), geometry max |Δ| ${r.maxErrMm.toExponential(2)} mm` };
+  });
+
+  await test('layouts-and-pixel-formats', async () => {
+    // Every frame layout, and the H.264 pixel modes: RGB 4:2:0 (BT.601 in the page), GBR 4:4:4
+    // lossless, 4:0:0 grey. Each on its own small server.
+    const configs = [
+      ['paper', 'png'], ['luma_tiles_dual', 'png'],
+      ['paper_mosaic', 'h264:crf=12:pix=yuv420p:preset=ultrafast:zerolatency'],
+      ['paper', 'h264:lossless:pix=gbr:preset=ultrafast:zerolatency'],
+      ['luma_tiles', 'h264:crf=12:pix=gray:preset=ultrafast:zerolatency'],
+    ];
+    const out = {};
+    const notes = [];
+    const b = await launch();
+    try {
+      for (const [layout, video] of configs) {
+        const key = `${layout}+${video.split(':').slice(0, 3).join(':')}`;
+        const srv = await startServer({ bin: BIN, sources: ['sim:sphere'], loopFrames: 2, extra: ['--layout', layout, '--video', video] });
+        try {
+          const { page: p } = await openPage(b.ctx, `${srv.url}/?mode=lowlatency`);
+          await p.waitForFunction(() => window.fringecast && (window.fringecast.stats.framesRendered >= 3 || window.fringecast.stats.state === 'error' || window.fringecast.stats.errors > 0), null, { timeout: 120000, polling: 250 });
+          const st = await stats(p);
+          if (st.framesRendered < 3) {
+            out[key] = { ok: false, message: st.message, lastError: st.lastError };
+            notes.push(`${key}: not decoded (${st.lastError || st.message})`);
+            continue;
+          }
+          const it = await p.evaluate(() => window.fringecast.initText);
+          const pi = JSON.parse(it);
+          const r = await checkFrame(p, pi, rawMember(it, 'calibration'), rawMember(it, 'encoding'), layout);
+          out[key] = { ok: true, pixelFormat: st.pixelFormat, maxErrMm: r.maxErrMm, p999ErrMm: r.p999ErrMm, disagree: r.onlyGpu + r.onlyServer, textureWorstDn: r.textureWorstDn, planes: r.planesExact };
+          notes.push(`${key}: ${st.pixelFormat}, max |Δ| ${r.maxErrMm.toExponential(1)} mm`);
+        } finally {
+          await srv.stop();
+        }
+      }
+    } finally {
+      await b.close();
+    }
+    report.measurements.layouts = out;
+    // 4:0:0 is optional in browsers; every other combination must decode.
+    const failed = Object.entries(out).filter(([k, v]) => !v.ok && !k.includes('pix=gray'));
+    assert(failed.length === 0, `not decoded: ${JSON.stringify(failed)}`);
+    return { note: notes.join('; ') };
+  });
+
+  await test('bayer-texture-replay', async () => {
+    // The live pipeline sends grey texture; a Bayer-texture frame from `fringecast encode` of a
+    // colour capture, replayed by a stand-in server, exercises the demosaicing shader.
+    const dir = fs.mkdtempSync(path.join(os.tmpdir(), 'fc-bayer-'));
+    const b = await launch();
+    let rp = null;
+    try {
+      execFileSync(BIN, ['simulate', '--scene', 'bust', '--frames', '1', '--bayer', 'rggb', '--out', path.join(dir, 'cap')], { stdio: 'ignore' });
+      execFileSync(BIN, ['encode', path.join(dir, 'cap'), '--codec', 'png', '--layout', 'luma_tiles', '--out', path.join(dir, 'enc')], { stdio: 'ignore' });
+      rp = await startReplay([path.join(dir, 'enc', 'frame_000000.png')]);
+      const pi = JSON.parse(rp.initText);
+      assert(pi.encoding.texture.mode === 'bayer', `texture ${JSON.stringify(pi.encoding.texture)}`);
+      const { page: p } = await openPage(b.ctx, `${rp.url}/?mode=lowlatency`);
+      await waitFor(p, () => window.fringecast && window.fringecast.stats.framesRendered >= 2, null, 60000, 'replayed frames');
+      const r = await checkFrame(p, pi, null, JSON.stringify(pi.encoding), 'bayer');
+      await p.evaluate(() => { window.fringecast.setRender('texture'); window.fringecast.resetView(); });
+      await p.waitForTimeout(1500);
+      const s = await screenshotStats(p, path.join(OUT, 'bayer-texture.png'));
+      assertPicture(s, 'Bayer texture view');
+      report.measurements.bayer = { ...r, screenshot: s };
+      return { note: `rggb demosaiced texture within ±${r.textureWorstDn} DN of fringecast decode; geometry max |Δ| ${r.maxErrMm.toExponential(1)} mm` };
+    } finally {
+      if (rp) await rp.stop();
+      await b.close();
+      fs.rmSync(dir, { recursive: true, force: true });
+    }
   });
 
   await test('reconnect-and-stream-list', async () => {

@@ -112,20 +112,25 @@ export function planesToImage({ structure, hi, width: w, height: h, Y, U, V, lim
   const K_R = f32(1.402), K_GB = f32(0.344136), K_GR = f32(0.714136), K_B = f32(1.772);
   const Cb = new Float32Array(cw * ch), Cr = new Float32Array(cw * ch);
   for (let i = 0; i < cw * ch; i++) { Cb[i] = cv(U[i]); Cr[i] = cv(V[i]); }
-  const tap = (i, nn) => {
-    const k = i >> 1;
-    return i % 2 === 0 ? [Math.max(0, k - 1), k, 0.75] : [k, Math.min(k + 1, nn - 1), 0.25];
+  // Luma x ↦ chroma coordinate x/2 − 1/4: taps (i0, i1) and the weight of i1 (as the Rust
+  // decoder), precomputed per column and row.
+  const taps = (n, nc, sub) => {
+    const i0 = new Int32Array(n), i1 = new Int32Array(n), f = new Float32Array(n);
+    for (let i = 0; i < n; i++) {
+      if (!sub) { i0[i] = i1[i] = i; f[i] = 0; continue; }
+      const k = i >> 1;
+      if (i % 2 === 0) { i0[i] = Math.max(0, k - 1); i1[i] = k; f[i] = 0.75; } else { i0[i] = k; i1[i] = Math.min(k + 1, nc - 1); f[i] = 0.25; }
+    }
+    return [i0, i1, f];
   };
-  const vertical = structure === 420;
+  const [tx0, tx1, tfx] = taps(w, cw, structure !== 444);
+  const [ty0, ty1, tfy] = taps(h, ch, structure === 420);
   for (let y = 0; y < h; y++) {
-    const [y0, y1, fy] = vertical ? tap(y, ch) : [y, y, 0];
+    const r0 = ty0[y] * cw, r1 = ty1[y] * cw, fy = tfy[y], gy = 1 - fy;
     for (let x = 0; x < w; x++) {
-      const [x0, x1, fx] = structure === 444 ? [x, x, 0] : tap(x, cw);
-      const samp = (c) => {
-        const row = (yy) => f32(f32(c[yy * cw + x0] * (1 - fx)) + f32(c[yy * cw + x1] * fx));
-        return f32(f32(row(y0) * (1 - fy)) + f32(row(y1) * fy));
-      };
-      const b = samp(Cb), r = samp(Cr);
+      const x0 = tx0[x], x1 = tx1[x], fx = tfx[x], gx = 1 - fx;
+      const b = f32(f32(f32(f32(Cb[r0 + x0] * gx) + f32(Cb[r0 + x1] * fx)) * gy) + f32(f32(f32(Cb[r1 + x0] * gx) + f32(Cb[r1 + x1] * fx)) * fy));
+      const r = f32(f32(f32(f32(Cr[r0 + x0] * gx) + f32(Cr[r0 + x1] * fx)) * gy) + f32(f32(f32(Cr[r1 + x0] * gx) + f32(Cr[r1 + x1] * fx)) * fy));
       const yy = yv(Y[y * w + x]);
       const i = 3 * (y * w + x);
       out[i] = r8(f32(yy + f32(K_R * r)));
