@@ -542,6 +542,35 @@ class App {
     return t;
   }
 
+  /**
+   * Back-to-back frames for `ms` on the frame on screen, one per animation frame, each waited for
+   * on the GPU (readPixels of one pixel): {rebuild: true} re-runs the whole per-frame GPU path
+   * (upload, decode, geometry, surface, draw), else only the draw. Returns {fps, frames, step};
+   * the animation-frame rate (the display's, 60 Hz headless) caps it.
+   */
+  async renderRate(ms = 3000, { rebuild = false } = {}) {
+    if (!this.rec || !this.current) return null;
+    const gl = this.view.gl;
+    const u4 = new Uint8Array(4);
+    const was = this.frozen;
+    this.frozen = true;
+    const t0 = performance.now();
+    let n = 0;
+    try {
+      while (performance.now() - t0 < ms) {
+        await new Promise((r) => requestAnimationFrame(r));
+        if (rebuild) this.rec.update(this.current.image);
+        this.view.render();
+        this.view.renderer.setRenderTarget(null);
+        gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, u4);
+        n++;
+      }
+    } finally {
+      this.frozen = was;
+    }
+    return { fps: round1(n / ((performance.now() - t0) / 1000)), frames: n, step: this.step };
+  }
+
   // ---- API -----------------------------------------------------------------------------------
   sampleXYZ(x, y, opts = {}) {
     if (!this.rec || !this.current) return null;
@@ -595,6 +624,8 @@ window.fringecast = {
   xyzBase64: () => (app.rec && app.current ? b64(new Uint8Array(app.rec.readXYZ().buffer)) : null),
   /** Time the GPU work (ms, with gl.finish after each step) over `n` runs on the frame on screen. */
   profile: (n = 5) => app.profile(n),
+  /** Sustained frames/s over `ms` ms: {rebuild: true} the whole per-frame GPU path, else the draw. */
+  renderRate: (ms, opts) => app.renderRate(ms, opts),
   /** HLS timing internals (segments' first PTS and media times, the last grabbed frame). */
   hlsDebug: () => (app.source && app.source.frags ? { frags: [...app.source.frags.entries()], last: app.source.lastGrab, anchor: app.anchor } : null),
   setMode: (m) => app.setMode(m),
