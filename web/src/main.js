@@ -248,6 +248,7 @@ class App {
           this.closeConnection();
           this.scheduleReconnect(m.gotInit ? 'The connection to the server was lost.' : 'The server is not reachable.');
           break;
+        case 'anchor': this.anchor = { index: m.index, captureUs: m.captureUs, at: performance.now() }; break;
         case 'dropped': this.stats.framesDropped += m.frames; break;
         case 'skipped': this.stats.framesSkipped += m.n; break;
         case 'received': this.stats.framesReceived += m.n; break;
@@ -365,7 +366,12 @@ class App {
       this.source = null;
     } else {
       this.worker.postMessage({ type: 'unsubscribe' });
-      this.source = new HlsSource(init, withToken(init.hls), $('hlsvideo'), sink, events, Hls, token);
+      // The HLS clock: one low-latency unit header now and then (index ↔ capture time).
+      this.anchor = null;
+      this.worker.postMessage({ type: 'probe' });
+      clearInterval(this.probeTimer);
+      this.probeTimer = setInterval(() => { if (this.stats.mode === 'hls') this.worker.postMessage({ type: 'probe' }); }, 10000);
+      this.source = new HlsSource(init, withToken(init.hls), $('hlsvideo'), sink, events, Hls, token, () => this.anchor);
       this.source.start(channels, hs.native);
     }
   }
@@ -477,7 +483,8 @@ class App {
     const ll = this.win.latLong.values(now);
     s.latencyP50Ms = round1(percentile(ll, 0.5));
     s.latencyP95Ms = round1(percentile(ll, 0.95));
-    const lat = s.latencyMs === null ? '–' : `${s.latencyMs.toFixed(0)} ms${s.latencyHow === 'live-edge' ? ' (≈ live edge)' : ''}`;
+    const how = { 'live-edge': ' (≈ live edge)', pts: ' (PTS)', 'program-date-time': ' (PDT)' }[s.latencyHow] || '';
+    const lat = s.latencyMs === null ? '–' : `${s.latencyMs.toFixed(0)} ms${how}`;
     $('stats').textContent = [
       `${s.stream || '–'} · ${s.mode || '–'} · ${s.codec || '–'}${s.pixelFormat && s.codec !== 'png' ? ` (${s.pixelFormat})` : ''} · ${s.layout || '–'}`,
       `3D fps ${s.fps.toFixed(1)}   render fps ${s.renderFps.toFixed(1)}`,
@@ -535,6 +542,35 @@ class App {
     return t;
   }
 
+  /**
+   * Back-to-back frames for `ms` on the frame on screen, one per animation frame, each waited for
+   * on the GPU (readPixels of one pixel): {rebuild: true} re-runs the whole per-frame GPU path
+   * (upload, decode, geometry, surface, draw), else only the draw. Returns {fps, frames, step};
+   * the animation-frame rate (the display's, 60 Hz headless) caps it.
+   */
+  async renderRate(ms = 3000, { rebuild = false } = {}) {
+    if (!this.rec || !this.current) return null;
+    const gl = this.view.gl;
+    const u4 = new Uint8Array(4);
+    const was = this.frozen;
+    this.frozen = true;
+    const t0 = performance.now();
+    let n = 0;
+    try {
+      while (performance.now() - t0 < ms) {
+        await new Promise((r) => requestAnimationFrame(r));
+        if (rebuild) this.rec.update(this.current.image);
+        this.view.render();
+        this.view.renderer.setRenderTarget(null);
+        gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, u4);
+        n++;
+      }
+    } finally {
+      this.frozen = was;
+    }
+    return { fps: round1(n / ((performance.now() - t0) / 1000)), frames: n, step: this.step };
+  }
+
   // ---- API -----------------------------------------------------------------------------------
   sampleXYZ(x, y, opts = {}) {
     if (!this.rec || !this.current) return null;
@@ -588,6 +624,10 @@ window.fringecast = {
   xyzBase64: () => (app.rec && app.current ? b64(new Uint8Array(app.rec.readXYZ().buffer)) : null),
   /** Time the GPU work (ms, with gl.finish after each step) over `n` runs on the frame on screen. */
   profile: (n = 5) => app.profile(n),
+  /** Sustained frames/s over `ms` ms: {rebuild: true} the whole per-frame GPU path, else the draw. */
+  renderRate: (ms, opts) => app.renderRate(ms, opts),
+  /** HLS timing internals (segments' first PTS and media times, the last grabbed frame). */
+  hlsDebug: () => (app.source && app.source.frags ? { frags: [...app.source.frags.entries()], last: app.source.lastGrab, anchor: app.anchor } : null),
   setMode: (m) => app.setMode(m),
   setRender: (m) => app.setRender(m),
   /** Grid step 1, 2 or 4 (0: automatic). */
