@@ -34,23 +34,28 @@
 //! a few hundredths of a pixel, as large as the accuracy wanted here), while a corner is a
 //! point and projects exactly.
 //!
-//! # Accuracy on the virtual rig (σ = 1 DN, 15 poses; `tests/accuracy.rs`)
+//! # Accuracy on the virtual rig (σ = 1 DN, 30 poses of a 21 × 15 board; `tests/accuracy.rs`)
 //!
 //! Corner localisation: `findChessboardCornersSB` alone is off by about 0.1 px; `cornerSubPix`
 //! on the mean of all captures of a pose (white + fringes: more light, less noise, no 8-bit
 //! steps) brings it to about 0.018 px RMS against the truth. Projector points sampled at the
-//! true corners are within about 0.01 projector px. Measured: reprojection RMS 0.017 px
-//! (camera), 0.024 px (projector); focal lengths within 0.02 %, principal points within
-//! 0.35 px (camera) and 0.62 px (projector), baseline within 0.01 %.
+//! true corners are within about 0.01 projector px. Measured (29 of 30 views used: the
+//! detector misses one strongly tilted board, which is rejected): reprojection RMS 0.019 px
+//! (camera), 0.027 px (projector); focal lengths within 0.005 %, principal points within
+//! 0.1 px (camera) and 0.12 px (projector), baseline within 0.004 %.
 //!
-//! Reconstructing `sphere`, `steps` and `bust` with the estimated calibration gives a 3D error
-//! 1.01–1.02× that with the true calibration once the estimated camera frame is registered to
-//! the true one, but 2.8–3.5× without that registration: the estimated camera frame is rotated
-//! by `Δc / f` (about 2–3·10⁻⁴ rad for the 0.3 px principal-point error, which moves points at
-//! 750 mm by about 0.2 mm, more than the whole measurement noise of 0.08 mm). The principal
-//! point's uncertainty (OpenCV's estimate: 0.4–0.55 px) comes from its correlation with the
-//! tangential distortion terms, which the rig's camera has; without `p1, p2` the uncertainty
-//! drops to 0.2 px but the estimate is biased by 1.5–2 px.
+//! Reconstructing `sphere`, `steps` and `bust` with the estimated calibration gives an RMS 3D
+//! error 1.16×, 1.18× and 1.11× that with the true calibration, in the true camera frame;
+//! 1.00× once the estimated camera frame is registered onto the true one. What is left is the
+//! orientation of the estimated camera frame, `Δc / f` radians (7·10⁻⁵ rad here): the
+//! principal point is told apart from the tangential distortion terms (which the rig's camera
+//! has) only by corners far from the image centre, so `fringecast_sim::board`'s poses push
+//! a board that nearly fills the field towards every part of the image. With the earlier 15
+//! poses of an 11 × 8 board, the principal point was 0.35 px off and the ratios were 2.8–3.5×.
+//! Joint refinement (`joint_refinement`, intrinsics free in `stereoCalibrate`), with or
+//! without a distortion-free projector model, did not help on this rig: 1.17–1.30× against
+//! 1.12–1.20× for separate intrinsics, in a one-off parameter study (same captures, a cruder
+//! edge mask).
 //!
 //! The crate does no I/O: images come in as [`fringecast_core::Plane`]s, and calibration files
 //! as text ([`yaml`] for OpenCV FileStorage, [`file::CalibrationFile`] for fringecast's JSON

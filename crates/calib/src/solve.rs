@@ -315,8 +315,16 @@ pub fn calibrate(
             stereo_rms: None,
         };
         let mean = mean_image(v.white, v.fringes);
-        let Some(corners) = detect(v.white, Some(&mean), board, opts.corners)? else {
-            reports.push(reject("board not found in the white image".into()));
+        let corners = match detect(v.white, Some(&mean), board, opts.corners)? {
+            Some(c) => Some(c),
+            // the mean of all captures is a less noisy view of the board (a strongly
+            // foreshortened board is sometimes found in it and not in the white image alone)
+            None => detect(&mean_u8(&mean, w, h)?, Some(&mean), board, opts.corners)?,
+        };
+        let Some(corners) = corners else {
+            reports.push(reject(
+                "board not found in the white image nor in the mean of its captures".into(),
+            ));
             continue;
         };
         found_any = true;
@@ -499,6 +507,18 @@ pub fn calibrate(
             projector_model: opts.projector_model,
             views: reports,
         },
+    })
+}
+
+/// The mean image rounded to 8 bits.
+fn mean_u8(mean: &[f32], w: usize, h: usize) -> Result<Plane<u8>, CalibError> {
+    let data = mean
+        .iter()
+        .map(|&v| v.round().clamp(0.0, 255.0) as u8)
+        .collect();
+    Plane::from_vec(w, h, data).map_err(|e| CalibError::OpenCv {
+        call: "mean image",
+        message: e.to_string(),
     })
 }
 

@@ -34,7 +34,7 @@ fn captures() -> &'static Captures {
         let spec = BoardSpec::default();
         let patterns = calibration_patterns(rig.projector.width, rig.projector.height);
         let r = BoardRenderer::new(&rig, spec, &patterns, RenderOptions::default()).unwrap();
-        let poses: Vec<BoardCapture> = calibration_poses()
+        let poses: Vec<BoardCapture> = calibration_poses(&rig, &spec)
             .into_iter()
             .enumerate()
             .map(|(i, f)| r.render(f, i as u64))
@@ -139,11 +139,18 @@ fn calibration_meets_the_accuracy_targets() {
         blt,
         100.0 * rel(bl, blt)
     );
-    assert_eq!(
+    // findChessboardCornersSB misses one of the strongly tilted boards (pose_28 with this
+    // seed): it is rejected as "board not found", as the pipeline must do
+    assert!(
+        rep.used_views + 1 >= c.poses.len(),
+        "{} of {} simulated views usable",
         rep.used_views,
-        c.poses.len(),
-        "every simulated view is usable"
+        c.poses.len()
     );
+    for v in rep.views.iter().filter(|v| !v.used) {
+        let why = v.rejected.as_deref().unwrap_or("");
+        assert!(why.starts_with("board not found"), "{}: {why}", v.name);
+    }
     assert!(rep.camera_rms < 0.05, "camera RMS {}", rep.camera_rms);
     assert!(
         rep.projector_rms < 0.1,
@@ -347,8 +354,8 @@ fn reconstruction_with_the_estimated_calibration_is_nearly_as_accurate() {
             scene.name()
         );
         assert!(
-            r_est <= 5.0 * r_true,
-            "{}: raw {r_est} vs {r_true}",
+            r_est <= 1.5 * r_true,
+            "{}: in the true camera frame {r_est} vs {r_true}",
             scene.name()
         );
     }
@@ -359,9 +366,13 @@ fn too_few_usable_views_is_an_error_that_names_the_rejected_views() {
     let c = captures();
     let mut vs = views(c);
     vs.truncate(4);
-    // a view with a blank white image: board not found
+    // a view with a blank white image and flat fringes: board not found
     let blank = Plane::new(c.rig.camera.width, c.rig.camera.height, 0u8);
+    let flat: Vec<Plane<u8>> = (0..c.patterns.image_count())
+        .map(|_| Plane::new(c.rig.camera.width, c.rig.camera.height, 120u8))
+        .collect();
     vs[3].white = &blank;
+    vs[3].fringes = &flat;
     let e = calibrate(&c.board, &c.patterns, &vs, &CalibrateOptions::default()).unwrap_err();
     let msg = e.to_string();
     assert!(
@@ -393,7 +404,7 @@ fn phase_invalid_at_the_features_rejects_the_view() {
     let why = r.report.views[2].rejected.as_deref().unwrap_or("");
     assert!(!r.report.views[2].used);
     assert!(
-        why.starts_with("phase invalid at 88 of 88 features: feature 0 at ("),
+        why.starts_with("phase invalid at 315 of 315 features: feature 0 at ("),
         "{why}"
     );
     assert!(why.contains("valid phase pixels around it"), "{why}");
@@ -417,17 +428,19 @@ fn phase_invalid_at_the_features_rejects_the_view() {
 fn a_board_never_found_and_inconsistent_sizes_are_errors() {
     let c = captures();
     let blank = Plane::new(c.rig.camera.width, c.rig.camera.height, 30u8);
+    let blanks = vec![blank.clone(); c.patterns.image_count()];
     let mut vs = views(c);
     vs.truncate(6);
     for v in vs.iter_mut() {
         v.white = &blank;
+        v.fringes = &blanks;
     }
     let e = calibrate(&c.board, &c.patterns, &vs, &CalibrateOptions::default()).unwrap_err();
     assert!(
         matches!(e, CalibError::BoardNeverFound { views: 6, .. }),
         "{e}"
     );
-    assert!(e.to_string().contains("11×8"), "{e}");
+    assert!(e.to_string().contains("21×15"), "{e}");
 
     let small = Plane::new(320, 240, 0u8);
     let mut vs = views(c);

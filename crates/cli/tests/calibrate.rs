@@ -49,7 +49,7 @@ fn simulated_boards_calibrate_and_the_calibration_reconstructs() {
         "rig.json",
         "calib_capture.json",
         "pose_00/img_00.png",
-        "pose_14/img_24.png",
+        "pose_29/img_24.png",
         "pose_03/truth_corners.json",
     ] {
         assert!(cal.join(f).is_file(), "{f} missing");
@@ -67,7 +67,11 @@ fn simulated_boards_calibrate_and_the_calibration_reconstructs() {
         .unwrap();
     assert!(o.status.success(), "{}", stderr_of(&o));
     let log = stderr_of(&o);
-    assert!(log.contains("15 of 15 views used"), "{log}");
+    // one strongly tilted board may be missed by the detector (rejected, not fatal)
+    assert!(
+        log.contains("30 of 30 views used") || log.contains("29 of 30 views used"),
+        "{log}"
+    );
     let c: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
     let t = rig();
     for dev in ["camera", "projector"] {
@@ -214,13 +218,19 @@ fn bad_calibration_input_fails_clearly_without_output() {
         "only 3 usable board view(s), expected at least 5",
     );
 
-    // a board never found: every white image blank
+    // a board never found: every image blank (the board is looked for in the white image,
+    // then in the mean of all captures of the pose)
     let blank = tmp.path().join("blank");
     copy_capture(&cal, &blank, 6);
     let black = fringecast_core::Plane::new(640, 480, 0u8);
     for i in 0..6 {
-        fringecast_io::image::write_grey8(&blank.join(format!("pose_{i:02}/img_00.png")), &black)
+        for k in 0..25 {
+            fringecast_io::image::write_grey8(
+                &blank.join(format!("pose_{i:02}/img_{k:02}.png")),
+                &black,
+            )
             .unwrap();
+        }
     }
     fails(&blank, &out, "was not found in any of the 6 view(s)");
 

@@ -16,8 +16,9 @@
 //! vertical and horizontal multi-frequency sets (a single-period group plus finer groups, four
 //! steps each), unwrapped hierarchically by `fringecast_phase::hierarchical`.
 //!
-//! [`calibration_poses`] gives 15 poses at 600–850 mm with tilts up to 35° that keep the whole
-//! board inside both the camera's and the projector's images of the default rig.
+//! [`calibration_poses`] gives 30 poses at 640–900 mm with tilts up to 40° that keep the whole
+//! board inside both the camera's and the projector's images, pushed towards every part of
+//! the camera image.
 
 use std::f64::consts::PI;
 use std::sync::Arc;
@@ -51,14 +52,16 @@ pub struct BoardSpec {
 }
 
 impl Default for BoardSpec {
-    /// 11 × 8 inner corners (12 × 9 squares) of 14 mm with a 10 mm border, reflectance 0.9 and
-    /// 0.3, 1 mm edge width (about two camera pixels at 700 mm: with point-sampled rendering a
-    /// sharper print would alias and bias the corners by a few hundredths of a pixel).
+    /// 21 × 15 inner corners (22 × 16 squares) of 10 mm with a 10 mm border (240 × 180 mm,
+    /// 80 % of the camera's field width at 700 mm: the corners reach far from the image
+    /// centre), reflectance 0.9 and 0.3, 1 mm edge width (about two camera pixels at 700 mm:
+    /// with point-sampled rendering a sharper print would alias and bias the corners by a few
+    /// hundredths of a pixel).
     fn default() -> Self {
         Self {
-            inner_cols: 11,
-            inner_rows: 8,
-            square: 14.0,
+            inner_cols: 21,
+            inner_rows: 15,
+            square: 10.0,
             margin: 10.0,
             light: 0.9,
             dark: 0.3,
@@ -154,36 +157,86 @@ pub fn board_to_camera(frame: &Frame, p: Vec3) -> Vec3 {
     ]
 }
 
-/// Fifteen board poses for the default rig (board → camera frame): distances 600–850 mm,
-/// tilts up to 35° about both image axes, some in-plane rotation and lateral offsets.
-pub fn calibration_poses() -> Vec<Frame> {
-    // (x, y, z) mm, rotation vector in degrees
-    const POSES: [([f64; 3], [f64; 3]); 15] = [
-        ([0.0, 0.0, 700.0], [0.0, 0.0, 0.0]),
-        ([0.0, -5.0, 640.0], [25.0, 0.0, 0.0]),
-        ([0.0, 5.0, 640.0], [-25.0, 0.0, 0.0]),
-        ([-10.0, 0.0, 720.0], [0.0, 30.0, 0.0]),
-        ([10.0, 0.0, 720.0], [0.0, -30.0, 0.0]),
-        ([-55.0, -35.0, 800.0], [20.0, 20.0, 5.0]),
-        ([55.0, -35.0, 800.0], [20.0, -20.0, -5.0]),
-        ([-55.0, 35.0, 800.0], [-20.0, 20.0, -5.0]),
-        ([55.0, 35.0, 800.0], [-20.0, -20.0, 5.0]),
-        ([-40.0, 0.0, 850.0], [10.0, 30.0, 10.0]),
-        ([40.0, 0.0, 850.0], [-10.0, -30.0, -10.0]),
-        ([0.0, -10.0, 760.0], [32.0, 12.0, 0.0]),
-        ([0.0, 10.0, 760.0], [-32.0, -12.0, 0.0]),
-        ([-20.0, 0.0, 680.0], [0.0, 35.0, 15.0]),
-        ([20.0, 0.0, 680.0], [0.0, -35.0, -15.0]),
-    ];
-    POSES
-        .iter()
-        .map(|(o, r)| {
-            Frame::new(
-                *o,
-                [r[0].to_radians(), r[1].to_radians(), r[2].to_radians()],
-            )
-        })
-        .collect()
+/// Number of board poses of [`calibration_poses`].
+pub const CALIBRATION_POSES: usize = 30;
+
+/// Largest tilt of the board against the camera's image plane in [`calibration_poses`]
+/// (degrees).
+pub const CALIBRATION_TILT_DEG: f64 = 40.0;
+
+/// Depths of the board centres in [`calibration_poses`] before any push back (mm): the
+/// measurement volume of the scenes (about 650–850 mm) and a little more.
+pub const CALIBRATION_DEPTHS: (f64, f64) = (640.0, 860.0);
+
+/// Smallest distance (pixels) kept between the board's outline and the border of the camera
+/// and projector images in [`calibration_poses`].
+pub const CALIBRATION_MARGIN_PX: f64 = 20.0;
+
+/// Smallest width (camera pixels) of a foreshortened square in [`calibration_poses`]: the
+/// checkerboard detector needs squares of about this size on a strongly tilted board.
+pub const CALIBRATION_MIN_SQUARE_PX: f64 = 16.0;
+
+/// [`CALIBRATION_POSES`] board poses (board → camera frame) for the rig `calib` and the board
+/// `spec`, chosen for a well-conditioned calibration:
+///
+/// * depths spread over [`CALIBRATION_DEPTHS`] (golden-ratio sequence);
+/// * tilts of [`CALIBRATION_TILT_DEG`] (every third pose 60 % of it; the first pose facing the
+///   camera) about axes turning by the golden angle from pose to pose, so that every direction
+///   of foreshortening appears; less where the squares would be foreshortened below
+///   [`CALIBRATION_MIN_SQUARE_PX`];
+/// * in-plane rotations of 0, ±9° and ±15°;
+/// * each board pushed sideways (in a direction turning by another golden angle) as far as it
+///   stays [`CALIBRATION_MARGIN_PX`] inside both images (every fourth pose half as far), so
+///   the corners reach into every part of the camera image: the principal point and the
+///   tangential distortion terms are told apart only by features far from the centre.
+///
+/// A board that does not fit at its depth is moved back in 10 mm steps until it does.
+/// Deterministic.
+pub fn calibration_poses(calib: &Calibration, spec: &BoardSpec) -> Vec<Frame> {
+    let golden_angle = 137.507_764_f64.to_radians();
+    let (z_near, z_far) = CALIBRATION_DEPTHS;
+    let tilt = CALIBRATION_TILT_DEG;
+    let mut out = Vec::with_capacity(CALIBRATION_POSES);
+    for k in 0..CALIBRATION_POSES {
+        let kf = k as f64;
+        let mut z = z_near + (z_far - z_near) * ((kf * 0.618_034) % 1.0);
+        let phi = kf * golden_angle;
+        let mag = match k {
+            0 => 0.0,
+            _ if k % 3 == 2 => 0.6 * tilt,
+            _ => tilt,
+        };
+        let psi = [0.0, 9.0, -9.0, 15.0, -15.0][k % 5];
+        // at depth z the tilt is also kept small enough for the squares to stay at least
+        // CALIBRATION_MIN_SQUARE_PX wide in the image once foreshortened
+        let rotation = |z: f64| {
+            let cos_min = CALIBRATION_MIN_SQUARE_PX * z / (spec.square * calib.camera.fx);
+            let m = mag.min(cos_min.clamp(0.0, 1.0).acos().to_degrees());
+            [
+                (m * phi.cos()).to_radians(),
+                (m * phi.sin()).to_radians(),
+                f64::to_radians(psi),
+            ]
+        };
+        let dir_angle = kf * 2.399_963 + 1.0;
+        let dir = [dir_angle.cos(), dir_angle.sin()];
+        let at = |z: f64, s: f64| Frame::new([dir[0] * s * z, dir[1] * s * z, z], rotation(z));
+        while pose_margin(calib, spec, &at(z, 0.0)) < CALIBRATION_MARGIN_PX && z < 2000.0 {
+            z += 10.0;
+        }
+        // the sideways offset (as a fraction of the depth) that just keeps the margin
+        let (mut lo, mut hi) = (0.0, 0.5);
+        for _ in 0..30 {
+            let m = 0.5 * (lo + hi);
+            if pose_margin(calib, spec, &at(z, m)) >= CALIBRATION_MARGIN_PX {
+                lo = m;
+            } else {
+                hi = m;
+            }
+        }
+        out.push(at(z, if k % 4 == 3 { 0.5 * lo } else { lo }));
+    }
+    out
 }
 
 /// Vertical then horizontal multi-frequency fringes whose absolute phase needs no calibration:
@@ -358,17 +411,18 @@ mod tests {
             assert!((a - e).abs() > 0.5, "{a} {e}");
             assert!((a - b.albedo(c[0] - d, c[1] - d)).abs() < 1e-6);
         }
-        // the first square (top left) is dark, the border is light
+        // the first square (top left) is dark, the border is light (to the blur of the print:
+        // at the centre of a 10 mm square the 1 mm edge profile is within 0.4 % of its plateau)
         let c = b.corner(0, 0);
-        assert!((b.albedo(c[0] - 0.5 * b.square, c[1] - 0.5 * b.square) - b.dark).abs() < 1e-3);
+        assert!((b.albedo(c[0] - 0.5 * b.square, c[1] - 0.5 * b.square) - b.dark).abs() < 5e-3);
         let (hx, hy) = b.half_size();
-        assert!((b.albedo(-hx + 1.0, -hy + 1.0) - b.light).abs() < 1e-3);
+        assert!((b.albedo(-hx + 1.0, -hy + 1.0) - b.light).abs() < 5e-3);
         // a light outer square meets the light border without a seam
         let c = b.corner(1, 0);
         let x = c[0] - 0.5 * b.square;
         let y_edge = c[1] - b.square;
         for dy in [-1.0, -0.3, 0.0, 0.3, 1.0] {
-            assert!((b.albedo(x, y_edge + dy) - b.light).abs() < 1e-3, "{dy}");
+            assert!((b.albedo(x, y_edge + dy) - b.light).abs() < 5e-3, "{dy}");
         }
         // a dark outer square meets it with the blurred edge: the mean at the edge line
         let x = c[0] + 0.5 * b.square;
@@ -379,14 +433,35 @@ mod tests {
     fn every_pose_keeps_the_board_inside_camera_and_projector() {
         let rig = default_rig();
         let b = BoardSpec::default();
-        let poses = calibration_poses();
-        assert!(poses.len() >= 12);
+        let poses = calibration_poses(&rig, &b);
+        assert_eq!(poses.len(), CALIBRATION_POSES);
+        let (mut zlo, mut zhi, mut tilt_max) = (f64::INFINITY, 0.0f64, 0.0f64);
         for (k, f) in poses.iter().enumerate() {
             let m = pose_margin(&rig, &b, f);
-            assert!(m > 8.0, "pose {k}: margin {m:.1} px");
+            assert!(
+                m >= CALIBRATION_MARGIN_PX - 1e-6,
+                "pose {k}: margin {m:.1} px"
+            );
             let z = f.origin[2];
-            assert!((600.0..=850.0).contains(&z));
+            assert!((640.0..=900.0).contains(&z), "pose {k}: z = {z}");
+            zlo = zlo.min(z);
+            zhi = zhi.max(z);
+            // angle between the board normal and the optical axis
+            tilt_max = tilt_max.max(f.rotation[2][2].acos().to_degrees());
         }
+        assert!(zlo < 660.0 && zhi > 840.0, "{zlo} {zhi}");
+        assert!(tilt_max > 39.0 && tilt_max <= 40.0 + 1e-9, "{tilt_max}");
+        // the corners reach every part of the camera image: each of the 3 × 3 cells of the
+        // image holds corners of some pose
+        let mut cells = [false; 9];
+        for f in &poses {
+            for p in b.corners() {
+                let (u, v) = rig.camera.project(board_to_camera(f, p)).unwrap();
+                let (i, j) = ((3.0 * u / 640.0) as usize, (3.0 * v / 480.0) as usize);
+                cells[3 * j.min(2) + i.min(2)] = true;
+            }
+        }
+        assert!(cells.iter().all(|&c| c), "{cells:?}");
     }
 
     #[test]

@@ -41,7 +41,7 @@ pub fn simulate_board(s: BoardSim<'_>) -> Result<()> {
     let spec = BoardSpec::default();
     let patterns = calibration_patterns(rig.projector.width, rig.projector.height);
     let renderer = BoardRenderer::new(&rig, spec, &patterns, s.opts.clone())?;
-    let poses = calibration_poses();
+    let poses = calibration_poses(&rig, &spec);
     let names: Vec<String> = (0..poses.len()).map(|i| format!("pose_{i:02}")).collect();
     let board = BoardGeometry::Chessboard {
         inner_cols: spec.inner_cols,
