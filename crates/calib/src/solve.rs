@@ -234,7 +234,8 @@ fn calibrate_device(
 
 /// Calibrate a camera + projector rig from board views (Zhang & Huang 2006).
 ///
-/// Each view is checked (image sizes, image count), the board is detected in its white image,
+/// Each view is checked (image sizes, image count), the board is detected in its white image
+/// (or, failing that, in the mean of all its captures),
 /// and the projector point of every feature is read from the absolute phase maps. A view is
 /// rejected (and reported, with the reason) when the board is not found or the phase is
 /// invalid at any feature. The rest are calibrated: the camera and the projector separately
