@@ -10,6 +10,7 @@
 pub mod hub;
 pub mod pipeline;
 pub mod protocol;
+pub mod replay;
 pub mod server;
 pub mod soak;
 pub mod source;

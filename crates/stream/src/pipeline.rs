@@ -7,7 +7,9 @@ use std::sync::mpsc::{sync_channel, TrySendError};
 use std::sync::Arc;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-use fringecast_codec::{EncodedImage, Encoder, EncoderConfig, FrameHeader, FrameLayout};
+use fringecast_codec::{
+    EncodedImage, Encoder, EncoderConfig, FrameHeader, FrameLayout, TextureMode,
+};
 use fringecast_core::{PatternGroup, Plane};
 use fringecast_geometry::{Frame3d, Reconstructor, SensorConfig};
 
@@ -63,6 +65,17 @@ fn now_us() -> u64 {
 impl Stream {
     /// Load the source and start the pipeline.
     pub fn start(spec: &SourceSpec, cfg: &StreamConfig) -> Result<Self, StreamError> {
+        if let SourceSpec::Recording(path) = spec {
+            if cfg.record.is_some() {
+                return Err(StreamError::Config(
+                    "--record needs a live source (sim:SCENE or a capture folder), not a \
+                     recording"
+                        .into(),
+                ));
+            }
+            let rec = crate::replay::Recording::open(path)?;
+            return Self::start_replay(spec.id(), rec, cfg);
+        }
         let src = Source::load(spec)?;
         Self::start_with(spec.id(), src, cfg)
     }
@@ -78,9 +91,13 @@ impl Stream {
             src.bayer,
             SensorConfig::default(),
         )?;
-        // The texture travels as grey (for Bayer captures: the demosaiced colour's grey); the
-        // init message's `bayer` field still names the sensor layout.
-        let ecfg = EncoderConfig::new(cfg.layout, axis, t1, t2);
+        // The texture: grey for grey sensors; for Bayer sensors the raw colour-filter samples
+        // (the Malvar–He–Cutler demosaic keeps each pixel's own channel), which the client
+        // demosaics with the layout named in `encoding.texture` and the init message's `bayer`.
+        let mut ecfg = EncoderConfig::new(cfg.layout, axis, t1, t2);
+        if let Some(cfa) = src.bayer {
+            ecfg.texture = TextureMode::Bayer { cfa };
+        }
         let encoder = Encoder::new(&src.calibration, &ecfg)?;
         let header = FrameHeader {
             params: encoder.params().clone(),
@@ -251,6 +268,160 @@ impl Stream {
             hub,
             stop,
             threads: vec![capture, process],
+        })
+    }
+}
+
+impl Stream {
+    /// Replay a recording: one thread reads its access units and publishes them unchanged at
+    /// the recording's frame rate, looped (see [`crate::replay`]). The layout and video
+    /// options of `cfg` do not apply (the recording's own are used); its HLS window does.
+    pub fn start_replay(
+        id: String,
+        rec: crate::replay::Recording,
+        cfg: &StreamConfig,
+    ) -> Result<Self, StreamError> {
+        let params = rec.header.frame.params.clone();
+        let vcfg = rec.header.video.clone();
+        let bayer = match params.texture {
+            TextureMode::Bayer { cfa } => Some(cfa),
+            _ => None,
+        };
+        let codec = serde_json::json!({
+            "name": "h264",
+            "codec_string": crate::video::codec_string(&rec.parameter_sets),
+            "video": vcfg,
+        });
+        let init = InitMessage {
+            kind: "init".into(),
+            protocol: PROTOCOL_VERSION,
+            stream: id.clone(),
+            width: params.width,
+            height: params.height,
+            bayer,
+            fps: vcfg.fps,
+            codec,
+            encoding: params.clone(),
+            calibration: rec.calibration.clone(),
+            hls: Some(format!("/hls/{id}/index.m3u8")),
+            lowlatency: serde_json::json!({ "subscribe": { "type": "subscribe", "channel": "lowlatency" }, "header_bytes": crate::protocol::AU_HEADER }),
+        };
+        let init_text =
+            serde_json::to_string(&init).map_err(|e| StreamError::Config(e.to_string()))?;
+        let hub = Arc::new(Hub::new(
+            id,
+            init_text,
+            params.width,
+            params.height,
+            vcfg.fps,
+            "h264".into(),
+            params.layout.name().into(),
+            true,
+            cfg.hls_window,
+        ));
+        hub.publish(AccessUnit {
+            index: 0,
+            capture_us: now_us(),
+            flags: FLAG_CONFIG,
+            data: rec.parameter_sets.clone(),
+        });
+        let stop = Arc::new(AtomicBool::new(false));
+        let (hub_r, stop_r) = (hub.clone(), stop.clone());
+        let period = Duration::from_secs_f64(1.0 / vcfg.fps);
+        let shown = rec.path.display().to_string();
+        let replay = std::thread::Builder::new()
+            .name(format!("replay-{}", hub.id))
+            .spawn(move || {
+                let m = &hub_r.metrics;
+                let mut seg = fringecast_codec::video::TsSegmenter::new(vcfg.fps);
+                let mut next = Instant::now();
+                let mut i = 0u64;
+                'outer: while !stop_r.load(Ordering::Relaxed) {
+                    let mut reader = match rec.reader() {
+                        Ok(r) => r,
+                        Err(e) => {
+                            tracing::error!(
+                                "stream {}: cannot reopen the recording: {e}",
+                                hub_r.id
+                            );
+                            break;
+                        }
+                    };
+                    let mut in_pass = 0u64;
+                    loop {
+                        if stop_r.load(Ordering::Relaxed) {
+                            break 'outer;
+                        }
+                        let au = match fringecast_codec::video::AccessUnitSource::next_access_unit(
+                            &mut reader,
+                        ) {
+                            Ok(Some(au)) => au,
+                            Ok(None) => break,
+                            Err(e) => {
+                                tracing::error!("stream {}: reading the recording: {e}", hub_r.id);
+                                break 'outer;
+                            }
+                        };
+                        in_pass += 1;
+                        let t0 = Instant::now();
+                        Hub::add(&m.frames_captured, 1);
+                        let dts = vcfg.pts_of(i);
+                        let au = fringecast_codec::video::AccessUnit {
+                            pts: dts + (au.pts - au.dts).max(0),
+                            dts,
+                            key: au.key,
+                            data: au.data,
+                        };
+                        match seg.push(&au) {
+                            Ok(Some(s)) => hub_r.push_segment(crate::hub::Segment {
+                                sequence: s.sequence,
+                                duration: s.duration(),
+                                bytes: Arc::new(s.data),
+                            }),
+                            Ok(None) => {}
+                            Err(e) => {
+                                tracing::error!("stream {}: segmenting: {e}", hub_r.id);
+                                break 'outer;
+                            }
+                        }
+                        hub_r.publish(AccessUnit {
+                            index: i,
+                            capture_us: now_us(),
+                            flags: if au.key { FLAG_KEY } else { 0 },
+                            data: au.data,
+                        });
+                        Hub::add(&m.frames_encoded, 1);
+                        m.pipeline_us
+                            .store(t0.elapsed().as_micros() as u64, Ordering::Relaxed);
+                        i += 1;
+                        next += period;
+                        let now = Instant::now();
+                        if next > now {
+                            std::thread::sleep(next - now);
+                        } else {
+                            next = now;
+                        }
+                    }
+                    if in_pass == 0 {
+                        tracing::error!("stream {}: the recording has no frames", hub_r.id);
+                        break;
+                    }
+                }
+            })
+            .map_err(StreamError::Server)?;
+        tracing::info!(
+            "stream {} started: replaying {} ({}×{} at {} fps, {} layout)",
+            hub.id,
+            shown,
+            hub.width,
+            hub.height,
+            hub.fps,
+            hub.layout
+        );
+        Ok(Self {
+            hub,
+            stop,
+            threads: vec![replay],
         })
     }
 }

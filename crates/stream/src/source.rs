@@ -1,5 +1,7 @@
 //! Sources of fringe captures: the virtual rig (a pre-rendered moving sequence, looped) and
-//! capture folders (replayed at their frame rate, looped).
+//! capture folders (replayed at their frame rate, looped). A recording (`rec.mp4`, written by
+//! `--record` or `fringecast encode`) is not a source of captures: its access units are re-sent
+//! as they are ([`crate::replay`]).
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -21,6 +23,9 @@ pub enum SourceSpec {
     },
     /// A capture folder.
     Folder(PathBuf),
+    /// An MP4 recording with its recording header (parameters and calibration), replayed at
+    /// its frame rate, looped, without re-encoding.
+    Recording(PathBuf),
 }
 
 impl SourceSpec {
@@ -36,8 +41,12 @@ impl SourceSpec {
         if p.is_dir() {
             return Ok(SourceSpec::Folder(p));
         }
+        if p.is_file() {
+            return Ok(SourceSpec::Recording(p));
+        }
         Err(StreamError::Config(format!(
-            "--source {s:?}: expected sim:SCENE (sphere, steps, bust) or a capture folder with capture.json"
+            "--source {s:?}: expected sim:SCENE (sphere, steps, bust), a capture folder with \
+             capture.json or a recording (rec.mp4); no such file or folder"
         )))
     }
 
@@ -45,16 +54,18 @@ impl SourceSpec {
     pub fn id(&self) -> String {
         match self {
             SourceSpec::Sim { scene, .. } => scene.name().to_string(),
-            SourceSpec::Folder(p) => p
-                .file_name()
-                .map(|n| {
-                    n.to_string_lossy()
-                        .chars()
-                        .filter(|c| c.is_ascii_alphanumeric() || *c == '-' || *c == '_')
-                        .collect()
-                })
-                .filter(|s: &String| !s.is_empty())
-                .unwrap_or_else(|| "capture".into()),
+            SourceSpec::Folder(p) | SourceSpec::Recording(p) => match self {
+                SourceSpec::Recording(_) => p.file_stem(),
+                _ => p.file_name(),
+            }
+            .map(|n| {
+                n.to_string_lossy()
+                    .chars()
+                    .filter(|c| c.is_ascii_alphanumeric() || *c == '-' || *c == '_')
+                    .collect()
+            })
+            .filter(|s: &String| !s.is_empty())
+            .unwrap_or_else(|| "capture".into()),
         }
     }
 }
@@ -79,9 +90,15 @@ pub struct Source {
 }
 
 impl Source {
-    /// Load (render, or read) every frame of the source into memory.
+    /// Load (render, or read) every frame of the source into memory. A recording has no
+    /// captures to load (see [`crate::replay::Recording`]).
     pub fn load(spec: &SourceSpec) -> Result<Self, StreamError> {
         match spec {
+            SourceSpec::Recording(p) => Err(StreamError::Config(format!(
+                "{}: a recording holds encoded video, not fringe captures; it is replayed \
+                 as it is (Stream::start)",
+                p.display()
+            ))),
             SourceSpec::Sim { scene, loop_frames } => {
                 let n = (*loop_frames).clamp(1, 3600);
                 let rig = default_rig();

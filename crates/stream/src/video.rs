@@ -97,7 +97,45 @@ pub struct H264Stage {
     aus: Vec<fringecast_codec::video::AccessUnit>,
     segments: Vec<fringecast_codec::video::TsSegment>,
     codec_string: String,
-    recorder: Option<fringecast_codec::video::Mp4Writer>,
+    recorder: Option<Recorder>,
+}
+
+/// An MP4 recording being written: to a hidden temporary file beside the target, renamed to
+/// the target only when it is finished, removed when the stream ends without finishing it
+/// (an error on the way): a half-written recording never appears under the target's name.
+struct Recorder {
+    writer: Option<fringecast_codec::video::Mp4Writer>,
+    tmp: std::path::PathBuf,
+    path: std::path::PathBuf,
+}
+
+impl Recorder {
+    fn finish(mut self) -> Result<(), StreamError> {
+        if let Some(w) = self.writer.take() {
+            w.finish()?;
+            std::fs::rename(&self.tmp, &self.path).map_err(|e| {
+                StreamError::Config(format!(
+                    "cannot move the recording {} to {}: {e}",
+                    self.tmp.display(),
+                    self.path.display()
+                ))
+            })?;
+            tracing::info!("recording {} finished", self.path.display());
+        }
+        Ok(())
+    }
+}
+
+impl Drop for Recorder {
+    fn drop(&mut self) {
+        if self.writer.take().is_some() {
+            let _ = std::fs::remove_file(&self.tmp);
+            tracing::error!(
+                "recording {} not finished; nothing was written",
+                self.path.display()
+            );
+        }
+    }
 }
 
 impl std::fmt::Debug for H264Stage {
@@ -148,9 +186,20 @@ impl H264Stage {
         header: FrameHeader,
     ) -> Result<(), StreamError> {
         let h = fringecast_codec::video::RecordingHeader::new(header, self.cfg.clone());
-        self.recorder = Some(fringecast_codec::video::Mp4Writer::create(
-            path, &self.enc, &h,
-        )?);
+        let name = path
+            .file_name()
+            .ok_or_else(|| {
+                StreamError::Config(format!("--record {}: not a file name", path.display()))
+            })?
+            .to_string_lossy()
+            .into_owned();
+        let tmp = path.with_file_name(format!(".{name}.{}.part", std::process::id()));
+        let writer = fringecast_codec::video::Mp4Writer::create(&tmp, &self.enc, &h)?;
+        self.recorder = Some(Recorder {
+            writer: Some(writer),
+            tmp,
+            path: path.to_path_buf(),
+        });
         Ok(())
     }
 
@@ -182,8 +231,8 @@ impl VideoStage for H264Stage {
             if let Some(s) = self.seg.push(&au)? {
                 self.segments.push(s);
             }
-            if let Some(r) = self.recorder.as_mut() {
-                r.write(&au)?;
+            if let Some(w) = self.recorder.as_mut().and_then(|r| r.writer.as_mut()) {
+                w.write(&au)?;
             }
             out.push(Unit {
                 data: au.data,
@@ -210,8 +259,10 @@ impl VideoStage for H264Stage {
         self.aus.clear();
         self.enc.flush(&mut self.aus)?;
         if let Some(mut r) = self.recorder.take() {
-            for au in &self.aus {
-                r.write(au)?;
+            if let Some(w) = r.writer.as_mut() {
+                for au in &self.aus {
+                    w.write(au)?;
+                }
             }
             r.finish()?;
         }

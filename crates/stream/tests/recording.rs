@@ -1,0 +1,323 @@
+//! `--record rec.mp4` and `--source rec.mp4`: a live stream's recording is finished when the
+//! stream stops (never visible half-written), ffprobe reads it, it decodes to the same pictures
+//! as the units the low-latency channel sent; replaying it re-sends its access units unchanged
+//! (looped) with an init message built from its header; bad recordings are refused.
+
+use std::collections::BTreeMap;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use futures_util::{SinkExt, StreamExt};
+use tokio_tungstenite::tungstenite::Message;
+
+use fringecast_codec::video::{AccessUnitSource, H264Decoder, Mp4Reader, VideoReader};
+use fringecast_codec::{EncodedImage, Limits};
+use fringecast_sim::SceneKind;
+use fringecast_stream::protocol::{parse_au_header, InitMessage, FLAG_CONFIG, FLAG_KEY};
+use fringecast_stream::{router, ServerConfig, SourceSpec, Stream, StreamConfig};
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("fc-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn files_in(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    v.sort();
+    v
+}
+
+fn sphere() -> SourceSpec {
+    SourceSpec::Sim {
+        scene: SceneKind::Sphere,
+        loop_frames: 2,
+    }
+}
+
+fn serve(stream: &Stream) -> SocketAddr {
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    listener.set_nonblocking(true).unwrap();
+    let addr = listener.local_addr().unwrap();
+    let app = router(vec![stream.hub.clone()], ServerConfig::default());
+    tokio::spawn(async move {
+        let l = tokio::net::TcpListener::from_std(listener).unwrap();
+        axum::serve(l, app.into_make_service_with_connect_info::<SocketAddr>())
+            .await
+            .unwrap()
+    });
+    addr
+}
+
+type Ws =
+    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+
+async fn subscribe(addr: SocketAddr, id: &str) -> (Ws, InitMessage) {
+    let (mut ws, _) = tokio_tungstenite::connect_async(format!("ws://{addr}/ws/{id}"))
+        .await
+        .unwrap();
+    let first = ws.next().await.unwrap().unwrap();
+    let init: InitMessage = serde_json::from_str(first.to_text().unwrap()).unwrap();
+    ws.send(Message::Text(
+        r#"{"type":"subscribe","channel":"lowlatency"}"#.into(),
+    ))
+    .await
+    .unwrap();
+    (ws, init)
+}
+
+/// The next binary message: `(flags, index, payload)`.
+async fn next_unit(ws: &mut Ws) -> (u8, u64, Vec<u8>) {
+    loop {
+        let m = tokio::time::timeout(Duration::from_secs(20), ws.next())
+            .await
+            .expect("a unit within 20 s")
+            .unwrap()
+            .unwrap();
+        if let Message::Binary(b) = m {
+            let (flags, index, _) = parse_au_header(&b).unwrap();
+            return (flags, index, b[24..].to_vec());
+        }
+    }
+}
+
+/// Decode Annex-B units (from a key frame on) to pictures keyed by timestamp.
+fn decode_units(
+    g: &fringecast_codec::LayoutGeometry,
+    units: &[(i64, Vec<u8>)],
+) -> BTreeMap<i64, Vec<u8>> {
+    let mut dec = H264Decoder::new(g).unwrap();
+    let mut out = BTreeMap::new();
+    let mut img = EncodedImage::default();
+    for (pts, data) in units {
+        dec.send(data, *pts).unwrap();
+        while let Some(p) = dec.receive(&mut img).unwrap() {
+            out.insert(p, img.data.clone());
+        }
+    }
+    dec.send_eof().unwrap();
+    while let Some(p) = dec.receive(&mut img).unwrap() {
+        out.insert(p, img.data.clone());
+    }
+    out
+}
+
+fn ffprobe_frames(path: &Path) -> (String, usize, usize, usize) {
+    let out = std::process::Command::new("ffprobe")
+        .args(["-v", "error", "-select_streams", "v:0", "-count_frames"])
+        .args([
+            "-show_entries",
+            "stream=codec_name,width,height,nb_read_frames",
+            "-of",
+            "json",
+        ])
+        .arg(path)
+        .output()
+        .expect("ffprobe is installed by scripts/install-deps.sh");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let s = &v["streams"][0];
+    (
+        s["codec_name"].as_str().unwrap_or("").to_string(),
+        s["width"].as_u64().unwrap_or(0) as usize,
+        s["height"].as_u64().unwrap_or(0) as usize,
+        s["nb_read_frames"]
+            .as_str()
+            .and_then(|n| n.parse().ok())
+            .unwrap_or(0),
+    )
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn record_finishes_cleanly_decodes_to_the_sent_frames_and_replays_unchanged() {
+    let dir = temp_dir("record");
+    let rec = dir.join("rec.mp4");
+    let stream = Stream::start(
+        &sphere(),
+        &StreamConfig {
+            record: Some(rec.clone()),
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let addr = serve(&stream);
+    let (mut ws, init) = subscribe(addr, "sphere").await;
+    let g = init.encoding.layout.geometry(init.width, init.height);
+    let vcfg: fringecast_codec::video::VideoConfig =
+        serde_json::from_value(init.codec["video"].clone()).unwrap();
+    // parameter sets, then ~1.5 s of units from a key frame on
+    // (the key frames repeat the parameter sets, so a decoder can start there)
+    let (flags, _, _) = next_unit(&mut ws).await;
+    assert!(flags & FLAG_CONFIG != 0);
+    let mut units = Vec::new();
+    while units.len() < 45 {
+        let (flags, index, data) = next_unit(&mut ws).await;
+        assert!(
+            !units.is_empty() || flags & FLAG_KEY != 0,
+            "key frame first"
+        );
+        units.push((vcfg.pts_of(index), data));
+    }
+    // while recording, the target name does not exist yet
+    assert!(!rec.exists(), "{:?}", files_in(&dir));
+    drop(ws);
+    drop(stream); // programmatic shutdown: what SIGINT/SIGTERM do in `fringecast serve`
+    assert_eq!(
+        files_in(&dir),
+        vec!["rec.mp4".to_string()],
+        "no temporaries left"
+    );
+
+    // ffprobe reads it, at the layout's image size
+    let r = Mp4Reader::open(&rec, &Limits::default()).unwrap();
+    let n = r.frames().unwrap() as usize;
+    assert!(n >= 46, "{n} frames recorded");
+    assert_eq!(r.header().frame.params, init.encoding);
+    assert_eq!(
+        r.header().frame.calibration.as_ref(),
+        Some(&init.calibration)
+    );
+    assert_eq!(
+        ffprobe_frames(&rec),
+        ("h264".into(), g.image_width, g.image_height, n)
+    );
+    // it decodes to the same pictures as the units sent on the low-latency channel
+    let mut reader = VideoReader::new(r, &g).unwrap();
+    let mut recorded = BTreeMap::new();
+    let mut img = EncodedImage::default();
+    while let Some(pts) = reader.next_image(&mut img).unwrap() {
+        recorded.insert(pts, img.data.clone());
+    }
+    assert_eq!(recorded.len(), n);
+    let sent = decode_units(&g, &units);
+    assert_eq!(sent.len(), 45);
+    for (pts, pic) in &sent {
+        let r = recorded
+            .get(pts)
+            .expect("every sent frame is in the recording");
+        assert!(r == pic, "frame at pts {pts} differs from the recording");
+    }
+
+    // --source rec.mp4: the init message comes from the recording's header …
+    let spec = SourceSpec::parse(rec.to_str().unwrap(), 0).unwrap();
+    assert_eq!(spec, SourceSpec::Recording(rec.clone()));
+    assert_eq!(spec.id(), "rec");
+    let replay = Stream::start(&spec, &StreamConfig::default()).unwrap();
+    let addr = serve(&replay);
+    let (mut ws, rinit) = subscribe(addr, "rec").await;
+    assert_eq!(rinit.encoding, init.encoding);
+    assert_eq!(rinit.calibration, init.calibration);
+    assert_eq!(
+        (rinit.width, rinit.height, rinit.fps, rinit.bayer),
+        (init.width, init.height, init.fps, init.bayer)
+    );
+    assert_eq!(rinit.codec, init.codec);
+    assert_eq!(rinit.hls.as_deref(), Some("/hls/rec/index.m3u8"));
+    // … and its access units are re-sent byte for byte, looped
+    let mut file_units = Vec::new();
+    let mut r = Mp4Reader::open(&rec, &Limits::default()).unwrap();
+    while let Some(au) = r.next_access_unit().unwrap() {
+        file_units.push(au);
+    }
+    let (flags, _, _) = next_unit(&mut ws).await;
+    assert!(flags & FLAG_CONFIG != 0, "parameter sets first");
+    let (flags, index, data) = next_unit(&mut ws).await;
+    assert!(flags & FLAG_KEY != 0);
+    let key_positions: Vec<usize> = (0..n).filter(|&k| file_units[k].key).collect();
+    let mut pos = (index as usize) % n;
+    assert!(key_positions.contains(&pos), "starts at a key frame");
+    assert!(data == file_units[pos].data);
+    let mut last = index;
+    let mut wrapped = false;
+    for _ in 0..n + 5 {
+        let (flags, index, data) = next_unit(&mut ws).await;
+        assert_eq!(index, last + 1, "no unit lost on an idle machine");
+        last = index;
+        pos = (pos + 1) % n;
+        wrapped |= pos == 0;
+        assert!(
+            data == file_units[pos].data,
+            "unit {index} differs from the file"
+        );
+        assert_eq!(flags & FLAG_KEY != 0, file_units[pos].key);
+    }
+    assert!(wrapped, "the replay loops");
+    drop(ws);
+    drop(replay);
+    // a truncated recording is refused as a source
+    let bytes = std::fs::read(&rec).unwrap();
+    let cut = dir.join("cut.mp4");
+    std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
+    let e = Stream::start(&SourceSpec::Recording(cut), &StreamConfig::default()).unwrap_err();
+    assert!(e.to_string().contains("truncated"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_recordings_and_failed_recordings_leave_nothing() {
+    let dir = temp_dir("badrec");
+    // not an MP4
+    let junk = dir.join("junk.mp4");
+    std::fs::write(&junk, b"not a video at all").unwrap();
+    let e = Stream::start(&SourceSpec::Recording(junk), &StreamConfig::default()).unwrap_err();
+    assert!(e.to_string().contains("not a readable video file"), "{e}");
+    // --record to a folder that does not exist: refused, nothing created
+    let e = Stream::start(
+        &sphere(),
+        &StreamConfig {
+            record: Some(dir.join("no/such/dir/rec.mp4")),
+            ..Default::default()
+        },
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("cannot create"), "{e}");
+    // a recording stopped without finishing (an error on the way) leaves no file
+    {
+        use fringecast_stream::video::{H264Stage, VideoStage};
+        let src = fringecast_stream::Source::load(&sphere()).unwrap();
+        let enc = fringecast_codec::Encoder::new(
+            &src.calibration,
+            &fringecast_codec::EncoderConfig::new(
+                fringecast_codec::FrameLayout::LumaTiles,
+                fringecast_core::FringeAxis::X,
+                36.0,
+                380.0,
+            ),
+        )
+        .unwrap();
+        let mut st = H264Stage::new(
+            fringecast_stream::pipeline::DEFAULT_VIDEO,
+            enc.geometry(),
+            30.0,
+        )
+        .unwrap();
+        st.record(
+            &dir.join("half.mp4"),
+            fringecast_codec::FrameHeader {
+                params: enc.params().clone(),
+                calibration: Some(src.calibration.clone()),
+            },
+        )
+        .unwrap();
+        let g = enc.geometry();
+        let mut img = EncodedImage::default();
+        img.reshape(g.image_width, g.image_height, g.channels);
+        let mut units = Vec::new();
+        for i in 0..5 {
+            st.encode(&img, i, &mut units).unwrap();
+        }
+        assert!(!dir.join("half.mp4").exists());
+        // dropped without finish()
+    }
+    assert_eq!(files_in(&dir), vec!["junk.mp4".to_string()]);
+    let _ = std::fs::remove_dir_all(&dir);
+}
