@@ -321,3 +321,88 @@ fn bad_recordings_and_failed_recordings_leave_nothing() {
     assert_eq!(files_in(&dir), vec!["junk.mp4".to_string()]);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn bayer_sources_send_the_raw_colour_samples_for_the_client_to_demosaic() {
+    use fringecast_core::{CfaPattern, FringeAxis, PatternSet};
+    let rig = fringecast_sim::default_rig();
+    let patterns = PatternSet::two_frequency(1140, 912, FringeAxis::X, 36.0, 380.0);
+    let opts = fringecast_sim::RenderOptions {
+        bayer: Some(CfaPattern::Rggb),
+        ..Default::default()
+    };
+    let r = fringecast_sim::render::Renderer::new(&rig, &patterns, opts).unwrap();
+    let images = r.render(&SceneKind::Bust.build(0.0), 0).images;
+    let src = || fringecast_stream::Source {
+        calibration: rig.clone(),
+        patterns: patterns.clone(),
+        width: 640,
+        height: 480,
+        bayer: Some(CfaPattern::Rggb),
+        fps: 30.0,
+        frames: vec![std::sync::Arc::new(images.clone())],
+    };
+    let cfg = StreamConfig {
+        video: None, // lossless PNG units: the samples arrive exactly
+        ..Default::default()
+    };
+    let stream = Stream::start_with("bust".into(), src(), &cfg).unwrap();
+    let addr = serve(&stream);
+    let (mut ws, init) = subscribe(addr, "bust").await;
+    assert_eq!(init.bayer, Some(CfaPattern::Rggb));
+    assert_eq!(
+        init.encoding.texture,
+        fringecast_codec::TextureMode::Bayer {
+            cfa: CfaPattern::Rggb
+        }
+    );
+    let (_, _, png) = next_unit(&mut ws).await;
+    let (_, got, _) =
+        fringecast_codec::decode_frame_bytes(&png, Some(&init.calibration), &Limits::default())
+            .unwrap();
+    drop(ws);
+    drop(stream);
+    // the local reconstruction of the same capture (demosaiced from the raw mosaic)
+    let s = src();
+    let mut rec = fringecast_geometry::Reconstructor::new(
+        &s.calibration,
+        &s.patterns,
+        640,
+        480,
+        s.bayer,
+        Default::default(),
+    )
+    .unwrap();
+    let mut local = fringecast_geometry::Frame3d::new(640, 480);
+    let refs: Vec<&[u8]> = images.iter().map(|p| p.as_slice()).collect();
+    rec.process(&refs, &mut local).unwrap();
+    // each pixel's own CFA channel arrives exactly; the other two are re-interpolated by the
+    // decoder's demosaic from the (rounded) samples
+    let (mut own_diff, mut other, mut n_other, mut coloured) = (0usize, 0.0f64, 0usize, 0usize);
+    for y in 2..478 {
+        for x in 2..638 {
+            let i = y * 640 + x;
+            let ch = CfaPattern::Rggb.channel_at(x, y);
+            if got.texture[3 * i + ch] != local.texture[3 * i + ch] {
+                own_diff += 1;
+            }
+            for c in (0..3).filter(|&c| c != ch) {
+                other += (got.texture[3 * i + c] as f64 - local.texture[3 * i + c] as f64).abs();
+                n_other += 1;
+            }
+            if (got.texture[3 * i] as i32 - got.texture[3 * i + 2] as i32).abs() > 30 {
+                coloured += 1;
+            }
+        }
+    }
+    assert_eq!(own_diff, 0, "CFA samples changed on the way");
+    assert!(
+        other / n_other as f64 <= 1.0,
+        "mean |Δ| {}",
+        other / n_other as f64
+    );
+    assert!(
+        coloured > 10_000,
+        "the texture is colour, not grey: {coloured} pixels"
+    );
+}
