@@ -72,7 +72,8 @@ pub struct Hub {
     hls_window: usize,
 }
 
-/// Units a client may fall behind before it loses some.
+/// Units a client may fall behind before it loses some (the default of
+/// `StreamConfig::client_ring`).
 pub const CLIENT_RING: usize = 90;
 
 impl Hub {
@@ -87,8 +88,9 @@ impl Hub {
         layout: String,
         hls_enabled: bool,
         hls_window: usize,
+        client_ring: usize,
     ) -> Self {
-        let (tx, _) = broadcast::channel(CLIENT_RING);
+        let (tx, _) = broadcast::channel(client_ring.clamp(2, 4096));
         Self {
             id,
             init,

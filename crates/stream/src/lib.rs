@@ -19,7 +19,7 @@ pub mod web;
 
 pub use hub::{Hub, Metrics};
 pub use pipeline::{Stream, StreamConfig};
-pub use server::{router, serve, ServerConfig};
+pub use server::{router, serve, serve_on, ServerConfig};
 pub use source::{Capture, Source, SourceSpec};
 
 /// Errors of sources, pipelines and the server.

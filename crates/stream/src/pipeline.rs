@@ -30,6 +30,9 @@ pub struct StreamConfig {
     pub video: Option<String>,
     /// Also record the stream as an MP4 carrying its parameters and calibration (H.264 only).
     pub record: Option<std::path::PathBuf>,
+    /// Units a low-latency client may fall behind before it loses some and is told how many
+    /// ([`crate::hub::CLIENT_RING`] by default: 3 s at 30 Hz).
+    pub client_ring: usize,
 }
 
 /// The default live video: x264 CRF 12 at `ultrafast`, 4:2:0, no B-frames (zerolatency), 1 s
@@ -43,6 +46,7 @@ impl Default for StreamConfig {
             hls_window: 6,
             video: Some(DEFAULT_VIDEO.into()),
             record: None,
+            client_ring: crate::hub::CLIENT_RING,
         }
     }
 }
@@ -152,6 +156,7 @@ impl Stream {
             cfg.layout.name().into(),
             hls_enabled,
             cfg.hls_window,
+            cfg.client_ring,
         ));
         if let Some(ps) = video.parameter_sets() {
             hub.publish(AccessUnit {
@@ -318,6 +323,7 @@ impl Stream {
             params.layout.name().into(),
             true,
             cfg.hls_window,
+            cfg.client_ring,
         ));
         hub.publish(AccessUnit {
             index: 0,

@@ -41,6 +41,11 @@ pub struct ServerConfig {
     pub burst: f64,
     /// A client whose socket accepts nothing for this long is disconnected.
     pub send_timeout: Duration,
+    /// The kernel send buffer (`SO_SNDBUF`, bytes) of every accepted connection; `None`: the
+    /// kernel's autotuning (up to `net.ipv4.tcp_wmem`'s maximum, 4 MiB on Linux). A smaller
+    /// buffer bounds the kernel memory a stalled client holds and makes it lose (and be told
+    /// about) units sooner.
+    pub send_buffer: Option<usize>,
 }
 
 impl Default for ServerConfig {
@@ -51,6 +56,7 @@ impl Default for ServerConfig {
             requests_per_second: 500.0,
             burst: 1000.0,
             send_timeout: Duration::from_secs(10),
+            send_buffer: None,
         }
     }
 }
@@ -542,11 +548,31 @@ pub async fn serve(
         })?;
     let addr = listener.local_addr().map_err(StreamError::Server)?;
     on_ready(addr);
+    serve_on(listener, hubs, cfg, shutdown_signal()).await
+}
+
+/// Serve on a bound listener until `shutdown` completes (then stop accepting, and finish
+/// open HTTP requests; upgraded WebSocket sessions end when the streams stop).
+pub async fn serve_on(
+    listener: tokio::net::TcpListener,
+    hubs: Vec<Arc<Hub>>,
+    cfg: ServerConfig,
+    shutdown: impl std::future::Future<Output = ()> + Send + 'static,
+) -> Result<(), StreamError> {
+    use axum::serve::ListenerExt;
+    let send_buffer = cfg.send_buffer;
+    let listener = listener.tap_io(move |tcp| {
+        if let Some(n) = send_buffer {
+            if let Err(e) = socket2::SockRef::from(&*tcp).set_send_buffer_size(n) {
+                tracing::warn!("cannot set the send buffer of a connection: {e}");
+            }
+        }
+    });
     axum::serve(
         listener,
         router(hubs, cfg).into_make_service_with_connect_info::<SocketAddr>(),
     )
-    .with_graceful_shutdown(shutdown_signal())
+    .with_graceful_shutdown(shutdown)
     .await
     .map_err(StreamError::Server)
 }

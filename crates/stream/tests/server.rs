@@ -1,6 +1,8 @@
 //! The server on a free loopback port: stream list, init message, the low-latency channel
-//! (whose frames decode to the same 3D as a local decode), many clients at once with one that
-//! reads nothing, tokens, limits and unknown paths.
+//! (whose frames decode to the same 3D as a local decode), tokens, limits and unknown paths.
+//! Many clients at once with a stalled one: `tests/hls.rs`.
+
+#![allow(clippy::unwrap_used)]
 
 use std::net::SocketAddr;
 use std::sync::Arc;
@@ -199,59 +201,6 @@ async fn init_message_and_lowlatency_frames_rebuild_3d() {
     assert!(h.starts_with("HTTP/1.1 404"), "{h}");
     let (h, _) = get(addr, "/hls/sphere/../../etc/passwd", None).await;
     assert!(h.starts_with("HTTP/1.1 404"), "{h}");
-    drop(stream);
-}
-
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn many_clients_and_a_stalled_one_do_not_slow_the_pipeline() {
-    let (addr, stream) = start(ServerConfig::default()).await;
-    // one client subscribes and never reads
-    let (mut stalled, _) = connect(addr, "sphere").await;
-    stalled
-        .send(Message::Text(
-            r#"{"type":"subscribe","channel":"lowlatency"}"#.into(),
-        ))
-        .await
-        .unwrap();
-    let mut tasks = Vec::new();
-    for _ in 0..50 {
-        tasks.push(tokio::spawn(async move {
-            let (mut ws, _) = connect(addr, "sphere").await;
-            ws.send(Message::Text(
-                r#"{"type":"subscribe","channel":"lowlatency"}"#.into(),
-            ))
-            .await
-            .unwrap();
-            let mut got = 0;
-            while got < 20 {
-                let b = next_binary(&mut ws).await;
-                assert!(parse_au_header(&b).is_some());
-                got += 1;
-            }
-            got
-        }));
-    }
-    let hub = stream.hub.clone();
-    let c0 = hub
-        .metrics
-        .frames_captured
-        .load(std::sync::atomic::Ordering::Relaxed);
-    let t0 = std::time::Instant::now();
-    for t in tasks {
-        assert_eq!(t.await.unwrap(), 20);
-    }
-    let elapsed = t0.elapsed().as_secs_f64();
-    let captured = hub
-        .metrics
-        .frames_captured
-        .load(std::sync::atomic::Ordering::Relaxed)
-        - c0;
-    // the capture thread keeps pace with the clock (30 Hz) whatever the clients do
-    assert!(
-        captured as f64 >= 0.8 * 30.0 * elapsed - 2.0,
-        "{captured} frames in {elapsed:.2} s"
-    );
-    drop(stalled);
     drop(stream);
 }
 

@@ -1,0 +1,321 @@
+//! Live HLS on a free loopback port: the frames decoded from the segments rebuild the same 3D
+//! as encoding and decoding the same captures locally (matched by timestamp → frame index);
+//! 50 WebSocket and 50 HLS clients get their data while one WebSocket client reads nothing,
+//! the pipeline keeps pace, and the stalled client is told how many frames it lost.
+
+#![allow(clippy::unwrap_used)]
+
+use std::collections::BTreeMap;
+use std::net::SocketAddr;
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+
+use futures_util::{SinkExt, StreamExt};
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio_tungstenite::tungstenite::Message;
+
+use fringecast_codec::video::hls::{parse_playlist, HlsSource, TS_OFFSET};
+use fringecast_codec::video::{VideoReader, CLOCK_HZ};
+use fringecast_codec::{EncodedImage, Encoder, EncoderConfig, FrameLayout};
+use fringecast_core::FringeAxis;
+use fringecast_geometry::{Frame3d, Reconstructor};
+use fringecast_sim::SceneKind;
+use fringecast_stream::protocol::{parse_au_header, InitMessage};
+use fringecast_stream::{serve_on, ServerConfig, Source, SourceSpec, Stream, StreamConfig};
+
+const SUBSCRIBE: &str = r#"{"type":"subscribe","channel":"lowlatency"}"#;
+
+fn sphere() -> SourceSpec {
+    SourceSpec::Sim {
+        scene: SceneKind::Sphere,
+        loop_frames: 2,
+    }
+}
+
+async fn start(video: &str, cfg: ServerConfig) -> (SocketAddr, Stream) {
+    let stream = Stream::start(
+        &sphere(),
+        &StreamConfig {
+            video: Some(video.into()),
+            // a short ring, so that the stalled client overruns it well within the server's
+            // 10 s send timeout even on a slow (shared, debug-build) machine
+            client_ring: 16,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    let hubs = vec![stream.hub.clone()];
+    tokio::spawn(serve_on(listener, hubs, cfg, std::future::pending()));
+    (addr, stream)
+}
+
+async fn get(addr: SocketAddr, path: &str) -> (String, Vec<u8>) {
+    let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
+    s.write_all(format!("GET {path} HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n").as_bytes())
+        .await
+        .unwrap();
+    let mut buf = Vec::new();
+    s.read_to_end(&mut buf).await.unwrap();
+    let split = buf.windows(4).position(|w| w == b"\r\n\r\n").unwrap();
+    (
+        String::from_utf8_lossy(&buf[..split]).into_owned(),
+        buf[split + 4..].to_vec(),
+    )
+}
+
+/// The playlist once it lists at least `n` segments.
+async fn playlist(addr: SocketAddr, url: &str, n: usize) -> String {
+    for _ in 0..300 {
+        let (h, body) = get(addr, url).await;
+        if h.starts_with("HTTP/1.1 200") {
+            let p = String::from_utf8(body).unwrap();
+            if p.matches("#EXTINF").count() >= n {
+                return p;
+            }
+        }
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    panic!("no playlist with {n} segments in 60 s");
+}
+
+async fn init_of(addr: SocketAddr) -> InitMessage {
+    let (mut ws, _) = tokio_tungstenite::connect_async(format!("ws://{addr}/ws/sphere"))
+        .await
+        .unwrap();
+    let first = ws.next().await.unwrap().unwrap();
+    serde_json::from_str(first.to_text().unwrap()).unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn hls_segments_rebuild_the_same_3d_as_a_local_decode() {
+    // lossless luma: the HLS pictures must be exactly the frames encoded locally
+    let (addr, stream) = start(
+        "h264:lossless:pix=gray:preset=ultrafast:zerolatency",
+        ServerConfig::default(),
+    )
+    .await;
+    let init = init_of(addr).await;
+    let url = init.hls.clone().unwrap();
+    let text = playlist(addr, &url, 2).await;
+    let dir = std::env::temp_dir().join(format!("fc-hls3d-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let entries = parse_playlist(&text, 100).unwrap();
+    let mut fetched = Vec::new();
+    for e in &entries {
+        let (h, bytes) = get(addr, &format!("/hls/sphere/{}", e.uri)).await;
+        if !h.starts_with("HTTP/1.1 200") {
+            continue; // left the window meanwhile
+        }
+        assert!(h.contains("video/mp2t"), "{h}");
+        std::fs::write(dir.join(&e.uri), bytes).unwrap();
+        fetched.push(e.clone());
+    }
+    drop(stream);
+    assert!(fetched.len() >= 2, "{text}");
+    let g = init.encoding.layout.geometry(init.width, init.height);
+    let mut reader = VideoReader::new(HlsSource::new(&dir, &fetched), &g).unwrap();
+    let mut pictures = BTreeMap::new();
+    let mut img = EncodedImage::default();
+    while let Some(pts) = reader.next_image(&mut img).unwrap() {
+        let index = ((pts - TS_OFFSET) as f64 * init.fps / CLOCK_HZ as f64).round() as u64;
+        pictures.insert(index, img.data.clone());
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    assert!(pictures.len() >= 40, "{} pictures", pictures.len());
+
+    // the same captures, sensed and frame-encoded here, then decoded with the init message
+    let src = Source::load(&sphere()).unwrap();
+    let mut rec = Reconstructor::new(
+        &src.calibration,
+        &src.patterns,
+        640,
+        480,
+        None,
+        Default::default(),
+    )
+    .unwrap();
+    let enc = Encoder::new(
+        &src.calibration,
+        &EncoderConfig::new(FrameLayout::LumaTiles, FringeAxis::X, 36.0, 380.0),
+    )
+    .unwrap();
+    assert_eq!(enc.params(), &init.encoding);
+    let mut dec = fringecast_codec::Decoder::new(&init.calibration, &init.encoding).unwrap();
+    let mut local_img = Vec::new();
+    for f in &src.frames {
+        let refs: Vec<&[u8]> = f.iter().map(|p| p.as_slice()).collect();
+        let mut frame = Frame3d::new(640, 480);
+        rec.process(&refs, &mut frame).unwrap();
+        let mut e = EncodedImage::default();
+        enc.encode_frame(&frame, &mut e).unwrap();
+        local_img.push(e);
+    }
+    let (mut a, mut b) = (Frame3d::new(640, 480), Frame3d::new(640, 480));
+    let mut checked_3d = [false; 2];
+    for (index, pic) in &pictures {
+        let k = (*index % 2) as usize;
+        assert!(
+            *pic == local_img[k].data,
+            "HLS picture of frame {index} differs from the local encoding of capture {k}"
+        );
+        if !checked_3d[k] {
+            let hls = EncodedImage {
+                data: pic.clone(),
+                ..local_img[k].clone()
+            };
+            dec.decode(&hls, &mut a).unwrap();
+            dec.decode(&local_img[k], &mut b).unwrap();
+            assert!(a
+                .xyz
+                .iter()
+                .zip(&b.xyz)
+                .all(|(p, q)| p.to_bits() == q.to_bits()));
+            assert!(a.valid_count() > 250_000);
+            checked_3d[k] = true;
+        }
+    }
+    assert_eq!(checked_3d, [true, true]);
+}
+
+type Ws =
+    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+
+/// A WebSocket client whose socket has a tiny receive buffer, so that not reading stalls the
+/// server's sends quickly.
+async fn stalled_client(addr: SocketAddr) -> Ws {
+    let sock = tokio::net::TcpSocket::new_v4().unwrap();
+    sock.set_recv_buffer_size(4096).unwrap();
+    let tcp = sock.connect(addr).await.unwrap();
+    let (mut ws, _) = tokio_tungstenite::client_async(
+        format!("ws://{addr}/ws/sphere"),
+        tokio_tungstenite::MaybeTlsStream::Plain(tcp),
+    )
+    .await
+    .unwrap();
+    ws.next().await.unwrap().unwrap(); // init
+    ws.send(Message::Text(SUBSCRIBE.into())).await.unwrap();
+    ws
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn fifty_websocket_and_fifty_hls_clients_and_a_stalled_one() {
+    let (addr, stream) = start(
+        fringecast_stream::pipeline::DEFAULT_VIDEO,
+        ServerConfig {
+            requests_per_second: 5000.0,
+            burst: 5000.0,
+            // a stalled client's socket fills after 64 KiB instead of the kernel's up to 4 MiB
+            send_buffer: Some(64 * 1024),
+            ..Default::default()
+        },
+    )
+    .await;
+    let hub = stream.hub.clone();
+    let url = init_of(addr).await.hls.unwrap();
+    playlist(addr, &url, 1).await;
+    let encoded = || hub.metrics.frames_encoded.load(Ordering::Relaxed);
+    // the pipeline's own rate on this machine without clients (it is shared and the tests
+    // are a debug build, so 30 Hz is not a given), over 2 s
+    let (b0, tb) = (encoded(), Instant::now());
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let baseline = ((encoded() - b0) as f64 / tb.elapsed().as_secs_f64()).min(30.0);
+    let mut stalled = stalled_client(addr).await;
+    let (s0, t_stall) = (encoded(), Instant::now());
+    let e0 = encoded();
+    let t0 = Instant::now();
+    let mut ws_tasks = Vec::new();
+    for _ in 0..50 {
+        ws_tasks.push(tokio::spawn(async move {
+            let (mut ws, _) = tokio_tungstenite::connect_async(format!("ws://{addr}/ws/sphere"))
+                .await
+                .unwrap();
+            ws.send(Message::Text(SUBSCRIBE.into())).await.unwrap();
+            let mut got = 0;
+            while got < 30 {
+                let m = tokio::time::timeout(Duration::from_secs(30), ws.next())
+                    .await
+                    .expect("a unit within 30 s")
+                    .unwrap()
+                    .unwrap();
+                if let Message::Binary(b) = m {
+                    assert!(parse_au_header(&b).is_some());
+                    got += 1;
+                }
+            }
+            got
+        }));
+    }
+    let mut hls_tasks = Vec::new();
+    for _ in 0..50 {
+        let url = url.clone();
+        hls_tasks.push(tokio::spawn(async move {
+            // poll the live playlist like a player; fetch two distinct segments
+            let mut seen = std::collections::BTreeSet::new();
+            for _ in 0..200 {
+                let (h, body) = get(addr, &url).await;
+                if h.starts_with("HTTP/1.1 200") {
+                    let entries = parse_playlist(&String::from_utf8(body).unwrap(), 100).unwrap();
+                    if let Some(e) = entries.last().filter(|e| !seen.contains(&e.sequence)) {
+                        let (h, bytes) = get(addr, &format!("/hls/sphere/{}", e.uri)).await;
+                        if h.starts_with("HTTP/1.1 200") {
+                            assert!(h.contains("video/mp2t"), "{h}");
+                            assert!(!bytes.is_empty() && bytes.len() % 188 == 0);
+                            assert!(bytes.chunks(188).all(|p| p[0] == 0x47));
+                            seen.insert(e.sequence);
+                        }
+                    }
+                }
+                if seen.len() >= 2 {
+                    break;
+                }
+                tokio::time::sleep(Duration::from_millis(250)).await;
+            }
+            seen.len()
+        }));
+    }
+    for t in ws_tasks {
+        assert_eq!(t.await.unwrap(), 30);
+    }
+    for t in hls_tasks {
+        assert_eq!(t.await.unwrap(), 2, "an HLS client got two segments");
+    }
+    let elapsed = t0.elapsed().as_secs_f64();
+    let n = encoded() - e0;
+    // loose: with 100 clients and a stalled one the pipeline kept at least half of its own
+    // pace (which is the 30 Hz clock on an idle machine)
+    assert!(
+        n as f64 >= 0.5 * baseline * elapsed,
+        "{n} frames encoded in {elapsed:.1} s; {baseline:.1} frames/s without clients"
+    );
+    // keep the stalled client stalled until its ring (16 units) has surely overrun, but
+    // read again before the server's 10 s send timeout would disconnect it
+    while encoded() < s0 + 40 && t_stall.elapsed() < Duration::from_secs(8) {
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    // now it reads: after what the socket buffers held, it is told how many it lost
+    let mut lost = None;
+    let mut units = 0;
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while lost.is_none() && Instant::now() < deadline {
+        match tokio::time::timeout(Duration::from_secs(10), stalled.next()).await {
+            Ok(Some(Ok(Message::Text(t)))) => {
+                let v: serde_json::Value = serde_json::from_str(&t).unwrap();
+                if v["type"] == "dropped" {
+                    lost = v["frames"].as_u64();
+                }
+            }
+            Ok(Some(Ok(Message::Binary(_)))) => units += 1,
+            Ok(Some(Ok(_))) => {}
+            other => panic!("stalled client: {other:?} after {units} units"),
+        }
+    }
+    let lost = lost.expect("the stalled client is told it lost frames");
+    assert!(lost > 0);
+    assert!(hub.metrics.units_dropped_clients.load(Ordering::Relaxed) >= lost);
+    eprintln!("stalled client: {units} units buffered, then told {lost} lost");
+    drop(stalled);
+    drop(stream);
+}
