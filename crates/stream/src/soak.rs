@@ -1,6 +1,9 @@
-//! A load/soak run: start the streams and the server in this process, connect N low-latency
-//! WebSocket clients (and optionally HLS pollers), run for a while, and report frames delivered,
-//! latency from capture, losses, memory and CPU. Loopback only.
+//! A load/soak run: start the stream and the server in this process, connect N low-latency
+//! WebSocket clients, M HLS clients (each polls the live playlist like a player and downloads
+//! every new segment) and some stalled WebSocket clients (subscribe, never read), run for a
+//! while, and report frames delivered, latency from capture to the client, losses, memory
+//! (resident set, sampled every second) and CPU (this process: pipeline, server and clients
+//! together). Loopback only.
 
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -22,6 +25,8 @@ pub struct SoakConfig {
     pub clients: usize,
     /// Extra clients that subscribe and never read.
     pub stalled: usize,
+    /// HLS clients.
+    pub hls_clients: usize,
     pub duration: Duration,
 }
 
@@ -37,11 +42,24 @@ pub struct SoakReport {
     pub units_received_total: u64,
     pub units_per_client_per_second: f64,
     pub units_dropped_reported: u64,
+    /// WebSocket clients that were disconnected or failed before the end.
+    pub clients_failed: usize,
+    pub hls_clients: usize,
+    pub hls_segments_total: u64,
+    pub hls_segments_per_client_per_minute: f64,
+    pub hls_bytes_total: u64,
+    /// Segments that had left the window before an HLS client asked for them, and other
+    /// failed requests (429, 5xx after the first segment, I/O errors).
+    pub hls_errors: u64,
+    /// Media sequences an HLS client was behind the live edge at the end (mean).
+    pub hls_lag_segments: f64,
+    /// Capture → received by a low-latency client.
     pub latency_ms_p50: f64,
     pub latency_ms_p95: f64,
     pub latency_ms_max: f64,
     pub rss_mib_start: f64,
     pub rss_mib_end: f64,
+    pub rss_mib_max: f64,
     pub cpu_seconds: f64,
     pub cpu_cores_used: f64,
 }
@@ -76,6 +94,67 @@ fn now_us() -> u64 {
         .unwrap_or(0)
 }
 
+/// One plain HTTP/1.1 GET (`Connection: close`): status and body.
+async fn http_get(addr: SocketAddr, path: &str) -> std::io::Result<(u16, Vec<u8>)> {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let mut s = tokio::net::TcpStream::connect(addr).await?;
+    s.write_all(
+        format!("GET {path} HTTP/1.1\r\nHost: soak\r\nConnection: close\r\n\r\n").as_bytes(),
+    )
+    .await?;
+    let mut buf = Vec::new();
+    s.read_to_end(&mut buf).await?;
+    let split = buf
+        .windows(4)
+        .position(|w| w == b"\r\n\r\n")
+        .ok_or_else(|| std::io::Error::other("no HTTP header"))?;
+    let status = std::str::from_utf8(&buf[..split])
+        .ok()
+        .and_then(|h| h.split_whitespace().nth(1)?.parse().ok())
+        .unwrap_or(0);
+    Ok((status, buf[split + 4..].to_vec()))
+}
+
+/// What one HLS client did: segments, bytes, errors, segments behind the live edge at the end.
+async fn hls_client(addr: SocketAddr, id: String, deadline: Instant) -> (u64, u64, u64, u64) {
+    let list = format!("/hls/{id}/index.m3u8");
+    let (mut segs, mut bytes, mut errors) = (0u64, 0u64, 0u64);
+    let mut next: Option<u64> = None; // next media sequence to fetch
+    let mut live_edge = 0u64;
+    while Instant::now() < deadline {
+        match http_get(addr, &list).await {
+            Ok((200, body)) => {
+                let text = String::from_utf8_lossy(&body);
+                if let Ok(entries) = fringecast_codec::video::hls::parse_playlist(&text, 1000) {
+                    if let Some(last) = entries.last() {
+                        live_edge = last.sequence;
+                    }
+                    for e in &entries {
+                        // a player starts near the live edge
+                        let want = *next.get_or_insert(live_edge);
+                        if e.sequence < want {
+                            continue;
+                        }
+                        match http_get(addr, &format!("/hls/{id}/{}", e.uri)).await {
+                            Ok((200, b)) => {
+                                segs += 1;
+                                bytes += b.len() as u64;
+                            }
+                            _ => errors += 1,
+                        }
+                        next = Some(e.sequence + 1);
+                    }
+                }
+            }
+            Ok((503, _)) => {} // no segment yet
+            _ => errors += 1,
+        }
+        tokio::time::sleep(Duration::from_millis(500)).await;
+    }
+    let behind = next.map_or(0, |n| (live_edge + 1).saturating_sub(n));
+    (segs, bytes, errors, behind)
+}
+
 /// Run the soak against `hub` (already started) on a free loopback port.
 pub async fn run(hub: Arc<Hub>, cfg: SoakConfig) -> Result<SoakReport, StreamError> {
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
@@ -86,6 +165,10 @@ pub async fn run(hub: Arc<Hub>, cfg: SoakConfig) -> Result<SoakReport, StreamErr
         vec![hub.clone()],
         ServerConfig {
             max_ws_per_ip: cfg.clients + cfg.stalled + 8,
+            // every client is on 127.0.0.1: the per-address request limit would throttle the
+            // HLS clients together
+            requests_per_second: 1e6,
+            burst: 1e6,
             ..Default::default()
         },
     );
@@ -96,6 +179,16 @@ pub async fn run(hub: Arc<Hub>, cfg: SoakConfig) -> Result<SoakReport, StreamErr
         )
         .await
     });
+    let rss_max = Arc::new(AtomicU64::new(0));
+    let sampler = {
+        let rss_max = rss_max.clone();
+        tokio::spawn(async move {
+            loop {
+                rss_max.fetch_max((rss_mib() * 1024.0) as u64, Ordering::Relaxed);
+                tokio::time::sleep(Duration::from_secs(1)).await;
+            }
+        })
+    };
     let url = format!("ws://{addr}/ws/{}", hub.id);
     let received = Arc::new(AtomicU64::new(0));
     let dropped = Arc::new(AtomicU64::new(0));
@@ -114,15 +207,22 @@ pub async fn run(hub: Arc<Hub>, cfg: SoakConfig) -> Result<SoakReport, StreamErr
             stalled.push(ws); // never read
         }
     }
+    let hls_tasks: Vec<_> = (0..cfg.hls_clients)
+        .map(|_| tokio::spawn(hls_client(addr, hub.id.clone(), deadline)))
+        .collect();
+    let failed = Arc::new(AtomicU64::new(0));
     let mut tasks = Vec::new();
     for _ in 0..cfg.clients {
+        let failed = failed.clone();
         let (url, received, dropped) = (url.clone(), received.clone(), dropped.clone());
         tasks.push(tokio::spawn(async move {
             let mut lat = Vec::new();
             let Ok((mut ws, _)) = tokio_tungstenite::connect_async(&url).await else {
+                failed.fetch_add(1, Ordering::Relaxed);
                 return lat;
             };
             if ws.send(Message::Text(subscribe.into())).await.is_err() {
+                failed.fetch_add(1, Ordering::Relaxed);
                 return lat;
             }
             while Instant::now() < deadline {
@@ -145,7 +245,11 @@ pub async fn run(hub: Arc<Hub>, cfg: SoakConfig) -> Result<SoakReport, StreamErr
                         }
                     }
                     Ok(Some(Ok(_))) => {}
-                    _ => break,
+                    Err(_) => break, // the deadline
+                    _ => {
+                        failed.fetch_add(1, Ordering::Relaxed);
+                        break;
+                    }
                 }
             }
             lat
@@ -157,8 +261,18 @@ pub async fn run(hub: Arc<Hub>, cfg: SoakConfig) -> Result<SoakReport, StreamErr
             lat.extend(l);
         }
     }
+    let (mut hls_segs, mut hls_bytes, mut hls_err, mut hls_behind) = (0, 0, 0, 0);
+    for t in hls_tasks {
+        if let Ok((s, b, e, l)) = t.await {
+            hls_segs += s;
+            hls_bytes += b;
+            hls_err += e;
+            hls_behind += l;
+        }
+    }
     drop(stalled);
     server.abort();
+    sampler.abort();
     lat.sort_by(f64::total_cmp);
     let q = |p: f64| {
         if lat.is_empty() {
@@ -180,11 +294,21 @@ pub async fn run(hub: Arc<Hub>, cfg: SoakConfig) -> Result<SoakReport, StreamErr
         units_received_total: total,
         units_per_client_per_second: total as f64 / cfg.clients.max(1) as f64 / secs,
         units_dropped_reported: dropped.load(Ordering::Relaxed),
+        clients_failed: failed.load(Ordering::Relaxed) as usize,
+        hls_clients: cfg.hls_clients,
+        hls_segments_total: hls_segs,
+        hls_segments_per_client_per_minute: hls_segs as f64
+            / cfg.hls_clients.max(1) as f64
+            / (secs / 60.0),
+        hls_bytes_total: hls_bytes,
+        hls_errors: hls_err,
+        hls_lag_segments: hls_behind as f64 / cfg.hls_clients.max(1) as f64,
         latency_ms_p50: q(0.5),
         latency_ms_p95: q(0.95),
         latency_ms_max: q(1.0),
         rss_mib_start: rss0,
         rss_mib_end: rss_mib(),
+        rss_mib_max: (rss_max.load(Ordering::Relaxed) as f64 / 1024.0).max(rss_mib()),
         cpu_seconds: cpu,
         cpu_cores_used: cpu / secs,
     })

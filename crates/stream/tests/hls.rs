@@ -319,3 +319,42 @@ async fn fifty_websocket_and_fifty_hls_clients_and_a_stalled_one() {
     drop(stalled);
     drop(stream);
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn soak_run_reports_what_its_clients_got() {
+    // a smoke test of the load command's machinery (its figures are in the README)
+    let stream = Stream::start(
+        &sphere(),
+        &StreamConfig {
+            video: Some(fringecast_stream::pipeline::DEFAULT_VIDEO.into()),
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    // the HLS clients start at the live edge: let there be one
+    for _ in 0..600 {
+        if stream.hub.playlist().is_some() {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    let r = fringecast_stream::soak::run(
+        stream.hub.clone(),
+        fringecast_stream::soak::SoakConfig {
+            clients: 2,
+            stalled: 1,
+            hls_clients: 2,
+            duration: Duration::from_secs(4),
+        },
+    )
+    .await
+    .unwrap();
+    assert!(r.frames_captured > 0 && r.units_received_total > 0, "{r:?}");
+    assert_eq!(r.clients_failed, 0, "{r:?}");
+    assert!(
+        r.latency_ms_p50.is_finite() && r.latency_ms_p50 >= 0.0,
+        "{r:?}"
+    );
+    assert!(r.rss_mib_max >= r.rss_mib_start.min(r.rss_mib_end), "{r:?}");
+    assert!(r.hls_segments_total >= 1 && r.hls_bytes_total > 0, "{r:?}");
+}

@@ -10,8 +10,9 @@ use fringecast_stream::{ServerConfig, SourceSpec, Stream, StreamConfig};
 
 #[derive(Debug, Parser)]
 pub struct ServeArgs {
-    /// A source: sim:SCENE (the virtual rig: sphere, steps, bust) or a capture folder; give
-    /// it more than once for several streams.
+    /// A source: sim:SCENE (the virtual rig: sphere, steps, bust), a capture folder, or a
+    /// recording (rec.mp4 from --record or `fringecast encode`, replayed as it is, looped);
+    /// give it more than once for several streams.
     #[arg(long, default_values_t = vec!["sim:bust".to_string()])]
     source: Vec<String>,
     /// Address to serve on (loopback unless told otherwise).
@@ -123,12 +124,18 @@ pub struct SoakArgs {
     /// Low-latency WebSocket clients that read everything.
     #[arg(long, default_value_t = 100)]
     clients: usize,
+    /// HLS clients (poll the live playlist every 0.5 s, download every new segment).
+    #[arg(long, default_value_t = 0)]
+    hls_clients: usize,
     /// Extra clients that subscribe and never read.
     #[arg(long, default_value_t = 1)]
     stalled: usize,
     /// How long to run, in seconds.
     #[arg(long, default_value_t = 60.0)]
     seconds: f64,
+    /// How long to run, in minutes (instead of --seconds).
+    #[arg(long)]
+    minutes: Option<f64>,
     /// Frames the virtual rig pre-renders and loops.
     #[arg(long, default_value_t = 30)]
     loop_frames: usize,
@@ -143,16 +150,20 @@ pub struct SoakArgs {
     json: bool,
 }
 
-pub fn soak(a: SoakArgs) -> Result<()> {
+pub fn soak(mut a: SoakArgs) -> Result<()> {
+    if let Some(m) = a.minutes {
+        a.seconds = m * 60.0;
+    }
     anyhow::ensure!(
         a.seconds > 0.0 && a.seconds <= 86_400.0,
         "--seconds is {}, expected 0 to 86400",
         a.seconds
     );
     anyhow::ensure!(
-        a.clients <= 2000,
-        "--clients is {}, expected at most 2000",
-        a.clients
+        a.clients <= 2000 && a.hls_clients <= 2000,
+        "--clients {} / --hls-clients {}: expected at most 2000 each",
+        a.clients,
+        a.hls_clients
     );
     let layout = FrameLayout::parse(&a.layout)?;
     let spec = SourceSpec::parse(&a.source, a.loop_frames)?;
@@ -164,12 +175,14 @@ pub fn soak(a: SoakArgs) -> Result<()> {
     let cfg = fringecast_stream::soak::SoakConfig {
         clients: a.clients,
         stalled: a.stalled,
+        hls_clients: a.hls_clients,
         duration: std::time::Duration::from_secs_f64(a.seconds),
     };
     tracing::info!(
-        "soak: {} clients (+{} stalled) for {} s on 127.0.0.1",
+        "soak: {} WebSocket clients (+{} stalled) and {} HLS clients for {} s on 127.0.0.1",
         a.clients,
         a.stalled,
+        a.hls_clients,
         a.seconds
     );
     let r = rt.block_on(fringecast_stream::soak::run(stream.hub.clone(), cfg))?;
@@ -178,13 +191,18 @@ pub fn soak(a: SoakArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&r)?);
     } else {
         println!(
-            "soak {} s, {} clients + {} stalled: pipeline captured {} / encoded {} frames ({} dropped); \
-             clients received {} units ({:.1} per client per second, {} reported lost); \
-             latency capture→client p50 {:.1} ms, p95 {:.1} ms, max {:.1} ms; \
-             RSS {:.0} → {:.0} MiB; CPU {:.1} s ({:.2} cores)",
-            r.seconds, r.clients, r.stalled, r.frames_captured, r.frames_encoded, r.frames_dropped_pipeline,
-            r.units_received_total, r.units_per_client_per_second, r.units_dropped_reported,
-            r.latency_ms_p50, r.latency_ms_p95, r.latency_ms_max, r.rss_mib_start, r.rss_mib_end, r.cpu_seconds, r.cpu_cores_used
+            "soak {:.0} s, {} WebSocket clients + {} stalled, {} HLS clients\n\
+             pipeline: captured {} / encoded {} frames ({} dropped)\n\
+             WebSocket: {} units received ({:.1} per client per second), {} reported lost, {} clients failed\n\
+             latency capture → client: p50 {:.1} ms, p95 {:.1} ms, max {:.1} ms\n\
+             HLS: {} segments ({:.1} per client per minute), {:.1} MB, {} errors, {:.2} segments behind live at the end\n\
+             memory: RSS {:.0} → {:.0} MiB (max {:.0}); CPU {:.1} s ({:.2} cores)",
+            r.seconds, r.clients, r.stalled, r.hls_clients,
+            r.frames_captured, r.frames_encoded, r.frames_dropped_pipeline,
+            r.units_received_total, r.units_per_client_per_second, r.units_dropped_reported, r.clients_failed,
+            r.latency_ms_p50, r.latency_ms_p95, r.latency_ms_max,
+            r.hls_segments_total, r.hls_segments_per_client_per_minute, r.hls_bytes_total as f64 / 1e6, r.hls_errors, r.hls_lag_segments,
+            r.rss_mib_start, r.rss_mib_end, r.rss_mib_max, r.cpu_seconds, r.cpu_cores_used
         );
     }
     Ok(())

@@ -1,0 +1,127 @@
+//! `fringecast serve --record rec.mp4`: SIGINT and SIGTERM shut the server down cleanly and
+//! finish the recording (readable by ffprobe, every frame decodable, no temporary left); the
+//! recording then serves as `--source rec.mp4`.
+
+#![allow(clippy::unwrap_used)]
+
+use std::io::{BufRead, BufReader};
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// Start `fringecast serve ARGS` on a free port; returns the child and the address it printed.
+fn serve(args: &[&str]) -> (Child, String) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_fringecast"))
+        .arg("serve")
+        .args(["--listen", "127.0.0.1:0"])
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut out = BufReader::new(child.stdout.take().unwrap());
+    let mut line = String::new();
+    out.read_line(&mut line).unwrap();
+    // keep draining, so that the pipe never closes under the server
+    std::thread::spawn(move || std::io::copy(&mut out, &mut std::io::sink()));
+    let addr = line
+        .split("http://")
+        .nth(1)
+        .and_then(|r| r.split('/').next())
+        .unwrap_or_else(|| panic!("no address in {line:?}"))
+        .to_string();
+    (child, addr)
+}
+
+fn signal(child: &Child, sig: &str) {
+    let st = Command::new("kill")
+        .args([sig, &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(st.success());
+}
+
+fn wait(child: &mut Child) -> std::process::ExitStatus {
+    let t = Instant::now();
+    loop {
+        if let Some(st) = child.try_wait().unwrap() {
+            return st;
+        }
+        if t.elapsed() > Duration::from_secs(60) {
+            let _ = child.kill();
+            panic!("fringecast serve did not stop within 60 s of the signal");
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+fn ffprobe_frames(path: &Path) -> usize {
+    let out = Command::new("ffprobe")
+        .args(["-v", "error", "-select_streams", "v:0", "-count_frames"])
+        .args(["-show_entries", "stream=nb_read_frames", "-of", "csv=p=0"])
+        .arg(path)
+        .output()
+        .expect("ffprobe (scripts/install-deps.sh installs it)");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).trim().parse().unwrap()
+}
+
+#[test]
+fn sigint_and_sigterm_finish_the_recording() {
+    let tmp = tempfile::tempdir().unwrap();
+    for sig in ["-INT", "-TERM"] {
+        let rec = tmp.path().join(format!("rec{sig}.mp4"));
+        let (mut child, addr) = serve(&[
+            "--source",
+            "sim:sphere",
+            "--loop-frames",
+            "2",
+            "--record",
+            rec.to_str().unwrap(),
+        ]);
+        // a WebSocket client stays connected through the shutdown
+        let ws = std::net::TcpStream::connect(&addr).unwrap();
+        std::thread::sleep(Duration::from_secs(2));
+        signal(&child, sig);
+        let st = wait(&mut child);
+        drop(ws);
+        assert!(st.success(), "{sig}: {st:?}");
+        let names: Vec<String> = std::fs::read_dir(tmp.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        assert!(
+            names.iter().all(|n| !n.ends_with(".part")),
+            "temporary left: {names:?}"
+        );
+        let r = fringecast_codec::video::Mp4Reader::open(&rec, &Default::default()).unwrap();
+        let n = r.frames().unwrap() as usize;
+        assert!(n >= 1, "{sig}: no frames recorded");
+        assert!(r.header().frame.calibration.is_some());
+        assert_eq!(ffprobe_frames(&rec), n, "{sig}");
+        let g = r.header().geometry();
+        let mut reader = fringecast_codec::video::VideoReader::new(r, &g).unwrap();
+        let mut img = fringecast_codec::EncodedImage::default();
+        let mut decoded = 0;
+        while reader.next_image(&mut img).unwrap().is_some() {
+            decoded += 1;
+        }
+        assert_eq!(decoded, n, "{sig}: every recorded frame decodes");
+    }
+    // the recording is a source
+    let rec = tmp.path().join("rec-INT.mp4");
+    let (mut child, addr) = serve(&["--source", rec.to_str().unwrap()]);
+    let mut s = std::net::TcpStream::connect(&addr).unwrap();
+    use std::io::{Read, Write};
+    s.write_all(b"GET /streams HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n")
+        .unwrap();
+    let mut body = String::new();
+    s.read_to_string(&mut body).unwrap();
+    assert!(body.contains("\"id\":\"rec-INT\""), "{body}");
+    signal(&child, "-TERM");
+    assert!(wait(&mut child).success());
+}
