@@ -53,6 +53,13 @@ pub struct SoakReport {
     pub hls_errors: u64,
     /// Media sequences an HLS client was behind the live edge at the end (mean).
     pub hls_lag_segments: f64,
+    /// Capture → published on the low-latency channel (the pipeline's own latency, sampled
+    /// every 100 ms from the stream's metrics).
+    pub publish_latency_ms_p50: f64,
+    pub publish_latency_ms_p95: f64,
+    /// Mean per-stage times over the same samples: queue wait, sensing, frame encoding, video
+    /// encoding (ms).
+    pub stage_ms_mean: [f64; 4],
     /// Capture → received by a low-latency client.
     pub latency_ms_p50: f64,
     pub latency_ms_p95: f64,
@@ -180,12 +187,26 @@ pub async fn run(hub: Arc<Hub>, cfg: SoakConfig) -> Result<SoakReport, StreamErr
         .await
     });
     let rss_max = Arc::new(AtomicU64::new(0));
+    let samples = Arc::new(std::sync::Mutex::new(Vec::<[u64; 5]>::new()));
     let sampler = {
-        let rss_max = rss_max.clone();
+        let (rss_max, samples, hub) = (rss_max.clone(), samples.clone(), hub.clone());
         tokio::spawn(async move {
-            loop {
-                rss_max.fetch_max((rss_mib() * 1024.0) as u64, Ordering::Relaxed);
-                tokio::time::sleep(Duration::from_secs(1)).await;
+            for k in 0u64.. {
+                if k % 10 == 0 {
+                    rss_max.fetch_max((rss_mib() * 1024.0) as u64, Ordering::Relaxed);
+                }
+                let m = &hub.metrics;
+                let ld = |a: &AtomicU64| a.load(Ordering::Relaxed);
+                if let Ok(mut v) = samples.lock() {
+                    v.push([
+                        ld(&m.pipeline_us),
+                        ld(&m.stage_us[0]),
+                        ld(&m.stage_us[1]),
+                        ld(&m.stage_us[2]),
+                        ld(&m.stage_us[3]),
+                    ]);
+                }
+                tokio::time::sleep(Duration::from_millis(100)).await;
             }
         })
     };
@@ -281,6 +302,21 @@ pub async fn run(hub: Arc<Hub>, cfg: SoakConfig) -> Result<SoakReport, StreamErr
             lat[((lat.len() - 1) as f64 * p) as usize]
         }
     };
+    let samples = samples.lock().map(|v| v.clone()).unwrap_or_default();
+    let mut publish: Vec<f64> = samples.iter().map(|s| s[0] as f64 / 1e3).collect();
+    publish.sort_by(f64::total_cmp);
+    let pq = |p: f64| {
+        if publish.is_empty() {
+            f64::NAN
+        } else {
+            publish[((publish.len() - 1) as f64 * p) as usize]
+        }
+    };
+    let mut stage_ms_mean = [0.0; 4];
+    for (k, m) in stage_ms_mean.iter_mut().enumerate() {
+        *m = samples.iter().map(|s| s[k + 1] as f64 / 1e3).sum::<f64>()
+            / samples.len().max(1) as f64;
+    }
     let secs = cfg.duration.as_secs_f64();
     let cpu = cpu_seconds() - cpu0;
     let total = received.load(Ordering::Relaxed);
@@ -303,6 +339,9 @@ pub async fn run(hub: Arc<Hub>, cfg: SoakConfig) -> Result<SoakReport, StreamErr
         hls_bytes_total: hls_bytes,
         hls_errors: hls_err,
         hls_lag_segments: hls_behind as f64 / cfg.hls_clients.max(1) as f64,
+        publish_latency_ms_p50: pq(0.5),
+        publish_latency_ms_p95: pq(0.95),
+        stage_ms_mean,
         latency_ms_p50: q(0.5),
         latency_ms_p95: q(0.95),
         latency_ms_max: q(1.0),

@@ -194,12 +194,15 @@ pub fn soak(mut a: SoakArgs) -> Result<()> {
             "soak {:.0} s, {} WebSocket clients + {} stalled, {} HLS clients\n\
              pipeline: captured {} / encoded {} frames ({} dropped)\n\
              WebSocket: {} units received ({:.1} per client per second), {} reported lost, {} clients failed\n\
+             latency capture → published: p50 {:.1} ms, p95 {:.1} ms (stages: queue {:.1}, sensing {:.1}, frame encoding {:.1}, video encoding {:.1} ms)\n\
              latency capture → client: p50 {:.1} ms, p95 {:.1} ms, max {:.1} ms\n\
              HLS: {} segments ({:.1} per client per minute), {:.1} MB, {} errors, {:.2} segments behind live at the end\n\
              memory: RSS {:.0} → {:.0} MiB (max {:.0}); CPU {:.1} s ({:.2} cores)",
             r.seconds, r.clients, r.stalled, r.hls_clients,
             r.frames_captured, r.frames_encoded, r.frames_dropped_pipeline,
             r.units_received_total, r.units_per_client_per_second, r.units_dropped_reported, r.clients_failed,
+            r.publish_latency_ms_p50, r.publish_latency_ms_p95,
+            r.stage_ms_mean[0], r.stage_ms_mean[1], r.stage_ms_mean[2], r.stage_ms_mean[3],
             r.latency_ms_p50, r.latency_ms_p95, r.latency_ms_max,
             r.hls_segments_total, r.hls_segments_per_client_per_minute, r.hls_bytes_total as f64 / 1e6, r.hls_errors, r.hls_lag_segments,
             r.rss_mib_start, r.rss_mib_end, r.rss_mib_max, r.cpu_seconds, r.cpu_cores_used
