@@ -137,19 +137,13 @@ async fn guard(State(st): State<Shared>, req: Request, next: Next) -> Response {
     }
     let ip = peer(&req);
     let allowed = match st.buckets.lock() {
-        Ok(mut b) => {
-            let now = Instant::now();
-            let e = b.entry(ip).or_insert((st.cfg.burst, now));
-            e.0 = (e.0 + now.duration_since(e.1).as_secs_f64() * st.cfg.requests_per_second)
-                .min(st.cfg.burst);
-            e.1 = now;
-            if e.0 >= 1.0 {
-                e.0 -= 1.0;
-                true
-            } else {
-                false
-            }
-        }
+        Ok(mut b) => take_token(
+            &mut b,
+            ip,
+            Instant::now(),
+            st.cfg.requests_per_second,
+            st.cfg.burst,
+        ),
         Err(_) => true,
     };
     if !allowed {
@@ -161,6 +155,43 @@ async fn guard(State(st): State<Shared>, req: Request, next: Next) -> Response {
             .into_response();
     }
     next.run(req).await
+}
+
+/// Addresses whose request buckets are tracked before idle ones are forgotten.
+const MAX_TRACKED_ADDRESSES: usize = 4096;
+
+/// One request from `ip` against its token bucket (`burst` tokens, refilled at `rate` per
+/// second): true when allowed. The map stays bounded: past [`MAX_TRACKED_ADDRESSES`] the
+/// buckets that have refilled are dropped (a full bucket is the same as none), and if every
+/// bucket is still refilling, the older half goes (those addresses get a fresh burst).
+fn take_token(
+    buckets: &mut HashMap<IpAddr, (f64, Instant)>,
+    ip: IpAddr,
+    now: Instant,
+    rate: f64,
+    burst: f64,
+) -> bool {
+    if buckets.len() >= MAX_TRACKED_ADDRESSES && !buckets.contains_key(&ip) {
+        buckets.retain(|_, (tokens, t)| {
+            *tokens + now.saturating_duration_since(*t).as_secs_f64() * rate < burst
+        });
+        if buckets.len() >= MAX_TRACKED_ADDRESSES {
+            let mut times: Vec<Instant> = buckets.values().map(|v| v.1).collect();
+            let mid = times.len() / 2;
+            let (_, median, _) = times.select_nth_unstable(mid);
+            let median = *median;
+            buckets.retain(|_, v| v.1 > median);
+        }
+    }
+    let e = buckets.entry(ip).or_insert((burst, now));
+    e.0 = (e.0 + now.saturating_duration_since(e.1).as_secs_f64() * rate).min(burst);
+    e.1 = now;
+    if e.0 >= 1.0 {
+        e.0 -= 1.0;
+        true
+    } else {
+        false
+    }
 }
 
 async fn index(State(st): State<Shared>) -> Response {
@@ -594,4 +625,72 @@ async fn shutdown_signal() {
     let term = std::future::pending::<()>();
     tokio::select! { _ = ctrl_c => {}, _ = term => {} }
     tracing::info!("shutting down");
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn request_buckets_limit_each_address_and_stay_bounded() {
+        let mut b = HashMap::new();
+        let t0 = Instant::now();
+        let a = IpAddr::from([10, 0, 0, 1]);
+        // a burst of 3, then refused until a token refills (1 per second)
+        for _ in 0..3 {
+            assert!(take_token(&mut b, a, t0, 1.0, 3.0));
+        }
+        assert!(!take_token(&mut b, a, t0, 1.0, 3.0));
+        assert!(take_token(
+            &mut b,
+            a,
+            t0 + Duration::from_millis(1000),
+            1.0,
+            3.0
+        ));
+        // another address has its own bucket
+        assert!(take_token(
+            &mut b,
+            IpAddr::from([10, 0, 0, 2]),
+            t0,
+            1.0,
+            3.0
+        ));
+        // many addresses, all still refilling: the map never grows past the bound
+        let mut now = t0;
+        for i in 0..3 * MAX_TRACKED_ADDRESSES as u32 {
+            now += Duration::from_micros(10);
+            let ip = IpAddr::from((0x0b00_0000u32 + i).to_be_bytes());
+            assert!(
+                take_token(&mut b, ip, now, 1.0, 3.0),
+                "a new address gets its burst"
+            );
+            assert!(b.len() <= MAX_TRACKED_ADDRESSES, "{} buckets", b.len());
+        }
+        // buckets that have refilled are forgotten first (they are the same as new ones)
+        let mut i = 0u32;
+        while b.len() < MAX_TRACKED_ADDRESSES {
+            i += 1;
+            take_token(
+                &mut b,
+                IpAddr::from((0x0c00_0000u32 + i).to_be_bytes()),
+                now,
+                1.0,
+                3.0,
+            );
+        }
+        let later = now + Duration::from_secs(10);
+        assert!(take_token(
+            &mut b,
+            IpAddr::from([13, 0, 0, 1]),
+            later,
+            1.0,
+            3.0
+        ));
+        assert!(
+            b.len() == 1,
+            "{} buckets after every old one refilled",
+            b.len()
+        );
+    }
 }
