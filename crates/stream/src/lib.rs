@@ -10,6 +10,7 @@
 pub mod hub;
 pub mod pipeline;
 pub mod protocol;
+pub mod replay;
 pub mod server;
 pub mod soak;
 pub mod source;
@@ -18,7 +19,7 @@ pub mod web;
 
 pub use hub::{Hub, Metrics};
 pub use pipeline::{Stream, StreamConfig};
-pub use server::{router, serve, ServerConfig};
+pub use server::{router, serve, serve_on, ServerConfig};
 pub use source::{Capture, Source, SourceSpec};
 
 /// Errors of sources, pipelines and the server.
