@@ -24,6 +24,8 @@ if [ "${FRINGECAST_SKIP_BROWSER_TESTS:-0}" = 1 ]; then
   echo "test.sh: browser tests skipped (FRINGECAST_SKIP_BROWSER_TESTS=1)"
   exit 0
 fi
-cargo build --locked -p fringecast
+# `cargo test --workspace` built target/debug/fringecast for the CLI tests (same features; a
+# `cargo build -p fringecast` would resolve features differently and rebuild dependencies)
+if [ ! -x target/debug/fringecast ]; then cargo build --workspace --locked --bins; fi
 (cd tests-browser && PLAYWRIGHT_SKIP_BROWSER_DOWNLOAD=1 npm ci --no-audit --no-fund --loglevel=error)
 node tests-browser/run.mjs --bin target/debug/fringecast

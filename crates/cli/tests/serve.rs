@@ -125,3 +125,49 @@ fn sigint_and_sigterm_finish_the_recording() {
     signal(&child, "-TERM");
     assert!(wait(&mut child).success());
 }
+
+fn http_get(addr: &str, path: &str) -> String {
+    use std::io::{Read, Write};
+    let mut s = std::net::TcpStream::connect(addr).unwrap();
+    s.write_all(format!("GET {path} HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n").as_bytes())
+        .unwrap();
+    let mut body = String::new();
+    s.read_to_string(&mut body).unwrap();
+    body
+}
+
+#[test]
+fn source_given_more_than_once_serves_several_streams() {
+    let (mut child, addr) = serve(&[
+        "--source",
+        "sim:sphere",
+        "--source",
+        "sim:steps",
+        "--loop-frames",
+        "2",
+        "--video",
+        "png",
+    ]);
+    let body = http_get(&addr, "/streams");
+    assert!(body.starts_with("HTTP/1.1 200"), "{body}");
+    let json = &body[body.find("\r\n\r\n").unwrap() + 4..];
+    let v: serde_json::Value = serde_json::from_str(json).unwrap();
+    let ids: Vec<&str> = v["streams"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["id"].as_str().unwrap())
+        .collect();
+    assert_eq!(ids, ["sphere", "steps"], "{json}");
+    signal(&child, "-TERM");
+    assert!(wait(&mut child).success());
+    // two sources with one id are refused, with a message that says so
+    let out = Command::new(env!("CARGO_BIN_EXE_fringecast"))
+        .args(["serve", "--listen", "127.0.0.1:0", "--loop-frames", "2"])
+        .args(["--source", "sim:sphere", "--source", "sim:sphere"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("two sources have the id"), "{err}");
+}

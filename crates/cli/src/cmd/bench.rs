@@ -30,7 +30,7 @@ pub struct Args {
     #[arg(long)]
     json: bool,
     /// Also time a vectorised numpy implementation of the same six-image pipeline (python3 with
-    /// numpy must be installed).
+    /// numpy must be installed; FRINGECAST_PYTHON names another interpreter).
     #[arg(long)]
     numpy: bool,
     /// Frame layout of the frame-encoding and video stages (the live server's default).
@@ -464,11 +464,14 @@ fn numpy(
     fringecast_io::npy::write_xyz(&dir.join("coeff.npy"), w, h, &coeff)?;
     fringecast_io::npy::write_xyz(&dir.join("coeff2.npy"), w, h, &coeff2)?;
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../../bench/numpy_pipeline.py");
-    let out = std::process::Command::new("python3")
+    // FRINGECAST_PYTHON picks the interpreter (e.g. /usr/bin/python3 where a pyenv shim without
+    // numpy comes first on the PATH)
+    let python = std::env::var("FRINGECAST_PYTHON").unwrap_or_else(|_| "python3".into());
+    let out = std::process::Command::new(&python)
         .arg(script)
         .arg(&dir)
         .output()
-        .context("running python3 bench/numpy_pipeline.py")?;
+        .with_context(|| format!("running {python} bench/numpy_pipeline.py"))?;
     let _ = std::fs::remove_dir_all(&dir);
     anyhow::ensure!(
         out.status.success(),
