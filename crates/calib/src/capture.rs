@@ -246,11 +246,15 @@ pub fn absolute_phase_chain(
             )));
         }
     }
-    // only phase-shift groups exist today; keep the match exhaustive for new kinds
-    for g in &patterns.groups {
-        match g {
-            PatternGroup::PhaseShift(_) => {}
-        }
+    if let Some(g) = patterns
+        .groups
+        .iter()
+        .find(|g| !matches!(g, PatternGroup::PhaseShift(_)))
+    {
+        return Err(CalibError::Patterns(format!(
+            "board captures take multi-frequency phase-shift groups only, found a {} group",
+            g.kind()
+        )));
     }
     Ok(groups)
 }

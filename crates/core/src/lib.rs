@@ -27,7 +27,10 @@ pub use bayer::CfaPattern;
 pub use calibration::{Calibration, DepthRange, Extrinsics};
 pub use camera::{BrownDistortion, PinholeCamera};
 pub use error::CoreError;
-pub use pattern::{FringeAxis, PatternGroup, PatternSet, PhaseShiftGroup};
+pub use pattern::{
+    AxisPlan, BitOrder, CodeKind, FringeAxis, GrayCodeGroup, InverseLayout, PatternGroup,
+    PatternSet, PhaseShiftGroup, Polarity, UnwrapMethod,
+};
 pub use plane::Plane;
 
 /// A 3-vector of `f64` (millimetres when it is a point).

@@ -48,7 +48,13 @@ impl FringeAxis {
 }
 
 /// One phase-shifted set of sinusoidal fringes.
+///
+/// In a manifest, `shifts` may be left out (equally spaced, [`PhaseShiftGroup::new`]), `steps`
+/// may be left out when `shifts` is given, and `"sign": -1` describes patterns whose phase
+/// *decreases* along the axis, `cos(−2πc/T + φ0 + δ_k)`; it is stored in the equivalent
+/// normal form (`cos` is even: shifts and offset negated), so the written manifest has no sign.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "PhaseShiftSpec")]
 pub struct PhaseShiftGroup {
     pub axis: FringeAxis,
     /// Fringe period in projector pixels.
@@ -60,6 +66,70 @@ pub struct PhaseShiftGroup {
     /// Constant phase offset `φ0` (radians) of the patterns.
     #[serde(default)]
     pub phase_offset: f64,
+}
+
+/// The manifest form of a [`PhaseShiftGroup`] (optional fields filled in on reading).
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PhaseShiftSpec {
+    axis: FringeAxis,
+    period: f64,
+    #[serde(default)]
+    steps: Option<usize>,
+    #[serde(default)]
+    shifts: Option<Vec<f64>>,
+    #[serde(default)]
+    phase_offset: f64,
+    #[serde(default)]
+    sign: Option<i32>,
+}
+
+impl TryFrom<PhaseShiftSpec> for PhaseShiftGroup {
+    type Error = String;
+
+    fn try_from(s: PhaseShiftSpec) -> Result<Self, String> {
+        let steps = match (s.steps, &s.shifts) {
+            (Some(n), _) => n,
+            (None, Some(v)) => v.len(),
+            (None, None) => {
+                return Err("phase_shift group: give \"steps\" (and optionally \"shifts\")".into())
+            }
+        };
+        if steps > 64 {
+            return Err(format!(
+                "phase_shift group: steps is {steps}, expected 3 to 64"
+            ));
+        }
+        let mut g = match s.shifts {
+            Some(shifts) => Self {
+                axis: s.axis,
+                period: s.period,
+                steps,
+                shifts,
+                phase_offset: s.phase_offset,
+            },
+            None => Self {
+                phase_offset: s.phase_offset,
+                ..Self::new(s.axis, s.period, steps)
+            },
+        };
+        match s.sign {
+            None | Some(1) => {}
+            Some(-1) => {
+                for d in &mut g.shifts {
+                    *d = -*d;
+                }
+                g.phase_offset = -g.phase_offset;
+            }
+            Some(v) => {
+                return Err(format!(
+                    "phase_shift group: sign is {v}, expected 1 (phase grows with the coordinate) \
+                     or -1 (phase falls)"
+                ))
+            }
+        }
+        Ok(g)
+    }
 }
 
 impl PhaseShiftGroup {
@@ -99,14 +169,25 @@ impl PhaseShiftGroup {
             )));
         }
         let n = self.steps as f64;
+        let step = 2.0 * PI / n;
+        // equally spaced by +2π/N or (patterns shifted the other way) by −2π/N throughout
+        let first = (self.shifts[1] - self.shifts[0]).rem_euclid(2.0 * PI);
+        let dir = if (first - (2.0 * PI - step)).abs() < 1e-6 {
+            -1.0
+        } else {
+            1.0
+        };
         for (k, w) in self.shifts.windows(2).enumerate() {
             let d = (w[1] - w[0]).rem_euclid(2.0 * PI);
-            if (d - 2.0 * PI / n).abs() > 1e-6 {
+            let want = (dir * step).rem_euclid(2.0 * PI);
+            if (d - want).abs() > 1e-6 {
                 return Err(CoreError::Pattern(format!(
-                    "shifts {k} and {} differ by {d:.6} rad, expected 2π/{} = {:.6}",
+                    "shifts {k} and {} differ by {d:.6} rad, expected 2π/{} = {:.6} \
+                     (or −2π/{} throughout: equally spaced shifts)",
                     k + 1,
                     self.steps,
-                    2.0 * PI / n
+                    step,
+                    self.steps
                 )));
             }
         }
@@ -129,6 +210,12 @@ impl PhaseShiftGroup {
 pub enum PatternGroup {
     /// Sinusoidal phase-shifted fringes.
     PhaseShift(PhaseShiftGroup),
+    /// Gray-code (or plain binary) stripes, optionally with inverse frames.
+    GrayCode(GrayCodeGroup),
+    /// One image of the projector at full white (reference for masks and code thresholds).
+    White,
+    /// One image of the projector at full black.
+    Black,
 }
 
 impl PatternGroup {
@@ -136,8 +223,262 @@ impl PatternGroup {
     pub fn image_count(&self) -> usize {
         match self {
             PatternGroup::PhaseShift(g) => g.steps,
+            PatternGroup::GrayCode(g) => g.image_count(),
+            PatternGroup::White | PatternGroup::Black => 1,
         }
     }
+
+    /// The phase-shift group, if this is one.
+    pub fn as_phase_shift(&self) -> Option<&PhaseShiftGroup> {
+        match self {
+            PatternGroup::PhaseShift(p) => Some(p),
+            _ => None,
+        }
+    }
+
+    /// The group's kind as written in a manifest.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            PatternGroup::PhaseShift(_) => "phase_shift",
+            PatternGroup::GrayCode(_) => "gray_code",
+            PatternGroup::White => "white",
+            PatternGroup::Black => "black",
+        }
+    }
+
+    /// Pattern value in `[0, 1]` of image `k` of the group at projector pixel `(u, v)`.
+    pub fn value(&self, k: usize, u: f64, v: f64) -> f64 {
+        match self {
+            PatternGroup::PhaseShift(p) => p.value(k, p.axis.pick(u, v)),
+            PatternGroup::GrayCode(g) => g.value(k, g.axis.pick(u, v)),
+            PatternGroup::White => 1.0,
+            PatternGroup::Black => 0.0,
+        }
+    }
+}
+
+/// Which binary code a [`GrayCodeGroup`] shows.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CodeKind {
+    /// The reflected binary (Gray) code: neighbouring cells differ in exactly one bit.
+    #[default]
+    Reflected,
+    /// The plain binary code of the cell index.
+    Binary,
+}
+
+/// The order of the bit images of a [`GrayCodeGroup`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BitOrder {
+    /// The most significant bit (widest stripes) first.
+    #[default]
+    MsbFirst,
+    /// The least significant bit first.
+    LsbFirst,
+}
+
+/// Where the inverse (complement) images of a [`GrayCodeGroup`] are.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum InverseLayout {
+    /// No inverse images: bits are decided against a threshold.
+    #[default]
+    None,
+    /// Each bit image is directly followed by its inverse.
+    Interleaved,
+    /// All bit images, then all inverses in the same bit order.
+    Block,
+}
+
+/// Which projector level shows a code bit of 1 (in the non-inverse image).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Polarity {
+    /// White where the bit is 1.
+    #[default]
+    WhiteIsOne,
+    /// White where the bit is 0 (OpenCV's `structured_light::GrayCodePattern`).
+    WhiteIsZero,
+}
+
+/// Gray-code stripes: `bits` images (plus inverses) coding the index `j` of the cell of
+/// `cell_width` projector pixels that contains the coordinate `c` along `axis`.
+///
+/// Cell `j` covers the projector coordinates `[j·W − ½, (j+1)·W − ½)` (the pixels `j·W …
+/// j·W + W − 1` for an integer width `W`), so the first cell starts at the left (top) edge of
+/// the projector's first pixel. The cell index is clamped to `0 … 2^bits − 1`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GrayCodeGroup {
+    pub axis: FringeAxis,
+    /// Number of code bits (1 to 24).
+    pub bits: usize,
+    /// Width of one code cell in projector pixels.
+    pub cell_width: f64,
+    #[serde(default)]
+    pub code: CodeKind,
+    #[serde(default)]
+    pub bit_order: BitOrder,
+    #[serde(default)]
+    pub inverse: InverseLayout,
+    #[serde(default)]
+    pub polarity: Polarity,
+    /// Without inverse images: the fixed decision level (DN); `None` uses the midpoint of the
+    /// set's white and black reference images.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub threshold: Option<f64>,
+}
+
+impl GrayCodeGroup {
+    /// A reflected code, most significant bit first, each image followed by its inverse.
+    pub fn new(axis: FringeAxis, bits: usize, cell_width: f64) -> Self {
+        Self {
+            axis,
+            bits,
+            cell_width,
+            code: CodeKind::Reflected,
+            bit_order: BitOrder::MsbFirst,
+            inverse: InverseLayout::Interleaved,
+            polarity: Polarity::WhiteIsOne,
+            threshold: None,
+        }
+    }
+
+    /// Number of images: `bits`, doubled with inverse images.
+    pub fn image_count(&self) -> usize {
+        match self.inverse {
+            InverseLayout::None => self.bits,
+            _ => 2 * self.bits,
+        }
+    }
+
+    /// Number of cells the code can name, `2^bits`.
+    pub fn cells(&self) -> u64 {
+        1u64 << self.bits.min(40)
+    }
+
+    /// The projector pixels the code covers along its axis, `2^bits · cell_width`.
+    pub fn coverage(&self) -> f64 {
+        self.cells() as f64 * self.cell_width
+    }
+
+    /// Image `k` of the group: `(p, inverse)`, where bit `p` has weight `2^p` in the code word
+    /// and `inverse` says the image is the complement.
+    pub fn image_bit(&self, k: usize) -> (usize, bool) {
+        let (slot, inv) = match self.inverse {
+            InverseLayout::None => (k, false),
+            InverseLayout::Interleaved => (k / 2, k % 2 == 1),
+            InverseLayout::Block => (k % self.bits, k >= self.bits),
+        };
+        let p = match self.bit_order {
+            BitOrder::MsbFirst => self.bits - 1 - slot.min(self.bits - 1),
+            BitOrder::LsbFirst => slot,
+        };
+        (p, inv)
+    }
+
+    /// The code word of cell `j`.
+    #[inline]
+    pub fn encode(&self, j: u32) -> u32 {
+        match self.code {
+            CodeKind::Reflected => j ^ (j >> 1),
+            CodeKind::Binary => j,
+        }
+    }
+
+    /// The cell index of a code word.
+    #[inline]
+    pub fn decode(&self, word: u32) -> u32 {
+        match self.code {
+            CodeKind::Reflected => {
+                let mut j = word;
+                let mut s = word >> 1;
+                while s != 0 {
+                    j ^= s;
+                    s >>= 1;
+                }
+                j
+            }
+            CodeKind::Binary => word,
+        }
+    }
+
+    /// The cell containing coordinate `c` (clamped to the code's cells).
+    #[inline]
+    pub fn cell_of(&self, c: f64) -> u32 {
+        let j = ((c + 0.5) / self.cell_width).floor();
+        j.clamp(0.0, (self.cells() - 1) as f64) as u32
+    }
+
+    /// Pattern value (0 or 1) of image `k` at coordinate `c` along the axis.
+    pub fn value(&self, k: usize, c: f64) -> f64 {
+        let (p, inv) = self.image_bit(k);
+        let bit = (self.encode(self.cell_of(c)) >> p) & 1 == 1;
+        let white = bit ^ (self.polarity == Polarity::WhiteIsZero) ^ inv;
+        if white {
+            1.0
+        } else {
+            0.0
+        }
+    }
+
+    /// Check the sizes; the message says what was expected.
+    pub fn validate(&self) -> Result<(), CoreError> {
+        if !(1..=24).contains(&self.bits) {
+            return Err(CoreError::Pattern(format!(
+                "gray_code bits is {}, expected 1 to 24",
+                self.bits
+            )));
+        }
+        if !(self.cell_width.is_finite() && self.cell_width >= 1.0 && self.cell_width <= 1e6) {
+            return Err(CoreError::Pattern(format!(
+                "gray_code cell_width is {}, expected at least 1 projector pixel",
+                self.cell_width
+            )));
+        }
+        if let Some(t) = self.threshold {
+            if !t.is_finite() {
+                return Err(CoreError::Pattern(
+                    "gray_code threshold is not finite".into(),
+                ));
+            }
+            if self.inverse != InverseLayout::None {
+                return Err(CoreError::Pattern(
+                    "gray_code has both inverse images and a threshold: bits are decided \
+                     against the inverse images, so leave threshold out"
+                        .into(),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// How an axis's absolute coordinate is obtained (see [`PatternSet::absolute_plan`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum UnwrapMethod {
+    /// The coarsest period covers the projector (one fringe), each finer group takes its
+    /// fringe order from the one above (multi-frequency hierarchical unwrapping).
+    Hierarchical,
+    /// The Gray code gives the fringe order of the coarsest phase group, then hierarchical.
+    /// `aligned`: cell width = period (code edges on the fringe wraps: half-period edge
+    /// correction); otherwise the cell is at most half the period (plain rounding).
+    GrayCode { aligned: bool },
+    /// A Gray code alone: the coordinate is the centre of the decoded cell.
+    CodeOnly,
+}
+
+/// The groups that give one axis's absolute coordinate.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AxisPlan<'a> {
+    pub axis: FringeAxis,
+    /// Phase-shift groups along the axis, coarse to fine, with their first image index.
+    pub phases: Vec<(usize, &'a PhaseShiftGroup)>,
+    /// The Gray code along the axis, with its first image index.
+    pub code: Option<(usize, &'a GrayCodeGroup)>,
+    pub method: UnwrapMethod,
 }
 
 /// The whole sequence of projector images per 3D frame, in capture order.
@@ -185,20 +526,195 @@ impl PatternSet {
             .collect()
     }
 
-    /// Check every group and the projector size.
+    /// Check every group, the projector size, the references the groups need, and that each
+    /// axis's groups can give an absolute coordinate (see [`PatternSet::absolute_plan`]) —
+    /// except for the enhanced two-frequency set (two phase-shift groups along one axis, no
+    /// code), which is unwrapped with the calibration's geometric constraint instead.
     pub fn validate(&self) -> Result<(), CoreError> {
         crate::plane::check_size(self.projector_width, self.projector_height)?;
         if self.groups.is_empty() {
             return Err(CoreError::Pattern("no pattern groups".into()));
         }
+        if self.image_count() > 4096 {
+            return Err(CoreError::Pattern(format!(
+                "{} images per frame, expected at most 4096",
+                self.image_count()
+            )));
+        }
         for (i, g) in self.groups.iter().enumerate() {
-            match g {
-                PatternGroup::PhaseShift(p) => p
-                    .validate()
-                    .map_err(|e| CoreError::Pattern(format!("group {i}: {e}")))?,
+            let r = match g {
+                PatternGroup::PhaseShift(p) => p.validate(),
+                PatternGroup::GrayCode(c) => c.validate(),
+                PatternGroup::White | PatternGroup::Black => Ok(()),
+            };
+            r.map_err(|e| CoreError::Pattern(format!("group {i} ({}): {e}", g.kind())))?;
+        }
+        for kind in ["white", "black"] {
+            let n = self.groups.iter().filter(|g| g.kind() == kind).count();
+            if n > 1 {
+                return Err(CoreError::Pattern(format!(
+                    "{n} {kind} reference groups, expected at most one"
+                )));
             }
         }
+        let refs = self.reference_offsets();
+        for (i, g) in self.groups.iter().enumerate() {
+            if let PatternGroup::GrayCode(c) = g {
+                if c.inverse == InverseLayout::None
+                    && c.threshold.is_none()
+                    && (refs.0.is_none() || refs.1.is_none())
+                {
+                    return Err(CoreError::Pattern(format!(
+                        "group {i} (gray_code) has no inverse images and no threshold, so its bits \
+                         are decided against the midpoint of the white and black references, but \
+                         the set has {}: add {{\"kind\": \"white\"}} and {{\"kind\": \"black\"}} \
+                         groups, inverse images, or a threshold",
+                        match refs {
+                            (None, None) => "neither",
+                            (None, _) => "no white reference",
+                            _ => "no black reference",
+                        }
+                    )));
+                }
+            }
+        }
+        let mut axes = 0;
+        for axis in [FringeAxis::X, FringeAxis::Y] {
+            match self.absolute_plan(axis) {
+                Ok(Some(_)) => axes += 1,
+                Ok(None) => {}
+                Err(e) => {
+                    if self.two_frequency_axis() != Some(axis) {
+                        return Err(e);
+                    }
+                    axes += 1;
+                }
+            }
+        }
+        if axes == 0 {
+            return Err(CoreError::Pattern(
+                "no phase_shift or gray_code group: nothing encodes a projector coordinate".into(),
+            ));
+        }
         Ok(())
+    }
+
+    /// The image indices of the white and black reference images, if the set has them.
+    pub fn reference_offsets(&self) -> (Option<usize>, Option<usize>) {
+        let mut r = (None, None);
+        for (o, g) in self.group_offsets().into_iter().zip(&self.groups) {
+            match g {
+                PatternGroup::White => r.0 = Some(o),
+                PatternGroup::Black => r.1 = Some(o),
+                _ => {}
+            }
+        }
+        r
+    }
+
+    /// The axis of the enhanced two-frequency set (exactly two phase-shift groups, both along
+    /// that axis, with different periods, and no Gray code), if this is one.
+    pub fn two_frequency_axis(&self) -> Option<FringeAxis> {
+        let ps: Vec<&PhaseShiftGroup> = self
+            .groups
+            .iter()
+            .filter_map(PatternGroup::as_phase_shift)
+            .collect();
+        let codes = self
+            .groups
+            .iter()
+            .any(|g| matches!(g, PatternGroup::GrayCode(_)));
+        (ps.len() == 2 && ps[0].axis == ps[1].axis && ps[0].period != ps[1].period && !codes)
+            .then_some(ps[0].axis)
+    }
+
+    /// How the absolute projector coordinate along `axis` comes from this set without a
+    /// calibration: `Ok(None)` when no group encodes that axis, an error saying exactly why when
+    /// the groups cannot give it.
+    pub fn absolute_plan(&self, axis: FringeAxis) -> Result<Option<AxisPlan<'_>>, CoreError> {
+        let name = match axis {
+            FringeAxis::X => "x",
+            FringeAxis::Y => "y",
+        };
+        let extent = axis.extent(self.projector_width, self.projector_height);
+        let mut phases = self.phase_groups(axis);
+        phases.sort_by(|a, b| b.1.period.total_cmp(&a.1.period));
+        let codes: Vec<(usize, &GrayCodeGroup)> = self
+            .group_offsets()
+            .into_iter()
+            .zip(&self.groups)
+            .filter_map(|(o, g)| match g {
+                PatternGroup::GrayCode(c) if c.axis == axis => Some((o, c)),
+                _ => None,
+            })
+            .collect();
+        if phases.is_empty() && codes.is_empty() {
+            return Ok(None);
+        }
+        if codes.len() > 1 {
+            return Err(CoreError::Pattern(format!(
+                "{} gray_code groups along {name}, expected at most one per axis",
+                codes.len()
+            )));
+        }
+        for w in phases.windows(2) {
+            if w[0].1.period == w[1].1.period {
+                return Err(CoreError::Pattern(format!(
+                    "two {name} phase_shift groups share the period {} px: a hierarchy needs \
+                     distinct periods",
+                    w[0].1.period
+                )));
+            }
+        }
+        let code = codes.first().copied();
+        let method = if let Some((_, c)) = code {
+            if c.coverage() + 1e-9 < extent as f64 {
+                return Err(CoreError::Pattern(format!(
+                    "the {name} gray_code names {} cells of {} px = {} px, fewer than the \
+                     projector's {extent} px along {name} (expected bits ≥ {})",
+                    c.cells(),
+                    c.cell_width,
+                    c.coverage(),
+                    ((extent as f64 / c.cell_width).log2().ceil()).max(1.0)
+                )));
+            }
+            match phases.first() {
+                None => UnwrapMethod::CodeOnly,
+                Some((_, p)) => {
+                    let w = c.cell_width;
+                    if (w - p.period).abs() <= 1e-6 * p.period {
+                        UnwrapMethod::GrayCode { aligned: true }
+                    } else if w <= p.period / 2.0 + 1e-9 {
+                        UnwrapMethod::GrayCode { aligned: false }
+                    } else {
+                        return Err(CoreError::Pattern(format!(
+                            "the {name} gray_code cell is {w} px but the coarsest {name} period is \
+                             {} px: the code cannot give that fringe's order (expected a cell equal \
+                             to the period, or at most half of it)",
+                            p.period
+                        )));
+                    }
+                }
+            }
+        } else {
+            let coarsest = phases[0].1.period;
+            if coarsest < extent as f64 {
+                return Err(CoreError::Pattern(format!(
+                    "the coarsest {name} period is {coarsest} px, shorter than the projector's \
+                     {extent} px along {name}, and there is no {name} gray_code: the fringe order \
+                     is ambiguous (add a group with a period of at least {extent} px or a Gray \
+                     code; or, with exactly two groups along one axis, reconstruct with a \
+                     calibration, which unwraps by the geometric constraint)"
+                )));
+            }
+            UnwrapMethod::Hierarchical
+        };
+        Ok(Some(AxisPlan {
+            axis,
+            phases,
+            code,
+            method,
+        }))
     }
 
     /// The phase-shift groups along `axis`, in capture order, with their image offsets.

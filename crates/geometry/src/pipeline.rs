@@ -146,12 +146,21 @@ fn find_two_frequency(
     GeometryError,
 > {
     let offsets = set.group_offsets();
+    if let Some(g) = set
+        .groups
+        .iter()
+        .find(|g| !matches!(g, PatternGroup::PhaseShift(_)))
+    {
+        return Err(GeometryError::Patterns(format!(
+            "the enhanced two-frequency method takes two phase-shift groups only, the set also has \
+             a {} group (sets with codes or references unwrap without the geometric constraint)",
+            g.kind()
+        )));
+    }
     let groups: Vec<(usize, &PhaseShiftGroup)> = offsets
         .iter()
         .zip(&set.groups)
-        .map(|(&o, g)| match g {
-            PatternGroup::PhaseShift(p) => (o, p),
-        })
+        .filter_map(|(&o, g)| g.as_phase_shift().map(|p| (o, p)))
         .collect();
     if groups.len() != 2 || groups[0].1.axis != groups[1].1.axis {
         return Err(GeometryError::Patterns(format!(

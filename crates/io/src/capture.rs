@@ -1,5 +1,9 @@
 //! The capture manifest (`capture.json`) and capture folders.
 //!
+//! The full specification, with examples (the virtual rig's two-frequency set, a Gray code +
+//! phase-shift set from OpenCV's `structured_light` module, a three-frequency set), is
+//! `docs/capture-manifest.md`. In short:
+//!
 //! # `capture.json` (format `fringecast-capture`, version 1)
 //!
 //! | field | meaning |
@@ -8,12 +12,28 @@
 //! | `width`, `height` | camera image size in pixels |
 //! | `bit_depth` | 8 or 16 bits per sample |
 //! | `bayer` | `null` (monochrome) or the CFA layout `"rggb"`, `"bggr"`, `"grbg"`, `"gbrg"` |
+//! | `color` | how RGB images become grey: `"luma"` (default), `"red"`, `"green"`, `"blue"` |
 //! | `frames` | number of 3D frames |
 //! | `frame_rate` | 3D frames per second (for replay and video) |
-//! | `patterns` | the pattern set: `projector_width`, `projector_height`, and `groups` in capture order; a group `{"kind": "phase_shift", "axis": "x"\|"y", "period": T, "steps": N, "shifts": [δ_k rad], "phase_offset": φ0}` shows `I_k(c) = ½ + ½ cos(2πc/T + φ0 + δ_k)` |
-//! | `frame_dir` | folder of frame `i`, a template with `{frame}` or `{frame:0N}` (default `frame_{frame:06}`) |
-//! | `image_name` | file of image `k` (0-based, in pattern order) in a frame folder, with `{index}` or `{index:0N}` (default `img_{index:02}.png`) |
+//! | `patterns` | the pattern set: `projector_width`, `projector_height`, and `groups` in capture order (below) |
+//! | `frame_dir` | folder of frame `i`, a template with `{frame}` or `{frame:0N}` (default `frame_{frame:06}`); `"."` for a single frame whose images lie beside `capture.json` |
+//! | `image_name` | file of image `k` (0-based, in pattern order) in a frame folder, with `{index}` or `{index:0N}` (default `img_{index:02}.png`); PNG, BMP or TIFF whatever the extension |
 //! | `source` | free-form description (the virtual rig writes its scene and options) |
+//!
+//! Groups (`"kind"` selects one):
+//!
+//! * `{"kind": "phase_shift", "axis": "x"|"y", "period": T, "steps": N, "shifts": [δ_k rad],
+//!   "phase_offset": φ0, "sign": 1|-1}` shows `I_k(c) = ½ + ½ cos(sign·2πc/T + φ0 + δ_k)`;
+//!   `shifts` defaults to `2π(k − ⌊N/2⌋)/N` and may step by `−2π/N`; `sign` defaults to 1.
+//! * `{"kind": "gray_code", "axis", "bits", "cell_width", "code": "reflected"|"binary",
+//!   "bit_order": "msb_first"|"lsb_first", "inverse": "none"|"interleaved"|"block",
+//!   "polarity": "white_is_one"|"white_is_zero", "threshold": DN}` — see
+//!   [`fringecast_core::GrayCodeGroup`].
+//! * `{"kind": "white"}`, `{"kind": "black"}` — one reference image each.
+//!
+//! Every group's image count is added up in order to place the images; the manifest is
+//! rejected, saying why, when a group kind is unknown, a field is missing or out of range,
+//! the references a code needs are absent, or an axis's groups cannot be unwrapped.
 
 use std::path::{Path, PathBuf};
 
@@ -26,6 +46,10 @@ use crate::limits::{read_limited, MAX_JSON_BYTES};
 
 /// The `format` value of a capture manifest.
 pub const CAPTURE_FORMAT: &str = "fringecast-capture";
+
+fn is_luma(m: &crate::image::ColorMode) -> bool {
+    *m == crate::image::ColorMode::Luma
+}
 
 fn default_frame_dir() -> String {
     "frame_{frame:06}".into()
@@ -45,6 +69,8 @@ pub struct CaptureManifest {
     pub bit_depth: u8,
     #[serde(default)]
     pub bayer: Option<CfaPattern>,
+    #[serde(default, skip_serializing_if = "is_luma")]
+    pub color: crate::image::ColorMode,
     pub frames: usize,
     pub frame_rate: f64,
     pub patterns: PatternSet,
@@ -52,6 +78,13 @@ pub struct CaptureManifest {
     pub frame_dir: String,
     #[serde(default = "default_image_name")]
     pub image_name: String,
+    /// Explicit file names of the images of a frame, in pattern order (instead of
+    /// `image_name`); their number must match the groups.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub images: Option<Vec<String>>,
+    /// The number of images per frame, as a check of the groups' sum (optional).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub images_per_frame: Option<usize>,
     #[serde(default)]
     pub source: serde_json::Value,
 }
@@ -122,11 +155,14 @@ impl CaptureManifest {
             height,
             bit_depth: 8,
             bayer,
+            color: crate::image::ColorMode::Luma,
             frames,
             frame_rate,
             patterns,
             frame_dir: default_frame_dir(),
             image_name: default_image_name(),
+            images: None,
+            images_per_frame: None,
             source: serde_json::Value::Null,
         }
     }
@@ -159,8 +195,56 @@ impl CaptureManifest {
             ));
         }
         self.patterns.validate().map_err(|e| e.to_string())?;
-        fill_template(&self.frame_dir, "frame", 0).map_err(|e| format!("frame_dir: {e}"))?;
+        if self.frame_dir == "." {
+            if self.frames != 1 {
+                return Err(format!(
+                    "frame_dir is \".\" (images beside capture.json), which holds one frame, but \
+                     frames is {}",
+                    self.frames
+                ));
+            }
+        } else {
+            fill_template(&self.frame_dir, "frame", 0).map_err(|e| format!("frame_dir: {e}"))?;
+        }
         fill_template(&self.image_name, "index", 0).map_err(|e| format!("image_name: {e}"))?;
+        let sum = self.patterns.image_count();
+        let breakdown = || {
+            self.patterns
+                .groups
+                .iter()
+                .map(|g| format!("{} {}", g.kind(), g.image_count()))
+                .collect::<Vec<_>>()
+                .join(" + ")
+        };
+        if let Some(n) = self.images_per_frame {
+            if n != sum {
+                return Err(format!(
+                    "images_per_frame is {n}, but the pattern groups add up to {sum} images ({})",
+                    breakdown()
+                ));
+            }
+        }
+        if let Some(list) = &self.images {
+            if list.len() != sum {
+                return Err(format!(
+                    "images lists {} files, but the pattern groups add up to {sum} images ({})",
+                    list.len(),
+                    breakdown()
+                ));
+            }
+            for name in list {
+                if name.is_empty()
+                    || name.contains('/')
+                    || name.contains('\\')
+                    || name == ".."
+                    || name == "."
+                {
+                    return Err(format!(
+                        "images: {name:?} must name a plain file in the frame folder, not a path"
+                    ));
+                }
+            }
+        }
         Ok(())
     }
 
@@ -193,9 +277,10 @@ impl CaptureFolder {
                 path: path.clone(),
                 message: e.to_string(),
             })?;
-        manifest
-            .validate()
-            .map_err(|message| IoError::Invalid { path, message })?;
+        manifest.validate().map_err(|message| IoError::Invalid {
+            path: path.clone(),
+            message,
+        })?;
         Ok(Self {
             root: dir.to_path_buf(),
             manifest,
@@ -204,6 +289,9 @@ impl CaptureFolder {
 
     /// Folder of frame `i`.
     pub fn frame_dir(&self, i: usize) -> PathBuf {
+        if self.manifest.frame_dir == "." {
+            return self.root.clone();
+        }
         // validated in `open`
         self.root
             .join(fill_template(&self.manifest.frame_dir, "frame", i).unwrap_or_default())
@@ -211,6 +299,9 @@ impl CaptureFolder {
 
     /// Path of image `k` of frame `i`.
     pub fn image_path(&self, i: usize, k: usize) -> PathBuf {
+        if let Some(name) = self.manifest.images.as_ref().and_then(|l| l.get(k)) {
+            return self.frame_dir(i).join(name);
+        }
         self.frame_dir(i)
             .join(fill_template(&self.manifest.image_name, "index", k).unwrap_or_default())
     }

@@ -1,6 +1,15 @@
-//! PNG images: grey captures (8/16-bit), RGB textures.
+//! Images: captures in PNG, BMP or TIFF (8- or 16-bit, grey or RGB(A)), RGB textures (PNG).
+//!
+//! [`read_capture`] takes any of those formats (recognised by their first bytes, not by the
+//! file name) and returns a grey image: grey stays as it is, colour is converted as
+//! [`ColorMode`] says (Rec. 601 luma by default, or one channel). BMP: uncompressed
+//! (`BI_RGB`/`BI_BITFIELDS` with the standard masks) 8-bit paletted, 24- and 32-bit. TIFF:
+//! uncompressed, LZW or Deflate, 8- or 16-bit, grey or RGB(A), first image of the file. Every
+//! decoder refuses images whose decoded size would exceed the limit before allocating.
 
 use std::io::Cursor;
+
+use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 use fringecast_core::Plane;
@@ -265,5 +274,343 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("big.png"), "{e}");
+    }
+}
+
+/// How colour captures become grey samples.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ColorMode {
+    /// Rec. 601 luma, `0.299 R + 0.587 G + 0.114 B` (rounded).
+    #[default]
+    Luma,
+    /// The red channel.
+    Red,
+    /// The green channel.
+    Green,
+    /// The blue channel.
+    Blue,
+}
+
+impl ColorMode {
+    #[inline]
+    fn pick(self, r: u32, g: u32, b: u32) -> u32 {
+        match self {
+            ColorMode::Luma => (299 * r + 587 * g + 114 * b + 500) / 1000,
+            ColorMode::Red => r,
+            ColorMode::Green => g,
+            ColorMode::Blue => b,
+        }
+    }
+}
+
+/// Interleaved samples of any channel count → grey.
+fn to_grey<T: Copy + Into<u32>>(
+    data: &[T],
+    channels: usize,
+    mode: ColorMode,
+    out: impl Fn(u32) -> T,
+) -> Vec<T> {
+    match channels {
+        1 => data.to_vec(),
+        2 => data.chunks_exact(2).map(|p| p[0]).collect(),
+        _ => data
+            .chunks_exact(channels)
+            .map(|p| out(mode.pick(p[0].into(), p[1].into(), p[2].into())))
+            .collect(),
+    }
+}
+
+/// Read a capture image in PNG, BMP or TIFF; `expect` checks the size. Colour images are
+/// converted to grey with `mode`.
+pub fn read_capture(
+    path: &Path,
+    expect: Option<(usize, usize)>,
+    mode: ColorMode,
+) -> Result<GreyImage, IoError> {
+    let bytes = read_limited(path, MAX_FILE_BYTES)?;
+    let d = decode_any(path, &bytes, MAX_IMAGE_BYTES)?;
+    if let Some((w, h)) = expect {
+        if (d.width, d.height) != (w, h) {
+            return Err(IoError::ImageMismatch {
+                path: path.to_path_buf(),
+                expected: format!("{w}×{h} pixels (from capture.json)"),
+                actual: format!("{}×{} pixels", d.width, d.height),
+            });
+        }
+    }
+    let invalid = |e: fringecast_core::CoreError| IoError::Invalid {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    };
+    Ok(match d.bit_depth {
+        16 => {
+            let v: Vec<u16> = d
+                .data
+                .chunks_exact(2)
+                .map(|b| u16::from_be_bytes([b[0], b[1]]))
+                .collect();
+            let g = to_grey(&v, d.channels, mode, |x| x.min(65535) as u16);
+            GreyImage::U16(Plane::from_vec(d.width, d.height, g).map_err(invalid)?)
+        }
+        _ => {
+            let g = to_grey(&d.data, d.channels, mode, |x| x.min(255) as u8);
+            GreyImage::U8(Plane::from_vec(d.width, d.height, g).map_err(invalid)?)
+        }
+    })
+}
+
+/// Decode PNG, BMP or TIFF bytes (by their signature) into interleaved samples (16-bit ones
+/// big-endian, as [`decode_png`] gives them).
+pub fn decode_any(path: &Path, bytes: &[u8], max_bytes: u64) -> Result<DecodedPng, IoError> {
+    if bytes.starts_with(b"\x89PNG") {
+        decode_png(path, bytes, max_bytes)
+    } else if bytes.starts_with(b"BM") {
+        decode_bmp(path, bytes, max_bytes)
+    } else if bytes.starts_with(b"II*\0") || bytes.starts_with(b"MM\0*") {
+        decode_tiff(path, bytes, max_bytes)
+    } else {
+        Err(IoError::Invalid {
+            path: path.to_path_buf(),
+            message: "not a PNG, BMP or TIFF image (unrecognised first bytes)".into(),
+        })
+    }
+}
+
+fn decode_bmp(path: &Path, b: &[u8], max_bytes: u64) -> Result<DecodedPng, IoError> {
+    let err = |m: &str| IoError::Invalid {
+        path: path.to_path_buf(),
+        message: format!("BMP: {m}"),
+    };
+    let u32_at = |o: usize| -> Result<u32, IoError> {
+        b.get(o..o + 4)
+            .map(|s| u32::from_le_bytes([s[0], s[1], s[2], s[3]]))
+            .ok_or_else(|| err("truncated header"))
+    };
+    let u16_at = |o: usize| -> Result<u16, IoError> {
+        b.get(o..o + 2)
+            .map(|s| u16::from_le_bytes([s[0], s[1]]))
+            .ok_or_else(|| err("truncated header"))
+    };
+    let data_off = u32_at(10)? as usize;
+    let header = u32_at(14)? as usize;
+    if header < 40 {
+        return Err(err("only BITMAPINFOHEADER (or later) files are supported"));
+    }
+    let width = u32_at(18)? as i32;
+    let height = u32_at(22)? as i32;
+    let bpp = u16_at(28)?;
+    let compression = u32_at(30)?;
+    if width <= 0 || height == 0 || height == i32::MIN {
+        return Err(err("invalid size"));
+    }
+    let (w, h) = (width as usize, height.unsigned_abs() as usize);
+    let top_down = height < 0;
+    if !(compression == 0 || compression == 3 && (bpp == 32 || bpp == 16)) {
+        return Err(err(&format!(
+            "compression {compression} is not supported (expected uncompressed)"
+        )));
+    }
+    let channels = match bpp {
+        8 => 3,
+        24 => 3,
+        32 => 3,
+        _ => {
+            return Err(err(&format!(
+                "{bpp} bits per pixel is not supported (expected 8, 24 or 32)"
+            )))
+        }
+    };
+    let need = w as u64 * h as u64 * channels as u64;
+    if need > max_bytes {
+        return Err(err(&format!(
+            "{w}×{h} image would decode to {need} bytes, above the limit of {max_bytes}"
+        )));
+    }
+    let stride = (w * bpp as usize).div_ceil(32) * 4;
+    if data_off.checked_add(stride * h).is_none_or(|e| e > b.len()) {
+        return Err(err("pixel data is truncated"));
+    }
+    let palette: Vec<[u8; 3]> = if bpp == 8 {
+        let n = match u32_at(46)? {
+            0 => 256,
+            n => (n as usize).min(256),
+        };
+        let start = 14 + header;
+        (0..n)
+            .map(|i| {
+                b.get(start + 4 * i..start + 4 * i + 3)
+                    .map(|p| [p[2], p[1], p[0]])
+                    .ok_or_else(|| err("truncated palette"))
+            })
+            .collect::<Result<_, _>>()?
+    } else {
+        Vec::new()
+    };
+    let grey_palette = bpp == 8 && palette.iter().enumerate().all(|(i, p)| p == &[i as u8; 3]);
+    let out_channels = if grey_palette { 1 } else { 3 };
+    let mut data = Vec::with_capacity(w * h * out_channels);
+    for y in 0..h {
+        let src_row = if top_down { y } else { h - 1 - y };
+        let row = &b[data_off + src_row * stride..data_off + src_row * stride + stride];
+        for x in 0..w {
+            match bpp {
+                8 => {
+                    let i = row[x] as usize;
+                    if grey_palette {
+                        data.push(i as u8);
+                    } else {
+                        let p = palette
+                            .get(i)
+                            .ok_or_else(|| err("palette index out of range"))?;
+                        data.extend_from_slice(p);
+                    }
+                }
+                24 => data.extend_from_slice(&[row[3 * x + 2], row[3 * x + 1], row[3 * x]]),
+                _ => data.extend_from_slice(&[row[4 * x + 2], row[4 * x + 1], row[4 * x]]),
+            }
+        }
+    }
+    Ok(DecodedPng {
+        width: w,
+        height: h,
+        channels: out_channels,
+        bit_depth: 8,
+        data,
+    })
+}
+
+fn decode_tiff(path: &Path, bytes: &[u8], max_bytes: u64) -> Result<DecodedPng, IoError> {
+    use tiff::decoder::{Decoder, DecodingResult, Limits};
+    let err = |m: String| IoError::Invalid {
+        path: path.to_path_buf(),
+        message: format!("TIFF: {m}"),
+    };
+    let mut limits = Limits::default();
+    limits.decoding_buffer_size = max_bytes as usize;
+    limits.intermediate_buffer_size = max_bytes as usize;
+    let mut dec = Decoder::new(Cursor::new(bytes))
+        .map_err(|e| err(e.to_string()))?
+        .with_limits(limits);
+    let (w, h) = dec.dimensions().map_err(|e| err(e.to_string()))?;
+    let channels = match dec.colortype().map_err(|e| err(e.to_string()))? {
+        tiff::ColorType::Gray(_) => 1,
+        tiff::ColorType::GrayA(_) => 2,
+        tiff::ColorType::RGB(_) => 3,
+        tiff::ColorType::RGBA(_) => 4,
+        c => {
+            return Err(err(format!(
+                "colour type {c:?} is not supported (expected grey or RGB)"
+            )))
+        }
+    };
+    let (w, h) = (w as usize, h as usize);
+    let need = w as u64 * h as u64 * channels as u64 * 2;
+    if need > 2 * max_bytes {
+        return Err(err(format!(
+            "{w}×{h} image would decode to {need} bytes, above the limit of {max_bytes}"
+        )));
+    }
+    let (bit_depth, data) = match dec.read_image().map_err(|e| err(e.to_string()))? {
+        DecodingResult::U8(v) => (8, v),
+        DecodingResult::U16(v) => (16, v.iter().flat_map(|x| x.to_be_bytes()).collect()),
+        _ => {
+            return Err(err(
+                "sample format is not supported (expected 8- or 16-bit integers)".into(),
+            ))
+        }
+    };
+    if data.len() != w * h * channels * (bit_depth / 8) {
+        return Err(err(format!(
+            "decoded {} bytes, expected {w}×{h}×{channels} samples",
+            data.len()
+        )));
+    }
+    Ok(DecodedPng {
+        width: w,
+        height: h,
+        channels,
+        bit_depth: bit_depth as u8,
+        data,
+    })
+}
+
+/// Encode an uncompressed 24-bit BMP (for tests and tools).
+pub fn encode_bmp24(width: usize, height: usize, rgb: &[u8]) -> Vec<u8> {
+    let stride = (width * 3).div_ceil(4) * 4;
+    let size = 54 + stride * height;
+    let mut b = Vec::with_capacity(size);
+    b.extend_from_slice(b"BM");
+    b.extend_from_slice(&(size as u32).to_le_bytes());
+    b.extend_from_slice(&[0; 4]);
+    b.extend_from_slice(&54u32.to_le_bytes());
+    b.extend_from_slice(&40u32.to_le_bytes());
+    b.extend_from_slice(&(width as i32).to_le_bytes());
+    b.extend_from_slice(&(height as i32).to_le_bytes());
+    b.extend_from_slice(&1u16.to_le_bytes());
+    b.extend_from_slice(&24u16.to_le_bytes());
+    b.extend_from_slice(&[0; 24]);
+    for y in (0..height).rev() {
+        let row = &rgb[y * width * 3..(y + 1) * width * 3];
+        for p in row.chunks_exact(3) {
+            b.extend_from_slice(&[p[2], p[1], p[0]]);
+        }
+        b.resize(b.len() + stride - width * 3, 0);
+    }
+    b
+}
+
+#[cfg(test)]
+mod format_tests {
+    use super::*;
+
+    #[test]
+    fn bmp_and_tiff_captures_read_as_grey() {
+        let dir = tempfile::tempdir().unwrap();
+        let (w, h) = (5, 3);
+        let rgb: Vec<u8> = (0..(w * h * 3) as u32)
+            .map(|i| (i * 7 % 251) as u8)
+            .collect();
+        let p = dir.path().join("a.bmp");
+        std::fs::write(&p, encode_bmp24(w, h, &rgb)).unwrap();
+        let GreyImage::U8(g) = read_capture(&p, Some((w, h)), ColorMode::Green).unwrap() else {
+            panic!("8-bit")
+        };
+        let want: Vec<u8> = rgb.chunks_exact(3).map(|p| p[1]).collect();
+        assert_eq!(g.as_slice(), &want[..]);
+        let GreyImage::U8(l) = read_capture(&p, None, ColorMode::Luma).unwrap() else {
+            panic!("8-bit")
+        };
+        let (r, gg, b) = (rgb[0] as u32, rgb[1] as u32, rgb[2] as u32);
+        assert_eq!(
+            l.as_slice()[0] as u32,
+            (299 * r + 587 * gg + 114 * b + 500) / 1000
+        );
+        // 16-bit grey TIFF
+        let v: Vec<u16> = (0..(w * h) as u16).map(|i| i * 3000).collect();
+        let mut buf = Cursor::new(Vec::new());
+        {
+            let mut enc = tiff::encoder::TiffEncoder::new(&mut buf).unwrap();
+            enc.write_image::<tiff::encoder::colortype::Gray16>(w as u32, h as u32, &v)
+                .unwrap();
+        }
+        let q = dir.path().join("b.tif");
+        std::fs::write(&q, buf.into_inner()).unwrap();
+        let GreyImage::U16(t) = read_capture(&q, Some((w, h)), ColorMode::Luma).unwrap() else {
+            panic!("16-bit")
+        };
+        assert_eq!(t.as_slice(), &v[..]);
+        // truncated / unknown bytes
+        let bytes = std::fs::read(&p).unwrap();
+        std::fs::write(&p, &bytes[..60]).unwrap();
+        assert!(read_capture(&p, None, ColorMode::Luma)
+            .unwrap_err()
+            .to_string()
+            .contains("truncated"));
+        std::fs::write(&p, b"GIF89a").unwrap();
+        assert!(read_capture(&p, None, ColorMode::Luma)
+            .unwrap_err()
+            .to_string()
+            .contains("not a PNG, BMP or TIFF"));
     }
 }

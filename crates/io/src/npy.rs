@@ -26,6 +26,49 @@ pub fn encode_xyz(width: usize, height: usize, xyz: &[f32]) -> Result<Vec<u8>, S
     Ok(out)
 }
 
+/// Encode interleaved `f32` values (`channels · width · height`) as an `H×W×C` `<f4` NPY.
+pub fn encode_f32(
+    width: usize,
+    height: usize,
+    channels: usize,
+    v: &[f32],
+) -> Result<Vec<u8>, String> {
+    use npyz::WriterBuilder;
+    if v.len() != channels * width * height {
+        return Err(format!(
+            "{} values, expected {height}×{width}×{channels}",
+            v.len()
+        ));
+    }
+    let mut out = Vec::with_capacity(v.len() * 4 + 128);
+    {
+        let mut w = npyz::WriteOptions::<f32>::new()
+            .default_dtype()
+            .shape(&[height as u64, width as u64, channels as u64])
+            .writer(&mut out)
+            .begin_nd()
+            .map_err(|e| e.to_string())?;
+        w.extend(v.iter().copied()).map_err(|e| e.to_string())?;
+        w.finish().map_err(|e| e.to_string())?;
+    }
+    Ok(out)
+}
+
+/// Write an `H×W×C` float32 NPY (`C = 2` for correspondence maps: projector x, y).
+pub fn write_f32(
+    path: &Path,
+    width: usize,
+    height: usize,
+    channels: usize,
+    v: &[f32],
+) -> Result<(), IoError> {
+    let bytes = encode_f32(width, height, channels, v).map_err(|m| IoError::Npy {
+        path: path.to_path_buf(),
+        message: m,
+    })?;
+    write_file(path, &bytes)
+}
+
 /// Write an `H×W×3` float32 NPY.
 pub fn write_xyz(path: &Path, width: usize, height: usize, xyz: &[f32]) -> Result<(), IoError> {
     let bytes = encode_xyz(width, height, xyz).map_err(|m| IoError::Npy {

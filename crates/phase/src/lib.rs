@@ -14,9 +14,11 @@
 //! No function here allocates per call unless its name says so (`*_alloc`/`render_*`), and none
 //! does I/O.
 
+pub mod correspondence;
 pub mod demosaic;
 pub mod error;
 pub mod fastmath;
+pub mod gray;
 pub mod hierarchical;
 pub mod pattern;
 pub mod unwrap;

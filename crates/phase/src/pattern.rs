@@ -50,6 +50,18 @@ pub fn render_set(set: &PatternSet) -> Result<Vec<Plane<u8>>, PhaseError> {
                     )?);
                 }
             }
+            other => {
+                // binary patterns (Gray code, white, black): 0 or 255 per projector pixel
+                for k in 0..other.image_count() {
+                    let mut img = Plane::try_new(set.projector_width, set.projector_height, 0u8)?;
+                    for y in 0..set.projector_height {
+                        for (x, px) in img.row_mut(y).iter_mut().enumerate() {
+                            *px = (255.0 * other.value(k, x as f64, y as f64)).round() as u8;
+                        }
+                    }
+                    out.push(img);
+                }
+            }
         }
     }
     Ok(out)

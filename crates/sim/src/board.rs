@@ -393,7 +393,9 @@ mod tests {
     fn white_pattern_is_white_and_sets_are_valid() {
         let w = white_pattern(1140, 912);
         w.validate().unwrap();
-        let PatternGroup::PhaseShift(g) = &w.groups[0];
+        let Some(g) = w.groups[0].as_phase_shift() else {
+            panic!("white_pattern is a phase-shift group")
+        };
         for c in [-0.5, 0.0, 569.5, 1139.5] {
             assert!((g.value(0, c) - 1.0).abs() < 4e-6);
         }

@@ -165,6 +165,31 @@ fn build_eval(
     if opts.gamma == 1.0 && opts.blur == 0.0 {
         return PatternEval::Exact(group.clone(), k);
     }
+    build_table(group.axis, extent, opts, |c| group.value(k, c))
+}
+
+/// A binary pattern (Gray code bit, white, black): always tabulated, so its edges are
+/// resolved to 1/8 projector pixel and blurred like the fringes.
+fn build_binary_eval(
+    group: &fringecast_core::PatternGroup,
+    k: usize,
+    patterns: &PatternSet,
+    opts: &RenderOptions,
+) -> PatternEval {
+    let axis = match group {
+        fringecast_core::PatternGroup::GrayCode(g) => g.axis,
+        _ => FringeAxis::X,
+    };
+    let extent = axis.extent(patterns.projector_width, patterns.projector_height);
+    build_table(axis, extent, opts, |c| group.value(k, c, c))
+}
+
+fn build_table(
+    axis: FringeAxis,
+    extent: usize,
+    opts: &RenderOptions,
+    profile: impl Fn(f64) -> f64,
+) -> PatternEval {
     let pad = (4.0 * opts.blur).ceil() + 2.0;
     let step = 1.0 / TABLE_SAMPLES_PER_PX;
     let start = -0.5 - pad;
@@ -173,7 +198,7 @@ fn build_eval(
         .map(|j| {
             let c = start + j as f64 * step;
             if c >= -0.5 && c < extent as f64 - 0.5 {
-                group.value(k, c).powf(opts.gamma)
+                profile(c).powf(opts.gamma)
             } else {
                 0.0
             }
@@ -202,7 +227,7 @@ fn build_eval(
         raw.iter().map(|&v| v as f32).collect()
     };
     PatternEval::Table {
-        axis: group.axis,
+        axis,
         start,
         step,
         values,
@@ -270,6 +295,11 @@ impl Renderer {
                         .extent(patterns.projector_width, patterns.projector_height);
                     for k in 0..p.steps {
                         evals.push(build_eval(p, k, extent, &opts));
+                    }
+                }
+                other => {
+                    for k in 0..other.image_count() {
+                        evals.push(build_binary_eval(other, k, patterns, &opts));
                     }
                 }
             }

@@ -262,9 +262,7 @@ fn two_frequency_periods(
         .patterns
         .groups
         .iter()
-        .map(|g| match g {
-            PatternGroup::PhaseShift(p) => (p.axis, p.period),
-        })
+        .filter_map(|g| g.as_phase_shift().map(|p| (p.axis, p.period)))
         .collect();
     if ps.len() != 2 {
         return Err(StreamError::Config(

@@ -73,9 +73,7 @@ impl Sensing {
             .patterns
             .groups
             .iter()
-            .map(|g| match g {
-                PatternGroup::PhaseShift(p) => (p.axis, p.period),
-            })
+            .filter_map(|g| g.as_phase_shift().map(|p| (p.axis, p.period)))
             .collect();
         let axis = periods.first().map(|p| p.0).unwrap_or(FringeAxis::X);
         let t1 = rec.high_period();
