@@ -60,6 +60,9 @@ pub enum CalibError {
     /// An OpenCV FileStorage (YAML/XML) calibration could not be read.
     #[error("OpenCV calibration file: {0}")]
     Yaml(String),
+    /// A plain-text calibration part (matrix, distortion, pose) could not be imported.
+    #[error("calibration import: {0}")]
+    Import(String),
     /// The estimated or imported calibration is not physically valid.
     #[error("calibration result is invalid: {0}")]
     Invalid(#[from] CoreError),

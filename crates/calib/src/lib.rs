@@ -61,6 +61,7 @@ pub mod correspondence;
 pub mod detect;
 pub mod error;
 pub mod file;
+pub mod import;
 pub mod solve;
 pub mod yaml;
 

@@ -27,6 +27,10 @@ enum Command {
     Reconstruct(cmd::reconstruct::Args),
     /// Calibrate camera + projector from board captures (Zhang & Huang): calibration.json.
     Calibrate(cmd::calibrate::Args),
+    /// Camera → projector correspondences (NPY + visualisation) from any absolute pattern set.
+    DecodeCorrespondence(cmd::correspondence::Args),
+    /// Import a calibration from another tool (OpenCV YAML/XML, text matrices): calibration.json.
+    ImportCalibration(cmd::import_calib::Args),
     /// Write the projector images of a pattern set, for a real rig.
     Patterns(cmd::patterns::Args),
     /// Serve live 3D video streams over HTTP, WebSocket and HLS.
@@ -62,6 +66,8 @@ fn main() -> std::process::ExitCode {
         Command::Reconstruct(a) => cmd::reconstruct::run(a),
         Command::Calibrate(a) => cmd::calibrate::run(a),
         Command::Patterns(a) => cmd::patterns::run(a),
+        Command::DecodeCorrespondence(a) => cmd::correspondence::run(a),
+        Command::ImportCalibration(a) => cmd::import_calib::run(a),
         Command::Serve(a) => cmd::demo::serve(a),
         Command::Demo(a) => cmd::demo::demo(a),
         Command::Soak(a) => cmd::demo::soak(a),

@@ -24,11 +24,13 @@
 //! distortion; when the projector has distortion, [`TriangulationMaps`] refines each pixel's
 //! depth by a few secant steps on the exact (distorted) projection (the slow path).
 
+pub mod absolute;
 pub mod error;
 mod fast;
 pub mod maps;
 pub mod pipeline;
 
+pub use absolute::{AbsoluteReconstructor, Sensor};
 pub use error::GeometryError;
 pub use maps::{camera_rays, DepthRangeReport, ReferencePhase, TriangulationMaps};
 pub use pipeline::{Frame3d, FrameStats, Reconstructor, SensorConfig};

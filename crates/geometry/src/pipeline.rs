@@ -183,6 +183,35 @@ fn find_two_frequency(
     Ok((a.1.axis, (hi.0, hi.1.clone()), (lo.0, lo.1.clone())))
 }
 
+/// The calibration's camera must match the capture size and its projector the pattern set's.
+pub(crate) fn check_sizes(
+    calib: &Calibration,
+    patterns: &PatternSet,
+    width: usize,
+    height: usize,
+) -> Result<(), GeometryError> {
+    if (calib.camera.width, calib.camera.height) != (width, height) {
+        return Err(GeometryError::Mismatch {
+            what: "calibration camera size",
+            expected: format!("{width}×{height} (the capture)"),
+            actual: format!("{}×{}", calib.camera.width, calib.camera.height),
+        });
+    }
+    if (calib.projector.width, calib.projector.height)
+        != (patterns.projector_width, patterns.projector_height)
+    {
+        return Err(GeometryError::Mismatch {
+            what: "calibration projector size",
+            expected: format!(
+                "{}×{} (the pattern set)",
+                patterns.projector_width, patterns.projector_height
+            ),
+            actual: format!("{}×{}", calib.projector.width, calib.projector.height),
+        });
+    }
+    Ok(())
+}
+
 impl Reconstructor {
     /// Build every map for a calibration and pattern set. The calibration's camera must match
     /// the capture size and its projector the pattern set's projector size.
@@ -196,25 +225,7 @@ impl Reconstructor {
     ) -> Result<Self, GeometryError> {
         calib.validate()?;
         patterns.validate().map_err(GeometryError::Calibration)?;
-        if (calib.camera.width, calib.camera.height) != (width, height) {
-            return Err(GeometryError::Mismatch {
-                what: "calibration camera size",
-                expected: format!("{width}×{height} (the capture)"),
-                actual: format!("{}×{}", calib.camera.width, calib.camera.height),
-            });
-        }
-        if (calib.projector.width, calib.projector.height)
-            != (patterns.projector_width, patterns.projector_height)
-        {
-            return Err(GeometryError::Mismatch {
-                what: "calibration projector size",
-                expected: format!(
-                    "{}×{} (the pattern set)",
-                    patterns.projector_width, patterns.projector_height
-                ),
-                actual: format!("{}×{}", calib.projector.width, calib.projector.height),
-            });
-        }
+        check_sizes(calib, patterns, width, height)?;
         let (axis, (ho, hg), (lo, lg)) = find_two_frequency(patterns)?;
         let z_min = cfg
             .z_min
@@ -465,7 +476,7 @@ impl Reconstructor {
 }
 
 /// 3×3 erosion of a 0/1 mask (pixels outside the image count as valid).
-fn erode3x3(mask: &[u8], w: usize, h: usize, out: &mut [u8]) {
+pub(crate) fn erode3x3(mask: &[u8], w: usize, h: usize, out: &mut [u8]) {
     for y in 0..h {
         for x in 0..w {
             let mut m = 1u8;

@@ -264,7 +264,13 @@ pub struct CaptureFolder {
 impl CaptureFolder {
     /// Open `dir` and validate its `capture.json`.
     pub fn open(dir: &Path) -> Result<Self, IoError> {
-        let path = dir.join("capture.json");
+        Self::open_with(dir, &dir.join("capture.json"))
+    }
+
+    /// Open the capture folder `dir` described by the manifest file `path` (which may live
+    /// elsewhere, e.g. for a read-only folder made by another tool).
+    pub fn open_with(dir: &Path, path: &Path) -> Result<Self, IoError> {
+        let path = path.to_path_buf();
         if !dir.is_dir() {
             return Err(IoError::Invalid {
                 path: dir.to_path_buf(),

@@ -8,7 +8,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use fringecast_codec::{EncodedImage, Encoder, EncoderConfig, FrameHeader, FrameLayout};
-use fringecast_core::{PatternGroup, Plane};
+use fringecast_core::Plane;
 use fringecast_geometry::{Frame3d, Reconstructor, SensorConfig};
 
 use crate::hub::{AccessUnit, Hub};

@@ -154,7 +154,7 @@ pub struct Args {
 }
 
 /// Write `bytes` to `target` through a hidden sibling, renamed into place only when whole.
-fn write_staged_file(target: &Path, bytes: &[u8], force: bool) -> Result<()> {
+pub(crate) fn write_staged_file(target: &Path, bytes: &[u8], force: bool) -> Result<()> {
     anyhow::ensure!(
         force || !target.exists(),
         "{} already exists (pass --force to replace it)",

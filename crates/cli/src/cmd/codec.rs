@@ -17,7 +17,7 @@ use fringecast_codec::{
     Encoder, EncoderConfig, ErrorStats, FrameEval, FrameHeader, FrameLayout, Limits, RateStats,
     TextureMode,
 };
-use fringecast_core::{Calibration, FringeAxis, PatternGroup};
+use fringecast_core::{Calibration, FringeAxis};
 use fringecast_geometry::{Frame3d, Reconstructor, SensorConfig};
 use fringecast_io::{npy, ply, CaptureFolder, StagedDir};
 

@@ -6,14 +6,17 @@ use anyhow::{Context, Result};
 use clap::Parser;
 
 use fringecast_core::Calibration;
-use fringecast_geometry::{Frame3d, FrameStats, Reconstructor, SensorConfig};
-use fringecast_io::image::{read_grey, GreyImage};
+use fringecast_geometry::{Frame3d, FrameStats, Sensor, SensorConfig};
+use fringecast_io::image::{read_capture, GreyImage};
 use fringecast_io::{npy, ply, CaptureFolder, StagedDir};
 
 #[derive(Debug, Parser)]
 pub struct Args {
-    /// Capture folder (with capture.json).
+    /// Capture folder (with capture.json, or described by --manifest).
     dir: PathBuf,
+    /// The manifest (default: DIR/capture.json), for folders made by other tools.
+    #[arg(long)]
+    manifest: Option<PathBuf>,
     /// Calibration file: JSON (rig.json, calibration.json) or OpenCV YAML/XML (default:
     /// DIR/rig.json).
     #[arg(long)]
@@ -66,7 +69,7 @@ pub(crate) fn read_frame(cap: &CaptureFolder, i: usize, bufs: &mut Buffers) -> R
     let m = &cap.manifest;
     for k in 0..m.images_per_frame() {
         let p = cap.image_path(i, k);
-        let img = read_grey(&p, Some((m.width, m.height)))?;
+        let img = read_capture(&p, Some((m.width, m.height)), m.color)?;
         match (img, &mut *bufs) {
             (GreyImage::U8(im), Buffers::U8(b)) => b[k] = im.into_vec(),
             (GreyImage::U16(im), Buffers::U16(b)) => b[k] = im.into_vec(),
@@ -82,7 +85,7 @@ pub(crate) fn read_frame(cap: &CaptureFolder, i: usize, bufs: &mut Buffers) -> R
 }
 
 pub fn run(a: Args) -> Result<()> {
-    let cap = CaptureFolder::open(&a.dir)?;
+    let cap = super::correspondence::open_capture(&a.dir, a.manifest.as_deref())?;
     let m = cap.manifest.clone();
     let (calib_path, calib) = load_calibration(&a.dir, a.calib.as_deref())?;
     let mut cfg = SensorConfig {
@@ -99,8 +102,8 @@ pub fn run(a: Args) -> Result<()> {
     if let Some(v) = a.min_modulation {
         cfg.min_modulation = v;
     }
-    let mut rec = Reconstructor::new(&calib, &m.patterns, m.width, m.height, m.bayer, cfg)
-        .with_context(|| {
+    let mut rec =
+        Sensor::new(&calib, &m.patterns, m.width, m.height, m.bayer, cfg).with_context(|| {
             format!(
                 "calibration {} does not fit capture {}",
                 calib_path.display(),
@@ -108,13 +111,25 @@ pub fn run(a: Args) -> Result<()> {
             )
         })?;
     cap.check_files()?;
-    let range = rec.depth_range();
-    tracing::info!(
-        "usable depth range: z_min {:.1} mm to z_max {:.1} mm (every pixel; {:.1} mm at the image centre)",
-        range.z_min,
-        range.z_max_guaranteed,
-        range.z_max_centre
-    );
+    let range = match &rec {
+        Sensor::TwoFrequency(r) => {
+            let range = r.depth_range();
+            tracing::info!(
+                "usable depth range: z_min {:.1} mm to z_max {:.1} mm (every pixel; {:.1} mm at the image centre)",
+                range.z_min,
+                range.z_max_guaranteed,
+                range.z_max_centre
+            );
+            Some(range)
+        }
+        Sensor::Absolute(r) => {
+            tracing::info!(
+                "absolute coding: triangulating projector {:?} decoded without the depth-range constraint",
+                r.axis()
+            );
+            None
+        }
+    };
 
     let out = StagedDir::new(&a.out, a.force)?;
     let n = m.images_per_frame();
@@ -138,7 +153,7 @@ pub fn run(a: Args) -> Result<()> {
                 rec.process(&refs, &mut frame)?
             }
         };
-        if s.valid > 0 && s.near_limit * 200 > s.valid {
+        if let Some(range) = range.filter(|_| s.valid > 0 && s.near_limit * 200 > s.valid) {
             tracing::warn!(
                 "frame {i}: {} of {} valid pixels lie within 2% of the depth-range limits ({:.0}–{:.0} mm): \
                  surfaces outside the range come back off by whole fringe periods; move the object or set --z-min",
@@ -175,11 +190,11 @@ pub fn run(a: Args) -> Result<()> {
         "capture": a.dir,
         "calibration": calib_path,
         "frames": m.frames,
-        "depth_range_mm": {
+        "depth_range_mm": range.map(|range| serde_json::json!({
             "z_min": range.z_min,
             "z_max_guaranteed": range.z_max_guaranteed,
             "z_max_centre": range.z_max_centre,
-        },
+        })),
         "per_frame": stats.iter().map(|s| serde_json::json!({
             "valid": s.valid, "near_limit": s.near_limit, "jump_fixed": s.jump_fixed,
         })).collect::<Vec<_>>(),

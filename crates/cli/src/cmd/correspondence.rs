@@ -1,0 +1,247 @@
+//! `fringecast decode-correspondence`: capture folder → camera → projector maps.
+//!
+//! Writes, per frame `NNNNNN`:
+//!
+//! * `frame_NNNNNN_correspondence.npy` — `H×W×2` float32: projector `x`, `y` (pixels, centre of
+//!   the projector's top-left pixel at `(0, 0)`) per camera pixel, `NaN` where undecoded or
+//!   where the set does not encode that axis;
+//! * `frame_NNNNNN_correspondence.png` — visualisation: red = `x / projector width`, green =
+//!   `y / projector height`, blue = 128 where decoded, black where not;
+//! * `frame_NNNNNN_mod256.png` — the convention of kamino410/phase-shifting's `vizualized.png`
+//!   (blue = `x mod 256`, green = `y mod 256`, red = 128 where decoded), for side-by-side checks;
+//!
+//! and `summary.json`: per frame and axis the decoded pixel count, coverage (decoded / all
+//! camera pixels) and the pixels each mask test removed.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::Parser;
+
+use fringecast_io::{npy, CaptureFolder, StagedDir};
+use fringecast_phase::correspondence::{Correspondence, DecodeConfig, Decoder};
+
+use super::reconstruct::{read_frame, Buffers};
+
+#[derive(Debug, Parser)]
+pub struct Args {
+    /// Capture folder.
+    dir: PathBuf,
+    /// The manifest (default: DIR/capture.json).
+    #[arg(long)]
+    manifest: Option<PathBuf>,
+    /// Output folder.
+    #[arg(long)]
+    out: PathBuf,
+    /// Smallest fringe amplitude I'' (DN, 8-bit scale).
+    #[arg(long)]
+    min_amplitude: Option<f32>,
+    /// Smallest data modulation I''/I'.
+    #[arg(long)]
+    min_modulation: Option<f32>,
+    /// Smallest white − black difference (DN, 8-bit scale).
+    #[arg(long)]
+    min_contrast: Option<f32>,
+    /// Smallest Gray-code bit margin (DN, 8-bit scale).
+    #[arg(long)]
+    min_code_contrast: Option<f32>,
+    /// Replace the output folder if it exists.
+    #[arg(long)]
+    force: bool,
+}
+
+/// Open `dir` with its own `capture.json` or with `manifest`.
+pub fn open_capture(
+    dir: &std::path::Path,
+    manifest: Option<&std::path::Path>,
+) -> Result<CaptureFolder> {
+    Ok(match manifest {
+        Some(m) => CaptureFolder::open_with(dir, m)?,
+        None => CaptureFolder::open(dir)?,
+    })
+}
+
+/// The decoder thresholds for a capture, with the command's overrides (given on the 8-bit
+/// scale; scaled by 257 for 16-bit captures).
+pub fn decode_config(
+    bit_depth: u8,
+    min_amplitude: Option<f32>,
+    min_modulation: Option<f32>,
+    min_contrast: Option<f32>,
+    min_code_contrast: Option<f32>,
+) -> DecodeConfig {
+    let mut c = DecodeConfig::for_bit_depth(bit_depth);
+    let k = if bit_depth > 8 { 257.0 } else { 1.0 };
+    if let Some(v) = min_amplitude {
+        c.min_amplitude = v * k;
+    }
+    if let Some(v) = min_modulation {
+        c.min_modulation = v;
+    }
+    if let Some(v) = min_contrast {
+        c.min_contrast = v * k;
+    }
+    if let Some(v) = min_code_contrast {
+        c.min_code_contrast = v * k;
+    }
+    c
+}
+
+pub fn run(a: Args) -> Result<()> {
+    let cap = open_capture(&a.dir, a.manifest.as_deref())?;
+    let m = cap.manifest.clone();
+    let cfg = decode_config(
+        m.bit_depth,
+        a.min_amplitude,
+        a.min_modulation,
+        a.min_contrast,
+        a.min_code_contrast,
+    );
+    let mut dec = Decoder::new(&m.patterns, m.width, m.height, cfg).with_context(|| {
+        format!(
+            "the pattern set of {} gives no absolute projector coordinate",
+            a.dir.display()
+        )
+    })?;
+    cap.check_files()?;
+    let out = StagedDir::new(&a.out, a.force)?;
+    let n = m.images_per_frame();
+    let mut bufs = if m.bit_depth == 16 {
+        Buffers::U16(vec![Vec::new(); n])
+    } else {
+        Buffers::U8(vec![Vec::new(); n])
+    };
+    let (pw, ph) = (m.patterns.projector_width, m.patterns.projector_height);
+    let mut corr = Correspondence::default();
+    let mut frames = Vec::new();
+    let pb = crate::progress::bar(m.frames as u64, "decode");
+    for i in 0..m.frames {
+        read_frame(&cap, i, &mut bufs)?;
+        match &bufs {
+            Buffers::U8(b) => {
+                let refs: Vec<&[u8]> = b.iter().map(Vec::as_slice).collect();
+                dec.decode(&refs, &mut corr)?
+            }
+            Buffers::U16(b) => {
+                let refs: Vec<&[u16]> = b.iter().map(Vec::as_slice).collect();
+                dec.decode(&refs, &mut corr)?
+            }
+        }
+        let np = m.width * m.height;
+        let mut xy = vec![f32::NAN; 2 * np];
+        for p in 0..np {
+            if let Some(x) = &corr.x {
+                xy[2 * p] = x[p];
+            }
+            if let Some(y) = &corr.y {
+                xy[2 * p + 1] = y[p];
+            }
+        }
+        npy::write_f32(
+            &out.join(format!("frame_{i:06}_correspondence.npy")),
+            m.width,
+            m.height,
+            2,
+            &xy,
+        )?;
+        let (viz, viz256) = visualise(&xy, pw, ph);
+        fringecast_io::image::write_rgb8(
+            &out.join(format!("frame_{i:06}_correspondence.png")),
+            m.width,
+            m.height,
+            &viz,
+        )?;
+        fringecast_io::image::write_rgb8(
+            &out.join(format!("frame_{i:06}_mod256.png")),
+            m.width,
+            m.height,
+            &viz256,
+        )?;
+        let both = (0..np)
+            .filter(|&p| {
+                corr.x.as_ref().is_none_or(|x| x[p].is_finite())
+                    && corr.y.as_ref().is_none_or(|y| y[p].is_finite())
+            })
+            .count();
+        let axis = |s: &Option<fringecast_phase::correspondence::DecodeStats>| {
+            s.map(|s| {
+                serde_json::json!({
+                    "decoded": s.decoded,
+                    "coverage": s.decoded as f64 / np as f64,
+                    "removed": {
+                        "low_modulation": s.low_modulation,
+                        "low_white_black_contrast": s.low_contrast,
+                        "unreliable_code": s.unreliable_code,
+                        "inconsistent_levels": s.inconsistent,
+                    },
+                    "jump_fixed": s.jump_fixed,
+                })
+            })
+        };
+        tracing::info!(
+            "frame {i}: {:.1}% of camera pixels decoded ({} of {np})",
+            100.0 * both as f64 / np as f64,
+            both
+        );
+        frames.push(serde_json::json!({
+            "frame": i,
+            "pixels": np,
+            "decoded_all_axes": both,
+            "coverage": both as f64 / np as f64,
+            "x": axis(&corr.stats[0]),
+            "y": axis(&corr.stats[1]),
+        }));
+        pb.inc(1);
+    }
+    pb.finish_and_clear();
+    let summary = serde_json::json!({
+        "capture": a.dir,
+        "projector": [pw, ph],
+        "camera": [m.width, m.height],
+        "axes": dec.axes().iter().map(|a| format!("{a:?}").to_lowercase()).collect::<Vec<_>>(),
+        "frames": frames,
+    });
+    fringecast_io::output::write_file(
+        &out.join("summary.json"),
+        serde_json::to_string_pretty(&summary)?.as_bytes(),
+    )?;
+    let path = out.commit()?;
+    tracing::info!("wrote correspondences into {}", path.display());
+    Ok(())
+}
+
+/// The two visualisations of an interleaved x, y map.
+fn visualise(xy: &[f32], pw: usize, ph: usize) -> (Vec<u8>, Vec<u8>) {
+    let n = xy.len() / 2;
+    let mut a = vec![0u8; 3 * n];
+    let mut b = vec![0u8; 3 * n];
+    for p in 0..n {
+        let (x, y) = (xy[2 * p], xy[2 * p + 1]);
+        if !(x.is_finite() || y.is_finite()) {
+            continue;
+        }
+        let q = |v: f32, ext: usize| {
+            if v.is_finite() {
+                (255.0 * v / (ext.max(2) - 1) as f32)
+                    .round()
+                    .clamp(0.0, 255.0) as u8
+            } else {
+                0
+            }
+        };
+        let m = |v: f32| {
+            if v.is_finite() {
+                v.max(0.0) as u32 as u8
+            } else {
+                0
+            }
+        };
+        a[3 * p] = q(x, pw);
+        a[3 * p + 1] = q(y, ph);
+        a[3 * p + 2] = 128;
+        b[3 * p] = 128;
+        b[3 * p + 1] = m(y);
+        b[3 * p + 2] = m(x);
+    }
+    (a, b)
+}
