@@ -94,16 +94,18 @@ fn kamino410_object1_decodes_smooth_monotonic_projector_coordinates() {
             decoded += 1;
             assert!((-1.0..1921.0).contains(&x), "x {x} at ({u}, {v})");
             assert!((-1.0..1081.0).contains(&y), "y {y} at ({u}, {v})");
-            let (xr, _) = at(u + 1, v);
+            // one camera pixel is 0.5 to 1.5 projector pixels here: over a baseline of 8 camera
+            // pixels the coordinate must grow, by less than 24 (no fringe-order jumps of 66 or
+            // 100 px, no reversal)
+            let (xr, _) = at(u + 8, v);
             if xr.is_finite() {
                 pairs_x += 1;
-                // one camera pixel is about 1 projector pixel: smooth and increasing
-                mono_x += usize::from(xr - x > 0.0 && xr - x < 4.0);
+                mono_x += usize::from(xr - x > 0.0 && xr - x < 24.0);
             }
-            let (_, yd) = at(u, v + 1);
+            let (_, yd) = at(u, v + 8);
             if yd.is_finite() {
                 pairs_y += 1;
-                mono_y += usize::from(yd - y > 0.0 && yd - y < 4.0);
+                mono_y += usize::from(yd - y > 0.0 && yd - y < 24.0);
             }
         }
     }
@@ -114,7 +116,7 @@ fn kamino410_object1_decodes_smooth_monotonic_projector_coordinates() {
     );
     eprintln!(
         "kamino410-object1: coverage {:.1} % of the image, {:.1} % of the object; x smooth and \
-         increasing for {:.2} % of horizontal neighbours, y for {:.2} % of vertical ones",
+         increasing over 8 px for {:.2} % of the object's pixels, y for {:.2} %",
         100.0 * coverage,
         100.0 * obj,
         100.0 * fx,

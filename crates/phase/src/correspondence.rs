@@ -421,6 +421,13 @@ fn unwrap_pixel<T: Sample>(
         }
         abs = fine;
     }
+    // a misread code can put the coordinate off the projector: such a pixel is inconsistent
+    if let Some(l) = ax.levels.last() {
+        let c = abs as f64 * l.group.period / std::f64::consts::TAU;
+        if !(-1.0..=ax.extent as f64).contains(&c) {
+            return (f32::NAN, INCONSISTENT);
+        }
+    }
     (abs, OK)
 }
 
