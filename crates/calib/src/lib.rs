@@ -66,6 +66,7 @@ pub mod correspondence;
 pub mod detect;
 pub mod error;
 pub mod file;
+pub mod import;
 pub mod solve;
 pub mod yaml;
 

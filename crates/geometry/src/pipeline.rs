@@ -150,12 +150,21 @@ fn find_two_frequency(
     GeometryError,
 > {
     let offsets = set.group_offsets();
+    if let Some(g) = set
+        .groups
+        .iter()
+        .find(|g| !matches!(g, PatternGroup::PhaseShift(_)))
+    {
+        return Err(GeometryError::Patterns(format!(
+            "the enhanced two-frequency method takes two phase-shift groups only, the set also has \
+             a {} group (sets with codes or references unwrap without the geometric constraint)",
+            g.kind()
+        )));
+    }
     let groups: Vec<(usize, &PhaseShiftGroup)> = offsets
         .iter()
         .zip(&set.groups)
-        .map(|(&o, g)| match g {
-            PatternGroup::PhaseShift(p) => (o, p),
-        })
+        .filter_map(|(&o, g)| g.as_phase_shift().map(|p| (o, p)))
         .collect();
     if groups.len() != 2 || groups[0].1.axis != groups[1].1.axis {
         return Err(GeometryError::Patterns(format!(
@@ -178,6 +187,35 @@ fn find_two_frequency(
     Ok((a.1.axis, (hi.0, hi.1.clone()), (lo.0, lo.1.clone())))
 }
 
+/// The calibration's camera must match the capture size and its projector the pattern set's.
+pub(crate) fn check_sizes(
+    calib: &Calibration,
+    patterns: &PatternSet,
+    width: usize,
+    height: usize,
+) -> Result<(), GeometryError> {
+    if (calib.camera.width, calib.camera.height) != (width, height) {
+        return Err(GeometryError::Mismatch {
+            what: "calibration camera size",
+            expected: format!("{width}×{height} (the capture)"),
+            actual: format!("{}×{}", calib.camera.width, calib.camera.height),
+        });
+    }
+    if (calib.projector.width, calib.projector.height)
+        != (patterns.projector_width, patterns.projector_height)
+    {
+        return Err(GeometryError::Mismatch {
+            what: "calibration projector size",
+            expected: format!(
+                "{}×{} (the pattern set)",
+                patterns.projector_width, patterns.projector_height
+            ),
+            actual: format!("{}×{}", calib.projector.width, calib.projector.height),
+        });
+    }
+    Ok(())
+}
+
 impl Reconstructor {
     /// Build every map for a calibration and pattern set. The calibration's camera must match
     /// the capture size and its projector the pattern set's projector size.
@@ -191,25 +229,7 @@ impl Reconstructor {
     ) -> Result<Self, GeometryError> {
         calib.validate()?;
         patterns.validate().map_err(GeometryError::Calibration)?;
-        if (calib.camera.width, calib.camera.height) != (width, height) {
-            return Err(GeometryError::Mismatch {
-                what: "calibration camera size",
-                expected: format!("{width}×{height} (the capture)"),
-                actual: format!("{}×{}", calib.camera.width, calib.camera.height),
-            });
-        }
-        if (calib.projector.width, calib.projector.height)
-            != (patterns.projector_width, patterns.projector_height)
-        {
-            return Err(GeometryError::Mismatch {
-                what: "calibration projector size",
-                expected: format!(
-                    "{}×{} (the pattern set)",
-                    patterns.projector_width, patterns.projector_height
-                ),
-                actual: format!("{}×{}", calib.projector.width, calib.projector.height),
-            });
-        }
+        check_sizes(calib, patterns, width, height)?;
         let (axis, (ho, hg), (lo, lg)) = find_two_frequency(patterns)?;
         let z_min = cfg
             .z_min
@@ -461,7 +481,7 @@ impl Reconstructor {
 }
 
 /// 3×3 erosion of a 0/1 mask (pixels outside the image count as valid).
-fn erode3x3(mask: &[u8], w: usize, h: usize, out: &mut [u8]) {
+pub(crate) fn erode3x3(mask: &[u8], w: usize, h: usize, out: &mut [u8]) {
     for y in 0..h {
         for x in 0..w {
             let mut m = 1u8;

@@ -10,7 +10,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use fringecast_codec::{
     EncodedImage, Encoder, EncoderConfig, FrameHeader, FrameLayout, TextureMode,
 };
-use fringecast_core::{PatternGroup, Plane};
+use fringecast_core::Plane;
 use fringecast_geometry::{Frame3d, Reconstructor, SensorConfig};
 
 use crate::hub::{AccessUnit, Hub};
@@ -439,9 +439,7 @@ fn two_frequency_periods(
         .patterns
         .groups
         .iter()
-        .map(|g| match g {
-            PatternGroup::PhaseShift(p) => (p.axis, p.period),
-        })
+        .filter_map(|g| g.as_phase_shift().map(|p| (p.axis, p.period)))
         .collect();
     if ps.len() != 2 {
         return Err(StreamError::Config(
