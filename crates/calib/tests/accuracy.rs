@@ -466,7 +466,7 @@ fn a_board_never_found_and_inconsistent_sizes_are_errors() {
     p.groups.remove(0);
     let e = calibrate(&c.board, &p, &views(c), &CalibrateOptions::default()).unwrap_err();
     assert!(
-        e.to_string().contains("at least the projector extent"),
+        e.to_string().contains("the fringe order is ambiguous"),
         "{e}"
     );
 }

@@ -182,7 +182,8 @@ async fn record_finishes_cleanly_decodes_to_the_sent_frames_and_replays_unchange
     // ffprobe reads it, at the layout's image size
     let r = Mp4Reader::open(&rec, &Limits::default()).unwrap();
     let n = r.frames().unwrap() as usize;
-    assert!(n >= 46, "{n} frames recorded");
+    // every frame sent to the client (the recording may also hold earlier ones)
+    assert!(n >= units.len(), "{n} frames recorded");
     assert_eq!(r.header().frame.params, init.encoding);
     assert_eq!(
         r.header().frame.calibration.as_ref(),
