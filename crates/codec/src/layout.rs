@@ -362,6 +362,17 @@ pub struct EncodeKernel<'a> {
     pub fine_factor: f32,
 }
 
+impl EncodeKernel<'_> {
+    /// `+1` where the encoded phase increases away from the reference, `−1` where it decreases.
+    #[inline(always)]
+    fn sign(&self) -> f32 {
+        match self.direction {
+            Direction::Increasing => 1.0,
+            Direction::Decreasing => -1.0,
+        }
+    }
+}
+
 /// Counters of one encoded frame.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct EncodeStats {
@@ -394,10 +405,7 @@ pub fn encode_rows(
     let g = k.geometry;
     let w = g.width;
     let rows = out.len() / g.row_bytes();
-    let sign = match k.direction {
-        Direction::Increasing => 1.0f32,
-        Direction::Decreasing => -1.0,
-    };
+    let sign = k.sign();
     let hi = TWO_PI - k.guard;
     let mut st = EncodeStats::default();
     for r in 0..rows {
@@ -441,20 +449,26 @@ pub fn encode_rows(
                 out[v.at(x, r)] = *c;
             }
         }
-        // Padding columns repeat the last column of their tile.
-        for x in w..g.tile_width {
-            let fine = g.fine.map(|(a, b)| [a, b]);
-            for v in [g.sin, g.cos]
-                .iter()
-                .chain(fine.iter().flatten())
-                .chain(&g.texture)
-                .chain(g.constant.iter().map(|(v, _)| v))
-            {
-                out[v.at(x, r)] = out[v.at(w - 1, r)];
-            }
-        }
+        repeat_padding(g, r, out);
     }
     st
+}
+
+/// Padding columns (`width .. tile_width`) of encoded row `r` repeat the last column of their
+/// tile.
+fn repeat_padding(g: &LayoutGeometry, r: usize, out: &mut [u8]) {
+    let w = g.width;
+    let fine = g.fine.map(|(a, b)| [a, b]);
+    for x in w..g.tile_width {
+        for v in [g.sin, g.cos]
+            .iter()
+            .chain(fine.iter().flatten())
+            .chain(&g.texture)
+            .chain(g.constant.iter().map(|(v, _)| v))
+        {
+            out[v.at(x, r)] = out[v.at(w - 1, r)];
+        }
+    }
 }
 
 /// Pixels per chunk of [`encode_rows_fast`]'s row buffers (on the stack).
@@ -508,10 +522,7 @@ fn encode_rows_portable(
     let g = k.geometry;
     let w = g.width;
     let rows = out.len() / g.row_bytes();
-    let sign = match k.direction {
-        Direction::Increasing => 1.0f32,
-        Direction::Decreasing => -1.0,
-    };
+    let sign = k.sign();
     let hi = TWO_PI - k.guard;
     let mut st = EncodeStats::default();
     let (mut qs, mut qc, mut qfs, mut qfc, mut tv) = (
@@ -553,27 +564,10 @@ fn encode_rows_portable(
                 }
             }
             match texture {
-                Texture::Rgb(t) => match k.texture_mode {
-                    TextureMode::Grey => {
-                        for (v, p) in tv[..n]
-                            .iter_mut()
-                            .zip(t[3 * i0..3 * (i0 + n)].chunks_exact(3))
-                        {
-                            let (r, g, b) = (p[0] as u32, p[1] as u32, p[2] as u32);
-                            *v = ((77 * r + 150 * g + 29 * b + 128) >> 8) as u8;
-                        }
-                    }
-                    TextureMode::Bayer { cfa } => {
-                        for (j, v) in tv[..n].iter_mut().enumerate() {
-                            *v = t[3 * (i0 + j) + cfa.channel_at(x0 + j, y)];
-                        }
-                    }
-                },
                 Texture::Plane(t) => tv[..n].copy_from_slice(&t[i0..i0 + n]),
-                // NaN → 0 by the saturating cast
-                Texture::PlaneF32(t) => {
-                    for (v, &f) in tv[..n].iter_mut().zip(&t[i0..i0 + n]) {
-                        *v = f.round().clamp(0.0, 255.0) as u8;
+                _ => {
+                    for (j, v) in tv[..n].iter_mut().enumerate() {
+                        *v = texture.value(k.texture_mode, i0 + j, x0 + j, y);
                     }
                 }
             }
@@ -593,18 +587,7 @@ fn encode_rows_portable(
                 }
             }
         }
-        // Padding columns repeat the last column of their tile.
-        for x in w..g.tile_width {
-            let fine = g.fine.map(|(a, b)| [a, b]);
-            for v in [g.sin, g.cos]
-                .iter()
-                .chain(fine.iter().flatten())
-                .chain(&g.texture)
-                .chain(g.constant.iter().map(|(v, _)| v))
-            {
-                out[v.at(x, r)] = out[v.at(w - 1, r)];
-            }
-        }
+        repeat_padding(g, r, out);
     }
     st
 }
