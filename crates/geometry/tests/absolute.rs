@@ -87,9 +87,6 @@ fn check(name: &str, set: &PatternSet) {
 }
 
 #[test]
-#[ignore = "KNOWN FAILURE: on the virtual rig ~12 % of pixels come back off by a fringe order \
-            (RMS of the rest 0.079 mm, coverage 99.3 %); the kamino410 real capture decodes; \
-            to be investigated (sim Gray-code rendering vs decoder cell alignment)"]
 fn gray_code_plus_phase_shift_reconstructs_within_the_bound() {
     let set = PatternSet {
         projector_width: 1140,

@@ -21,19 +21,26 @@
 //!   `W/2` of the truth, and a misread into the neighbouring cell next to an edge moves it by
 //!   little more than `W/2` again — inside the `T/2` that rounding tolerates — so
 //!   `n = round(c₀/T − f)`.
-//! * **Cell equal to the period** (`W = T`, code edges on the fringe wraps; the most common
-//!   industrial layout): the code alone is ambiguous exactly where the phase wraps. The
-//!   half-period correction uses the phase to say which side of the wrap the pixel is on and
-//!   the bit margins to say which edge it is next to:
-//!   - `¼ ≤ f ≤ ¾` (the middle half of the fringe, far from any edge): `n = j`;
-//!   - `f < ¼` (just after a wrap): `n = j + 1` if the edge `j|j+1` is weaker than the edge
-//!     `j−1|j` (the code was read one cell early), else `n = j`;
-//!   - `f > ¾` (just before a wrap): `n = j − 1` if the edge `j−1|j` is weaker than `j|j+1`,
-//!     else `n = j`;
+//! * **Cell equal to the period** (`W = T`, code edges ½ px before the fringe wraps; the most
+//!   common industrial layout): the code alone is ambiguous exactly where the phase wraps.
+//!   First the order consistent with a correctly read cell, `n₀ = round(c₀/T − f)` as above,
+//!   which puts the pixel at `c = (n₀ + f)·T` inside cell `j` (this resolves the ½ px between
+//!   a code edge at `jW − ½` and the wrap at `jT`). Then the **half-period correction** for a
+//!   code read across the edge the pixel is next to: a misread moves the cell by one across
+//!   the edge whose bit was marginal, and leaves `c` next to the *other* edge of the decoded
+//!   cell. So
+//!   - `c` within `W/4` of the cell's left edge, and the right edge `j|j+1` weak and weaker
+//!     than the left one: the code was read one cell early, `n = n₀ + 1`;
+//!   - `c` within `W/4` of the right edge, and the left edge `j−1|j` weak and weaker than the
+//!     right one: `n = n₀ − 1`;
+//!   - otherwise `n = n₀`;
 //!
 //!   where an edge's strength is the smallest margin among the bits that flip across it (one bit
-//!   for the reflected code) and an edge outside the code (the projector border) is as strong
-//!   as the pixel's strongest bit.
+//!   for the reflected code), an edge outside the code (the projector border) is as strong as
+//!   the pixel's strongest bit, and an edge is weak when its strength is below half of that
+//!   strongest bit: a misread can only happen inside the blurred zone of an edge, and away from
+//!   every edge both strengths are the full contrast, where comparing them would only compare
+//!   noise.
 //!
 //! The absolute phase of that group is then `Φ = 2π (n + f)`.
 
@@ -73,6 +80,12 @@ impl CodeReading {
         }
         m
     }
+}
+
+/// The largest margin among the pixel's bits (its full code contrast).
+#[inline]
+fn strongest(r: &CodeReading) -> f32 {
+    r.contrast[..r.bits].iter().fold(0.0, |m, v| m.max(v.abs()))
 }
 
 /// Per-group constants for reading codes.
@@ -138,7 +151,7 @@ impl CodeTable {
     #[inline]
     fn edge_strength(&self, r: &CodeReading, a: i64) -> f32 {
         if a < 0 || a + 1 >= self.group.cells() as i64 {
-            r.contrast[..r.bits].iter().fold(0.0, |m, v| m.max(v.abs()))
+            strongest(r)
         } else {
             r.margin_of(self.edge_bits(a as u32))
         }
@@ -176,27 +189,23 @@ impl CodeTable {
     /// cell width equals the period (see the module docs).
     #[inline]
     pub fn fringe_order(&self, r: &CodeReading, j: u32, f: f32, period: f64, aligned: bool) -> i64 {
+        let w = self.group.cell_width;
+        let c0 = self.cell_centre(j);
+        let n0 = (c0 / period - f as f64).round() as i64;
+        if !aligned {
+            return n0;
+        }
         let j = j as i64;
-        if aligned {
-            if f < 0.25 {
-                if self.edge_strength(r, j) < self.edge_strength(r, j - 1) {
-                    j + 1
-                } else {
-                    j
-                }
-            } else if f > 0.75 {
-                if self.edge_strength(r, j - 1) < self.edge_strength(r, j) {
-                    j - 1
-                } else {
-                    j
-                }
-            } else {
-                j
-            }
+        let c = (n0 as f64 + f as f64) * period;
+        let (left, right) = (j as f64 * w - 0.5, (j + 1) as f64 * w - 0.5);
+        let weak = 0.5 * strongest(r);
+        let (sl, sr) = (self.edge_strength(r, j - 1), self.edge_strength(r, j));
+        if c - left < 0.25 * w && sr < weak && sr < sl {
+            n0 + 1
+        } else if right - c < 0.25 * w && sl < weak && sl < sr {
+            n0 - 1
         } else {
-            let w = self.group.cell_width;
-            let c0 = (j as f64 + 0.5) * w - 0.5;
-            (c0 / period - f as f64).round() as i64
+            n0
         }
     }
 
@@ -280,6 +289,24 @@ mod tests {
                 } else {
                     assert_eq!(n, want, "c = {c}, misread {wrong}: cell {j}");
                 }
+            }
+        }
+        // away from every edge both edges are at full contrast: noise that makes one of them
+        // a little weaker must not move the order (the virtual rig's 12 % regression)
+        for (c, want) in [(51.5f64, 5i64), (52.4, 5), (47.6, 4), (57.9, 5), (41.9, 4)] {
+            let f = (c / 10.0).rem_euclid(1.0) as f32;
+            let j = ((c + 0.5) / 10.0).floor() as u32;
+            for (dp, dn) in [(0.0f32, -3.0f32), (-3.0, 0.0)] {
+                let mut r = read_at(&t, c, None);
+                let (pp, pn) = (
+                    t.edge_bits(j - 1).trailing_zeros() as usize,
+                    t.edge_bits(j).trailing_zeros() as usize,
+                );
+                r.contrast[pp] += dp * r.contrast[pp].signum();
+                r.contrast[pn] += dn * r.contrast[pn].signum();
+                let (jj, _) = t.cell(&r);
+                assert_eq!(jj, j);
+                assert_eq!(t.fringe_order(&r, jj, f, 10.0, true), want, "c = {c}");
             }
         }
         // half-width cells: plain rounding
