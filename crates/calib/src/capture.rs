@@ -13,7 +13,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use fringecast_core::{FringeAxis, PatternGroup, PatternSet};
+use fringecast_core::{FringeAxis, PatternSet};
 
 use crate::error::CalibError;
 
@@ -158,7 +158,7 @@ impl CalibCapture {
     }
 
     /// Check the format, the board, the patterns (they must give absolute phase along both
-    /// axes without calibration, see [`absolute_phase_chain`]) and the pose names (plain
+    /// axes without calibration, see [`check_board_patterns`]) and the pose names (plain
     /// relative folder names, no path separators).
     pub fn validate(&self) -> Result<(), CalibError> {
         if self.format != FORMAT {
@@ -176,9 +176,7 @@ impl CalibCapture {
         fringecast_core::plane::check_size(self.camera_width, self.camera_height)
             .map_err(|e| CalibError::Patterns(format!("camera image: {e}")))?;
         self.board.validate()?;
-        for axis in [FringeAxis::X, FringeAxis::Y] {
-            absolute_phase_chain(&self.patterns, axis)?;
-        }
+        check_board_patterns(&self.patterns)?;
         if self.poses.len() > 1000 {
             return Err(CalibError::Option {
                 what: "number of poses",
@@ -209,52 +207,30 @@ impl CalibCapture {
     }
 }
 
-/// The phase-shift groups along `axis` that form a hierarchical chain, coarse to fine, as
-/// `(image offset, group)`. The coarsest must cover the projector extent along the axis (a
-/// single fringe), and the periods must be distinct.
-pub fn absolute_phase_chain(
-    patterns: &PatternSet,
-    axis: FringeAxis,
-) -> Result<Vec<(usize, &fringecast_core::PhaseShiftGroup)>, CalibError> {
+/// Check that `patterns` gives the absolute projector coordinate along both axes without a
+/// calibration (`fringecast_core::PatternSet::absolute_plan`): multi-frequency phase shifting
+/// whose coarsest period covers the projector, Gray code + phase shifting, or a Gray code
+/// alone, per axis; white and black references may be part of the set.
+pub fn check_board_patterns(patterns: &PatternSet) -> Result<(), CalibError> {
     patterns
         .validate()
         .map_err(|e| CalibError::Patterns(e.to_string()))?;
-    let name = match axis {
-        FringeAxis::X => "vertical (x)",
-        FringeAxis::Y => "horizontal (y)",
-    };
-    let mut groups = patterns.phase_groups(axis);
-    if groups.is_empty() {
-        return Err(CalibError::Patterns(format!(
-            "no {name} fringe groups (expected vertical and horizontal multi-frequency sets)"
-        )));
-    }
-    groups.sort_by(|a, b| b.1.period.total_cmp(&a.1.period));
-    let extent = axis.extent(patterns.projector_width, patterns.projector_height);
-    if groups[0].1.period < extent as f64 {
-        return Err(CalibError::Patterns(format!(
-            "the coarsest {name} period is {} px, expected at least the projector extent {extent} px \
-             (one fringe across, so that phase is absolute without calibration)",
-            groups[0].1.period
-        )));
-    }
-    for w in groups.windows(2) {
-        if w[0].1.period == w[1].1.period {
-            return Err(CalibError::Patterns(format!(
-                "two {name} groups share the period {} px (expected distinct periods)",
-                w[0].1.period
-            )));
+    for axis in [FringeAxis::X, FringeAxis::Y] {
+        let name = match axis {
+            FringeAxis::X => "vertical (x)",
+            FringeAxis::Y => "horizontal (y)",
+        };
+        match patterns.absolute_plan(axis) {
+            Ok(Some(_)) => {}
+            Ok(None) => {
+                return Err(CalibError::Patterns(format!(
+                    "no {name} fringe or code groups (board captures need the projector \
+                     coordinate along both axes: vertical and horizontal multi-frequency or Gray \
+                     code + phase-shift sets)"
+                )))
+            }
+            Err(e) => return Err(CalibError::Patterns(e.to_string())),
         }
     }
-    if let Some(g) = patterns
-        .groups
-        .iter()
-        .find(|g| !matches!(g, PatternGroup::PhaseShift(_)))
-    {
-        return Err(CalibError::Patterns(format!(
-            "board captures take multi-frequency phase-shift groups only, found a {} group",
-            g.kind()
-        )));
-    }
-    Ok(groups)
+    Ok(())
 }

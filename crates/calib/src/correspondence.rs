@@ -1,25 +1,27 @@
 //! Camera → projector correspondence from absolute phase: the projector "captures" the board.
 //!
-//! Each axis's fringe groups are wrapped (N-step, `fringecast_phase::wrap`), masked by fringe
-//! amplitude and saturation, and unwrapped hierarchically
-//! (`fringecast_phase::hierarchical`), giving per camera pixel the projector coordinate
-//! `c = Φ · T_fine / 2π` along that axis (`u^p` from vertical fringes, `v^p` from horizontal
-//! ones), `NaN` where invalid.
+//! Both axes are decoded by `fringecast_phase::correspondence::Decoder` — any set that encodes
+//! the projector coordinate absolutely (multi-frequency phase shifting, Gray code + phase
+//! shifting, a Gray code alone; 8- or 16-bit samples) — giving per camera pixel the projector
+//! coordinate `c = Φ · T_fine / 2π` along that axis (`u^p` from vertical fringes, `v^p` from
+//! horizontal ones), `NaN` where invalid (low amplitude, clipping, an unreliable code, levels
+//! that disagree).
 //!
 //! At a board feature `(u, v)` (sub-pixel), the projector point is read from these maps by a
 //! weighted least-squares fit of a quadratic `c(x, y)` over a `(2r+1)²` window centred on the
 //! feature, evaluated at the feature: on a plane the map is smooth (a homography, plus lens
 //! distortion), so the fit is unbiased while averaging the phase noise of ~`(2r+1)²` pixels.
-//! The weights are the squared fringe amplitudes (phase variance ∝ 1/amplitude²), so dark
-//! squares count less. Pixels farther than `outlier_px` from a first fit (a wrong fringe order,
-//! a specular spot) are dropped and the fit repeated. With `radius = 0` this is plain bilinear
-//! interpolation of the four neighbours.
+//! The weights are the squared fringe amplitudes of the finest group (phase variance ∝
+//! 1/amplitude²), so dark squares count less (equal weights for a Gray code alone). Pixels
+//! farther than `outlier_px` from a first fit (a wrong fringe order, a specular spot) are
+//! dropped and the fit repeated. With `radius = 0` this is plain bilinear interpolation of the
+//! four neighbours.
 
-use fringecast_core::{FringeAxis, PatternSet};
-use fringecast_phase::hierarchical::Hierarchy;
-use fringecast_phase::wrap::{wrap, ShiftTable, Wrapped};
+use fringecast_core::PatternSet;
+use fringecast_phase::correspondence::{Correspondence, DecodeConfig, Decoder};
+use fringecast_phase::Sample;
 
-use crate::capture::absolute_phase_chain;
+use crate::capture::check_board_patterns;
 use crate::error::CalibError;
 
 /// Options of decoding and sampling.
@@ -64,70 +66,42 @@ pub struct ProjectorMaps {
     pub amp_v: Vec<f32>,
 }
 
-/// Decode the projector coordinate along `axis` for every pixel. `images` are the fringe
-/// images in pattern-set order, each `width × height`. Returns `(coordinate, fine amplitude)`.
-pub fn decode_axis(
+/// Decode both projector coordinates. `images` are the fringe images in pattern-set order,
+/// each `width × height`, on the sensor's own scale (`opts.min_amplitude` and
+/// `opts.saturation` are in the same digital numbers).
+pub fn decode<T: Sample>(
     patterns: &PatternSet,
-    axis: FringeAxis,
-    images: &[&[u8]],
-    width: usize,
-    height: usize,
-    opts: &DecodeOptions,
-) -> Result<(Vec<f32>, Vec<f32>), CalibError> {
-    let chain = absolute_phase_chain(patterns, axis)?;
-    let n = width * height;
-    let periods: Vec<f64> = chain.iter().map(|(_, g)| g.period).collect();
-    let extent = axis.extent(patterns.projector_width, patterns.projector_height);
-    let hierarchy = Hierarchy::new(&periods, extent)?;
-    let mut wrapped: Vec<Vec<f32>> = Vec::with_capacity(chain.len());
-    let mut amp = vec![0f32; n];
-    let mut mean = vec![0f32; n];
-    let mut fine_amp = Vec::new();
-    for (level, (offset, group)) in chain.iter().enumerate() {
-        let table = ShiftTable::new(group)?;
-        let imgs = &images[*offset..*offset + group.steps];
-        let mut phase = vec![0f32; n];
-        wrap(
-            &table,
-            imgs,
-            width,
-            opts.saturation,
-            Wrapped {
-                phase: &mut phase,
-                amplitude: &mut amp,
-                mean: &mut mean,
-            },
-        )?;
-        for (p, a) in phase.iter_mut().zip(&amp) {
-            if a.is_nan() || *a < opts.min_amplitude {
-                *p = f32::NAN;
-            }
-        }
-        if level + 1 == chain.len() {
-            fine_amp = amp.clone();
-        }
-        wrapped.push(phase);
-    }
-    let refs: Vec<&[f32]> = wrapped.iter().map(|w| w.as_slice()).collect();
-    let mut abs = vec![0f32; n];
-    hierarchy.unwrap(&refs, &mut abs)?;
-    let scale = (hierarchy.finest_period() / (2.0 * std::f64::consts::PI)) as f32;
-    for a in abs.iter_mut() {
-        *a *= scale;
-    }
-    Ok((abs, fine_amp))
-}
-
-/// Decode both projector coordinates. `images` are the fringe images in pattern-set order.
-pub fn decode(
-    patterns: &PatternSet,
-    images: &[&[u8]],
+    images: &[&[T]],
     width: usize,
     height: usize,
     opts: &DecodeOptions,
 ) -> Result<ProjectorMaps, CalibError> {
-    let (u, amp_u) = decode_axis(patterns, FringeAxis::X, images, width, height, opts)?;
-    let (v, amp_v) = decode_axis(patterns, FringeAxis::Y, images, width, height, opts)?;
+    check_board_patterns(patterns)?;
+    let k = opts.saturation / 255.0;
+    let cfg = DecodeConfig {
+        min_amplitude: opts.min_amplitude,
+        // board squares are dark and bright: the amplitude test alone, as before
+        min_modulation: 0.0,
+        min_contrast: DecodeConfig::default().min_contrast * k,
+        min_code_contrast: DecodeConfig::default().min_code_contrast * k,
+        saturation: opts.saturation,
+        // an isolated wrong fringe order (next to a Gray-code edge) is 1 period off: it would
+        // drag the window's first fit away from every other pixel
+        jump_fix: true,
+        ..DecodeConfig::default()
+    };
+    let mut dec = Decoder::new(patterns, width, height, cfg)?;
+    let mut c = Correspondence::default();
+    dec.decode(images, &mut c)?;
+    let n = width * height;
+    let take = |coord: Option<Vec<f32>>, amp: Option<Vec<f32>>| {
+        let coord = coord.unwrap_or_else(|| vec![f32::NAN; n]);
+        let amp = amp.unwrap_or_else(|| vec![1.0; n]);
+        (coord, amp)
+    };
+    let [ax, ay] = std::mem::take(&mut c.amplitude);
+    let (u, amp_u) = take(c.x.take(), ax);
+    let (v, amp_v) = take(c.y.take(), ay);
     Ok(ProjectorMaps {
         width,
         height,

@@ -3,6 +3,7 @@
 use opencv::core::{Mat, Point2f, Size, TermCriteria, TermCriteria_Type, Vector};
 
 use fringecast_core::Plane;
+use fringecast_phase::Sample;
 
 use crate::capture::BoardGeometry;
 use crate::error::{cv, CalibError};
@@ -22,11 +23,13 @@ pub enum CornerRefinement {
 /// view of the board with the noise of many captures averaged and 8-bit quantisation largely
 /// removed (about 2.6× the signal-to-noise ratio of the white image alone for 24 fringe
 /// images).
-pub fn mean_image(white: &Plane<u8>, fringes: &[Plane<u8>]) -> Vec<f32> {
+pub fn mean_image<T: Sample>(white: &Plane<u8>, fringes: &[Plane<T>]) -> Vec<f32> {
     let mut acc: Vec<f32> = white.as_slice().iter().map(|&v| v as f32).collect();
+    // fringes on the 8-bit scale of the white image
+    let k = 255.0 / T::FULL_SCALE;
     for f in fringes {
         for (a, &v) in acc.iter_mut().zip(f.as_slice()) {
-            *a += v as f32;
+            *a += v.to_f32() * k;
         }
     }
     let inv = 1.0 / (1 + fringes.len()) as f32;

@@ -14,7 +14,11 @@
 //!   term past `k3` is zero);
 //! * rotation: 3×3 matrix or 3 numbers (Rodrigues vector, radians);
 //! * translation: 3 numbers (in the file's unit: see [`ImportOptions::unit_mm`]);
-//! * extrinsics: 3×4 `[R | t]` (or 4×4 with last row `0 0 0 1`) in one file.
+//! * extrinsics: 3×4 `[R | t]` (or 4×4 with last row `0 0 0 1`) in one file;
+//! * projection matrices: 3×4 `P = λ K [R | t]` per device, world → image (the form many
+//!   structured-light tools export, e.g. `Mc`, `Mp`), decomposed by RQ into intrinsics and a
+//!   world pose ([`decompose_projection`]); the two world poses are then combined as for
+//!   `WorldPoses`. `P` is defined up to scale and sign.
 //!
 //! # Conventions
 //!
@@ -202,6 +206,96 @@ pub fn pose(what: &str, m: &TextMatrix) -> Result<(Mat3, Vec3), CalibError> {
     }
 }
 
+/// Split a 3×4 projection matrix `P = λ K [R | t]` (world → pixels) into the intrinsics
+/// `K` (3×3, `K[2][2] = 1`, positive focal lengths) and the world pose `X_dev = R X_w + t`
+/// (translation in the world's unit), by RQ decomposition of its left 3×3 block `M = λ K R`:
+/// `K`'s last row and `R`'s last row from `M`'s last row, then Gram–Schmidt upwards;
+/// `t = (λK)⁻¹ p₄`. The overall sign of `P` is chosen so that `det R = +1`. `K` must have no
+/// skew (below 10⁻⁴ of `fx`, a rounding residue, which is dropped) since fringecast's
+/// pinhole model has none.
+pub fn decompose_projection(
+    what: &str,
+    m: &TextMatrix,
+) -> Result<(TextMatrix, (Mat3, Vec3)), CalibError> {
+    if (m.rows, m.cols) != (3, 4) {
+        return Err(err(
+            what,
+            format!(
+                "is {}×{}, expected a 3×4 projection matrix P = K [R | t]",
+                m.rows, m.cols
+            ),
+        ));
+    }
+    let d = &m.data;
+    let mut mm = [[d[0], d[1], d[2]], [d[4], d[5], d[6]], [d[8], d[9], d[10]]];
+    let mut p4 = [d[3], d[7], d[11]];
+    let det = mm[0][0] * (mm[1][1] * mm[2][2] - mm[1][2] * mm[2][1])
+        - mm[0][1] * (mm[1][0] * mm[2][2] - mm[1][2] * mm[2][0])
+        + mm[0][2] * (mm[1][0] * mm[2][1] - mm[1][1] * mm[2][0]);
+    let scale = mm.iter().flatten().fold(0.0f64, |a, v| a.max(v.abs()));
+    if !det.is_finite() || det.abs() <= 1e-12 * scale.powi(3) {
+        return Err(err(
+            what,
+            "the left 3×3 block is singular, expected P = K [R | t] with an invertible K R",
+        ));
+    }
+    if det < 0.0 {
+        for row in mm.iter_mut() {
+            for v in row.iter_mut() {
+                *v = -*v;
+            }
+        }
+        for v in p4.iter_mut() {
+            *v = -*v;
+        }
+    }
+    let dot = |a: &Vec3, b: &Vec3| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+    let norm = |a: &Vec3| dot(a, a).sqrt();
+    let sub = |a: &Vec3, k: f64, b: &Vec3| [a[0] - k * b[0], a[1] - k * b[1], a[2] - k * b[2]];
+    let k22 = norm(&mm[2]);
+    let r3 = mm[2].map(|v| v / k22);
+    let k12 = dot(&mm[1], &r3);
+    let u2 = sub(&mm[1], k12, &r3);
+    let k11 = norm(&u2);
+    let r2 = u2.map(|v| v / k11);
+    let k02 = dot(&mm[0], &r3);
+    let k01 = dot(&mm[0], &r2);
+    let u1 = sub(&sub(&mm[0], k01, &r2), k02, &r3);
+    let k00 = norm(&u1);
+    let r1 = u1.map(|v| v / k00);
+    let r = [r1, r2, r3];
+    // t = (λK)⁻¹ p₄ by back substitution (λK upper triangular)
+    let t2 = p4[2] / k22;
+    let t1 = (p4[1] - k12 * t2) / k11;
+    let t0 = (p4[0] - k01 * t1 - k02 * t2) / k00;
+    if k01.abs() > 1e-4 * k00 {
+        return Err(err(
+            what,
+            format!(
+                "the intrinsics have skew {:.4e} (of fx {:.4}), expected zero skew",
+                k01 / k22,
+                k00 / k22
+            ),
+        ));
+    }
+    let k = TextMatrix {
+        rows: 3,
+        cols: 3,
+        data: vec![
+            k00 / k22,
+            0.0,
+            k02 / k22,
+            0.0,
+            k11 / k22,
+            k12 / k22,
+            0.0,
+            0.0,
+            1.0,
+        ],
+    };
+    Ok((k, (r, [t0, t1, t2])))
+}
+
 /// What a given pose means (see the module docs).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum PoseConvention {
@@ -321,6 +415,82 @@ pub fn reinterpret(mut calib: Calibration, opts: ImportOptions) -> Result<Calibr
 #[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
+
+    /// `λ K [R | t]` as text with 12 significant digits.
+    fn projection_text(cam: &PinholeCamera, r: &Mat3, t: &Vec3, lambda: f64) -> String {
+        let k = [
+            [cam.fx, 0.0, cam.cx],
+            [0.0, cam.fy, cam.cy],
+            [0.0, 0.0, 1.0],
+        ];
+        let kr = mat3_mul(&k, r);
+        let kt = mat3_mul_vec(&k, t);
+        (0..3)
+            .map(|i| {
+                let row =
+                    [kr[i][0], kr[i][1], kr[i][2], kt[i]].map(|v| format!("{:.12e}", lambda * v));
+                row.join(" ") + "\n"
+            })
+            .collect()
+    }
+
+    #[test]
+    fn projection_matrices_decompose_into_the_rig() {
+        let rig = fringecast_sim::default_rig();
+        // a world frame (a board, say) seen by both devices
+        let rc = rotation_from_rodrigues([0.2, -0.35, 0.1]);
+        let tc = [-80.0, 45.0, 720.0];
+        let e = &rig.extrinsics;
+        let rp = mat3_mul(&e.rotation, &rc);
+        let rtc = mat3_mul_vec(&e.rotation, &tc);
+        let tp = [
+            rtc[0] + e.translation[0],
+            rtc[1] + e.translation[1],
+            rtc[2] + e.translation[2],
+        ];
+        for (lc, lp) in [(1.0, 1.0), (-0.0137, 2.5e3)] {
+            let pc = parse_text_matrix("Pc", &projection_text(&rig.camera, &rc, &tc, lc)).unwrap();
+            let pp =
+                parse_text_matrix("Pp", &projection_text(&rig.projector, &rp, &tp, lp)).unwrap();
+            let (kc, posec) = decompose_projection("camera", &pc).unwrap();
+            let (kp, posep) = decompose_projection("projector", &pp).unwrap();
+            let cam = intrinsics("camera", &kc, None, (640, 480)).unwrap();
+            let proj = intrinsics("projector", &kp, None, (1140, 912)).unwrap();
+            for (a, b) in [(&cam, &rig.camera), (&proj, &rig.projector)] {
+                for (x, y) in [(a.fx, b.fx), (a.fy, b.fy), (a.cx, b.cx), (a.cy, b.cy)] {
+                    assert!((x - y).abs() < 1e-6 * y.abs().max(1.0), "{x} vs {y}");
+                }
+            }
+            for i in 0..3 {
+                for j in 0..3 {
+                    assert!((posec.0[i][j] - rc[i][j]).abs() < 1e-9);
+                }
+                assert!((posec.1[i] - tc[i]).abs() < 1e-6);
+            }
+            let c = assemble(
+                cam,
+                proj,
+                from_world_poses(posec, posep),
+                ImportOptions::default(),
+            )
+            .unwrap();
+            for i in 0..3 {
+                for j in 0..3 {
+                    assert!((c.extrinsics.rotation[i][j] - e.rotation[i][j]).abs() < 1e-9);
+                }
+                assert!((c.extrinsics.translation[i] - e.translation[i]).abs() < 1e-6);
+            }
+        }
+        // bad projection matrices
+        let bad = |text: &str, needle: &str| {
+            let m = parse_text_matrix("P", text).unwrap();
+            let e = decompose_projection("P", &m).unwrap_err().to_string();
+            assert!(e.contains(needle), "{e}");
+        };
+        bad("1 0 0\n0 1 0\n0 0 1\n", "expected a 3×4 projection matrix");
+        bad("1 2 3 4\n2 4 6 8\n0 0 1 5\n", "singular");
+        bad("1000 50 320 0\n0 1000 240 0\n0 0 1 700\n", "skew");
+    }
 
     fn cams() -> (PinholeCamera, PinholeCamera) {
         let k = parse_text_matrix("K", "1500 0 319.5\n0 1500 239.5\n0 0 1\n").unwrap();

@@ -5,14 +5,15 @@
 //!
 //! # Pipeline ([`calibrate`])
 //!
-//! 1. For each board pose: a white-lit image and vertical + horizontal fringe sets whose phase
-//!    is absolute without calibration (a single-period group plus finer groups per axis,
-//!    [`capture::absolute_phase_chain`]).
+//! 1. For each board pose: a white-lit image and vertical + horizontal patterns that give the
+//!    projector coordinate absolutely without calibration (multi-frequency phase shifting,
+//!    Gray code + phase shifting, or Gray code alone per axis; 8- or 16-bit samples;
+//!    [`capture::check_board_patterns`]).
 //! 2. The board's corners are found in the white image with `findChessboardCornersSB`
 //!    (`CALIB_CB_ACCURACY`, sub-pixel), [`detect`].
-//! 3. Both fringe directions are unwrapped hierarchically (`fringecast_phase::hierarchical`)
-//!    into projector-coordinate maps `u^p(u, v)`, `v^p(u, v)`, which are sampled at every
-//!    corner ([`correspondence`]): the corner as the projector "sees" it.
+//! 3. Both directions are decoded (`fringecast_phase::correspondence`) into
+//!    projector-coordinate maps `u^p(u, v)`, `v^p(u, v)`, which are sampled at every corner
+//!    ([`correspondence`]): the corner as the projector "sees" it.
 //! 4. `calibrateCamera` for the camera (corners) and for the projector (sampled projector
 //!    points), each with its own distortion model; then `stereoCalibrate` with
 //!    `CALIB_FIX_INTRINSIC` gives `R, t`.

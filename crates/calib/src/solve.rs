@@ -10,7 +10,9 @@ use fringecast_core::{
     BrownDistortion, Calibration, DepthRange, Extrinsics, PatternSet, PinholeCamera, Plane,
 };
 
-use crate::capture::{absolute_phase_chain, BoardGeometry};
+use fringecast_phase::Sample;
+
+use crate::capture::{check_board_patterns, BoardGeometry};
 use crate::correspondence::{decode, DecodeOptions};
 use crate::detect::{detect, mean_image, CornerRefinement};
 use crate::error::{cv, CalibError};
@@ -88,13 +90,15 @@ impl Default for CalibrateOptions {
     }
 }
 
-/// One board pose's captures: the white-lit image and the fringe images in pattern order.
+/// One board pose's captures: the white-lit image (8-bit, for board detection) and the
+/// fringe images in pattern order (8- or 16-bit; the white image may be one of them too, as a
+/// `white` group of the set).
 #[derive(Clone, Copy, Debug)]
-pub struct View<'a> {
+pub struct View<'a, T = u8> {
     /// A name for messages (the pose folder).
     pub name: &'a str,
     pub white: &'a Plane<u8>,
-    pub fringes: &'a [Plane<u8>],
+    pub fringes: &'a [Plane<T>],
 }
 
 /// What happened to one view.
@@ -245,19 +249,14 @@ fn calibrate_device(
 /// Errors: inconsistent image sizes or counts, a pattern set without absolute phase along
 /// both axes, a board never found, fewer than `min_views` usable views, a failing OpenCV
 /// solver, or a physically invalid result.
-pub fn calibrate(
+pub fn calibrate<T: Sample>(
     board: &BoardGeometry,
     patterns: &PatternSet,
-    views: &[View<'_>],
+    views: &[View<'_, T>],
     opts: &CalibrateOptions,
 ) -> Result<CalibrationResult, CalibError> {
     board.validate()?;
-    for axis in [
-        fringecast_core::FringeAxis::X,
-        fringecast_core::FringeAxis::Y,
-    ] {
-        absolute_phase_chain(patterns, axis)?;
-    }
+    check_board_patterns(patterns)?;
     if opts.min_views < 3 {
         return Err(CalibError::Option {
             what: "min_views",
@@ -282,15 +281,16 @@ pub fn calibrate(
                 actual: v.fringes.len(),
             });
         }
-        for (k, img) in std::iter::once(v.white).chain(v.fringes.iter()).enumerate() {
-            if img.size() != (w, h) {
+        let sizes = std::iter::once(v.white.size()).chain(v.fringes.iter().map(|p| p.size()));
+        for (k, size) in sizes.enumerate() {
+            if size != (w, h) {
                 return Err(CalibError::ImageSize {
                     view: v.name.into(),
                     image: k,
                     expected_w: w,
                     expected_h: h,
-                    actual_w: img.width(),
-                    actual_h: img.height(),
+                    actual_w: size.0,
+                    actual_h: size.1,
                 });
             }
         }
@@ -329,7 +329,7 @@ pub fn calibrate(
             continue;
         };
         found_any = true;
-        let imgs: Vec<&[u8]> = v.fringes.iter().map(|p| p.as_slice()).collect();
+        let imgs: Vec<&[T]> = v.fringes.iter().map(|p| p.as_slice()).collect();
         let maps = decode(patterns, &imgs, w, h, &opts.decode)?;
         let mut proj = Vec::with_capacity(corners.len());
         let mut failures = Vec::new();

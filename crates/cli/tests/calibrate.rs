@@ -15,7 +15,7 @@ fn stderr_of(out: &std::process::Output) -> String {
     String::from_utf8_lossy(&out.stderr).into_owned()
 }
 
-fn rig() -> serde_json::Value {
+fn rig_json() -> serde_json::Value {
     serde_json::to_value(fringecast_sim::default_rig()).unwrap()
 }
 
@@ -73,7 +73,7 @@ fn simulated_boards_calibrate_and_the_calibration_reconstructs() {
         "{log}"
     );
     let c: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
-    let t = rig();
+    let t = rig_json();
     for dev in ["camera", "projector"] {
         for k in ["fx", "fy"] {
             let (e, g) = (num(&c, &[dev, k]), num(&t, &[dev, k]));
@@ -260,4 +260,142 @@ fn bad_calibration_input_fails_clearly_without_output() {
     assert!(!o.status.success());
     assert!(stderr_of(&o).contains("already exists"));
     assert_eq!(std::fs::read(&out).unwrap(), b"keep");
+}
+
+/// A plain capture folder (`capture.json`, one frame per board pose) with Gray code + phase
+/// shifting along both axes, white and black references, in 16-bit TIFF: `calibrate --board`
+/// recovers the rig; without `--board`, or with a set that has only one axis, it fails
+/// clearly.
+#[test]
+fn a_capture_json_folder_of_gray_code_boards_in_16_bit_tiff_calibrates() {
+    use fringecast_core::{FringeAxis, GrayCodeGroup, PatternGroup, PatternSet, PhaseShiftGroup};
+    use fringecast_sim::board::{calibration_poses, BoardRenderer, BoardSpec};
+    let tmp = tempfile::tempdir().unwrap();
+    let rig = fringecast_sim::default_rig();
+    let spec = BoardSpec::default();
+    let mut groups = Vec::new();
+    for axis in [FringeAxis::X, FringeAxis::Y] {
+        groups.push(PatternGroup::GrayCode(GrayCodeGroup::new(axis, 5, 36.0)));
+        groups.push(PatternGroup::PhaseShift(PhaseShiftGroup::new(
+            axis, 36.0, 4,
+        )));
+    }
+    groups.push(PatternGroup::White);
+    groups.push(PatternGroup::Black);
+    let set = PatternSet {
+        projector_width: rig.projector.width,
+        projector_height: rig.projector.height,
+        groups,
+    };
+    let renderer =
+        BoardRenderer::new(&rig, spec, &set, fringecast_sim::RenderOptions::default()).unwrap();
+    let poses: Vec<_> = calibration_poses(&rig, &spec)
+        .into_iter()
+        .step_by(3)
+        .collect();
+    let dir = tmp.path().join("boards");
+    for (i, frame) in poses.iter().enumerate() {
+        let cap = renderer.render(*frame, i as u64);
+        let pdir = dir.join(format!("pose_{i:02}"));
+        std::fs::create_dir_all(&pdir).unwrap();
+        for (k, img) in cap.fringes.iter().enumerate() {
+            let wide: Vec<u16> = img.as_slice().iter().map(|&v| v as u16 * 257).collect();
+            let bytes =
+                fringecast_io::image::encode_tiff_grey16(img.width(), img.height(), &wide).unwrap();
+            std::fs::write(pdir.join(format!("shot_{k:02}.tiff")), bytes).unwrap();
+        }
+    }
+    let manifest = |set: &PatternSet| {
+        serde_json::json!({
+            "format": "fringecast-capture", "version": 1,
+            "width": 640, "height": 480, "bit_depth": 16, "bayer": null,
+            "frames": poses.len(), "frame_rate": 1.0,
+            "frame_dir": "pose_{frame:02}", "image_name": "shot_{index:02}.tiff",
+            "patterns": serde_json::to_value(set).unwrap(),
+        })
+    };
+    std::fs::write(
+        dir.join("capture.json"),
+        serde_json::to_string_pretty(&manifest(&set)).unwrap(),
+    )
+    .unwrap();
+
+    // without --board: a clear error, nothing written
+    let out = tmp.path().join("calibration.json");
+    fails(&dir, &out, "pass --board COLSxROWS:SQUARE_MM");
+    let o = fc()
+        .arg("calibrate")
+        .arg(&dir)
+        .args(["--board", "21x15"])
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(stderr_of(&o).contains("expected COLSxROWS:SQUARE_MM"));
+
+    let o = fc()
+        .arg("calibrate")
+        .arg(&dir)
+        .args(["--board", "21x15:10", "--min-views", "5"])
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let log = stderr_of(&o);
+    assert!(o.status.success(), "{log}");
+    assert!(
+        log.contains(&format!("{} of {} views used", poses.len(), poses.len()))
+            || log.contains(&format!(
+                "{} of {} views used",
+                poses.len() - 1,
+                poses.len()
+            )),
+        "{log}"
+    );
+    let c: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    let t = rig_json();
+    eprintln!(
+        "capture.json boards: camera RMS {:.4} px, projector RMS {:.4} px",
+        num(&c, &["report", "camera_rms"]),
+        num(&c, &["report", "projector_rms"])
+    );
+    for dev in ["camera", "projector"] {
+        for k in ["fx", "fy"] {
+            let (e, g) = (num(&c, &[dev, k]), num(&t, &[dev, k]));
+            eprintln!("{dev} {k}: {e:.3} vs {g:.3}");
+            assert!((e - g).abs() / g < 0.002, "{dev} {k}: {e} vs {g}");
+        }
+        for k in ["cx", "cy"] {
+            let (e, g) = (num(&c, &[dev, k]), num(&t, &[dev, k]));
+            eprintln!("{dev} {k}: {e:.3} vs {g:.3}");
+            assert!((e - g).abs() < 1.0, "{dev} {k}: {e} vs {g}");
+        }
+    }
+    assert!(num(&c, &["report", "camera_rms"]) < 0.05);
+    assert!(num(&c, &["report", "projector_rms"]) < 0.1);
+
+    // a set with the x axis only cannot calibrate the projector: refused before reading
+    let mut x_only = set.clone();
+    x_only.groups.drain(2..4);
+    let one = tmp.path().join("x_only");
+    std::fs::create_dir_all(&one).unwrap();
+    std::fs::write(
+        one.join("capture.json"),
+        serde_json::to_string_pretty(&manifest(&x_only)).unwrap(),
+    )
+    .unwrap();
+    let out2 = tmp.path().join("c2.json");
+    let o = fc()
+        .arg("calibrate")
+        .arg(&one)
+        .args(["--board", "21x15:10"])
+        .arg("--out")
+        .arg(&out2)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let e = stderr_of(&o);
+    assert!(e.contains("no horizontal (y) fringe or code groups"), "{e}");
+    assert!(!out2.exists());
 }

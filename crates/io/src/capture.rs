@@ -46,6 +46,8 @@ use crate::limits::{read_limited, MAX_JSON_BYTES};
 
 /// The `format` value of a capture manifest.
 pub const CAPTURE_FORMAT: &str = "fringecast-capture";
+/// File name of the manifest inside a capture folder.
+pub const MANIFEST: &str = "capture.json";
 
 fn is_luma(m: &crate::image::ColorMode) -> bool {
     *m == crate::image::ColorMode::Luma
@@ -264,7 +266,7 @@ pub struct CaptureFolder {
 impl CaptureFolder {
     /// Open `dir` and validate its `capture.json`.
     pub fn open(dir: &Path) -> Result<Self, IoError> {
-        Self::open_with(dir, &dir.join("capture.json"))
+        Self::open_with(dir, &dir.join(MANIFEST))
     }
 
     /// Open the capture folder `dir` described by the manifest file `path` (which may live

@@ -212,6 +212,26 @@ pub fn encode_png8(
     Ok(out)
 }
 
+/// Encode a 16-bit grey PNG (for tests and tools; PNG stores samples big-endian).
+pub fn encode_png_grey16(width: usize, height: usize, grey: &[u16]) -> Result<Vec<u8>, String> {
+    if grey.len() != width * height {
+        return Err(format!(
+            "buffer has {} samples, expected {width}×{height}",
+            grey.len()
+        ));
+    }
+    let data: Vec<u8> = grey.iter().flat_map(|v| v.to_be_bytes()).collect();
+    let mut out = Vec::new();
+    let mut enc = png::Encoder::new(&mut out, width as u32, height as u32);
+    enc.set_color(png::ColorType::Grayscale);
+    enc.set_depth(png::BitDepth::Sixteen);
+    enc.set_compression(png::Compression::Fast);
+    let mut w = enc.write_header().map_err(|e| e.to_string())?;
+    w.write_image_data(&data).map_err(|e| e.to_string())?;
+    w.finish().map_err(|e| e.to_string())?;
+    Ok(out)
+}
+
 /// Write an 8-bit grey PNG.
 pub fn write_grey8(path: &Path, img: &Plane<u8>) -> Result<(), IoError> {
     let bytes = encode_png8(img.width(), img.height(), 1, img.as_slice(), true).map_err(|m| {
@@ -533,6 +553,34 @@ fn decode_tiff(path: &Path, bytes: &[u8], max_bytes: u64) -> Result<DecodedPng, 
         bit_depth: bit_depth as u8,
         data,
     })
+}
+
+/// Encode a 16-bit grey TIFF (LZW-compressed; for tests and tools). `grey` is row-major
+/// `width × height`.
+pub fn encode_tiff_grey16(width: usize, height: usize, grey: &[u16]) -> Result<Vec<u8>, IoError> {
+    let invalid = |e: tiff::TiffError| IoError::Invalid {
+        path: "(16-bit TIFF being encoded)".into(),
+        message: e.to_string(),
+    };
+    if grey.len() != width * height {
+        return Err(IoError::Invalid {
+            path: "(16-bit TIFF being encoded)".into(),
+            message: format!(
+                "{} samples, expected {width}×{height} = {}",
+                grey.len(),
+                width * height
+            ),
+        });
+    }
+    let mut buf = Cursor::new(Vec::new());
+    {
+        let mut enc = tiff::encoder::TiffEncoder::new(&mut buf)
+            .map_err(invalid)?
+            .with_compression(tiff::encoder::Compression::Lzw);
+        enc.write_image::<tiff::encoder::colortype::Gray16>(width as u32, height as u32, grey)
+            .map_err(invalid)?;
+    }
+    Ok(buf.into_inner())
 }
 
 /// Encode an uncompressed 24-bit BMP (for tests and tools).

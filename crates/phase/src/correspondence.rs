@@ -137,6 +137,10 @@ pub struct Correspondence {
     pub y: Option<Vec<f32>>,
     /// Per-axis statistics (`[x, y]`).
     pub stats: [Option<DecodeStats>; 2],
+    /// Per axis (`[x, y]`), the fringe amplitude `I''` (DN) of the finest phase group per
+    /// camera pixel (phase noise ∝ 1/`I''`, so a weight for fits); `None` for an axis without
+    /// a phase group (a Gray code alone) or not in the set.
+    pub amplitude: [Option<Vec<f32>>; 2],
     /// Mean intensity (texture, DN): the white reference if the set has one, else the mean of
     /// the phase-shift groups' means.
     pub texture: Vec<f32>,
@@ -263,6 +267,7 @@ impl Decoder {
         out.x = None;
         out.y = None;
         out.stats = [None, None];
+        out.amplitude = [None, None];
         out.texture.clear();
         out.texture.resize(n, 0.0);
         let cfg = self.cfg.clone();
@@ -337,6 +342,7 @@ impl Decoder {
                 FringeAxis::Y => 1,
             };
             out.stats[slot] = Some(st);
+            out.amplitude[slot] = ax.levels.last().map(|l| l.amplitude.clone());
             match ax.axis {
                 FringeAxis::X => out.x = Some(coord),
                 FringeAxis::Y => out.y = Some(coord),

@@ -31,6 +31,9 @@ pub trait Sample: Copy + Send + Sync + 'static {
     /// The value as `f32` digital numbers.
     fn to_f32(self) -> f32;
 
+    /// The largest value a sensor of this type reports (255, 65535; 1 for `f32`).
+    const FULL_SCALE: f32;
+
     /// The slice itself when the samples are bytes (lets 8-bit fast paths take over).
     fn as_bytes(slice: &[Self]) -> Option<&[u8]> {
         let _ = slice;
@@ -39,6 +42,8 @@ pub trait Sample: Copy + Send + Sync + 'static {
 }
 
 impl Sample for u8 {
+    const FULL_SCALE: f32 = 255.0;
+
     #[inline(always)]
     fn to_f32(self) -> f32 {
         self as f32
@@ -50,6 +55,8 @@ impl Sample for u8 {
 }
 
 impl Sample for u16 {
+    const FULL_SCALE: f32 = 65535.0;
+
     #[inline(always)]
     fn to_f32(self) -> f32 {
         self as f32
@@ -57,6 +64,8 @@ impl Sample for u16 {
 }
 
 impl Sample for f32 {
+    const FULL_SCALE: f32 = 1.0;
+
     #[inline(always)]
     fn to_f32(self) -> f32 {
         self

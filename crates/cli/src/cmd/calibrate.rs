@@ -14,6 +14,8 @@ use fringecast_calib::{
 use fringecast_core::{DepthRange, FringeAxis, Plane};
 use fringecast_io::image::{read_grey, GreyImage};
 use fringecast_io::StagedDir;
+
+use super::reconstruct::{read_frame, Buffers};
 use fringecast_sim::board::{calibration_patterns, calibration_poses, BoardRenderer, BoardSpec};
 use fringecast_sim::{default_rig, RenderOptions};
 
@@ -106,6 +108,23 @@ fn parse_model(s: &str) -> Result<DistortionModel, String> {
     }
 }
 
+fn parse_board(s: &str) -> Result<BoardGeometry, String> {
+    let bad = || {
+        format!(
+            "board {s:?}: expected COLSxROWS:SQUARE_MM (inner corners and square size, e.g. 21x15:10)"
+        )
+    };
+    let (grid, square) = s.split_once(':').ok_or_else(bad)?;
+    let (c, r) = grid.split_once(['x', '×']).ok_or_else(bad)?;
+    let b = BoardGeometry::Chessboard {
+        inner_cols: c.trim().parse().map_err(|_| bad())?,
+        inner_rows: r.trim().parse().map_err(|_| bad())?,
+        square_mm: square.trim().parse().map_err(|_| bad())?,
+    };
+    b.validate().map_err(|e| format!("{}: {e}", bad()))?;
+    Ok(b)
+}
+
 fn parse_axis(s: &str) -> Result<FringeAxis, String> {
     match s {
         "x" => Ok(FringeAxis::X),
@@ -116,8 +135,15 @@ fn parse_axis(s: &str) -> Result<FringeAxis, String> {
 
 #[derive(Debug, Parser)]
 pub struct Args {
-    /// Calibration capture folder (with calib_capture.json).
+    /// Calibration capture folder: with calib_capture.json, or a capture folder with
+    /// capture.json (or --manifest) whose frames are the board poses.
     dir: PathBuf,
+    /// The capture manifest for a capture.json folder (default: DIR/capture.json).
+    #[arg(long)]
+    manifest: Option<PathBuf>,
+    /// The board of a capture.json folder: COLSxROWS:SQUARE_MM (inner corners, e.g. 21x15:10).
+    #[arg(long, value_parser = parse_board)]
+    board: Option<BoardGeometry>,
     /// Output calibration file (JSON).
     #[arg(long)]
     out: PathBuf,
@@ -226,6 +252,152 @@ fn read_image(path: &Path, w: usize, h: usize) -> Result<Plane<u8>> {
     }
 }
 
+/// One board pose: its name, the 8-bit white image for detection, the fringe images.
+type Pose<T> = (String, Plane<u8>, Vec<Plane<T>>);
+
+fn read_calib_poses(dir: &Path, m: &CalibCapture) -> Result<Vec<Pose<u8>>> {
+    let (w, h) = (m.camera_width, m.camera_height);
+    let nimg = m.images_per_pose();
+    let pb = crate::progress::bar(m.poses.len() as u64, "read");
+    let mut poses = Vec::with_capacity(m.poses.len());
+    for name in &m.poses {
+        let pdir = dir.join(name);
+        anyhow::ensure!(
+            pdir.is_dir(),
+            "{}: pose folder listed in {MANIFEST_NAME} is missing",
+            pdir.display()
+        );
+        let mut imgs = (0..nimg)
+            .map(|k| read_image(&pdir.join(CalibCapture::image_name(k)), w, h))
+            .collect::<Result<Vec<_>>>()?;
+        let white = imgs.remove(0);
+        poses.push((name.clone(), white, imgs));
+        pb.inc(1);
+    }
+    pb.finish_and_clear();
+    Ok(poses)
+}
+
+enum CapturePoses {
+    U8(Vec<Pose<u8>>),
+    U16(Vec<Pose<u16>>),
+}
+
+/// The frames of a capture folder as board poses: every image of a frame is a fringe image
+/// (in pattern-set order, the references included); the white reference, or the mean of the
+/// frame's images without one, is the detection image (scaled to 8 bits).
+fn read_capture_poses(cap: &fringecast_io::CaptureFolder) -> Result<CapturePoses> {
+    let m = &cap.manifest;
+    let (w, h) = (m.width, m.height);
+    let n = m.images_per_frame();
+    let (white_idx, _) = m.patterns.reference_offsets();
+    let name = |i: usize| {
+        let d = cap.frame_dir(i);
+        if m.frame_dir == "." {
+            format!("frame {i}")
+        } else {
+            d.file_name()
+                .map(|f| f.to_string_lossy().into_owned())
+                .unwrap_or_else(|| format!("frame {i}"))
+        }
+    };
+    fn to_planes<T: Copy + Default>(b: &mut [Vec<T>], w: usize, h: usize) -> Result<Vec<Plane<T>>> {
+        b.iter_mut()
+            .map(|v| Ok(Plane::from_vec(w, h, std::mem::take(v))?))
+            .collect()
+    }
+    fn detection_image<T: fringecast_phase::Sample>(
+        imgs: &[Plane<T>],
+        white: Option<usize>,
+        w: usize,
+        h: usize,
+    ) -> Result<Plane<u8>> {
+        let k = 255.0 / T::FULL_SCALE;
+        let v: Vec<u8> = match white {
+            Some(i) => imgs[i]
+                .as_slice()
+                .iter()
+                .map(|s| (s.to_f32() * k).round().clamp(0.0, 255.0) as u8)
+                .collect(),
+            None => {
+                let mut acc = vec![0f32; w * h];
+                for im in imgs {
+                    for (a, s) in acc.iter_mut().zip(im.as_slice()) {
+                        *a += s.to_f32();
+                    }
+                }
+                let kk = k / imgs.len().max(1) as f32;
+                acc.iter()
+                    .map(|a| (a * kk).round().clamp(0.0, 255.0) as u8)
+                    .collect()
+            }
+        };
+        Ok(Plane::from_vec(w, h, v)?)
+    }
+    let mut bufs = if m.bit_depth == 16 {
+        Buffers::U16(vec![Vec::new(); n])
+    } else {
+        Buffers::U8(vec![Vec::new(); n])
+    };
+    let pb = crate::progress::bar(m.frames as u64, "read");
+    let mut out = if m.bit_depth == 16 {
+        CapturePoses::U16(Vec::with_capacity(m.frames))
+    } else {
+        CapturePoses::U8(Vec::with_capacity(m.frames))
+    };
+    for i in 0..m.frames {
+        read_frame(cap, i, &mut bufs)?;
+        match (&mut bufs, &mut out) {
+            (Buffers::U8(b), CapturePoses::U8(o)) => {
+                let imgs = to_planes(b, w, h)?;
+                let white = detection_image(&imgs, white_idx, w, h)?;
+                o.push((name(i), white, imgs));
+            }
+            (Buffers::U16(b), CapturePoses::U16(o)) => {
+                let imgs = to_planes(b, w, h)?;
+                let white = detection_image(&imgs, white_idx, w, h)?;
+                o.push((name(i), white, imgs));
+            }
+            _ => unreachable!("buffers and poses share the bit depth"),
+        }
+        pb.inc(1);
+    }
+    pb.finish_and_clear();
+    Ok(out)
+}
+
+/// Calibrate from the poses and log the per-view results.
+fn solve<T: fringecast_phase::Sample>(
+    a: &Args,
+    board: &BoardGeometry,
+    patterns: &fringecast_core::PatternSet,
+    poses: &[Pose<T>],
+    saturation: f32,
+    depth_range: Option<DepthRange>,
+) -> Result<fringecast_calib::CalibrationResult> {
+    let views: Vec<View<'_, T>> = poses
+        .iter()
+        .map(|(name, white, fringes)| View {
+            name,
+            white,
+            fringes,
+        })
+        .collect();
+    let mut opts = CalibrateOptions {
+        min_views: a.min_views,
+        camera_model: a.camera_model,
+        projector_model: a.projector_model,
+        joint_refinement: a.joint,
+        depth_range,
+        ..Default::default()
+    };
+    opts.decode.saturation = saturation;
+    // the amplitude threshold is given on the 8-bit scale
+    opts.decode.min_amplitude *= T::FULL_SCALE / 255.0;
+    calibrate(board, patterns, &views, &opts)
+        .with_context(|| format!("calibrating from {}", a.dir.display()))
+}
+
 pub fn run(a: Args) -> Result<()> {
     anyhow::ensure!(
         !a.periods.is_empty() && a.periods.iter().all(|t| t.is_finite() && *t >= 3.0),
@@ -249,46 +421,46 @@ pub fn run(a: Args) -> Result<()> {
             p.display()
         );
     }
-    let m = read_manifest(&a.dir)?;
-    let (w, h) = (m.camera_width, m.camera_height);
-    let nimg = m.images_per_pose();
-    let pb = crate::progress::bar(m.poses.len() as u64, "read");
-    let mut poses: Vec<(Plane<u8>, Vec<Plane<u8>>)> = Vec::with_capacity(m.poses.len());
-    for name in &m.poses {
-        let dir = a.dir.join(name);
+    let result = if a.dir.join(MANIFEST_NAME).is_file() {
         anyhow::ensure!(
-            dir.is_dir(),
-            "{}: pose folder listed in {MANIFEST_NAME} is missing",
-            dir.display()
+            a.manifest.is_none() && a.board.is_none(),
+            "{} has {MANIFEST_NAME}, which names the board and the patterns: --manifest and --board \
+             are for capture.json folders",
+            a.dir.display()
         );
-        let mut imgs = (0..nimg)
-            .map(|k| read_image(&dir.join(CalibCapture::image_name(k)), w, h))
-            .collect::<Result<Vec<_>>>()?;
-        let white = imgs.remove(0);
-        poses.push((white, imgs));
-        pb.inc(1);
-    }
-    pb.finish_and_clear();
-    let views: Vec<View<'_>> = poses
-        .iter()
-        .zip(&m.poses)
-        .map(|((white, fringes), name)| View {
-            name,
-            white,
-            fringes,
-        })
-        .collect();
-    let mut opts = CalibrateOptions {
-        min_views: a.min_views,
-        camera_model: a.camera_model,
-        projector_model: a.projector_model,
-        joint_refinement: a.joint,
-        depth_range,
-        ..Default::default()
+        let m = read_manifest(&a.dir)?;
+        let poses = read_calib_poses(&a.dir, &m)?;
+        solve(&a, &m.board, &m.patterns, &poses, m.saturation, depth_range)?
+    } else if a.manifest.is_some() || a.dir.join(fringecast_io::capture::MANIFEST).is_file() {
+        let cap = super::correspondence::open_capture(&a.dir, a.manifest.as_deref())?;
+        let board = a.board.ok_or_else(|| {
+            anyhow::anyhow!(
+                "{}: a capture.json folder does not name the board: pass --board COLSxROWS:SQUARE_MM",
+                a.dir.display()
+            )
+        })?;
+        let m = &cap.manifest;
+        anyhow::ensure!(
+            m.bayer.is_none(),
+            "{}: Bayer captures are not supported for calibration (board detection needs a \
+             monochrome camera, or images converted to grey)",
+            a.dir.display()
+        );
+        fringecast_calib::capture::check_board_patterns(&m.patterns)
+            .with_context(|| format!("the pattern set of {}", a.dir.display()))?;
+        cap.check_files()?;
+        match read_capture_poses(&cap)? {
+            CapturePoses::U8(p) => solve(&a, &board, &m.patterns, &p, 255.0, depth_range)?,
+            CapturePoses::U16(p) => solve(&a, &board, &m.patterns, &p, 65535.0, depth_range)?,
+        }
+    } else {
+        anyhow::bail!(
+            "{} has no {MANIFEST_NAME} and no capture.json: expected a calibration capture folder \
+             (made by `fringecast simulate --scene calibration` or by a rig), or a capture folder \
+             whose frames are board poses (with --board)",
+            a.dir.display()
+        );
     };
-    opts.decode.saturation = m.saturation;
-    let result = calibrate(&m.board, &m.patterns, &views, &opts)
-        .with_context(|| format!("calibrating from {}", a.dir.display()))?;
     let rep = &result.report;
     for v in &rep.views {
         match (&v.rejected, v.camera_rms, v.projector_rms) {

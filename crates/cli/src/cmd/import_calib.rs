@@ -4,7 +4,9 @@
 //! `fringecast_calib::yaml`), or plain text matrices (`fringecast_calib::import`): camera and
 //! projector 3×3 intrinsics (+ optional distortion vectors) and the pose as `--rotation` +
 //! `--translation` files, one 3×4/4×4 `--pose` file, or two world poses
-//! (`--camera-pose`, `--projector-pose`). `--convention` says which way the pose maps;
+//! (`--camera-pose`, `--projector-pose`); or one 3×4 projection matrix `P = K [R | t]` per
+//! device (`--camera-projection`, `--projector-projection`, world → pixels, decomposed into
+//! intrinsics and world poses). `--convention` says which way the pose maps;
 //! `--unit-mm` scales translations given in other units.
 
 use std::path::{Path, PathBuf};
@@ -56,7 +58,14 @@ pub struct Args {
     /// World → projector pose [R | t] (3×4 text).
     #[arg(long, requires = "camera_pose")]
     projector_pose: Option<PathBuf>,
-    /// What the given pose maps (ignored for world poses).
+    /// Camera 3×4 projection matrix P = K [R | t], world → pixels (text); with
+    /// --projector-projection in the same world frame.
+    #[arg(long, requires = "projector_projection", conflicts_with_all = ["opencv", "camera_matrix", "rotation", "pose", "camera_pose"])]
+    camera_projection: Option<PathBuf>,
+    /// Projector 3×4 projection matrix (text).
+    #[arg(long, requires = "camera_projection")]
+    projector_projection: Option<PathBuf>,
+    /// What the given pose maps (ignored for world poses and projection matrices).
     #[arg(long, value_enum, default_value = "camera-to-projector")]
     convention: Convention,
     /// Millimetres per unit of the given translations (1000 when they are in metres).
@@ -121,10 +130,37 @@ pub fn run(a: Args) -> Result<()> {
     let calib = if let Some(p) = &a.opencv {
         let c = super::calibrate::read_any_calibration(p)?;
         import::reinterpret(c, opts).with_context(|| format!("{}", p.display()))?
+    } else if let (Some(pc), Some(pp)) = (&a.camera_projection, &a.projector_projection) {
+        let cs = a
+            .camera_size
+            .context("--camera-size WxH is needed with projection matrices")?;
+        let ps = a
+            .projector_size
+            .context("--projector-size WxH is needed with projection matrices")?;
+        let dist = |p: &Option<PathBuf>| p.as_deref().map(read_matrix).transpose();
+        let (kc, world_c) = import::decompose_projection(
+            &format!("camera projection {}", pc.display()),
+            &read_matrix(pc)?,
+        )?;
+        let (kp, world_p) = import::decompose_projection(
+            &format!("projector projection {}", pp.display()),
+            &read_matrix(pp)?,
+        )?;
+        let cam = import::intrinsics("camera", &kc, dist(&a.camera_dist)?.as_ref(), cs)?;
+        let proj = import::intrinsics("projector", &kp, dist(&a.projector_dist)?.as_ref(), ps)?;
+        import::assemble(
+            cam,
+            proj,
+            import::from_world_poses(world_c, world_p),
+            ImportOptions {
+                convention: PoseConvention::CameraToProjector,
+                ..opts
+            },
+        )?
     } else {
         let (Some(km), Some(pm)) = (&a.camera_matrix, &a.projector_matrix) else {
             anyhow::bail!(
-                "nothing to import: pass --opencv FILE, or --camera-matrix and --projector-matrix with a pose"
+                "nothing to import: pass --opencv FILE, --camera-matrix and --projector-matrix with a pose, or --camera-projection and --projector-projection"
             );
         };
         let cs = a
