@@ -29,7 +29,7 @@ mod avx2;
 const TWO_PI: f32 = 2.0 * PI;
 const INV_TWO_PI: f32 = 1.0 / (2.0 * PI);
 const SQRT3: f32 = 1.732_050_8;
-const STRIP: usize = 32;
+const STRIP: usize = 60;
 
 /// Per-strip scratch: `rows` halo-extended rows of absolute phase, mask and mean intensity.
 #[derive(Debug)]

@@ -272,13 +272,14 @@ pub(super) unsafe fn row_xyz_tex(
 }
 
 /// The jump fix's shortcut flags (see `far_flags_generic`) in one pass: eight columns per
-/// step, nine unaligned loads and compares each; the first and last columns and the tail
-/// through `far_at`.
+/// step, the largest and smallest of the nine neighbours (`max`/`min` return their second
+/// operand when either is NaN, so a NaN neighbour is skipped and a NaN centre stays NaN and
+/// flags nothing, like the portable compares) against the centre ± π; the first and last
+/// columns and the tail through `far_at`.
 #[target_feature(enable = "avx2,fma")]
 pub(super) unsafe fn far_flags(up: &[f32], cur: &[f32], dn: &[f32], far: &mut [u8]) {
     let w = cur.len();
     assert!(up.len() >= w && dn.len() >= w && far.len() >= w);
-    let sign = _mm256_set1_ps(-0.0);
     let pi = _mm256_set1_ps(PI);
     let rows = [up.as_ptr(), cur.as_ptr(), dn.as_ptr()];
     let f = far.as_mut_ptr();
@@ -286,17 +287,22 @@ pub(super) unsafe fn far_flags(up: &[f32], cur: &[f32], dn: &[f32], far: &mut [u
     // columns x − 1 ..= x + 8 must exist
     while x + 9 <= w {
         let c = _mm256_loadu_ps(cur.as_ptr().add(x));
-        let mut m = _mm256_setzero_ps();
+        let (mut hi, mut lo) = (c, c);
         for r in rows {
             for v in [
                 _mm256_loadu_ps(r.add(x - 1)),
                 _mm256_loadu_ps(r.add(x)),
                 _mm256_loadu_ps(r.add(x + 1)),
             ] {
-                let d = _mm256_andnot_ps(sign, _mm256_sub_ps(v, c));
-                m = _mm256_or_ps(m, _mm256_cmp_ps::<_CMP_GE_OQ>(d, pi));
+                hi = _mm256_max_ps(v, hi);
+                lo = _mm256_min_ps(v, lo);
             }
         }
+        // max − c and c − min are the largest differences, rounded like each |v − c|
+        let m = _mm256_or_ps(
+            _mm256_cmp_ps::<_CMP_GE_OQ>(_mm256_sub_ps(hi, c), pi),
+            _mm256_cmp_ps::<_CMP_GE_OQ>(_mm256_sub_ps(c, lo), pi),
+        );
         store_mask8(f.add(x), m);
         x += 8;
     }
@@ -362,6 +368,44 @@ mod tests {
             }
         }
         worst
+    }
+
+    #[test]
+    fn simd_far_flags_equal_the_portable_ones() {
+        if !super::super::has_avx2_fma() {
+            eprintln!("no AVX2 + FMA on this CPU: skipped");
+            return;
+        }
+        // phase-like rows with NaNs, whole-period jumps, values exactly π apart and ±0
+        let mut state = 0x1234_5678_9abc_def0u64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        for w in [1usize, 2, 3, 8, 9, 10, 17, 64, 641] {
+            for _ in 0..50 {
+                let mut row = || -> Vec<f32> {
+                    (0..w)
+                        .map(|x| match next() % 16 {
+                            0 => f32::NAN,
+                            1 => x as f32 * 0.1 + TWO_PI,
+                            2 => x as f32 * 0.1 + PI,
+                            3 => -0.0,
+                            4 => 0.0,
+                            _ => x as f32 * 0.1 + (next() % 1000) as f32 * 1e-3,
+                        })
+                        .collect()
+                };
+                let (up, cur, dn) = (row(), row(), row());
+                let (mut a, mut b) = (vec![7u8; w], vec![7u8; w]);
+                // SAFETY: AVX2 and FMA are present (checked above); the rows have w floats.
+                unsafe { far_flags(&up, &cur, &dn, &mut a) };
+                super::super::far_flags_generic(&up, &cur, &dn, &mut b);
+                assert_eq!(a, b, "w = {w}\nup {up:?}\ncur {cur:?}\ndn {dn:?}");
+            }
+        }
     }
 
     #[test]
