@@ -25,6 +25,8 @@ use fringecast_phase::unwrap::Direction;
 
 #[cfg(target_arch = "x86_64")]
 mod avx2;
+#[cfg(target_arch = "x86_64")]
+mod avx512;
 
 const TWO_PI: f32 = 2.0 * PI;
 const INV_TWO_PI: f32 = 1.0 / (2.0 * PI);
@@ -64,6 +66,8 @@ pub(crate) struct FastThresholds {
     pub limit_margin: f32,
     /// Use the AVX2 + FMA kernels when the CPU has them.
     pub simd: bool,
+    /// With `simd`, also the AVX-512F first pass when the CPU has it.
+    pub avx512: bool,
 }
 
 /// The precomputed plan of the fast path.
@@ -90,6 +94,8 @@ pub(crate) struct FastPlan {
     t: FastThresholds,
     /// The AVX2 + FMA kernels are used (asked for and supported by the CPU).
     avx2: bool,
+    /// The AVX-512F first pass is used (with `avx2`).
+    avx512: bool,
     strips: Vec<StripScratch>,
 }
 
@@ -174,6 +180,7 @@ impl FastPlan {
             dy: rays.1.to_vec(),
             reference: reference.to_vec(),
             avx2: t.simd && has_avx2_fma(),
+            avx512: t.simd && t.avx512 && has_avx2_fma() && has_avx512(),
             t,
             strips,
         }
@@ -300,6 +307,11 @@ impl FastPlan {
     fn row_a(&self, images: &[&[u8]], g: usize, out: RowA<'_>) {
         #[cfg(target_arch = "x86_64")]
         {
+            if self.avx512 {
+                // SAFETY: `avx512` is set only when the CPU supports AVX-512F, AVX2 and FMA.
+                unsafe { avx512::row_a(self, images, g, out) };
+                return;
+            }
             if self.avx2 {
                 // SAFETY: `avx2` is set only when the CPU supports AVX2 and FMA.
                 unsafe { avx2::row_a(self, images, g, out) };
@@ -364,6 +376,11 @@ impl FastPlan {
     fn far_flags(&self, up: &[f32], cur: &[f32], dn: &[f32], far: &mut [u8]) {
         #[cfg(target_arch = "x86_64")]
         {
+            if self.avx512 {
+                // SAFETY: `avx512` is set only when the CPU supports AVX-512F, AVX2 and FMA.
+                unsafe { avx512::far_flags(up, cur, dn, far) };
+                return;
+            }
             if self.avx2 {
                 // SAFETY: `avx2` is set only when the CPU supports AVX2 and FMA.
                 unsafe { avx2::far_flags(up, cur, dn, far) };
@@ -443,6 +460,11 @@ impl FastPlan {
     ) {
         #[cfg(target_arch = "x86_64")]
         {
+            if self.avx512 {
+                // SAFETY: `avx512` is set only when the CPU supports AVX-512F, AVX2 and FMA.
+                unsafe { avx512::row_xyz_tex(self, g, phase, mean, tex_scale, xyz, tex) };
+                return;
+            }
             if self.avx2 {
                 // SAFETY: `avx2` is set only when the CPU supports AVX2 and FMA.
                 unsafe { avx2::row_xyz_tex(self, g, phase, mean, tex_scale, xyz, tex) };
@@ -498,6 +520,17 @@ fn has_avx2_fma() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
         std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+fn has_avx512() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx512f")
     }
     #[cfg(not(target_arch = "x86_64"))]
     {

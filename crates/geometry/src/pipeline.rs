@@ -38,6 +38,9 @@ pub struct SensorConfig {
     /// Let the fast path use SIMD kernels (AVX2 + FMA) when the CPU has them; `false` keeps
     /// it on the portable code (for testing both).
     pub simd: bool,
+    /// With `simd`, let the fast path's first pass use AVX-512F when the CPU has it; `false`
+    /// keeps it on AVX2 (for testing both).
+    pub avx512: bool,
 }
 
 impl Default for SensorConfig {
@@ -51,6 +54,7 @@ impl Default for SensorConfig {
             erode: 1,
             fast: true,
             simd: true,
+            avx512: true,
         }
     }
 }
@@ -261,6 +265,7 @@ impl Reconstructor {
                         jump_fix: cfg.jump_fix,
                         limit_margin: params.limit_margin,
                         simd: cfg.simd,
+                        avx512: cfg.avx512,
                     },
                 )
             });

@@ -1,5 +1,6 @@
 //! The fused fast path against the scalar oracle, pixel by pixel, on virtual-rig frames
-//! (monochrome and Bayer, with and without the jump fix and erosion).
+//! (monochrome and Bayer, with and without the jump fix and erosion), with each kernel set:
+//! the best the CPU has (AVX-512F where present), AVX2 + FMA, and the portable code.
 
 use fringecast_core::{CfaPattern, FringeAxis, PatternSet};
 use fringecast_geometry::{Frame3d, Reconstructor, SensorConfig};
@@ -61,6 +62,32 @@ fn compare_at(
     let sa = fast.process(&imgs, &mut a).unwrap();
     let sb = slow.process(&imgs, &mut b).unwrap();
     check(scene, bayer, "simd", (&a, &sa), (&b, &sb));
+    // AVX2 + FMA only (what CPUs without AVX-512F run; the same as above on those)
+    let mut avx2 = Reconstructor::new(
+        &rig,
+        &set,
+        w,
+        h,
+        bayer,
+        SensorConfig {
+            fast: true,
+            avx512: false,
+            ..cfg.clone()
+        },
+    )
+    .unwrap();
+    let mut a2 = Frame3d::new(w, h);
+    let s2 = avx2.process(&imgs, &mut a2).unwrap();
+    check(scene, bayer, "avx2", (&a2, &s2), (&b, &sb));
+    // the AVX-512F kernels do the AVX2 kernels' arithmetic sixteen lanes at a time: the same
+    // bits (equal on CPUs without AVX-512F, where both run AVX2)
+    let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert!(
+        bits(&a.phase) == bits(&a2.phase),
+        "AVX-512 and AVX2 phase differ"
+    );
+    assert!(bits(&a.xyz) == bits(&a2.xyz), "AVX-512 and AVX2 XYZ differ");
+    assert!(a.texture == a2.texture, "AVX-512 and AVX2 texture differ");
     // the portable kernels of the fast path (what CPUs without AVX2 + FMA run)
     let mut portable = Reconstructor::new(
         &rig,

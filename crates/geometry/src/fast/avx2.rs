@@ -30,7 +30,7 @@ use super::{far_at, FastPlan, RowA, INV_TWO_PI, SQRT3, TWO_PI};
 /// high-frequency phase, whose noise is ~10⁻² rad; [`ATAN_COARSE`] 8.5·10⁻⁵ rad, for the
 /// low-frequency phase, which only picks the fringe order (its error, ×T2/T1 ≈ 10.6, stays
 /// far below the π that would change it).
-const ATAN_FINE: [f32; 6] = [
+pub(super) const ATAN_FINE: [f32; 6] = [
     0.999_977_23,
     -0.332_622_83,
     0.193_540_36,
@@ -38,7 +38,7 @@ const ATAN_FINE: [f32; 6] = [
     0.052_647_326,
     -0.011_719_124,
 ];
-const ATAN_COARSE: [f32; 4] = [0.999_213_8, -0.321_174_95, 0.146_264_42, -0.038_986_482];
+pub(super) const ATAN_COARSE: [f32; 4] = [0.999_213_8, -0.321_174_95, 0.146_264_42, -0.038_986_482];
 
 /// Eight `atan2(y, x)` in `(−π, π]` with finite inputs (see the module docs for `−0`), by
 /// octant reduction and the polynomial `c`.
@@ -61,6 +61,24 @@ unsafe fn atan2_8<const N: usize>(y: __m256, x: __m256, c: &[f32; N]) -> __m256 
     let xneg = _mm256_cmp_ps::<_CMP_LT_OQ>(x, _mm256_setzero_ps());
     let r = _mm256_blendv_ps(r, _mm256_sub_ps(_mm256_set1_ps(PI), r), xneg);
     _mm256_or_ps(r, _mm256_and_ps(y, sign))
+}
+
+/// `atan2_8` on slices of eight, for the AVX-512 kernel's tests.
+#[cfg(test)]
+pub(super) fn atan2_8_for_tests(y: &[f32], x: &[f32], fine: bool) -> [f32; 8] {
+    assert!(y.len() >= 8 && x.len() >= 8 && super::has_avx2_fma());
+    let mut out = [0f32; 8];
+    // SAFETY: AVX2 and FMA are present (asserted); the slices hold eight floats.
+    unsafe {
+        let (yv, xv) = (_mm256_loadu_ps(y.as_ptr()), _mm256_loadu_ps(x.as_ptr()));
+        let r = if fine {
+            atan2_8(yv, xv, &ATAN_FINE)
+        } else {
+            atan2_8(yv, xv, &ATAN_COARSE)
+        };
+        _mm256_storeu_ps(out.as_mut_ptr(), r);
+    }
+    out
 }
 
 /// Eight bytes at `p` as eight `f32`.
