@@ -236,8 +236,52 @@ impl FastPlan {
         counts
     }
 
+    /// One strip (see `strip_impl`), its plain loops (erosion, masking, counts, copies)
+    /// compiled for AVX2 when the kernels are.
     #[allow(clippy::too_many_arguments)]
     fn strip(
+        &self,
+        y0: usize,
+        images: &[&[u8]],
+        s: &mut StripScratch,
+        phase: &mut [f32],
+        xyz: &mut [f32],
+        texture: &mut [u8],
+        mean_out: Option<&mut [f32]>,
+        tex_scale: f32,
+    ) -> FastCounts {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if self.avx2 {
+                // SAFETY: `avx2` is set only when the CPU supports AVX2 and FMA.
+                return unsafe {
+                    self.strip_avx2(y0, images, s, phase, xyz, texture, mean_out, tex_scale)
+                };
+            }
+        }
+        self.strip_impl(y0, images, s, phase, xyz, texture, mean_out, tex_scale)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn strip_avx2(
+        &self,
+        y0: usize,
+        images: &[&[u8]],
+        s: &mut StripScratch,
+        phase: &mut [f32],
+        xyz: &mut [f32],
+        texture: &mut [u8],
+        mean_out: Option<&mut [f32]>,
+        tex_scale: f32,
+    ) -> FastCounts {
+        self.strip_impl(y0, images, s, phase, xyz, texture, mean_out, tex_scale)
+    }
+
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn strip_impl(
         &self,
         y0: usize,
         images: &[&[u8]],
@@ -391,6 +435,7 @@ impl FastPlan {
     }
 
     /// Jump fix of image row `y` from the strip buffer (whose first row is image row `ya`).
+    #[inline(always)]
     fn row_d(&self, raw: &[f32], ya: usize, y: usize, out: &mut [f32], far: &mut [u8]) -> usize {
         let (w, h) = (self.w, self.h);
         let row = |yy: usize| &raw[(yy - ya) * w..(yy - ya) * w + w];
@@ -576,6 +621,7 @@ fn far_flags_generic(up: &[f32], cur: &[f32], dn: &[f32], far: &mut [u8]) {
 
 /// 3×3 erosion of a 0/1 mask in place (separable: rows, then columns), clipping at the
 /// buffer's edges. `tmp` is scratch of the same size.
+#[inline(always)]
 fn erode(mask: &mut [u8], w: usize, h: usize, tmp: &mut [u8]) {
     for (t, m) in tmp.chunks_exact_mut(w).zip(mask.chunks_exact(w)) {
         t.copy_from_slice(m);
