@@ -16,7 +16,10 @@ bash scripts/build-web.sh
 
 cargo fmt --all -- --check
 cargo test --workspace --locked
-cargo bench --workspace --locked --no-run
+# The benches must compile; this check needs no optimised code (the bench profile's own
+# settings apply when they are run with `cargo bench`), which saves minutes of CI.
+CARGO_PROFILE_BENCH_OPT_LEVEL=0 CARGO_PROFILE_BENCH_DEBUG=false \
+  cargo bench --workspace --locked --no-run
 
 # Browser tests: the binary cargo test built (it embeds web/dist), Debian's Chromium headless
 # (tests-browser/README.md). FRINGECAST_SKIP_BROWSER_TESTS=1 skips them.

@@ -131,8 +131,9 @@ class App {
     this.stats.renderer = dbg ? this.view.gl.getParameter(dbg.UNMASKED_RENDERER_WEBGL) : 'unknown';
     this.view.mode = this.renderMode;
     if (!params.get('step') && /swiftshader|llvmpipe|software/i.test(this.stats.renderer || '')) {
-      // A software rasteriser: start at every second camera pixel.
-      this.setStep(2, this.autoDetail);
+      // A software rasteriser: start at every fourth camera pixel (auto detail goes on from
+      // there; at full detail such a renderer needs about a second per frame).
+      this.setStep(4, this.autoDetail);
     }
     requestAnimationFrame((t) => this.loop(t));
     this.discover(true);
@@ -454,7 +455,8 @@ class App {
     }
   }
 
-  /** Auto detail: coarser grid when the GPU needs over 150 ms a frame, finer under 30 ms. */
+  /** Auto detail: a coarser grid (down to every 8th camera pixel) while the GPU needs over
+   *  60 ms a frame — the display would lag the live stream — and a finer one under 15 ms. */
   adaptDetail(gpuMs, now) {
     if (!this.autoDetail) return;
     this.gpuTimes = this.gpuTimes || [];
@@ -463,8 +465,8 @@ class App {
     const avg = this.gpuTimes.reduce((a, b) => a + b, 0) / this.gpuTimes.length;
     this.gpuTimes = [];
     let s = this.step;
-    if (avg > 150 && s < 4) s *= 2;
-    else if (avg < 30 && s > 1) s /= 2;
+    if (avg > 60 && s < 8) s *= 2;
+    else if (avg < 15 && s > 1) s /= 2;
     if (s !== this.step) {
       this.lastDetailChange = now;
       this.setStep(s, true);
