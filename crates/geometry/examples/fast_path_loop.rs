@@ -12,14 +12,16 @@ use fringecast_sim::{default_rig, RenderOptions, SceneKind};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let iters: usize = match std::env::args().nth(1) {
-        Some(a) => a.parse().map_err(|_| format!("{a:?}: expected an iteration count"))?,
+        Some(a) => a
+            .parse()
+            .map_err(|_| format!("{a:?}: expected an iteration count"))?,
         None => 1000,
     };
     let rig = default_rig();
     let (w, h) = (rig.camera.width, rig.camera.height);
     let set = PatternSet::two_frequency(1140, 912, FringeAxis::X, 36.0, 380.0);
-    let frame = Renderer::new(&rig, &set, RenderOptions::default())?
-        .render(&SceneKind::Bust.build(0.0), 0);
+    let frame =
+        Renderer::new(&rig, &set, RenderOptions::default())?.render(&SceneKind::Bust.build(0.0), 0);
     let imgs: Vec<&[u8]> = frame.images.iter().map(|p| p.as_slice()).collect();
     let mut rec = Reconstructor::new(&rig, &set, w, h, None, SensorConfig::default())?;
     let mut out = Frame3d::new(w, h);
