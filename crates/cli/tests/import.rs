@@ -6,6 +6,7 @@
 
 #![allow(clippy::unwrap_used)]
 
+use std::ffi::OsString;
 use std::path::Path;
 
 use assert_cmd::Command;
@@ -63,7 +64,17 @@ fn write(dir: &Path, name: &str, text: &str) -> std::path::PathBuf {
     p
 }
 
-fn run_ok(args: &[&std::ffi::OsStr], out: &Path) -> Calibration {
+/// The command line: `words` as given, then each `(flag, file)` pair.
+fn cmd_args(words: &[&str], files: &[(&str, &Path)]) -> Vec<OsString> {
+    let mut a: Vec<OsString> = words.iter().map(OsString::from).collect();
+    for (flag, p) in files {
+        a.push(flag.into());
+        a.push(p.into());
+    }
+    a
+}
+
+fn run_ok(args: &[OsString], out: &Path) -> Calibration {
     let o = fc()
         .arg("import-calibration")
         .args(args)
@@ -77,6 +88,21 @@ fn run_ok(args: &[&std::ffi::OsStr], out: &Path) -> Calibration {
         String::from_utf8_lossy(&o.stderr)
     );
     fringecast_io::read_calibration(out).unwrap()
+}
+
+/// The command fails with `needle` in its message and writes no `out`.
+fn fails(args: &[OsString], out: &Path, needle: &str) {
+    let o = fc()
+        .arg("import-calibration")
+        .args(args)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains(needle), "expected {needle:?} in\n{e}");
+    assert!(!out.exists(), "wrote {}", out.display());
 }
 
 fn assert_rig(c: &Calibration, rig: &Calibration, what: &str) {
@@ -106,7 +132,6 @@ fn every_import_form_gives_back_the_rig_and_bad_input_fails_cleanly() {
     let rig = fringecast_sim::default_rig();
     let (cam, proj, e) = (&rig.camera, &rig.projector, &rig.extrinsics);
     let sizes = ["--camera-size", "640x480", "--projector-size", "1140x912"];
-    let os = |v: &[&str]| -> Vec<std::ffi::OsString> { v.iter().map(|s| s.into()).collect() };
     let kc = write(d, "Kc.txt", &rows(&k_rows(cam)));
     let kp = write(
         d,
@@ -141,27 +166,22 @@ fn every_import_form_gives_back_the_rig_and_bad_input_fails_cleanly() {
         "rig.yml",
         &fringecast_calib::to_opencv_yaml(&rig).unwrap(),
     );
-    let c = run_ok(
-        &[std::ffi::OsStr::new("--opencv"), yml.as_os_str()],
-        &d.join("c1.json"),
-    );
+    let c = run_ok(&cmd_args(&[], &[("--opencv", &yml)]), &d.join("c1.json"));
     assert_rig(&c, &rig, "OpenCV YAML");
 
     // 2. intrinsics + one 3×4 [R | t] (camera → projector, mm)
     let pose = write(d, "pose.txt", &rows(&rt_rows(&e.rotation, &e.translation)));
-    let mut args = os(&sizes);
-    for (flag, p) in [
-        ("--camera-matrix", &kc),
-        ("--camera-dist", &dc),
-        ("--projector-matrix", &kp),
-        ("--projector-dist", &dp),
-        ("--pose", &pose),
-    ] {
-        args.push(flag.into());
-        args.push(p.into());
-    }
-    let refs: Vec<&std::ffi::OsStr> = args.iter().map(|s| s.as_os_str()).collect();
-    let c = run_ok(&refs, &d.join("c2.json"));
+    let args = cmd_args(
+        &sizes,
+        &[
+            ("--camera-matrix", &*kc),
+            ("--camera-dist", &*dc),
+            ("--projector-matrix", &*kp),
+            ("--projector-dist", &*dp),
+            ("--pose", &*pose),
+        ],
+    );
+    let c = run_ok(&args, &d.join("c2.json"));
     assert_rig(&c, &rig, "K + [R | t]");
 
     // 3. the inverse pose (projector → camera) as a Rodrigues vector and metres
@@ -169,26 +189,22 @@ fn every_import_form_gives_back_the_rig_and_bad_input_fails_cleanly() {
     let ti = mat3_mul_vec(&ri, &e.translation).map(|v| -v / 1000.0);
     let rv = write(d, "rvec.txt", &rows(&[rodrigues(&ri).to_vec()]));
     let tv = write(d, "tvec.txt", &rows(&[ti.to_vec()]));
-    let mut args = os(&sizes);
-    for (flag, p) in [
-        ("--camera-matrix", &kc),
-        ("--camera-dist", &dc),
-        ("--projector-matrix", &kp),
-        ("--projector-dist", &dp),
-        ("--rotation", &rv),
-        ("--translation", &tv),
-    ] {
-        args.push(flag.into());
-        args.push(p.into());
-    }
-    args.extend(os(&[
-        "--convention",
-        "projector-to-camera",
-        "--unit-mm",
-        "1000",
-    ]));
-    let refs: Vec<&std::ffi::OsStr> = args.iter().map(|s| s.as_os_str()).collect();
-    let c = run_ok(&refs, &d.join("c3.json"));
+    let args = cmd_args(
+        &[
+            &sizes[..],
+            &["--convention", "projector-to-camera", "--unit-mm", "1000"],
+        ]
+        .concat(),
+        &[
+            ("--camera-matrix", &*kc),
+            ("--camera-dist", &*dc),
+            ("--projector-matrix", &*kp),
+            ("--projector-dist", &*dp),
+            ("--rotation", &*rv),
+            ("--translation", &*tv),
+        ],
+    );
+    let c = run_ok(&args, &d.join("c3.json"));
     assert_rig(&c, &rig, "Rodrigues + metres, projector → camera");
 
     // 4. two world poses, and 5. two projection matrices, of a board frame
@@ -203,20 +219,18 @@ fn every_import_form_gives_back_the_rig_and_bad_input_fails_cleanly() {
     ];
     let cpose = write(d, "cam_pose.txt", &rows(&rt_rows(&rc, &tc)));
     let ppose = write(d, "proj_pose.txt", &rows(&rt_rows(&rp, &tp)));
-    let mut args = os(&sizes);
-    for (flag, p) in [
-        ("--camera-matrix", &kc),
-        ("--camera-dist", &dc),
-        ("--projector-matrix", &kp),
-        ("--projector-dist", &dp),
-        ("--camera-pose", &cpose),
-        ("--projector-pose", &ppose),
-    ] {
-        args.push(flag.into());
-        args.push(p.into());
-    }
-    let refs: Vec<&std::ffi::OsStr> = args.iter().map(|s| s.as_os_str()).collect();
-    let c = run_ok(&refs, &d.join("c4.json"));
+    let args = cmd_args(
+        &sizes,
+        &[
+            ("--camera-matrix", &*kc),
+            ("--camera-dist", &*dc),
+            ("--projector-matrix", &*kp),
+            ("--projector-dist", &*dp),
+            ("--camera-pose", &*cpose),
+            ("--projector-pose", &*ppose),
+        ],
+    );
+    let c = run_ok(&args, &d.join("c4.json"));
     assert_rig(&c, &rig, "world poses");
 
     let projection = |c: &PinholeCamera, r: &Mat3, t: &Vec3, lambda: f64| {
@@ -241,72 +255,53 @@ fn every_import_form_gives_back_the_rig_and_bad_input_fails_cleanly() {
     // scaled and sign-flipped, as tools that normalise P[2][3] or ‖P‖ write them
     let pc = write(d, "Pc.txt", &projection(cam, &rc, &tc, -1.0 / 700.0));
     let pp = write(d, "Pp.txt", &projection(proj, &rp, &tp, 3.5));
-    let mut args = os(&sizes);
-    for (flag, p) in [
-        ("--camera-projection", &pc),
-        ("--camera-dist", &dc),
-        ("--projector-projection", &pp),
-        ("--projector-dist", &dp),
-    ] {
-        args.push(flag.into());
-        args.push(p.into());
-    }
-    let refs: Vec<&std::ffi::OsStr> = args.iter().map(|s| s.as_os_str()).collect();
-    let c = run_ok(&refs, &d.join("c5.json"));
+    let args = cmd_args(
+        &sizes,
+        &[
+            ("--camera-projection", &*pc),
+            ("--camera-dist", &*dc),
+            ("--projector-projection", &*pp),
+            ("--projector-dist", &*dp),
+        ],
+    );
+    let c = run_ok(&args, &d.join("c5.json"));
     assert_rig(&c, &rig, "projection matrices");
 
     // bad input: a message naming the problem, no output file
-    let fails = |extra: &[&std::ffi::OsStr], out: &Path, needle: &str| {
-        let o = fc()
-            .arg("import-calibration")
-            .args(extra)
-            .arg("--out")
-            .arg(out)
-            .output()
-            .unwrap();
-        assert!(!o.status.success());
-        let e = String::from_utf8_lossy(&o.stderr);
-        assert!(e.contains(needle), "expected {needle:?} in\n{e}");
-        assert!(!out.exists(), "wrote {}", out.display());
-    };
     let bad_k = write(d, "bad_k.txt", "1500 0\n0 1500\n");
     let bad_p = write(d, "bad_p.txt", "1 2 3 4\n2 4 6 8\n0 0 1 5\n");
     let not_r = write(d, "not_r.txt", "1 0 0 10\n0 2 0 0\n0 0 1 0\n");
-    let o = |s: &'static str| std::ffi::OsStr::new(s);
-    let mut base: Vec<&std::ffi::OsStr> = sizes.iter().map(|s| std::ffi::OsStr::new(*s)).collect();
-    base.extend([
-        o("--projector-matrix"),
-        kp.as_os_str(),
-        o("--pose"),
-        pose.as_os_str(),
-    ]);
-    let mut a = base.clone();
-    a.extend([o("--camera-matrix"), bad_k.as_os_str()]);
-    fails(&a, &d.join("x1.json"), "expected 3×3");
-    let mut a = base.clone();
-    a.truncate(6);
-    a.extend([
-        o("--camera-matrix"),
-        kc.as_os_str(),
-        o("--pose"),
-        not_r.as_os_str(),
-    ]);
-    fails(&a, &d.join("x2.json"), "rotation is not a rotation");
-    let mut a: Vec<&std::ffi::OsStr> = sizes.iter().map(|s| std::ffi::OsStr::new(*s)).collect();
-    a.extend([
-        o("--camera-projection"),
-        bad_p.as_os_str(),
-        o("--projector-projection"),
-        pp.as_os_str(),
-    ]);
-    fails(&a, &d.join("x3.json"), "singular");
-    let a: Vec<&std::ffi::OsStr> = vec![
-        o("--camera-projection"),
-        pc.as_os_str(),
-        o("--projector-projection"),
-        pp.as_os_str(),
-    ];
-    fails(&a, &d.join("x4.json"), "--camera-size WxH is needed");
+    let files = |camera: &Path, pose_file: &Path| {
+        cmd_args(
+            &sizes,
+            &[
+                ("--camera-matrix", camera),
+                ("--projector-matrix", &kp),
+                ("--pose", pose_file),
+            ],
+        )
+    };
+    fails(&files(&bad_k, &pose), &d.join("x1.json"), "expected 3×3");
+    fails(
+        &files(&kc, &not_r),
+        &d.join("x2.json"),
+        "rotation is not a rotation",
+    );
+    let projections = |words: &[&str], camera: &Path| {
+        cmd_args(
+            words,
+            &[
+                ("--camera-projection", camera),
+                ("--projector-projection", &pp),
+            ],
+        )
+    };
+    fails(&projections(&sizes, &bad_p), &d.join("x3.json"), "singular");
+    fails(
+        &projections(&[], &pc),
+        &d.join("x4.json"),
+        "--camera-size WxH is needed",
+    );
     // an existing output is kept without --force
     let keep = d.join("keep.json");
     std::fs::write(&keep, b"keep").unwrap();

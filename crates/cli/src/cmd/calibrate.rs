@@ -288,7 +288,6 @@ enum CapturePoses {
 /// frame's images without one, is the detection image (scaled to 8 bits).
 fn read_capture_poses(cap: &fringecast_io::CaptureFolder) -> Result<CapturePoses> {
     let m = &cap.manifest;
-    let (w, h) = (m.width, m.height);
     let n = m.images_per_frame();
     let (white_idx, _) = m.patterns.reference_offsets();
     let name = |i: usize| {
@@ -334,36 +333,52 @@ fn read_capture_poses(cap: &fringecast_io::CaptureFolder) -> Result<CapturePoses
         };
         Ok(Plane::from_vec(w, h, v)?)
     }
-    let mut bufs = if m.bit_depth == 16 {
-        Buffers::U16(vec![Vec::new(); n])
-    } else {
-        Buffers::U8(vec![Vec::new(); n])
-    };
-    let pb = crate::progress::bar(m.frames as u64, "read");
-    let mut out = if m.bit_depth == 16 {
-        CapturePoses::U16(Vec::with_capacity(m.frames))
-    } else {
-        CapturePoses::U8(Vec::with_capacity(m.frames))
-    };
-    for i in 0..m.frames {
-        read_frame(cap, i, &mut bufs)?;
-        match (&mut bufs, &mut out) {
-            (Buffers::U8(b), CapturePoses::U8(o)) => {
-                let imgs = to_planes(b, w, h)?;
-                let white = detection_image(&imgs, white_idx, w, h)?;
-                o.push((name(i), white, imgs));
-            }
-            (Buffers::U16(b), CapturePoses::U16(o)) => {
-                let imgs = to_planes(b, w, h)?;
-                let white = detection_image(&imgs, white_idx, w, h)?;
-                o.push((name(i), white, imgs));
-            }
-            _ => unreachable!("buffers and poses share the bit depth"),
+    /// Every frame as a pose, the samples taken out of `bufs` by `get` (which picks the
+    /// variant `read_frame` fills for this bit depth).
+    fn poses<T: fringecast_phase::Sample + Default>(
+        cap: &fringecast_io::CaptureFolder,
+        mut bufs: Buffers,
+        get: fn(&mut Buffers) -> Option<&mut Vec<Vec<T>>>,
+        name: &dyn Fn(usize) -> String,
+        white: Option<usize>,
+    ) -> Result<Vec<Pose<T>>> {
+        let m = &cap.manifest;
+        let pb = crate::progress::bar(m.frames as u64, "read");
+        let mut out = Vec::with_capacity(m.frames);
+        for i in 0..m.frames {
+            read_frame(cap, i, &mut bufs)?;
+            let b = get(&mut bufs).context("image buffers of another bit depth")?;
+            let imgs = to_planes(b, m.width, m.height)?;
+            let det = detection_image(&imgs, white, m.width, m.height)?;
+            out.push((name(i), det, imgs));
+            pb.inc(1);
         }
-        pb.inc(1);
+        pb.finish_and_clear();
+        Ok(out)
     }
-    pb.finish_and_clear();
-    Ok(out)
+    Ok(if m.bit_depth == 16 {
+        CapturePoses::U16(poses(
+            cap,
+            Buffers::U16(vec![Vec::new(); n]),
+            |b| match b {
+                Buffers::U16(v) => Some(v),
+                Buffers::U8(_) => None,
+            },
+            &name,
+            white_idx,
+        )?)
+    } else {
+        CapturePoses::U8(poses(
+            cap,
+            Buffers::U8(vec![Vec::new(); n]),
+            |b| match b {
+                Buffers::U8(v) => Some(v),
+                Buffers::U16(_) => None,
+            },
+            &name,
+            white_idx,
+        )?)
+    })
 }
 
 /// Calibrate from the poses and log the per-view results.
