@@ -264,10 +264,10 @@ impl Decoder {
         }
         out.width = w;
         out.height = h;
-        out.x = None;
-        out.y = None;
+        // the previous frame's buffers are reused (no allocation per frame once warm)
+        let mut coords = [out.x.take(), out.y.take()];
+        let mut amps = std::mem::take(&mut out.amplitude);
         out.stats = [None, None];
-        out.amplitude = [None, None];
         out.texture.clear();
         out.texture.resize(n, 0.0);
         let cfg = self.cfg.clone();
@@ -324,7 +324,13 @@ impl Decoder {
                     _ => st.inconsistent += 1,
                 }
             }
-            let mut coord = vec![f32::NAN; n];
+            let slot = match ax.axis {
+                FringeAxis::X => 0,
+                FringeAxis::Y => 1,
+            };
+            let mut coord = coords[slot].take().unwrap_or_default();
+            coord.clear();
+            coord.resize(n, f32::NAN);
             let fine = ax.levels.last().map(|l| l.group.period).unwrap_or(1.0);
             if cfg.jump_fix && !ax.levels.is_empty() {
                 st.jump_fixed = jump_fix(&self.raw, w, h, &mut coord)?;
@@ -337,12 +343,13 @@ impl Decoder {
                     *c *= scale;
                 }
             }
-            let slot = match ax.axis {
-                FringeAxis::X => 0,
-                FringeAxis::Y => 1,
-            };
             out.stats[slot] = Some(st);
-            out.amplitude[slot] = ax.levels.last().map(|l| l.amplitude.clone());
+            out.amplitude[slot] = ax.levels.last().map(|l| {
+                let mut a = amps[slot].take().unwrap_or_default();
+                a.clear();
+                a.extend_from_slice(&l.amplitude);
+                a
+            });
             match ax.axis {
                 FringeAxis::X => out.x = Some(coord),
                 FringeAxis::Y => out.y = Some(coord),
