@@ -343,6 +343,16 @@ pub fn quantise(v: f32) -> u8 {
     (127.5 + 127.5 * v).round().clamp(0.0, 255.0) as u8
 }
 
+/// [`quantise`] in a form that vectorises (float → int casts saturate lane by lane, which
+/// compilers leave scalar): clamp, then round to nearest by adding 2²³ (the low mantissa bits
+/// then hold the integer). Equal to [`quantise`] except at exact ties `k + ½`, which round to
+/// even instead of away from zero (at most 1 DN apart). NaN gives 0, as the cast does.
+#[inline(always)]
+pub fn quantise_fast(v: f32) -> u8 {
+    let x = (127.5 + 127.5 * v).max(0.0).min(255.0);
+    (x + 8_388_608.0).to_bits() as u8
+}
+
 /// The per-pixel constants of the encoder.
 #[derive(Clone, Copy, Debug)]
 pub struct EncodeKernel<'a> {
@@ -550,8 +560,8 @@ fn encode_rows_portable(
                 oor += (finite && !inside) as u32;
                 valid += keep as u32;
                 let (sn, cs) = sin_cos_fast(t);
-                qs[j] = if keep { quantise(sn) } else { k.sentinel };
-                qc[j] = if keep { quantise(cs) } else { k.sentinel };
+                qs[j] = if keep { quantise_fast(sn) } else { k.sentinel };
+                qc[j] = if keep { quantise_fast(cs) } else { k.sentinel };
             }
             st.valid += valid as usize;
             st.out_of_range += oor as usize;
@@ -559,31 +569,64 @@ fn encode_rows_portable(
                 for j in 0..n {
                     let (sn, cs) = sin_cos_fast(ph[j] * k.inv_scale * k.fine_factor);
                     let invalid = qs[j] == k.sentinel && qc[j] == k.sentinel;
-                    qfs[j] = if invalid { k.sentinel } else { quantise(sn) };
-                    qfc[j] = if invalid { k.sentinel } else { quantise(cs) };
+                    qfs[j] = if invalid {
+                        k.sentinel
+                    } else {
+                        quantise_fast(sn)
+                    };
+                    qfc[j] = if invalid {
+                        k.sentinel
+                    } else {
+                        quantise_fast(cs)
+                    };
                 }
             }
-            match texture {
-                Texture::Plane(t) => tv[..n].copy_from_slice(&t[i0..i0 + n]),
+            // the texture: one match per chunk, plain loops inside
+            match (texture, k.texture_mode) {
+                (Texture::Plane(t), _) => tv[..n].copy_from_slice(&t[i0..i0 + n]),
+                (Texture::Rgb(t), TextureMode::Grey) => {
+                    let rgb = &t[3 * i0..3 * (i0 + n)];
+                    for (v, p) in tv[..n].iter_mut().zip(rgb.chunks_exact(3)) {
+                        let (r, g, b) = (p[0] as u32, p[1] as u32, p[2] as u32);
+                        *v = ((77 * r + 150 * g + 29 * b + 128) >> 8) as u8;
+                    }
+                }
+                (Texture::PlaneF32(t), _) => {
+                    for (v, &f) in tv[..n].iter_mut().zip(&t[i0..i0 + n]) {
+                        // (the 2²³ rounding of `quantise_fast`; NaN → 0 as the cast does)
+                        *v = (f.max(0.0).min(255.0) + 8_388_608.0).to_bits() as u8;
+                    }
+                }
                 _ => {
                     for (j, v) in tv[..n].iter_mut().enumerate() {
                         *v = texture.value(k.texture_mode, i0 + j, x0 + j, y);
                     }
                 }
             }
-            for j in 0..n {
-                let x = x0 + j;
-                out[g.sin.at(x, r)] = qs[j];
-                out[g.cos.at(x, r)] = qc[j];
-                if let Some((fs, fc)) = g.fine {
-                    out[fs.at(x, r)] = qfs[j];
-                    out[fc.at(x, r)] = qfc[j];
+            // the layout's stores: tiles are contiguous runs, interleaved views strided loops
+            let mut put = |v: &View, src: &[u8]| {
+                let start = r * v.row + v.offset + x0 * v.step;
+                if v.step == 1 {
+                    out[start..start + n].copy_from_slice(&src[..n]);
+                } else {
+                    for (d, &b) in out[start..].iter_mut().step_by(v.step).zip(&src[..n]) {
+                        *d = b;
+                    }
                 }
-                for v in &g.texture {
-                    out[v.at(x, r)] = tv[j];
-                }
-                for (v, c) in &g.constant {
-                    out[v.at(x, r)] = *c;
+            };
+            put(&g.sin, &qs);
+            put(&g.cos, &qc);
+            if let Some((fs, fc)) = &g.fine {
+                put(fs, &qfs);
+                put(fc, &qfc);
+            }
+            for v in &g.texture {
+                put(v, &tv);
+            }
+            for (v, c) in &g.constant {
+                let start = r * v.row + v.offset + x0 * v.step;
+                for d in out[start..].iter_mut().step_by(v.step).take(n) {
+                    *d = *c;
                 }
             }
         }
@@ -709,6 +752,31 @@ pub fn combine(
                 let kf = ((c * fine_factor - pf) * (1.0 / TWO_PI)).round();
                 *o = s_f * (pf + TWO_PI * kf);
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quantise_fast_equals_quantise_except_at_ties() {
+        let mut ties = 0;
+        for i in -2_100_000..=2_100_000 {
+            let v = i as f32 * 5e-7;
+            let (a, b) = (quantise(v), quantise_fast(v));
+            let x = 127.5 + 127.5 * v;
+            if x.fract() == 0.5 {
+                ties += 1;
+                assert!((a as i32 - b as i32).abs() <= 1, "{v}: {a} vs {b}");
+            } else {
+                assert_eq!(a, b, "{v} (x = {x})");
+            }
+        }
+        assert!(ties < 100, "{ties} ties");
+        for v in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY, -3.0, 3.0] {
+            assert_eq!(quantise(v), quantise_fast(v), "{v}");
         }
     }
 }

@@ -194,6 +194,15 @@ proptest! {
         let n_diff = scalar_rgb.iter().zip(&par_rgb.data).filter(|(a, b)| a != b).count();
         prop_assert!(scalar_rgb.iter().zip(&par_rgb.data).all(|(&a, &b)| (a as i32 - b as i32).abs() <= 1));
         prop_assert!(n_diff * 500 <= scalar_rgb.len(), "{} samples differ", n_diff);
+        // f32 texture (rounded and clamped; NaN and out-of-range values included)
+        let texf: Vec<f32> = seed.iter().map(|&u| if u < 0.02 { f32::NAN } else { u * 300.0 - 20.0 }).collect();
+        let mut par_f = EncodedImage::default();
+        enc.encode(&phase, Texture::PlaneF32(&texf), &mut par_f).unwrap();
+        let mut scalar_f = vec![0u8; g.image_bytes()];
+        fringecast_codec::layout::encode_rows(&k, &phase, Texture::PlaneF32(&texf), 0, &mut scalar_f);
+        let n_diff = scalar_f.iter().zip(&par_f.data).filter(|(a, b)| a != b).count();
+        prop_assert!(scalar_f.iter().zip(&par_f.data).all(|(&a, &b)| (a as i32 - b as i32).abs() <= 1));
+        prop_assert!(n_diff * 500 <= scalar_f.len(), "{} samples differ", n_diff);
         let dk = fringecast_codec::layout::DecodeKernel { geometry: &g, reference: &reference, direction, min_radius_sq: 63.75 * 63.75 };
         let n = g.width * g.height;
         let (mut p1, mut f1, mut t1) = (vec![0f32; n], vec![0f32; n], vec![0f32; n]);

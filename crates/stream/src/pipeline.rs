@@ -1,5 +1,6 @@
-//! One live stream: a capture thread paced at the source's frame rate and a processing thread
-//! (sensing → frame encoding → video encoding → publishing), joined by a bounded queue. When
+//! One live stream: a capture thread paced at the source's frame rate, a processing thread
+//! (sensing → frame encoding) and a video thread (video encoding → publishing), joined by
+//! bounded queues, so that sensing of one frame overlaps video encoding of the one before. When
 //! processing falls behind, the capture thread drops frames (counted) instead of queueing them.
 
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -199,14 +200,23 @@ impl Stream {
             })
             .map_err(StreamError::Server)?;
 
+        // Sensing + frame encoding on one thread, video encoding + publishing on another,
+        // joined by a one-slot queue: frame n+1 is sensed while frame n is in x264, so the
+        // stream keeps up when the stages together take longer than a frame period (as long as
+        // each one alone does not). The encoded images go round a pool of three buffers:
+        // nothing is allocated per frame.
+        type Sensed = (u64, EncodedImage, Instant, u64, [Instant; 3]);
+        let (to_video, from_sense) = sync_channel::<Sensed>(1);
+        let (to_pool, pool) = sync_channel::<EncodedImage>(3);
+        for _ in 0..3 {
+            let _ = to_pool.try_send(EncodedImage::default());
+        }
         let hub_p = hub.clone();
         let process = std::thread::Builder::new()
             .name(format!("process-{}", hub.id))
             .spawn(move || {
                 let (w, h) = (src.width, src.height);
                 let mut frame = Frame3d::new(w, h);
-                let mut img = EncodedImage::default();
-                let mut units: Vec<Unit> = Vec::new();
                 let m = &hub_p.metrics;
                 while let Ok((index, imgs, t_cap, cap_us)) = rx.recv() {
                     let t0 = Instant::now();
@@ -217,21 +227,43 @@ impl Stream {
                     }
                     let t1 = Instant::now();
                     Hub::add(&m.frames_sensed, 1);
+                    // (the video thread gives every buffer back; it is gone only on error)
+                    let Ok(mut img) = pool.recv() else { return };
                     if let Err(e) = encoder.encode_frame(&frame, &mut img) {
                         tracing::error!("stream {}: frame encoding failed: {e}", hub_p.id);
                         return;
                     }
                     let t2 = Instant::now();
+                    if to_video
+                        .send((index, img, t_cap, cap_us, [t0, t1, t2]))
+                        .is_err()
+                    {
+                        return;
+                    }
+                }
+            })
+            .map_err(StreamError::Server)?;
+
+        let hub_v = hub.clone();
+        let video_thread = std::thread::Builder::new()
+            .name(format!("video-{}", hub.id))
+            .spawn(move || {
+                let mut units: Vec<Unit> = Vec::new();
+                let m = &hub_v.metrics;
+                while let Ok((index, img, t_cap, cap_us, [t0, t1, t2])) = from_sense.recv() {
+                    let tv = Instant::now();
                     units.clear();
-                    if let Err(e) = video.encode(&img, index, &mut units) {
-                        tracing::error!("stream {}: video encoding failed: {e}", hub_p.id);
+                    let r = video.encode(&img, index, &mut units);
+                    let _ = to_pool.send(img);
+                    if let Err(e) = r {
+                        tracing::error!("stream {}: video encoding failed: {e}", hub_v.id);
                         return;
                     }
                     let t3 = Instant::now();
                     Hub::add(&m.frames_encoded, 1);
                     let png = !video.is_h264();
                     for s in video.take_segments() {
-                        hub_p.push_segment(crate::hub::Segment {
+                        hub_v.push_segment(crate::hub::Segment {
                             sequence: s.sequence,
                             duration: s.duration(),
                             bytes: Arc::new(s.data),
@@ -241,7 +273,7 @@ impl Stream {
                         let flags = (if u.key { FLAG_KEY } else { 0 })
                             | (if u.config { FLAG_CONFIG } else { 0 })
                             | (if png { FLAG_PNG } else { 0 });
-                        hub_p.publish(AccessUnit {
+                        hub_v.publish(AccessUnit {
                             index,
                             capture_us: cap_us,
                             flags,
@@ -252,12 +284,13 @@ impl Stream {
                     m.stage_us[0].store(us(t_cap, t0), Ordering::Relaxed);
                     m.stage_us[1].store(us(t0, t1), Ordering::Relaxed);
                     m.stage_us[2].store(us(t1, t2), Ordering::Relaxed);
-                    m.stage_us[3].store(us(t2, t3), Ordering::Relaxed);
+                    // (x264's own time, not the wait for the previous frame to leave it)
+                    m.stage_us[3].store(us(tv, t3), Ordering::Relaxed);
                     m.pipeline_us
                         .store(us(t_cap, Instant::now()), Ordering::Relaxed);
                 }
                 if let Err(e) = video.finish() {
-                    tracing::error!("stream {}: finishing the video failed: {e}", hub_p.id);
+                    tracing::error!("stream {}: finishing the video failed: {e}", hub_v.id);
                 }
             })
             .map_err(StreamError::Server)?;
@@ -272,7 +305,7 @@ impl Stream {
         Ok(Self {
             hub,
             stop,
-            threads: vec![capture, process],
+            threads: vec![capture, process, video_thread],
         })
     }
 }

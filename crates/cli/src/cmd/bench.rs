@@ -39,6 +39,11 @@ pub struct Args {
     /// Video codec of the x264 stages (the live server's default).
     #[arg(long, default_value = fringecast_stream::pipeline::DEFAULT_VIDEO)]
     video: String,
+    /// Time only the stages whose names contain one of these words (comma-separated); the
+    /// others run once, untimed, for the data later stages need. The fused fast path and the
+    /// memcpy are always timed (the ratio needs them).
+    #[arg(long, value_delimiter = ',')]
+    only: Vec<String>,
 }
 
 #[derive(Debug, Serialize)]
@@ -80,6 +85,13 @@ struct Timing {
 
 fn time(seconds: f64, mut f: impl FnMut()) -> Timing {
     f(); // warm up
+    if seconds <= 0.0 {
+        // a stage left out by `--only`: run once for its data, report nothing
+        return Timing {
+            median: f64::NAN,
+            min: f64::NAN,
+        };
+    }
     let mut times = Vec::new();
     let start = Instant::now();
     while times.len() < 5
@@ -151,7 +163,17 @@ pub fn run(a: Args) -> Result<()> {
     let frame_b = renderer.render(&SceneKind::Bust.build(0.2), 1);
     let imgs_b: Vec<&[u8]> = frame_b.images.iter().map(|p| p.as_slice()).collect();
     let mut stages = Vec::new();
+    let secs = |name: &str| {
+        if a.only.is_empty() || a.only.iter().any(|o| name.contains(o.as_str())) {
+            a.seconds
+        } else {
+            0.0
+        }
+    };
     let mut add = |name: &str, t: Timing| {
+        if t.median.is_nan() {
+            return;
+        }
         stages.push(Stage {
             name: name.into(),
             ms_per_frame: t.median,
@@ -167,7 +189,7 @@ pub fn run(a: Args) -> Result<()> {
     let (mut pl, mut al, mut ml) = (vec![0f32; n], vec![0f32; n], vec![0f32; n]);
     add(
         "wrapped phase, both groups (scalar kernel)",
-        time(a.seconds, || {
+        time(secs("wrapped phase, both groups (scalar kernel)"), || {
             let _ = wrap(
                 &t1,
                 &imgs[..3],
@@ -198,36 +220,39 @@ pub fn run(a: Args) -> Result<()> {
     let mut abs = vec![0f32; n];
     add(
         "unwrap, two-frequency (scalar kernel)",
-        time(a.seconds, || {
+        time(secs("unwrap, two-frequency (scalar kernel)"), || {
             let _ = two_frequency(&params, &ph, &pl, &reference.phase, &mut abs);
         }),
     );
     let mut fixed = vec![0f32; n];
     add(
         "jump fix, 3×3 median (scalar kernel)",
-        time(a.seconds, || {
+        time(secs("jump fix, 3×3 median (scalar kernel)"), || {
             let _ = jump_fix(&abs, w, h, &mut fixed);
         }),
     );
     let mut xyz = vec![0f32; 3 * n];
     add(
         "phase → XYZ (scalar kernel)",
-        time(a.seconds, || {
+        time(secs("phase → XYZ (scalar kernel)"), || {
             let _ = maps.phase_to_xyz(&fixed, 36.0 / std::f32::consts::TAU, &mut xyz);
         }),
     );
     let mut rgb = vec![0u8; 3 * n];
     add(
         "texture, grey → RGB",
-        time(a.seconds, || {
+        time(secs("texture, grey → RGB"), || {
             let _ = grey_to_rgb(&mh, 1.0, &mut rgb);
         }),
     );
     add(
         "texture, Bayer demosaic (Malvar–He–Cutler)",
-        time(a.seconds, || {
-            let _ = demosaic_mhc(&mh, w, h, CfaPattern::Rggb, 1.0, &mut rgb);
-        }),
+        time(
+            secs("texture, Bayer demosaic (Malvar–He–Cutler)"),
+            || {
+                let _ = demosaic_mhc(&mh, w, h, CfaPattern::Rggb, 1.0, &mut rgb);
+            },
+        ),
     );
     let mut out = Frame3d::new(w, h);
     let mut slow = Reconstructor::new(
@@ -243,9 +268,12 @@ pub fn run(a: Args) -> Result<()> {
     )?;
     add(
         "sensing path, scalar oracle (6 images → XYZ + texture)",
-        time(a.seconds, || {
-            let _ = slow.process(&imgs, &mut out);
-        }),
+        time(
+            secs("sensing path, scalar oracle (6 images → XYZ + texture)"),
+            || {
+                let _ = slow.process(&imgs, &mut out);
+            },
+        ),
     );
     let mut fast = Reconstructor::new(&rig, &set, w, h, None, SensorConfig::default())?;
     anyhow::ensure!(
@@ -270,12 +298,13 @@ pub fn run(a: Args) -> Result<()> {
     )?;
     let (mut img_a, mut img_b) = (EncodedImage::default(), EncodedImage::default());
     encoder.encode_frame(&out_b, &mut img_b)?;
+    let name = format!(
+        "frame encoding, {} layout (phase + texture → image)",
+        layout.name()
+    );
     add(
-        &format!(
-            "frame encoding, {} layout (phase + texture → image)",
-            layout.name()
-        ),
-        try_time(a.seconds, || {
+        &name,
+        try_time(secs(&name), || {
             encoder.encode_frame(&out, &mut img_a)?;
             Ok(())
         })?,
@@ -284,9 +313,10 @@ pub fn run(a: Args) -> Result<()> {
     let mut x264 = H264Encoder::new(&vcfg)?;
     let (mut aus, mut gop) = (Vec::new(), Vec::new());
     let mut k = 0u64;
+    let name = format!("x264 encode ({})", a.video);
     add(
-        &format!("x264 encode ({})", a.video),
-        try_time(a.seconds, || {
+        &name,
+        try_time(secs(&name), || {
             aus.clear();
             x264.encode(
                 if k % 2 == 0 { &img_a } else { &img_b },
@@ -312,7 +342,7 @@ pub fn run(a: Args) -> Result<()> {
     let mut j = 0usize;
     add(
         "H.264 decode (FFmpeg)",
-        try_time(a.seconds, || {
+        try_time(secs("H.264 decode (FFmpeg)"), || {
             h264.send(&gop[j % gop.len()].data, j as i64 * 3000)?;
             while h264.receive(&mut pic)?.is_some() {}
             j += 1;
@@ -323,24 +353,30 @@ pub fn run(a: Args) -> Result<()> {
     let mut decoded = Frame3d::new(w, h);
     add(
         "frame decoding (image → phase, XYZ, texture)",
-        try_time(a.seconds, || {
-            decoder.decode(&img_a, &mut decoded)?;
-            Ok(())
-        })?,
+        try_time(
+            secs("frame decoding (image → phase, XYZ, texture)"),
+            || {
+                decoder.decode(&img_a, &mut decoded)?;
+                Ok(())
+            },
+        )?,
     );
     let mut x264 = H264Encoder::new(&vcfg)?;
     let mut k = 0u64;
     let mut img = EncodedImage::default();
     add(
         "live path: 6 images → 3D → frame encoding → x264 (per frame)",
-        try_time(a.seconds, || {
-            fast.process(if k % 2 == 0 { &imgs } else { &imgs_b }, &mut out)?;
-            encoder.encode_frame(&out, &mut img)?;
-            aus.clear();
-            x264.encode(&img, vcfg.pts_of(k), &mut aus)?;
-            k += 1;
-            Ok(())
-        })?,
+        try_time(
+            secs("live path: 6 images → 3D → frame encoding → x264 (per frame)"),
+            || {
+                fast.process(if k % 2 == 0 { &imgs } else { &imgs_b }, &mut out)?;
+                encoder.encode_frame(&out, &mut img)?;
+                aus.clear();
+                x264.encode(&img, vcfg.pts_of(k), &mut aus)?;
+                k += 1;
+                Ok(())
+            },
+        )?,
     );
 
     // The memory bound: copy the input once and write the output once, in parallel strips.
