@@ -9,17 +9,19 @@ use std::sync::Arc;
 use fringecast_core::{Calibration, CfaPattern, FringeAxis, PatternSet, Plane};
 use fringecast_io::CaptureFolder;
 use fringecast_sim::render::Renderer;
-use fringecast_sim::{default_rig, RenderOptions, SceneKind};
+use fringecast_sim::{default_rig, rig_with_camera, RenderOptions, SceneKind};
 
 use crate::StreamError;
 
 /// What `--source` names.
 #[derive(Clone, Debug, PartialEq)]
 pub enum SourceSpec {
-    /// `sim:SCENE` — the virtual rig.
+    /// `sim:SCENE` or `sim:SCENE@WxH` — the virtual rig, with its default 640×480 camera or
+    /// one of `W×H` pixels and the same field of view.
     Sim {
         scene: SceneKind,
         loop_frames: usize,
+        camera: Option<(usize, usize)>,
     },
     /// A capture folder.
     Folder(PathBuf),
@@ -29,12 +31,32 @@ pub enum SourceSpec {
 }
 
 impl SourceSpec {
-    /// Parse `sim:SCENE` or a capture-folder path.
+    /// Parse `sim:SCENE`, `sim:SCENE@WxH`, a capture-folder path or a recording.
     pub fn parse(s: &str, loop_frames: usize) -> Result<Self, StreamError> {
-        if let Some(scene) = s.strip_prefix("sim:") {
+        if let Some(rest) = s.strip_prefix("sim:") {
+            let (scene, camera) = match rest.split_once('@') {
+                None => (rest, None),
+                Some((scene, size)) => {
+                    let bad = || {
+                        StreamError::Config(format!(
+                            "--source {s:?}: expected sim:SCENE@WxH with W and H from 16 to \
+                             8192 pixels, e.g. sim:bust@1920x1200"
+                        ))
+                    };
+                    let (w, h) = size.split_once('x').ok_or_else(bad)?;
+                    let dim = |v: &str| {
+                        v.parse::<usize>()
+                            .ok()
+                            .filter(|n| (16..=8192).contains(n))
+                            .ok_or_else(bad)
+                    };
+                    (scene, Some((dim(w)?, dim(h)?)))
+                }
+            };
             return Ok(SourceSpec::Sim {
                 scene: SceneKind::parse(scene)?,
                 loop_frames,
+                camera,
             });
         }
         let p = PathBuf::from(s);
@@ -99,9 +121,16 @@ impl Source {
                  as it is (Stream::start)",
                 p.display()
             ))),
-            SourceSpec::Sim { scene, loop_frames } => {
+            SourceSpec::Sim {
+                scene,
+                loop_frames,
+                camera,
+            } => {
                 let n = (*loop_frames).clamp(1, 3600);
-                let rig = default_rig();
+                let rig = match camera {
+                    Some((w, h)) => rig_with_camera(*w, *h),
+                    None => default_rig(),
+                };
                 let patterns = PatternSet::two_frequency(1140, 912, FringeAxis::X, 36.0, 380.0);
                 let r = Renderer::new(&rig, &patterns, RenderOptions::default())?;
                 let fps = 30.0;
@@ -158,5 +187,52 @@ impl Source {
                 })
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sim_sources_take_an_optional_camera_size() {
+        let p = |s: &str| SourceSpec::parse(s, 3);
+        assert_eq!(
+            p("sim:bust").unwrap(),
+            SourceSpec::Sim {
+                scene: SceneKind::Bust,
+                loop_frames: 3,
+                camera: None
+            }
+        );
+        assert_eq!(
+            p("sim:steps@1920x1200").unwrap(),
+            SourceSpec::Sim {
+                scene: SceneKind::Steps,
+                loop_frames: 3,
+                camera: Some((1920, 1200))
+            }
+        );
+        for bad in [
+            "sim:bust@",
+            "sim:bust@1920",
+            "sim:bust@8x8",
+            "sim:bust@1920x99999",
+            "sim:bust@axb",
+        ] {
+            let e = p(bad).unwrap_err().to_string();
+            assert!(e.contains("sim:SCENE@WxH"), "{bad}: {e}");
+        }
+        let e = p("sim:nope@640x480").unwrap_err().to_string();
+        assert!(e.contains("unknown scene"), "{e}");
+        // the camera size reaches the rig
+        let src = Source::load(&SourceSpec::Sim {
+            scene: SceneKind::Sphere,
+            loop_frames: 1,
+            camera: Some((320, 200)),
+        })
+        .unwrap();
+        assert_eq!((src.width, src.height), (320, 200));
+        assert_eq!(src.frames[0][0].width(), 320);
     }
 }

@@ -29,6 +29,7 @@ fn sphere() -> SourceSpec {
     SourceSpec::Sim {
         scene: SceneKind::Sphere,
         loop_frames: 2,
+        camera: None,
     }
 }
 

@@ -25,6 +25,7 @@ fn sim(scene: SceneKind) -> SourceSpec {
     SourceSpec::Sim {
         scene,
         loop_frames: 2,
+        camera: None,
     }
 }
 

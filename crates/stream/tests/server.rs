@@ -31,6 +31,7 @@ async fn start_with(cfg: ServerConfig, scfg: StreamConfig) -> (SocketAddr, Strea
     let spec = SourceSpec::Sim {
         scene: SceneKind::Sphere,
         loop_frames: 2,
+        camera: None,
     };
     let stream = Stream::start(&spec, &scfg).unwrap();
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
@@ -129,6 +130,7 @@ async fn init_message_and_lowlatency_frames_rebuild_3d() {
     let src = fringecast_stream::Source::load(&SourceSpec::Sim {
         scene: SceneKind::Sphere,
         loop_frames: 2,
+        camera: None,
     })
     .unwrap();
     let imgs: Vec<&[u8]> = src.frames[(index % 2) as usize]

@@ -13,6 +13,7 @@ async fn start(cfg: ServerConfig) -> (SocketAddr, Stream) {
     let spec = SourceSpec::Sim {
         scene: SceneKind::Sphere,
         loop_frames: 1,
+        camera: None,
     };
     let stream = Stream::start(&spec, &StreamConfig::default()).unwrap();
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();

@@ -379,6 +379,55 @@ pub fn run(a: Args) -> Result<()> {
         )?,
     );
 
+    // The live server's shape (crates/stream/src/pipeline.rs): sensing + frame encoding on
+    // this thread, x264 on another, one encoded frame in flight between them, so the two
+    // halves overlap. Reported: wall time over frames (the sustained rate).
+    let name = "live path, pipelined as the server runs it (sustained mean)";
+    if secs(name) > 0.0 {
+        let (to_x264, from_main) = std::sync::mpsc::sync_channel::<(u64, EncodedImage)>(1);
+        let (to_pool, pool) = std::sync::mpsc::sync_channel::<EncodedImage>(3);
+        for _ in 0..3 {
+            to_pool.send(EncodedImage::default())?;
+        }
+        let mut x264 = H264Encoder::new(&vcfg)?;
+        let vcfg = &vcfg;
+        let ms = std::thread::scope(|sc| -> Result<f64> {
+            let worker = sc.spawn(move || -> Result<()> {
+                let mut aus = Vec::new();
+                while let Ok((k, img)) = from_main.recv() {
+                    aus.clear();
+                    x264.encode(&img, vcfg.pts_of(k), &mut aus)?;
+                    let _ = to_pool.send(img);
+                }
+                Ok(())
+            });
+            let start = Instant::now();
+            let mut k = 0u64;
+            while k < 10 || start.elapsed().as_secs_f64() < a.seconds {
+                fast.process(if k % 2 == 0 { &imgs } else { &imgs_b }, &mut out)?;
+                // (a closed pool or queue means the x264 thread failed: its error follows)
+                let Ok(mut img) = pool.recv() else { break };
+                encoder.encode_frame(&out, &mut img)?;
+                if to_x264.send((k, img)).is_err() {
+                    break;
+                }
+                k += 1;
+            }
+            drop(to_x264);
+            worker
+                .join()
+                .map_err(|_| anyhow::anyhow!("the x264 thread panicked"))??;
+            Ok(start.elapsed().as_secs_f64() * 1e3 / k.max(1) as f64)
+        })?;
+        add(
+            name,
+            Timing {
+                median: ms,
+                min: ms,
+            },
+        );
+    }
+
     // The memory bound: copy the input once and write the output once, in parallel strips.
     let path_bytes = 6 * n + 4 * n + 12 * n + 3 * n;
     let src_in: Vec<u8> = imgs.concat();

@@ -10,7 +10,8 @@ use fringecast_stream::{ServerConfig, SourceSpec, Stream, StreamConfig};
 
 #[derive(Debug, Parser)]
 pub struct ServeArgs {
-    /// A source: sim:SCENE (the virtual rig: sphere, steps, bust), a capture folder, or a
+    /// A source: sim:SCENE or sim:SCENE@WxH (the virtual rig: sphere, steps, bust; 640×480 unless
+    /// a camera size is given), a capture folder, or a
     /// recording (rec.mp4 from --record or `fringecast encode`, replayed as it is, looped);
     /// give it more than once for several streams.
     #[arg(long, default_values_t = vec!["sim:bust".to_string()])]
