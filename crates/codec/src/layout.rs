@@ -484,10 +484,51 @@ fn repeat_padding(g: &LayoutGeometry, r: usize, out: &mut [u8]) {
 /// Pixels per chunk of [`encode_rows_fast`]'s row buffers (on the stack).
 const CHUNK: usize = 64;
 
+/// A compiled form of the fast encoder: the same loops, compiled for one instruction set.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum EncodeIsa {
+    /// AVX-512F/BW + AVX2 + FMA (sixteen lanes).
+    Avx512,
+    /// AVX2 + FMA (eight lanes).
+    Avx2,
+    /// The target's baseline.
+    Portable,
+}
+
+impl EncodeIsa {
+    /// True when this CPU can run it.
+    pub fn supported(self) -> bool {
+        match self {
+            EncodeIsa::Portable => true,
+            #[cfg(target_arch = "x86_64")]
+            EncodeIsa::Avx2 => {
+                std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("fma")
+            }
+            #[cfg(target_arch = "x86_64")]
+            EncodeIsa::Avx512 => {
+                EncodeIsa::Avx2.supported()
+                    && std::arch::is_x86_feature_detected!("avx512f")
+                    && std::arch::is_x86_feature_detected!("avx512bw")
+            }
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => false,
+        }
+    }
+
+    /// The fastest form this CPU supports (what [`encode_rows_fast`] runs).
+    pub fn best() -> Self {
+        [EncodeIsa::Avx512, EncodeIsa::Avx2]
+            .into_iter()
+            .find(|i| i.supported())
+            .unwrap_or(EncodeIsa::Portable)
+    }
+}
+
 /// The fast twin of [`encode_rows`] (same arguments and result up to 1 DN at rounding
 /// boundaries, see the module docs): per chunk of a row, the phase → sin/cos → 8-bit math in
-/// branch-free loops over stack buffers (AVX2 + FMA code when the CPU has it), then the
-/// layout's stores.
+/// branch-free loops over stack buffers (compiled for AVX-512 or AVX2 + FMA when the CPU has
+/// them), then the layout's stores.
 pub fn encode_rows_fast(
     k: &EncodeKernel<'_>,
     phase: &[f32],
@@ -495,23 +536,61 @@ pub fn encode_rows_fast(
     y0: usize,
     out: &mut [u8],
 ) -> EncodeStats {
+    // (`best` is always supported)
+    encode_rows_isa(EncodeIsa::best(), k, phase, texture, y0, out).unwrap_or_default()
+}
+
+/// [`encode_rows_fast`] compiled for `isa`; `None` when this CPU cannot run it (the tests
+/// compare every supported form with the oracle).
+pub fn encode_rows_isa(
+    isa: EncodeIsa,
+    k: &EncodeKernel<'_>,
+    phase: &[f32],
+    texture: Texture<'_>,
+    y0: usize,
+    out: &mut [u8],
+) -> Option<EncodeStats> {
+    if !isa.supported() {
+        return None;
+    }
     #[cfg(target_arch = "x86_64")]
     {
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-        {
-            // SAFETY: the CPU supports AVX2 and FMA (checked just above); the function is
-            // otherwise safe code.
+        match isa {
+            // SAFETY: the CPU supports AVX-512F/BW, AVX2 and FMA (`supported`, checked above);
+            // the function is otherwise safe code.
             #[allow(unsafe_code)]
-            return unsafe { encode_rows_avx2(k, phase, texture, y0, out) };
+            EncodeIsa::Avx512 => {
+                return Some(unsafe { encode_rows_avx512(k, phase, texture, y0, out) })
+            }
+            // SAFETY: the CPU supports AVX2 and FMA (checked above); otherwise safe code.
+            #[allow(unsafe_code)]
+            EncodeIsa::Avx2 => {
+                return Some(unsafe { encode_rows_avx2(k, phase, texture, y0, out) })
+            }
+            EncodeIsa::Portable => {}
         }
     }
-    encode_rows_portable(k, phase, texture, y0, out)
+    Some(encode_rows_portable(k, phase, texture, y0, out))
 }
 
 #[cfg(target_arch = "x86_64")]
 #[allow(unsafe_code)]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn encode_rows_avx2(
+    k: &EncodeKernel<'_>,
+    phase: &[f32],
+    texture: Texture<'_>,
+    y0: usize,
+    out: &mut [u8],
+) -> EncodeStats {
+    encode_rows_portable(k, phase, texture, y0, out)
+}
+
+/// The same loops compiled for sixteen lanes.
+#[cfg(target_arch = "x86_64")]
+#[allow(unsafe_code)]
+#[target_feature(enable = "avx512f,avx512bw,avx2,fma")]
+unsafe fn encode_rows_avx512(
     k: &EncodeKernel<'_>,
     phase: &[f32],
     texture: Texture<'_>,

@@ -9,6 +9,7 @@ use std::sync::{Mutex, OnceLock};
 
 use common::*;
 use fringecast_codec::*;
+use fringecast_codec::layout::EncodeIsa;
 use fringecast_core::{Calibration, FringeAxis};
 use fringecast_phase::unwrap::{two_frequency_scalar, Direction, TwoFrequency};
 use proptest::prelude::*;
@@ -185,6 +186,19 @@ proptest! {
         let diffs: Vec<i32> = scalar.iter().zip(&par.data).map(|(&a, &b)| a as i32 - b as i32).filter(|d| *d != 0).collect();
         prop_assert!(diffs.iter().all(|d| d.abs() <= 1), "fast encoder differs by more than 1 DN: {:?}", &diffs[..diffs.len().min(8)]);
         prop_assert!(diffs.len() * 500 <= scalar.len(), "{} of {} samples differ", diffs.len(), scalar.len());
+        // every compiled form this CPU runs (AVX-512, AVX2, portable), each against the oracle
+        for isa in [EncodeIsa::Avx512, EncodeIsa::Avx2, EncodeIsa::Portable] {
+            let mut one = vec![0u8; g.image_bytes()];
+            let Some(st) = fringecast_codec::layout::encode_rows_isa(isa, &k, &phase, Texture::Plane(&tex), 0, &mut one) else {
+                prop_assert!(!isa.supported());
+                continue;
+            };
+            let st_oracle = fringecast_codec::layout::encode_rows(&k, &phase, Texture::Plane(&tex), 0, &mut vec![0u8; g.image_bytes()]);
+            prop_assert_eq!(st, st_oracle, "{:?} counts", isa);
+            let n_diff = scalar.iter().zip(&one).filter(|(a, b)| a != b).count();
+            prop_assert!(scalar.iter().zip(&one).all(|(&a, &b)| (a as i32 - b as i32).abs() <= 1), "{:?}", isa);
+            prop_assert!(n_diff * 500 <= scalar.len(), "{:?}: {} samples differ", isa, n_diff);
+        }
         // RGB texture (stored as its luma)
         let rgb: Vec<u8> = seed.iter().flat_map(|&u| [(u * 255.0) as u8, (u * 200.0) as u8, (u * 90.0) as u8]).collect();
         let mut par_rgb = EncodedImage::default();

@@ -64,8 +64,11 @@ pub fn sin_cos_fast(x: f32) -> (f32, f32) {
     let sin_r = r + r * r2 * (-1.666_665_5e-1 + r2 * (8.332_161e-3 + r2 * -1.951_529_6e-4));
     let cos_r =
         1.0 - 0.5 * r2 + r2 * r2 * (4.166_664_6e-2 + r2 * (-1.388_731_6e-3 + r2 * 2.443_315_7e-5));
-    // NaN → 0 by the saturating cast; the NaN survives in r
-    let qi = q as i32;
+    // The quadrant's low bits without a float → int cast (a saturating cast stays scalar in
+    // vectorised loops): q is an integer with |q| < 2²², so q + 1.5·2²³ is exact and its low
+    // mantissa bits are 2²² + q, which has q's low two bits. A NaN or ∞ gives some bits, but
+    // then r is NaN and so are both results.
+    let qi = (q + 12_582_912.0).to_bits() as i32;
     let swap = qi & 1 != 0;
     let (s, c) = if swap { (cos_r, sin_r) } else { (sin_r, cos_r) };
     let s = if qi & 2 != 0 { -s } else { s };
@@ -132,7 +135,10 @@ mod tests {
             }
         }
         assert!(worst <= 4e-7, "max error {worst:e}");
-        assert!(sin_cos_fast(f32::NAN).0.is_nan() && sin_cos_fast(f32::NAN).1.is_nan());
+        for x in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+            let (s, c) = sin_cos_fast(x);
+            assert!(s.is_nan() && c.is_nan(), "{x}: {s} {c}");
+        }
     }
 
     proptest! {
