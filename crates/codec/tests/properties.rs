@@ -8,8 +8,8 @@ use std::f32::consts::PI;
 use std::sync::{Mutex, OnceLock};
 
 use common::*;
-use fringecast_codec::*;
 use fringecast_codec::layout::EncodeIsa;
+use fringecast_codec::*;
 use fringecast_core::{Calibration, FringeAxis};
 use fringecast_phase::unwrap::{two_frequency_scalar, Direction, TwoFrequency};
 use proptest::prelude::*;
