@@ -1,14 +1,15 @@
 //! A plain loop of the fused fast path on one virtual-rig frame (640×480, the `bust` scene,
 //! two-frequency fringes), for profilers: `RAYON_NUM_THREADS=1 cargo run --release -p
 //! fringecast-geometry --example fast_path_loop -- 3000` then `perf record` the binary. Prints
-//! the median, 10th percentile and fastest time per frame.
+//! the median, 10th percentile and fastest time per frame. A second argument `WxH` changes the
+//! camera size (same field of view across the width).
 
 use std::time::Instant;
 
 use fringecast_core::{FringeAxis, PatternSet};
 use fringecast_geometry::{Frame3d, Reconstructor, SensorConfig};
 use fringecast_sim::render::Renderer;
-use fringecast_sim::{default_rig, RenderOptions, SceneKind};
+use fringecast_sim::{rig_with_camera, RenderOptions, SceneKind};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let iters: usize = match std::env::args().nth(1) {
@@ -17,13 +18,32 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             .map_err(|_| format!("{a:?}: expected an iteration count"))?,
         None => 1000,
     };
-    let rig = default_rig();
-    let (w, h) = (rig.camera.width, rig.camera.height);
+    let (w, h) = match std::env::args().nth(2) {
+        Some(a) => a
+            .split_once('x')
+            .and_then(|(w, h)| Some((w.parse().ok()?, h.parse().ok()?)))
+            .filter(|&(w, h): &(usize, usize)| w >= 16 && h >= 16)
+            .ok_or_else(|| format!("{a:?}: expected a camera size WxH, at least 16x16"))?,
+        None => (640, 480),
+    };
+    let rig = rig_with_camera(w, h);
     let set = PatternSet::two_frequency(1140, 912, FringeAxis::X, 36.0, 380.0);
     let frame =
         Renderer::new(&rig, &set, RenderOptions::default())?.render(&SceneKind::Bust.build(0.0), 0);
     let imgs: Vec<&[u8]> = frame.images.iter().map(|p| p.as_slice()).collect();
-    let mut rec = Reconstructor::new(&rig, &set, w, h, None, SensorConfig::default())?;
+    // FAST_PATH_KERNELS=avx2 (or portable) picks the slower kernel sets, for comparison
+    let cfg = match std::env::var("FAST_PATH_KERNELS").as_deref() {
+        Ok("avx2") => SensorConfig {
+            avx512: false,
+            ..SensorConfig::default()
+        },
+        Ok("portable") => SensorConfig {
+            simd: false,
+            ..SensorConfig::default()
+        },
+        _ => SensorConfig::default(),
+    };
+    let mut rec = Reconstructor::new(&rig, &set, w, h, None, cfg)?;
     let mut out = Frame3d::new(w, h);
     let mut t = Vec::with_capacity(iters.max(1));
     for _ in 0..iters.max(1) {
