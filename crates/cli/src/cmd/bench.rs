@@ -83,10 +83,13 @@ struct Timing {
     min: f64,
 }
 
+/// The `seconds` that [`time`] takes for a stage `--only` leaves out.
+const SKIP: f64 = -1.0;
+
 fn time(seconds: f64, mut f: impl FnMut()) -> Timing {
     f(); // warm up
-    if seconds <= 0.0 {
-        // a stage left out by `--only`: run once for its data, report nothing
+    if seconds < 0.0 {
+        // a stage left out by `--only` (SKIP): run once for its data, report nothing
         return Timing {
             median: f64::NAN,
             min: f64::NAN,
@@ -109,8 +112,9 @@ fn time(seconds: f64, mut f: impl FnMut()) -> Timing {
 }
 
 fn parse_size(s: &str) -> Result<(usize, usize)> {
-    let (w, h) = s.split_once('x').context("--size must look like 640x480")?;
-    let (w, h): (usize, usize) = (w.parse()?, h.parse()?);
+    let bad = || anyhow::anyhow!("--size {s:?}: expected WxH, e.g. 640x480");
+    let (w, h) = s.split_once('x').ok_or_else(bad)?;
+    let (w, h): (usize, usize) = (w.parse().map_err(|_| bad())?, h.parse().map_err(|_| bad())?);
     anyhow::ensure!(
         (16..=8192).contains(&w) && (16..=8192).contains(&h),
         "--size {w}x{h}: expected 16 to 8192 per side"
@@ -147,6 +151,11 @@ fn try_time(seconds: f64, mut f: impl FnMut() -> Result<()>) -> Result<Timing> {
 
 pub fn run(a: Args) -> Result<()> {
     let (w, h) = parse_size(&a.size)?;
+    anyhow::ensure!(
+        a.seconds.is_finite() && (0.0..=3600.0).contains(&a.seconds),
+        "--seconds {}: expected 0 to 3600 (each stage runs at least 5 times)",
+        a.seconds
+    );
     let layout = FrameLayout::parse(&a.layout)?;
     let vspec = VideoSpec::parse(&a.video)?;
     let n = w * h;
@@ -167,7 +176,7 @@ pub fn run(a: Args) -> Result<()> {
         if a.only.is_empty() || a.only.iter().any(|o| name.contains(o.as_str())) {
             a.seconds
         } else {
-            0.0
+            SKIP
         }
     };
     let mut add = |name: &str, t: Timing| {
@@ -383,7 +392,7 @@ pub fn run(a: Args) -> Result<()> {
     // this thread, x264 on another, one encoded frame in flight between them, so the two
     // halves overlap. Reported: wall time over frames (the sustained rate).
     let name = "live path, pipelined as the server runs it (sustained mean)";
-    if secs(name) > 0.0 {
+    if secs(name) != SKIP {
         let (to_x264, from_main) = std::sync::mpsc::sync_channel::<(u64, EncodedImage)>(1);
         let (to_pool, pool) = std::sync::mpsc::sync_channel::<EncodedImage>(3);
         for _ in 0..3 {
