@@ -118,6 +118,8 @@ fn bad_options_fail_with_a_message() {
         (vec!["--seconds", "NaN"], "--seconds"),
         (vec!["--layout", "tiles"], "frame layout"),
         (vec!["--video", "h265"], "h264"),
+        // 4:2:0 needs an even height; refused before any stage runs
+        (vec!["--size", "96x63"], "even width and height"),
     ] {
         let out = fc().arg("bench").args(&args).output().unwrap();
         let err = String::from_utf8_lossy(&out.stderr);

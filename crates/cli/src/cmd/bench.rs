@@ -158,6 +158,11 @@ pub fn run(a: Args) -> Result<()> {
     );
     let layout = FrameLayout::parse(&a.layout)?;
     let vspec = VideoSpec::parse(&a.video)?;
+    // refuse a size the video stages cannot take (odd heights for 4:2:0) before any timing
+    vspec
+        .config(&layout.geometry(w, h), 30.0)
+        .validate()
+        .with_context(|| format!("--size {w}x{h} with --video {}", a.video))?;
     let n = w * h;
     let rig = rig_with_camera(w, h);
     let set = PatternSet::two_frequency(1140, 912, FringeAxis::X, 36.0, 380.0);
