@@ -83,18 +83,54 @@ struct Timing {
     min: f64,
 }
 
-/// The `seconds` that [`time`] takes for a stage `--only` leaves out.
-const SKIP: f64 = -1.0;
+/// The report's stages as they are timed, and which ones `--only` keeps.
+struct Stages<'a> {
+    list: Vec<Stage>,
+    only: &'a [String],
+    seconds: f64,
+    pixels: usize,
+}
+
+impl Stages<'_> {
+    fn wanted(&self, name: &str) -> bool {
+        self.only.is_empty() || self.only.iter().any(|o| name.contains(o.as_str()))
+    }
+
+    fn push(&mut self, name: &str, t: Timing) {
+        self.list.push(Stage {
+            name: name.into(),
+            ms_per_frame: t.median,
+            min_ms: t.min,
+            frames_per_second: 1e3 / t.median,
+            ns_per_pixel: t.median * 1e6 / self.pixels as f64,
+        })
+    }
+
+    /// Time `f` as stage `name`; a stage `--only` leaves out runs once, untimed, for the data
+    /// later stages need.
+    fn run(&mut self, name: &str, mut f: impl FnMut()) {
+        if self.wanted(name) {
+            let t = time(self.seconds, f);
+            self.push(name, t);
+        } else {
+            f();
+        }
+    }
+
+    /// [`Stages::run`] for stages that can fail.
+    fn try_run(&mut self, name: &str, mut f: impl FnMut() -> Result<()>) -> Result<()> {
+        if self.wanted(name) {
+            let t = try_time(self.seconds, f)?;
+            self.push(name, t);
+            Ok(())
+        } else {
+            f()
+        }
+    }
+}
 
 fn time(seconds: f64, mut f: impl FnMut()) -> Timing {
     f(); // warm up
-    if seconds < 0.0 {
-        // a stage left out by `--only` (SKIP): run once for its data, report nothing
-        return Timing {
-            median: f64::NAN,
-            min: f64::NAN,
-        };
-    }
     let mut times = Vec::new();
     let start = Instant::now();
     while times.len() < 5
@@ -176,98 +212,63 @@ pub fn run(a: Args) -> Result<()> {
     // motion rather than a still picture
     let frame_b = renderer.render(&SceneKind::Bust.build(0.2), 1);
     let imgs_b: Vec<&[u8]> = frame_b.images.iter().map(|p| p.as_slice()).collect();
-    let mut stages = Vec::new();
-    let secs = |name: &str| {
-        if a.only.is_empty() || a.only.iter().any(|o| name.contains(o.as_str())) {
-            a.seconds
-        } else {
-            SKIP
-        }
-    };
-    let mut add = |name: &str, t: Timing| {
-        if t.median.is_nan() {
-            return;
-        }
-        stages.push(Stage {
-            name: name.into(),
-            ms_per_frame: t.median,
-            min_ms: t.min,
-            frames_per_second: 1e3 / t.median,
-            ns_per_pixel: t.median * 1e6 / n as f64,
-        })
+    let mut st = Stages {
+        list: Vec::new(),
+        only: &a.only,
+        seconds: a.seconds,
+        pixels: n,
     };
 
     let t1 = ShiftTable::new(&PhaseShiftGroup::new(FringeAxis::X, 36.0, 3))?;
     let t2 = ShiftTable::new(&PhaseShiftGroup::new(FringeAxis::X, 380.0, 3))?;
     let (mut ph, mut ah, mut mh) = (vec![0f32; n], vec![0f32; n], vec![0f32; n]);
     let (mut pl, mut al, mut ml) = (vec![0f32; n], vec![0f32; n], vec![0f32; n]);
-    add(
-        "wrapped phase, both groups (scalar kernel)",
-        time(secs("wrapped phase, both groups (scalar kernel)"), || {
-            let _ = wrap(
-                &t1,
-                &imgs[..3],
-                w,
-                255.0,
-                Wrapped {
-                    phase: &mut ph,
-                    amplitude: &mut ah,
-                    mean: &mut mh,
-                },
-            );
-            let _ = wrap(
-                &t2,
-                &imgs[3..],
-                w,
-                255.0,
-                Wrapped {
-                    phase: &mut pl,
-                    amplitude: &mut al,
-                    mean: &mut ml,
-                },
-            );
-        }),
-    );
+    st.run("wrapped phase, both groups (scalar kernel)", || {
+        let _ = wrap(
+            &t1,
+            &imgs[..3],
+            w,
+            255.0,
+            Wrapped {
+                phase: &mut ph,
+                amplitude: &mut ah,
+                mean: &mut mh,
+            },
+        );
+        let _ = wrap(
+            &t2,
+            &imgs[3..],
+            w,
+            255.0,
+            Wrapped {
+                phase: &mut pl,
+                amplitude: &mut al,
+                mean: &mut ml,
+            },
+        );
+    });
     let maps = TriangulationMaps::new(&rig, FringeAxis::X)?;
     let reference = fringecast_geometry::ReferencePhase::new(&rig, &maps, 380.0, 600.0)?;
     let params = TwoFrequency::new(36.0, 380.0, reference.direction)?;
     let mut abs = vec![0f32; n];
-    add(
-        "unwrap, two-frequency (scalar kernel)",
-        time(secs("unwrap, two-frequency (scalar kernel)"), || {
-            let _ = two_frequency(&params, &ph, &pl, &reference.phase, &mut abs);
-        }),
-    );
+    st.run("unwrap, two-frequency (scalar kernel)", || {
+        let _ = two_frequency(&params, &ph, &pl, &reference.phase, &mut abs);
+    });
     let mut fixed = vec![0f32; n];
-    add(
-        "jump fix, 3×3 median (scalar kernel)",
-        time(secs("jump fix, 3×3 median (scalar kernel)"), || {
-            let _ = jump_fix(&abs, w, h, &mut fixed);
-        }),
-    );
+    st.run("jump fix, 3×3 median (scalar kernel)", || {
+        let _ = jump_fix(&abs, w, h, &mut fixed);
+    });
     let mut xyz = vec![0f32; 3 * n];
-    add(
-        "phase → XYZ (scalar kernel)",
-        time(secs("phase → XYZ (scalar kernel)"), || {
-            let _ = maps.phase_to_xyz(&fixed, 36.0 / std::f32::consts::TAU, &mut xyz);
-        }),
-    );
+    st.run("phase → XYZ (scalar kernel)", || {
+        let _ = maps.phase_to_xyz(&fixed, 36.0 / std::f32::consts::TAU, &mut xyz);
+    });
     let mut rgb = vec![0u8; 3 * n];
-    add(
-        "texture, grey → RGB",
-        time(secs("texture, grey → RGB"), || {
-            let _ = grey_to_rgb(&mh, 1.0, &mut rgb);
-        }),
-    );
-    add(
-        "texture, Bayer demosaic (Malvar–He–Cutler)",
-        time(
-            secs("texture, Bayer demosaic (Malvar–He–Cutler)"),
-            || {
-                let _ = demosaic_mhc(&mh, w, h, CfaPattern::Rggb, 1.0, &mut rgb);
-            },
-        ),
-    );
+    st.run("texture, grey → RGB", || {
+        let _ = grey_to_rgb(&mh, 1.0, &mut rgb);
+    });
+    st.run("texture, Bayer demosaic (Malvar–He–Cutler)", || {
+        let _ = demosaic_mhc(&mh, w, h, CfaPattern::Rggb, 1.0, &mut rgb);
+    });
     let mut out = Frame3d::new(w, h);
     let mut slow = Reconstructor::new(
         &rig,
@@ -280,14 +281,11 @@ pub fn run(a: Args) -> Result<()> {
             ..Default::default()
         },
     )?;
-    add(
+    st.run(
         "sensing path, scalar oracle (6 images → XYZ + texture)",
-        time(
-            secs("sensing path, scalar oracle (6 images → XYZ + texture)"),
-            || {
-                let _ = slow.process(&imgs, &mut out);
-            },
-        ),
+        || {
+            let _ = slow.process(&imgs, &mut out);
+        },
     );
     let mut fast = Reconstructor::new(&rig, &set, w, h, None, SensorConfig::default())?;
     anyhow::ensure!(
@@ -297,7 +295,7 @@ pub fn run(a: Args) -> Result<()> {
     let fast_ms = time(a.seconds, || {
         let _ = fast.process(&imgs, &mut out);
     });
-    add(
+    st.push(
         "sensing path, fused fast (6 images → XYZ + texture)",
         fast_ms,
     );
@@ -316,31 +314,25 @@ pub fn run(a: Args) -> Result<()> {
         "frame encoding, {} layout (phase + texture → image)",
         layout.name()
     );
-    add(
-        &name,
-        try_time(secs(&name), || {
-            encoder.encode_frame(&out, &mut img_a)?;
-            Ok(())
-        })?,
-    );
+    st.try_run(&name, || {
+        encoder.encode_frame(&out, &mut img_a)?;
+        Ok(())
+    })?;
     let vcfg = vspec.config(encoder.geometry(), 30.0);
     let mut x264 = H264Encoder::new(&vcfg)?;
     let (mut aus, mut gop) = (Vec::new(), Vec::new());
     let mut k = 0u64;
     let name = format!("x264 encode ({})", a.video);
-    add(
-        &name,
-        try_time(secs(&name), || {
-            aus.clear();
-            x264.encode(
-                if k % 2 == 0 { &img_a } else { &img_b },
-                vcfg.pts_of(k),
-                &mut aus,
-            )?;
-            k += 1;
-            Ok(())
-        })?,
-    );
+    st.try_run(&name, || {
+        aus.clear();
+        x264.encode(
+            if k % 2 == 0 { &img_a } else { &img_b },
+            vcfg.pts_of(k),
+            &mut aus,
+        )?;
+        k += 1;
+        Ok(())
+    })?;
     // one key-frame interval of access units, then decode it round and round
     let mut x264 = H264Encoder::new(&vcfg)?;
     for k in 0..vcfg.gop() as u64 {
@@ -354,50 +346,38 @@ pub fn run(a: Args) -> Result<()> {
     let mut h264 = H264Decoder::new(encoder.geometry())?;
     let mut pic = EncodedImage::default();
     let mut j = 0usize;
-    add(
-        "H.264 decode (FFmpeg)",
-        try_time(secs("H.264 decode (FFmpeg)"), || {
-            h264.send(&gop[j % gop.len()].data, j as i64 * 3000)?;
-            while h264.receive(&mut pic)?.is_some() {}
-            j += 1;
-            Ok(())
-        })?,
-    );
+    st.try_run("H.264 decode (FFmpeg)", || {
+        h264.send(&gop[j % gop.len()].data, j as i64 * 3000)?;
+        while h264.receive(&mut pic)?.is_some() {}
+        j += 1;
+        Ok(())
+    })?;
     let mut decoder = Decoder::new(&rig, encoder.params())?;
     let mut decoded = Frame3d::new(w, h);
-    add(
-        "frame decoding (image → phase, XYZ, texture)",
-        try_time(
-            secs("frame decoding (image → phase, XYZ, texture)"),
-            || {
-                decoder.decode(&img_a, &mut decoded)?;
-                Ok(())
-            },
-        )?,
-    );
+    st.try_run("frame decoding (image → phase, XYZ, texture)", || {
+        decoder.decode(&img_a, &mut decoded)?;
+        Ok(())
+    })?;
     let mut x264 = H264Encoder::new(&vcfg)?;
     let mut k = 0u64;
     let mut img = EncodedImage::default();
-    add(
+    st.try_run(
         "live path: 6 images → 3D → frame encoding → x264 (per frame)",
-        try_time(
-            secs("live path: 6 images → 3D → frame encoding → x264 (per frame)"),
-            || {
-                fast.process(if k % 2 == 0 { &imgs } else { &imgs_b }, &mut out)?;
-                encoder.encode_frame(&out, &mut img)?;
-                aus.clear();
-                x264.encode(&img, vcfg.pts_of(k), &mut aus)?;
-                k += 1;
-                Ok(())
-            },
-        )?,
-    );
+        || {
+            fast.process(if k % 2 == 0 { &imgs } else { &imgs_b }, &mut out)?;
+            encoder.encode_frame(&out, &mut img)?;
+            aus.clear();
+            x264.encode(&img, vcfg.pts_of(k), &mut aus)?;
+            k += 1;
+            Ok(())
+        },
+    )?;
 
     // The live server's shape (crates/stream/src/pipeline.rs): sensing + frame encoding on
     // this thread, x264 on another, one encoded frame in flight between them, so the two
     // halves overlap. Reported: wall time over frames (the sustained rate).
     let name = "live path, pipelined as the server runs it (sustained mean)";
-    if secs(name) != SKIP {
+    if st.wanted(name) {
         let (to_x264, from_main) = std::sync::mpsc::sync_channel::<(u64, EncodedImage)>(1);
         let (to_pool, pool) = std::sync::mpsc::sync_channel::<EncodedImage>(3);
         for _ in 0..3 {
@@ -433,7 +413,7 @@ pub fn run(a: Args) -> Result<()> {
                 .map_err(|_| anyhow::anyhow!("the x264 thread panicked"))??;
             Ok(start.elapsed().as_secs_f64() * 1e3 / k.max(1) as f64)
         })?;
-        add(
+        st.push(
             name,
             Timing {
                 median: ms,
@@ -459,7 +439,7 @@ pub fn run(a: Args) -> Result<()> {
             .zip(src_out.par_chunks(chunk))
             .for_each(|(d, s)| d.copy_from_slice(s));
     });
-    add(
+    st.push(
         "memcpy of the path's bytes (read 6 B + write 19 B per pixel)",
         memcpy_ms,
     );
@@ -470,7 +450,7 @@ pub fn run(a: Args) -> Result<()> {
         None
     };
     if let Some(ms) = numpy_ms {
-        add(
+        st.push(
             "numpy, same six-image pipeline (python3, vectorised)",
             Timing {
                 median: ms,
@@ -485,7 +465,7 @@ pub fn run(a: Args) -> Result<()> {
         cpu: cpu_name(),
         layout: layout.name().to_string(),
         video: a.video.clone(),
-        stages,
+        stages: st.list,
         path_bytes,
         memcpy_ms: memcpy_ms.median,
         fast_path_over_memcpy: fast_ms.median / memcpy_ms.median,
