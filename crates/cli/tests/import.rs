@@ -169,18 +169,17 @@ fn every_import_form_gives_back_the_rig_and_bad_input_fails_cleanly() {
     let c = run_ok(&cmd_args(&[], &[("--opencv", &yml)]), &d.join("c1.json"));
     assert_rig(&c, &rig, "OpenCV YAML");
 
+    // the four intrinsics files of forms 2–4
+    let intrinsics: [(&str, &Path); 4] = [
+        ("--camera-matrix", &kc),
+        ("--camera-dist", &dc),
+        ("--projector-matrix", &kp),
+        ("--projector-dist", &dp),
+    ];
+
     // 2. intrinsics + one 3×4 [R | t] (camera → projector, mm)
     let pose = write(d, "pose.txt", &rows(&rt_rows(&e.rotation, &e.translation)));
-    let args = cmd_args(
-        &sizes,
-        &[
-            ("--camera-matrix", &*kc),
-            ("--camera-dist", &*dc),
-            ("--projector-matrix", &*kp),
-            ("--projector-dist", &*dp),
-            ("--pose", &*pose),
-        ],
-    );
+    let args = cmd_args(&sizes, &[&intrinsics[..], &[("--pose", &*pose)]].concat());
     let c = run_ok(&args, &d.join("c2.json"));
     assert_rig(&c, &rig, "K + [R | t]");
 
@@ -196,13 +195,10 @@ fn every_import_form_gives_back_the_rig_and_bad_input_fails_cleanly() {
         ]
         .concat(),
         &[
-            ("--camera-matrix", &*kc),
-            ("--camera-dist", &*dc),
-            ("--projector-matrix", &*kp),
-            ("--projector-dist", &*dp),
-            ("--rotation", &*rv),
-            ("--translation", &*tv),
-        ],
+            &intrinsics[..],
+            &[("--rotation", &*rv), ("--translation", &*tv)],
+        ]
+        .concat(),
     );
     let c = run_ok(&args, &d.join("c3.json"));
     assert_rig(&c, &rig, "Rodrigues + metres, projector → camera");
@@ -222,13 +218,10 @@ fn every_import_form_gives_back_the_rig_and_bad_input_fails_cleanly() {
     let args = cmd_args(
         &sizes,
         &[
-            ("--camera-matrix", &*kc),
-            ("--camera-dist", &*dc),
-            ("--projector-matrix", &*kp),
-            ("--projector-dist", &*dp),
-            ("--camera-pose", &*cpose),
-            ("--projector-pose", &*ppose),
-        ],
+            &intrinsics[..],
+            &[("--camera-pose", &*cpose), ("--projector-pose", &*ppose)],
+        ]
+        .concat(),
     );
     let c = run_ok(&args, &d.join("c4.json"));
     assert_rig(&c, &rig, "world poses");

@@ -72,6 +72,34 @@ fn round_trip(layout: usize, phase: &[f32], container: Container) -> (EncodeStat
 }
 
 /// The quantisation bound on Φ of a layout: `s·B`, or `(s/k)·B` with a fine pair.
+/// The fast encoder's image against the oracle's: every sample within 1 DN, and at most one
+/// in 500 different at all (only samples on a rounding boundary may differ).
+fn within_one_dn(oracle: &[u8], fast: &[u8]) -> Result<(), String> {
+    if oracle.len() != fast.len() {
+        return Err(format!("{} vs {} samples", oracle.len(), fast.len()));
+    }
+    let diffs: Vec<i32> = oracle
+        .iter()
+        .zip(fast)
+        .map(|(&a, &b)| a as i32 - b as i32)
+        .filter(|d| *d != 0)
+        .collect();
+    if !diffs.iter().all(|d| d.abs() <= 1) {
+        return Err(format!(
+            "differs by more than 1 DN: {:?}",
+            &diffs[..diffs.len().min(8)]
+        ));
+    }
+    if diffs.len() * 500 > oracle.len() {
+        return Err(format!(
+            "{} of {} samples differ",
+            diffs.len(),
+            oracle.len()
+        ));
+    }
+    Ok(())
+}
+
 fn bound_of(layout: usize) -> f32 {
     let p = rig_state().coders[layout].0.params();
     let eff = if p.layout == FrameLayout::LumaTilesDual {
@@ -183,9 +211,8 @@ proptest! {
         };
         let mut scalar = vec![0u8; g.image_bytes()];
         fringecast_codec::layout::encode_rows(&k, &phase, Texture::Plane(&tex), 0, &mut scalar);
-        let diffs: Vec<i32> = scalar.iter().zip(&par.data).map(|(&a, &b)| a as i32 - b as i32).filter(|d| *d != 0).collect();
-        prop_assert!(diffs.iter().all(|d| d.abs() <= 1), "fast encoder differs by more than 1 DN: {:?}", &diffs[..diffs.len().min(8)]);
-        prop_assert!(diffs.len() * 500 <= scalar.len(), "{} of {} samples differ", diffs.len(), scalar.len());
+        let check = |oracle: &[u8], fast: &[u8], what: &str| within_one_dn(oracle, fast).map_err(|e| TestCaseError::fail(format!("{what}: {e}")));
+        check(&scalar, &par.data, "plane texture")?;
         // every compiled form this CPU runs (AVX-512, AVX2, portable), each against the oracle
         for isa in [EncodeIsa::Avx512, EncodeIsa::Avx2, EncodeIsa::Portable] {
             let mut one = vec![0u8; g.image_bytes()];
@@ -195,28 +222,19 @@ proptest! {
             };
             let st_oracle = fringecast_codec::layout::encode_rows(&k, &phase, Texture::Plane(&tex), 0, &mut vec![0u8; g.image_bytes()]);
             prop_assert_eq!(st, st_oracle, "{:?} counts", isa);
-            let n_diff = scalar.iter().zip(&one).filter(|(a, b)| a != b).count();
-            prop_assert!(scalar.iter().zip(&one).all(|(&a, &b)| (a as i32 - b as i32).abs() <= 1), "{:?}", isa);
-            prop_assert!(n_diff * 500 <= scalar.len(), "{:?}: {} samples differ", isa, n_diff);
+            check(&scalar, &one, &format!("{isa:?}"))?;
         }
-        // RGB texture (stored as its luma)
+        // RGB texture (stored as its luma), and f32 texture (rounded and clamped; NaN and
+        // out-of-range values included)
         let rgb: Vec<u8> = seed.iter().flat_map(|&u| [(u * 255.0) as u8, (u * 200.0) as u8, (u * 90.0) as u8]).collect();
-        let mut par_rgb = EncodedImage::default();
-        enc.encode(&phase, Texture::Rgb(&rgb), &mut par_rgb).unwrap();
-        let mut scalar_rgb = vec![0u8; g.image_bytes()];
-        fringecast_codec::layout::encode_rows(&k, &phase, Texture::Rgb(&rgb), 0, &mut scalar_rgb);
-        let n_diff = scalar_rgb.iter().zip(&par_rgb.data).filter(|(a, b)| a != b).count();
-        prop_assert!(scalar_rgb.iter().zip(&par_rgb.data).all(|(&a, &b)| (a as i32 - b as i32).abs() <= 1));
-        prop_assert!(n_diff * 500 <= scalar_rgb.len(), "{} samples differ", n_diff);
-        // f32 texture (rounded and clamped; NaN and out-of-range values included)
         let texf: Vec<f32> = seed.iter().map(|&u| if u < 0.02 { f32::NAN } else { u * 300.0 - 20.0 }).collect();
-        let mut par_f = EncodedImage::default();
-        enc.encode(&phase, Texture::PlaneF32(&texf), &mut par_f).unwrap();
-        let mut scalar_f = vec![0u8; g.image_bytes()];
-        fringecast_codec::layout::encode_rows(&k, &phase, Texture::PlaneF32(&texf), 0, &mut scalar_f);
-        let n_diff = scalar_f.iter().zip(&par_f.data).filter(|(a, b)| a != b).count();
-        prop_assert!(scalar_f.iter().zip(&par_f.data).all(|(&a, &b)| (a as i32 - b as i32).abs() <= 1));
-        prop_assert!(n_diff * 500 <= scalar_f.len(), "{} samples differ", n_diff);
+        for (texture, what) in [(Texture::Rgb(&rgb), "RGB texture"), (Texture::PlaneF32(&texf), "f32 texture")] {
+            let mut fast = EncodedImage::default();
+            enc.encode(&phase, texture, &mut fast).unwrap();
+            let mut oracle = vec![0u8; g.image_bytes()];
+            fringecast_codec::layout::encode_rows(&k, &phase, texture, 0, &mut oracle);
+            check(&oracle, &fast.data, what)?;
+        }
         let dk = fringecast_codec::layout::DecodeKernel { geometry: &g, reference: &reference, direction, min_radius_sq: 63.75 * 63.75 };
         let n = g.width * g.height;
         let (mut p1, mut f1, mut t1) = (vec![0f32; n], vec![0f32; n], vec![0f32; n]);
