@@ -334,6 +334,46 @@ impl CaptureFolder {
         Ok(())
     }
 
+    /// Open `dir` with its own `capture.json`, or with the manifest file `manifest` when given.
+    pub fn open_any(dir: &Path, manifest: Option<&Path>) -> Result<Self, IoError> {
+        match manifest {
+            Some(m) => Self::open_with(dir, m),
+            None => Self::open(dir),
+        }
+    }
+
+    /// Buffers for one frame of this capture, of its sample type (8- or 16-bit).
+    pub fn frame_buffers(&self) -> FrameBuffers {
+        FrameBuffers::for_bit_depth(self.manifest.bit_depth)
+    }
+
+    /// Read every image of frame `i` into `bufs` (reusing its allocations). Each image must
+    /// have the manifest's size and bit depth.
+    pub fn read_frame(&self, i: usize, bufs: &mut FrameBuffers) -> Result<(), IoError> {
+        let m = &self.manifest;
+        let n = m.images_per_frame();
+        bufs.resize(n);
+        for k in 0..n {
+            let p = self.image_path(i, k);
+            let img = crate::image::read_capture(&p, Some((m.width, m.height)), m.color)?;
+            match (img, &mut *bufs) {
+                (crate::image::GreyImage::U8(im), FrameBuffers::U8(b)) => b[k] = im.into_vec(),
+                (crate::image::GreyImage::U16(im), FrameBuffers::U16(b)) => b[k] = im.into_vec(),
+                (im, _) => {
+                    return Err(IoError::Invalid {
+                        path: p,
+                        message: format!(
+                            "{}-bit image, but capture.json says bit_depth {}",
+                            im.bit_depth(),
+                            m.bit_depth
+                        ),
+                    })
+                }
+            }
+        }
+        Ok(())
+    }
+
     /// Write `capture.json` into `dir`.
     pub fn write_manifest(dir: &Path, m: &CaptureManifest) -> Result<(), IoError> {
         let path = dir.join("capture.json");
@@ -413,4 +453,66 @@ mod tests {
             .to_string()
             .contains("capture.json"));
     }
+}
+
+/// The images of one frame, as the capture's sample type: one tightly packed row-major buffer
+/// per image, in manifest order. Reused across frames by [`CaptureFolder::read_frame`].
+#[derive(Clone, Debug, PartialEq)]
+pub enum FrameBuffers {
+    U8(Vec<Vec<u8>>),
+    U16(Vec<Vec<u16>>),
+}
+
+impl FrameBuffers {
+    /// Empty buffers for 8-bit (`bit_depth` 8) or 16-bit (anything above 8) samples.
+    pub fn for_bit_depth(bit_depth: u8) -> Self {
+        if bit_depth > 8 {
+            FrameBuffers::U16(Vec::new())
+        } else {
+            FrameBuffers::U8(Vec::new())
+        }
+    }
+
+    /// The number of images held.
+    pub fn len(&self) -> usize {
+        match self {
+            FrameBuffers::U8(b) => b.len(),
+            FrameBuffers::U16(b) => b.len(),
+        }
+    }
+
+    /// Whether no image is held.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Bits per sample: 8 or 16.
+    pub fn bit_depth(&self) -> u8 {
+        match self {
+            FrameBuffers::U8(_) => 8,
+            FrameBuffers::U16(_) => 16,
+        }
+    }
+
+    fn resize(&mut self, n: usize) {
+        match self {
+            FrameBuffers::U8(b) => b.resize_with(n, Vec::new),
+            FrameBuffers::U16(b) => b.resize_with(n, Vec::new),
+        }
+    }
+
+    /// Borrow the images as slices, for the sensing and decoding APIs.
+    pub fn as_slices(&self) -> FrameSlices<'_> {
+        match self {
+            FrameBuffers::U8(b) => FrameSlices::U8(b.iter().map(Vec::as_slice).collect()),
+            FrameBuffers::U16(b) => FrameSlices::U16(b.iter().map(Vec::as_slice).collect()),
+        }
+    }
+}
+
+/// Borrowed images of one frame (see [`FrameBuffers::as_slices`]).
+#[derive(Debug)]
+pub enum FrameSlices<'a> {
+    U8(Vec<&'a [u8]>),
+    U16(Vec<&'a [u16]>),
 }

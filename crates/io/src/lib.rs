@@ -22,7 +22,7 @@ pub mod npy;
 pub mod output;
 pub mod ply;
 
-pub use capture::{CaptureFolder, CaptureManifest};
+pub use capture::{CaptureFolder, CaptureManifest, FrameBuffers, FrameSlices};
 pub use error::IoError;
 pub use output::StagedDir;
 

@@ -89,3 +89,32 @@ fn sets_that_cannot_be_unwrapped_say_why() {
         "{e}"
     );
 }
+
+#[test]
+fn frames_are_read_into_reused_buffers_of_the_capture_bit_depth() {
+    use fringecast_io::image::{encode_png8, encode_png_grey16};
+    use fringecast_io::FrameBuffers;
+    let tmp = tempfile::tempdir().unwrap();
+    let set = r#"{"kind": "phase_shift", "axis": "x", "period": 100, "steps": 3}"#;
+    let text = manifest(set, "").replace(r#""bit_depth": 8"#, r#""bit_depth": 16"#);
+    std::fs::write(tmp.path().join("capture.json"), &text).unwrap();
+    for k in 0..3u16 {
+        let px: Vec<u16> = (0..64 * 48).map(|i| 1000 * k + i as u16).collect();
+        let png = encode_png_grey16(64, 48, &px).unwrap();
+        std::fs::write(tmp.path().join(format!("img_{k:02}.png")), png).unwrap();
+    }
+    let cap = CaptureFolder::open_any(tmp.path(), None).unwrap();
+    let mut bufs = cap.frame_buffers();
+    assert_eq!(bufs.bit_depth(), 16);
+    cap.read_frame(0, &mut bufs).unwrap();
+    let FrameBuffers::U16(b) = &bufs else {
+        panic!("16-bit capture read as {bufs:?}")
+    };
+    assert_eq!(b.len(), 3);
+    assert_eq!((b[2][0], b[2][5]), (2000, 2005));
+    // an 8-bit image in a 16-bit capture is refused, naming both depths
+    let png = encode_png8(64, 48, 1, &[7u8; 64 * 48], false).unwrap();
+    std::fs::write(tmp.path().join("img_01.png"), png).unwrap();
+    let e = cap.read_frame(0, &mut bufs).unwrap_err().to_string();
+    assert!(e.contains("8-bit image") && e.contains("bit_depth 16"), "{e}");
+}
