@@ -16,6 +16,18 @@ bash scripts/build-web.sh
 
 cargo fmt --all -- --check
 cargo test --workspace --locked
+# Habits: lints (tests may unwrap: clippy.toml) and documentation, warnings denied.
+cargo clippy --workspace --all-targets --locked -- -D warnings
+RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps --locked
+# The core path (capture → 3D → PNG/JPEG frames) builds without FFmpeg or OpenCV.
+cargo check -p fringecast --no-default-features --locked
+for crate in fringecast-codec "fringecast --no-default-features"; do
+  # shellcheck disable=SC2086
+  if cargo tree --locked -e normal -p $crate | grep -E "ffmpeg|opencv"; then
+    echo "test.sh: $crate must not depend on FFmpeg or OpenCV" >&2
+    exit 1
+  fi
+done
 # The benches must compile; this check needs no optimised code (the bench profile's own
 # settings apply when they are run with `cargo bench`), which saves minutes of CI.
 CARGO_PROFILE_BENCH_OPT_LEVEL=0 CARGO_PROFILE_BENCH_DEBUG=false \

@@ -317,7 +317,6 @@ impl ProjectorMaps {
 }
 
 #[cfg(test)]
-#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
 

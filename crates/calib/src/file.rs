@@ -71,7 +71,6 @@ impl CalibrationFile {
 }
 
 #[cfg(test)]
-#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
 

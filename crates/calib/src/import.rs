@@ -412,7 +412,6 @@ pub fn reinterpret(mut calib: Calibration, opts: ImportOptions) -> Result<Calibr
 }
 
 #[cfg(test)]
-#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
 

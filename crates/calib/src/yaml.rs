@@ -349,7 +349,6 @@ pub fn from_opencv_yaml(text: &str) -> Result<Calibration, CalibError> {
 }
 
 #[cfg(test)]
-#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
     use fringecast_core::rotation_from_rodrigues;

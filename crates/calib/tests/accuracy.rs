@@ -178,38 +178,6 @@ fn calibration_meets_the_accuracy_targets() {
     assert!(rel(bl, blt) < 0.002, "baseline {bl} vs {blt}");
 }
 
-/// Pixels within `band` of a depth edge or of no-surface pixels.
-fn near_depth_edge(truth: &[f32], w: usize, h: usize, band: usize) -> Vec<bool> {
-    let mut edge = vec![false; w * h];
-    for y in 0..h {
-        for x in 0..w {
-            let z = truth[3 * (y * w + x) + 2];
-            let mut e = !z.is_finite();
-            for (dx, dy) in [(1i64, 0i64), (0, 1), (-1, 0), (0, -1)] {
-                let (xx, yy) = (x as i64 + dx, y as i64 + dy);
-                if xx >= 0 && yy >= 0 && (xx as usize) < w && (yy as usize) < h {
-                    let zn = truth[3 * (yy as usize * w + xx as usize) + 2];
-                    e |= !zn.is_finite() || (zn - z).abs() > 3.0;
-                }
-            }
-            edge[y * w + x] = e;
-        }
-    }
-    let mut out = edge.clone();
-    for y in 0..h {
-        for x in 0..w {
-            if edge[y * w + x] {
-                for yy in y.saturating_sub(band)..=(y + band).min(h - 1) {
-                    for xx in x.saturating_sub(band)..=(x + band).min(w - 1) {
-                        out[yy * w + xx] = true;
-                    }
-                }
-            }
-        }
-    }
-    out
-}
-
 /// Solve the small dense system `a x = b` (Gaussian elimination with partial pivoting).
 fn solve(mut a: Vec<Vec<f64>>, mut b: Vec<f64>) -> Vec<f64> {
     let n = b.len();
@@ -308,7 +276,7 @@ fn reconstruction_with_the_estimated_calibration_is_nearly_as_accurate() {
         let imgs: Vec<&[u8]> = f.images.iter().map(Plane::as_slice).collect();
         rec_true.process(&imgs, &mut a).unwrap();
         rec_est.process(&imgs, &mut b).unwrap();
-        let edge = near_depth_edge(&f.truth_xyz, w, h, 2);
+        let edge = fringecast_testkit::near_depth_edge(&f.truth_xyz, w, h, 2);
         let mut pts = Vec::new();
         for i in 0..w * h {
             if f.lit[i] != 255

@@ -1,12 +1,10 @@
 //! `fringecast bench`: the JSON report (every stage the issue names, consistent units, the
 //! memory bound), `--only`, and bad options. Speed itself is not asserted (shared machines).
 
-use assert_cmd::Command;
-use serde_json::Value;
+mod common;
+use common::fc;
 
-fn fc() -> Command {
-    Command::cargo_bin("fringecast").expect("binary built")
-}
+use serde_json::Value;
 
 fn bench(args: &[&str]) -> Value {
     let out = fc()

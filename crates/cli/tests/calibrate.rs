@@ -1,15 +1,10 @@
 //! End to end: `simulate --scene calibration` → `calibrate` → `reconstruct --calib`, and bad
 //! calibration input that must fail with a clear message and write no calibration file.
 
-#![allow(clippy::unwrap_used)]
+mod common;
+use common::fc;
 
 use std::path::Path;
-
-use assert_cmd::Command;
-
-fn fc() -> Command {
-    Command::cargo_bin("fringecast").expect("binary built")
-}
 
 fn stderr_of(out: &std::process::Output) -> String {
     String::from_utf8_lossy(&out.stderr).into_owned()

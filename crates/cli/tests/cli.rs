@@ -1,13 +1,10 @@
 //! End-to-end tests of the `fringecast` binary: simulate → reconstruct against ground truth,
 //! and bad input that must fail cleanly without leaving output behind.
 
+mod common;
+use common::fc;
+
 use std::path::Path;
-
-use assert_cmd::Command;
-
-fn fc() -> Command {
-    Command::cargo_bin("fringecast").expect("binary built")
-}
 
 fn simulate(dir: &Path, scene: &str, extra: &[&str]) {
     fc().args(["simulate", "--scene", scene, "--out"])

@@ -1,12 +1,7 @@
 //! `fringecast encode / decode / eval` end to end, and bad input that leaves nothing behind.
 
-#![allow(clippy::unwrap_used)]
-
-use assert_cmd::Command;
-
-fn fc() -> Command {
-    Command::cargo_bin("fringecast").expect("binary built")
-}
+mod common;
+use common::fc;
 
 #[test]
 fn encode_decode_eval_round_trip() {

@@ -6,11 +6,9 @@
 //! bit for bit; the 16-bit ones to float rounding), and the 8-bit result must meet the
 //! ground-truth bound.
 
-#![allow(clippy::unwrap_used)]
-
 use std::path::Path;
 
-use assert_cmd::Command;
+mod common;
 use fringecast_core::{FringeAxis, GrayCodeGroup, PatternGroup, PatternSet, PhaseShiftGroup};
 use fringecast_io::image::{encode_bmp24, encode_png8, encode_png_grey16, encode_tiff_grey16};
 use fringecast_sim::render::Renderer;
@@ -49,8 +47,7 @@ fn write_capture(dir: &Path, bit_depth: u8, color: &str, ext: &str, files: Vec<V
 }
 
 fn reconstruct(dir: &Path, calib: &Path, out: &Path) -> Vec<f32> {
-    let o = Command::cargo_bin("fringecast")
-        .unwrap()
+    let o = common::fc()
         .arg("reconstruct")
         .arg(dir)
         .arg("--calib")

@@ -4,20 +4,16 @@
 //! two 3×4 projection matrices — must each come back as the rig; bad input fails with a
 //! message and writes nothing.
 
-#![allow(clippy::unwrap_used)]
+mod common;
+use common::fc;
 
 use std::ffi::OsString;
 use std::path::Path;
 
-use assert_cmd::Command;
 use fringecast_core::{
     mat3_mul, mat3_mul_vec, mat3_transpose, rotation_from_rodrigues, Calibration, Mat3,
     PinholeCamera, Vec3,
 };
-
-fn fc() -> Command {
-    Command::cargo_bin("fringecast").expect("binary built")
-}
 
 fn rows(m: &[Vec<f64>]) -> String {
     m.iter()

@@ -7,7 +7,7 @@
 
 use std::path::{Path, PathBuf};
 
-use assert_cmd::Command;
+mod common;
 
 fn data_dir(name: &str) -> Option<PathBuf> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/real");
@@ -53,8 +53,7 @@ fn kamino410_object1_decodes_smooth_monotonic_projector_coordinates() {
         Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/kamino410-object1.capture.json");
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("out");
-    let assert = Command::cargo_bin("fringecast")
-        .unwrap()
+    let assert = common::fc()
         .args(["decode-correspondence"])
         .arg(&dir)
         .arg("--manifest")

@@ -2,8 +2,6 @@
 //! finish the recording (readable by ffprobe, every frame decodable, no temporary left); the
 //! recording then serves as `--source rec.mp4`.
 
-#![allow(clippy::unwrap_used)]
-
 use std::io::{BufRead, BufReader};
 use std::path::Path;
 use std::process::{Child, Command, Stdio};

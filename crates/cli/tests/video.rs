@@ -1,15 +1,10 @@
 //! `fringecast encode --codec h264:…`, `decode rec.mp4 | index.m3u8` and `eval` with H.264,
 //! end to end on a short simulated sequence; bad recordings fail and leave nothing behind.
 
-#![allow(clippy::unwrap_used)]
+mod common;
+use common::fc;
 
 use std::path::Path;
-
-use assert_cmd::Command;
-
-fn fc() -> Command {
-    Command::cargo_bin("fringecast").expect("binary built")
-}
 
 fn ffmpeg(args: &[&str]) {
     let st = std::process::Command::new("ffmpeg")

@@ -66,9 +66,6 @@ pub enum CodecError {
     /// A container specification string could not be parsed.
     #[error("unknown codec {0:?}: expected png, jpeg:Q (Q = 1..=100) or jpeg:Q:420 / jpeg:Q:444")]
     ContainerName(String),
-    /// H.264 encoding/decoding, MP4/MPEG-TS/HLS containers (FFmpeg's message, or ours).
-    #[error("video: {0}")]
-    Video(String),
     #[error(transparent)]
     Geometry(#[from] GeometryError),
     #[error(transparent)]

@@ -115,10 +115,9 @@
 //!
 //! # Video
 //!
-//! [`video`] puts sequences of encoded images through H.264 (x264 and FFmpeg's decoder via
-//! `ffmpeg-next`): [`video::H264Encoder`] / [`video::H264Decoder`], self-describing MP4
-//! recordings ([`video::Mp4Writer`], [`video::Mp4Reader`]), MPEG-TS segments and HLS
-//! playlists ([`video::TsSegmenter`], [`video::HlsPlaylist`]).
+//! This crate is pure Rust (no FFmpeg). The `fringecast-video` crate puts sequences of
+//! [`EncodedImage`]s through H.264 on the FFmpeg libraries: encoder and decoder,
+//! self-describing MP4 recordings, MPEG-TS segments and HLS playlists.
 //!
 //! # Bad input
 //!
@@ -134,7 +133,6 @@ pub mod layout;
 pub mod metrics;
 pub mod obj;
 pub mod params;
-pub mod video;
 
 pub use codec::{DecodeStats, Decoder, Encoder, EncoderConfig, EDGE_GUARD, QUANTISATION_BOUND};
 pub use container::{read, read_into, write, ChromaSubsampling, Container, PngCompression};

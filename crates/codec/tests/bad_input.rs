@@ -1,12 +1,8 @@
 //! Truncated, corrupt and foreign input, and mismatched calibrations: clear errors.
 
-#![allow(clippy::unwrap_used)]
-
-mod common;
-
-use common::*;
 use fringecast_codec::*;
 use fringecast_core::FringeAxis;
+use fringecast_testkit::*;
 
 fn frame(
     container: &str,

@@ -1,7 +1,5 @@
 //! OBJ export parses back; metrics follow their stated rule.
 
-#![allow(clippy::unwrap_used)]
-
 use fringecast_codec::*;
 use fringecast_geometry::Frame3d;
 

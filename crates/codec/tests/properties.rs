@@ -1,17 +1,13 @@
 //! Property tests on a reduced rig (64×48 camera, same geometry).
 
-#![allow(clippy::unwrap_used)]
-
-mod common;
-
 use std::f32::consts::PI;
 use std::sync::{Mutex, OnceLock};
 
-use common::*;
 use fringecast_codec::layout::EncodeIsa;
 use fringecast_codec::*;
 use fringecast_core::{Calibration, FringeAxis};
 use fringecast_phase::unwrap::{two_frequency_scalar, Direction, TwoFrequency};
+use fringecast_testkit::*;
 use proptest::prelude::*;
 
 struct Rig {

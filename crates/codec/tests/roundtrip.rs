@@ -1,13 +1,9 @@
 //! PNG and JPEG round trips on the full-size rig with scenes at 620–900 mm.
 
-#![allow(clippy::unwrap_used)]
-
-mod common;
-
-use common::*;
 use fringecast_codec::*;
 use fringecast_core::{CfaPattern, FringeAxis};
 use fringecast_geometry::Frame3d;
+use fringecast_testkit::*;
 
 struct Case {
     phase: Vec<f32>,

@@ -20,39 +20,6 @@ struct Score {
     coverage: f64,
 }
 
-/// Pixels within `band` of a depth edge (a neighbour differing by more than 3 mm in z) or of
-/// no-surface pixels.
-fn near_depth_edge(truth: &[f32], w: usize, h: usize, band: usize) -> Vec<bool> {
-    let mut edge = vec![false; w * h];
-    for y in 0..h {
-        for x in 0..w {
-            let z = truth[3 * (y * w + x) + 2];
-            let mut e = !z.is_finite();
-            for (dx, dy) in [(1i64, 0i64), (0, 1), (-1, 0), (0, -1)] {
-                let (xx, yy) = (x as i64 + dx, y as i64 + dy);
-                if xx >= 0 && yy >= 0 && (xx as usize) < w && (yy as usize) < h {
-                    let zn = truth[3 * (yy as usize * w + xx as usize) + 2];
-                    e |= !zn.is_finite() || (zn - z).abs() > 3.0;
-                }
-            }
-            edge[y * w + x] = e;
-        }
-    }
-    let mut out = edge.clone();
-    for y in 0..h {
-        for x in 0..w {
-            if edge[y * w + x] {
-                for yy in y.saturating_sub(band)..=(y + band).min(h - 1) {
-                    for xx in x.saturating_sub(band)..=(x + band).min(w - 1) {
-                        out[yy * w + xx] = true;
-                    }
-                }
-            }
-        }
-    }
-    out
-}
-
 fn score(scene: SceneKind, frames: &[f64], fast: bool) -> Score {
     let rig = default_rig();
     let set = PatternSet::two_frequency(1140, 912, FringeAxis::X, 36.0, 380.0);
@@ -99,7 +66,7 @@ fn score(scene: SceneKind, frames: &[f64], fast: bool) -> Score {
         let imgs_c: Vec<&[u8]> = fc.images.iter().map(|p| p.as_slice()).collect();
         rec_clean.process(&imgs_c, &mut out_clean).unwrap();
         let amp = rec_clean.high_amplitude();
-        let edge = near_depth_edge(&f.truth_xyz, w, h, 2);
+        let edge = fringecast_testkit::near_depth_edge(&f.truth_xyz, w, h, 2);
         for i in 0..w * h {
             if f.lit[i] != 255 || edge[i] {
                 continue;

@@ -66,11 +66,10 @@ pub fn decode_ply(bytes: &[u8]) -> Result<(Vec<[f32; 3]>, Vec<[u8; 3]>), String>
         .parse()
         .map_err(|e: std::num::ParseIntError| e.to_string())?;
     let body = &bytes[pos + end.len()..];
-    if body.len() != n * 15 {
+    if n.checked_mul(15) != Some(body.len()) {
         return Err(format!(
-            "body has {} bytes, expected {} for {n} vertices",
+            "body has {} bytes, expected 15 bytes for each of the {n} vertices",
             body.len(),
-            n * 15
         ));
     }
     let mut pts = Vec::with_capacity(n);
@@ -96,5 +95,18 @@ mod tests {
         assert_eq!(p, vec![[1.0, 2.0, 3.0], [-4.0, 5.5, 700.25]]);
         assert_eq!(c, vec![[10, 20, 30], [200, 100, 0]]);
         assert!(encode_ply(&xyz, &rgb[..3]).is_err());
+    }
+
+    #[test]
+    fn a_vertex_count_whose_size_overflows_is_refused_not_a_panic() {
+        let n = usize::MAX / 15 + 2;
+        let b = format!(
+            "ply\nformat binary_little_endian 1.0\nelement vertex {n}\nend_header\n0123456789abcde"
+        );
+        let e = decode_ply(b.as_bytes()).unwrap_err();
+        assert!(
+            e.contains("expected 15 bytes for each") && e.contains(&n.to_string()),
+            "{e}"
+        );
     }
 }

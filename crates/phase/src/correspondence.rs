@@ -445,7 +445,6 @@ fn unwrap_pixel<T: Sample>(
 }
 
 #[cfg(test)]
-#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
     use fringecast_core::{GrayCodeGroup, InverseLayout, PatternGroup, Polarity};

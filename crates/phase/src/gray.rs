@@ -217,7 +217,6 @@ impl CodeTable {
 }
 
 #[cfg(test)]
-#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
     use fringecast_core::{BitOrder, CodeKind, FringeAxis, InverseLayout, Polarity};

@@ -392,7 +392,6 @@ pub fn pose_margin(calib: &Calibration, spec: &BoardSpec, frame: &Frame) -> f64 
 }
 
 #[cfg(test)]
-#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
     use crate::rig::default_rig;

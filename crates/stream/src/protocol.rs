@@ -94,7 +94,6 @@ pub fn parse_au_header(b: &[u8]) -> Option<(u8, u64, u64)> {
 }
 
 #[cfg(test)]
-#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
 

@@ -3,8 +3,6 @@
 //! 50 WebSocket and 50 HLS clients get their data while one WebSocket client reads nothing,
 //! the pipeline keeps pace, and the stalled client is told how many frames it lost.
 
-#![allow(clippy::unwrap_used)]
-
 use std::collections::BTreeMap;
 use std::net::SocketAddr;
 use std::sync::atomic::Ordering;

@@ -3,8 +3,6 @@
 //! as the units the low-latency channel sent; replaying it re-sends its access units unchanged
 //! (looped) with an init message built from its header; bad recordings are refused.
 
-#![allow(clippy::unwrap_used)]
-
 use std::collections::BTreeMap;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};

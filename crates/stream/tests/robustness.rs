@@ -5,8 +5,6 @@
 //! middle of a segment download) — after which the server still serves, every per-address slot
 //! and client gauge is back to zero, and the pipeline kept running.
 
-#![allow(clippy::unwrap_used)]
-
 use std::net::SocketAddr;
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};

@@ -2,8 +2,6 @@
 //! (whose frames decode to the same 3D as a local decode), tokens, limits and unknown paths.
 //! Many clients at once with a stalled one: `tests/hls.rs`.
 
-#![allow(clippy::unwrap_used)]
-
 use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::Duration;

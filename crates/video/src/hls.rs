@@ -19,7 +19,7 @@
 //! `fringecast encode --hls` writes a [`RecordingHeader`](super::RecordingHeader) there) or
 //! from files given on the command line. [`find_frame_header`] accepts any JSON that holds,
 //! at the top or nested in objects (up to 4 levels), an object with a member that is a
-//! [`CodecParams`](crate::CodecParams) (`format` `"fringecast-frame"`; under any key:
+//! [`CodecParams`](fringecast_codec::CodecParams) (`format` `"fringecast-frame"`; under any key:
 //! `params` in a [`FrameHeader`], `encoding` in the server's init message) and optionally a
 //! `calibration` member beside it; or a bare `CodecParams`.
 
@@ -28,8 +28,8 @@ use std::path::{Path, PathBuf};
 
 use super::mp4::{AccessUnitSource, Demuxed};
 use super::{AccessUnit, CLOCK_HZ};
-use crate::error::CodecError;
-use crate::params::{FrameHeader, FORMAT_NAME};
+use crate::error::VideoError;
+use fringecast_codec::params::{FrameHeader, FORMAT_NAME};
 
 /// Added to every PTS/DTS in the segments (90 kHz ticks): 1.4 s.
 pub const TS_OFFSET: i64 = 126_000;
@@ -199,7 +199,7 @@ impl TsSegmenter {
 
     /// Add one access unit (decoding order). A key frame closes the segment being built and
     /// returns it; the first access unit must be a key frame.
-    pub fn push(&mut self, au: &AccessUnit) -> Result<Option<TsSegment>, CodecError> {
+    pub fn push(&mut self, au: &AccessUnit) -> Result<Option<TsSegment>, VideoError> {
         let mut done = None;
         if au.key {
             if let Some(b) = self.current.take() {
@@ -208,7 +208,7 @@ impl TsSegmenter {
             self.current = Some(self.start(au.pts));
         }
         let Some(mut b) = self.current.take() else {
-            return Err(CodecError::Video(
+            return Err(VideoError::Video(
                 "an MPEG-TS segment must start with a key frame".into(),
             ));
         };
@@ -390,14 +390,15 @@ impl HlsPlaylist {
 /// The segments of a local media playlist. Refused: master playlists, encryption, fMP4
 /// segments (`#EXT-X-MAP`), URIs with a scheme, absolute paths or `..`, and more than
 /// `max_entries` segments.
-pub fn parse_playlist(text: &str, max_entries: usize) -> Result<Vec<HlsEntry>, CodecError> {
-    let bad = |m: String| CodecError::Video(format!("HLS playlist: {m}"));
+pub fn parse_playlist(text: &str, max_entries: usize) -> Result<Vec<HlsEntry>, VideoError> {
+    let bad = |m: String| VideoError::Video(format!("HLS playlist: {m}"));
     let mut lines = text.lines().map(str::trim).filter(|l| !l.is_empty());
     if lines.next() != Some("#EXTM3U") {
         return Err(bad("does not start with #EXTM3U".into()));
     }
     let mut out = Vec::new();
     let mut sequence = 0u64;
+    let mut exhausted = false;
     let mut duration: Option<f64> = None;
     for l in lines {
         if let Some(v) = l.strip_prefix("#EXT-X-MEDIA-SEQUENCE:") {
@@ -437,8 +438,14 @@ pub fn parse_playlist(text: &str, max_entries: usize) -> Result<Vec<HlsEntry>, C
                     "segment URI {l:?}: only relative paths below the playlist's folder are read"
                 )));
             }
+            if exhausted {
+                return Err(bad(format!(
+                    "segment {l:?} follows media sequence number {}, the largest there is",
+                    u64::MAX
+                )));
+            }
             if out.len() >= max_entries {
-                return Err(CodecError::TooLarge {
+                return Err(VideoError::TooLarge {
                     what: "HLS playlist segments",
                     value: out.len() as u64 + 1,
                     limit: max_entries as u64,
@@ -451,7 +458,13 @@ pub fn parse_playlist(text: &str, max_entries: usize) -> Result<Vec<HlsEntry>, C
                     .take()
                     .ok_or_else(|| bad(format!("segment {l:?} has no #EXTINF before it")))?,
             });
-            sequence += 1;
+            sequence = match sequence.checked_add(1) {
+                Some(next) => next,
+                None => {
+                    exhausted = true;
+                    sequence
+                }
+            };
         }
     }
     if out.is_empty() {
@@ -485,7 +498,7 @@ impl HlsSource {
 }
 
 impl AccessUnitSource for HlsSource {
-    fn next_access_unit(&mut self) -> Result<Option<AccessUnit>, CodecError> {
+    fn next_access_unit(&mut self) -> Result<Option<AccessUnit>, VideoError> {
         loop {
             if let Some(d) = &mut self.current {
                 if let Some(au) = d.next_access_unit()? {
@@ -502,16 +515,16 @@ impl AccessUnitSource for HlsSource {
 }
 
 /// Find the frame header in a sidecar JSON (see the module docs), validated.
-pub fn find_frame_header(bytes: &[u8], max_bytes: usize) -> Result<FrameHeader, CodecError> {
+pub fn find_frame_header(bytes: &[u8], max_bytes: usize) -> Result<FrameHeader, VideoError> {
     if bytes.len() > max_bytes {
-        return Err(CodecError::TooLarge {
+        return Err(VideoError::TooLarge {
             what: "sidecar JSON (bytes)",
             value: bytes.len() as u64,
             limit: max_bytes as u64,
         });
     }
     let v: serde_json::Value = serde_json::from_slice(bytes)
-        .map_err(|e| CodecError::ForeignParams(format!("sidecar is not JSON: {e}")))?;
+        .map_err(|e| VideoError::ForeignParams(format!("sidecar is not JSON: {e}")))?;
     fn is_params(v: &serde_json::Value) -> bool {
         v.get("format").and_then(|f| f.as_str()) == Some(FORMAT_NAME)
     }
@@ -537,7 +550,7 @@ pub fn find_frame_header(bytes: &[u8], max_bytes: usize) -> Result<FrameHeader, 
         }
         obj.values().find_map(|c| search(c, depth - 1))
     }
-    let found = search(&v, 4).ok_or(CodecError::MissingParams {
+    let found = search(&v, 4).ok_or(VideoError::MissingParams {
         container: "sidecar JSON",
         where_: "an object with codec parameters (format \"fringecast-frame\") as a member, and optionally \"calibration\" beside it",
     })?;
@@ -601,5 +614,21 @@ mod tests {
         ] {
             assert!(parse_playlist(bad, 10).is_err(), "{bad}");
         }
+    }
+
+    #[test]
+    fn a_media_sequence_at_the_top_of_its_range_is_refused_not_a_panic() {
+        let last = format!(
+            "#EXTM3U\n#EXT-X-MEDIA-SEQUENCE:{}\n#EXTINF:1,\na.ts\n",
+            u64::MAX
+        );
+        assert_eq!(
+            parse_playlist(&last, 10).expect("valid")[0].sequence,
+            u64::MAX
+        );
+        let e = parse_playlist(&format!("{last}#EXTINF:1,\nb.ts\n"), 10)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("\"b.ts\"") && e.contains("largest"), "{e}");
     }
 }

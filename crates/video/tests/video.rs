@@ -3,18 +3,14 @@
 //! fringe-order errors, MP4 recordings and MPEG-TS/HLS segments round-trip, bad input fails
 //! clearly.
 
-#![allow(clippy::unwrap_used)]
-
-mod common;
-
 use std::path::Path;
 
-use common::*;
-use fringecast_codec::video::hls::{find_frame_header, parse_playlist, segment_name, HlsSource};
-use fringecast_codec::video::nal::{nal_type, split_annexb, NAL_AUD, NAL_IDR, NAL_PPS, NAL_SPS};
-use fringecast_codec::video::*;
 use fringecast_codec::*;
 use fringecast_core::FringeAxis;
+use fringecast_testkit::*;
+use fringecast_video::hls::{find_frame_header, parse_playlist, segment_name, HlsSource};
+use fringecast_video::nal::{nal_type, split_annexb, NAL_AUD, NAL_IDR, NAL_PPS, NAL_SPS};
+use fringecast_video::*;
 
 /// `n` frames of a sphere moving across a tilted plane (camera 160×120), encoded with
 /// `layout`; returns the encoder and the images.
@@ -243,7 +239,7 @@ fn write_mp4(path: &Path, layout: FrameLayout, n: usize) -> (Vec<EncodedImage>, 
 fn read_all<S: AccessUnitSource>(
     source: S,
     g: &LayoutGeometry,
-) -> Result<Vec<EncodedImage>, CodecError> {
+) -> Result<Vec<EncodedImage>, VideoError> {
     let mut r = VideoReader::new(source, g)?;
     let mut out = Vec::new();
     let mut img = EncodedImage::default();
@@ -343,13 +339,13 @@ fn bad_recordings_fail_clearly() {
     write_mp4(&good, FrameLayout::LumaTiles, 10);
     let bytes = std::fs::read(&good).unwrap();
     let limits = Limits::default();
-    let open_and_read = |p: &Path| -> Result<usize, CodecError> {
+    let open_and_read = |p: &Path| -> Result<usize, VideoError> {
         let r = Mp4Reader::open(p, &limits)?;
         let g = r.header().geometry();
         read_all(r, &g).map(|v| v.len())
     };
     assert_eq!(open_and_read(&good).unwrap(), 10);
-    let msg = |r: Result<usize, CodecError>| r.expect_err("must fail").to_string();
+    let msg = |r: Result<usize, VideoError>| r.expect_err("must fail").to_string();
 
     // Truncated: at several points (inside the index, inside the media data).
     for cut in [bytes.len() / 50, bytes.len() / 2, bytes.len() - 100] {

@@ -1,13 +1,10 @@
-//! Shared test rig: a calibration like the default virtual rig and phase maps of simple scenes
-//! computed through the exact projector model.
-#![allow(dead_code)]
+//! The virtual rig's calibration at any scale and phase maps of simple scenes computed
+//! through the exact projector model (no rendering, no noise): the inputs of the codec and
+//! video tests.
 
 use std::f64::consts::PI;
 
-use fringecast_core::{
-    rotation_from_rodrigues, BrownDistortion, Calibration, DepthRange, Extrinsics, FringeAxis,
-    PinholeCamera,
-};
+use fringecast_core::{Calibration, DepthRange, FringeAxis};
 use fringecast_geometry::maps::projector_coordinate;
 use fringecast_geometry::{camera_rays, ReferencePhase, TriangulationMaps};
 
@@ -15,49 +12,15 @@ pub const T1: f64 = 36.0;
 pub const T2: f64 = 380.0;
 pub const Z_MIN: f64 = 600.0;
 
-/// Camera 640×480 (scaled by `1/k`), fx ≈ 1500, mild radial distortion; projector 1140×912,
-/// fx ≈ 2100, its centre 227 mm to the camera's +x side, toed in 18° towards the camera axis.
+/// The virtual rig ([`fringecast_sim::rig_with_camera`]) with its camera scaled by `1/k`
+/// (640×480 / k, the same field of view) and the depth range `[Z_MIN, 1000]` mm.
 pub fn rig_scaled(k: usize) -> Calibration {
-    let kf = k as f64;
-    let (w, h) = (640 / k, 480 / k);
-    let toe = 18f64.to_radians();
-    let rot = rotation_from_rodrigues([0.0, toe, 0.0]);
-    let centre = [227.0, 0.0, 0.0];
-    let rc = fringecast_core::mat3_mul_vec(&rot, &centre);
-    Calibration {
-        camera: PinholeCamera {
-            width: w,
-            height: h,
-            fx: 1500.0 / kf,
-            fy: 1500.0 / kf,
-            cx: (w as f64 - 1.0) / 2.0 + 0.3,
-            cy: (h as f64 - 1.0) / 2.0 - 0.2,
-            distortion: BrownDistortion {
-                k1: -0.08,
-                k2: 0.1,
-                p1: 0.0004,
-                p2: -0.0003,
-                k3: 0.0,
-            },
-        },
-        projector: PinholeCamera {
-            width: 1140,
-            height: 912,
-            fx: 2100.0,
-            fy: 2100.0,
-            cx: 569.5,
-            cy: 455.5,
-            distortion: BrownDistortion::default(),
-        },
-        extrinsics: Extrinsics {
-            rotation: rot,
-            translation: [-rc[0], -rc[1], -rc[2]],
-        },
-        depth_range: Some(DepthRange {
-            z_min: Z_MIN,
-            z_max: 1000.0,
-        }),
-    }
+    let mut c = fringecast_sim::rig_with_camera(640 / k, 480 / k);
+    c.depth_range = Some(DepthRange {
+        z_min: Z_MIN,
+        z_max: 1000.0,
+    });
+    c
 }
 
 pub fn rig() -> Calibration {

@@ -1,7 +1,7 @@
 //! H.264 video of encoded frames (x264 and FFmpeg's decoder through `ffmpeg-next`), MP4
 //! recordings that carry their own parameters, MPEG-TS segments and HLS playlists.
 //!
-//! The frame codec ([`Encoder`](crate::Encoder)) turns each 3D frame into an
+//! The frame codec ([`Encoder`](fringecast_codec::Encoder)) turns each 3D frame into an
 //! [`EncodedImage`]; this module puts a sequence of them through H.264 and back:
 //!
 //! ```text
@@ -43,7 +43,7 @@
 //! # Recordings ([`mp4`])
 //!
 //! An MP4 with one H.264 track and a [`RecordingHeader`] JSON (the frame codec's
-//! [`FrameHeader`](crate::FrameHeader): codec parameters and calibration, plus the
+//! [`FrameHeader`](fringecast_codec::FrameHeader): codec parameters and calibration, plus the
 //! [`VideoConfig`]) in the metadata tag `fringecast` (an `mdta` key in `moov/meta`, written
 //! with FFmpeg's `use_metadata_tags`; `ffprobe -show_format` shows it). Such a file decodes
 //! with nothing else.
@@ -55,6 +55,7 @@
 //! playlist. Reading HLS back ([`hls::HlsSource`]) takes a local media playlist and its
 //! segment files; the parameters come from a sidecar JSON (see [`hls::find_frame_header`]).
 
+pub mod error;
 pub mod hls;
 pub mod mp4;
 pub mod nal;
@@ -66,11 +67,12 @@ mod planes;
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::CodecError;
-use crate::layout::{FrameLayout, LayoutGeometry};
+use crate::error::VideoError;
+use fringecast_codec::layout::{FrameLayout, LayoutGeometry};
 
 pub use decoder::H264Decoder;
 pub use encoder::H264Encoder;
+pub use error::VideoError;
 pub use hls::{HlsPlaylist, TsSegment, TsSegmenter};
 pub use mp4::{AccessUnitSource, Mp4Reader, Mp4Writer, RecordingHeader, VideoReader};
 
@@ -125,11 +127,11 @@ impl PixelMode {
     }
 
     /// Parse a [`name`](Self::name).
-    pub fn parse(s: &str) -> Result<Self, CodecError> {
+    pub fn parse(s: &str) -> Result<Self, VideoError> {
         Self::ALL
             .into_iter()
             .find(|p| p.name() == s)
-            .ok_or_else(|| CodecError::Mismatch {
+            .ok_or_else(|| VideoError::Mismatch {
                 what: "pixel mode",
                 expected: "gbr, yuv420p, yuv420p10, gray or gray10".into(),
                 actual: format!("{s:?}"),
@@ -225,9 +227,9 @@ impl VideoConfig {
     }
 
     /// Check the configuration (sizes, rates, mode/pixel/layout combinations).
-    pub fn validate(&self) -> Result<(), CodecError> {
+    pub fn validate(&self) -> Result<(), VideoError> {
         let bad = |what, value: f64, expected| {
-            Err(CodecError::Parameter {
+            Err(VideoError::Parameter {
                 what,
                 value,
                 expected,
@@ -244,7 +246,7 @@ impl VideoConfig {
             );
         }
         if self.width < 16 || self.height < 16 || self.width > 16384 || self.height > 16384 {
-            return Err(CodecError::Mismatch {
+            return Err(VideoError::Mismatch {
                 what: "video image size",
                 expected: "16 to 16384 pixels a side".into(),
                 actual: format!("{}×{}", self.width, self.height),
@@ -252,25 +254,25 @@ impl VideoConfig {
         }
         let subsampled = matches!(self.pixel, PixelMode::Yuv420p | PixelMode::Yuv420p10);
         if subsampled && (self.width % 2 != 0 || self.height % 2 != 0) {
-            return Err(CodecError::Mismatch {
+            return Err(VideoError::Mismatch {
                 what: "4:2:0 image size",
                 expected: "even width and height".into(),
                 actual: format!("{}×{}", self.width, self.height),
             });
         }
         match (self.channels, self.pixel, self.mode) {
-            (1, PixelMode::Gbr, _) => Err(CodecError::Mismatch {
+            (1, PixelMode::Gbr, _) => Err(VideoError::Mismatch {
                 what: "pixel mode for a grey layout",
                 expected: "yuv420p, yuv420p10, gray or gray10".into(),
                 actual: "gbr".into(),
             }),
-            (3, PixelMode::Gray | PixelMode::Gray10, _) => Err(CodecError::Mismatch {
+            (3, PixelMode::Gray | PixelMode::Gray10, _) => Err(VideoError::Mismatch {
                 what: "pixel mode for an RGB layout",
                 expected: "gbr, yuv420p or yuv420p10".into(),
                 actual: self.pixel.name().into(),
             }),
             (3, PixelMode::Yuv420p | PixelMode::Yuv420p10, VideoMode::Lossless) => {
-                Err(CodecError::Mismatch {
+                Err(VideoError::Mismatch {
                     what: "pixel mode for lossless video of an RGB layout",
                     expected: "gbr (4:2:0 and the colour matrix lose information)".into(),
                     actual: self.pixel.name().into(),
@@ -322,9 +324,9 @@ impl VideoSpec {
     }
 
     /// Parse a specification (see the type docs).
-    pub fn parse(s: &str) -> Result<Self, CodecError> {
+    pub fn parse(s: &str) -> Result<Self, VideoError> {
         let bad = |why: &str| {
-            CodecError::Video(format!(
+            VideoError::Video(format!(
                 "codec {s:?}: {why}; expected h264:lossless or h264:crf=N, then options \
                  :pix=…:preset=…:tune=…:keyint=K:zerolatency:layout=…:fine=K:x264=…"
             ))
@@ -406,12 +408,12 @@ impl VideoSpec {
 }
 
 /// FFmpeg's error as ours.
-pub(crate) fn ff(context: &str, e: ffmpeg_next::Error) -> CodecError {
-    CodecError::Video(format!("{context}: {e}"))
+pub(crate) fn ff(context: &str, e: ffmpeg_next::Error) -> VideoError {
+    VideoError::Video(format!("{context}: {e}"))
 }
 
-/// Initialise FFmpeg once (quiet logging: errors come back as [`CodecError`]s).
-pub(crate) fn init() -> Result<(), CodecError> {
+/// Initialise FFmpeg once (quiet logging: errors come back as [`VideoError`]s).
+pub(crate) fn init() -> Result<(), VideoError> {
     static INIT: std::sync::OnceLock<Result<(), String>> = std::sync::OnceLock::new();
     INIT.get_or_init(|| {
         ffmpeg_next::init().map_err(|e| e.to_string())?;
@@ -419,5 +421,5 @@ pub(crate) fn init() -> Result<(), CodecError> {
         Ok(())
     })
     .clone()
-    .map_err(|e| CodecError::Video(format!("cannot initialise FFmpeg: {e}")))
+    .map_err(|e| VideoError::Video(format!("cannot initialise FFmpeg: {e}")))
 }

@@ -15,9 +15,9 @@ use serde::{Deserialize, Serialize};
 
 use super::nal::{self, AvcConfig};
 use super::{ff, init, AccessUnit, H264Decoder, H264Encoder, VideoConfig, CLOCK_HZ};
-use crate::error::CodecError;
-use crate::layout::{EncodedImage, LayoutGeometry};
-use crate::params::{FrameHeader, Limits};
+use crate::error::VideoError;
+use fringecast_codec::layout::{EncodedImage, LayoutGeometry};
+use fringecast_codec::params::{FrameHeader, Limits};
 
 /// The metadata key holding the [`RecordingHeader`].
 pub const MP4_TAG: &str = "fringecast";
@@ -65,42 +65,42 @@ impl RecordingHeader {
 
     /// Parse and validate outside bytes (the frame header as [`FrameHeader::from_json`], and
     /// the video size against the layout).
-    pub fn from_json(bytes: &[u8], limits: &Limits) -> Result<Self, CodecError> {
+    pub fn from_json(bytes: &[u8], limits: &Limits) -> Result<Self, VideoError> {
         if bytes.len() > limits.max_header_bytes {
-            return Err(CodecError::TooLarge {
+            return Err(VideoError::TooLarge {
                 what: "recording header (bytes)",
                 value: bytes.len() as u64,
                 limit: limits.max_header_bytes as u64,
             });
         }
         let v: serde_json::Value = serde_json::from_slice(bytes)
-            .map_err(|e| CodecError::ForeignParams(format!("recording header is not JSON: {e}")))?;
+            .map_err(|e| VideoError::ForeignParams(format!("recording header is not JSON: {e}")))?;
         let format = v.get("format").and_then(|f| f.as_str());
         if format != Some(RECORDING_FORMAT) {
-            return Err(CodecError::ForeignParams(format!(
+            return Err(VideoError::ForeignParams(format!(
                 "recording header format is {format:?}, expected {RECORDING_FORMAT:?}"
             )));
         }
         let version = v.get("version").and_then(|f| f.as_u64());
         if version != Some(RECORDING_VERSION as u64) {
-            return Err(CodecError::ForeignParams(format!(
+            return Err(VideoError::ForeignParams(format!(
                 "recording header version {version:?}, expected {RECORDING_VERSION}"
             )));
         }
         let frame_json = v
             .get("frame")
             .map(|f| serde_json::to_vec(f).unwrap_or_default())
-            .ok_or_else(|| CodecError::ForeignParams("recording header has no frame".into()))?;
+            .ok_or_else(|| VideoError::ForeignParams("recording header has no frame".into()))?;
         let frame = FrameHeader::from_json(&frame_json, limits.max_header_bytes)?;
         let video: VideoConfig =
             serde_json::from_value(v.get("video").cloned().unwrap_or_default())
-                .map_err(|e| CodecError::ForeignParams(format!("recording header video: {e}")))?;
+                .map_err(|e| VideoError::ForeignParams(format!("recording header video: {e}")))?;
         let h = Self::new(frame, video);
         let g = h.geometry();
         if (g.image_width, g.image_height, g.channels)
             != (h.video.width, h.video.height, h.video.channels)
         {
-            return Err(CodecError::ForeignParams(format!(
+            return Err(VideoError::ForeignParams(format!(
                 "recording header: video {}×{}×{} but layout {} of {}×{} gives {}×{}×{}",
                 h.video.width,
                 h.video.height,
@@ -114,7 +114,7 @@ impl RecordingHeader {
             )));
         }
         if (g.image_width as u64) * (g.image_height as u64) > limits.max_pixels {
-            return Err(CodecError::TooLarge {
+            return Err(VideoError::TooLarge {
                 what: "video image pixels",
                 value: (g.image_width * g.image_height) as u64,
                 limit: limits.max_pixels,
@@ -148,7 +148,7 @@ impl Mp4Writer {
         path: &Path,
         encoder: &H264Encoder,
         header: &RecordingHeader,
-    ) -> Result<Self, CodecError> {
+    ) -> Result<Self, VideoError> {
         init()?;
         let name = path.display().to_string();
         let mut octx =
@@ -182,7 +182,7 @@ impl Mp4Writer {
     }
 
     /// Append one access unit (in decoding order, as the encoder gives them).
-    pub fn write(&mut self, au: &AccessUnit) -> Result<(), CodecError> {
+    pub fn write(&mut self, au: &AccessUnit) -> Result<(), VideoError> {
         let mut p = Packet::copy(&au.data);
         p.set_pts(Some(au.pts));
         p.set_dts(Some(au.dts));
@@ -205,7 +205,7 @@ impl Mp4Writer {
     }
 
     /// Write the index and close the file.
-    pub fn finish(mut self) -> Result<(), CodecError> {
+    pub fn finish(mut self) -> Result<(), VideoError> {
         self.octx
             .write_trailer()
             .map_err(|e| ff(&format!("cannot finish {}", self.path.display()), e))
@@ -216,7 +216,7 @@ impl Mp4Writer {
 /// key frames).
 pub trait AccessUnitSource {
     /// The next access unit, `None` at the end.
-    fn next_access_unit(&mut self) -> Result<Option<AccessUnit>, CodecError>;
+    fn next_access_unit(&mut self) -> Result<Option<AccessUnit>, VideoError>;
 }
 
 /// One demuxed H.264 stream of a file (MP4, MPEG-TS …), as Annex-B access units.
@@ -232,11 +232,11 @@ pub(crate) struct Demuxed {
 }
 
 impl Demuxed {
-    pub(crate) fn open(path: &Path) -> Result<Self, CodecError> {
+    pub(crate) fn open(path: &Path) -> Result<Self, VideoError> {
         init()?;
         let name = path.display().to_string();
         if !path.is_file() {
-            return Err(CodecError::Video(format!("{name}: no such file")));
+            return Err(VideoError::Video(format!("{name}: no such file")));
         }
         let ictx = format::input(path).map_err(|e| {
             ff(
@@ -248,11 +248,11 @@ impl Demuxed {
             let s = ictx
                 .streams()
                 .best(media::Type::Video)
-                .ok_or_else(|| CodecError::Video(format!("{name} has no video stream")))?;
+                .ok_or_else(|| VideoError::Video(format!("{name} has no video stream")))?;
             (s.index(), s.time_base(), s.parameters(), s.frames())
         };
         if params.id() != codec::Id::H264 {
-            return Err(CodecError::Video(format!(
+            return Err(VideoError::Video(format!(
                 "{name}: the video stream is {:?}, expected H.264",
                 params.id()
             )));
@@ -284,13 +284,13 @@ impl Demuxed {
 }
 
 impl AccessUnitSource for Demuxed {
-    fn next_access_unit(&mut self) -> Result<Option<AccessUnit>, CodecError> {
+    fn next_access_unit(&mut self) -> Result<Option<AccessUnit>, VideoError> {
         loop {
             match self.packet.read(&mut self.ictx) {
                 Ok(()) => {}
                 Err(ffmpeg_next::Error::Eof) => {
                     if let Some(n) = self.expected.filter(|&n| n > self.read) {
-                        return Err(CodecError::Video(format!(
+                        return Err(VideoError::Video(format!(
                             "{} is truncated: its index lists {n} frames, only {} could be read",
                             self.name, self.read
                         )));
@@ -308,7 +308,7 @@ impl AccessUnitSource for Demuxed {
                 continue;
             }
             if self.packet.is_corrupt() {
-                return Err(CodecError::Video(format!(
+                return Err(VideoError::Video(format!(
                     "{}: frame {} is flagged corrupt by the demuxer (truncated?)",
                     self.name, self.read
                 )));
@@ -320,7 +320,7 @@ impl AccessUnitSource for Demuxed {
             let dts = rs(self.packet.dts()).or(pts).unwrap_or(0);
             let mut data = Vec::with_capacity(self.packet.size() + 64);
             nal::avcc_to_annexb(self.packet.data().unwrap_or(&[]), &self.avc, key, &mut data)
-                .map_err(|e| CodecError::Video(format!("{}: {e}", self.name)))?;
+                .map_err(|e| VideoError::Video(format!("{}: {e}", self.name)))?;
             self.read += 1;
             return Ok(Some(AccessUnit {
                 data,
@@ -352,10 +352,10 @@ impl std::fmt::Debug for Mp4Reader {
 impl Mp4Reader {
     /// Open a recording. Errors: not a readable MP4 (truncated index, foreign bytes), a
     /// video stream that is not H.264, no or foreign [`RecordingHeader`].
-    pub fn open(path: &Path, limits: &Limits) -> Result<Self, CodecError> {
+    pub fn open(path: &Path, limits: &Limits) -> Result<Self, VideoError> {
         check_boxes(path)?;
         let demux = Demuxed::open(path)?;
-        let json = demux.metadata(MP4_TAG).ok_or(CodecError::MissingParams {
+        let json = demux.metadata(MP4_TAG).ok_or(VideoError::MissingParams {
             container: "MP4",
             where_: "a \"fringecast\" metadata tag (moov/meta) with the recording header",
         })?;
@@ -375,7 +375,7 @@ impl Mp4Reader {
 }
 
 impl AccessUnitSource for Mp4Reader {
-    fn next_access_unit(&mut self) -> Result<Option<AccessUnit>, CodecError> {
+    fn next_access_unit(&mut self) -> Result<Option<AccessUnit>, VideoError> {
         self.demux.next_access_unit()
     }
 }
@@ -383,10 +383,10 @@ impl AccessUnitSource for Mp4Reader {
 /// Walk the top-level boxes of an MP4: the first must be `ftyp`, and every box must end
 /// within the file (a truncated file has its last box running past the end; FFmpeg reads
 /// such files partly without complaint).
-fn check_boxes(path: &Path) -> Result<(), CodecError> {
+fn check_boxes(path: &Path) -> Result<(), VideoError> {
     use std::io::{Read, Seek, SeekFrom};
     let name = path.display();
-    let io = |e: std::io::Error| CodecError::Video(format!("cannot read {name}: {e}"));
+    let io = |e: std::io::Error| VideoError::Video(format!("cannot read {name}: {e}"));
     let mut f = std::fs::File::open(path).map_err(io)?;
     let len = f.metadata().map_err(io)?.len();
     let mut at = 0u64;
@@ -397,13 +397,13 @@ fn check_boxes(path: &Path) -> Result<(), CodecError> {
         f.seek(SeekFrom::Start(at)).map_err(io)?;
         f.read_exact(&mut head[..n]).map_err(io)?;
         if n < 8 {
-            return Err(CodecError::Video(format!(
+            return Err(VideoError::Video(format!(
                 "{name} is truncated: {n} stray bytes at offset {at} where a box header should be"
             )));
         }
         let kind = String::from_utf8_lossy(&head[4..8]).into_owned();
         if count == 0 && kind != "ftyp" {
-            return Err(CodecError::Video(format!(
+            return Err(VideoError::Video(format!(
                 "{name} is not a readable video file: it does not start with an MP4 ftyp box"
             )));
         }
@@ -414,8 +414,8 @@ fn check_boxes(path: &Path) -> Result<(), CodecError> {
             ]),
             s => s,
         };
-        if size < 8 || at + size > len {
-            return Err(CodecError::Video(format!(
+        if size < 8 || at.checked_add(size).is_none_or(|end| end > len) {
+            return Err(VideoError::Video(format!(
                 "{name} is truncated or corrupt: box {kind:?} at offset {at} declares {size} \
                  bytes, the file ends at {len}"
             )));
@@ -447,7 +447,7 @@ impl<S: AccessUnitSource> std::fmt::Debug for VideoReader<S> {
 
 impl<S: AccessUnitSource> VideoReader<S> {
     /// Decode `source`'s access units as images of `geometry`.
-    pub fn new(source: S, geometry: &LayoutGeometry) -> Result<Self, CodecError> {
+    pub fn new(source: S, geometry: &LayoutGeometry) -> Result<Self, VideoError> {
         Ok(Self {
             source,
             decoder: H264Decoder::new(geometry)?,
@@ -463,7 +463,7 @@ impl<S: AccessUnitSource> VideoReader<S> {
     }
 
     /// The next image into `out` with its timestamp ([`CLOCK_HZ`] ticks), `None` at the end.
-    pub fn next_image(&mut self, out: &mut EncodedImage) -> Result<Option<i64>, CodecError> {
+    pub fn next_image(&mut self, out: &mut EncodedImage) -> Result<Option<i64>, VideoError> {
         loop {
             if let Some(pts) = self.decoder.receive(out)? {
                 self.decoded += 1;
@@ -471,7 +471,7 @@ impl<S: AccessUnitSource> VideoReader<S> {
             }
             if self.eof {
                 if self.decoded < self.sent {
-                    return Err(CodecError::Video(format!(
+                    return Err(VideoError::Video(format!(
                         "only {} of {} access units decoded to pictures (corrupt stream?)",
                         self.decoded, self.sent
                     )));
@@ -481,7 +481,7 @@ impl<S: AccessUnitSource> VideoReader<S> {
             match self.source.next_access_unit()? {
                 Some(au) => {
                     if self.sent == 0 && !au.key {
-                        return Err(CodecError::Video(
+                        return Err(VideoError::Video(
                             "the stream does not start with a key frame".into(),
                         ));
                     }
@@ -499,5 +499,29 @@ impl<S: AccessUnitSource> VideoReader<S> {
     /// Images decoded so far.
     pub fn decoded(&self) -> u64 {
         self.decoded
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_box_size_that_overflows_the_cursor_is_refused_not_a_panic() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let path = dir.path().join("huge.mp4");
+        let mut bytes = Vec::new();
+        bytes.extend_from_slice(&16u32.to_be_bytes());
+        bytes.extend_from_slice(b"ftypisom\0\0\0\0");
+        // a box with a 64-bit size of u64::MAX: `at + size` overflows
+        bytes.extend_from_slice(&1u32.to_be_bytes());
+        bytes.extend_from_slice(b"mdat");
+        bytes.extend_from_slice(&u64::MAX.to_be_bytes());
+        std::fs::write(&path, &bytes).expect("write");
+        let e = check_boxes(&path).unwrap_err().to_string();
+        assert!(
+            e.contains("\"mdat\"") && e.contains("truncated or corrupt"),
+            "{e}"
+        );
     }
 }

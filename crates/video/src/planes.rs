@@ -5,8 +5,8 @@ use ffmpeg_next::util::color;
 use ffmpeg_next::util::frame;
 
 use super::PixelMode;
-use crate::error::CodecError;
-use crate::layout::EncodedImage;
+use crate::error::VideoError;
+use fringecast_codec::layout::EncodedImage;
 
 /// The FFmpeg pixel format of a mode.
 pub(crate) fn pixel_format(p: PixelMode) -> Pixel {
@@ -180,10 +180,10 @@ pub(crate) fn read_frame(
     frame: &frame::Video,
     channels: usize,
     out: &mut EncodedImage,
-) -> Result<(), CodecError> {
+) -> Result<(), VideoError> {
     let (w, h) = (frame.width() as usize, frame.height() as usize);
     let (st, hi) = structure(frame.format()).ok_or_else(|| {
-        CodecError::Video(format!(
+        VideoError::Video(format!(
             "decoded pixel format {:?} is not one fringecast writes (expected 8/10-bit 4:2:0, \
              4:4:4 or 4:0:0)",
             frame.format()
@@ -227,7 +227,7 @@ pub(crate) fn read_frame(
         return Ok(());
     }
     if st == Structure::Gray {
-        return Err(CodecError::Video(
+        return Err(VideoError::Video(
             "a 4:0:0 (grey) stream cannot hold an RGB layout".into(),
         ));
     }

@@ -1,6 +1,6 @@
 //! H.264 NAL-unit helpers: Annex-B splitting, parameter sets, AVCC (MP4) → Annex-B.
 
-use crate::error::CodecError;
+use crate::error::VideoError;
 
 /// NAL unit types used here.
 pub const NAL_SLICE: u8 = 1;
@@ -75,8 +75,8 @@ pub struct AvcConfig {
 }
 
 /// Parse an `AVCDecoderConfigurationRecord` (or accept Annex-B extradata as it is).
-pub fn parse_avcc(extradata: &[u8]) -> Result<AvcConfig, CodecError> {
-    let bad = |m: &str| CodecError::Video(format!("malformed avcC record: {m}"));
+pub fn parse_avcc(extradata: &[u8]) -> Result<AvcConfig, VideoError> {
+    let bad = |m: &str| VideoError::Video(format!("malformed avcC record: {m}"));
     if extradata.starts_with(&[0, 0, 1]) || extradata.starts_with(&[0, 0, 0, 1]) {
         return Ok(AvcConfig {
             length_size: 0,
@@ -123,7 +123,7 @@ pub fn avcc_to_annexb(
     cfg: &AvcConfig,
     key: bool,
     out: &mut Vec<u8>,
-) -> Result<(), CodecError> {
+) -> Result<(), VideoError> {
     out.clear();
     out.extend_from_slice(&AUD);
     if cfg.length_size == 0 {
@@ -137,7 +137,7 @@ pub fn avcc_to_annexb(
     while at < sample.len() {
         let ls = cfg.length_size;
         let head = sample.get(at..at + ls).ok_or_else(|| {
-            CodecError::Video(format!(
+            VideoError::Video(format!(
                 "truncated MP4 sample: a NAL length field at byte {at} of {}",
                 sample.len()
             ))
@@ -145,7 +145,7 @@ pub fn avcc_to_annexb(
         let len = head.iter().fold(0usize, |a, &b| (a << 8) | b as usize);
         at += ls;
         let unit = sample.get(at..at + len).ok_or_else(|| {
-            CodecError::Video(format!(
+            VideoError::Video(format!(
                 "truncated MP4 sample: a {len}-byte NAL unit at byte {at} of {}",
                 sample.len()
             ))

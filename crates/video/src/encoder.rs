@@ -7,8 +7,8 @@ use ffmpeg_next::{Dictionary, Packet, Rational};
 use super::nal::{self, AvcConfig};
 use super::planes::{fill_frame, pixel_format};
 use super::{ff, init, AccessUnit, PixelMode, VideoConfig, VideoMode, CLOCK_HZ};
-use crate::error::CodecError;
-use crate::layout::EncodedImage;
+use crate::error::VideoError;
+use fringecast_codec::layout::EncodedImage;
 
 /// An H.264 encoder for one stream of encoded images (see the [module docs](super)).
 ///
@@ -47,11 +47,11 @@ pub(crate) fn fps_rational(fps: f64) -> Rational {
 
 impl H264Encoder {
     /// Open libx264 for `cfg` (checked with [`VideoConfig::validate`]).
-    pub fn new(cfg: &VideoConfig) -> Result<Self, CodecError> {
+    pub fn new(cfg: &VideoConfig) -> Result<Self, VideoError> {
         cfg.validate()?;
         init()?;
         let codec = ffmpeg_next::encoder::find_by_name("libx264").ok_or_else(|| {
-            CodecError::Video(
+            VideoError::Video(
                 "this FFmpeg has no libx264 encoder (install libx264 / an FFmpeg built with it)"
                     .into(),
             )
@@ -128,7 +128,7 @@ impl H264Encoder {
             parameter_sets: nal::parameter_sets(&extradata),
         };
         if avc.parameter_sets.is_empty() {
-            return Err(CodecError::Video(
+            return Err(VideoError::Video(
                 "libx264 produced no SPS/PPS in its global header".into(),
             ));
         }
@@ -166,15 +166,15 @@ impl H264Encoder {
         image: &EncodedImage,
         pts: i64,
         out: &mut Vec<AccessUnit>,
-    ) -> Result<(), CodecError> {
+    ) -> Result<(), VideoError> {
         if self.flushed {
-            return Err(CodecError::Video("encode after flush".into()));
+            return Err(VideoError::Video("encode after flush".into()));
         }
         let c = &self.cfg;
         if (image.width, image.height, image.channels) != (c.width, c.height, c.channels)
             || image.data.len() != c.width * c.height * c.channels
         {
-            return Err(CodecError::Mismatch {
+            return Err(VideoError::Mismatch {
                 what: "image to encode",
                 expected: format!("{}×{}×{}", c.width, c.height, c.channels),
                 actual: format!(
@@ -196,7 +196,7 @@ impl H264Encoder {
     }
 
     /// Finish the stream: the delayed access units (none with `zerolatency`) go to `out`.
-    pub fn flush(&mut self, out: &mut Vec<AccessUnit>) -> Result<(), CodecError> {
+    pub fn flush(&mut self, out: &mut Vec<AccessUnit>) -> Result<(), VideoError> {
         if !self.flushed {
             self.flushed = true;
             self.enc.send_eof().map_err(|e| ff("libx264 send_eof", e))?;
@@ -204,7 +204,7 @@ impl H264Encoder {
         self.drain(out)
     }
 
-    fn drain(&mut self, out: &mut Vec<AccessUnit>) -> Result<(), CodecError> {
+    fn drain(&mut self, out: &mut Vec<AccessUnit>) -> Result<(), VideoError> {
         loop {
             match self.enc.receive_packet(&mut self.packet) {
                 Ok(()) => {

@@ -6,8 +6,8 @@ use ffmpeg_next::{Dictionary, Packet};
 
 use super::planes::read_frame;
 use super::{ff, init};
-use crate::error::CodecError;
-use crate::layout::{EncodedImage, LayoutGeometry};
+use crate::error::VideoError;
+use fringecast_codec::layout::{EncodedImage, LayoutGeometry};
 
 /// Decodes an H.264 stream back into the encoded images of one layout geometry.
 ///
@@ -37,7 +37,7 @@ impl std::fmt::Debug for H264Decoder {
 impl H264Decoder {
     /// A decoder for Annex-B access units of `geometry`'s images, with frame threads (some
     /// frames of delay).
-    pub fn new(geometry: &LayoutGeometry) -> Result<Self, CodecError> {
+    pub fn new(geometry: &LayoutGeometry) -> Result<Self, VideoError> {
         Self::with_options(
             geometry.image_width,
             geometry.image_height,
@@ -53,10 +53,10 @@ impl H264Decoder {
         height: usize,
         channels: usize,
         low_latency: bool,
-    ) -> Result<Self, CodecError> {
+    ) -> Result<Self, VideoError> {
         init()?;
         let codec = ffmpeg_next::decoder::find(codec::Id::H264)
-            .ok_or_else(|| CodecError::Video("this FFmpeg has no H.264 decoder".into()))?;
+            .ok_or_else(|| VideoError::Video("this FFmpeg has no H.264 decoder".into()))?;
         let ctx = codec::Context::new_with_codec(codec);
         Self::open(ctx, width, height, channels, low_latency)
     }
@@ -67,9 +67,9 @@ impl H264Decoder {
         height: usize,
         channels: usize,
         low_latency: bool,
-    ) -> Result<Self, CodecError> {
+    ) -> Result<Self, VideoError> {
         if channels != 1 && channels != 3 {
-            return Err(CodecError::Mismatch {
+            return Err(VideoError::Mismatch {
                 what: "channels of the decoded images",
                 expected: "1 or 3".into(),
                 actual: channels.to_string(),
@@ -85,7 +85,7 @@ impl H264Decoder {
             ..Default::default()
         });
         let codec = ffmpeg_next::decoder::find(codec::Id::H264)
-            .ok_or_else(|| CodecError::Video("this FFmpeg has no H.264 decoder".into()))?;
+            .ok_or_else(|| VideoError::Video("this FFmpeg has no H.264 decoder".into()))?;
         let mut opts = Dictionary::new();
         opts.set("err_detect", "crccheck+bitstream+buffer+explode");
         // Not `ec=0`: FFmpeg 5.1 then flags every multi-slice picture (x264's sliced threads)
@@ -105,7 +105,7 @@ impl H264Decoder {
     }
 
     /// Give the decoder one access unit (or MP4 sample) with its presentation time.
-    pub fn send(&mut self, data: &[u8], pts: i64) -> Result<(), CodecError> {
+    pub fn send(&mut self, data: &[u8], pts: i64) -> Result<(), VideoError> {
         let mut p = Packet::copy(data);
         p.set_pts(Some(pts));
         self.dec
@@ -114,7 +114,7 @@ impl H264Decoder {
     }
 
     /// Signal the end of the stream (then [`receive`](Self::receive) the delayed pictures).
-    pub fn send_eof(&mut self) -> Result<(), CodecError> {
+    pub fn send_eof(&mut self) -> Result<(), VideoError> {
         match self.dec.send_eof() {
             Ok(()) | Err(ffmpeg_next::Error::Eof) => Ok(()),
             Err(e) => Err(ff("H.264 decoder end of stream", e)),
@@ -123,7 +123,7 @@ impl H264Decoder {
 
     /// The next decoded picture into `out`, with its timestamp; `None` when the decoder needs
     /// more input (or has none left after [`send_eof`](Self::send_eof)).
-    pub fn receive(&mut self, out: &mut EncodedImage) -> Result<Option<i64>, CodecError> {
+    pub fn receive(&mut self, out: &mut EncodedImage) -> Result<Option<i64>, VideoError> {
         match self.dec.receive_frame(&mut self.frame) {
             Ok(()) => {}
             Err(ffmpeg_next::Error::Eof) => return Ok(None),
@@ -133,7 +133,7 @@ impl H264Decoder {
             Err(e) => return Err(ff("H.264 decoding failed (corrupt or not H.264)", e)),
         }
         if self.frame.is_corrupt() || self.frame.has_decode_errors() {
-            return Err(CodecError::Video(format!(
+            return Err(VideoError::Video(format!(
                 "H.264 decoding failed: the decoder flagged a corrupt picture (pts {:?}, \
                  corrupt {}, error flags {:?})",
                 self.frame.pts(),
@@ -143,7 +143,7 @@ impl H264Decoder {
         }
         let (w, h) = (self.frame.width() as usize, self.frame.height() as usize);
         if (w, h) != (self.width, self.height) {
-            return Err(CodecError::Mismatch {
+            return Err(VideoError::Mismatch {
                 what: "decoded picture size",
                 expected: format!("{}×{} (the layout's image)", self.width, self.height),
                 actual: format!("{w}×{h}"),

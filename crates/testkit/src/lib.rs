@@ -1,0 +1,11 @@
+//! Test scaffolding shared by fringecast's test suites, so that no test file carries its own
+//! copy. Not published; a dev-dependency only.
+//!
+//! * [`rig`]: the virtual rig's calibration at any scale and exact phase maps of simple scenes;
+//! * [`mask`]: masks of ground-truth images (pixels near depth edges).
+
+pub mod mask;
+pub mod rig;
+
+pub use mask::near_depth_edge;
+pub use rig::*;
