@@ -96,13 +96,13 @@ fn sigint_and_sigterm_finish_the_recording() {
             names.iter().all(|n| !n.ends_with(".part")),
             "temporary left: {names:?}"
         );
-        let r = fringecast_codec::video::Mp4Reader::open(&rec, &Default::default()).unwrap();
+        let r = fringecast_video::Mp4Reader::open(&rec, &Default::default()).unwrap();
         let n = r.frames().unwrap() as usize;
         assert!(n >= 1, "{sig}: no frames recorded");
         assert!(r.header().frame.calibration.is_some());
         assert_eq!(ffprobe_frames(&rec), n, "{sig}");
         let g = r.header().geometry();
-        let mut reader = fringecast_codec::video::VideoReader::new(r, &g).unwrap();
+        let mut reader = fringecast_video::VideoReader::new(r, &g).unwrap();
         let mut img = fringecast_codec::EncodedImage::default();
         let mut decoded = 0;
         while reader.next_image(&mut img).unwrap().is_some() {

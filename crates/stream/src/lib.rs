@@ -33,6 +33,8 @@ pub enum StreamError {
     #[error(transparent)]
     Codec(#[from] fringecast_codec::CodecError),
     #[error(transparent)]
+    Video(#[from] fringecast_video::VideoError),
+    #[error(transparent)]
     Io(#[from] fringecast_io::IoError),
     #[error("cannot listen on {addr}: {source}")]
     Listen {

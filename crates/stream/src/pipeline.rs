@@ -372,7 +372,7 @@ impl Stream {
             .name(format!("replay-{}", hub.id))
             .spawn(move || {
                 let m = &hub_r.metrics;
-                let mut seg = fringecast_codec::video::TsSegmenter::new(vcfg.fps);
+                let mut seg = fringecast_video::TsSegmenter::new(vcfg.fps);
                 let mut next = Instant::now();
                 let mut i = 0u64;
                 'outer: while !stop_r.load(Ordering::Relaxed) {
@@ -391,21 +391,24 @@ impl Stream {
                         if stop_r.load(Ordering::Relaxed) {
                             break 'outer;
                         }
-                        let au = match fringecast_codec::video::AccessUnitSource::next_access_unit(
-                            &mut reader,
-                        ) {
-                            Ok(Some(au)) => au,
-                            Ok(None) => break,
-                            Err(e) => {
-                                tracing::error!("stream {}: reading the recording: {e}", hub_r.id);
-                                break 'outer;
-                            }
-                        };
+                        let au =
+                            match fringecast_video::AccessUnitSource::next_access_unit(&mut reader)
+                            {
+                                Ok(Some(au)) => au,
+                                Ok(None) => break,
+                                Err(e) => {
+                                    tracing::error!(
+                                        "stream {}: reading the recording: {e}",
+                                        hub_r.id
+                                    );
+                                    break 'outer;
+                                }
+                            };
                         in_pass += 1;
                         let t0 = Instant::now();
                         Hub::add(&m.frames_captured, 1);
                         let dts = vcfg.pts_of(i);
-                        let au = fringecast_codec::video::AccessUnit {
+                        let au = fringecast_video::AccessUnit {
                             pts: dts + (au.pts - au.dts).max(0),
                             dts,
                             key: au.key,

@@ -3,7 +3,7 @@
 //! re-encoding — at the recording's frame rate, looped.
 //!
 //! Everything the init message needs comes from the recording's header (the `fringecast`
-//! metadata tag, see `fringecast_codec::video::mp4`): the frame codec's parameters (layout,
+//! metadata tag, see `fringecast_video::mp4`): the frame codec's parameters (layout,
 //! scale, `z_min`, texture mode and Bayer layout, …), the calibration (which must be embedded:
 //! a recording made with `--no-embed-calib` is refused) and the video configuration (frame
 //! rate, pixel mode). The camera size and the Bayer layout are the parameters' own.
@@ -16,10 +16,10 @@
 
 use std::path::{Path, PathBuf};
 
-use fringecast_codec::video::nal::parameter_sets;
-use fringecast_codec::video::{AccessUnitSource, Mp4Reader, RecordingHeader};
 use fringecast_codec::Limits;
 use fringecast_core::Calibration;
+use fringecast_video::nal::parameter_sets;
+use fringecast_video::{AccessUnitSource, Mp4Reader, RecordingHeader};
 
 use crate::StreamError;
 

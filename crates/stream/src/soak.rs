@@ -132,7 +132,7 @@ async fn hls_client(addr: SocketAddr, id: String, deadline: Instant) -> (u64, u6
         match http_get(addr, &list).await {
             Ok((200, body)) => {
                 let text = String::from_utf8_lossy(&body);
-                if let Ok(entries) = fringecast_codec::video::hls::parse_playlist(&text, 1000) {
+                if let Ok(entries) = fringecast_video::hls::parse_playlist(&text, 1000) {
                     if let Some(last) = entries.last() {
                         live_edge = last.sequence;
                     }

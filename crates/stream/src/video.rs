@@ -31,7 +31,7 @@ pub trait VideoStage: Send {
     /// True when the units are H.264 that HLS segments can carry.
     fn is_h264(&self) -> bool;
     /// HLS segments finished since the last call.
-    fn take_segments(&mut self) -> Vec<fringecast_codec::video::TsSegment> {
+    fn take_segments(&mut self) -> Vec<fringecast_video::TsSegment> {
         Vec::new()
     }
     /// The codec's parameter sets, sent first to new low-latency subscribers.
@@ -91,11 +91,11 @@ impl VideoStage for PngStage {
 /// H.264 through x264 (the codec crate's video module), cut into MPEG-TS segments for HLS
 /// at every key frame.
 pub struct H264Stage {
-    enc: fringecast_codec::video::H264Encoder,
-    cfg: fringecast_codec::video::VideoConfig,
-    seg: fringecast_codec::video::TsSegmenter,
-    aus: Vec<fringecast_codec::video::AccessUnit>,
-    segments: Vec<fringecast_codec::video::TsSegment>,
+    enc: fringecast_video::H264Encoder,
+    cfg: fringecast_video::VideoConfig,
+    seg: fringecast_video::TsSegmenter,
+    aus: Vec<fringecast_video::AccessUnit>,
+    segments: Vec<fringecast_video::TsSegment>,
     codec_string: String,
     recorder: Option<Recorder>,
 }
@@ -104,7 +104,7 @@ pub struct H264Stage {
 /// the target only when it is finished, removed when the stream ends without finishing it
 /// (an error on the way): a half-written recording never appears under the target's name.
 struct Recorder {
-    writer: Option<fringecast_codec::video::Mp4Writer>,
+    writer: Option<fringecast_video::Mp4Writer>,
     tmp: std::path::PathBuf,
     path: std::path::PathBuf,
 }
@@ -148,7 +148,7 @@ impl std::fmt::Debug for H264Stage {
 
 /// `avc1.PPCCLL` from the first SPS of Annex-B parameter sets.
 pub fn codec_string(parameter_sets: &[u8]) -> String {
-    use fringecast_codec::video::nal::{nal_type, split_annexb};
+    use fringecast_video::nal::{nal_type, split_annexb};
     split_annexb(parameter_sets)
         .into_iter()
         .find(|n| nal_type(n) == 7 && n.len() >= 4)
@@ -163,12 +163,12 @@ impl H264Stage {
         geometry: &fringecast_codec::LayoutGeometry,
         fps: f64,
     ) -> Result<Self, StreamError> {
-        let vs = fringecast_codec::video::VideoSpec::parse(spec)?;
+        let vs = fringecast_video::VideoSpec::parse(spec)?;
         let cfg = vs.config(geometry, fps);
-        let enc = fringecast_codec::video::H264Encoder::new(&cfg)?;
+        let enc = fringecast_video::H264Encoder::new(&cfg)?;
         let codec_string = codec_string(enc.extradata());
         Ok(Self {
-            seg: fringecast_codec::video::TsSegmenter::new(fps),
+            seg: fringecast_video::TsSegmenter::new(fps),
             enc,
             cfg,
             aus: Vec::new(),
@@ -185,7 +185,7 @@ impl H264Stage {
         path: &std::path::Path,
         header: FrameHeader,
     ) -> Result<(), StreamError> {
-        let h = fringecast_codec::video::RecordingHeader::new(header, self.cfg.clone());
+        let h = fringecast_video::RecordingHeader::new(header, self.cfg.clone());
         let name = path
             .file_name()
             .ok_or_else(|| {
@@ -194,7 +194,7 @@ impl H264Stage {
             .to_string_lossy()
             .into_owned();
         let tmp = path.with_file_name(format!(".{name}.{}.part", std::process::id()));
-        let writer = fringecast_codec::video::Mp4Writer::create(&tmp, &self.enc, &h)?;
+        let writer = fringecast_video::Mp4Writer::create(&tmp, &self.enc, &h)?;
         self.recorder = Some(Recorder {
             writer: Some(writer),
             tmp,
@@ -204,7 +204,7 @@ impl H264Stage {
     }
 
     /// The video configuration.
-    pub fn config(&self) -> &fringecast_codec::video::VideoConfig {
+    pub fn config(&self) -> &fringecast_video::VideoConfig {
         &self.cfg
     }
 }
@@ -247,7 +247,7 @@ impl VideoStage for H264Stage {
         true
     }
 
-    fn take_segments(&mut self) -> Vec<fringecast_codec::video::TsSegment> {
+    fn take_segments(&mut self) -> Vec<fringecast_video::TsSegment> {
         std::mem::take(&mut self.segments)
     }
 

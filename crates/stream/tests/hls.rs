@@ -12,14 +12,14 @@ use futures_util::{SinkExt, StreamExt};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio_tungstenite::tungstenite::Message;
 
-use fringecast_codec::video::hls::{parse_playlist, HlsSource, TS_OFFSET};
-use fringecast_codec::video::{VideoReader, CLOCK_HZ};
 use fringecast_codec::{EncodedImage, Encoder, EncoderConfig, FrameLayout};
 use fringecast_core::FringeAxis;
 use fringecast_geometry::{Frame3d, Reconstructor};
 use fringecast_sim::SceneKind;
 use fringecast_stream::protocol::{parse_au_header, InitMessage};
 use fringecast_stream::{serve_on, ServerConfig, Source, SourceSpec, Stream, StreamConfig};
+use fringecast_video::hls::{parse_playlist, HlsSource, TS_OFFSET};
+use fringecast_video::{VideoReader, CLOCK_HZ};
 
 const SUBSCRIBE: &str = r#"{"type":"subscribe","channel":"lowlatency"}"#;
 

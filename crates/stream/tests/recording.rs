@@ -11,11 +11,11 @@ use std::time::Duration;
 use futures_util::{SinkExt, StreamExt};
 use tokio_tungstenite::tungstenite::Message;
 
-use fringecast_codec::video::{AccessUnitSource, H264Decoder, Mp4Reader, VideoReader};
 use fringecast_codec::{EncodedImage, Limits};
 use fringecast_sim::SceneKind;
 use fringecast_stream::protocol::{parse_au_header, InitMessage, FLAG_CONFIG, FLAG_KEY};
 use fringecast_stream::{router, ServerConfig, SourceSpec, Stream, StreamConfig};
+use fringecast_video::{AccessUnitSource, H264Decoder, Mp4Reader, VideoReader};
 
 fn temp_dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("fc-{name}-{}", std::process::id()));
@@ -153,7 +153,7 @@ async fn record_finishes_cleanly_decodes_to_the_sent_frames_and_replays_unchange
     let addr = serve(&stream);
     let (mut ws, init) = subscribe(addr, "sphere").await;
     let g = init.encoding.layout.geometry(init.width, init.height);
-    let vcfg: fringecast_codec::video::VideoConfig =
+    let vcfg: fringecast_video::VideoConfig =
         serde_json::from_value(init.codec["video"].clone()).unwrap();
     // parameter sets, then ~1.5 s of units from a key frame on
     // (the key frames repeat the parameter sets, so a decoder can start there)

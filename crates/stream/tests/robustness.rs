@@ -405,7 +405,7 @@ async fn wait_for_segment(hub: &Hub) -> Option<u64> {
     let deadline = Instant::now() + Duration::from_secs(60);
     while Instant::now() < deadline {
         if let Some(p) = hub.playlist() {
-            let entries = fringecast_codec::video::hls::parse_playlist(&p, 100).ok()?;
+            let entries = fringecast_video::hls::parse_playlist(&p, 100).ok()?;
             return entries.last().map(|e| e.sequence);
         }
         tokio::time::sleep(Duration::from_millis(100)).await;

@@ -555,6 +555,7 @@ pub fn find_frame_header(bytes: &[u8], max_bytes: usize) -> Result<FrameHeader, 
         where_: "an object with codec parameters (format \"fringecast-frame\") as a member, and optionally \"calibration\" beside it",
     })?;
     FrameHeader::from_json(&serde_json::to_vec(&found).unwrap_or_default(), max_bytes)
+        .map_err(VideoError::from)
 }
 
 #[cfg(test)]

@@ -67,7 +67,6 @@ mod planes;
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::VideoError;
 use fringecast_codec::layout::{FrameLayout, LayoutGeometry};
 
 pub use decoder::H264Decoder;

@@ -8,7 +8,6 @@ use clap::Parser;
 use rayon::prelude::*;
 use serde::Serialize;
 
-use fringecast_codec::video::{H264Decoder, H264Encoder, VideoSpec};
 use fringecast_codec::{Decoder, EncodedImage, Encoder, EncoderConfig, FrameLayout};
 use fringecast_core::{CfaPattern, FringeAxis, PatternSet, PhaseShiftGroup};
 use fringecast_geometry::{Frame3d, Reconstructor, SensorConfig, TriangulationMaps};
@@ -17,6 +16,7 @@ use fringecast_phase::unwrap::{jump_fix, two_frequency, TwoFrequency};
 use fringecast_phase::wrap::{wrap, ShiftTable, Wrapped};
 use fringecast_sim::render::Renderer;
 use fringecast_sim::{rig_with_camera, RenderOptions, SceneKind};
+use fringecast_video::{H264Decoder, H264Encoder, VideoSpec};
 
 #[derive(Debug, Parser)]
 pub struct Args {

@@ -7,11 +7,6 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result};
 use clap::Parser;
 
-use fringecast_codec::video::hls::{find_frame_header, parse_playlist, segment_name, HlsSource};
-use fringecast_codec::video::{
-    AccessUnit, AccessUnitSource, H264Encoder, HlsPlaylist, Mp4Reader, Mp4Writer, RecordingHeader,
-    TsSegmenter, VideoReader, VideoSpec,
-};
 use fringecast_codec::{
     compare, decode_frame_bytes, obj_bytes, read, CodecError, Container, Decoder, EncodedImage,
     Encoder, EncoderConfig, ErrorStats, FrameEval, FrameHeader, FrameLayout, Limits, RateStats,
@@ -20,6 +15,11 @@ use fringecast_codec::{
 use fringecast_core::{Calibration, FringeAxis};
 use fringecast_geometry::{Frame3d, Reconstructor, SensorConfig};
 use fringecast_io::{npy, ply, CaptureFolder, StagedDir};
+use fringecast_video::hls::{find_frame_header, parse_playlist, segment_name, HlsSource};
+use fringecast_video::{
+    AccessUnit, AccessUnitSource, H264Encoder, HlsPlaylist, Mp4Reader, Mp4Writer, RecordingHeader,
+    TsSegmenter, VideoReader, VideoSpec,
+};
 
 use super::reconstruct::{load_calibration, read_frame, Buffers};
 
@@ -341,7 +341,7 @@ struct EvalRun {
 struct VecSource(VecDeque<AccessUnit>);
 
 impl AccessUnitSource for VecSource {
-    fn next_access_unit(&mut self) -> Result<Option<AccessUnit>, CodecError> {
+    fn next_access_unit(&mut self) -> Result<Option<AccessUnit>, fringecast_video::VideoError> {
         Ok(self.0.pop_front())
     }
 }
@@ -426,8 +426,7 @@ pub fn eval(a: EvalArgs) -> Result<()> {
     let mut img = EncodedImage::default();
     let mut back = EncodedImage::default();
     let mut decoded = Frame3d::new(w, h);
-    let pts_of =
-        |i: usize| (i as f64 * fringecast_codec::video::CLOCK_HZ as f64 / fps).round() as i64;
+    let pts_of = |i: usize| (i as f64 * fringecast_video::CLOCK_HZ as f64 / fps).round() as i64;
     // Pass 1: the video encodes (the encoders hold frames back; decoding follows in pass 2).
     if runs
         .iter()
@@ -726,7 +725,7 @@ fn encode_video(a: EncodeArgs) -> Result<()> {
 
 fn write_segment(
     hls: &mut Option<(TsSegmenter, HlsPlaylist, PathBuf)>,
-    seg: fringecast_codec::video::TsSegment,
+    seg: fringecast_video::TsSegment,
 ) -> Result<()> {
     if let Some((_, pl, dir)) = hls.as_mut() {
         let name = segment_name(seg.sequence);
