@@ -60,6 +60,9 @@ pub enum CalibError {
     /// An OpenCV FileStorage (YAML/XML) calibration could not be read.
     #[error("OpenCV calibration file: {0}")]
     Yaml(String),
+    /// A calibration file could not be read (missing, too large, not text, not valid JSON).
+    #[error("{0}")]
+    File(String),
     /// A plain-text calibration part (matrix, distortion, pose) could not be imported.
     #[error("calibration import: {0}")]
     Import(String),

@@ -68,6 +68,7 @@ pub mod detect;
 pub mod error;
 pub mod file;
 pub mod import;
+pub mod load;
 pub mod solve;
 pub mod yaml;
 
@@ -76,6 +77,7 @@ pub use correspondence::DecodeOptions;
 pub use detect::CornerRefinement;
 pub use error::CalibError;
 pub use file::{CalibrationFile, FringeInfo};
+pub use load::{capture_calibration, read_any_calibration};
 pub use solve::{
     calibrate, CalibrateOptions, CalibrationReport, CalibrationResult, DistortionModel, View,
     ViewReport,

@@ -1,6 +1,7 @@
 //! The `fringecast` command line: glue over the library crates.
 
 mod cmd;
+mod common;
 mod progress;
 
 use clap::{Parser, Subcommand};
@@ -28,25 +29,25 @@ enum Command {
     /// Calibrate camera + projector from board captures (Zhang & Huang): calibration.json.
     Calibrate(cmd::calibrate::Args),
     /// Camera → projector correspondences (NPY + visualisation) from any absolute pattern set.
-    DecodeCorrespondence(cmd::correspondence::Args),
+    DecodeCorrespondence(cmd::decode_correspondence::Args),
     /// Import a calibration from another tool (OpenCV YAML/XML, text matrices): calibration.json.
-    ImportCalibration(cmd::import_calib::Args),
+    ImportCalibration(cmd::import_calibration::Args),
     /// Write the projector images of a pattern set, for a real rig.
     Patterns(cmd::patterns::Args),
     /// Serve live 3D video streams over HTTP, WebSocket and HLS.
-    Serve(cmd::demo::ServeArgs),
+    Serve(cmd::serve::Args),
     /// The virtual rig end to end, served on 127.0.0.1 (prints the URL).
-    Demo(cmd::demo::DemoArgs),
+    Demo(cmd::demo::Args),
     /// Load/soak run: N low-latency clients on loopback for M seconds; frames, latency, memory, CPU.
-    Soak(cmd::demo::SoakArgs),
+    Soak(cmd::soak::Args),
     /// Per-stage and whole-path speed on in-memory virtual-rig frames.
     Bench(cmd::bench::Args),
     /// Reconstruct a capture and encode every frame as a phase-encoded PNG or JPEG.
-    Encode(cmd::codec::EncodeArgs),
+    Encode(cmd::encode::Args),
     /// Decode phase-encoded frames back to PLY (+ NPY) and texture.
-    Decode(cmd::codec::DecodeArgs),
+    Decode(cmd::decode::Args),
     /// Compression ratio versus OBJ and 3D error of each codec on a capture.
-    Eval(cmd::codec::EvalArgs),
+    Eval(cmd::eval::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -66,15 +67,15 @@ fn main() -> std::process::ExitCode {
         Command::Reconstruct(a) => cmd::reconstruct::run(a),
         Command::Calibrate(a) => cmd::calibrate::run(a),
         Command::Patterns(a) => cmd::patterns::run(a),
-        Command::DecodeCorrespondence(a) => cmd::correspondence::run(a),
-        Command::ImportCalibration(a) => cmd::import_calib::run(a),
-        Command::Serve(a) => cmd::demo::serve(a),
-        Command::Demo(a) => cmd::demo::demo(a),
-        Command::Soak(a) => cmd::demo::soak(a),
+        Command::DecodeCorrespondence(a) => cmd::decode_correspondence::run(a),
+        Command::ImportCalibration(a) => cmd::import_calibration::run(a),
+        Command::Serve(a) => cmd::serve::run(a),
+        Command::Demo(a) => cmd::demo::run(a),
+        Command::Soak(a) => cmd::soak::run(a),
         Command::Bench(a) => cmd::bench::run(a),
-        Command::Encode(a) => cmd::codec::encode(a),
-        Command::Decode(a) => cmd::codec::decode(a),
-        Command::Eval(a) => cmd::codec::eval(a),
+        Command::Encode(a) => cmd::encode::run(a),
+        Command::Decode(a) => cmd::decode::run(a),
+        Command::Eval(a) => cmd::eval::run(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -130,6 +130,7 @@
 pub mod codec;
 pub mod container;
 pub mod error;
+pub mod eval;
 pub mod layout;
 pub mod metrics;
 pub mod obj;

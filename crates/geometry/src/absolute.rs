@@ -39,7 +39,8 @@ pub struct AbsoluteReconstructor {
 }
 
 impl AbsoluteReconstructor {
-    /// Build the decoder and maps. `cfg.min_amplitude`, `min_modulation`, `saturation`,
+    /// Build the decoder and maps. `cfg.min_amplitude`, `min_modulation`, `min_contrast`,
+    /// `min_code_contrast`, `saturation`,
     /// `jump_fix` and `erode` apply; `z_min` and `fast` do not (no geometric constraint, no
     /// fused path).
     pub fn new(
@@ -55,13 +56,14 @@ impl AbsoluteReconstructor {
             .validate()
             .map_err(|e| GeometryError::Patterns(e.to_string()))?;
         crate::pipeline::check_sizes(calib, patterns, width, height)?;
-        let bit_depth = if cfg.saturation > 255.0 { 16 } else { 8 };
         let dc = DecodeConfig {
             min_amplitude: cfg.min_amplitude,
             min_modulation: cfg.min_modulation,
+            min_contrast: cfg.min_contrast,
+            min_code_contrast: cfg.min_code_contrast,
             saturation: cfg.saturation,
             jump_fix: cfg.jump_fix,
-            ..DecodeConfig::for_bit_depth(bit_depth)
+            ..DecodeConfig::default()
         };
         let decoder = Decoder::new(patterns, width, height, dc)?;
         let axes = decoder.axes();

@@ -12,7 +12,7 @@ use fringecast_core::{
 use fringecast_phase::demosaic::{demosaic_mhc, grey_to_rgb};
 use fringecast_phase::unwrap::{jump_fix, two_frequency, TwoFrequency};
 use fringecast_phase::wrap::{wrap, ShiftTable, Wrapped};
-use fringecast_phase::Sample;
+use fringecast_phase::{Sample, Thresholds};
 
 use crate::error::GeometryError;
 use crate::maps::{DepthRangeReport, ReferencePhase, TriangulationMaps};
@@ -26,6 +26,11 @@ pub struct SensorConfig {
     pub min_amplitude: f32,
     /// Smallest data modulation `γ = I''/I'` in both frequencies for a valid pixel.
     pub min_modulation: f32,
+    /// Smallest white − black difference (DN) of a set with both references (absolute
+    /// coding only).
+    pub min_contrast: f32,
+    /// Smallest margin of a Gray-code bit (DN; absolute coding only).
+    pub min_code_contrast: f32,
     /// Sample value at which the sensor clips (255 for 8-bit captures).
     pub saturation: f32,
     /// Apply the 3×3 median jump fix.
@@ -44,12 +49,24 @@ pub struct SensorConfig {
 }
 
 impl Default for SensorConfig {
+    /// [`Thresholds::SENSING`] for 8-bit samples.
     fn default() -> Self {
+        Self::for_capture(Thresholds::SENSING, 8)
+    }
+}
+
+impl SensorConfig {
+    /// The thresholds `t` (8-bit scale, see [`Thresholds`]) for samples of `bit_depth` bits,
+    /// with their saturation and the default options.
+    pub fn for_capture(t: Thresholds, bit_depth: u8) -> Self {
+        let t = t.for_bit_depth(bit_depth);
         Self {
             z_min: None,
-            min_amplitude: 15.0,
-            min_modulation: 0.15,
-            saturation: 255.0,
+            min_amplitude: t.min_amplitude,
+            min_modulation: t.min_modulation,
+            min_contrast: t.min_contrast,
+            min_code_contrast: t.min_code_contrast,
+            saturation: Thresholds::saturation(bit_depth),
             jump_fix: true,
             erode: 1,
             fast: true,

@@ -13,6 +13,32 @@ pub fn write_file(path: &Path, bytes: &[u8]) -> Result<(), IoError> {
     std::fs::write(path, bytes).map_err(|e| IoError::os(path, e))
 }
 
+/// Write the files of one 3D frame into `dir`: `STEM.ply` (the valid points with their
+/// colour), `STEM_texture.png` (RGB8, `width × height`) and, when `xyz_npy`, `STEM_xyz.npy`
+/// (`H×W×3` float32 mm, NaN where invalid). `xyz` holds 3 floats and `texture` 3 bytes per
+/// pixel. The one writer of frame outputs, for `reconstruct` and `decode`.
+pub fn write_frame(
+    dir: &Path,
+    stem: &str,
+    width: usize,
+    height: usize,
+    xyz: &[f32],
+    texture: &[u8],
+    xyz_npy: bool,
+) -> Result<(), IoError> {
+    crate::ply::write_ply(&dir.join(format!("{stem}.ply")), xyz, texture)?;
+    crate::image::write_rgb8(
+        &dir.join(format!("{stem}_texture.png")),
+        width,
+        height,
+        texture,
+    )?;
+    if xyz_npy {
+        crate::npy::write_xyz(&dir.join(format!("{stem}_xyz.npy")), width, height, xyz)?;
+    }
+    Ok(())
+}
+
 /// A staging directory for an output directory.
 #[derive(Debug)]
 pub struct StagedDir {
@@ -133,5 +159,23 @@ mod tests {
         s.commit().unwrap();
         assert!(!t.join("a").exists() && t.join("b").exists());
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+    }
+
+    #[test]
+    fn frame_outputs_are_ply_texture_and_optional_npy() {
+        let dir = tempfile::tempdir().unwrap();
+        let xyz = [1.0, 2.0, 300.0, f32::NAN, f32::NAN, f32::NAN];
+        let tex = [10, 20, 30, 40, 50, 60];
+        write_frame(dir.path(), "frame_000003", 2, 1, &xyz, &tex, false).unwrap();
+        assert!(dir.path().join("frame_000003.ply").is_file());
+        assert!(dir.path().join("frame_000003_texture.png").is_file());
+        assert!(!dir.path().join("frame_000003_xyz.npy").exists());
+        write_frame(dir.path(), "f", 2, 1, &xyz, &tex, true).unwrap();
+        let (w, h, back) = crate::npy::read_xyz(&dir.path().join("f_xyz.npy")).unwrap();
+        assert_eq!((w, h), (2, 1));
+        assert_eq!(&back[..3], &xyz[..3]);
+        assert!(back[3..].iter().all(|v| v.is_nan()));
+        // a texture of the wrong size is refused
+        assert!(write_frame(dir.path(), "g", 2, 1, &xyz, &tex[..3], false).is_err());
     }
 }

@@ -29,7 +29,7 @@ use crate::gray::CodeTable;
 use crate::hierarchical::{single_period, step};
 use crate::unwrap::jump_fix;
 use crate::wrap::{wrap, ShiftTable, Wrapped};
-use crate::Sample;
+use crate::{Sample, Thresholds};
 
 const TWO_PI: f32 = 2.0 * PI;
 
@@ -53,34 +53,30 @@ pub struct DecodeConfig {
 }
 
 impl Default for DecodeConfig {
+    /// [`Thresholds::CORRESPONDENCE`] for 8-bit samples.
     fn default() -> Self {
-        Self {
-            min_amplitude: 5.0,
-            min_modulation: 0.05,
-            min_contrast: 10.0,
-            min_code_contrast: 3.0,
-            max_residual: PI / 2.0,
-            saturation: 255.0,
-            jump_fix: true,
-        }
+        Self::with_thresholds(Thresholds::CORRESPONDENCE, 8)
     }
 }
 
 impl DecodeConfig {
     /// The default thresholds scaled for samples of `bit_depth` bits.
     pub fn for_bit_depth(bit_depth: u8) -> Self {
-        let d = Self::default();
-        if bit_depth > 8 {
-            let k = 257.0;
-            Self {
-                min_amplitude: d.min_amplitude * k,
-                min_contrast: d.min_contrast * k,
-                min_code_contrast: d.min_code_contrast * k,
-                saturation: 65535.0,
-                ..d
-            }
-        } else {
-            d
+        Self::with_thresholds(Thresholds::CORRESPONDENCE, bit_depth)
+    }
+
+    /// `t` (8-bit scale) for samples of `bit_depth` bits, with their saturation, the default
+    /// residual limit and the jump fix.
+    pub fn with_thresholds(t: Thresholds, bit_depth: u8) -> Self {
+        let t = t.for_bit_depth(bit_depth);
+        Self {
+            min_amplitude: t.min_amplitude,
+            min_modulation: t.min_modulation,
+            min_contrast: t.min_contrast,
+            min_code_contrast: t.min_code_contrast,
+            max_residual: PI / 2.0,
+            saturation: Thresholds::saturation(bit_depth),
+            jump_fix: true,
         }
     }
 }

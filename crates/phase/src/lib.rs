@@ -21,10 +21,12 @@ pub mod fastmath;
 pub mod gray;
 pub mod hierarchical;
 pub mod pattern;
+pub mod thresholds;
 pub mod unwrap;
 pub mod wrap;
 
 pub use error::PhaseError;
+pub use thresholds::Thresholds;
 
 /// A pixel sample type that fringe images may have: 8- or 16-bit integers, or `f32`.
 pub trait Sample: Copy + Send + Sync + 'static {

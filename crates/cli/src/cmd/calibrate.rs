@@ -15,85 +15,7 @@ use fringecast_core::{DepthRange, FringeAxis, Plane};
 use fringecast_io::image::{read_grey, GreyImage};
 use fringecast_io::StagedDir;
 
-use super::reconstruct::{read_frame, Buffers};
-use fringecast_sim::board::{calibration_patterns, calibration_poses, BoardRenderer, BoardSpec};
-use fringecast_sim::{default_rig, RenderOptions};
-
-/// The scene name of board captures for `fringecast simulate`.
-pub const CALIBRATION_SCENE: &str = "calibration";
-
-/// Render options of `simulate --scene calibration`.
-#[derive(Debug)]
-pub struct BoardSim<'a> {
-    pub opts: RenderOptions,
-    pub out: &'a Path,
-    pub force: bool,
-}
-
-/// Render the board poses of the virtual rig into a calibration capture folder:
-/// `rig.json` (the true rig), `calib_capture.json`, `pose_NN/img_KK.png` (`img_00` white, then
-/// the fringe images in pattern order) and `pose_NN/truth_corners.json` (true camera and
-/// projector pixels of every corner).
-pub fn simulate_board(s: BoardSim<'_>) -> Result<()> {
-    anyhow::ensure!(
-        s.opts.bayer.is_none(),
-        "--bayer is not supported for --scene calibration (board captures are monochrome)"
-    );
-    let rig = default_rig();
-    let spec = BoardSpec::default();
-    let patterns = calibration_patterns(rig.projector.width, rig.projector.height);
-    let renderer = BoardRenderer::new(&rig, spec, &patterns, s.opts.clone())?;
-    let poses = calibration_poses(&rig, &spec);
-    let names: Vec<String> = (0..poses.len()).map(|i| format!("pose_{i:02}")).collect();
-    let board = BoardGeometry::Chessboard {
-        inner_cols: spec.inner_cols,
-        inner_rows: spec.inner_rows,
-        square_mm: spec.square,
-    };
-    let manifest = CalibCapture::new(
-        rig.camera.width,
-        rig.camera.height,
-        board,
-        patterns,
-        names.clone(),
-    );
-    manifest.validate()?;
-    let out = StagedDir::new(s.out, s.force)?;
-    fringecast_io::write_calibration(&out.join("rig.json"), &rig)?;
-    fringecast_io::output::write_file(
-        &out.join(MANIFEST_NAME),
-        serde_json::to_string_pretty(&manifest)?.as_bytes(),
-    )?;
-    let pb = crate::progress::bar(poses.len() as u64, "simulate");
-    for (i, (frame, name)) in poses.into_iter().zip(&names).enumerate() {
-        let cap = renderer.render(frame, i as u64);
-        let dir = out.join(name);
-        std::fs::create_dir(&dir).with_context(|| format!("creating {}", dir.display()))?;
-        for (k, img) in std::iter::once(&cap.white).chain(&cap.fringes).enumerate() {
-            fringecast_io::image::write_grey8(&dir.join(CalibCapture::image_name(k)), img)?;
-        }
-        let truth = serde_json::json!({
-            "camera_px": cap.camera_corners,
-            "projector_px": cap.projector_corners,
-        });
-        fringecast_io::output::write_file(
-            &dir.join("truth_corners.json"),
-            serde_json::to_string(&truth)?.as_bytes(),
-        )?;
-        pb.inc(1);
-    }
-    pb.finish_and_clear();
-    let path = out.commit()?;
-    tracing::info!(
-        "simulated {} calibration board poses ({}×{} inner corners, {} mm squares) into {}",
-        names.len(),
-        spec.inner_cols,
-        spec.inner_rows,
-        spec.square,
-        path.display()
-    );
-    Ok(())
-}
+use fringecast_io::FrameBuffers;
 
 fn parse_model(s: &str) -> Result<DistortionModel, String> {
     match s {
@@ -179,40 +101,6 @@ pub struct Args {
     force: bool,
 }
 
-/// Write `bytes` to `target` through a hidden sibling, renamed into place only when whole.
-pub(crate) fn write_staged_file(target: &Path, bytes: &[u8], force: bool) -> Result<()> {
-    anyhow::ensure!(
-        force || !target.exists(),
-        "{} already exists (pass --force to replace it)",
-        target.display()
-    );
-    let name = target
-        .file_name()
-        .with_context(|| format!("{}: output path has no file name", target.display()))?
-        .to_string_lossy()
-        .into_owned();
-    let parent = match target.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    anyhow::ensure!(
-        parent.is_dir(),
-        "{}: the output's parent directory does not exist",
-        parent.display()
-    );
-    let tmp = parent.join(format!(".{name}.partial-{}", std::process::id()));
-    let r = fringecast_io::output::write_file(&tmp, bytes)
-        .map_err(anyhow::Error::from)
-        .and_then(|()| {
-            std::fs::rename(&tmp, target)
-                .with_context(|| format!("renaming to {}", target.display()))
-        });
-    if r.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    r
-}
-
 /// Read a calibration capture folder's manifest.
 pub fn read_manifest(dir: &Path) -> Result<CalibCapture> {
     let path = dir.join(MANIFEST_NAME);
@@ -288,7 +176,6 @@ enum CapturePoses {
 /// frame's images without one, is the detection image (scaled to 8 bits).
 fn read_capture_poses(cap: &fringecast_io::CaptureFolder) -> Result<CapturePoses> {
     let m = &cap.manifest;
-    let n = m.images_per_frame();
     let (white_idx, _) = m.patterns.reference_offsets();
     let name = |i: usize| {
         let d = cap.frame_dir(i);
@@ -337,8 +224,8 @@ fn read_capture_poses(cap: &fringecast_io::CaptureFolder) -> Result<CapturePoses
     /// variant `read_frame` fills for this bit depth).
     fn poses<T: fringecast_phase::Sample + Default>(
         cap: &fringecast_io::CaptureFolder,
-        mut bufs: Buffers,
-        get: fn(&mut Buffers) -> Option<&mut Vec<Vec<T>>>,
+        mut bufs: FrameBuffers,
+        get: fn(&mut FrameBuffers) -> Option<&mut Vec<Vec<T>>>,
         name: &dyn Fn(usize) -> String,
         white: Option<usize>,
     ) -> Result<Vec<Pose<T>>> {
@@ -346,7 +233,7 @@ fn read_capture_poses(cap: &fringecast_io::CaptureFolder) -> Result<CapturePoses
         let pb = crate::progress::bar(m.frames as u64, "read");
         let mut out = Vec::with_capacity(m.frames);
         for i in 0..m.frames {
-            read_frame(cap, i, &mut bufs)?;
+            cap.read_frame(i, &mut bufs)?;
             let b = get(&mut bufs).context("image buffers of another bit depth")?;
             let imgs = to_planes(b, m.width, m.height)?;
             let det = detection_image(&imgs, white, m.width, m.height)?;
@@ -359,10 +246,10 @@ fn read_capture_poses(cap: &fringecast_io::CaptureFolder) -> Result<CapturePoses
     Ok(if m.bit_depth == 16 {
         CapturePoses::U16(poses(
             cap,
-            Buffers::U16(vec![Vec::new(); n]),
+            FrameBuffers::U16(Vec::new()),
             |b| match b {
-                Buffers::U16(v) => Some(v),
-                Buffers::U8(_) => None,
+                FrameBuffers::U16(v) => Some(v),
+                FrameBuffers::U8(_) => None,
             },
             &name,
             white_idx,
@@ -370,10 +257,10 @@ fn read_capture_poses(cap: &fringecast_io::CaptureFolder) -> Result<CapturePoses
     } else {
         CapturePoses::U8(poses(
             cap,
-            Buffers::U8(vec![Vec::new(); n]),
+            FrameBuffers::U8(Vec::new()),
             |b| match b {
-                Buffers::U8(v) => Some(v),
-                Buffers::U16(_) => None,
+                FrameBuffers::U8(v) => Some(v),
+                FrameBuffers::U16(_) => None,
             },
             &name,
             white_idx,
@@ -447,7 +334,7 @@ pub fn run(a: Args) -> Result<()> {
         let poses = read_calib_poses(&a.dir, &m)?;
         solve(&a, &m.board, &m.patterns, &poses, m.saturation, depth_range)?
     } else if a.manifest.is_some() || a.dir.join(fringecast_io::capture::MANIFEST).is_file() {
-        let cap = super::correspondence::open_capture(&a.dir, a.manifest.as_deref())?;
+        let cap = fringecast_io::CaptureFolder::open_any(&a.dir, a.manifest.as_deref())?;
         let board = a.board.ok_or_else(|| {
             anyhow::anyhow!(
                 "{}: a capture.json folder does not name the board: pass --board COLSxROWS:SQUARE_MM",
@@ -523,30 +410,10 @@ pub fn run(a: Args) -> Result<()> {
         Some(_) => Some(fringecast_calib::to_opencv_yaml(c)?),
         None => None,
     };
-    write_staged_file(&a.out, json.as_bytes(), a.force)?;
+    crate::common::write_staged_file(&a.out, json.as_bytes(), a.force)?;
     if let (Some(p), Some(y)) = (&a.yaml, &yaml) {
-        write_staged_file(p, y.as_bytes(), a.force)?;
+        crate::common::write_staged_file(p, y.as_bytes(), a.force)?;
     }
     tracing::info!("wrote {}", a.out.display());
     Ok(())
-}
-
-/// Read a calibration file: fringecast JSON (`rig.json`, `calibration.json`) or, for
-/// `.yml`/`.yaml`/`.xml`, OpenCV FileStorage (K1, D1, K2, D2, R, T and image sizes).
-pub fn read_any_calibration(path: &Path) -> Result<fringecast_core::Calibration> {
-    let ext = path
-        .extension()
-        .map(|e| e.to_string_lossy().to_ascii_lowercase());
-    match ext.as_deref() {
-        Some("yml" | "yaml" | "xml") => {
-            let bytes = fringecast_io::limits::read_limited(
-                path,
-                fringecast_calib::yaml::MAX_YAML_BYTES as u64,
-            )?;
-            let text = String::from_utf8(bytes)
-                .with_context(|| format!("{}: not UTF-8 text", path.display()))?;
-            fringecast_calib::from_opencv_yaml(&text).with_context(|| format!("{}", path.display()))
-        }
-        _ => Ok(fringecast_io::read_calibration(path)?),
-    }
 }

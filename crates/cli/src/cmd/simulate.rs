@@ -1,12 +1,15 @@
 //! `fringecast simulate`: render a capture folder with the virtual rig.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use clap::Parser;
 
+use fringecast_calib::capture::MANIFEST_NAME;
+use fringecast_calib::{BoardGeometry, CalibCapture};
 use fringecast_core::{CfaPattern, FringeAxis, PatternSet};
 use fringecast_io::{image, npy, CaptureFolder, CaptureManifest, StagedDir};
+use fringecast_sim::board::{calibration_patterns, calibration_poses, BoardRenderer, BoardSpec};
 use fringecast_sim::render::Renderer;
 use fringecast_sim::{default_rig, RenderOptions, SceneKind};
 
@@ -54,13 +57,13 @@ pub fn paper_patterns() -> PatternSet {
 }
 
 pub fn run(a: Args) -> Result<()> {
-    if a.scene == super::calibrate::CALIBRATION_SCENE {
+    if a.scene == CALIBRATION_SCENE {
         anyhow::ensure!(
             a.frames == 1,
             "--frames does not apply to --scene calibration (it renders a fixed set of board poses)"
         );
         let bayer = a.bayer.as_deref().map(CfaPattern::parse).transpose()?;
-        return super::calibrate::simulate_board(super::calibrate::BoardSim {
+        return simulate_board(BoardSim {
             opts: RenderOptions {
                 noise: a.noise,
                 ambient: a.ambient,
@@ -133,6 +136,82 @@ pub fn run(a: Args) -> Result<()> {
         "simulated {} frame(s) of {:?} into {}",
         a.frames,
         scene.name(),
+        path.display()
+    );
+    Ok(())
+}
+
+/// The scene name of board captures for `fringecast simulate`.
+pub const CALIBRATION_SCENE: &str = "calibration";
+
+/// Render options of `simulate --scene calibration`.
+#[derive(Debug)]
+pub struct BoardSim<'a> {
+    pub opts: RenderOptions,
+    pub out: &'a Path,
+    pub force: bool,
+}
+
+/// Render the board poses of the virtual rig into a calibration capture folder:
+/// `rig.json` (the true rig), `calib_capture.json`, `pose_NN/img_KK.png` (`img_00` white, then
+/// the fringe images in pattern order) and `pose_NN/truth_corners.json` (true camera and
+/// projector pixels of every corner).
+pub fn simulate_board(s: BoardSim<'_>) -> Result<()> {
+    anyhow::ensure!(
+        s.opts.bayer.is_none(),
+        "--bayer is not supported for --scene calibration (board captures are monochrome)"
+    );
+    let rig = default_rig();
+    let spec = BoardSpec::default();
+    let patterns = calibration_patterns(rig.projector.width, rig.projector.height);
+    let renderer = BoardRenderer::new(&rig, spec, &patterns, s.opts.clone())?;
+    let poses = calibration_poses(&rig, &spec);
+    let names: Vec<String> = (0..poses.len()).map(|i| format!("pose_{i:02}")).collect();
+    let board = BoardGeometry::Chessboard {
+        inner_cols: spec.inner_cols,
+        inner_rows: spec.inner_rows,
+        square_mm: spec.square,
+    };
+    let manifest = CalibCapture::new(
+        rig.camera.width,
+        rig.camera.height,
+        board,
+        patterns,
+        names.clone(),
+    );
+    manifest.validate()?;
+    let out = StagedDir::new(s.out, s.force)?;
+    fringecast_io::write_calibration(&out.join("rig.json"), &rig)?;
+    fringecast_io::output::write_file(
+        &out.join(MANIFEST_NAME),
+        serde_json::to_string_pretty(&manifest)?.as_bytes(),
+    )?;
+    let pb = crate::progress::bar(poses.len() as u64, "simulate");
+    for (i, (frame, name)) in poses.into_iter().zip(&names).enumerate() {
+        let cap = renderer.render(frame, i as u64);
+        let dir = out.join(name);
+        std::fs::create_dir(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        for (k, img) in std::iter::once(&cap.white).chain(&cap.fringes).enumerate() {
+            fringecast_io::image::write_grey8(&dir.join(CalibCapture::image_name(k)), img)?;
+        }
+        let truth = serde_json::json!({
+            "camera_px": cap.camera_corners,
+            "projector_px": cap.projector_corners,
+        });
+        fringecast_io::output::write_file(
+            &dir.join("truth_corners.json"),
+            serde_json::to_string(&truth)?.as_bytes(),
+        )?;
+        pb.inc(1);
+    }
+    pb.finish_and_clear();
+    let path = out.commit()?;
+    tracing::info!(
+        "simulated {} calibration board poses ({}×{} inner corners, {} mm squares) into {}",
+        names.len(),
+        spec.inner_cols,
+        spec.inner_rows,
+        spec.square,
         path.display()
     );
     Ok(())

@@ -18,114 +18,47 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::Parser;
 
-use fringecast_io::{npy, CaptureFolder, StagedDir};
-use fringecast_phase::correspondence::{Correspondence, DecodeConfig, Decoder};
+use fringecast_io::{npy, FrameSlices, StagedDir};
+use fringecast_phase::correspondence::{Correspondence, Decoder};
 
-use super::reconstruct::{read_frame, Buffers};
+use crate::common::{CaptureArgs, DecodeThresholdArgs};
 
 #[derive(Debug, Parser)]
 pub struct Args {
-    /// Capture folder.
-    dir: PathBuf,
-    /// The manifest (default: DIR/capture.json).
-    #[arg(long)]
-    manifest: Option<PathBuf>,
+    #[command(flatten)]
+    capture: CaptureArgs,
     /// Output folder.
     #[arg(long)]
     out: PathBuf,
-    /// Smallest fringe amplitude I'' (DN, 8-bit scale).
-    #[arg(long)]
-    min_amplitude: Option<f32>,
-    /// Smallest data modulation I''/I'.
-    #[arg(long)]
-    min_modulation: Option<f32>,
-    /// Smallest white − black difference (DN, 8-bit scale).
-    #[arg(long)]
-    min_contrast: Option<f32>,
-    /// Smallest Gray-code bit margin (DN, 8-bit scale).
-    #[arg(long)]
-    min_code_contrast: Option<f32>,
+    #[command(flatten)]
+    thresholds: DecodeThresholdArgs,
     /// Replace the output folder if it exists.
     #[arg(long)]
     force: bool,
 }
 
-/// Open `dir` with its own `capture.json` or with `manifest`.
-pub fn open_capture(
-    dir: &std::path::Path,
-    manifest: Option<&std::path::Path>,
-) -> Result<CaptureFolder> {
-    Ok(match manifest {
-        Some(m) => CaptureFolder::open_with(dir, m)?,
-        None => CaptureFolder::open(dir)?,
-    })
-}
-
-/// The decoder thresholds for a capture, with the command's overrides (given on the 8-bit
-/// scale; scaled by 257 for 16-bit captures).
-pub fn decode_config(
-    bit_depth: u8,
-    min_amplitude: Option<f32>,
-    min_modulation: Option<f32>,
-    min_contrast: Option<f32>,
-    min_code_contrast: Option<f32>,
-) -> DecodeConfig {
-    let mut c = DecodeConfig::for_bit_depth(bit_depth);
-    let k = if bit_depth > 8 { 257.0 } else { 1.0 };
-    if let Some(v) = min_amplitude {
-        c.min_amplitude = v * k;
-    }
-    if let Some(v) = min_modulation {
-        c.min_modulation = v;
-    }
-    if let Some(v) = min_contrast {
-        c.min_contrast = v * k;
-    }
-    if let Some(v) = min_code_contrast {
-        c.min_code_contrast = v * k;
-    }
-    c
-}
-
 pub fn run(a: Args) -> Result<()> {
-    let cap = open_capture(&a.dir, a.manifest.as_deref())?;
+    let cap = a.capture.open()?;
     let m = cap.manifest.clone();
-    let cfg = decode_config(
-        m.bit_depth,
-        a.min_amplitude,
-        a.min_modulation,
-        a.min_contrast,
-        a.min_code_contrast,
-    );
+    let cfg = a.thresholds.decode_config(m.bit_depth);
     let mut dec = Decoder::new(&m.patterns, m.width, m.height, cfg).with_context(|| {
         format!(
             "the pattern set of {} gives no absolute projector coordinate",
-            a.dir.display()
+            a.capture.dir.display()
         )
     })?;
     cap.check_files()?;
     let out = StagedDir::new(&a.out, a.force)?;
-    let n = m.images_per_frame();
-    let mut bufs = if m.bit_depth == 16 {
-        Buffers::U16(vec![Vec::new(); n])
-    } else {
-        Buffers::U8(vec![Vec::new(); n])
-    };
+    let mut bufs = cap.frame_buffers();
     let (pw, ph) = (m.patterns.projector_width, m.patterns.projector_height);
     let mut corr = Correspondence::default();
     let mut frames = Vec::new();
     let pb = crate::progress::bar(m.frames as u64, "decode");
     for i in 0..m.frames {
-        read_frame(&cap, i, &mut bufs)?;
-        match &bufs {
-            Buffers::U8(b) => {
-                let refs: Vec<&[u8]> = b.iter().map(Vec::as_slice).collect();
-                dec.decode(&refs, &mut corr)?
-            }
-            Buffers::U16(b) => {
-                let refs: Vec<&[u16]> = b.iter().map(Vec::as_slice).collect();
-                dec.decode(&refs, &mut corr)?
-            }
+        cap.read_frame(i, &mut bufs)?;
+        match bufs.as_slices() {
+            FrameSlices::U8(s) => dec.decode(&s, &mut corr)?,
+            FrameSlices::U16(s) => dec.decode(&s, &mut corr)?,
         }
         let np = m.width * m.height;
         let mut xy = vec![f32::NAN; 2 * np];
@@ -195,7 +128,7 @@ pub fn run(a: Args) -> Result<()> {
     }
     pb.finish_and_clear();
     let summary = serde_json::json!({
-        "capture": a.dir,
+        "capture": a.capture.dir,
         "projector": [pw, ph],
         "camera": [m.width, m.height],
         "axes": dec.axes().iter().map(|a| format!("{a:?}").to_lowercase()).collect::<Vec<_>>(),

@@ -128,7 +128,7 @@ pub fn run(a: Args) -> Result<()> {
         },
     };
     let calib = if let Some(p) = &a.opencv {
-        let c = super::calibrate::read_any_calibration(p)?;
+        let c = fringecast_calib::read_any_calibration(p)?;
         import::reinterpret(c, opts).with_context(|| format!("{}", p.display()))?
     } else if let (Some(pc), Some(pp)) = (&a.camera_projection, &a.projector_projection) {
         let cs = a
@@ -211,7 +211,7 @@ pub fn run(a: Args) -> Result<()> {
     };
     let file = CalibrationFile::new(calib.clone(), None, None);
     let text = serde_json::to_string_pretty(&file)?;
-    super::calibrate::write_staged_file(&a.out, text.as_bytes(), a.force)?;
+    crate::common::write_staged_file(&a.out, text.as_bytes(), a.force)?;
     tracing::info!(
         "wrote {} (camera {}×{}, projector {}×{}, baseline {:.1} mm)",
         a.out.display(),

@@ -1,0 +1,104 @@
+//! `fringecast soak`: N low-latency clients on loopback for M seconds.
+
+use anyhow::Result;
+use clap::Parser;
+
+use fringecast_codec::FrameLayout;
+use fringecast_stream::{SourceSpec, Stream};
+
+use crate::common::stream_config;
+
+#[derive(Debug, Parser)]
+pub struct Args {
+    /// The source to stream.
+    #[arg(long, default_value = "sim:bust")]
+    source: String,
+    /// Low-latency WebSocket clients that read everything.
+    #[arg(long, default_value_t = 100)]
+    clients: usize,
+    /// HLS clients (poll the live playlist every 0.5 s, download every new segment).
+    #[arg(long, default_value_t = 0)]
+    hls_clients: usize,
+    /// Extra clients that subscribe and never read.
+    #[arg(long, default_value_t = 1)]
+    stalled: usize,
+    /// How long to run, in seconds.
+    #[arg(long, default_value_t = 60.0)]
+    seconds: f64,
+    /// How long to run, in minutes (instead of --seconds).
+    #[arg(long)]
+    minutes: Option<f64>,
+    /// Frames the virtual rig pre-renders and loops.
+    #[arg(long, default_value_t = 30)]
+    loop_frames: usize,
+    /// Frame layout.
+    #[arg(long, default_value = "luma_tiles")]
+    layout: String,
+    /// Video codec (h264:… or png).
+    #[arg(long, default_value = fringecast_stream::pipeline::DEFAULT_VIDEO)]
+    video: String,
+    /// Print JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(mut a: Args) -> Result<()> {
+    if let Some(m) = a.minutes {
+        a.seconds = m * 60.0;
+    }
+    anyhow::ensure!(
+        a.seconds > 0.0 && a.seconds <= 86_400.0,
+        "--seconds is {}, expected 0 to 86400",
+        a.seconds
+    );
+    anyhow::ensure!(
+        a.clients <= 2000 && a.hls_clients <= 2000,
+        "--clients {} / --hls-clients {}: expected at most 2000 each",
+        a.clients,
+        a.hls_clients
+    );
+    let layout = FrameLayout::parse(&a.layout)?;
+    let spec = SourceSpec::parse(&a.source, a.loop_frames)?;
+    let stream = Stream::start(&spec, &stream_config(layout, &a.video, None))?;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    let cfg = fringecast_stream::soak::SoakConfig {
+        clients: a.clients,
+        stalled: a.stalled,
+        hls_clients: a.hls_clients,
+        duration: std::time::Duration::from_secs_f64(a.seconds),
+    };
+    tracing::info!(
+        "soak: {} WebSocket clients (+{} stalled) and {} HLS clients for {} s on 127.0.0.1",
+        a.clients,
+        a.stalled,
+        a.hls_clients,
+        a.seconds
+    );
+    let r = rt.block_on(fringecast_stream::soak::run(stream.hub.clone(), cfg))?;
+    drop(stream);
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+    } else {
+        println!(
+            "soak {:.0} s, {} WebSocket clients + {} stalled, {} HLS clients\n\
+             pipeline: captured {} / encoded {} frames ({} dropped)\n\
+             WebSocket: {} units received ({:.1} per client per second), {} reported lost, {} clients failed\n\
+             latency capture → published: p50 {:.1} ms, p95 {:.1} ms (stages: queue {:.1}, sensing {:.1}, frame encoding {:.1}, video encoding {:.1} ms)\n\
+             latency capture → client: p50 {:.1} ms, p95 {:.1} ms, max {:.1} ms\n\
+             HLS: {} segments ({:.1} per client per minute), {:.1} MB, {} errors, {:.2} segments behind live at the end\n\
+             memory: RSS {:.0} → {:.0} MiB (max {:.0}); CPU {:.1} s ({:.2} cores)",
+            r.seconds, r.clients, r.stalled, r.hls_clients,
+            r.frames_captured, r.frames_encoded, r.frames_dropped_pipeline,
+            r.units_received_total, r.units_per_client_per_second, r.units_dropped_reported, r.clients_failed,
+            r.publish_latency_ms_p50, r.publish_latency_ms_p95,
+            r.stage_ms_mean[0], r.stage_ms_mean[1], r.stage_ms_mean[2], r.stage_ms_mean[3],
+            r.latency_ms_p50, r.latency_ms_p95, r.latency_ms_max,
+            r.hls_segments_total, r.hls_segments_per_client_per_minute, r.hls_bytes_total as f64 / 1e6, r.hls_errors, r.hls_lag_segments,
+            r.rss_mib_start, r.rss_mib_end, r.rss_mib_max, r.cpu_seconds, r.cpu_cores_used
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,364 @@
+//! What several commands share: the capture and sensing arguments (one set of defaults, from
+//! [`fringecast_phase::Thresholds`]), and a capture folder sensed frame by frame through the
+//! one sensing entry point, [`fringecast_geometry::Sensor`].
+//!
+//! No command module imports another; they all use this module and the library crates.
+
+use std::path::{Path, PathBuf};
+
+use std::sync::Arc;
+
+use anyhow::{Context, Result};
+use clap::Args;
+
+use fringecast_codec::video::VideoSpec;
+use fringecast_codec::{EncoderConfig, FrameLayout, TextureMode};
+use fringecast_core::{Calibration, FringeAxis};
+use fringecast_geometry::{Frame3d, FrameStats, Sensor, SensorConfig};
+use fringecast_io::{CaptureFolder, FrameBuffers, FrameSlices};
+use fringecast_phase::correspondence::DecodeConfig;
+use fringecast_phase::Thresholds;
+use fringecast_stream::{ServerConfig, SourceSpec, Stream, StreamConfig};
+
+/// A capture folder and how to read it: `DIR` with `DIR/capture.json`, or `--manifest FILE`.
+#[derive(Debug, Args)]
+pub struct CaptureArgs {
+    /// Capture folder (with capture.json, or described by --manifest).
+    pub dir: PathBuf,
+    /// The manifest (default: DIR/capture.json), for folders made by other tools.
+    #[arg(long)]
+    pub manifest: Option<PathBuf>,
+}
+
+impl CaptureArgs {
+    /// Open the capture folder.
+    pub fn open(&self) -> Result<CaptureFolder> {
+        Ok(CaptureFolder::open_any(
+            &self.dir,
+            self.manifest.as_deref(),
+        )?)
+    }
+}
+
+/// The mask thresholds of 3D sensing, on the 8-bit scale (scaled by 257 for 16-bit
+/// captures). The defaults are [`Thresholds::SENSING`].
+#[derive(Clone, Debug, Args)]
+pub struct SensingArgs {
+    /// Smallest fringe amplitude I'' (DN, 8-bit scale) for a valid pixel.
+    #[arg(long, default_value_t = Thresholds::SENSING.min_amplitude)]
+    pub min_amplitude: f32,
+    /// Smallest data modulation I''/I' for a valid pixel.
+    #[arg(long, default_value_t = Thresholds::SENSING.min_modulation)]
+    pub min_modulation: f32,
+    /// Smallest white − black difference (DN, 8-bit scale; sets with both references).
+    #[arg(long, default_value_t = Thresholds::SENSING.min_contrast)]
+    pub min_contrast: f32,
+    /// Smallest Gray-code bit margin (DN, 8-bit scale; sets with a Gray code).
+    #[arg(long, default_value_t = Thresholds::SENSING.min_code_contrast)]
+    pub min_code_contrast: f32,
+    /// Erode the valid mask by this many pixels (removes mixed pixels at edges).
+    #[arg(long, default_value_t = 1)]
+    pub erode: usize,
+}
+
+impl SensingArgs {
+    /// The thresholds given (8-bit scale).
+    pub fn thresholds(&self) -> Thresholds {
+        Thresholds {
+            min_amplitude: self.min_amplitude,
+            min_modulation: self.min_modulation,
+            min_contrast: self.min_contrast,
+            min_code_contrast: self.min_code_contrast,
+        }
+    }
+
+    /// The sensor configuration for a capture of `bit_depth` bits.
+    pub fn sensor_config(&self, bit_depth: u8, z_min: Option<f64>) -> SensorConfig {
+        SensorConfig {
+            z_min,
+            erode: self.erode,
+            ..SensorConfig::for_capture(self.thresholds(), bit_depth)
+        }
+    }
+}
+
+/// The mask thresholds of correspondence decoding, on the 8-bit scale. The defaults are
+/// [`Thresholds::CORRESPONDENCE`] (lower amplitude and modulation than 3D sensing, for
+/// coverage; the contrast thresholds are the same).
+#[derive(Clone, Debug, Args)]
+pub struct DecodeThresholdArgs {
+    /// Smallest fringe amplitude I'' (DN, 8-bit scale).
+    #[arg(long, default_value_t = Thresholds::CORRESPONDENCE.min_amplitude)]
+    pub min_amplitude: f32,
+    /// Smallest data modulation I''/I'.
+    #[arg(long, default_value_t = Thresholds::CORRESPONDENCE.min_modulation)]
+    pub min_modulation: f32,
+    /// Smallest white − black difference (DN, 8-bit scale).
+    #[arg(long, default_value_t = Thresholds::CORRESPONDENCE.min_contrast)]
+    pub min_contrast: f32,
+    /// Smallest Gray-code bit margin (DN, 8-bit scale).
+    #[arg(long, default_value_t = Thresholds::CORRESPONDENCE.min_code_contrast)]
+    pub min_code_contrast: f32,
+}
+
+impl DecodeThresholdArgs {
+    /// The decoder configuration for a capture of `bit_depth` bits.
+    pub fn decode_config(&self, bit_depth: u8) -> DecodeConfig {
+        DecodeConfig::with_thresholds(
+            Thresholds {
+                min_amplitude: self.min_amplitude,
+                min_modulation: self.min_modulation,
+                min_contrast: self.min_contrast,
+                min_code_contrast: self.min_code_contrast,
+            },
+            bit_depth,
+        )
+    }
+}
+
+/// The calibration of a capture: `--calib FILE` (any format), else `DIR/rig.json`.
+pub fn load_calibration(dir: &Path, calib: Option<&Path>) -> Result<(PathBuf, Calibration)> {
+    Ok(fringecast_calib::capture_calibration(dir, calib)?)
+}
+
+/// A capture folder sensed frame by frame into one reused [`Frame3d`].
+pub struct SensedCapture {
+    pub cap: CaptureFolder,
+    pub calib_path: PathBuf,
+    pub calib: Calibration,
+    pub sensor: Sensor,
+    pub frame: Frame3d,
+    bufs: FrameBuffers,
+}
+
+impl SensedCapture {
+    /// Open the capture, read its calibration (`calib`, else `DIR/rig.json`), build the
+    /// sensor for its pattern set and check that every image file exists.
+    pub fn open(
+        capture: &CaptureArgs,
+        calib: Option<&Path>,
+        sensing: &SensingArgs,
+        z_min: Option<f64>,
+    ) -> Result<Self> {
+        let cap = capture.open()?;
+        let m = &cap.manifest;
+        let (calib_path, calib) = load_calibration(&capture.dir, calib)?;
+        let cfg = sensing.sensor_config(m.bit_depth, z_min);
+        let sensor = Sensor::new(&calib, &m.patterns, m.width, m.height, m.bayer, cfg)
+            .with_context(|| {
+                format!(
+                    "calibration {} does not fit capture {}",
+                    calib_path.display(),
+                    capture.dir.display()
+                )
+            })?;
+        cap.check_files()?;
+        Ok(Self {
+            frame: Frame3d::new(m.width, m.height),
+            bufs: cap.frame_buffers(),
+            cap,
+            calib_path,
+            calib,
+            sensor,
+        })
+    }
+
+    /// Read frame `i` and sense it into `self.frame`.
+    pub fn sense(&mut self, i: usize) -> Result<FrameStats> {
+        self.cap.read_frame(i, &mut self.bufs)?;
+        Ok(match self.bufs.as_slices() {
+            FrameSlices::U8(s) => self.sensor.process(&s, &mut self.frame)?,
+            FrameSlices::U16(s) => self.sensor.process(&s, &mut self.frame)?,
+        })
+    }
+}
+
+/// Write a whole file through a hidden sibling and a rename, refusing to replace `target`
+/// unless `force`.
+pub fn write_staged_file(target: &Path, bytes: &[u8], force: bool) -> Result<()> {
+    anyhow::ensure!(
+        force || !target.exists(),
+        "{} already exists (pass --force to replace it)",
+        target.display()
+    );
+    let name = target
+        .file_name()
+        .with_context(|| format!("{}: output path has no file name", target.display()))?
+        .to_string_lossy()
+        .into_owned();
+    let parent = match target.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    anyhow::ensure!(
+        parent.is_dir(),
+        "{}: the output's parent directory does not exist",
+        parent.display()
+    );
+    let tmp = parent.join(format!(".{name}.partial-{}", std::process::id()));
+    let r = fringecast_io::output::write_file(&tmp, bytes)
+        .map_err(anyhow::Error::from)
+        .and_then(|()| {
+            std::fs::rename(&tmp, target)
+                .with_context(|| format!("renaming to {}", target.display()))
+        });
+    if r.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    r
+}
+
+// ---- serving (serve, demo, soak) ----
+
+#[derive(Debug, clap::Args)]
+pub struct ServeArgs {
+    /// A source: sim:SCENE or sim:SCENE@WxH (the virtual rig: sphere, steps, bust; 640×480 unless
+    /// a camera size is given), a capture folder, or a
+    /// recording (rec.mp4 from --record or `fringecast encode`, replayed as it is, looped);
+    /// give it more than once for several streams.
+    #[arg(long, default_values_t = vec!["sim:bust".to_string()])]
+    pub source: Vec<String>,
+    /// Address to serve on (loopback unless told otherwise).
+    #[arg(long, default_value = "127.0.0.1:8080")]
+    pub listen: String,
+    /// Frames the virtual rig pre-renders and loops.
+    #[arg(long, default_value_t = 60)]
+    pub loop_frames: usize,
+    /// Frame layout of the encoded video (paper, luma_tiles, paper_mosaic, luma_tiles_dual).
+    #[arg(long, default_value = "luma_tiles")]
+    pub layout: String,
+    /// Require this token on every endpoint (Authorization: Bearer TOKEN or ?token=TOKEN).
+    #[arg(long)]
+    pub token: Option<String>,
+    /// Most WebSocket connections from one address.
+    #[arg(long, default_value_t = 128)]
+    pub max_clients_per_ip: usize,
+    /// Video codec: an h264:… specification (see `fringecast encode --help`) or `png` (lossless
+    /// frames, low-latency channel only).
+    #[arg(long, default_value = fringecast_stream::pipeline::DEFAULT_VIDEO)]
+    pub video: String,
+    /// Record the (first) stream to this MP4, finished on Ctrl-C/SIGTERM.
+    #[arg(long)]
+    pub record: Option<std::path::PathBuf>,
+}
+
+/// The stream options of `serve`, `demo` and `soak`.
+pub fn stream_config(
+    layout: FrameLayout,
+    video: &str,
+    record: Option<std::path::PathBuf>,
+) -> StreamConfig {
+    StreamConfig {
+        layout,
+        video: (video != "png").then(|| video.to_string()),
+        record,
+        ..Default::default()
+    }
+}
+
+/// Serve the sources of `a` until stopped (`serve` and `demo`).
+pub fn serve(a: ServeArgs) -> Result<()> {
+    let layout = FrameLayout::parse(&a.layout)?;
+    let mut streams = Vec::new();
+    for s in &a.source {
+        let spec = SourceSpec::parse(s, a.loop_frames)?;
+        tracing::info!("loading source {s}…");
+        let record = if streams.is_empty() {
+            a.record.clone()
+        } else {
+            None
+        };
+        let st = Stream::start(&spec, &stream_config(layout, &a.video, record))?;
+        anyhow::ensure!(
+            streams.iter().all(|o: &Stream| o.hub.id != st.hub.id),
+            "two sources have the id {:?}",
+            st.hub.id
+        );
+        streams.push(st);
+    }
+    let hubs: Vec<_> = streams.iter().map(|s| s.hub.clone()).collect();
+    let cfg = ServerConfig {
+        token: a.token.clone(),
+        max_ws_per_ip: a.max_clients_per_ip,
+        ..Default::default()
+    };
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    let token = a.token.clone();
+    rt.block_on(fringecast_stream::serve(&a.listen, hubs, cfg, |addr| {
+        let q = token
+            .as_deref()
+            .map(|t| format!("?token={t}"))
+            .unwrap_or_default();
+        println!(
+            "fringecast: serving {} stream(s) at http://{addr}/{q} (Ctrl-C to stop)",
+            a.source.len()
+        );
+    }))?;
+    drop(Arc::new(streams));
+    Ok(())
+}
+
+// ---- the frame codec (encode, eval) ----
+
+/// Codec options shared by `encode` and `eval`.
+#[derive(Debug, Args)]
+pub struct CodecOpts {
+    /// Frame layout: paper, luma_tiles, luma_tiles_dual or paper_mosaic.
+    #[arg(long, default_value = "paper")]
+    pub layout: String,
+    /// Scale s (default T2/T1 + 1.1).
+    #[arg(long)]
+    pub scale: Option<f64>,
+    /// Store the raw Bayer value (colour captures) instead of grey texture.
+    #[arg(long)]
+    pub grey_texture: bool,
+    /// Fine factor k of luma_tiles_dual (default 4).
+    #[arg(long)]
+    pub fine: Option<f64>,
+}
+
+/// The frame encoder configuration for a sensed capture: the fringe axis and periods of its
+/// pattern set, the texture of its camera, and the options.
+pub fn encoder_config(sc: &SensedCapture, o: &CodecOpts) -> Result<EncoderConfig> {
+    let m = &sc.cap.manifest;
+    let periods: Vec<(FringeAxis, f64)> = m
+        .patterns
+        .groups
+        .iter()
+        .filter_map(|g| g.as_phase_shift().map(|p| (p.axis, p.period)))
+        .collect();
+    let axis = periods.first().map(|p| p.0).unwrap_or(FringeAxis::X);
+    let t1 = sc.sensor.period();
+    let t2 = periods.iter().map(|p| p.1).fold(t1, f64::max);
+    let layout = FrameLayout::parse(&o.layout)?;
+    let texture = match (m.bayer, o.grey_texture) {
+        (Some(cfa), false) => TextureMode::Bayer { cfa },
+        _ => TextureMode::Grey,
+    };
+    let mut cfg = EncoderConfig {
+        scale: o.scale,
+        texture,
+        ..EncoderConfig::new(layout, axis, t1, t2)
+    };
+    if let Some(k) = o.fine {
+        cfg.fine_factor = k;
+    }
+    Ok(cfg)
+}
+
+/// `base` with the layout and fine factor a video specification overrides.
+pub fn encoder_config_for(base: &EncoderConfig, spec: Option<&VideoSpec>) -> EncoderConfig {
+    let mut c = base.clone();
+    if let Some(s) = spec {
+        if let Some(l) = s.layout {
+            c.layout = l;
+        }
+        if let Some(k) = s.fine_factor {
+            c.fine_factor = k;
+        }
+    }
+    c
+}

@@ -1,0 +1,95 @@
+//! The validity thresholds of sensing, defined once for every command and library user.
+//!
+//! Thresholds are given on the **8-bit scale** (digital numbers of an 8-bit sensor);
+//! [`Thresholds::for_bit_depth`] scales the DN thresholds by 257 for 16-bit samples (the
+//! modulation, a ratio, is not scaled). [`Thresholds::saturation`] is the clipping value of
+//! each sample type.
+//!
+//! There are two presets, because two kinds of output are made:
+//!
+//! * [`Thresholds::SENSING`] — 3D sensing (`reconstruct`, `encode`, `eval`, the server's
+//!   pipeline, `fringecast_geometry::SensorConfig::default`): a pixel becomes a 3D point, so
+//!   the fringe amplitude and modulation must be high enough for millimetre-class depth;
+//! * [`Thresholds::CORRESPONDENCE`] — camera → projector maps (`decode-correspondence`,
+//!   [`crate::correspondence::DecodeConfig::default`]): coverage matters more than per-pixel
+//!   noise (the maps of real captures are checked for coverage and smoothness, and dim
+//!   surfaces must still decode).
+//!
+//! Both share the contrast thresholds of the references and of the code bits.
+
+/// The mask thresholds of a pixel (8-bit scale unless scaled by [`Self::for_bit_depth`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Thresholds {
+    /// Smallest fringe amplitude `I''` (DN) in every phase group.
+    pub min_amplitude: f32,
+    /// Smallest data modulation `I''/I'` in every phase group.
+    pub min_modulation: f32,
+    /// Smallest white − black difference (DN), when the set has both references.
+    pub min_contrast: f32,
+    /// Smallest margin of a code bit (DN): image − inverse, or image − threshold.
+    pub min_code_contrast: f32,
+}
+
+impl Thresholds {
+    /// 3D sensing: reconstruct, encode, eval, the server.
+    pub const SENSING: Self = Self {
+        min_amplitude: 15.0,
+        min_modulation: 0.15,
+        min_contrast: 10.0,
+        min_code_contrast: 3.0,
+    };
+
+    /// Camera → projector correspondences: decode-correspondence.
+    pub const CORRESPONDENCE: Self = Self {
+        min_amplitude: 5.0,
+        min_modulation: 0.05,
+        min_contrast: 10.0,
+        min_code_contrast: 3.0,
+    };
+
+    /// The factor from the 8-bit scale to samples of `bit_depth` bits: 1, or 257 above 8 bits.
+    pub fn dn_scale(bit_depth: u8) -> f32 {
+        if bit_depth > 8 {
+            257.0
+        } else {
+            1.0
+        }
+    }
+
+    /// The clipping value of samples of `bit_depth` bits: 255, or 65535 above 8 bits.
+    pub fn saturation(bit_depth: u8) -> f32 {
+        if bit_depth > 8 {
+            65535.0
+        } else {
+            255.0
+        }
+    }
+
+    /// These thresholds (8-bit scale) for samples of `bit_depth` bits.
+    pub fn for_bit_depth(self, bit_depth: u8) -> Self {
+        let k = Self::dn_scale(bit_depth);
+        Self {
+            min_amplitude: self.min_amplitude * k,
+            min_modulation: self.min_modulation,
+            min_contrast: self.min_contrast * k,
+            min_code_contrast: self.min_code_contrast * k,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sixteen_bit_scales_the_dn_thresholds_only() {
+        let t = Thresholds::SENSING.for_bit_depth(16);
+        assert_eq!(t.min_amplitude, 15.0 * 257.0);
+        assert_eq!(t.min_contrast, 10.0 * 257.0);
+        assert_eq!(t.min_code_contrast, 3.0 * 257.0);
+        assert_eq!(t.min_modulation, 0.15);
+        assert_eq!(Thresholds::SENSING.for_bit_depth(8), Thresholds::SENSING);
+        assert_eq!(Thresholds::saturation(8), 255.0);
+        assert_eq!(Thresholds::saturation(16), 65535.0);
+    }
+}
