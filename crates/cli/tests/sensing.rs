@@ -1,5 +1,7 @@
 //! One set of sensing thresholds for every command that senses: the same capture (one
-//! virtual-rig frame, Gray code + phase shift with white and black references, 8-bit PNG)
+//! virtual-rig frame, 8-bit PNG: a 2-bit Gray code of 380-pixel cells, three-step phase shifts
+//! at 380 and 36 pixels, white and black references — absolute for the correspondence
+//! decoder, two periods for the frame codec)
 //! gives the same valid-pixel count through `reconstruct`, `encode` and
 //! `decode-correspondence` when their thresholds are equal; `reconstruct` and `encode` share
 //! their defaults; and `--help` shows every default.
@@ -23,7 +25,8 @@ fn set() -> PatternSet {
         projector_width: 1140,
         projector_height: 912,
         groups: vec![
-            PatternGroup::GrayCode(GrayCodeGroup::new(FringeAxis::X, 5, 36.0)),
+            PatternGroup::GrayCode(GrayCodeGroup::new(FringeAxis::X, 2, 380.0)),
+            PatternGroup::PhaseShift(PhaseShiftGroup::new(FringeAxis::X, 380.0, 3)),
             PatternGroup::PhaseShift(PhaseShiftGroup::new(FringeAxis::X, 36.0, 3)),
             PatternGroup::White,
             PatternGroup::Black,

@@ -13,7 +13,6 @@ use fringecast_calib::{
 };
 use fringecast_core::{DepthRange, FringeAxis, Plane};
 use fringecast_io::image::{read_grey, GreyImage};
-use fringecast_io::StagedDir;
 
 use fringecast_io::FrameBuffers;
 
