@@ -129,6 +129,7 @@
 pub mod codec;
 pub mod container;
 pub mod error;
+pub mod eval;
 pub mod layout;
 pub mod metrics;
 pub mod obj;
