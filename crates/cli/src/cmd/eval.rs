@@ -12,7 +12,7 @@ use fringecast_codec::eval::{EvalRun, VideoCodec, MBPS_FPS};
 use fringecast_codec::{compare, obj_bytes, CodecError, Container, EncodedImage, FrameLayout};
 use fringecast_io::npy;
 use fringecast_video::{
-    AccessUnit, AccessUnitSource, H264Encoder, VideoReader, VideoSpec, CLOCK_HZ,
+    AccessUnit, AccessUnitSource, H264Encoder, VideoError, VideoReader, VideoSpec, CLOCK_HZ,
 };
 
 use crate::common::{
@@ -51,7 +51,7 @@ pub struct Args {
 struct VecSource(VecDeque<AccessUnit>);
 
 impl AccessUnitSource for VecSource {
-    fn next_access_unit(&mut self) -> Result<Option<AccessUnit>, CodecError> {
+    fn next_access_unit(&mut self) -> Result<Option<AccessUnit>, VideoError> {
         Ok(self.0.pop_front())
     }
 }
@@ -77,14 +77,22 @@ fn other(message: String) -> CodecError {
     CodecError::Video(message)
 }
 
+/// A video error as the eval harness's error (the frame codec's own errors pass through).
+fn cv(e: VideoError) -> CodecError {
+    match e {
+        VideoError::Codec(c) => c,
+        e => CodecError::Video(e.to_string()),
+    }
+}
+
 impl VideoCodec for H264Run {
     fn encode(&mut self, image: &EncodedImage, index: usize) -> Result<(), CodecError> {
         let pts = self.pts_of(index);
-        self.venc.encode(image, pts, &mut self.aus)
+        self.venc.encode(image, pts, &mut self.aus).map_err(cv)
     }
 
     fn finish(&mut self, frames: usize) -> Result<(), CodecError> {
-        self.venc.flush(&mut self.aus)?;
+        self.venc.flush(&mut self.aus).map_err(cv)?;
         if self.aus.len() != frames {
             return Err(other(format!(
                 "{}: {} access units for {frames} frames",
@@ -96,7 +104,7 @@ impl VideoCodec for H264Run {
             self.bytes_by_pts.insert(au.pts, au.data.len());
         }
         let src = VecSource(std::mem::take(&mut self.aus).into());
-        self.reader = Some(VideoReader::new(src, &self.geometry)?);
+        self.reader = Some(VideoReader::new(src, &self.geometry).map_err(cv)?);
         Ok(())
     }
 
@@ -109,7 +117,8 @@ impl VideoCodec for H264Run {
             ))
         })?;
         let pts = rd
-            .next_image(out)?
+            .next_image(out)
+            .map_err(cv)?
             .ok_or_else(|| other(format!("{}: the video ended at frame {index}", self.name)))?;
         if pts != want {
             return Err(other(format!(
