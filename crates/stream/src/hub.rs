@@ -66,6 +66,8 @@ pub struct Hub {
     pub layout: String,
     pub hls_enabled: bool,
     pub metrics: Metrics,
+    /// Live, stalled or down (see [`crate::state`]).
+    pub health: crate::state::Health,
     tx: broadcast::Sender<Arc<AccessUnit>>,
     config: Mutex<Option<Arc<AccessUnit>>>,
     hls: Mutex<HlsWindow>,
@@ -101,6 +103,7 @@ impl Hub {
             layout,
             hls_enabled,
             metrics: Metrics::default(),
+            health: crate::state::Health::new(),
             tx,
             config: Mutex::new(None),
             hls: Mutex::new(HlsWindow::default()),

@@ -7,6 +7,7 @@
 //! broadcast ring; a client that falls behind loses access units, is told how many, and
 //! resumes at the next key frame.
 
+pub mod capture;
 pub mod hub;
 pub mod pipeline;
 pub mod protocol;
@@ -14,13 +15,16 @@ pub mod replay;
 pub mod server;
 pub mod soak;
 pub mod source;
+pub mod state;
 pub mod video;
 pub mod web;
 
+pub use capture::{CaptureEvent, CaptureImages, CaptureSource, Pacer, SourceInfo};
 pub use hub::{Hub, Metrics};
 pub use pipeline::{Stream, StreamConfig};
 pub use server::{router, serve, serve_on, ServerConfig};
 pub use source::{Capture, Source, SourceSpec};
+pub use state::StreamState;
 
 /// Errors of sources, pipelines and the server.
 #[derive(Debug, thiserror::Error)]
@@ -44,4 +48,7 @@ pub enum StreamError {
     Server(#[source] std::io::Error),
     #[error("{0}")]
     Config(String),
+    /// A capture source reported [`CaptureEvent::End`].
+    #[error("the source has no more frames")]
+    SourceEnded,
 }

@@ -1,21 +1,30 @@
-//! One live stream: a capture thread paced at the source's frame rate, a processing thread
-//! (sensing → frame encoding) and a video thread (video encoding → publishing), joined by
-//! bounded queues, so that sensing of one frame overlaps video encoding of the one before. When
-//! processing falls behind, the capture thread drops frames (counted) instead of queueing them.
+//! One live stream, built from named stages on their own threads joined by bounded queues:
+//!
+//! * **capture** — takes frames from a [`CaptureSource`] (a replayed source paced at its frame
+//!   rate, or a live rig that paces itself) and hands them on as [`Captured`]; when sensing
+//!   falls behind it drops frames (counted) instead of queueing them;
+//! * **sense** — absolute phase → 3D → frame encoding, handing on [`Sensed`];
+//! * **video** — video encoding → publishing to the stream's [`Hub`].
+//!
+//! Sensing of one frame overlaps video encoding of the one before. A stage that fails (returns
+//! an error, panics, or ends while the stream runs) marks the stream `down` with the stage and
+//! the reason ([`crate::state`]); the stages after it end with it.
 
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::mpsc::{sync_channel, TrySendError};
+use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TrySendError};
 use std::sync::Arc;
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Instant, SystemTime, UNIX_EPOCH};
 
 use fringecast_codec::{
     EncodedImage, Encoder, EncoderConfig, FrameHeader, FrameLayout, TextureMode,
 };
-use fringecast_core::Plane;
+use fringecast_core::{FringeAxis, PatternSet};
 use fringecast_geometry::{Frame3d, Reconstructor, SensorConfig};
+use fringecast_io::FrameSlices;
 
-use crate::hub::{AccessUnit, Hub};
-use crate::protocol::{InitMessage, FLAG_CONFIG, FLAG_KEY, FLAG_PNG, PROTOCOL_VERSION};
+use crate::capture::{CaptureEvent, CaptureImages, CaptureSource, Pacer};
+use crate::hub::{AccessUnit, Hub, Segment};
+use crate::protocol::{InitMessage, FLAG_CONFIG, FLAG_KEY, FLAG_PNG};
 use crate::source::{Source, SourceSpec};
 use crate::video::{H264Stage, PngStage, Unit, VideoStage};
 use crate::StreamError;
@@ -61,10 +70,71 @@ pub struct Stream {
 }
 
 fn now_us() -> u64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
+    micros_since_epoch(SystemTime::now())
+}
+
+fn micros_since_epoch(t: SystemTime) -> u64 {
+    t.duration_since(UNIX_EPOCH)
         .map(|d| d.as_micros() as u64)
         .unwrap_or(0)
+}
+
+/// One 3D frame's captures, from the capture stage to the sense stage.
+#[derive(Debug)]
+pub struct Captured {
+    pub index: u64,
+    pub images: CaptureImages,
+    /// When the capture stage received the frame (for the stage latencies).
+    pub received: Instant,
+    /// Capture time, µs since the Unix epoch (sent to clients).
+    pub capture_us: u64,
+}
+
+/// One frame-encoded image, from the sense stage to the video stage.
+#[derive(Debug)]
+pub struct Sensed {
+    pub index: u64,
+    pub image: EncodedImage,
+    pub received: Instant,
+    pub capture_us: u64,
+    /// When sensing started, when it ended and when frame encoding ended.
+    pub sense_start: Instant,
+    pub sensed: Instant,
+    pub encoded: Instant,
+}
+
+/// Run `body` as stage `stage` of the stream on its own thread. An error, a panic, or
+/// `Err(StreamError::SourceEnded)` while the stream is not stopping marks the stream down with
+/// the stage and the reason; `Ok` means the stage ended because its neighbour did (which
+/// records its own reason) or the stream stops.
+pub(crate) fn spawn_stage(
+    stage: &'static str,
+    hub: &Arc<Hub>,
+    stop: &Arc<AtomicBool>,
+    body: impl FnOnce() -> Result<(), StreamError> + Send + 'static,
+) -> Result<std::thread::JoinHandle<()>, StreamError> {
+    struct OnPanic<'a>(&'a Hub, &'static str);
+    impl Drop for OnPanic<'_> {
+        fn drop(&mut self) {
+            if std::thread::panicking() {
+                tracing::error!("stream {}: the {} stage panicked", self.0.id, self.1);
+                self.0.health.set_down(self.1, "the stage panicked");
+            }
+        }
+    }
+    let (hub, stop) = (hub.clone(), stop.clone());
+    std::thread::Builder::new()
+        .name(format!("{stage}-{}", hub.id))
+        .spawn(move || {
+            let _guard = OnPanic(&hub, stage);
+            if let Err(e) = body() {
+                tracing::error!("stream {}: the {stage} stage failed: {e}", hub.id);
+                if !stop.load(Ordering::Relaxed) {
+                    hub.health.set_down(stage, &e.to_string());
+                }
+            }
+        })
+        .map_err(StreamError::Server)
 }
 
 impl Stream {
@@ -81,34 +151,49 @@ impl Stream {
             let rec = crate::replay::Recording::open(path)?;
             return Self::start_replay(spec.id(), rec, cfg);
         }
-        let src = Source::load(spec)?;
-        Self::start_with(spec.id(), src, cfg)
+        let src = crate::source::open(spec)?;
+        Self::start_source(spec.id(), src, cfg)
     }
 
-    /// Start the pipeline on a loaded source.
+    /// Start the pipeline on a loaded source (looped at its frame rate).
     pub fn start_with(id: String, src: Source, cfg: &StreamConfig) -> Result<Self, StreamError> {
-        let (axis, t1, t2) = two_frequency_periods(&src)?;
-        let mut rec = Reconstructor::new(
-            &src.calibration,
-            &src.patterns,
-            src.width,
-            src.height,
-            src.bayer,
-            SensorConfig::default(),
+        Self::start_source(id, Box::new(src.into_capture()?), cfg)
+    }
+
+    /// Start the pipeline on any capture source.
+    pub fn start_source(
+        id: String,
+        src: Box<dyn CaptureSource>,
+        cfg: &StreamConfig,
+    ) -> Result<Self, StreamError> {
+        let info = src.info().clone();
+        let (axis, t1, t2) = two_frequency_periods(&info.patterns)?;
+        let mut sensor_cfg = SensorConfig::default();
+        if info.bit_depth > 8 {
+            sensor_cfg.saturation = 65535.0;
+            sensor_cfg.min_amplitude *= 257.0;
+        }
+        let rec = Reconstructor::new(
+            &info.calibration,
+            &info.patterns,
+            info.width,
+            info.height,
+            info.bayer,
+            sensor_cfg,
         )?;
         // The texture: grey for grey sensors; for Bayer sensors the raw colour-filter samples
         // (the Malvar–He–Cutler demosaic keeps each pixel's own channel), which the client
         // demosaics with the layout named in `encoding.texture` and the init message's `bayer`.
         let mut ecfg = EncoderConfig::new(cfg.layout, axis, t1, t2);
-        if let Some(cfa) = src.bayer {
+        if let Some(cfa) = info.bayer {
             ecfg.texture = TextureMode::Bayer { cfa };
         }
-        let encoder = Encoder::new(&src.calibration, &ecfg)?;
+        let encoder = Encoder::new(&info.calibration, &ecfg)?;
         let header = FrameHeader {
             params: encoder.params().clone(),
             calibration: None,
         };
-        let mut video: Box<dyn VideoStage> = match &cfg.video {
+        let video: Box<dyn VideoStage> = match &cfg.video {
             None => {
                 if cfg.record.is_some() {
                     return Err(StreamError::Config(
@@ -118,11 +203,11 @@ impl Stream {
                 Box::new(PngStage::new(header))
             }
             Some(spec) => {
-                let mut st = H264Stage::new(spec, encoder.geometry(), src.fps)?;
+                let mut st = H264Stage::new(spec, encoder.geometry(), info.fps)?;
                 if let Some(path) = &cfg.record {
                     let h = FrameHeader {
                         params: encoder.params().clone(),
-                        calibration: Some(src.calibration.clone()),
+                        calibration: Some(info.calibration.clone()),
                     };
                     st.record(path, h)?;
                 }
@@ -130,29 +215,24 @@ impl Stream {
             }
         };
         let hls_enabled = video.is_h264();
-        let init = InitMessage {
-            kind: "init".into(),
-            protocol: PROTOCOL_VERSION,
-            stream: id.clone(),
-            width: src.width,
-            height: src.height,
-            bayer: src.bayer,
-            fps: src.fps,
-            codec: video.describe(),
-            encoding: encoder.params().clone(),
-            calibration: src.calibration.clone(),
-            hls: hls_enabled.then(|| format!("/hls/{id}/index.m3u8")),
-            lowlatency: serde_json::json!({ "subscribe": { "type": "subscribe", "channel": "lowlatency" }, "header_bytes": crate::protocol::AU_HEADER }),
-        };
-        let init_text =
-            serde_json::to_string(&init).map_err(|e| StreamError::Config(e.to_string()))?;
+        let init = InitMessage::new(
+            &id,
+            encoder.params().clone(),
+            info.calibration.clone(),
+            info.fps,
+            video.describe(),
+            hls_enabled,
+        );
+        let init_text = init
+            .to_json()
+            .map_err(|e| StreamError::Config(e.to_string()))?;
         let codec_name = init.codec["name"].as_str().unwrap_or("unknown").to_string();
         let hub = Arc::new(Hub::new(
             id,
             init_text,
-            src.width,
-            src.height,
-            src.fps,
+            info.width,
+            info.height,
+            info.fps,
             codec_name,
             cfg.layout.name().into(),
             hls_enabled,
@@ -168,132 +248,43 @@ impl Stream {
             });
         }
         let stop = Arc::new(AtomicBool::new(false));
-        let (tx, rx) = sync_channel::<(u64, Arc<Vec<Plane<u8>>>, Instant, u64)>(2);
-
-        let (hub_c, stop_c) = (hub.clone(), stop.clone());
-        let frames = src.frames.clone();
-        let period = Duration::from_secs_f64(1.0 / src.fps);
-        let capture = std::thread::Builder::new()
-            .name(format!("capture-{}", hub.id))
-            .spawn(move || {
-                let mut next = Instant::now();
-                let mut i = 0u64;
-                while !stop_c.load(Ordering::Relaxed) {
-                    let f = frames[(i as usize) % frames.len()].clone();
-                    Hub::add(&hub_c.metrics.frames_captured, 1);
-                    match tx.try_send((i, f, Instant::now(), now_us())) {
-                        Ok(()) => {}
-                        Err(TrySendError::Full(_)) => {
-                            Hub::add(&hub_c.metrics.frames_dropped_capture, 1)
-                        }
-                        Err(TrySendError::Disconnected(_)) => return,
-                    }
-                    i += 1;
-                    next += period;
-                    let now = Instant::now();
-                    if next > now {
-                        std::thread::sleep(next - now);
-                    } else {
-                        next = now;
-                    }
-                }
-            })
-            .map_err(StreamError::Server)?;
-
+        // capture → sense: two frames queued; their buffers come back for reuse
+        let (to_sense, from_capture) = sync_channel::<Captured>(2);
+        let (back_to_capture, returned) = sync_channel::<CaptureImages>(4);
         // Sensing + frame encoding on one thread, video encoding + publishing on another,
         // joined by a one-slot queue: frame n+1 is sensed while frame n is in x264, so the
         // stream keeps up when the stages together take longer than a frame period (as long as
         // each one alone does not). The encoded images go round a pool of three buffers:
         // nothing is allocated per frame.
-        type Sensed = (u64, EncodedImage, Instant, u64, [Instant; 3]);
         let (to_video, from_sense) = sync_channel::<Sensed>(1);
         let (to_pool, pool) = sync_channel::<EncodedImage>(3);
         for _ in 0..3 {
             let _ = to_pool.try_send(EncodedImage::default());
         }
-        let hub_p = hub.clone();
-        let process = std::thread::Builder::new()
-            .name(format!("process-{}", hub.id))
-            .spawn(move || {
-                let (w, h) = (src.width, src.height);
-                let mut frame = Frame3d::new(w, h);
-                let m = &hub_p.metrics;
-                while let Ok((index, imgs, t_cap, cap_us)) = rx.recv() {
-                    let t0 = Instant::now();
-                    let refs: Vec<&[u8]> = imgs.iter().map(|p| p.as_slice()).collect();
-                    if let Err(e) = rec.process(&refs, &mut frame) {
-                        tracing::error!("stream {}: sensing failed: {e}", hub_p.id);
-                        return;
-                    }
-                    let t1 = Instant::now();
-                    Hub::add(&m.frames_sensed, 1);
-                    // (the video thread gives every buffer back; it is gone only on error)
-                    let Ok(mut img) = pool.recv() else { return };
-                    if let Err(e) = encoder.encode_frame(&frame, &mut img) {
-                        tracing::error!("stream {}: frame encoding failed: {e}", hub_p.id);
-                        return;
-                    }
-                    let t2 = Instant::now();
-                    if to_video
-                        .send((index, img, t_cap, cap_us, [t0, t1, t2]))
-                        .is_err()
-                    {
-                        return;
-                    }
-                }
-            })
-            .map_err(StreamError::Server)?;
-
-        let hub_v = hub.clone();
-        let video_thread = std::thread::Builder::new()
-            .name(format!("video-{}", hub.id))
-            .spawn(move || {
-                let mut units: Vec<Unit> = Vec::new();
-                let m = &hub_v.metrics;
-                while let Ok((index, img, t_cap, cap_us, [t0, t1, t2])) = from_sense.recv() {
-                    let tv = Instant::now();
-                    units.clear();
-                    let r = video.encode(&img, index, &mut units);
-                    let _ = to_pool.send(img);
-                    if let Err(e) = r {
-                        tracing::error!("stream {}: video encoding failed: {e}", hub_v.id);
-                        return;
-                    }
-                    let t3 = Instant::now();
-                    Hub::add(&m.frames_encoded, 1);
-                    let png = !video.is_h264();
-                    for s in video.take_segments() {
-                        hub_v.push_segment(crate::hub::Segment {
-                            sequence: s.sequence,
-                            duration: s.duration(),
-                            bytes: Arc::new(s.data),
-                        });
-                    }
-                    for u in units.drain(..) {
-                        let flags = (if u.key { FLAG_KEY } else { 0 })
-                            | (if u.config { FLAG_CONFIG } else { 0 })
-                            | (if png { FLAG_PNG } else { 0 });
-                        hub_v.publish(AccessUnit {
-                            index,
-                            capture_us: cap_us,
-                            flags,
-                            data: u.data,
-                        });
-                    }
-                    let us = |a: Instant, b: Instant| b.duration_since(a).as_micros() as u64;
-                    m.stage_us[0].store(us(t_cap, t0), Ordering::Relaxed);
-                    m.stage_us[1].store(us(t0, t1), Ordering::Relaxed);
-                    m.stage_us[2].store(us(t1, t2), Ordering::Relaxed);
-                    // (x264's own time, not the wait for the previous frame to leave it)
-                    m.stage_us[3].store(us(tv, t3), Ordering::Relaxed);
-                    m.pipeline_us
-                        .store(us(t_cap, Instant::now()), Ordering::Relaxed);
-                }
-                if let Err(e) = video.finish() {
-                    tracing::error!("stream {}: finishing the video failed: {e}", hub_v.id);
-                }
-            })
-            .map_err(StreamError::Server)?;
+        let capture = {
+            let (hub, stop) = (hub.clone(), stop.clone());
+            spawn_stage("capture", &hub.clone(), &stop.clone(), move || {
+                capture_stage(src, &hub, &stop, &to_sense, &returned)
+            })?
+        };
+        let sense = {
+            let hub = hub.clone();
+            let (w, h) = (info.width, info.height);
+            spawn_stage("sense", &hub.clone(), &stop, move || {
+                let mut stage = SenseStage {
+                    rec,
+                    encoder,
+                    frame: Frame3d::new(w, h),
+                };
+                stage.run(&hub, &from_capture, &back_to_capture, &pool, &to_video)
+            })?
+        };
+        let video_thread = {
+            let hub = hub.clone();
+            spawn_stage("video", &hub.clone(), &stop, move || {
+                video_stage(video, &hub, &from_sense, &to_pool)
+            })?
+        };
         tracing::info!(
             "stream {} started ({}×{} at {} fps, {} layout)",
             hub.id,
@@ -305,15 +296,157 @@ impl Stream {
         Ok(Self {
             hub,
             stop,
-            threads: vec![capture, process, video_thread],
+            threads: vec![capture, sense, video_thread],
         })
     }
 }
 
+/// The capture stage: frames from the source to the sense stage until the stream stops.
+fn capture_stage(
+    mut src: Box<dyn CaptureSource>,
+    hub: &Hub,
+    stop: &AtomicBool,
+    to_sense: &SyncSender<Captured>,
+    returned: &Receiver<CaptureImages>,
+) -> Result<(), StreamError> {
+    let mut spare: Option<CaptureImages> = None;
+    while !stop.load(Ordering::Relaxed) {
+        let mut images = spare
+            .take()
+            .or_else(|| returned.try_recv().ok())
+            .unwrap_or_default();
+        match src.next(&mut images)? {
+            CaptureEvent::Frame { index, captured_at } => {
+                hub.health.set_live();
+                Hub::add(&hub.metrics.frames_captured, 1);
+                let c = Captured {
+                    index,
+                    images,
+                    received: Instant::now(),
+                    capture_us: micros_since_epoch(captured_at),
+                };
+                match to_sense.try_send(c) {
+                    Ok(()) => {}
+                    Err(TrySendError::Full(c)) => {
+                        Hub::add(&hub.metrics.frames_dropped_capture, 1);
+                        spare = Some(c.images);
+                    }
+                    Err(TrySendError::Disconnected(_)) => return Ok(()),
+                }
+            }
+            CaptureEvent::Stalled { reason } => {
+                hub.health.set_stalled(&reason);
+                spare = Some(images);
+            }
+            CaptureEvent::End => return Err(StreamError::SourceEnded),
+        }
+    }
+    Ok(())
+}
+
+/// The sense stage's state: the sensor, the frame encoder and the 3D frame they share.
+struct SenseStage {
+    rec: Reconstructor,
+    encoder: Encoder,
+    frame: Frame3d,
+}
+
+impl SenseStage {
+    fn run(
+        &mut self,
+        hub: &Hub,
+        from_capture: &Receiver<Captured>,
+        back_to_capture: &SyncSender<CaptureImages>,
+        pool: &Receiver<EncodedImage>,
+        to_video: &SyncSender<Sensed>,
+    ) -> Result<(), StreamError> {
+        while let Ok(c) = from_capture.recv() {
+            let sense_start = Instant::now();
+            match c.images.slices() {
+                FrameSlices::U8(v) => self.rec.process(&v, &mut self.frame)?,
+                FrameSlices::U16(v) => self.rec.process(&v, &mut self.frame)?,
+            };
+            let _ = back_to_capture.try_send(c.images);
+            let sensed = Instant::now();
+            Hub::add(&hub.metrics.frames_sensed, 1);
+            // (the video stage gives every buffer back; it is gone only when it ended)
+            let Ok(mut image) = pool.recv() else {
+                return Ok(());
+            };
+            self.encoder.encode_frame(&self.frame, &mut image)?;
+            let s = Sensed {
+                index: c.index,
+                image,
+                received: c.received,
+                capture_us: c.capture_us,
+                sense_start,
+                sensed,
+                encoded: Instant::now(),
+            };
+            if to_video.send(s).is_err() {
+                return Ok(());
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The video stage: video encoding, then publishing units and HLS segments.
+fn video_stage(
+    mut video: Box<dyn VideoStage>,
+    hub: &Hub,
+    from_sense: &Receiver<Sensed>,
+    to_pool: &SyncSender<EncodedImage>,
+) -> Result<(), StreamError> {
+    let mut units: Vec<Unit> = Vec::new();
+    let m = &hub.metrics;
+    let png = !video.is_h264();
+    while let Ok(s) = from_sense.recv() {
+        let tv = Instant::now();
+        units.clear();
+        let r = video.encode(&s.image, s.index, &mut units);
+        let _ = to_pool.send(s.image);
+        r?;
+        let t3 = Instant::now();
+        Hub::add(&m.frames_encoded, 1);
+        publish_segments(hub, video.take_segments());
+        for u in units.drain(..) {
+            let flags = (if u.key { FLAG_KEY } else { 0 })
+                | (if u.config { FLAG_CONFIG } else { 0 })
+                | (if png { FLAG_PNG } else { 0 });
+            hub.publish(AccessUnit {
+                index: s.index,
+                capture_us: s.capture_us,
+                flags,
+                data: u.data,
+            });
+        }
+        let us = |a: Instant, b: Instant| b.duration_since(a).as_micros() as u64;
+        m.stage_us[0].store(us(s.received, s.sense_start), Ordering::Relaxed);
+        m.stage_us[1].store(us(s.sense_start, s.sensed), Ordering::Relaxed);
+        m.stage_us[2].store(us(s.sensed, s.encoded), Ordering::Relaxed);
+        // (x264's own time, not the wait for the previous frame to leave it)
+        m.stage_us[3].store(us(tv, t3), Ordering::Relaxed);
+        m.pipeline_us
+            .store(us(s.received, Instant::now()), Ordering::Relaxed);
+    }
+    video.finish()
+}
+
+fn publish_segments(hub: &Hub, segments: Vec<fringecast_codec::video::TsSegment>) {
+    for s in segments {
+        hub.push_segment(Segment {
+            sequence: s.sequence,
+            duration: s.duration(),
+            bytes: Arc::new(s.data),
+        });
+    }
+}
+
 impl Stream {
-    /// Replay a recording: one thread reads its access units and publishes them unchanged at
-    /// the recording's frame rate, looped (see [`crate::replay`]). The layout and video
-    /// options of `cfg` do not apply (the recording's own are used); its HLS window does.
+    /// Replay a recording: one stage (`replay`) reads its access units and publishes them
+    /// unchanged at the recording's frame rate, looped (see [`crate::replay`]). The layout and
+    /// video options of `cfg` do not apply (the recording's own are used); its HLS window does.
     pub fn start_replay(
         id: String,
         rec: crate::replay::Recording,
@@ -321,31 +454,22 @@ impl Stream {
     ) -> Result<Self, StreamError> {
         let params = rec.header.frame.params.clone();
         let vcfg = rec.header.video.clone();
-        let bayer = match params.texture {
-            TextureMode::Bayer { cfa } => Some(cfa),
-            _ => None,
-        };
         let codec = serde_json::json!({
             "name": "h264",
             "codec_string": crate::video::codec_string(&rec.parameter_sets),
             "video": vcfg,
         });
-        let init = InitMessage {
-            kind: "init".into(),
-            protocol: PROTOCOL_VERSION,
-            stream: id.clone(),
-            width: params.width,
-            height: params.height,
-            bayer,
-            fps: vcfg.fps,
+        let init = InitMessage::new(
+            &id,
+            params.clone(),
+            rec.calibration.clone(),
+            vcfg.fps,
             codec,
-            encoding: params.clone(),
-            calibration: rec.calibration.clone(),
-            hls: Some(format!("/hls/{id}/index.m3u8")),
-            lowlatency: serde_json::json!({ "subscribe": { "type": "subscribe", "channel": "lowlatency" }, "header_bytes": crate::protocol::AU_HEADER }),
-        };
-        let init_text =
-            serde_json::to_string(&init).map_err(|e| StreamError::Config(e.to_string()))?;
+            true,
+        );
+        let init_text = init
+            .to_json()
+            .map_err(|e| StreamError::Config(e.to_string()))?;
         let hub = Arc::new(Hub::new(
             id,
             init_text,
@@ -365,89 +489,13 @@ impl Stream {
             data: rec.parameter_sets.clone(),
         });
         let stop = Arc::new(AtomicBool::new(false));
-        let (hub_r, stop_r) = (hub.clone(), stop.clone());
-        let period = Duration::from_secs_f64(1.0 / vcfg.fps);
         let shown = rec.path.display().to_string();
-        let replay = std::thread::Builder::new()
-            .name(format!("replay-{}", hub.id))
-            .spawn(move || {
-                let m = &hub_r.metrics;
-                let mut seg = fringecast_codec::video::TsSegmenter::new(vcfg.fps);
-                let mut next = Instant::now();
-                let mut i = 0u64;
-                'outer: while !stop_r.load(Ordering::Relaxed) {
-                    let mut reader = match rec.reader() {
-                        Ok(r) => r,
-                        Err(e) => {
-                            tracing::error!(
-                                "stream {}: cannot reopen the recording: {e}",
-                                hub_r.id
-                            );
-                            break;
-                        }
-                    };
-                    let mut in_pass = 0u64;
-                    loop {
-                        if stop_r.load(Ordering::Relaxed) {
-                            break 'outer;
-                        }
-                        let au = match fringecast_codec::video::AccessUnitSource::next_access_unit(
-                            &mut reader,
-                        ) {
-                            Ok(Some(au)) => au,
-                            Ok(None) => break,
-                            Err(e) => {
-                                tracing::error!("stream {}: reading the recording: {e}", hub_r.id);
-                                break 'outer;
-                            }
-                        };
-                        in_pass += 1;
-                        let t0 = Instant::now();
-                        Hub::add(&m.frames_captured, 1);
-                        let dts = vcfg.pts_of(i);
-                        let au = fringecast_codec::video::AccessUnit {
-                            pts: dts + (au.pts - au.dts).max(0),
-                            dts,
-                            key: au.key,
-                            data: au.data,
-                        };
-                        match seg.push(&au) {
-                            Ok(Some(s)) => hub_r.push_segment(crate::hub::Segment {
-                                sequence: s.sequence,
-                                duration: s.duration(),
-                                bytes: Arc::new(s.data),
-                            }),
-                            Ok(None) => {}
-                            Err(e) => {
-                                tracing::error!("stream {}: segmenting: {e}", hub_r.id);
-                                break 'outer;
-                            }
-                        }
-                        hub_r.publish(AccessUnit {
-                            index: i,
-                            capture_us: now_us(),
-                            flags: if au.key { FLAG_KEY } else { 0 },
-                            data: au.data,
-                        });
-                        Hub::add(&m.frames_encoded, 1);
-                        m.pipeline_us
-                            .store(t0.elapsed().as_micros() as u64, Ordering::Relaxed);
-                        i += 1;
-                        next += period;
-                        let now = Instant::now();
-                        if next > now {
-                            std::thread::sleep(next - now);
-                        } else {
-                            next = now;
-                        }
-                    }
-                    if in_pass == 0 {
-                        tracing::error!("stream {}: the recording has no frames", hub_r.id);
-                        break;
-                    }
-                }
-            })
-            .map_err(StreamError::Server)?;
+        let replay = {
+            let (hub, stop) = (hub.clone(), stop.clone());
+            spawn_stage("replay", &hub.clone(), &stop.clone(), move || {
+                replay_stage(&rec, vcfg, &hub, &stop)
+            })?
+        };
         tracing::info!(
             "stream {} started: replaying {} ({}×{} at {} fps, {} layout)",
             hub.id,
@@ -465,11 +513,67 @@ impl Stream {
     }
 }
 
-fn two_frequency_periods(
-    src: &Source,
-) -> Result<(fringecast_core::FringeAxis, f64, f64), StreamError> {
-    let ps: Vec<_> = src
-        .patterns
+/// The replay stage: the recording's access units, re-stamped on the replay's own timeline,
+/// published and segmented at the recording's frame rate, looped, until the stream stops.
+fn replay_stage(
+    rec: &crate::replay::Recording,
+    vcfg: fringecast_codec::video::VideoConfig,
+    hub: &Hub,
+    stop: &AtomicBool,
+) -> Result<(), StreamError> {
+    use fringecast_codec::video::AccessUnitSource;
+    let m = &hub.metrics;
+    let mut seg = fringecast_codec::video::TsSegmenter::new(vcfg.fps);
+    let mut pacer = Pacer::new(vcfg.fps);
+    let mut i = 0u64;
+    while !stop.load(Ordering::Relaxed) {
+        let mut reader = rec.reader()?;
+        let mut in_pass = 0u64;
+        loop {
+            if stop.load(Ordering::Relaxed) {
+                return Ok(());
+            }
+            let Some(au) = reader.next_access_unit()? else {
+                break;
+            };
+            pacer.wait();
+            in_pass += 1;
+            let t0 = Instant::now();
+            Hub::add(&m.frames_captured, 1);
+            let dts = vcfg.pts_of(i);
+            let au = fringecast_codec::video::AccessUnit {
+                pts: dts + (au.pts - au.dts).max(0),
+                dts,
+                key: au.key,
+                data: au.data,
+            };
+            if let Some(s) = seg.push(&au)? {
+                publish_segments(hub, vec![s]);
+            }
+            hub.publish(AccessUnit {
+                index: i,
+                capture_us: now_us(),
+                flags: if au.key { FLAG_KEY } else { 0 },
+                data: au.data,
+            });
+            hub.health.set_live();
+            Hub::add(&m.frames_encoded, 1);
+            m.pipeline_us
+                .store(t0.elapsed().as_micros() as u64, Ordering::Relaxed);
+            i += 1;
+        }
+        if in_pass == 0 {
+            return Err(StreamError::Config(format!(
+                "{}: the recording has no frames",
+                rec.path.display()
+            )));
+        }
+    }
+    Ok(())
+}
+
+fn two_frequency_periods(patterns: &PatternSet) -> Result<(FringeAxis, f64, f64), StreamError> {
+    let ps: Vec<_> = patterns
         .groups
         .iter()
         .filter_map(|g| g.as_phase_shift().map(|p| (p.axis, p.period)))

@@ -8,7 +8,12 @@
 //!    frame (a parameter-set unit first when the codec has one). A client that falls behind
 //!    loses units: the server sends `{"type": "dropped", "frames": N}` and resumes at the next
 //!    key frame. `{"type": "unsubscribe"}` stops the units.
-//! 3. Messages from the client are at most [`MAX_CLIENT_MESSAGE`] bytes.
+//! 3. Messages from the client are at most [`MAX_CLIENT_MESSAGE`] bytes; one the server
+//!    cannot take is answered with `{"type": "error", "message": …}`.
+//! 4. When the stream stalls, recovers or goes down, the server sends
+//!    `{"type": "state", "state": "stalled" | "live" | "down", "reason": …}` (also right after
+//!    the init message when the stream is not live then). Every server→client text message
+//!    after the init message is a [`ServerMessage`].
 //!
 //! # Binary access-unit message
 //!
@@ -64,6 +69,71 @@ pub struct InitMessage {
     pub lowlatency: serde_json::Value,
 }
 
+impl InitMessage {
+    /// The init message of stream `stream`: the camera size and Bayer layout are the frame
+    /// codec's (`encoding`); the HLS playlist is named when `hls` is true.
+    pub fn new(
+        stream: &str,
+        encoding: fringecast_codec::CodecParams,
+        calibration: fringecast_core::Calibration,
+        fps: f64,
+        codec: serde_json::Value,
+        hls: bool,
+    ) -> Self {
+        let bayer = match encoding.texture {
+            fringecast_codec::TextureMode::Bayer { cfa } => Some(cfa),
+            _ => None,
+        };
+        Self {
+            kind: "init".into(),
+            protocol: PROTOCOL_VERSION,
+            stream: stream.to_string(),
+            width: encoding.width,
+            height: encoding.height,
+            bayer,
+            fps,
+            codec,
+            encoding,
+            calibration,
+            hls: hls.then(|| format!("/hls/{stream}/index.m3u8")),
+            lowlatency: serde_json::json!({
+                "subscribe": { "type": "subscribe", "channel": "lowlatency" },
+                "header_bytes": AU_HEADER,
+            }),
+        }
+    }
+
+    /// The message as JSON text.
+    pub fn to_json(&self) -> Result<String, serde_json::Error> {
+        serde_json::to_string(self)
+    }
+}
+
+/// Text messages the server sends after the init message.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(tag = "type", rename_all = "lowercase")]
+pub enum ServerMessage {
+    /// The client fell behind and lost `frames` access units; units resume at the next key
+    /// frame.
+    Dropped { frames: u64 },
+    /// A client message the server cannot take, and what it expected.
+    Error { message: String },
+    /// The stream's state changed: `live`, `stalled` or `down`, with the reason for the last
+    /// two (see `crate::state`).
+    State {
+        state: String,
+        reason: Option<String>,
+    },
+}
+
+impl ServerMessage {
+    /// The message as JSON text.
+    pub fn to_json(&self) -> String {
+        // (strings and numbers only: serialising cannot fail)
+        serde_json::to_string(self).unwrap_or_default()
+    }
+}
+
 /// Messages a client sends.
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(tag = "type", rename_all = "lowercase")]
@@ -115,5 +185,29 @@ mod tests {
             }
         );
         assert!(serde_json::from_str::<ClientMessage>(r#"{"type":"reboot"}"#).is_err());
+        // server messages as the protocol names them
+        let v: serde_json::Value =
+            serde_json::from_str(&ServerMessage::Dropped { frames: 7 }.to_json()).unwrap();
+        assert_eq!(v, serde_json::json!({"type": "dropped", "frames": 7}));
+        let v: serde_json::Value = serde_json::from_str(
+            &ServerMessage::State {
+                state: "stalled".into(),
+                reason: Some("no trigger".into()),
+            }
+            .to_json(),
+        )
+        .unwrap();
+        assert_eq!(
+            v,
+            serde_json::json!({"type": "state", "state": "stalled", "reason": "no trigger"})
+        );
+        let v: serde_json::Value = serde_json::from_str(
+            &ServerMessage::Error {
+                message: "expected x".into(),
+            }
+            .to_json(),
+        )
+        .unwrap();
+        assert_eq!(v["type"], "error");
     }
 }

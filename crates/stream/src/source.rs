@@ -1,17 +1,22 @@
 //! Sources of fringe captures: the virtual rig (a pre-rendered moving sequence, looped) and
-//! capture folders (replayed at their frame rate, looped). A recording (`rec.mp4`, written by
+//! capture folders (8- or 16-bit, read once, replayed at their frame rate, looped). Both are
+//! [`crate::capture::Looped`] sources for the capture stage ([`open`]). A recording (`rec.mp4`, written by
 //! `--record` or `fringecast encode`) is not a source of captures: its access units are re-sent
 //! as they are ([`crate::replay`]).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use fringecast_core::{Calibration, CfaPattern, FringeAxis, PatternSet, Plane};
-use fringecast_io::CaptureFolder;
+use fringecast_io::{CaptureFolder, FrameBuffers};
 use fringecast_sim::render::Renderer;
 use fringecast_sim::{default_rig, rig_with_camera, RenderOptions, SceneKind};
 
+use crate::capture::{CaptureImages, CaptureSource, Looped, SourceInfo};
 use crate::StreamError;
+
+/// Frames of a capture folder (or of the virtual rig's loop) held in memory at most.
+pub const MAX_FRAMES: usize = 3600;
 
 /// What `--source` names.
 #[derive(Clone, Debug, PartialEq)]
@@ -23,8 +28,13 @@ pub enum SourceSpec {
         loop_frames: usize,
         camera: Option<(usize, usize)>,
     },
-    /// A capture folder.
-    Folder(PathBuf),
+    /// A capture folder (8- or 16-bit), with the calibration file (default `DIR/rig.json`)
+    /// and the manifest (default `DIR/capture.json`).
+    Folder {
+        dir: PathBuf,
+        calibration: Option<PathBuf>,
+        manifest: Option<PathBuf>,
+    },
     /// An MP4 recording with its recording header (parameters and calibration), replayed at
     /// its frame rate, looped, without re-encoding.
     Recording(PathBuf),
@@ -61,7 +71,7 @@ impl SourceSpec {
         }
         let p = PathBuf::from(s);
         if p.is_dir() {
-            return Ok(SourceSpec::Folder(p));
+            return Ok(SourceSpec::folder(p));
         }
         if p.is_file() {
             return Ok(SourceSpec::Recording(p));
@@ -72,11 +82,20 @@ impl SourceSpec {
         )))
     }
 
+    /// The capture folder `dir` with its own `rig.json` and `capture.json`.
+    pub fn folder(dir: impl Into<PathBuf>) -> Self {
+        SourceSpec::Folder {
+            dir: dir.into(),
+            calibration: None,
+            manifest: None,
+        }
+    }
+
     /// A short id for URLs.
     pub fn id(&self) -> String {
         match self {
             SourceSpec::Sim { scene, .. } => scene.name().to_string(),
-            SourceSpec::Folder(p) | SourceSpec::Recording(p) => match self {
+            SourceSpec::Folder { dir: p, .. } | SourceSpec::Recording(p) => match self {
                 SourceSpec::Recording(_) => p.file_stem(),
                 _ => p.file_name(),
             }
@@ -126,7 +145,7 @@ impl Source {
                 loop_frames,
                 camera,
             } => {
-                let n = (*loop_frames).clamp(1, 3600);
+                let n = (*loop_frames).clamp(1, MAX_FRAMES);
                 let rig = match camera {
                     Some((w, h)) => rig_with_camera(*w, *h),
                     None => default_rig(),
@@ -147,47 +166,126 @@ impl Source {
                     frames,
                 })
             }
-            SourceSpec::Folder(dir) => {
-                let cap = CaptureFolder::open(dir)?;
-                let m = cap.manifest.clone();
-                if m.bit_depth != 8 {
-                    return Err(StreamError::Config(format!(
-                        "{}: live streaming takes 8-bit captures",
-                        dir.display()
-                    )));
-                }
-                cap.check_files()?;
-                let calibration = fringecast_io::read_calibration(&dir.join("rig.json"))?;
-                let mut frames = Vec::with_capacity(m.frames.min(3600));
-                for i in 0..m.frames.min(3600) {
-                    let mut imgs = Vec::with_capacity(m.images_per_frame());
-                    for k in 0..m.images_per_frame() {
-                        let mut buf = Vec::new();
-                        fringecast_io::image::read_grey8_into(
-                            &cap.image_path(i, k),
-                            m.width,
-                            m.height,
-                            &mut buf,
-                        )?;
-                        imgs.push(
-                            Plane::from_vec(m.width, m.height, buf)
-                                .map_err(|e| StreamError::Config(e.to_string()))?,
-                        );
-                    }
-                    frames.push(Arc::new(imgs));
-                }
+            SourceSpec::Folder {
+                dir,
+                calibration,
+                manifest,
+            } => {
+                let (info, frames) = read_folder(dir, calibration.as_deref(), manifest.as_deref())?;
+                let frames = frames
+                    .into_iter()
+                    .map(|f| match f {
+                        FrameBuffers::U8(b) => b
+                            .into_iter()
+                            .map(|v| {
+                                Plane::from_vec(info.width, info.height, v)
+                                    .map_err(|e| StreamError::Config(e.to_string()))
+                            })
+                            .collect::<Result<Vec<_>, _>>()
+                            .map(Arc::new),
+                        FrameBuffers::U16(_) => Err(StreamError::Config(format!(
+                            "{}: a 16-bit capture streams through Stream::start \
+                             (source::open); Source holds 8-bit frames",
+                            dir.display()
+                        ))),
+                    })
+                    .collect::<Result<Vec<_>, _>>()?;
                 Ok(Self {
-                    calibration,
-                    patterns: m.patterns,
-                    width: m.width,
-                    height: m.height,
-                    bayer: m.bayer,
-                    fps: m.frame_rate,
+                    calibration: info.calibration,
+                    patterns: info.patterns,
+                    width: info.width,
+                    height: info.height,
+                    bayer: info.bayer,
+                    fps: info.fps,
                     frames,
                 })
             }
         }
     }
+
+    /// What the pipeline needs to know of this source (8-bit samples).
+    pub fn info(&self) -> SourceInfo {
+        SourceInfo {
+            calibration: self.calibration.clone(),
+            patterns: self.patterns.clone(),
+            width: self.width,
+            height: self.height,
+            bayer: self.bayer,
+            fps: self.fps,
+            bit_depth: 8,
+        }
+    }
+
+    /// The source for the capture stage: its frames looped at its frame rate.
+    pub fn into_capture(self) -> Result<Looped, StreamError> {
+        let info = self.info();
+        let frames = self.frames.into_iter().map(CaptureImages::Planes).collect();
+        Looped::new(info, frames)
+    }
+}
+
+/// Open the capture source that `spec` names: the virtual rig or a capture folder (a
+/// recording has no captures; see [`crate::replay`]).
+pub fn open(spec: &SourceSpec) -> Result<Box<dyn CaptureSource>, StreamError> {
+    match spec {
+        SourceSpec::Folder {
+            dir,
+            calibration,
+            manifest,
+        } => {
+            let (info, frames) = read_folder(dir, calibration.as_deref(), manifest.as_deref())?;
+            let frames = frames
+                .into_iter()
+                .map(|f| CaptureImages::Shared(Arc::new(f)))
+                .collect();
+            Ok(Box::new(Looped::new(info, frames)?))
+        }
+        _ => Ok(Box::new(Source::load(spec)?.into_capture()?)),
+    }
+}
+
+/// Read a capture folder's first [`MAX_FRAMES`] frames (8- or 16-bit) with the same code as
+/// the command line's capture reading ([`CaptureFolder::read_frame`]), and its calibration
+/// (`calibration`, or `DIR/rig.json`).
+pub fn read_folder(
+    dir: &Path,
+    calibration: Option<&Path>,
+    manifest: Option<&Path>,
+) -> Result<(SourceInfo, Vec<FrameBuffers>), StreamError> {
+    let cap = CaptureFolder::open_any(dir, manifest)?;
+    let m = &cap.manifest;
+    cap.check_files()?;
+    let calib_path = match calibration {
+        Some(p) => p.to_path_buf(),
+        None => {
+            let p = dir.join("rig.json");
+            if !p.is_file() {
+                return Err(StreamError::Config(format!(
+                    "{} has no rig.json: give the rig's calibration file",
+                    dir.display()
+                )));
+            }
+            p
+        }
+    };
+    let calibration = fringecast_io::read_calibration(&calib_path)?;
+    let n = m.frames.min(MAX_FRAMES);
+    let mut frames = Vec::with_capacity(n);
+    for i in 0..n {
+        let mut b = cap.frame_buffers();
+        cap.read_frame(i, &mut b)?;
+        frames.push(b);
+    }
+    let info = SourceInfo {
+        calibration,
+        patterns: m.patterns.clone(),
+        width: m.width,
+        height: m.height,
+        bayer: m.bayer,
+        fps: m.frame_rate,
+        bit_depth: m.bit_depth,
+    };
+    Ok((info, frames))
 }
 
 #[cfg(test)]

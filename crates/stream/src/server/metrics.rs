@@ -1,0 +1,134 @@
+//! `/metrics`: the streams' counters and gauges in the Prometheus text format.
+
+use std::sync::atomic::Ordering;
+
+use axum::extract::State;
+use axum::http::header;
+use axum::response::{IntoResponse, Response};
+
+use super::Shared;
+use crate::hub::{Hub, STAGES};
+use crate::state::StreamState;
+
+pub(super) async fn metrics(State(st): State<Shared>) -> Response {
+    let mut s = String::new();
+    let mut metric = |name: &str, kind: &str, help: &str, values: Vec<(String, u64)>| {
+        s.push_str(&format!("# HELP {name} {help}\n# TYPE {name} {kind}\n"));
+        for (labels, v) in values {
+            s.push_str(&format!("{name}{{{labels}}} {v}\n"));
+        }
+    };
+    let per = |f: &dyn Fn(&Hub) -> u64| {
+        st.hubs
+            .iter()
+            .map(|h| (format!("stream=\"{}\"", h.id), f(h)))
+            .collect::<Vec<_>>()
+    };
+    let ld = |a: &std::sync::atomic::AtomicU64| a.load(Ordering::Relaxed);
+    metric(
+        "fringecast_frames_captured_total",
+        "counter",
+        "3D frames taken from the source",
+        per(&|h| ld(&h.metrics.frames_captured)),
+    );
+    metric(
+        "fringecast_frames_sensed_total",
+        "counter",
+        "3D frames reconstructed",
+        per(&|h| ld(&h.metrics.frames_sensed)),
+    );
+    metric(
+        "fringecast_frames_encoded_total",
+        "counter",
+        "3D frames encoded",
+        per(&|h| ld(&h.metrics.frames_encoded)),
+    );
+    metric(
+        "fringecast_frames_dropped_total",
+        "counter",
+        "frames dropped because processing fell behind",
+        per(&|h| ld(&h.metrics.frames_dropped_capture)),
+    );
+    metric(
+        "fringecast_client_units_dropped_total",
+        "counter",
+        "access units lagging clients lost",
+        per(&|h| ld(&h.metrics.units_dropped_clients)),
+    );
+    metric(
+        "fringecast_clients",
+        "gauge",
+        "open WebSocket clients",
+        per(&|h| ld(&h.metrics.clients_ws)),
+    );
+    metric(
+        "fringecast_lowlatency_clients",
+        "gauge",
+        "low-latency subscribers",
+        per(&|h| ld(&h.metrics.clients_lowlatency)),
+    );
+    metric(
+        "fringecast_bytes_sent_total",
+        "counter",
+        "bytes sent over WebSocket and HLS",
+        st.hubs
+            .iter()
+            .flat_map(|h| {
+                [
+                    (
+                        format!("stream=\"{}\",channel=\"websocket\"", h.id),
+                        ld(&h.metrics.bytes_sent_ws),
+                    ),
+                    (
+                        format!("stream=\"{}\",channel=\"hls\"", h.id),
+                        ld(&h.metrics.bytes_sent_hls),
+                    ),
+                ]
+            })
+            .collect(),
+    );
+    metric(
+        "fringecast_stage_latency_microseconds",
+        "gauge",
+        "last frame's time per pipeline stage",
+        st.hubs
+            .iter()
+            .flat_map(|h| {
+                STAGES
+                    .iter()
+                    .enumerate()
+                    .map(|(i, name)| {
+                        (
+                            format!("stream=\"{}\",stage=\"{name}\"", h.id),
+                            ld(&h.metrics.stage_us[i]),
+                        )
+                    })
+                    .collect::<Vec<_>>()
+            })
+            .collect(),
+    );
+    metric(
+        "fringecast_pipeline_latency_microseconds",
+        "gauge",
+        "last frame's capture to publish time",
+        per(&|h| ld(&h.metrics.pipeline_us)),
+    );
+    metric(
+        "fringecast_stream_state",
+        "gauge",
+        "1 for the stream's state (starting, live, stalled, down), 0 for the others",
+        st.hubs
+            .iter()
+            .flat_map(|h| {
+                let now = h.health.get();
+                StreamState::NAMES.iter().map(move |name| {
+                    (
+                        format!("stream=\"{}\",state=\"{name}\"", h.id),
+                        u64::from(now.name() == *name),
+                    )
+                })
+            })
+            .collect(),
+    );
+    ([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], s).into_response()
+}
