@@ -1,6 +1,7 @@
-//! The live side of fringecast: sources of fringe captures, the per-stream pipeline
-//! (capture → absolute phase → frame encoding → video encoding → delivery) on its own threads
-//! with bounded queues, and the HTTP/WebSocket/HLS server. The wire protocol is specified in
+//! The live side of fringecast: sources of fringe captures behind [`CaptureSource`], the
+//! per-stream pipeline of named stages (capture → sense: absolute phase and frame encoding →
+//! video: video encoding and delivery) on their own threads with bounded queues, the stream's
+//! state (live, stalled, down: [`state`]), and the HTTP/WebSocket/HLS server. The wire protocol is specified in
 //! `docs/streaming.md` at the repository root and in [`protocol`].
 //!
 //! A slow or stalled client never slows the pipeline: every client reads from a bounded

@@ -289,6 +289,7 @@ pub fn read_folder(
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
 
