@@ -1,12 +1,14 @@
-//! The live side of fringecast: sources of fringe captures, the per-stream pipeline
-//! (capture → absolute phase → frame encoding → video encoding → delivery) on its own threads
-//! with bounded queues, and the HTTP/WebSocket/HLS server. The wire protocol is specified in
+//! The live side of fringecast: sources of fringe captures behind [`CaptureSource`], the
+//! per-stream pipeline of named stages (capture → sense: absolute phase and frame encoding →
+//! video: video encoding and delivery) on their own threads with bounded queues, the stream's
+//! state (live, stalled, down: [`state`]), and the HTTP/WebSocket/HLS server. The wire protocol is specified in
 //! `docs/streaming.md` at the repository root and in [`protocol`].
 //!
 //! A slow or stalled client never slows the pipeline: every client reads from a bounded
 //! broadcast ring; a client that falls behind loses access units, is told how many, and
 //! resumes at the next key frame.
 
+pub mod capture;
 pub mod hub;
 pub mod pipeline;
 pub mod protocol;
@@ -14,13 +16,16 @@ pub mod replay;
 pub mod server;
 pub mod soak;
 pub mod source;
+pub mod state;
 pub mod video;
 pub mod web;
 
+pub use capture::{CaptureEvent, CaptureImages, CaptureSource, Pacer, SourceInfo};
 pub use hub::{Hub, Metrics};
 pub use pipeline::{Stream, StreamConfig};
 pub use server::{router, serve, serve_on, ServerConfig};
 pub use source::{Capture, Source, SourceSpec};
+pub use state::StreamState;
 
 /// Errors of sources, pipelines and the server.
 #[derive(Debug, thiserror::Error)]
@@ -46,4 +51,7 @@ pub enum StreamError {
     Server(#[source] std::io::Error),
     #[error("{0}")]
     Config(String),
+    /// A capture source reported [`CaptureEvent::End`].
+    #[error("the source has no more frames")]
+    SourceEnded,
 }
