@@ -1,5 +1,5 @@
-// Debian's Chromium driven by playwright-core, launched as reference/platform.md §2 says: a
-// fresh profile through launchPersistentContext, headless, SwiftShader WebGL2. No browser is
+// Debian's Chromium driven by playwright-core: a fresh profile through launchPersistentContext,
+// headless, WebGL2 on SwiftShader (ANGLE's CPU renderer, so no GPU is needed). No browser is
 // ever downloaded.
 import fs from 'node:fs';
 import os from 'node:os';
@@ -28,9 +28,12 @@ export async function launch({ extraArgs = [], viewport = { width: 960, height: 
   return { ctx, close };
 }
 
-/** A page of `ctx` that records console errors and page errors. */
-export async function openPage(ctx, url, { init } = {}) {
-  const page = ctx.pages()[0] || (await ctx.newPage());
+/**
+ * A page of `ctx` (its first tab, or with `fresh` a new one) that records console errors and
+ * page errors.
+ */
+export async function openPage(ctx, url, { init, fresh = false } = {}) {
+  const page = (!fresh && ctx.pages()[0]) || (await ctx.newPage());
   const log = [];
   page.on('console', (m) => { if (m.type() === 'error' || m.type() === 'warning') log.push(`${m.type()}: ${m.text()}`); });
   page.on('pageerror', (e) => log.push(`pageerror: ${e.message}`));
