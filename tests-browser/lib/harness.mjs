@@ -56,7 +56,7 @@ const FIXTURES = {
     const server = await s.use('server');
     const { ctx } = await s.use('browser');
     const { page, log } = await openPage(ctx, `${server.url}/?mode=lowlatency`, { fresh: true });
-    s.report.pageLog = log;
+    s.pageLogs.push(log);
     await waitFor(page, () => window.fringecast && window.fringecast.stats.framesRendered >= 3, null, 90000, 'three rendered frames');
     await page.waitForTimeout(2000);
     const init = await page.evaluate(() => window.fringecast.init);
@@ -77,6 +77,7 @@ export class Suite {
     this.tests = [];
     this.live = new Map(); // fixture name → Promise<{value, teardown}>
     this.cleanups = [];
+    this.pageLogs = []; // console logs of the `live` pages, in the report
     this.report = { binary: opts.bin, started: new Date().toISOString(), host: { cpus: os.cpus().length, load: os.loadavg() }, tests: {}, measurements: {} };
   }
 
@@ -156,7 +157,8 @@ export class Suite {
       for (const name of ['live', 'browser', 'server']) await this.drop((n) => n === name);
     }
     const r = this.report;
-    if (r.pageLog) r.pageLog = r.pageLog.length ? r.pageLog.slice(0, 50) : undefined;
+    const pageLog = this.pageLogs.flat();
+    if (pageLog.length) r.pageLog = pageLog.slice(0, 50);
     r.finished = new Date().toISOString();
     fs.writeFileSync(path.join(this.out, 'report.json'), JSON.stringify(r, null, 2));
     if (r.measurements.lowlatency) this.log(`# measurements: ${JSON.stringify(r.measurements.lowlatency)}`);
