@@ -17,11 +17,8 @@ fn file_error(path: &Path, message: impl std::fmt::Display) -> CalibError {
 
 /// Read a calibration file: fringecast JSON, or OpenCV YAML/XML by its extension.
 pub fn read_any_calibration(path: &Path) -> Result<Calibration, CalibError> {
-    let ext = path
-        .extension()
-        .map(|e| e.to_string_lossy().to_ascii_lowercase());
-    match ext.as_deref() {
-        Some("yml" | "yaml" | "xml") => {
+    match fringecast_io::is_opencv_calibration(path) {
+        true => {
             let bytes =
                 fringecast_io::limits::read_limited(path, crate::yaml::MAX_YAML_BYTES as u64)
                     .map_err(|e| file_error(path, e))?;
@@ -29,7 +26,7 @@ pub fn read_any_calibration(path: &Path) -> Result<Calibration, CalibError> {
             crate::yaml::from_opencv_yaml(&text).map_err(|e| file_error(path, e))
         }
         // the io error names the path already
-        _ => fringecast_io::read_calibration(path).map_err(|e| CalibError::File(e.to_string())),
+        false => fringecast_io::read_calibration(path).map_err(|e| CalibError::File(e.to_string())),
     }
 }
 
@@ -39,19 +36,8 @@ pub fn capture_calibration(
     dir: &Path,
     calib: Option<&Path>,
 ) -> Result<(PathBuf, Calibration), CalibError> {
-    let path = match calib {
-        Some(p) => p.to_path_buf(),
-        None => {
-            let p = dir.join("rig.json");
-            if !p.is_file() {
-                return Err(CalibError::File(format!(
-                    "{} has no rig.json: pass the rig's calibration with --calib FILE",
-                    dir.display()
-                )));
-            }
-            p
-        }
-    };
+    let path = fringecast_io::capture_calibration_path(dir, calib)
+        .map_err(|e| CalibError::File(e.to_string()))?;
     let c = read_any_calibration(&path)?;
     Ok((path, c))
 }

@@ -3,6 +3,8 @@
 mod cmd;
 mod common;
 mod progress;
+#[cfg(feature = "video")]
+mod serving;
 
 use clap::{Parser, Subcommand};
 
@@ -27,20 +29,26 @@ enum Command {
     /// Reconstruct every frame of a capture folder: PLY per frame, optional NPY and texture.
     Reconstruct(cmd::reconstruct::Args),
     /// Calibrate camera + projector from board captures (Zhang & Huang): calibration.json.
+    #[cfg(feature = "calibration")]
     Calibrate(cmd::calibrate::Args),
     /// Camera → projector correspondences (NPY + visualisation) from any absolute pattern set.
     DecodeCorrespondence(cmd::decode_correspondence::Args),
     /// Import a calibration from another tool (OpenCV YAML/XML, text matrices): calibration.json.
+    #[cfg(feature = "calibration")]
     ImportCalibration(cmd::import_calibration::Args),
     /// Write the projector images of a pattern set, for a real rig.
     Patterns(cmd::patterns::Args),
     /// Serve live 3D video streams over HTTP, WebSocket and HLS.
+    #[cfg(feature = "video")]
     Serve(cmd::serve::Args),
     /// The virtual rig end to end, served on 127.0.0.1 (prints the URL).
+    #[cfg(feature = "video")]
     Demo(cmd::demo::Args),
     /// Load/soak run: N low-latency clients on loopback for M seconds; frames, latency, memory, CPU.
+    #[cfg(feature = "video")]
     Soak(cmd::soak::Args),
     /// Per-stage and whole-path speed on in-memory virtual-rig frames.
+    #[cfg(feature = "video")]
     Bench(cmd::bench::Args),
     /// Reconstruct a capture and encode every frame as a phase-encoded PNG or JPEG.
     Encode(cmd::encode::Args),
@@ -65,13 +73,19 @@ fn main() -> std::process::ExitCode {
     let result = match cli.command {
         Command::Simulate(a) => cmd::simulate::run(a),
         Command::Reconstruct(a) => cmd::reconstruct::run(a),
+        #[cfg(feature = "calibration")]
         Command::Calibrate(a) => cmd::calibrate::run(a),
         Command::Patterns(a) => cmd::patterns::run(a),
         Command::DecodeCorrespondence(a) => cmd::decode_correspondence::run(a),
+        #[cfg(feature = "calibration")]
         Command::ImportCalibration(a) => cmd::import_calibration::run(a),
+        #[cfg(feature = "video")]
         Command::Serve(a) => cmd::serve::run(a),
+        #[cfg(feature = "video")]
         Command::Demo(a) => cmd::demo::run(a),
+        #[cfg(feature = "video")]
         Command::Soak(a) => cmd::soak::run(a),
+        #[cfg(feature = "video")]
         Command::Bench(a) => cmd::bench::run(a),
         Command::Encode(a) => cmd::encode::run(a),
         Command::Decode(a) => cmd::decode::run(a),

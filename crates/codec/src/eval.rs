@@ -30,6 +30,12 @@ use crate::{
 /// The frame rate the Mbps figure is given at (the paper's 30 Hz).
 pub const MBPS_FPS: f64 = 30.0;
 
+/// Whether a codec name is a video specification (`h264` or `h264:…`, run through a
+/// [`VideoCodec`]) rather than a still container (`png`, `jpeg:Q`).
+pub fn is_video_codec(name: &str) -> bool {
+    name == "h264" || name.starts_with("h264:")
+}
+
 /// A video codec under evaluation, supplied by the caller.
 pub trait VideoCodec {
     /// Encode image `index` (0, 1, 2, … in order).

@@ -44,6 +44,37 @@ pub fn read_calibration(path: &Path) -> Result<Calibration, IoError> {
     Ok(calib)
 }
 
+/// Whether `path` names an OpenCV FileStorage calibration (`.yml`, `.yaml`, `.xml`), which
+/// `fringecast-calib` reads; any other file is fringecast JSON ([`read_calibration`]).
+pub fn is_opencv_calibration(path: &Path) -> bool {
+    let ext = path
+        .extension()
+        .map(|e| e.to_string_lossy().to_ascii_lowercase());
+    matches!(ext.as_deref(), Some("yml" | "yaml" | "xml"))
+}
+
+/// The calibration file of a capture folder: `calib` when given, else `DIR/rig.json` (an
+/// error naming the option when there is none).
+pub fn capture_calibration_path(
+    dir: &Path,
+    calib: Option<&Path>,
+) -> Result<std::path::PathBuf, IoError> {
+    match calib {
+        Some(p) => Ok(p.to_path_buf()),
+        None => {
+            let p = dir.join("rig.json");
+            if p.is_file() {
+                Ok(p)
+            } else {
+                Err(IoError::Invalid {
+                    path: dir.to_path_buf(),
+                    message: "has no rig.json: pass the rig's calibration with --calib FILE".into(),
+                })
+            }
+        }
+    }
+}
+
 /// Write a calibration as pretty JSON.
 pub fn write_calibration(path: &Path, calib: &Calibration) -> Result<(), IoError> {
     let s = serde_json::to_string_pretty(calib).map_err(|e| IoError::Json {

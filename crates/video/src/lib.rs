@@ -56,6 +56,7 @@
 //! segment files; the parameters come from a sidecar JSON (see [`hls::find_frame_header`]).
 
 pub mod error;
+pub mod eval;
 pub mod hls;
 pub mod mp4;
 pub mod nal;
@@ -319,7 +320,7 @@ pub struct VideoSpec {
 impl VideoSpec {
     /// True when `s` names a video codec (starts with `h264`).
     pub fn is_video(s: &str) -> bool {
-        s == "h264" || s.starts_with("h264:")
+        fringecast_codec::eval::is_video_codec(s)
     }
 
     /// Parse a specification (see the type docs).

@@ -11,7 +11,9 @@ use fringecast_codec::{
 };
 use fringecast_geometry::Frame3d;
 use fringecast_io::StagedDir;
+#[cfg(feature = "video")]
 use fringecast_video::hls::{find_frame_header, parse_playlist, HlsSource};
+#[cfg(feature = "video")]
 use fringecast_video::{AccessUnitSource, Mp4Reader, VideoReader};
 
 #[derive(Debug, Parser)]
@@ -77,7 +79,7 @@ pub fn run(a: Args) -> Result<()> {
     let calib = a
         .calib
         .as_deref()
-        .map(fringecast_calib::read_any_calibration)
+        .map(crate::common::read_calibration)
         .transpose()?;
     let out = StagedDir::new(&a.out, a.force)?;
     let limits = Limits::default();
@@ -109,16 +111,19 @@ pub fn run(a: Args) -> Result<()> {
 }
 
 /// Largest HLS playlist / sidecar read (bytes) and segments listed.
+#[cfg(feature = "video")]
 const MAX_PLAYLIST_BYTES: u64 = 4 << 20;
+#[cfg(feature = "video")]
 const MAX_SEGMENTS: usize = 100_000;
 
+#[cfg(feature = "video")]
 /// `decode rec.mp4` / `decode index.m3u8`.
 fn decode_video(a: Args, ext: &str) -> Result<()> {
     let limits = Limits::default();
     let calib = a
         .calib
         .as_deref()
-        .map(fringecast_calib::read_any_calibration)
+        .map(crate::common::read_calibration)
         .transpose()?;
     let name = a.input.display().to_string();
     let out = StagedDir::new(&a.out, a.force)?;
@@ -154,6 +159,7 @@ fn decode_video(a: Args, ext: &str) -> Result<()> {
     Ok(())
 }
 
+#[cfg(feature = "video")]
 fn decode_frames<S: AccessUnitSource>(
     source: S,
     header: &FrameHeader,
@@ -191,4 +197,9 @@ fn decode_frames<S: AccessUnitSource>(
     pb.finish_and_clear();
     anyhow::ensure!(i > 0, "the video holds no frames");
     Ok(i)
+}
+
+#[cfg(not(feature = "video"))]
+fn decode_video(a: Args, _ext: &str) -> Result<()> {
+    anyhow::bail!("{}: reading recordings and HLS needs the FFmpeg libraries, and this fringecast was built without its `video` feature", a.input.display())
 }

@@ -3,7 +3,7 @@
 use anyhow::Result;
 use clap::Parser;
 
-use crate::common::ServeArgs;
+use crate::serving::ServeArgs;
 
 #[derive(Debug, Parser)]
 pub struct Args {
@@ -13,7 +13,7 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> Result<()> {
-    crate::common::serve(ServeArgs {
+    crate::serving::serve(ServeArgs {
         source: vec!["sim:bust".into()],
         listen: a.listen,
         loop_frames: 60,

@@ -8,14 +8,16 @@ use clap::Parser;
 
 use fringecast_codec::{Container, EncodedImage, Encoder, FrameHeader};
 use fringecast_io::StagedDir;
+#[cfg(feature = "video")]
 use fringecast_video::hls::segment_name;
+#[cfg(feature = "video")]
 use fringecast_video::{
     AccessUnit, H264Encoder, HlsPlaylist, Mp4Writer, RecordingHeader, TsSegmenter, VideoSpec,
 };
 
-use crate::common::{
-    encoder_config, encoder_config_for, CaptureArgs, CodecOpts, SensedCapture, SensingArgs,
-};
+#[cfg(feature = "video")]
+use crate::common::encoder_config_for;
+use crate::common::{encoder_config, CaptureArgs, CodecOpts, SensedCapture, SensingArgs};
 
 #[derive(Debug, Parser)]
 pub struct Args {
@@ -52,7 +54,7 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> Result<()> {
-    if VideoSpec::is_video(&a.codec) {
+    if fringecast_codec::eval::is_video_codec(&a.codec) {
         return encode_video(a);
     }
     let container = Container::parse(&a.codec)?;
@@ -90,6 +92,7 @@ pub fn run(a: Args) -> Result<()> {
     Ok(())
 }
 
+#[cfg(feature = "video")]
 /// `encode --codec h264:…`: OUT/rec.mp4 (and with --hls an HLS stream in OUT/hls).
 fn encode_video(a: Args) -> Result<()> {
     let spec = VideoSpec::parse(&a.codec)?;
@@ -182,6 +185,7 @@ fn encode_video(a: Args) -> Result<()> {
     Ok(())
 }
 
+#[cfg(feature = "video")]
 fn write_segment(
     hls: &mut Option<(TsSegmenter, HlsPlaylist, PathBuf)>,
     seg: fringecast_video::TsSegment,
@@ -192,4 +196,9 @@ fn write_segment(
         pl.push(seg.sequence, &name, seg.duration());
     }
     Ok(())
+}
+
+#[cfg(not(feature = "video"))]
+fn encode_video(a: Args) -> Result<()> {
+    anyhow::bail!("--codec {}: H.264 needs the FFmpeg libraries, and this fringecast was built without its `video` feature", a.codec)
 }

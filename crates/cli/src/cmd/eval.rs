@@ -2,22 +2,16 @@
 //! The harness (runs, pooling, rate figures) is `fringecast_codec::eval`; this command senses
 //! the capture, supplies the H.264 runs and prints the table.
 
-use std::collections::{HashMap, VecDeque};
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::Parser;
 
-use fringecast_codec::eval::{EvalRun, VideoCodec, MBPS_FPS};
-use fringecast_codec::{compare, obj_bytes, CodecError, Container, EncodedImage, FrameLayout};
+use fringecast_codec::eval::{is_video_codec, EvalRun, MBPS_FPS};
+use fringecast_codec::{compare, obj_bytes, Container, FrameLayout};
 use fringecast_io::npy;
-use fringecast_video::{
-    AccessUnit, AccessUnitSource, H264Encoder, VideoError, VideoReader, VideoSpec, CLOCK_HZ,
-};
 
-use crate::common::{
-    encoder_config, encoder_config_for, CaptureArgs, CodecOpts, SensedCapture, SensingArgs,
-};
+use crate::common::{encoder_config, CaptureArgs, CodecOpts, SensedCapture, SensingArgs};
 
 #[derive(Debug, Parser)]
 pub struct Args {
@@ -47,87 +41,30 @@ pub struct Args {
     json: Option<PathBuf>,
 }
 
-/// Access units held in memory.
-struct VecSource(VecDeque<AccessUnit>);
-
-impl AccessUnitSource for VecSource {
-    fn next_access_unit(&mut self) -> Result<Option<AccessUnit>, VideoError> {
-        Ok(self.0.pop_front())
-    }
-}
-
-/// An H.264 run: every frame encoded first, then decoded in order from memory.
-struct H264Run {
-    name: String,
-    venc: H264Encoder,
-    geometry: fringecast_codec::LayoutGeometry,
+/// An H.264 run of `eval` (the video crate's [`fringecast_video::eval::H264Codec`]).
+#[cfg(feature = "video")]
+fn video_run(
+    c: &str,
+    s: &SensedCapture,
+    base: &fringecast_codec::EncoderConfig,
     fps: f64,
-    aus: Vec<AccessUnit>,
-    bytes_by_pts: HashMap<i64, usize>,
-    reader: Option<VideoReader<VecSource>>,
+) -> Result<EvalRun> {
+    let spec = fringecast_video::VideoSpec::parse(c)?;
+    let cfg = crate::common::encoder_config_for(base, Some(&spec));
+    let g = cfg.layout.geometry(s.frame.width, s.frame.height);
+    let video = fringecast_video::eval::H264Codec::new(c, &spec.config(&g, fps), g, fps)
+        .with_context(|| format!("codec {c}"))?;
+    Ok(EvalRun::video(c, &s.calib, &cfg, Box::new(video))?)
 }
 
-impl H264Run {
-    fn pts_of(&self, i: usize) -> i64 {
-        (i as f64 * CLOCK_HZ as f64 / self.fps).round() as i64
-    }
-}
-
-fn other(message: String) -> CodecError {
-    CodecError::Video(message)
-}
-
-/// A video error as the eval harness's error (the frame codec's own errors pass through).
-fn cv(e: VideoError) -> CodecError {
-    match e {
-        VideoError::Codec(c) => c,
-        e => CodecError::Video(e.to_string()),
-    }
-}
-
-impl VideoCodec for H264Run {
-    fn encode(&mut self, image: &EncodedImage, index: usize) -> Result<(), CodecError> {
-        let pts = self.pts_of(index);
-        self.venc.encode(image, pts, &mut self.aus).map_err(cv)
-    }
-
-    fn finish(&mut self, frames: usize) -> Result<(), CodecError> {
-        self.venc.flush(&mut self.aus).map_err(cv)?;
-        if self.aus.len() != frames {
-            return Err(other(format!(
-                "{}: {} access units for {frames} frames",
-                self.name,
-                self.aus.len()
-            )));
-        }
-        for au in &self.aus {
-            self.bytes_by_pts.insert(au.pts, au.data.len());
-        }
-        let src = VecSource(std::mem::take(&mut self.aus).into());
-        self.reader = Some(VideoReader::new(src, &self.geometry).map_err(cv)?);
-        Ok(())
-    }
-
-    fn decode_next(&mut self, index: usize, out: &mut EncodedImage) -> Result<usize, CodecError> {
-        let want = self.pts_of(index);
-        let rd = self.reader.as_mut().ok_or_else(|| {
-            other(format!(
-                "{}: decoding before the encoder was flushed",
-                self.name
-            ))
-        })?;
-        let pts = rd
-            .next_image(out)
-            .map_err(cv)?
-            .ok_or_else(|| other(format!("{}: the video ended at frame {index}", self.name)))?;
-        if pts != want {
-            return Err(other(format!(
-                "{}: frame {index} decoded with pts {pts}",
-                self.name
-            )));
-        }
-        Ok(self.bytes_by_pts.get(&pts).copied().unwrap_or(0))
-    }
+#[cfg(not(feature = "video"))]
+fn video_run(
+    c: &str,
+    _: &SensedCapture,
+    _: &fringecast_codec::EncoderConfig,
+    _: f64,
+) -> Result<EvalRun> {
+    anyhow::bail!("--codec {c}: H.264 needs the FFmpeg libraries, and this fringecast was built without its `video` feature")
 }
 
 pub fn run(a: Args) -> Result<()> {
@@ -141,22 +78,8 @@ pub fn run(a: Args) -> Result<()> {
     let fps = s.cap.manifest.frame_rate;
     let mut runs = Vec::new();
     for c in &a.codec {
-        let run = if VideoSpec::is_video(c) {
-            let spec = VideoSpec::parse(c)?;
-            let cfg = encoder_config_for(&base, Some(&spec));
-            let g = cfg.layout.geometry(s.frame.width, s.frame.height);
-            let venc =
-                H264Encoder::new(&spec.config(&g, fps)).with_context(|| format!("codec {c}"))?;
-            let video = H264Run {
-                name: c.clone(),
-                venc,
-                geometry: g,
-                fps,
-                aus: Vec::new(),
-                bytes_by_pts: HashMap::new(),
-                reader: None,
-            };
-            EvalRun::video(c, &s.calib, &cfg, Box::new(video))?
+        let run = if is_video_codec(c) {
+            video_run(c, &s, &base, fps)?
         } else {
             EvalRun::still(c, &s.calib, &base, Container::parse(c)?)?
         };

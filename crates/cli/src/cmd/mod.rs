@@ -1,16 +1,22 @@
 //! One module per subcommand, named as the command. No module here imports another: what
 //! several commands share lives in the library crates or in [`crate::common`].
 
+#[cfg(feature = "video")]
 pub mod bench;
+#[cfg(feature = "calibration")]
 pub mod calibrate;
 pub mod decode;
 pub mod decode_correspondence;
+#[cfg(feature = "video")]
 pub mod demo;
 pub mod encode;
 pub mod eval;
+#[cfg(feature = "calibration")]
 pub mod import_calibration;
 pub mod patterns;
 pub mod reconstruct;
+#[cfg(feature = "video")]
 pub mod serve;
 pub mod simulate;
+#[cfg(feature = "video")]
 pub mod soak;

@@ -2,8 +2,8 @@
 
 use anyhow::Result;
 
-pub use crate::common::ServeArgs as Args;
+pub use crate::serving::ServeArgs as Args;
 
 pub fn run(a: Args) -> Result<()> {
-    crate::common::serve(a)
+    crate::serving::serve(a)
 }

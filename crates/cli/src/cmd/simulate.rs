@@ -5,10 +5,13 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use clap::Parser;
 
+#[cfg(feature = "calibration")]
 use fringecast_calib::capture::MANIFEST_NAME;
+#[cfg(feature = "calibration")]
 use fringecast_calib::{BoardGeometry, CalibCapture};
 use fringecast_core::{CfaPattern, FringeAxis, PatternSet};
 use fringecast_io::{image, npy, CaptureFolder, CaptureManifest, StagedDir};
+#[cfg(feature = "calibration")]
 use fringecast_sim::board::{calibration_patterns, calibration_poses, BoardRenderer, BoardSpec};
 use fringecast_sim::render::Renderer;
 use fringecast_sim::{default_rig, RenderOptions, SceneKind};
@@ -152,10 +155,19 @@ pub struct BoardSim<'a> {
     pub force: bool,
 }
 
+#[cfg(not(feature = "calibration"))]
+pub fn simulate_board(_: BoardSim<'_>) -> Result<()> {
+    anyhow::bail!(
+        "--scene calibration writes board captures for `fringecast calibrate`, which needs \
+         OpenCV; this fringecast was built without its `calibration` feature"
+    )
+}
+
 /// Render the board poses of the virtual rig into a calibration capture folder:
 /// `rig.json` (the true rig), `calib_capture.json`, `pose_NN/img_KK.png` (`img_00` white, then
 /// the fringe images in pattern order) and `pose_NN/truth_corners.json` (true camera and
 /// projector pixels of every corner).
+#[cfg(feature = "calibration")]
 pub fn simulate_board(s: BoardSim<'_>) -> Result<()> {
     anyhow::ensure!(
         s.opts.bayer.is_none(),

@@ -6,7 +6,7 @@ use clap::Parser;
 use fringecast_codec::FrameLayout;
 use fringecast_stream::{SourceSpec, Stream};
 
-use crate::common::stream_config;
+use crate::serving::stream_config;
 
 #[derive(Debug, Parser)]
 pub struct Args {

@@ -1,0 +1,100 @@
+//! The live server's glue shared by `serve`, `demo` and `soak` (built with the `video`
+//! feature).
+
+use std::sync::Arc;
+
+use anyhow::Result;
+
+use fringecast_codec::FrameLayout;
+use fringecast_stream::{ServerConfig, SourceSpec, Stream, StreamConfig};
+
+#[derive(Debug, clap::Args)]
+pub struct ServeArgs {
+    /// A source: sim:SCENE or sim:SCENE@WxH (the virtual rig: sphere, steps, bust; 640×480 unless
+    /// a camera size is given), a capture folder, or a
+    /// recording (rec.mp4 from --record or `fringecast encode`, replayed as it is, looped);
+    /// give it more than once for several streams.
+    #[arg(long, default_values_t = vec!["sim:bust".to_string()])]
+    pub source: Vec<String>,
+    /// Address to serve on (loopback unless told otherwise).
+    #[arg(long, default_value = "127.0.0.1:8080")]
+    pub listen: String,
+    /// Frames the virtual rig pre-renders and loops.
+    #[arg(long, default_value_t = 60)]
+    pub loop_frames: usize,
+    /// Frame layout of the encoded video (paper, luma_tiles, paper_mosaic, luma_tiles_dual).
+    #[arg(long, default_value = "luma_tiles")]
+    pub layout: String,
+    /// Require this token on every endpoint (Authorization: Bearer TOKEN or ?token=TOKEN).
+    #[arg(long)]
+    pub token: Option<String>,
+    /// Most WebSocket connections from one address.
+    #[arg(long, default_value_t = 128)]
+    pub max_clients_per_ip: usize,
+    /// Video codec: an h264:… specification (see `fringecast encode --help`) or `png` (lossless
+    /// frames, low-latency channel only).
+    #[arg(long, default_value = fringecast_stream::pipeline::DEFAULT_VIDEO)]
+    pub video: String,
+    /// Record the (first) stream to this MP4, finished on Ctrl-C/SIGTERM.
+    #[arg(long)]
+    pub record: Option<std::path::PathBuf>,
+}
+
+/// The stream options of `serve`, `demo` and `soak`.
+pub fn stream_config(
+    layout: FrameLayout,
+    video: &str,
+    record: Option<std::path::PathBuf>,
+) -> StreamConfig {
+    StreamConfig {
+        layout,
+        video: (video != "png").then(|| video.to_string()),
+        record,
+        ..Default::default()
+    }
+}
+
+/// Serve the sources of `a` until stopped (`serve` and `demo`).
+pub fn serve(a: ServeArgs) -> Result<()> {
+    let layout = FrameLayout::parse(&a.layout)?;
+    let mut streams = Vec::new();
+    for s in &a.source {
+        let spec = SourceSpec::parse(s, a.loop_frames)?;
+        tracing::info!("loading source {s}…");
+        let record = if streams.is_empty() {
+            a.record.clone()
+        } else {
+            None
+        };
+        let st = Stream::start(&spec, &stream_config(layout, &a.video, record))?;
+        anyhow::ensure!(
+            streams.iter().all(|o: &Stream| o.hub.id != st.hub.id),
+            "two sources have the id {:?}",
+            st.hub.id
+        );
+        streams.push(st);
+    }
+    let hubs: Vec<_> = streams.iter().map(|s| s.hub.clone()).collect();
+    let cfg = ServerConfig {
+        token: a.token.clone(),
+        max_ws_per_ip: a.max_clients_per_ip,
+        ..Default::default()
+    };
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    let token = a.token.clone();
+    rt.block_on(fringecast_stream::serve(&a.listen, hubs, cfg, |addr| {
+        let q = token
+            .as_deref()
+            .map(|t| format!("?token={t}"))
+            .unwrap_or_default();
+        println!(
+            "fringecast: serving {} stream(s) at http://{addr}/{q} (Ctrl-C to stop)",
+            a.source.len()
+        );
+    }))?;
+    drop(Arc::new(streams));
+    Ok(())
+}
