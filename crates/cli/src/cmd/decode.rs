@@ -1,20 +1,22 @@
 //! `fringecast decode`: phase-encoded frames (PNG/JPEG files, an H.264 recording or an HLS
 //! playlist) back to PLY (+ NPY) and texture per frame.
 
-use std::path::{Path, PathBuf};
+#[cfg(feature = "video")]
+use std::path::Path;
+use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::Parser;
 
-use fringecast_codec::{
-    decode_frame_bytes, CodecError, Decoder, EncodedImage, FrameHeader, Limits,
-};
-use fringecast_geometry::Frame3d;
+use fringecast_codec::{decode_frame_bytes, Limits};
 use fringecast_io::StagedDir;
 #[cfg(feature = "video")]
-use fringecast_video::hls::{find_frame_header, parse_playlist, HlsSource};
-#[cfg(feature = "video")]
-use fringecast_video::{AccessUnitSource, Mp4Reader, VideoReader};
+use {
+    fringecast_codec::{CodecError, Decoder, EncodedImage, FrameHeader},
+    fringecast_geometry::Frame3d,
+    fringecast_video::hls::{find_frame_header, parse_playlist, HlsSource},
+    fringecast_video::{AccessUnitSource, Mp4Reader, VideoReader},
+};
 
 #[derive(Debug, Parser)]
 pub struct Args {

@@ -3,7 +3,9 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Context, Result};
+#[cfg(feature = "video")]
+use anyhow::Context;
+use anyhow::Result;
 use clap::Parser;
 
 use fringecast_codec::{Container, EncodedImage, Encoder, FrameHeader};

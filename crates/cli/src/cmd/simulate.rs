@@ -149,6 +149,7 @@ pub const CALIBRATION_SCENE: &str = "calibration";
 
 /// Render options of `simulate --scene calibration`.
 #[derive(Debug)]
+#[cfg_attr(not(feature = "calibration"), allow(dead_code))]
 pub struct BoardSim<'a> {
     pub opts: RenderOptions,
     pub out: &'a Path,
