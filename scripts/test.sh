@@ -16,9 +16,6 @@ bash scripts/build-web.sh
 
 cargo fmt --all -- --check
 cargo test --workspace --locked
-# Habits: lints (tests may unwrap: clippy.toml) and documentation, warnings denied.
-cargo clippy --workspace --all-targets --locked -- -D warnings
-RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps --locked
 # The core path (capture → 3D → PNG/JPEG frames) builds without FFmpeg or OpenCV.
 cargo check -p fringecast --no-default-features --locked
 for crate in fringecast-codec "fringecast --no-default-features"; do

@@ -124,16 +124,6 @@ fn sigint_and_sigterm_finish_the_recording() {
     assert!(wait(&mut child).success());
 }
 
-fn http_get(addr: &str, path: &str) -> String {
-    use std::io::{Read, Write};
-    let mut s = std::net::TcpStream::connect(addr).unwrap();
-    s.write_all(format!("GET {path} HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n").as_bytes())
-        .unwrap();
-    let mut body = String::new();
-    s.read_to_string(&mut body).unwrap();
-    body
-}
-
 #[test]
 fn source_given_more_than_once_serves_several_streams() {
     let (mut child, addr) = serve(&[
@@ -146,7 +136,7 @@ fn source_given_more_than_once_serves_several_streams() {
         "--video",
         "png",
     ]);
-    let body = http_get(&addr, "/streams");
+    let body = fringecast_testkit::http::get_blocking(&addr, "/streams");
     assert!(body.starts_with("HTTP/1.1 200"), "{body}");
     let json = &body[body.find("\r\n\r\n").unwrap() + 4..];
     let v: serde_json::Value = serde_json::from_str(json).unwrap();

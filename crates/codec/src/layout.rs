@@ -556,16 +556,16 @@ pub fn encode_rows_isa(
     #[cfg(target_arch = "x86_64")]
     {
         match isa {
-            // SAFETY: the CPU supports AVX-512F/BW, AVX2 and FMA (`supported`, checked above);
-            // the function is otherwise safe code.
             #[allow(unsafe_code)]
             EncodeIsa::Avx512 => {
-                return Some(unsafe { encode_rows_avx512(k, phase, texture, y0, out) })
+                // SAFETY: the CPU supports AVX-512F/BW, AVX2 and FMA (`supported`, checked
+                // above); the function is otherwise safe code.
+                return Some(unsafe { encode_rows_avx512(k, phase, texture, y0, out) });
             }
-            // SAFETY: the CPU supports AVX2 and FMA (checked above); otherwise safe code.
             #[allow(unsafe_code)]
             EncodeIsa::Avx2 => {
-                return Some(unsafe { encode_rows_avx2(k, phase, texture, y0, out) })
+                // SAFETY: the CPU supports AVX2 and FMA (checked above); otherwise safe code.
+                return Some(unsafe { encode_rows_avx2(k, phase, texture, y0, out) });
             }
             EncodeIsa::Portable => {}
         }

@@ -252,10 +252,10 @@ impl Reconstructor {
         patterns.validate().map_err(GeometryError::Calibration)?;
         check_sizes(calib, patterns, width, height)?;
         let (axis, (ho, hg), (lo, lg)) = find_two_frequency(patterns)?;
-        let z_min = cfg
-            .z_min
-            .or(calib.depth_range.map(|d| d.z_min))
-            .ok_or_else(|| GeometryError::Parameter {
+        let z_min =
+            cfg.z_min
+                .or(calib.depth_range.map(|d| d.z_min))
+                .ok_or(GeometryError::Parameter {
                 what: "z_min",
                 value: f64::NAN,
                 expected:

@@ -20,13 +20,13 @@ pub fn atan2_fast(y: f32, x: f32) -> f32 {
     let s = a * a;
     // plain multiply-adds (no `mul_add`): identical results with and without FMA hardware
     let p = -0.002_866_225_7_f32;
-    let p = p * s + 0.016_165_736_7;
-    let p = p * s - 0.042_909_613_8;
-    let p = p * s + 0.075_289_640_0;
-    let p = p * s - 0.106_562_639_3;
-    let p = p * s + 0.142_088_994_4;
-    let p = p * s - 0.199_935_508_5;
-    let p = p * s + 0.333_331_452_8;
+    let p = p * s + 0.016_165_737;
+    let p = p * s - 0.042_909_615;
+    let p = p * s + 0.075_289_64;
+    let p = p * s - 0.106_562_64;
+    let p = p * s + 0.142_089;
+    let p = p * s - 0.199_935_51;
+    let p = p * s + 0.333_331_47;
     // atan(a) = a − a·s·p
     let r = a - a * s * p;
     let r = if ay > ax { FRAC_PI_2 - r } else { r };

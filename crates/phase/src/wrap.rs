@@ -111,7 +111,7 @@ pub fn wrap<T: Sample>(
     }
     check_len("amplitude", len, out.amplitude.len())?;
     check_len("mean", len, out.mean.len())?;
-    if width == 0 || len % width != 0 {
+    if width == 0 || !len.is_multiple_of(width) {
         return Err(PhaseError::Parameter {
             what: "image width",
             value: width as f64,

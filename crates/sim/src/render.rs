@@ -501,7 +501,7 @@ mod tests {
         let d = (phi - want + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI)
             - std::f64::consts::PI;
         assert!(d.abs() < 0.02, "phase error {d} (8-bit rounding only)");
-        assert!(f.lit.iter().any(|&v| v == 128), "the steps cast shadows");
+        assert!(f.lit.contains(&128), "the steps cast shadows");
     }
 
     #[test]

@@ -9,7 +9,6 @@ use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use futures_util::{SinkExt, StreamExt};
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio_tungstenite::tungstenite::Message;
 
 use fringecast_codec::{EncodedImage, Encoder, EncoderConfig, FrameLayout};
@@ -18,6 +17,7 @@ use fringecast_geometry::{Frame3d, Reconstructor};
 use fringecast_sim::SceneKind;
 use fringecast_stream::protocol::{parse_au_header, InitMessage};
 use fringecast_stream::{serve_on, ServerConfig, Source, SourceSpec, Stream, StreamConfig};
+use fringecast_testkit::http::get;
 use fringecast_video::hls::{parse_playlist, HlsSource, TS_OFFSET};
 use fringecast_video::{VideoReader, CLOCK_HZ};
 
@@ -48,20 +48,6 @@ async fn start(video: &str, cfg: ServerConfig) -> (SocketAddr, Stream) {
     let hubs = vec![stream.hub.clone()];
     tokio::spawn(serve_on(listener, hubs, cfg, std::future::pending()));
     (addr, stream)
-}
-
-async fn get(addr: SocketAddr, path: &str) -> (String, Vec<u8>) {
-    let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
-    s.write_all(format!("GET {path} HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n").as_bytes())
-        .await
-        .unwrap();
-    let mut buf = Vec::new();
-    s.read_to_end(&mut buf).await.unwrap();
-    let split = buf.windows(4).position(|w| w == b"\r\n\r\n").unwrap();
-    (
-        String::from_utf8_lossy(&buf[..split]).into_owned(),
-        buf[split + 4..].to_vec(),
-    )
 }
 
 /// The playlist once it lists at least `n` segments.

@@ -16,6 +16,7 @@ use tokio_tungstenite::tungstenite::Message;
 use fringecast_sim::SceneKind;
 use fringecast_stream::protocol::{InitMessage, MAX_CLIENT_MESSAGE};
 use fringecast_stream::{serve_on, Hub, ServerConfig, SourceSpec, Stream, StreamConfig};
+use fringecast_testkit::http::get;
 
 const SUBSCRIBE: &str = r#"{"type":"subscribe","channel":"lowlatency"}"#;
 
@@ -40,21 +41,6 @@ async fn serve(streams: &[&Stream], cfg: ServerConfig) -> SocketAddr {
     let hubs = streams.iter().map(|s| s.hub.clone()).collect();
     tokio::spawn(serve_on(listener, hubs, cfg, std::future::pending()));
     addr
-}
-
-/// One GET with the raw path as given (no normalisation): status line + headers, body.
-async fn get(addr: SocketAddr, path: &str) -> (String, Vec<u8>) {
-    let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
-    s.write_all(format!("GET {path} HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n").as_bytes())
-        .await
-        .unwrap();
-    let mut buf = Vec::new();
-    s.read_to_end(&mut buf).await.unwrap();
-    let split = buf.windows(4).position(|w| w == b"\r\n\r\n").unwrap();
-    (
-        String::from_utf8_lossy(&buf[..split]).into_owned(),
-        buf[split + 4..].to_vec(),
-    )
 }
 
 type Ws =

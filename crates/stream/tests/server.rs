@@ -7,7 +7,6 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use futures_util::{SinkExt, StreamExt};
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio_tungstenite::tungstenite::Message;
 
 use fringecast_sim::SceneKind;
@@ -47,22 +46,9 @@ async fn start_with(cfg: ServerConfig, scfg: StreamConfig) -> (SocketAddr, Strea
 }
 
 async fn get(addr: SocketAddr, path: &str, auth: Option<&str>) -> (String, Vec<u8>) {
-    let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
-    let a = auth
-        .map(|t| format!("Authorization: Bearer {t}\r\n"))
-        .unwrap_or_default();
-    s.write_all(
-        format!("GET {path} HTTP/1.1\r\nHost: x\r\n{a}Connection: close\r\n\r\n").as_bytes(),
-    )
-    .await
-    .unwrap();
-    let mut buf = Vec::new();
-    s.read_to_end(&mut buf).await.unwrap();
-    let split = buf.windows(4).position(|w| w == b"\r\n\r\n").unwrap();
-    (
-        String::from_utf8_lossy(&buf[..split]).into_owned(),
-        buf[split + 4..].to_vec(),
-    )
+    let a = auth.map(|t| format!("Authorization: Bearer {t}"));
+    let headers: Vec<&str> = a.iter().map(String::as_str).collect();
+    fringecast_testkit::http::get_with(addr, path, &headers).await
 }
 
 type Ws =

@@ -6,8 +6,6 @@
 
 use std::net::SocketAddr;
 
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
-
 use fringecast_sim::SceneKind;
 use fringecast_stream::{router, web, ServerConfig, SourceSpec, Stream, StreamConfig};
 
@@ -32,18 +30,10 @@ async fn start(cfg: ServerConfig) -> (SocketAddr, Stream) {
     (addr, stream)
 }
 
+/// A GET with the response head lowercased (header names and values compared as such).
 async fn get(addr: SocketAddr, path: &str) -> (String, Vec<u8>) {
-    let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
-    s.write_all(format!("GET {path} HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n").as_bytes())
-        .await
-        .unwrap();
-    let mut buf = Vec::new();
-    s.read_to_end(&mut buf).await.unwrap();
-    let split = buf.windows(4).position(|w| w == b"\r\n\r\n").unwrap();
-    (
-        String::from_utf8_lossy(&buf[..split]).to_ascii_lowercase(),
-        buf[split + 4..].to_vec(),
-    )
+    let (head, body) = fringecast_testkit::http::get(addr, path).await;
+    (head.to_ascii_lowercase(), body)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -2,8 +2,10 @@
 //! copy. Not published; a dev-dependency only.
 //!
 //! * [`rig`]: the virtual rig's calibration at any scale and exact phase maps of simple scenes;
-//! * [`mask`]: masks of ground-truth images (pixels near depth edges).
+//! * [`mask`]: masks of ground-truth images (pixels near depth edges);
+//! * [`http`]: raw HTTP requests for server tests.
 
+pub mod http;
 pub mod mask;
 pub mod rig;
 

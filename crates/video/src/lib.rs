@@ -253,7 +253,7 @@ impl VideoConfig {
             });
         }
         let subsampled = matches!(self.pixel, PixelMode::Yuv420p | PixelMode::Yuv420p10);
-        if subsampled && (self.width % 2 != 0 || self.height % 2 != 0) {
+        if subsampled && (!self.width.is_multiple_of(2) || !self.height.is_multiple_of(2)) {
             return Err(VideoError::Mismatch {
                 what: "4:2:0 image size",
                 expected: "even width and height".into(),

@@ -282,7 +282,7 @@ pub(crate) fn read_frame(
         // Luma x ↦ chroma coordinate x/2 − 1/4: taps (i0, i1) and the weight of i1.
         let tap = |i: usize, n: usize| -> (usize, usize, f32) {
             let k = i / 2;
-            if i % 2 == 0 {
+            if i.is_multiple_of(2) {
                 (k.saturating_sub(1), k, 0.75)
             } else {
                 (k, (k + 1).min(n - 1), 0.25)

@@ -38,7 +38,7 @@ pub(super) const ATAN_FINE: [f32; 6] = [
     0.052_647_326,
     -0.011_719_124,
 ];
-pub(super) const ATAN_COARSE: [f32; 4] = [0.999_213_8, -0.321_174_95, 0.146_264_42, -0.038_986_482];
+pub(super) const ATAN_COARSE: [f32; 4] = [0.999_213_8, -0.321_174_95, 0.146_264_42, -0.038_986_48];
 
 /// Eight `atan2(y, x)` in `(−π, π]` with finite inputs (see the module docs for `−0`), by
 /// octant reduction and the polynomial `c`.
