@@ -115,6 +115,10 @@ pub struct SyncConfig {
     /// How long to wait for a frame before the camera counts as stalled, in ms.
     #[serde(default = "timeout")]
     pub timeout_ms: f64,
+    /// The largest acceptable sequence quality value (the phase-shift consistency metric of
+    /// `docs/synchronisation.md`); a sequence above it is dropped as showing a wrong pattern.
+    #[serde(default = "quality_limit")]
+    pub quality_limit: f64,
 }
 
 /// The synchronisation modes.
@@ -140,4 +144,7 @@ fn settle() -> f64 {
 }
 fn timeout() -> f64 {
     2000.0
+}
+fn quality_limit() -> f64 {
+    crate::sync::quality::DEFAULT_QUALITY_LIMIT
 }

@@ -18,10 +18,17 @@
 //! for tests ([`emulated`]). The rig file ([`rigfile`], `docs/rig-file.md`) names which.
 
 pub mod config;
+pub mod emulated;
 pub mod error;
+pub mod live;
+pub mod rigfile;
+pub mod sync;
 
 pub use config::{CameraConfig, ProjectorConfig, SyncConfig, SyncMode};
 pub use error::RigError;
+pub use live::{DeviceHooks, LiveRig, SequenceOutcome};
+pub use rigfile::RigFile;
+pub use sync::{Sequencer, SyncReport, SyncStats, Verdict};
 
 use std::time::{Duration, Instant};
 
