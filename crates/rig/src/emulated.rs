@@ -133,7 +133,6 @@ struct Timeline {
     applied: Vec<AppliedFault>,
 }
 
-#[derive(Debug)]
 struct Shared {
     timeline: Mutex<Timeline>,
     bank: Vec<Plane<u8>>,
@@ -143,6 +142,19 @@ struct Shared {
     count: usize,
     timing: EmulatedTiming,
 }
+
+impl std::fmt::Debug for Shared {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Shared")
+            .field("images", &self.bank.len())
+            .field("patterns", &self.count)
+            .field("timing", &self.timing)
+            .finish_non_exhaustive()
+    }
+}
+
+/// Presents kept in the probe's log.
+const SHOWN_LOG: usize = 4096;
 
 impl Shared {
     fn lock(&self) -> MutexGuard<'_, Timeline> {
@@ -219,7 +231,8 @@ impl EmulatedProbe {
         self.shared.lock().applied.clone()
     }
 
-    /// Every present so far: `(presented at, what)`.
+    /// The presents so far (the last 4096 of a cycling projector's first ones): `(presented
+    /// at, what)`.
     pub fn shown(&self) -> Vec<(Instant, Still)> {
         self.shared.lock().shown.clone()
     }
@@ -380,7 +393,9 @@ impl Projector for EmulatedProjector {
             let t0 = c.t0;
             let j = now.saturating_duration_since(t0).as_nanos() / t.pattern_period.as_nanos();
             let at = t0 + t.pattern_period * j as u32;
-            tl.shown.push((at, what));
+            if tl.shown.len() < SHOWN_LOG {
+                tl.shown.push((at, what));
+            }
             drop(tl);
             sleep_until(at);
             self.presents += 1;
@@ -397,6 +412,9 @@ impl Projector for EmulatedProjector {
         {
             let mut tl = self.shared.lock();
             tl.entries.push_back((visible, idx));
+            if tl.shown.len() == SHOWN_LOG {
+                tl.shown.remove(0);
+            }
             tl.shown.push((tick, what));
             // keep two seconds of history (and at least the last two entries)
             while tl.entries.len() > 2 && tl.entries[1].0 + Duration::from_secs(2) < tick {

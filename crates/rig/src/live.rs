@@ -111,7 +111,10 @@ impl LiveRig {
     /// Open the rig a rig file names: emulated devices are built here, real ones through
     /// `hooks`.
     pub fn open_with(rig: &RigFile, hooks: &DeviceHooks) -> Result<Self, RigError> {
-        let opts = SyncOptions::from_config(&rig.sync, &rig.camera);
+        let mut opts = SyncOptions::from_config(&rig.sync, &rig.camera);
+        if rig.camera.kind == CameraKind::Emulated {
+            opts.exposure = rig.emulated_timing().exposure;
+        }
         let sequencer = Sequencer::new(&rig.patterns, opts)?;
         let missing = |what: &str| {
             RigError::Config(format!(

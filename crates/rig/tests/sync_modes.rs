@@ -157,14 +157,14 @@ fn the_latency_test_measures_the_emulated_latency_and_its_settle_works() {
     let mut e = emulated(TriggerMode::Software, timing(), &[]);
     e.camera.start().unwrap();
     let opts = LatencyOptions {
-        rounds: 16,
+        rounds: 30,
         trigger: TriggerMode::Software,
         hold: ms(40.0),
         timeout: ms(200.0),
         exposure: ms(1.0),
     };
     let r = measure_latency(&mut e.projector, &mut e.camera, &opts).unwrap();
-    assert_eq!(r.samples_ms.len(), 16, "{r:?}");
+    assert_eq!(r.samples_ms.len(), 30, "{r:?}");
     assert_eq!(r.failed_rounds, 0);
     // presented → visible is 5 to 15 ms; a frame counts from its trigger, which can precede
     // visibility by up to the trigger delay plus half the exposure

@@ -189,7 +189,7 @@ fn bad_values_name_the_key_and_the_range() {
     let e = load_err(
         d.path(),
         "e.toml",
-        &EMULATED.replace("[sync]", "periods = [36, 2]\n[sync]"),
+        &format!("periods = [36, 2]\n{EMULATED}"),
     );
     assert!(e.contains("periods") && e.contains("period 2"), "{e}");
     let e = load_err(

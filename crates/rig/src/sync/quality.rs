@@ -97,7 +97,7 @@ impl Quality {
             ));
         }
         match self.value() {
-            Some(v) if !(v <= opts.limit) => Err(format!(
+            Some(v) if v.is_nan() || v > opts.limit => Err(format!(
                 "quality {v:.3} above the limit {:.3} (dc mismatch {}, ls residual {}): an \
                  image shows the wrong pattern",
                 opts.limit,
