@@ -164,6 +164,10 @@ fn the_latency_test_measures_the_emulated_latency_and_its_settle_works() {
         exposure: ms(1.0),
     };
     let r = measure_latency(&mut e.projector, &mut e.camera, &opts).unwrap();
+    println!(
+        "latency p50 {:.2} p95 {:.2} p99 {:.2} max {:.2} ms, suggested settle {:.2} ms",
+        r.p50_ms, r.p95_ms, r.p99_ms, r.max_ms, r.suggested_settle_ms
+    );
     assert_eq!(r.samples_ms.len(), 30, "{r:?}");
     assert_eq!(r.failed_rounds, 0);
     // presented → visible is 5 to 15 ms; a frame counts from its trigger, which can precede

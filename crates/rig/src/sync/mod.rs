@@ -125,7 +125,8 @@ pub struct SyncReport {
     pub verdict: Verdict,
     /// Frames lost (frame-id gaps or the camera's count) during this sequence.
     pub lost_frames: u64,
-    /// Stale, doubled or surplus frames discarded during this sequence.
+    /// Stale, doubled or surplus frames discarded during this sequence (the stats also count
+    /// frames drained before a sequence).
     pub extra_frames: u64,
     /// Hardware mode: the ids of the marker frames that open and close the sequence.
     pub markers: Option<(u64, u64)>,
@@ -399,8 +400,10 @@ impl Sequencer {
     fn drain(&mut self, camera: &mut dyn Camera) -> Result<(), RigError> {
         for _ in 0..4096 {
             match camera.next_frame(Duration::from_millis(1)) {
-                Ok(_) => {}
+                Ok(_) => self.stats.extra_frames += 1,
                 Err(RigError::Timeout { .. }) => {
+                    // the drained frames were never paired: continuity starts afresh
+                    self.last = None;
                     self.need_drain = false;
                     return Ok(());
                 }
