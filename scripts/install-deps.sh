@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # Installs what fringecast needs on Debian 12, idempotently: the C libraries behind the FFmpeg
 # (video) and OpenCV (calibration) bindings, clang for bindgen, ffmpeg/ffprobe for tests,
-# Chromium for the browser tests, and Node.js + npm (Debian's, ≥ 18) for the browser viewer's
-# build and tests when no `node` is on the PATH. Safe to run again: it only installs what is
-# missing.
+# Chromium for the browser tests, Xvfb and the X client libraries that the projector window
+# loads at run time (winit, softbuffer; tested under Xvfb), and Node.js + npm (Debian's, ≥ 18)
+# for the browser viewer's build and tests when no `node` is on the PATH. Safe to run again: it
+# only installs what is missing.
 set -euo pipefail
 
 PKGS=(
@@ -12,6 +13,7 @@ PKGS=(
   libavdevice-dev libswresample-dev libx264-dev
   libopencv-dev
   chromium fonts-liberation
+  xvfb libx11-6 libx11-xcb1 libxcb1 libxcursor1 libxi6 libxrandr2 libxkbcommon0 libxkbcommon-x11-0
 )
 # Node.js: keep one that is already installed (e.g. a newer NodeSource build).
 if ! command -v node >/dev/null 2>&1; then PKGS+=(nodejs); fi

@@ -19,9 +19,11 @@
 
 pub mod config;
 pub mod error;
+pub mod projector;
 
 pub use config::{CameraConfig, ProjectorConfig, SyncConfig, SyncMode};
 pub use error::RigError;
+pub use projector::WindowProjector;
 
 use std::time::{Duration, Instant};
 

@@ -1,0 +1,306 @@
+//! The projector window under Xvfb: when fringecast says pattern k is presented, a screenshot
+//! of the X screen shows pattern k pixel for pixel (also through a gamma table, and for the
+//! white and black stills); a monitor of another size is refused with both sizes.
+//!
+//! winit opens the window system once per process, so every case runs in one test, on one
+//! Xvfb, in sequence. Without Xvfb (Debian package `xvfb`) the test says so and passes.
+
+use std::io::ErrorKind;
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use fringecast_core::{FringeAxis, PatternSet, Plane};
+use fringecast_rig::config::{MonitorChoice, ProjectorKind};
+use fringecast_rig::projector::shutdown_window_system;
+use fringecast_rig::{Projector, ProjectorConfig, RigError, Still, WindowProjector};
+use x11rb::connection::Connection;
+use x11rb::protocol::xproto::{ConnectionExt as _, ImageFormat, ImageOrder};
+use x11rb::rust_connection::RustConnection;
+
+/// An Xvfb server of this test; stopped on drop (also when the test panics), after the
+/// projector's window thread has been shut down.
+struct Xvfb {
+    child: Child,
+    display: String,
+}
+
+impl Xvfb {
+    /// Start `Xvfb :N -screen 0 W×H×24` on a free display number, trying from 90 + pid % 50.
+    /// `None` when Xvfb is not installed.
+    fn start(width: usize, height: usize) -> Option<Xvfb> {
+        let base = 90 + std::process::id() % 50;
+        for n in (base..).take(40) {
+            let lock = format!("/tmp/.X{n}-lock");
+            if Path::new(&lock).exists() || Path::new(&format!("/tmp/.X11-unix/X{n}")).exists() {
+                continue;
+            }
+            let spawned = Command::new("Xvfb")
+                .arg(format!(":{n}"))
+                .args(["-screen", "0", &format!("{width}x{height}x24")])
+                .args(["-nolisten", "tcp", "-noreset"])
+                .stdin(Stdio::null())
+                .stdout(Stdio::null())
+                .stderr(Stdio::null())
+                .spawn();
+            let child = match spawned {
+                Ok(c) => c,
+                Err(e) if e.kind() == ErrorKind::NotFound => {
+                    eprintln!(
+                        "SKIPPED: Xvfb is not installed (Debian package `xvfb`, installed by \
+                         scripts/install-deps.sh); the projector window is not tested"
+                    );
+                    return None;
+                }
+                Err(e) => panic!("cannot start Xvfb: {e}"),
+            };
+            let mut x = Xvfb {
+                child,
+                display: format!(":{n}"),
+            };
+            if x.wait_ready(&lock) {
+                return Some(x);
+            }
+            // taken by another server meanwhile (our Xvfb exited): try the next number
+        }
+        panic!("no free X display number from {base} on");
+    }
+
+    /// Wait until our Xvfb accepts connections. `false` if it exited (display taken).
+    fn wait_ready(&mut self, lock: &str) -> bool {
+        let start = Instant::now();
+        while start.elapsed() < Duration::from_secs(20) {
+            if let Ok(Some(_)) = self.child.try_wait() {
+                return false;
+            }
+            // the lock file names the server that owns the display: it must be ours
+            let ours = std::fs::read_to_string(lock)
+                .ok()
+                .and_then(|s| s.trim().parse::<u32>().ok())
+                == Some(self.child.id());
+            if ours && x11rb::connect(Some(&self.display)).is_ok() {
+                return true;
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        panic!(
+            "Xvfb {} did not accept connections within 20 s",
+            self.display
+        );
+    }
+}
+
+impl Drop for Xvfb {
+    fn drop(&mut self) {
+        shutdown_window_system();
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// The X screen as R, G, B per pixel (row-major), read with GetImage on the root window.
+fn screenshot(conn: &RustConnection, root: u32, w: usize, h: usize) -> Vec<[u8; 3]> {
+    let setup = conn.setup();
+    assert_eq!(setup.image_byte_order, ImageOrder::LSB_FIRST);
+    let fmt = setup.pixmap_formats.iter().find(|f| f.depth == 24).unwrap();
+    assert_eq!(
+        fmt.bits_per_pixel, 32,
+        "expected 32 bits per pixel at depth 24"
+    );
+    let img = conn
+        .get_image(ImageFormat::Z_PIXMAP, root, 0, 0, w as u16, h as u16, !0)
+        .unwrap()
+        .reply()
+        .unwrap();
+    assert_eq!(img.depth, 24);
+    assert_eq!(img.data.len(), w * h * 4);
+    img.data
+        .chunks_exact(4)
+        .map(|px| [px[2], px[1], px[0]])
+        .collect()
+}
+
+/// Assert the screen shows `want` (grey levels) exactly: R = G = B = want at every pixel.
+fn assert_screen(shot: &[[u8; 3]], want: &Plane<u8>, what: &str) {
+    assert_eq!(shot.len(), want.len());
+    let w = want.width();
+    let bad: Vec<usize> = shot
+        .iter()
+        .zip(want.as_slice())
+        .enumerate()
+        .filter(|(_, (s, &v))| **s != [v, v, v])
+        .map(|(i, _)| i)
+        .collect();
+    if let Some(&i) = bad.first() {
+        panic!(
+            "{what}: {} of {} pixels differ; first at ({}, {}): screen {:?}, expected {}",
+            bad.len(),
+            shot.len(),
+            i % w,
+            i / w,
+            shot[i],
+            want.as_slice()[i]
+        );
+    }
+}
+
+fn config(display: &str, gamma: Option<f64>, hold: u32) -> ProjectorConfig {
+    ProjectorConfig {
+        kind: ProjectorKind::Window,
+        display: Some(display.to_string()),
+        monitor: None,
+        refreshes_per_pattern: hold,
+        gamma,
+    }
+}
+
+fn ms(d: Duration) -> f64 {
+    d.as_secs_f64() * 1e3
+}
+
+#[test]
+fn window_projector_under_xvfb() {
+    let (w, h) = (320, 240);
+    let Some(x) = Xvfb::start(w, h) else {
+        return;
+    };
+    let (conn, screen) = x11rb::connect(Some(&x.display)).unwrap();
+    let root = conn.setup().roots[screen].root;
+
+    // --- a monitor whose size is not the projector's is refused, with both sizes
+    let big = PatternSet::two_frequency(400, 300, FringeAxis::X, 36.0, 380.0);
+    let e = WindowProjector::open(&config(&x.display, None, 1), &big).unwrap_err();
+    let msg = e.to_string();
+    assert!(matches!(e, RigError::Display(_)), "{msg}");
+    assert!(msg.contains("320×240") && msg.contains("400×300"), "{msg}");
+
+    // --- a monitor that is not there is named, with the ones there are
+    let set = PatternSet::two_frequency(w, h, FringeAxis::X, 36.0, 380.0);
+    let mut cfg = config(&x.display, None, 1);
+    cfg.monitor = Some(MonitorChoice::Index(3));
+    let e = WindowProjector::open(&cfg, &set).unwrap_err();
+    let msg = e.to_string();
+    assert!(matches!(e, RigError::NotFound { .. }), "{msg}");
+    assert!(
+        msg.contains("monitor 3") && msg.contains("320×240 at +0+0"),
+        "{msg}"
+    );
+
+    // --- every pattern of a two-frequency three-step set, pixel for pixel
+    let imgs = fringecast_phase::pattern::render_set(&set).unwrap();
+    let mut cfg = config(&x.display, None, 1);
+    cfg.monitor = Some(MonitorChoice::Index(0));
+    let mut p = WindowProjector::open(&cfg, &set).unwrap();
+    assert_eq!(p.size(), (w, h));
+    assert_eq!(p.pattern_count(), 6);
+    let period = p.refresh_period();
+    eprintln!("{p:?}");
+    assert_screen(
+        &screenshot(&conn, root, w, h),
+        &Plane::new(w, h, 0),
+        "after open (black)",
+    );
+    let mut last: Option<fringecast_rig::Presented> = None;
+    let mut latencies = Vec::new();
+    // in order, then out of order (so a projector a step behind would fail)
+    for k in [0, 1, 2, 3, 4, 5, 4, 1, 5, 0] {
+        // wait past the hold, so that show() measures only the present
+        std::thread::sleep(period + Duration::from_millis(2));
+        let t0 = Instant::now();
+        let pr = p.show(Still::Pattern(k)).unwrap();
+        latencies.push(pr.at.duration_since(t0));
+        assert_eq!(pr.pattern, Some(k));
+        assert!(
+            !pr.from_vsync,
+            "X11 through softbuffer has no vsync feedback"
+        );
+        if let Some(prev) = last {
+            assert!(
+                pr.at > prev.at && pr.present_id > prev.present_id,
+                "{prev:?} {pr:?}"
+            );
+        }
+        last = Some(pr);
+        assert_screen(
+            &screenshot(&conn, root, w, h),
+            &imgs[k],
+            &format!("pattern {k}"),
+        );
+    }
+
+    // --- stills, and a pattern that is not in the set
+    let pr = p.show(Still::White).unwrap();
+    assert_eq!(pr.pattern, None);
+    assert_screen(
+        &screenshot(&conn, root, w, h),
+        &Plane::new(w, h, 255),
+        "white",
+    );
+    p.show(Still::Black).unwrap();
+    assert_screen(
+        &screenshot(&conn, root, w, h),
+        &Plane::new(w, h, 0),
+        "black",
+    );
+    let e = p.show(Still::Pattern(6)).unwrap_err().to_string();
+    assert!(e.contains("pattern 6") && e.contains("6 patterns"), "{e}");
+    assert_screen(
+        &screenshot(&conn, root, w, h),
+        &Plane::new(w, h, 0),
+        "black kept after a refused show",
+    );
+    drop(p);
+
+    // --- a second window in the same process: horizontal fringes, gamma 2.2 pre-compensated,
+    // two refreshes per pattern
+    let gamma = 2.2;
+    let set_y = PatternSet::two_frequency(w, h, FringeAxis::Y, 24.0, 300.0);
+    let imgs_y = fringecast_phase::pattern::render_set(&set_y).unwrap();
+    let mut p = WindowProjector::open(&config(&x.display, Some(gamma), 2), &set_y).unwrap();
+    let lut: Vec<u8> = (0..=255u32)
+        .map(|v| (255.0 * (v as f64 / 255.0).powf(1.0 / gamma)).round() as u8)
+        .collect();
+    let mut last: Option<fringecast_rig::Presented> = None;
+    let mut intervals = Vec::new();
+    let mut differs_from_plain = 0;
+    for (k, img) in imgs_y.iter().enumerate() {
+        let pr = p.show(Still::Pattern(k)).unwrap();
+        if let Some(prev) = last {
+            // held for at least two refresh periods, counted as two refreshes
+            let dt = pr.at.duration_since(prev.at);
+            intervals.push(dt);
+            assert!(dt >= period * 2, "{dt:?} < 2 × {period:?}");
+            assert!(pr.present_id >= prev.present_id + 2, "{prev:?} {pr:?}");
+        }
+        last = Some(pr);
+        let want = img.map(|v| lut[usize::from(v)]);
+        let shot = screenshot(&conn, root, w, h);
+        assert_screen(&shot, &want, &format!("pattern {k}, gamma {gamma}"));
+        differs_from_plain += shot
+            .iter()
+            .zip(img.as_slice())
+            .filter(|(s, &v)| s[0] != v)
+            .count();
+    }
+    assert!(differs_from_plain > 0, "gamma changed nothing");
+    p.show(Still::White).unwrap();
+    assert_screen(
+        &screenshot(&conn, root, w, h),
+        &Plane::new(w, h, 255),
+        "white, gamma",
+    );
+    drop(p);
+
+    let mean = |v: &[Duration]| v.iter().map(|d| ms(*d)).sum::<f64>() / v.len() as f64;
+    let max = |v: &[Duration]| v.iter().map(|d| ms(*d)).fold(0.0, f64::max);
+    eprintln!(
+        "refresh period {:.3} ms; show() to presented ({w}×{h}, no hold): mean {:.3} ms, max \
+         {:.3} ms; present-to-present at 2 refreshes per pattern: mean {:.3} ms, max {:.3} ms",
+        ms(period),
+        mean(&latencies),
+        max(&latencies),
+        mean(&intervals),
+        max(&intervals)
+    );
+    drop(x);
+}
