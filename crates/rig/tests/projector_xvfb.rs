@@ -5,6 +5,8 @@
 //! winit opens the window system once per process, so every case runs in one test, on one
 //! Xvfb, in sequence. Without Xvfb (Debian package `xvfb`) the test says so and passes.
 
+#![allow(clippy::unwrap_used)]
+
 use std::io::ErrorKind;
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
@@ -32,8 +34,8 @@ impl Xvfb {
         let base = 90 + std::process::id() % 50;
         for n in (base..).take(40) {
             let lock = format!("/tmp/.X{n}-lock");
-            if Path::new(&lock).exists() || Path::new(&format!("/tmp/.X11-unix/X{n}")).exists() {
-                continue;
+            if lock_owner(&lock).is_some_and(|pid| Path::new(&format!("/proc/{pid}")).exists()) {
+                continue; // a live server has it (a stale lock Xvfb removes itself)
             }
             let spawned = Command::new("Xvfb")
                 .arg(format!(":{n}"))
@@ -74,10 +76,7 @@ impl Xvfb {
                 return false;
             }
             // the lock file names the server that owns the display: it must be ours
-            let ours = std::fs::read_to_string(lock)
-                .ok()
-                .and_then(|s| s.trim().parse::<u32>().ok())
-                == Some(self.child.id());
+            let ours = lock_owner(lock) == Some(self.child.id());
             if ours && x11rb::connect(Some(&self.display)).is_ok() {
                 return true;
             }
@@ -90,9 +89,25 @@ impl Xvfb {
     }
 }
 
+/// The process id in an X lock file (`/tmp/.XN-lock`).
+fn lock_owner(lock: &str) -> Option<u32> {
+    std::fs::read_to_string(lock).ok()?.trim().parse().ok()
+}
+
 impl Drop for Xvfb {
     fn drop(&mut self) {
         shutdown_window_system();
+        // SIGTERM first, so that Xvfb removes its lock file and socket; SIGKILL if it lingers
+        let _ = Command::new("kill")
+            .args(["-TERM", &self.child.id().to_string()])
+            .status();
+        let start = Instant::now();
+        while start.elapsed() < Duration::from_secs(5) {
+            if let Ok(Some(_)) = self.child.try_wait() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
         let _ = self.child.kill();
         let _ = self.child.wait();
     }

@@ -134,6 +134,7 @@ pub fn run_project(
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
 

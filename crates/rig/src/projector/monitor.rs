@@ -103,6 +103,7 @@ pub fn check_size(monitor: &MonitorInfo, projector: (usize, usize)) -> Result<()
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
 

@@ -189,11 +189,10 @@ impl WinState {
         buf.copy_from_slice(px);
         self.window.pre_present_notify();
         buf.present().map_err(sb_err("softbuffer present"))?;
-        drop(
-            self.surface
-                .buffer_mut()
-                .map_err(sb_err("softbuffer present (waiting for the X server)"))?,
-        );
+        let _wait = self
+            .surface
+            .buffer_mut()
+            .map_err(sb_err("softbuffer present (waiting for the X server)"))?;
         self.current = what;
         Ok(())
     }
