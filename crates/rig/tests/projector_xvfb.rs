@@ -182,6 +182,20 @@ fn window_projector_under_xvfb() {
     let (conn, screen) = x11rb::connect(Some(&x.display)).unwrap();
     let root = conn.setup().roots[screen].root;
 
+    // --- a display with no X server is refused before winit opens the window system (which
+    // it can do once per process): the opens below, on the Xvfb, still work
+    let none = (1900..2000)
+        .find(|n| !Path::new(&format!("/tmp/.X11-unix/X{n}")).exists())
+        .unwrap();
+    let small = PatternSet::two_frequency(w, h, FringeAxis::X, 36.0, 380.0);
+    let e = WindowProjector::open(&config(&format!(":{none}"), None, 1), &small).unwrap_err();
+    let msg = e.to_string();
+    assert!(matches!(e, RigError::Display(_)), "{msg}");
+    assert!(
+        msg.contains(&format!("cannot connect to X display :{none}")),
+        "{msg}"
+    );
+
     // --- a monitor whose size is not the projector's is refused, with both sizes
     let big = PatternSet::two_frequency(400, 300, FringeAxis::X, 36.0, 380.0);
     let e = WindowProjector::open(&config(&x.display, None, 1), &big).unwrap_err();
