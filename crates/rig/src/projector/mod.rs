@@ -149,6 +149,17 @@ mod tests {
     }
 
     #[test]
+    fn still_parse_errors_fit_clap() {
+        // clap's FromStr value parser needs an error that converts into
+        // Box<dyn Error + Send + Sync>
+        fn boxed<E: Into<Box<dyn std::error::Error + Send + Sync + 'static>>>(e: E) -> String {
+            e.into().to_string()
+        }
+        let e = "x".parse::<Still>().unwrap_err();
+        assert!(boxed(e).contains("white, black"));
+    }
+
+    #[test]
     fn modes_from_the_command_line() {
         assert_eq!(
             ProjectMode::from_args(None, false).unwrap(),
