@@ -21,12 +21,14 @@ pub mod config;
 pub mod emulated;
 pub mod error;
 pub mod live;
+pub mod projector;
 pub mod rigfile;
 pub mod sync;
 
 pub use config::{CameraConfig, ProjectorConfig, SyncConfig, SyncMode};
 pub use error::RigError;
 pub use live::{DeviceHooks, LiveRig, SequenceOutcome};
+pub use projector::WindowProjector;
 pub use rigfile::RigFile;
 pub use sync::{Sequencer, SyncReport, SyncStats, Verdict};
 
