@@ -12,6 +12,11 @@ PKGS=(
   libavdevice-dev libswresample-dev libx264-dev
   libopencv-dev
   chromium fonts-liberation
+  # Cameras (crates/rig): Aravis for GenICam cameras and its fake GigE Vision camera for the
+  # tests (aravis-0.8.pc needs libusb-1.0.pc, which libaravis-dev does not pull in); Xvfb and
+  # xsetroot for the x11grab camera test.
+  libaravis-dev libusb-1.0-0-dev aravis-tools
+  xvfb x11-xserver-utils
 )
 # Node.js: keep one that is already installed (e.g. a newer NodeSource build).
 if ! command -v node >/dev/null 2>&1; then PKGS+=(nodejs); fi

@@ -17,9 +17,12 @@
 //! FFmpeg input devices (V4L2, x11grab) ([`camera`]), and emulated devices over the virtual rig
 //! for tests ([`emulated`]). The rig file ([`rigfile`], `docs/rig-file.md`) names which.
 
+pub mod camera;
 pub mod config;
 pub mod error;
 
+pub use camera::aravis::AravisCamera;
+pub use camera::ffmpeg::FfmpegCamera;
 pub use config::{CameraConfig, ProjectorConfig, SyncConfig, SyncMode};
 pub use error::RigError;
 
