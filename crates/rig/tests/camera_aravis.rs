@@ -99,9 +99,19 @@ fn open_when_up(cfg: &CameraConfig) -> AravisCamera {
     }
 }
 
+/// The block id after `id`: GigE Vision 1.x ids are 16 bits and skip 0 when they wrap.
+fn next_id(id: u64) -> u64 {
+    if id == 0xFFFF {
+        1
+    } else {
+        id + 1
+    }
+}
+
 fn triggered_frame(cam: &mut AravisCamera) -> fringecast_rig::CameraFrame {
     cam.trigger().expect("software trigger");
-    cam.next_frame(Duration::from_secs(5)).expect("a frame per trigger")
+    cam.next_frame(Duration::from_secs(5))
+        .expect("a frame per trigger")
 }
 
 #[test]
@@ -137,7 +147,7 @@ fn software_trigger_300_frames_then_kill_and_recover() {
     assert_eq!(ids.len(), 300);
     assert_eq!(cam.lost_frames(), 0, "no frame lost");
     for w in ids.windows(2) {
-        assert_eq!(w[1], w[0] + 1, "frame ids consecutive: {ids:?}");
+        assert_eq!(w[1], next_id(w[0]), "frame ids consecutive: {ids:?}");
     }
     for w in stamps.windows(2) {
         assert!(w[1] > w[0], "device timestamps strictly increasing");
@@ -149,20 +159,33 @@ fn software_trigger_300_frames_then_kill_and_recover() {
         .trigger()
         .and_then(|_| cam.next_frame(Duration::from_secs(2)))
         .expect_err("no frame from a dead camera");
+    eprintln!("after the camera died: {err}");
     assert!(
-        matches!(err, RigError::Disconnected { .. } | RigError::Timeout { .. }),
+        matches!(
+            err,
+            RigError::Disconnected { .. } | RigError::Timeout { .. }
+        ),
         "disconnected or timed out: {err}"
     );
     let text = err.to_string();
-    assert!(text.contains(&fake.id()), "the error names the device: {text}");
-    // Until reopened, every call says the device is gone.
-    let again = cam.next_frame(Duration::from_millis(500)).expect_err("still gone");
     assert!(
-        matches!(again, RigError::Disconnected { .. } | RigError::Timeout { .. }),
+        text.contains(&fake.id()),
+        "the error names the device: {text}"
+    );
+    // Until reopened, every call says the device is gone.
+    let again = cam
+        .next_frame(Duration::from_millis(500))
+        .expect_err("still gone");
+    assert!(
+        matches!(
+            again,
+            RigError::Disconnected { .. } | RigError::Timeout { .. }
+        ),
         "{again}"
     );
     // While it is away, reopen fails with a clear error.
     let away = cam.reopen().expect_err("nothing to reopen yet");
+    eprintln!("reopen while it is away: {away}");
     assert!(away.to_string().contains(&fake.id()), "{away}");
 
     // It comes back: reopen and frames flow again.
@@ -180,7 +203,11 @@ fn software_trigger_300_frames_then_kill_and_recover() {
         ids.push(triggered_frame(&mut cam).frame_id);
     }
     for w in ids.windows(2) {
-        assert_eq!(w[1], w[0] + 1, "frame ids consecutive after reopen: {ids:?}");
+        assert_eq!(
+            w[1],
+            next_id(w[0]),
+            "frame ids consecutive after reopen: {ids:?}"
+        );
     }
     cam.stop().expect("stop");
     drop(cam);
@@ -248,11 +275,16 @@ fn fake_camera_formats_hardware_trigger_and_free_running() {
     cfg.trigger = TriggerMode::FreeRunning;
     cfg.roi = Some([0, 0, 64, 48]);
     let mut cam = open_when_up(&cfg);
-    assert!(cam.trigger().is_err(), "no software trigger when free running");
+    assert!(
+        cam.trigger().is_err(),
+        "no software trigger when free running"
+    );
     cam.start().expect("start");
     let mut last = None;
     for _ in 0..5 {
-        let f = cam.next_frame(Duration::from_secs(5)).expect("free-running frame");
+        let f = cam
+            .next_frame(Duration::from_secs(5))
+            .expect("free-running frame");
         match &f.data {
             FrameData::U16(p) => assert_eq!(p.size(), (64, 48)),
             FrameData::U8(_) => panic!("Mono16 must give 16-bit frames"),

@@ -71,7 +71,10 @@ impl Xvfb {
         };
         let started = Instant::now();
         while !x.paint("#000000") {
-            assert!(started.elapsed() < Duration::from_secs(30), "Xvfb :{n} came up");
+            assert!(
+                started.elapsed() < Duration::from_secs(30),
+                "Xvfb :{n} came up"
+            );
             std::thread::sleep(Duration::from_millis(100));
         }
         x
@@ -162,7 +165,11 @@ fn x11grab_frames_grey_values_timestamps_and_recovery() {
     for w in ids.windows(2) {
         assert_eq!(w[1], w[0] + 1, "frame ids count: {ids:?}");
     }
-    assert_eq!(cam.timestamps_are_wall_clock(), None, "decided only on a trigger");
+    assert_eq!(
+        cam.timestamps_are_wall_clock(),
+        None,
+        "decided only on a trigger"
+    );
     assert!(cam.trigger().is_err(), "no trigger when free running");
     drop(cam);
 
@@ -172,7 +179,9 @@ fn x11grab_frames_grey_values_timestamps_and_recovery() {
     for (colour, value) in [("#c0c0c0", 192u8), ("#ff0000", 76), ("#404040", 64)] {
         assert!(x.paint(colour));
         cam.trigger().expect("trigger");
-        let f = cam.next_frame(Duration::from_secs(5)).expect("frame after trigger");
+        let f = cam
+            .next_frame(Duration::from_secs(5))
+            .expect("frame after trigger");
         assert_eq!(grey(&f), vec![value], "{colour} after the trigger");
     }
     assert_eq!(
@@ -186,8 +195,12 @@ fn x11grab_frames_grey_values_timestamps_and_recovery() {
     let err = cam
         .next_frame(Duration::from_secs(2))
         .expect_err("no frames from a dead server");
+    eprintln!("after the X server died: {err}");
     assert!(
-        matches!(err, RigError::Disconnected { .. } | RigError::Timeout { .. }),
+        matches!(
+            err,
+            RigError::Disconnected { .. } | RigError::Timeout { .. }
+        ),
         "{err}"
     );
     assert!(err.to_string().contains(&url), "names the device: {err}");
@@ -197,7 +210,9 @@ fn x11grab_frames_grey_values_timestamps_and_recovery() {
     assert!(x2.paint("#c0c0c0"));
     cam.reopen().expect("reopen after the server is back");
     cam.trigger().expect("trigger");
-    let f = cam.next_frame(Duration::from_secs(5)).expect("frame after reopen");
+    let f = cam
+        .next_frame(Duration::from_secs(5))
+        .expect("frame after reopen");
     assert_eq!(grey(&f), vec![192]);
     drop(cam);
     drop(x2);
@@ -211,8 +226,8 @@ fn missing_device_unknown_format_and_options_are_clear_errors() {
     // No server on this display.
     let n = Xvfb::free_display(3) + 7;
     let url = format!(":{n}.0+0,0");
-    let err = FfmpegCamera::open(&config(&url, TriggerMode::FreeRunning))
-        .expect_err("no X server there");
+    let err =
+        FfmpegCamera::open(&config(&url, TriggerMode::FreeRunning)).expect_err("no X server there");
     assert!(matches!(err, RigError::NotFound { .. }), "{err}");
     assert!(err.to_string().contains(&url), "names the url: {err}");
 

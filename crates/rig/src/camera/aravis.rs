@@ -78,8 +78,6 @@ pub fn format_name(format: PixelFormat) -> String {
             PixelFormat::BGR_8_PACKED => "BGR8".into(),
             PixelFormat::YUV_422_PACKED => "YUV422_8_UYVY".into(),
             PixelFormat::MONO_12_PACKED => "Mono12Packed".into(),
-            PixelFormat::MONO_10P => "Mono10p".into(),
-            PixelFormat::MONO_12P => "Mono12p".into(),
             f => format!("pixel format 0x{:08x}", f.raw()),
         },
     }
@@ -87,7 +85,11 @@ pub fn format_name(format: PixelFormat) -> String {
 
 /// What fringecast reads, for error messages.
 fn readable_formats() -> String {
-    FORMATS.iter().map(|(n, _, _)| *n).collect::<Vec<_>>().join(", ")
+    FORMATS
+        .iter()
+        .map(|(n, _, _)| *n)
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 /// Frames lost between two GenICam block ids. GigE Vision 1.x block ids are 16 bits and skip
@@ -96,7 +98,7 @@ fn readable_formats() -> String {
 pub fn frames_between(previous: u64, id: u64) -> u64 {
     if id > previous {
         id - previous - 1
-    } else if previous >= 0xFF00 && previous <= 0xFFFF && id < 0x100 && id >= 1 {
+    } else if (0xFF00..=0xFFFF).contains(&previous) && (1..0x100).contains(&id) {
         (0xFFFF - previous) + (id - 1)
     } else {
         0
@@ -193,14 +195,23 @@ fn discovered_text() -> String {
     }
 }
 
-fn is_loopback_address(wanted: Option<&str>, device_id: &str) -> bool {
-    let parse = |s: &str| s.parse::<std::net::IpAddr>().map(|a| a.is_loopback()).unwrap_or(false);
+/// Whether the camera opened for `wanted` (an id, an address, or `None`: the first found) has
+/// a loopback address.
+fn is_loopback_address(wanted: Option<&str>) -> bool {
+    let parse = |s: &str| {
+        s.parse::<std::net::IpAddr>()
+            .map(|a| a.is_loopback())
+            .unwrap_or(false)
+    };
     if wanted.is_some_and(parse) {
         return true;
     }
-    discovered()
-        .iter()
-        .any(|(id, about)| id == device_id && about.rsplit(' ').next().is_some_and(parse))
+    let found = discovered();
+    let entry = match wanted {
+        Some(w) => found.iter().find(|(id, _)| id == w),
+        None => found.first(),
+    };
+    entry.is_some_and(|(_, about)| about.rsplit(' ').next().is_some_and(parse))
 }
 
 impl AravisCamera {
@@ -252,8 +263,8 @@ impl AravisCamera {
         format_name(self.format)
     }
 
-    /// The id Aravis opened (e.g. `Aravis-Fake-GV01`).
-    pub fn device_id(&self) -> Option<String> {
+    /// The device's serial number (GenICam `DeviceID`, e.g. `GV01` for `Aravis-Fake-GV01`).
+    pub fn serial(&self) -> Option<String> {
         let open = self.open.as_ref()?;
         open.camera.device_id().ok().map(|s| s.to_string())
     }
@@ -279,10 +290,23 @@ impl AravisCamera {
                 });
             }
         };
-        let vendor = camera.vendor_name().map(|s| s.to_string()).unwrap_or_default();
-        let model = camera.model_name().map(|s| s.to_string()).unwrap_or_default();
-        let id = camera.device_id().map(|s| s.to_string()).unwrap_or_default();
-        self.name = format!("{vendor} {model} ({id})");
+        let vendor = camera
+            .vendor_name()
+            .map(|s| s.to_string())
+            .unwrap_or_default();
+        let model = camera
+            .model_name()
+            .map(|s| s.to_string())
+            .unwrap_or_default();
+        let serial = camera
+            .device_id()
+            .map(|s| s.to_string())
+            .unwrap_or_default();
+        self.name = match &self.wanted {
+            Some(w) if *w == serial => format!("{vendor} {model} ({w})"),
+            Some(w) => format!("{vendor} {model} ({w}, serial {serial})"),
+            None => format!("{vendor} {model} (serial {serial})"),
+        };
 
         // Pixel format: one the camera offers, read back.
         let wanted = format_name(self.format);
@@ -348,7 +372,9 @@ impl AravisCamera {
                     .map_err(|e| self.config_error("setting ExposureAuto = Off", &e))?;
             }
             if let Err(e) = camera.set_exposure_time(us) {
-                let (lo, hi) = camera.exposure_time_bounds().unwrap_or((f64::NAN, f64::NAN));
+                let (lo, hi) = camera
+                    .exposure_time_bounds()
+                    .unwrap_or((f64::NAN, f64::NAN));
                 return Err(RigError::Config(format!(
                     "{}: exposure_us = {us} not accepted ({}); the camera takes {lo}..{hi} µs",
                     self.name,
@@ -391,9 +417,9 @@ impl AravisCamera {
                         sources.join(", ")
                     )));
                 }
-                camera
-                    .set_trigger(&line)
-                    .map_err(|e| self.config_error(&format!("setting TriggerSource = {line}"), &e))?
+                camera.set_trigger(&line).map_err(|e| {
+                    self.config_error(&format!("setting TriggerSource = {line}"), &e)
+                })?
             }
             TriggerMode::FreeRunning => camera
                 .clear_triggers()
@@ -407,7 +433,7 @@ impl AravisCamera {
                 .options
                 .get("packet_socket")
                 .is_some_and(|v| v == "off" || v == "false");
-            if forced_off || is_loopback_address(self.wanted.as_deref(), &id) {
+            if forced_off || is_loopback_address(self.wanted.as_deref()) {
                 camera.gv_set_stream_options(GvStreamOption::PACKET_SOCKET_DISABLED);
             }
         }
@@ -550,7 +576,10 @@ impl AravisCamera {
                 let mut out = Vec::with_capacity(w * h);
                 for y in 0..h {
                     let row = &data[y * stride..y * stride + row_bytes];
-                    out.extend(row.chunks_exact(2).map(|b| u16::from_le_bytes([b[0], b[1]])));
+                    out.extend(
+                        row.chunks_exact(2)
+                            .map(|b| u16::from_le_bytes([b[0], b[1]])),
+                    );
                 }
                 FrameData::U16(Plane::from_vec(w, h, out).map_err(mismatch)?)
             }

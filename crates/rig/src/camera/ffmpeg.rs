@@ -25,10 +25,10 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-use ffmpeg_next as ff;
 use ff::ffi;
 use ff::format::Pixel;
 use ff::software::scaling;
+use ffmpeg_next as ff;
 use fringecast_core::Plane;
 
 use crate::config::CameraConfig;
@@ -71,6 +71,77 @@ unsafe extern "C" fn interrupt(opaque: *mut c_void) -> c_int {
     c_int::from(deadline.passed())
 }
 
+/// A liveness check for an x11grab display. FFmpeg 5.1's x11grab does not notice that its X
+/// server went away (it goes on returning black frames), so the camera checks with every frame
+/// that the display still accepts connections (one local connect, a few µs).
+#[derive(Debug)]
+struct X11Probe {
+    display: String,
+    unix: Option<String>,
+    tcp: Option<String>,
+}
+
+impl X11Probe {
+    /// From an x11grab URL `[host]:N[.S][+x,y]` (empty: `$DISPLAY`).
+    fn from_url(url: &str) -> Option<X11Probe> {
+        let display = if url.is_empty() || url.starts_with('+') {
+            std::env::var("DISPLAY").ok()?
+        } else {
+            url.split('+').next()?.to_string()
+        };
+        let (host, rest) = display.rsplit_once(':')?;
+        let number: u32 = rest.split('.').next()?.parse().ok()?;
+        let (unix, tcp) = if host.is_empty() || host == "unix" {
+            (Some(format!("/tmp/.X11-unix/X{number}")), None)
+        } else {
+            (None, Some(format!("{host}:{}", 6000 + number)))
+        };
+        Some(X11Probe { display, unix, tcp })
+    }
+
+    /// `Err` with the reason when the X server no longer accepts connections.
+    fn check(&self) -> Result<(), String> {
+        if let Some(path) = &self.unix {
+            let file = std::os::unix::net::UnixStream::connect(path);
+            if file.is_ok() {
+                return Ok(());
+            }
+            // Linux X servers also listen on the abstract socket of the same name.
+            #[cfg(target_os = "linux")]
+            {
+                use std::os::linux::net::SocketAddrExt;
+                if let Ok(addr) = std::os::unix::net::SocketAddr::from_abstract_name(path) {
+                    if std::os::unix::net::UnixStream::connect_addr(&addr).is_ok() {
+                        return Ok(());
+                    }
+                }
+            }
+            return Err(format!(
+                "the X server of display {} does not accept connections any more ({})",
+                self.display,
+                file.err().map(|e| e.to_string()).unwrap_or_default()
+            ));
+        }
+        if let Some(addr) = &self.tcp {
+            use std::net::ToSocketAddrs;
+            let ok = addr
+                .to_socket_addrs()
+                .ok()
+                .and_then(|mut a| a.next())
+                .is_some_and(|a| {
+                    std::net::TcpStream::connect_timeout(&a, Duration::from_millis(500)).is_ok()
+                });
+            if !ok {
+                return Err(format!(
+                    "the X server of display {} does not accept connections any more",
+                    self.display
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
 /// The swscale context, owned by one camera.
 struct Scaler(scaling::Context);
 // SAFETY: an SwsContext has no thread affinity; it is only used through `&mut` by the one
@@ -109,6 +180,8 @@ pub struct FfmpegCamera {
     triggered: Option<(Instant, u64)>,
     /// Frames skipped because they were taken before a trigger.
     skipped: u64,
+    /// x11grab only: is the X server still there?
+    x11: Option<X11Probe>,
 }
 
 impl std::fmt::Debug for FfmpegCamera {
@@ -135,8 +208,8 @@ fn to_ns(ts: i64, tb: ff::Rational) -> u64 {
     if tb.denominator() == 0 {
         return 0;
     }
-    let ns = i128::from(ts) * i128::from(tb.numerator()) * 1_000_000_000
-        / i128::from(tb.denominator());
+    let ns =
+        i128::from(ts) * i128::from(tb.numerator()) * 1_000_000_000 / i128::from(tb.denominator());
     u64::try_from(ns.max(0)).unwrap_or(u64::MAX)
 }
 
@@ -153,11 +226,15 @@ impl FfmpegCamera {
                     "ffmpeg camera: `format` is required (e.g. \"v4l2\", \"x11grab\")".into(),
                 )
             })?;
-        let url = config.url.clone().filter(|s| !s.is_empty()).ok_or_else(|| {
-            RigError::Config(format!(
+        let url = config
+            .url
+            .clone()
+            .filter(|s| !s.is_empty())
+            .ok_or_else(|| {
+                RigError::Config(format!(
                 "ffmpeg camera ({format}): `url` is required (e.g. \"/dev/video0\", \":99.0+0,0\")"
             ))
-        })?;
+            })?;
         if config.trigger == TriggerMode::Hardware {
             return Err(RigError::Config(format!(
                 "{format} {url}: FFmpeg input devices free-run; trigger = \"hardware\" needs a \
@@ -181,7 +258,11 @@ impl FfmpegCamera {
             wall_clock: None,
             triggered: None,
             skipped: 0,
+            x11: None,
         };
+        if cam.format == "x11grab" {
+            cam.x11 = X11Probe::from_url(&cam.url);
+        }
         cam.connect()?;
         Ok(cam)
     }
@@ -247,9 +328,8 @@ impl FfmpegCamera {
     /// options FFmpeg did not take are an error.
     fn open_input(&self) -> Result<ff::format::context::Input, RigError> {
         let cstr = |s: &str, what: &str| {
-            CString::new(s).map_err(|_| {
-                RigError::Config(format!("{}: {what} contains a NUL byte", self.name))
-            })
+            CString::new(s)
+                .map_err(|_| RigError::Config(format!("{}: {what} contains a NUL byte", self.name)))
         };
         let fmt_c = cstr(&self.format, "format")?;
         let url_c = cstr(&self.url, "url")?;
@@ -361,19 +441,14 @@ impl FfmpegCamera {
             None => true,
         };
         if fresh {
-            let ctx = scaling::Context::get(
-                fmt,
-                fw,
-                fh,
-                Pixel::GRAY8,
-                fw,
-                fh,
-                scaling::Flags::POINT,
-            )
-            .map_err(|e| RigError::Unexpected {
-                device: name.clone(),
-                detail: format!("delivered {fmt:?} frames, which swscale cannot turn into GRAY8 ({e})"),
-            })?;
+            let ctx =
+                scaling::Context::get(fmt, fw, fh, Pixel::GRAY8, fw, fh, scaling::Flags::POINT)
+                    .map_err(|e| RigError::Unexpected {
+                        device: name.clone(),
+                        detail: format!(
+                            "delivered {fmt:?} frames, which swscale cannot turn into GRAY8 ({e})"
+                        ),
+                    })?;
             open.scaler = Some((fmt, fw, fh, Scaler(ctx)));
         }
         let Some((_, _, _, scaler)) = open.scaler.as_mut() else {
@@ -495,6 +570,9 @@ impl Camera for FfmpegCamera {
                         Ok(f) => f,
                         Err(e) => break Err(e),
                     };
+                    if let Some(Err(gone)) = self.x11.as_ref().map(X11Probe::check) {
+                        break Err(self.disconnected(gone));
+                    }
                     if self.before_trigger(&frame) {
                         self.skipped += 1;
                         continue;
