@@ -309,12 +309,31 @@ fn fake_camera_formats_hardware_trigger_and_free_running() {
         .expect_err("no edge, no frame");
     assert!(matches!(err, RigError::Timeout { .. }), "{err}");
     assert!(err.to_string().contains(&fake.id()), "{err}");
+    // The camera dies while it waits for an edge: the timeout's check finds it gone.
+    let mut fake = fake;
+    fake.kill();
+    let err = cam
+        .next_frame(Duration::from_millis(300))
+        .expect_err("dead camera");
+    eprintln!("silent camera died: {err}");
+    assert!(matches!(err, RigError::Disconnected { .. }), "{err}");
+    assert!(err.to_string().contains(&fake.id()), "{err}");
+    drop(cam);
+    let fake = FakeCamera::start(&serial);
     // A line the camera does not have.
     let mut cfg = config(&fake.id());
     cfg.trigger = TriggerMode::Hardware;
     cfg.trigger_line = Some("Line7".into());
-    drop(cam);
-    let err = AravisCamera::open(&cfg).expect_err("no Line7");
+    let started = Instant::now();
+    let err = loop {
+        match AravisCamera::open(&cfg) {
+            Err(RigError::NotFound { .. }) if started.elapsed() < Duration::from_secs(30) => {
+                std::thread::sleep(Duration::from_millis(200));
+            }
+            Ok(_) => panic!("the fake camera has no Line7"),
+            Err(e) => break e,
+        }
+    };
     let text = err.to_string();
     assert!(text.contains("Line7") && text.contains("Line0"), "{text}");
 }
