@@ -16,7 +16,8 @@
 //! the host time they arrived.
 //!
 //! `next_frame(timeout)` cannot hang: the input is opened non-blocking, and an interrupt
-//! callback stops any FFmpeg call past the deadline.
+//! callback stops any FFmpeg call past the deadline. (x11grab sleeps inside FFmpeg until its
+//! next frame time, so it may overrun the timeout by up to one frame period.)
 #![allow(unsafe_code)]
 
 use std::collections::BTreeMap;
