@@ -14,6 +14,11 @@ PKGS=(
   libopencv-dev
   chromium fonts-liberation
   xvfb libx11-6 libx11-xcb1 libxcb1 libxcursor1 libxi6 libxrandr2 libxkbcommon0 libxkbcommon-x11-0
+  # Cameras (crates/rig): Aravis for GenICam cameras and its fake GigE Vision camera for the
+  # tests (aravis-0.8.pc needs libusb-1.0.pc, which libaravis-dev does not pull in); Xvfb and
+  # xsetroot for the x11grab camera test.
+  libaravis-dev libusb-1.0-0-dev aravis-tools
+  x11-xserver-utils
 )
 # Node.js: keep one that is already installed (e.g. a newer NodeSource build).
 if ! command -v node >/dev/null 2>&1; then PKGS+=(nodejs); fi
