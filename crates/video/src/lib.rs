@@ -56,6 +56,7 @@
 //! segment files; the parameters come from a sidecar JSON (see [`hls::find_frame_header`]).
 
 pub mod error;
+pub mod fmp4;
 pub mod hls;
 pub mod mp4;
 pub mod nal;
@@ -68,11 +69,16 @@ mod planes;
 use serde::{Deserialize, Serialize};
 
 use crate::error::VideoError;
+
 use fringecast_codec::layout::{FrameLayout, LayoutGeometry};
 
 pub use decoder::H264Decoder;
 pub use encoder::H264Encoder;
 pub use error::VideoError;
+pub use fmp4::{
+    recover, Fmp4File, Fmp4Limits, Fmp4Muxer, Fmp4Reader, Fmp4Recorder, Fragment, Recovered,
+    TrackConfig, VideoCodec,
+};
 pub use hls::{HlsPlaylist, TsSegment, TsSegmenter};
 pub use mp4::{AccessUnitSource, Mp4Reader, Mp4Writer, RecordingHeader, VideoReader};
 
