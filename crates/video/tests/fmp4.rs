@@ -195,6 +195,14 @@ fn h264_fragments_are_read_by_ffmpeg_and_round_trip_bit_exactly() {
     assert_eq!(frags[2].duration, 6000);
     assert!(init.windows(4).any(|w| w == b"avcC") && init.windows(4).any(|w| w == b"mvex"));
 
+    let annexb: usize = s.aus.iter().map(|a| a.data.len()).sum();
+    let fragments: usize = frags.iter().map(|f| f.bytes.len()).sum();
+    eprintln!(
+        "init segment {} bytes ({} of them the header JSON); fragments {fragments} bytes for \
+         {annexb} bytes of Annex-B access units",
+        init.len(),
+        s.header.to_json().len()
+    );
     // Our reader: the access units exactly (AUD, SPS/PPS on key frames, slices).
     let r = Fmp4Reader::parse(&init, &limits()).unwrap();
     assert_eq!(r.header(), Some(&s.header));
@@ -861,4 +869,95 @@ fn hevc_from_the_ffmpeg_command_line_muxes_as_hvc1() {
         assert_eq!(nals(&b.data), nals(&a.data));
         assert_eq!((b.pts, b.key), (a.pts, a.key));
     }
+}
+
+/// The environment variable that makes [`kill_9_child_records_until_killed`] record.
+const CHILD_ENV: &str = "FRINGECAST_FMP4_KILL_CHILD";
+
+/// The child process of [`kill_9_during_a_recording_leaves_a_file_that_plays`] (ignored in
+/// normal runs): records the small stream over and over into the file named by
+/// [`CHILD_ENV`] until it is killed.
+#[test]
+#[ignore = "run by kill_9_during_a_recording_leaves_a_file_that_plays"]
+fn kill_9_child_records_until_killed() {
+    let path = std::env::var(CHILD_ENV).expect("run by the kill -9 test");
+    let s = small_stream();
+    let opts = RecorderOptions {
+        sync: SyncRule::Never,
+        fragment_ticks: None,
+    };
+    let mut rec = Fmp4Recorder::create(Path::new(&path), &s.header, s.track.clone(), opts).unwrap();
+    let span = s.aus.len() as i64 * 3000;
+    for round in 0.. {
+        for au in &s.aus {
+            let mut au = au.clone();
+            au.pts += round * span;
+            au.dts += round * span;
+            rec.push(&au).unwrap();
+        }
+    }
+}
+
+#[test]
+fn kill_9_during_a_recording_leaves_a_file_that_plays() {
+    let tmp = tempfile::tempdir().unwrap();
+    let path = tmp.path().join("killed.mp4");
+    let mut child = Command::new(std::env::current_exe().unwrap())
+        .args([
+            "--ignored",
+            "--exact",
+            "kill_9_child_records_until_killed",
+            "--test-threads=1",
+        ])
+        .env(CHILD_ENV, &path)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Let it write some hundred fragments, then SIGKILL it mid-stream.
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(300);
+    while std::fs::metadata(&path).map_or(0, |m| m.len()) < 400_000 {
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the recording child exited on its own"
+        );
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the child wrote too little"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    let got = recover(&path, &limits()).unwrap();
+    let len = std::fs::metadata(&path).unwrap().len();
+    eprintln!(
+        "killed at {len} bytes: {} complete fragments, {} frames, torn tail {} bytes",
+        got.complete_fragments,
+        got.access_units.len(),
+        got.torn_tail_bytes
+    );
+    assert!(got.complete_fragments > 10);
+    assert_eq!(got.access_units.len(), 3 * got.complete_fragments);
+    assert_eq!(got.good_bytes + got.torn_tail_bytes, len);
+    let s = small_stream();
+    assert_eq!(got.header.as_ref(), Some(&s.header));
+    // Every complete fragment is the stream's next GOP, bit-exactly.
+    for (i, au) in got.access_units.iter().enumerate() {
+        let want = &s.aus[i % s.aus.len()];
+        assert_eq!(au.data, want.data, "frame {i}");
+        assert_eq!(
+            au.pts,
+            want.pts + (i / s.aus.len()) as i64 * 36000,
+            "frame {i}"
+        );
+    }
+    let (codec, n) = ffprobe_frames(&path);
+    assert_eq!(codec, "h264");
+    assert!(
+        n >= got.access_units.len() as u64,
+        "ffprobe read {n} frames"
+    );
+    let f = Fmp4File::open(&path, &limits()).unwrap();
+    assert_eq!(read_all(f, &s.geometry).len(), got.access_units.len());
 }
