@@ -961,3 +961,53 @@ fn kill_9_during_a_recording_leaves_a_file_that_plays() {
     let f = Fmp4File::open(&path, &limits()).unwrap();
     assert_eq!(read_all(f, &s.geometry).len(), got.access_units.len());
 }
+
+#[test]
+fn fragmented_mp4_from_ffmpegs_muxer_is_read_too() {
+    let s = stream(FrameLayout::LumaTiles, 10, |c| {
+        c.pixel = PixelMode::Gray;
+        c.keyint = 4;
+    });
+    let tmp = tempfile::tempdir().unwrap();
+    let h264 = tmp.path().join("in.h264");
+    std::fs::write(
+        &h264,
+        s.aus
+            .iter()
+            .flat_map(|a| a.data.clone())
+            .collect::<Vec<u8>>(),
+    )
+    .unwrap();
+    let out = tmp.path().join("ffmpeg.mp4");
+    let (i, o) = (h264.display().to_string(), out.display().to_string());
+    tool(
+        "ffmpeg",
+        &[
+            "-v",
+            "error",
+            "-y",
+            "-r",
+            "30",
+            "-f",
+            "h264",
+            "-i",
+            &i,
+            "-c",
+            "copy",
+            "-movflags",
+            "frag_keyframe+empty_moov+default_base_moof",
+            &o,
+        ],
+    );
+    let f = Fmp4File::open(&out, &limits()).unwrap();
+    assert!(f.header().is_none());
+    assert_eq!(f.reader().codec(), VideoCodec::H264);
+    assert_eq!(read_all(f, &s.geometry), s.images);
+    let got = recover(&out, &limits()).unwrap();
+    assert_eq!(got.access_units.len(), 10);
+    assert_eq!(got.torn_tail_bytes, 0, "{:?}", got.tail);
+    assert_eq!(
+        got.access_units.iter().map(|a| a.key).collect::<Vec<_>>(),
+        s.aus.iter().map(|a| a.key).collect::<Vec<_>>()
+    );
+}
