@@ -39,6 +39,10 @@ pub const SYNC_FLAGS: u32 = 0x0200_0000;
 /// `trun` sample flags of a non-sync sample (depends on others, `sample_is_non_sync`).
 pub const NON_SYNC_FLAGS: u32 = 0x0101_0000;
 
+/// Added to the flags of a leading picture that may depend on the GOP before its key frame
+/// (`sample_is_leading` 1: not decodable when decoding starts at that key frame).
+pub const LEADING_FLAGS: u32 = 0x0400_0000;
+
 /// HEVC NAL unit types used here.
 pub const HEVC_VPS: u8 = 32;
 pub const HEVC_SPS: u8 = 33;
@@ -645,6 +649,8 @@ struct Pending {
     pts: i64,
     dts: i64,
     key: bool,
+    /// A leading picture that may depend on the previous GOP (see [`LEADING_FLAGS`]).
+    leading: bool,
 }
 
 /// Cuts access units into CMAF fragments, in memory (see the module docs).
@@ -663,6 +669,8 @@ pub struct Fmp4Muxer {
     next_sequence: u32,
     shift: Option<i64>,
     last_dts: Option<i64>,
+    /// pts of the current GOP's key frame, and whether it is an IDR picture.
+    gop_start: Option<(i64, bool)>,
 }
 
 impl Fmp4Muxer {
@@ -699,6 +707,7 @@ impl Fmp4Muxer {
             next_sequence: 1,
             shift: None,
             last_dts: None,
+            gop_start: None,
         })
     }
 
@@ -820,8 +829,16 @@ impl Fmp4Muxer {
             }
         }
         let mut data = Vec::with_capacity(au.data.len() + 16);
-        let (mut pictures, mut irap) = (0, false);
+        let (mut pictures, mut irap, mut idr, mut rasl) = (0, false, false, false);
         for n in nal::split_annexb(&au.data) {
+            match self.track.codec {
+                VideoCodec::H264 => idr |= nal::nal_type(n) == nal::NAL_IDR,
+                VideoCodec::Hevc => {
+                    let t = hevc_nal_type(n);
+                    idr |= matches!(t, 19 | 20);
+                    rasl |= matches!(t, 8 | 9);
+                }
+            }
             let (drop, is_vcl, is_irap) = match self.track.codec {
                 VideoCodec::H264 => {
                     let t = nal::nal_type(n);
@@ -884,11 +901,22 @@ impl Fmp4Muxer {
             self.ready.push_back(f);
         }
         self.last_dts = Some(au.dts);
+        if au.key {
+            self.gop_start = Some((au.pts, idr));
+        }
+        // Pictures after a non-IDR key frame in decoding order but before it in presentation
+        // order (H.264 open GOP), or RASL pictures (HEVC), may reference the previous GOP.
+        let leading = !au.key
+            && match self.track.codec {
+                VideoCodec::H264 => self.gop_start.is_some_and(|(p, idr)| !idr && au.pts < p),
+                VideoCodec::Hevc => rasl,
+            };
         self.pending.push(Pending {
             data,
             pts: au.pts,
             dts: au.dts,
             key: au.key,
+            leading,
         });
         if let Some(part) = self.opts.part_ticks {
             let first = self.pending[0].dts;
@@ -982,7 +1010,14 @@ impl Fmp4Muxer {
                     for (i, s) in samples.iter().enumerate() {
                         u32b(o, durations[i]);
                         u32b(o, s.data.len() as u32);
-                        u32b(o, if s.key { SYNC_FLAGS } else { NON_SYNC_FLAGS });
+                        u32b(
+                            o,
+                            match (s.key, s.leading) {
+                                (true, _) => SYNC_FLAGS,
+                                (false, false) => NON_SYNC_FLAGS,
+                                (false, true) => NON_SYNC_FLAGS | LEADING_FLAGS,
+                            },
+                        );
                         if with_cto {
                             u32b(o, ctos[i] as u32);
                         }

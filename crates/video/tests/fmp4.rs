@@ -1011,3 +1011,70 @@ fn fragmented_mp4_from_ffmpegs_muxer_is_read_too() {
         s.aus.iter().map(|a| a.key).collect::<Vec<_>>()
     );
 }
+
+/// The `trun` sample flags of a fragment (our layout: duration, size, flags[, offset]).
+fn trun_flags(fragment: &[u8]) -> Vec<u32> {
+    let i = fragment
+        .windows(4)
+        .position(|w| w == b"trun")
+        .expect("a trun box")
+        + 4;
+    let word = |k: usize| u32::from_be_bytes(fragment[k..k + 4].try_into().expect("4 bytes"));
+    let flags = word(i) & 0xff_ffff;
+    let per = if flags & 0x800 != 0 { 16 } else { 12 };
+    (0..word(i + 4) as usize)
+        .map(|s| word(i + 12 + s * per + 8))
+        .collect()
+}
+
+#[test]
+fn open_gop_leading_pictures_are_flagged_and_key_frames_need_an_intra_start() {
+    let s = small_stream();
+    let nal = |bytes: &[u8]| [&[0u8, 0, 0, 1][..], bytes].concat();
+    let slice = nal(&[0x41, 0x9a, 0x02, 0x03]); // non-IDR slice
+    let recovery_sei = nal(&[0x06, 0x06, 0x01, 0x84, 0x80]); // SEI: recovery point
+    let au = |data: Vec<u8>, pts: i64, dts: i64, key: bool| AccessUnit {
+        data,
+        pts,
+        dts,
+        key,
+    };
+    let open_i = [s.track.parameter_sets.clone(), recovery_sei, slice.clone()].concat();
+    let stream = [
+        au(s.aus[0].data.clone(), 0, 0, true),
+        au(slice.clone(), 3000, 3000, false),
+        au(open_i, 12000, 6000, true),        // open-GOP I picture
+        au(slice.clone(), 9000, 9000, false), // leading: shown before it
+        au(slice.clone(), 15000, 12000, false),
+    ];
+    let mut m = Fmp4Muxer::new(s.track.clone()).unwrap();
+    for a in &stream {
+        m.push(a).unwrap();
+    }
+    let frags = m.finish().unwrap();
+    assert_eq!(frags.len(), 2);
+    assert_eq!(trun_flags(&frags[0].bytes), [SYNC_FLAGS, NON_SYNC_FLAGS]);
+    assert_eq!(
+        trun_flags(&frags[1].bytes),
+        [SYNC_FLAGS, NON_SYNC_FLAGS | LEADING_FLAGS, NON_SYNC_FLAGS]
+    );
+    let r = Fmp4Reader::parse(&m.init_segment(None), &limits()).unwrap();
+    let mut back = Vec::new();
+    r.read_fragment(&frags[1].bytes, &mut back).unwrap();
+    assert_eq!(
+        back.iter().map(|a| a.key).collect::<Vec<_>>(),
+        [true, false, false]
+    );
+    assert_eq!(
+        back.iter().map(|a| a.pts).collect::<Vec<_>>(),
+        [12000, 9000, 15000]
+    );
+    // A "key frame" of P slices only is refused.
+    let mut m = Fmp4Muxer::new(s.track.clone()).unwrap();
+    m.push(&stream[0]).unwrap();
+    let e = m
+        .push(&au(slice, 3000, 3000, true))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("no IDR picture or recovery point"), "{e}");
+}
