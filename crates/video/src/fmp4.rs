@@ -2180,6 +2180,9 @@ pub struct RecordingStats {
 /// tail, which [`recover`] skips). A write error closes the recording at its last good
 /// fragment (the partial write is cut off) and is returned; later pushes return an error
 /// saying the recording is closed.
+///
+/// Dropping a recorder without [`finish`](Self::finish) leaves a valid file without the
+/// fragment being built (as a crash would).
 #[derive(Debug)]
 pub struct Fmp4Recorder<S: RecordSink = std::fs::File> {
     sink: S,
