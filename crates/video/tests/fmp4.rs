@@ -1078,3 +1078,49 @@ fn open_gop_leading_pictures_are_flagged_and_key_frames_need_an_intra_start() {
         .to_string();
     assert!(e.contains("no IDR picture or recovery point"), "{e}");
 }
+
+#[test]
+fn an_fmp4_hls_playlist_of_our_segments_plays_in_ffmpeg() {
+    let s = stream(FrameLayout::LumaTiles, 10, |c| {
+        c.pixel = PixelMode::Gray;
+        c.keyint = 4;
+        c.zerolatency = true;
+    });
+    let (init, frags) = mux(
+        &s,
+        MuxOptions {
+            part_ticks: None,
+            styp: true,
+        },
+    );
+    let tmp = tempfile::tempdir().unwrap();
+    std::fs::write(tmp.path().join("init.mp4"), &init).unwrap();
+    let mut m3u8 = String::from(
+        "#EXTM3U\n#EXT-X-VERSION:7\n#EXT-X-TARGETDURATION:1\n#EXT-X-MEDIA-SEQUENCE:1\n\
+         #EXT-X-PLAYLIST-TYPE:VOD\n#EXT-X-INDEPENDENT-SEGMENTS\n#EXT-X-MAP:URI=\"init.mp4\"\n",
+    );
+    for f in &frags {
+        let name = format!("seg{}.m4s", f.sequence);
+        std::fs::write(tmp.path().join(&name), &f.bytes).unwrap();
+        m3u8.push_str(&format!("#EXTINF:{:.5},\n{name}\n", f.duration_seconds()));
+    }
+    m3u8.push_str("#EXT-X-ENDLIST\n");
+    let pl = tmp.path().join("index.m3u8");
+    std::fs::write(&pl, m3u8).unwrap();
+    let p = pl.display().to_string();
+    let raw = tool(
+        "ffmpeg",
+        &[
+            "-v", "error", "-i", &p, "-f", "rawvideo", "-pix_fmt", "gray", "-",
+        ],
+    );
+    let want: Vec<u8> = s
+        .images
+        .iter()
+        .flat_map(|i| i.data.iter().copied())
+        .collect();
+    assert!(
+        raw == want,
+        "ffmpeg's decode of the HLS stream is the lossless input"
+    );
+}
