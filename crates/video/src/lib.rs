@@ -57,6 +57,7 @@
 
 pub mod error;
 pub mod eval;
+pub mod fmp4;
 pub mod hls;
 pub mod mp4;
 pub mod nal;
@@ -73,6 +74,10 @@ use fringecast_codec::layout::{FrameLayout, LayoutGeometry};
 pub use decoder::H264Decoder;
 pub use encoder::H264Encoder;
 pub use error::VideoError;
+pub use fmp4::{
+    recover, Fmp4File, Fmp4Limits, Fmp4Muxer, Fmp4Reader, Fmp4Recorder, Fragment, Recovered,
+    TrackConfig, VideoCodec,
+};
 pub use hls::{HlsPlaylist, TsSegment, TsSegmenter};
 pub use mp4::{AccessUnitSource, Mp4Reader, Mp4Writer, RecordingHeader, VideoReader};
 
