@@ -33,6 +33,14 @@ done
 CARGO_PROFILE_BENCH_OPT_LEVEL=0 CARGO_PROFILE_BENCH_DEBUG=false \
   cargo bench --workspace --locked --no-run
 
+# Fuzzing (docs/fuzzing.md): the crashers the fuzzers found are regression tests in
+# `cargo test` above (crates/*/tests/fuzz_regressions.rs). Building the instrumented fuzzers
+# takes well over 3 minutes, so replaying every target over its committed corpus is opt-in:
+# FRINGECAST_FUZZ_CORPUS=1.
+if [ "${FRINGECAST_FUZZ_CORPUS:-0}" = 1 ]; then
+  bash scripts/fuzz.sh corpus
+fi
+
 # Browser tests: the binary cargo test built (it embeds web/dist), Debian's Chromium headless
 # (tests-browser/README.md). FRINGECAST_SKIP_BROWSER_TESTS=1 skips them.
 if [ "${FRINGECAST_SKIP_BROWSER_TESTS:-0}" = 1 ]; then
