@@ -116,5 +116,8 @@ fn frames_are_read_into_reused_buffers_of_the_capture_bit_depth() {
     let png = encode_png8(64, 48, 1, &[7u8; 64 * 48], false).unwrap();
     std::fs::write(tmp.path().join("img_01.png"), png).unwrap();
     let e = cap.read_frame(0, &mut bufs).unwrap_err().to_string();
-    assert!(e.contains("8-bit image") && e.contains("bit_depth 16"), "{e}");
+    assert!(
+        e.contains("8-bit image") && e.contains("bit_depth 16"),
+        "{e}"
+    );
 }
