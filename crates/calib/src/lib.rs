@@ -80,4 +80,4 @@ pub use solve::{
     calibrate, CalibrateOptions, CalibrationReport, CalibrationResult, DistortionModel, View,
     ViewReport,
 };
-pub use yaml::{from_opencv_yaml, to_opencv_yaml};
+pub use yaml::{from_opencv_yaml, from_opencv_yaml_with, to_opencv_yaml, YamlImport};

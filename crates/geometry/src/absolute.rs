@@ -113,6 +113,7 @@ impl AbsoluteReconstructor {
             min_contrast: cfg.min_contrast.unwrap_or(d.min_contrast),
             min_code_contrast: cfg.min_code_contrast.unwrap_or(d.min_code_contrast),
             manifest_check: cfg.manifest_check,
+            compensation: cfg.compensation.clone(),
             ..d
         };
         let decoder = Decoder::new(patterns, width, height, dc)?;

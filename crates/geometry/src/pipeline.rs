@@ -52,6 +52,8 @@ pub struct SensorConfig {
     pub min_code_contrast: Option<f32>,
     /// Absolute-coded sets: what a decode that disagrees with its manifest does.
     pub manifest_check: fringecast_phase::correspondence::ManifestCheck,
+    /// Absolute-coded sets: phase-error compensation for non-sinusoidal fringes.
+    pub compensation: fringecast_phase::compensate::Compensation,
 }
 
 impl Default for SensorConfig {
@@ -70,6 +72,7 @@ impl Default for SensorConfig {
             min_contrast: None,
             min_code_contrast: None,
             manifest_check: fringecast_phase::correspondence::ManifestCheck::Fail,
+            compensation: fringecast_phase::compensate::Compensation::None,
         }
     }
 }

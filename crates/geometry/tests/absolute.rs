@@ -310,15 +310,15 @@ fn unequal_code_margins_with_blur_give_no_period_errors() {
         code_levels: (0.0, 0.7),
         ..RenderOptions::default()
     };
-    let ((_, gross_off, compared_off, _), _, _) = {
-        // the failure first: no spatial check
+    // whole-period errors: decoded projector x more than T/2 from the truth
+    let period_errors = |scene: SceneKind, spatial_order: bool| {
         let rig = default_rig();
         let (w, h) = (640, 480);
         let r = Renderer::new(&rig, &set, opts.clone()).unwrap();
-        let f = r.render(&SceneKind::Sphere.build(0.0), 0);
+        let f = r.render(&scene.build(0.0), 0);
         let imgs: Vec<&[u8]> = f.images.iter().map(|p| p.as_slice()).collect();
         let dc = fringecast_phase::correspondence::DecodeConfig {
-            spatial_order: false,
+            spatial_order,
             manifest_check: ManifestCheck::Warn,
             ..Default::default()
         };
@@ -326,7 +326,7 @@ fn unequal_code_margins_with_blur_give_no_period_errors() {
         let mut c = fringecast_phase::correspondence::Correspondence::default();
         d.decode(&imgs, &mut c).unwrap();
         let x = c.x.unwrap();
-        let (mut gross, mut n) = (0, 0);
+        let (mut errors, mut inner, mut n) = (0, 0, 0);
         for i in 0..w * h {
             if f.lit[i] != 255 || !x[i].is_finite() {
                 continue;
@@ -341,32 +341,57 @@ fn unequal_code_margins_with_blur_give_no_period_errors() {
             };
             n += 1;
             if (x[i] as f64 - u).abs() > 18.0 {
-                gross += 1;
+                errors += 1;
+                let (px, py) = (i % w, i / w);
+                let z = f.truth_xyz[3 * i + 2];
+                let edge = px < 3
+                    || py < 3
+                    || px + 3 >= w
+                    || py + 3 >= h
+                    || (py - 2..=py + 2).any(|yy| {
+                        (px - 2..=px + 2).any(|xx| {
+                            let zn = f.truth_xyz[3 * (yy * w + xx) + 2];
+                            !zn.is_finite() || (zn - z).abs() > 3.0
+                        })
+                    });
+                if !edge {
+                    inner += 1;
+                }
             }
         }
-        (((0.0, gross, n, 0.0), FringeAxis::X, ()))
+        (errors, inner, n, c.stats[0])
     };
-    eprintln!(
-        "unequal margins, no spatial check: {gross_off} whole-period errors in {compared_off}"
-    );
-    assert!(gross_off > 20, "the failure is reproduced ({gross_off})");
-    let sigma_opts = RenderOptions { ..opts };
     for scene in [SceneKind::Sphere, SceneKind::Steps] {
-        let ((rms, gross, compared, coverage), _, st) = run_on(
+        let (off, off_inner, n_off, _) = period_errors(scene, false);
+        let (on, on_inner, n_on, st) = period_errors(scene, true);
+        eprintln!(
+            "unequal margins + blur, {}: whole-period errors {off} of {n_off} ({off_inner} away \
+             from depth edges) without the spatial order check, {on} of {n_on} ({on_inner}) \
+             with it ({st:?})",
+            scene.name()
+        );
+        assert!(off_inner > 20, "the failure is reproduced ({off_inner})");
+        // away from depth edges (mixed pixels at silhouettes are the erosion's business)
+        assert_eq!(on_inner, 0, "whole-period errors remain");
+        let ((rms, gross, compared, coverage), _, _) = run_on(
             &default_rig(),
             &set,
             scene,
-            sigma_opts.clone(),
+            opts.clone(),
             SensorConfig::default(),
         );
         eprintln!(
-            "unequal margins + blur, {}: RMS {rms:.4} mm, gross {gross} of {compared}, coverage \
-             {:.2} %, {st:?}",
+            "unequal margins + blur, {}: RMS {rms:.4} mm, gross {gross} of {compared}, \
+             coverage {:.2} %",
             scene.name(),
             100.0 * coverage
         );
-        assert_eq!(gross, 0, "whole-period errors remain");
-        assert!(coverage >= 0.95, "coverage {coverage}");
+        assert!(rms < 0.15, "RMS {rms}");
+        assert!(
+            (gross as f64) < 1e-4 * compared as f64,
+            "{gross} gross errors"
+        );
+        assert!(coverage >= 0.97, "coverage {coverage}");
     }
 }
 
@@ -414,4 +439,65 @@ fn a_vertical_baseline_rig_triangulates_with_y() {
     // the default rig keeps x
     let s = fringecast_geometry::axis_sensitivity(&default_rig());
     assert!(s[0] > 10.0 * s[1], "{s:?}");
+}
+
+/// Projector gamma 2.2 without pre-compensation (and square-wave fringes, defocused): the
+/// self-calibrated phase-error table removes most of the periodic ripple.
+#[test]
+fn phase_error_compensation_removes_the_gamma_ripple() {
+    use fringecast_phase::compensate::Compensation;
+    let set = with_refs(vec![PatternGroup::GrayCode(gc(5, 36.0)), ps(36.0)]);
+    let (noise_rms, ..) = run_on(
+        &default_rig(),
+        &set,
+        SceneKind::Sphere,
+        RenderOptions::default(),
+        SensorConfig::default(),
+    )
+    .0;
+    for (what, opts) in [
+        (
+            "gamma 2.2",
+            RenderOptions {
+                gamma: 2.2,
+                ..RenderOptions::default()
+            },
+        ),
+        (
+            "square fringes, blur 2 px",
+            RenderOptions {
+                square_fringes: true,
+                blur: 2.0,
+                ..RenderOptions::default()
+            },
+        ),
+    ] {
+        let rms = |c: Compensation| {
+            run_on(
+                &default_rig(),
+                &set,
+                SceneKind::Sphere,
+                opts.clone(),
+                SensorConfig {
+                    compensation: c,
+                    ..SensorConfig::default()
+                },
+            )
+            .0
+             .0
+        };
+        let before = rms(Compensation::None);
+        let after = rms(Compensation::SelfCalibrated);
+        eprintln!(
+            "{what}: RMS {before:.4} mm uncompensated, {after:.4} mm compensated (noise alone \
+             {noise_rms:.4} mm)"
+        );
+        // the issue's criterion is on gamma 2.2; the defocused square waves are reported
+        if what.starts_with("gamma") {
+            assert!(
+                after - noise_rms <= (before - noise_rms) / 4.0,
+                "{what}: {before} → {after} (noise {noise_rms})"
+            );
+        }
+    }
 }

@@ -44,6 +44,7 @@ use fringecast_core::{
     UnwrapMethod,
 };
 
+use crate::compensate::{Compensation, PhaseLut};
 use crate::error::{check_len, PhaseError};
 use crate::gray::CodeTable;
 use crate::hierarchical::{single_period, step};
@@ -94,6 +95,8 @@ pub struct DecodeConfig {
     pub max_disagreement: f32,
     /// What to do then.
     pub manifest_check: ManifestCheck,
+    /// Phase-error compensation of the finest group of each axis ([`crate::compensate`]).
+    pub compensation: Compensation,
 }
 
 impl Default for DecodeConfig {
@@ -109,6 +112,7 @@ impl Default for DecodeConfig {
             spatial_order: true,
             max_disagreement: 0.3,
             manifest_check: ManifestCheck::Fail,
+            compensation: Compensation::None,
         }
     }
 }
@@ -501,6 +505,21 @@ impl Decoder {
                         mean: &mut l.mean,
                     },
                 )?;
+            }
+            if let Some(l) = ax.levels.last_mut() {
+                let (a_min, m_min) = (cfg.min_amplitude, cfg.min_modulation);
+                let lut = match &cfg.compensation {
+                    Compensation::None => None,
+                    Compensation::Lut(t) => Some(t.clone()),
+                    Compensation::SelfCalibrated => PhaseLut::from_phase(
+                        &l.phase,
+                        |i| l.amplitude[i] >= a_min && l.amplitude[i] >= m_min * l.mean[i],
+                        256,
+                    ),
+                };
+                if let Some(t) = lut {
+                    t.apply(&mut l.phase);
+                }
             }
             if self.white.is_none() {
                 for l in &ax.levels {
@@ -997,6 +1016,7 @@ fn spatial_orders(
         c - l >= wc / 8.0 && r - c >= wc / 8.0
     };
     let cells: &[i32] = cell;
+    let spacing = sampling(raw, fail, cells, w, h, k);
     let changes: Vec<(usize, f32, i32)> = (0..h)
         .into_par_iter()
         .flat_map_iter(|y| {
@@ -1008,7 +1028,7 @@ fn spatial_orders(
                 }
                 let f = (raw[i] / TWO_PI).rem_euclid(1.0) as f64;
                 let f = if f >= 1.0 { 0.0 } else { f };
-                let mut found: [(usize, usize); 4] = [(usize::MAX, 0); 4];
+                let mut found: [(usize, usize, usize); 4] = [(usize::MAX, 0, 0); 4];
                 for (d, (dx, dy)) in [(1isize, 0isize), (-1, 0), (0, 1), (0, -1)]
                     .into_iter()
                     .enumerate()
@@ -1025,26 +1045,36 @@ fn spatial_orders(
                             break;
                         }
                         if safe(j, cells) {
-                            found[d] = (step, j);
+                            found[d] = (step, j, d / 2);
                             break;
                         }
                     }
                 }
                 found.sort_unstable();
-                for &(dist, j) in &found {
+                // the votes of the pixels found (nearest first) that are continuous with this
+                // one; its own order stands when any of them agrees (a vote from across a
+                // depth edge must not move a right pixel)
+                let own = (raw[i] as f64 / std::f64::consts::TAU - f).round();
+                let mut first = None;
+                let mut agrees = false;
+                for &(dist, j, dir) in &found {
                     if dist == usize::MAX {
                         break;
                     }
                     let cs = coord(j);
                     let n = (cs / t0 - f).round();
                     let c = (n + f) * t0;
-                    if (c - cs).abs() <= t0 / 4.0 {
-                        let v = (std::f64::consts::TAU * (n + f)) as f32;
-                        if (v - raw[i]).abs() > 1.0 {
-                            ch.push((i, v, table.group.cell_of(c) as i32));
-                        }
-                        break;
+                    // continuous: no further than the camera's sampling allows (twice the
+                    // median step per pixel, plus one projector pixel), and within T/4
+                    let reach = (2.0 * spacing[dir] * dist as f64 + 1.0).min(t0 / 4.0);
+                    if (c - cs).abs() <= reach {
+                        agrees |= n == own;
+                        first = first.or(Some((n, c)));
                     }
+                }
+                if let (Some((n, c)), false) = (first, agrees) {
+                    let v = (std::f64::consts::TAU * (n + f)) as f32;
+                    ch.push((i, v, table.group.cell_of(c) as i32));
                 }
             }
             ch
@@ -1056,6 +1086,31 @@ fn spatial_orders(
         cell[i] = j;
     }
     changes.len()
+}
+
+/// The camera's sampling of the projector coordinate along rows and along columns: the median
+/// step (projector pixels) between decoded neighbours in one cell (`k` turns `raw` into
+/// projector pixels).
+fn sampling(raw: &[f32], fail: &[u8], cell: &[i32], w: usize, h: usize, k: f64) -> [f64; 2] {
+    let mut spacing = [0.0f64; 2];
+    for (d, step) in [(0usize, 1usize), (1, w)] {
+        let mut v: Vec<f32> = Vec::new();
+        for i in (0..w * h).step_by(3) {
+            let j = i + step;
+            if j >= w * h || (d == 0 && (i + 1) % w == 0) {
+                continue;
+            }
+            if fail[i] == OK && fail[j] == OK && cell[i] == cell[j] {
+                v.push((raw[j] - raw[i]).abs());
+            }
+        }
+        if !v.is_empty() {
+            let m = v.len() / 2;
+            let (_, med, _) = v.select_nth_unstable_by(m, f32::total_cmp);
+            spacing[d] = *med as f64 * k;
+        }
+    }
+    spacing
 }
 
 /// The code-edge check: marks pixels whose coordinate is more than a quarter cell from the
@@ -1072,29 +1127,10 @@ fn edge_check(
     let wc = table.group.cell_width;
     let k = period.map(|t| t / std::f64::consts::TAU);
     let mut rep = EdgeReport::default();
-    // the camera's sampling of the projector coordinate along rows and along columns: the
-    // median step between neighbours in one cell (an edge pair's coordinates are that far
-    // apart even when both are right)
-    let mut spacing = [0.0f64; 2];
-    if let Some(k) = k {
-        for (d, step) in [(0usize, 1usize), (1, w)] {
-            let mut v: Vec<f32> = Vec::new();
-            for i in (0..w * h).step_by(3) {
-                let j = i + step;
-                if j >= w * h || (d == 0 && (i + 1) % w == 0) {
-                    continue;
-                }
-                if fail[i] == OK && fail[j] == OK && cell[i] == cell[j] {
-                    v.push((raw[j] - raw[i]).abs());
-                }
-            }
-            if !v.is_empty() {
-                let m = v.len() / 2;
-                let (_, med, _) = v.select_nth_unstable_by(m, f32::total_cmp);
-                spacing[d] = *med as f64 * k;
-            }
-        }
-    }
+    let spacing = match k {
+        Some(k) => sampling(raw, fail, cell, w, h, k),
+        None => [0.0; 2],
+    };
     let mut bad = Vec::new();
     for y in 0..h {
         for x in 0..w {
