@@ -95,7 +95,9 @@ fn frames_are_read_into_reused_buffers_of_the_capture_bit_depth() {
     use fringecast_io::image::{encode_png8, encode_png_grey16};
     use fringecast_io::FrameBuffers;
     let tmp = tempfile::tempdir().unwrap();
-    let set = r#"{"kind": "phase_shift", "axis": "x", "period": 100, "steps": 3}"#;
+    // one fringe across the projector (a single period of 100 px on 1920 could not be
+    // unwrapped, and the manifest would be refused)
+    let set = r#"{"kind": "phase_shift", "axis": "x", "period": 2000, "steps": 3}"#;
     let text = manifest(set, "").replace(r#""bit_depth": 8"#, r#""bit_depth": 16"#);
     std::fs::write(tmp.path().join("capture.json"), &text).unwrap();
     for k in 0..3u16 {

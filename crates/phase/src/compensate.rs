@@ -133,7 +133,9 @@ mod tests {
     fn a_distorted_uniform_phase_is_straightened() {
         // true phase uniform over many periods, measured with a third-harmonic error
         let err = |t: f32| 0.08 * (3.0 * t).sin() + 0.03 * (3.0 * t).cos();
-        let truth: Vec<f32> = (0..200_000).map(|i| i as f32 * 0.000_731 - 40.0).collect();
+        // exactly 25 periods, so the true phase is uniform over one
+        let step = TWO_PI * 25.0 / 200_000.0;
+        let truth: Vec<f32> = (0..200_000).map(|i| i as f32 * step - 40.0).collect();
         let measured: Vec<f32> = truth.iter().map(|&t| t + err(t)).collect();
         let lut = PhaseLut::from_phase(&measured, |_| true, 512).unwrap();
         assert!(

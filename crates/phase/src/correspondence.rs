@@ -682,6 +682,9 @@ struct EdgeReport {
     half: usize,
     /// mismatched pairs whose coordinates both sit about a whole cell from the edge
     reversed: usize,
+    /// edge pairs along the image direction in which the phase changes most (an x code's
+    /// transitions lie along the x phase's gradient unless the axes are swapped)
+    along_phase: usize,
 }
 
 /// The pixel-share limit relative to the code-edge one: a right manifest leaves almost no
@@ -724,7 +727,12 @@ fn judge(
         }
         if !ax.levels.is_empty() && e.edges >= 100 && e.mismatched as f32 > limit * e.edges as f32 {
             let share = e.mismatched as f32 / e.edges as f32;
-            let (likely, how) = if 2 * e.half >= e.mismatched {
+            let (likely, how) = if 2 * e.along_phase < e.edges {
+                (
+                    "the `axis` of the gray_code or phase_shift groups (swapped?)",
+                    "the code changes across the fringes' direction, not along the phase",
+                )
+            } else if 2 * e.half >= e.mismatched {
                 (
                     "the gray_code `offset` (a shifted Gray code has offset −cell_width/2) or \
                      the phase_shift `phase_offset` (off by π)",
@@ -738,8 +746,8 @@ fn judge(
                 )
             } else {
                 (
-                    "the `axis` of the gray_code or phase_shift groups (swapped?), the \
-                     gray_code `cell_width` against the `period`, or the image order",
+                    "the gray_code `cell_width` against the `period`, the `axis` of the groups, \
+                     or the image order",
                     "the code edges are not where the phase puts them",
                 )
             };
@@ -1152,6 +1160,8 @@ fn edge_check(
                 }
                 rep.edges += 1;
                 let Some(k) = k else { continue };
+                let main = usize::from(spacing[1] > spacing[0]);
+                rep.along_phase += usize::from(d == main);
                 let tol = 0.25f64.max(spacing[d] / wc);
                 let (lo, hi) = if cell[i] < cell[j] { (i, j) } else { (j, i) };
                 let e = table.cell_start(cell[hi] as u32);
@@ -1559,7 +1569,7 @@ mod tests {
         // the code shown along y, described along x
         let swap_shown = industrial(GrayCodeGroup::new(FringeAxis::Y, 6, 36.0), psg(36.0, 3));
         let m = warn_of(&swap_shown, &base);
-        assert!(m.contains("`axis`") || m.contains("`bit_order`"), "{m}");
+        assert!(m.contains("`axis`") && m.contains("swapped"), "{m}");
         // a complementary code whose offset is wrong by half a cell
         let comp = industrial(gc(7, 18.0), psg(36.0, 4));
         let comp_shifted = industrial(
