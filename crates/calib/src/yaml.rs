@@ -397,7 +397,9 @@ pub fn from_opencv_yaml_with(text: &str, opts: &YamlImport) -> Result<Calibratio
         return Err(CalibError::Yaml("cannot parse the text".into()));
     }
     let names = |role: &str| opts.names(role);
-    let refs = |v: &[String]| v.iter().map(String::as_str).collect::<Vec<&str>>();
+    fn refs(v: &[String]) -> Vec<&str> {
+        v.iter().map(String::as_str).collect()
+    }
     // every missing key at once
     let mut missing = Vec::new();
     for role in [
@@ -450,16 +452,28 @@ pub fn from_opencv_yaml_with(text: &str, opts: &YamlImport) -> Result<Calibratio
             names("projector_size").join(" / ")
         ));
     }
+    // a camera that is there is checked first (its own errors are more specific)
+    let cam_here = !missing
+        .iter()
+        .any(|m| m.ends_with("(camera_matrix)") || m.ends_with("(camera_distortion)"));
+    let cam = match cam_size {
+        Some(size) if cam_here => {
+            let k1 = matrix(&fs, &refs(&names("camera_matrix")))?;
+            let d1 = matrix(&fs, &refs(&names("camera_distortion")))?;
+            Some(camera(k1, d1, size, "camera (K1)")?)
+        }
+        _ => None,
+    };
     if !missing.is_empty() {
         return Err(CalibError::Yaml(format!(
             "missing {} (name other keys with --keys role=key,…)",
             missing.join("; ")
         )));
     }
-    let (cam_size, proj_size) = (cam_size.unwrap_or((0, 0)), proj_size.unwrap_or((0, 0)));
-    let k1 = matrix(&fs, &refs(&names("camera_matrix")))?;
-    let d1 = matrix(&fs, &refs(&names("camera_distortion")))?;
-    let cam = camera(k1, d1, cam_size, "camera (K1)")?;
+    let Some(cam) = cam else {
+        return Err(CalibError::Yaml("missing the camera".into()));
+    };
+    let proj_size = proj_size.unwrap_or((0, 0));
     let k2 = matrix(&fs, &refs(&names("projector_matrix")))?;
     let d2 = matrix(&fs, &refs(&names("projector_distortion")))?;
     let proj = camera(k2, d2, proj_size, "projector (K2)")?;

@@ -99,7 +99,7 @@ impl Calibration {
             });
         }
         let b = self.extrinsics.baseline();
-        if !b.is_finite() || b < 1e-3 || b > 1e6 {
+        if !b.is_finite() || !(1e-3..=1e6).contains(&b) {
             return Err(CoreError::Parameter {
                 what: "baseline |t| (mm)".into(),
                 value: b,

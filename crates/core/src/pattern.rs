@@ -575,8 +575,9 @@ pub enum UnwrapMethod {
     /// all groups agree (number-theoretic / exhaustive temporal unwrapping).
     NumberTheoretic,
     /// The Gray code gives the fringe order of the coarsest phase group, then hierarchical.
-    /// `aligned`: cell width = period (code edges on the fringe wraps: half-period edge
-    /// correction); otherwise the cell is at most half the period (plain rounding).
+    /// `aligned`: cell width = period (the code alone is not redundant: the decoder's spatial
+    /// order check repairs misreads next to code edges); otherwise the cell is at most half the
+    /// period (plain rounding, every pixel checked against the code).
     GrayCode { aligned: bool },
     /// A Gray code alone: the coordinate is the centre of the decoded cell.
     CodeOnly,

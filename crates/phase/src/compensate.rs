@@ -67,7 +67,7 @@ impl PhaseLut {
             hist[b] += 1;
             n += 1;
         }
-        if n < 50 * bins as u64 || hist.iter().any(|&h| h == 0) {
+        if n < 50 * bins as u64 || hist.contains(&0) {
             return None;
         }
         let mut table = Vec::with_capacity(bins + 1);

@@ -11,8 +11,12 @@
 //!    (number-theoretic), or from the Gray code ([`crate::gray`]);
 //! 3. for a Gray code whose cell equals the period, the **spatial order check**: a pixel within
 //!    `W/8` of an edge of its decoded cell (where a misread bit gives a whole-period error)
-//!    takes the order that is continuous with the nearest pixel (along its row or column, up
-//!    to [`SEARCH`] pixels) that lies away from the cell edges;
+//!    looks along its row and column (up to [`SEARCH`] pixels, not across undecoded ones) for
+//!    the nearest pixels away from the cell edges; each whose coordinate is continuous with
+//!    this pixel's (within twice the camera's median sampling step per pixel, plus one
+//!    projector pixel, and `T/4`) votes for the order that makes them continuous. The pixel
+//!    keeps its own order when any vote agrees (a vote from across a depth edge must not move
+//!    a right pixel), else takes the nearest vote;
 //! 4. the **code-edge check** (every Gray code with a phase): where neighbouring pixels decode
 //!    to neighbouring cells, both coordinates must lie within a quarter cell of the cell edge
 //!    between them (the code edge sits where the phase says it is); a pixel that does not is
@@ -923,8 +927,8 @@ fn heterodyne_pixel(
     let m = ax.levels.len();
     // beat phases, fine to coarse: tri[ℓ][k] for ℓ + k < m (at most 8 levels)
     let mut tri = [[0f32; 8]; 8];
-    for k in 0..m {
-        tri[0][k] = ax.levels[m - 1 - k].phase[i];
+    for (t, l) in tri[0].iter_mut().zip(ax.levels.iter().rev()) {
+        *t = l.phase[i];
     }
     for l in 1..m {
         for k in 0..m - l {

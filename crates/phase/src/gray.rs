@@ -34,7 +34,8 @@
 //!   one pixel's bit margins can see reliably (dark and bright stripes have unequal margins on
 //!   real captures, so "the weaker edge" is often the wrong one). Those pixels are fixed by the
 //!   **spatial order check** of [`crate::correspondence`]: a pixel within `W/8` of an edge of
-//!   its cell takes the order that is continuous with the nearest pixel away from the edges.
+//!   its cell takes the order that is continuous with the nearest pixels away from the edges
+//!   (unless one of them agrees with its own).
 //!
 //! The absolute phase of that group is then `Φ = 2π (n + f)`.
 

@@ -113,13 +113,13 @@ fn fit_unclipped<T: Sample>(
     let mut m = [[0f64; 3]; 3];
     let mut r = [0f64; 3];
     let mut used = 0;
-    for k in 0..table.steps() {
-        let v = images[k][i].to_f32();
+    for ((img, &cs), &sn) in images.iter().zip(&table.cos).zip(&table.sin) {
+        let v = img[i].to_f32();
         if v >= saturation {
             continue;
         }
         used += 1;
-        let row = [1.0, table.cos[k] as f64, -(table.sin[k] as f64)];
+        let row = [1.0, cs as f64, -(sn as f64)];
         for a in 0..3 {
             for b in 0..3 {
                 m[a][b] += row[a] * row[b];
