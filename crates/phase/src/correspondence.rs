@@ -1642,6 +1642,7 @@ mod tests {
     /// `f64` (no code shared with the decoder): N-step phase, complementary Gray code
     /// (Zhang et al.), three-frequency heterodyne.
     #[test]
+    #[allow(clippy::needless_range_loop)]
     fn common_layouts_agree_with_an_independent_decode() {
         let (w, h) = (320, 300);
         let tau = std::f64::consts::TAU;
@@ -1678,7 +1679,7 @@ mod tests {
                 sh >>= 1;
             }
             // k1 = ⌊j/2⌋ (the 6-bit code), k2 = ⌊(j + 1)/2⌋ (with the extra bit)
-            let (k1, k2) = ((j / 2) as f64, ((j + 1) / 2) as f64);
+            let (k1, k2) = ((j / 2) as f64, j.div_ceil(2) as f64);
             let order = if phi <= tau / 4.0 {
                 k2
             } else if phi >= 3.0 * tau / 4.0 {
