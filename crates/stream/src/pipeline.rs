@@ -38,11 +38,31 @@ pub struct StreamConfig {
     /// `h264:…` video specification (the codec crate's `VideoSpec`), or `None` for the
     /// lossless PNG-per-frame fallback (no HLS).
     pub video: Option<String>,
-    /// Also record the stream as an MP4 carrying its parameters and calibration (H.264 only).
+    /// Also record the stream as a crash-safe fragmented MP4 carrying its parameters and
+    /// calibration (H.264 only), written under this name (docs/recording.md).
     pub record: Option<std::path::PathBuf>,
+    /// Tests: record into this sink instead of the file `record` (which then only names
+    /// the recording in messages), e.g. one that fails after some bytes.
+    pub record_sink: Option<RecordSinkSlot>,
     /// Units a low-latency client may fall behind before it loses some and is told how many
     /// ([`crate::hub::CLIENT_RING`] by default: 3 s at 30 Hz).
     pub client_ring: usize,
+}
+
+/// A sink handed to the stream's recorder (taken once, by the first start).
+#[derive(Clone, Default)]
+pub struct RecordSinkSlot(pub Arc<std::sync::Mutex<Option<crate::video::BoxSink>>>);
+
+impl RecordSinkSlot {
+    pub fn new(sink: crate::video::BoxSink) -> Self {
+        Self(Arc::new(std::sync::Mutex::new(Some(sink))))
+    }
+}
+
+impl std::fmt::Debug for RecordSinkSlot {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("RecordSinkSlot")
+    }
 }
 
 /// The default live video: x264 CRF 12 at `ultrafast`, 4:2:0, no B-frames (zerolatency), 1 s
@@ -56,6 +76,7 @@ impl Default for StreamConfig {
             hls_window: 6,
             video: Some(DEFAULT_VIDEO.into()),
             record: None,
+            record_sink: None,
             client_ring: crate::hub::CLIENT_RING,
         }
     }
@@ -209,7 +230,14 @@ impl Stream {
                         params: encoder.params().clone(),
                         calibration: Some(info.calibration.clone()),
                     };
-                    st.record(path, h)?;
+                    let injected = cfg
+                        .record_sink
+                        .as_ref()
+                        .and_then(|slot| slot.0.lock().ok().and_then(|mut g| g.take()));
+                    match injected {
+                        Some(sink) => st.record_to(sink, &path.display().to_string(), h)?,
+                        None => st.record(path, h)?,
+                    }
                 }
                 Box::new(st)
             }
@@ -227,7 +255,7 @@ impl Stream {
             .to_json()
             .map_err(|e| StreamError::Config(e.to_string()))?;
         let codec_name = init.codec["name"].as_str().unwrap_or("unknown").to_string();
-        let hub = Arc::new(Hub::new(
+        let mut hub = Hub::new(
             id,
             init_text,
             info.width,
@@ -238,7 +266,11 @@ impl Stream {
             hls_enabled,
             cfg.hls_window,
             cfg.client_ring,
-        ));
+        );
+        if let Some(r) = video.recording() {
+            hub.metrics.recording = r;
+        }
+        let hub = Arc::new(hub);
         if let Some(ps) = video.parameter_sets() {
             hub.publish(AccessUnit {
                 index: 0,
