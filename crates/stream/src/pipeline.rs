@@ -44,6 +44,13 @@ pub struct StreamConfig {
     /// Tests: record into this sink instead of the file `record` (which then only names
     /// the recording in messages), e.g. one that fails after some bytes.
     pub record_sink: Option<RecordSinkSlot>,
+    /// A live stream whose source delivers no frame for this long is `stalled` (the stream
+    /// stays up and goes back to `live` with the next frame). `None`: 2 s or ten frame
+    /// periods, whichever is longer.
+    pub stall_after: Option<std::time::Duration>,
+    /// Tests: called with each frame index before video encoding; `true` makes the encoder
+    /// fail on that frame (the stream then restarts its encoder).
+    pub encoder_fault: Option<FaultHook>,
     /// Units a low-latency client may fall behind before it loses some and is told how many
     /// ([`crate::hub::CLIENT_RING`] by default: 3 s at 30 Hz).
     pub client_ring: usize,
@@ -65,6 +72,20 @@ impl std::fmt::Debug for RecordSinkSlot {
     }
 }
 
+/// A test hook: `true` for the frame indices on which the video encoder is to fail.
+#[derive(Clone)]
+pub struct FaultHook(pub Arc<dyn Fn(u64) -> bool + Send + Sync>);
+
+impl std::fmt::Debug for FaultHook {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("FaultHook")
+    }
+}
+
+/// Encoder failures in a row (each followed by a restart) after which the stream gives up
+/// and goes `down`.
+pub const MAX_ENCODER_RESTARTS_IN_A_ROW: u32 = 3;
+
 /// The default live video: x264 CRF 12 at `ultrafast`, 4:2:0, no B-frames (zerolatency), 1 s
 /// GOPs.
 pub const DEFAULT_VIDEO: &str = "h264:crf=12:pix=yuv420p:preset=ultrafast:zerolatency";
@@ -77,6 +98,8 @@ impl Default for StreamConfig {
             video: Some(DEFAULT_VIDEO.into()),
             record: None,
             record_sink: None,
+            stall_after: None,
+            encoder_fault: None,
             client_ring: crate::hub::CLIENT_RING,
         }
     }
@@ -313,9 +336,21 @@ impl Stream {
         };
         let video_thread = {
             let hub = hub.clone();
+            let fault = cfg.encoder_fault.clone();
             spawn_stage("video", &hub.clone(), &stop, move || {
-                video_stage(video, &hub, &from_sense, &to_pool)
+                video_stage(video, &hub, &from_sense, &to_pool, fault)
             })?
+        };
+        let stall_after = cfg.stall_after.unwrap_or_else(|| {
+            std::time::Duration::from_secs_f64((10.0 / info.fps.max(0.1)).max(2.0))
+        });
+        let watchdog = {
+            let hub = hub.clone();
+            let stop = stop.clone();
+            std::thread::Builder::new()
+                .name(format!("{}-watchdog", hub.id))
+                .spawn(move || stall_watchdog(&hub, &stop, stall_after))
+                .map_err(|e| StreamError::Config(format!("cannot start a thread: {e}")))?
         };
         tracing::info!(
             "stream {} started ({}×{} at {} fps, {} layout)",
@@ -328,7 +363,7 @@ impl Stream {
         Ok(Self {
             hub,
             stop,
-            threads: vec![capture, sense, video_thread],
+            threads: vec![capture, sense, video_thread, watchdog],
         })
     }
 }
@@ -349,6 +384,7 @@ fn capture_stage(
             .unwrap_or_default();
         match src.next(&mut images)? {
             CaptureEvent::Frame { index, captured_at } => {
+                hub.metrics.last_frame_us.store(now_us(), Ordering::Relaxed);
                 hub.health.set_live();
                 Hub::add(&hub.metrics.frames_captured, 1);
                 let c = Captured {
@@ -423,22 +459,82 @@ impl SenseStage {
     }
 }
 
-/// The video stage: video encoding, then publishing units and HLS segments.
+/// Marks a live stream `stalled` when its source has delivered no frame for `after` (a
+/// source that blocks without saying why); the capture stage makes it `live` again with the
+/// next frame.
+fn stall_watchdog(hub: &Hub, stop: &AtomicBool, after: std::time::Duration) {
+    let tick = (after / 4).clamp(
+        std::time::Duration::from_millis(10),
+        std::time::Duration::from_millis(250),
+    );
+    while !stop.load(Ordering::Relaxed) {
+        std::thread::sleep(tick);
+        let last = hub.metrics.last_frame_us.load(Ordering::Relaxed);
+        if last == 0 || hub.health.get() != crate::state::StreamState::Live {
+            continue;
+        }
+        let idle = now_us().saturating_sub(last);
+        if idle > after.as_micros() as u64 {
+            let why = format!(
+                "no frame from the source for {:.1} s",
+                idle as f64 / 1e6
+            );
+            tracing::warn!("stream {}: {why}", hub.id);
+            hub.health.set_stalled(&why);
+        }
+    }
+}
+
+/// The video stage: video encoding, then publishing units and HLS segments. An encoder
+/// error restarts the encoder (the stream goes on from the next frame, a key frame);
+/// [`MAX_ENCODER_RESTARTS_IN_A_ROW`] failures in a row end the stage.
 fn video_stage(
     mut video: Box<dyn VideoStage>,
     hub: &Hub,
     from_sense: &Receiver<Sensed>,
     to_pool: &SyncSender<EncodedImage>,
+    fault: Option<FaultHook>,
 ) -> Result<(), StreamError> {
+    let mut in_a_row = 0u32;
     let mut units: Vec<Unit> = Vec::new();
     let m = &hub.metrics;
     let png = !video.is_h264();
     while let Ok(s) = from_sense.recv() {
         let tv = Instant::now();
         units.clear();
-        let r = video.encode(&s.image, s.index, &mut units);
+        let r = if fault.as_ref().is_some_and(|f| (f.0)(s.index)) {
+            Err(StreamError::Config(format!(
+                "the video encoder failed on frame {} (injected fault)",
+                s.index
+            )))
+        } else {
+            video.encode(&s.image, s.index, &mut units)
+        };
         let _ = to_pool.send(s.image);
-        r?;
+        if let Err(e) = r {
+            in_a_row += 1;
+            if in_a_row > MAX_ENCODER_RESTARTS_IN_A_ROW {
+                return Err(e);
+            }
+            units.clear();
+            video.restart()?;
+            Hub::add(&m.encoder_restarts, 1);
+            tracing::warn!(
+                "stream {}: {e}; the encoder restarted, the video goes on from the next frame \
+                 (a key frame)",
+                hub.id
+            );
+            if let Some(ps) = video.parameter_sets() {
+                hub.publish(AccessUnit {
+                    index: s.index,
+                    capture_us: s.capture_us,
+                    flags: FLAG_CONFIG,
+                    data: ps,
+                });
+            }
+            continue;
+        }
+        in_a_row = 0;
         let t3 = Instant::now();
         Hub::add(&m.frames_encoded, 1);
         publish_segments(hub, video.take_segments());

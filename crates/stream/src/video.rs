@@ -44,6 +44,11 @@ pub trait VideoStage: Send {
     fn parameter_sets(&self) -> Option<Vec<u8>> {
         None
     }
+    /// Start a fresh encoder after a failure: its next unit is a key frame. HLS segments and
+    /// the recording go on.
+    fn restart(&mut self) -> Result<(), StreamError> {
+        Ok(())
+    }
     /// The status of the stage's recording, when it records.
     fn recording(&self) -> Option<Arc<RecordingStatus>> {
         None
@@ -344,6 +349,12 @@ impl VideoStage for H264Stage {
 
     fn recording(&self) -> Option<Arc<RecordingStatus>> {
         self.recorder.as_ref().map(|r| r.status.clone())
+    }
+
+    fn restart(&mut self) -> Result<(), StreamError> {
+        self.enc = fringecast_video::H264Encoder::new(&self.cfg)?;
+        self.aus.clear();
+        Ok(())
     }
 
     fn finish(&mut self) -> Result<(), StreamError> {

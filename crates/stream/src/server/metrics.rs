@@ -131,6 +131,12 @@ pub(super) async fn metrics(State(st): State<Shared>) -> Response {
             .collect(),
     );
     metric(
+        "fringecast_encoder_restarts_total",
+        "counter",
+        "video encoder failures, each followed by a fresh encoder",
+        per(&|h| ld(&h.metrics.encoder_restarts)),
+    );
+    metric(
         "fringecast_recording_errors_total",
         "counter",
         "recording write errors (each closes the recording at its last good fragment)",
