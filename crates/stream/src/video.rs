@@ -153,35 +153,28 @@ struct Recorder {
 }
 
 impl Recorder {
-    fn update(&self, r: &Fmp4Recorder<DynSink>) {
-        let st = r.stats();
-        self.status.fragments.store(st.fragments, Ordering::Relaxed);
-        self.status.frames.store(st.frames, Ordering::Relaxed);
-    }
-
     fn push(&mut self, au: &fringecast_video::AccessUnit) {
         let Some(r) = self.rec.as_mut() else {
             return;
         };
         let res = r.push(au);
-        let r = self.rec.take().expect("checked above");
-        self.update(&r);
-        match res {
-            Ok(()) => self.rec = Some(r),
-            Err(e) => {
-                self.status.errors.fetch_add(1, Ordering::Relaxed);
-                self.status
-                    .state
-                    .store(RecordingStatus::CLOSED, Ordering::Relaxed);
-                tracing::error!(
-                    "recording {} closed after a write error; it keeps its {} complete \
-                     fragments ({} frames); the stream goes on: {e}",
-                    self.name,
-                    r.stats().fragments,
-                    r.stats().frames
-                );
-                // dropped: the file ends at its last good fragment
-            }
+        let st = r.stats().clone();
+        self.status.fragments.store(st.fragments, Ordering::Relaxed);
+        self.status.frames.store(st.frames, Ordering::Relaxed);
+        if let Err(e) = res {
+            // dropped: the file ends at its last good fragment
+            self.rec = None;
+            self.status.errors.fetch_add(1, Ordering::Relaxed);
+            self.status
+                .state
+                .store(RecordingStatus::CLOSED, Ordering::Relaxed);
+            tracing::error!(
+                "recording {} closed after a write error; it keeps its {} complete fragments \
+                 ({} frames); the stream goes on: {e}",
+                self.name,
+                st.fragments,
+                st.frames
+            );
         }
     }
 
