@@ -57,7 +57,7 @@ async fn path_parameters_are_bounded_and_traversal_is_refused() {
         format!("/hls/{long}/index.m3u8"),
         format!("/hls/sphere/{long}"),
         format!("/ws/{long}"),
-        format!("/{longest}"),
+        format!("/hls/sphere/{longest}"),
         "/hls/sph%20ere/index.m3u8".to_string(),
     ] {
         let (status, body) = get(&app, &path).await;
