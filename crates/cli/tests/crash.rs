@@ -87,9 +87,16 @@ fn a_recording_killed_mid_way_decodes_to_all_but_its_last_second_bit_exact() {
     let decoded = decode_units(&g, &sent);
     assert_eq!(decoded.len(), sent.len(), "every sent unit decodes");
     let last_sent = *decoded.keys().last().unwrap();
-    // one second of ticks (and one frame of slack: a fragment is cut at the first frame at
-    // or past 1 s)
-    let second = fringecast_video::CLOCK_HZ + vcfg.pts_of(1) - vcfg.pts_of(0);
+    // one second of ticks, and the longest gap between two sent frames of slack (a fragment
+    // is cut at the first frame at or past 1 s; a loaded machine drops frames at capture)
+    let keys: Vec<i64> = decoded.keys().copied().collect();
+    let gap = keys
+        .windows(2)
+        .map(|w| w[1] - w[0])
+        .max()
+        .unwrap_or(0)
+        .max(vcfg.pts_of(1) - vcfg.pts_of(0));
+    let second = fringecast_video::CLOCK_HZ + gap;
     let mut lost = 0;
     for (pts, pic) in &decoded {
         match recorded.get(pts) {
