@@ -330,12 +330,21 @@ async fn connection_storms_leave_descriptors_and_memory_where_they_were() {
         let _ = tokio::time::timeout(Duration::from_secs(10), t.read_to_end(&mut buf)).await;
     }
     for _ in 0..50 {
-        let (ws, _) = tokio_tungstenite::connect_async(&url).await.unwrap();
-        let mut tcp = match ws.into_inner() {
-            tokio_tungstenite::MaybeTlsStream::Plain(t) => t,
-            _ => unreachable!(),
-        };
-        // an unmasked frame with a reserved opcode: a protocol error
+        // a hand-made upgrade, then an unmasked frame with a reserved opcode
+        let mut tcp = tokio::net::TcpStream::connect(addr).await.unwrap();
+        tcp.write_all(
+            b"GET /ws/cam HTTP/1.1\r\nHost: x\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n\
+              Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\r\n",
+        )
+        .await
+        .unwrap();
+        let mut head = Vec::new();
+        let mut byte = [0u8; 1];
+        while !head.ends_with(b"\r\n\r\n") {
+            tcp.read_exact(&mut byte).await.unwrap();
+            head.push(byte[0]);
+        }
+        assert!(head.starts_with(b"HTTP/1.1 101"), "{}", String::from_utf8_lossy(&head));
         tcp.write_all(&[0x83, 0x05, 1, 2, 3, 4, 5]).await.unwrap();
         let mut buf = vec![0; 1 << 16];
         let _ = tokio::time::timeout(Duration::from_secs(10), tcp.read(&mut buf)).await;
