@@ -211,6 +211,9 @@ impl Stream {
         cfg: &StreamConfig,
     ) -> Result<Self, StreamError> {
         let info = src.info().clone();
+        let stall_after = cfg.stall_after.unwrap_or_else(|| {
+            std::time::Duration::from_secs_f64((10.0 / info.fps.max(0.1)).max(2.0))
+        });
         let (axis, t1, t2) = two_frequency_periods(&info.patterns)?;
         let mut sensor_cfg = SensorConfig::default();
         if info.bit_depth > 8 {
@@ -341,9 +344,6 @@ impl Stream {
                 video_stage(video, &hub, &from_sense, &to_pool, fault)
             })?
         };
-        let stall_after = cfg.stall_after.unwrap_or_else(|| {
-            std::time::Duration::from_secs_f64((10.0 / info.fps.max(0.1)).max(2.0))
-        });
         let watchdog = {
             let hub = hub.clone();
             let stop = stop.clone();

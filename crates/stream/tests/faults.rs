@@ -285,6 +285,7 @@ async fn connection_storms_leave_descriptors_and_memory_where_they_were() {
         ServerConfig {
             requests_per_second: 1e6,
             burst: 1e6,
+            max_ws_per_ip: 4096,
             send_timeout: Duration::from_secs(1),
             send_buffer: Some(64 << 10),
             ..Default::default()
