@@ -38,8 +38,7 @@ fn a_recording_killed_mid_way_decodes_to_all_but_its_last_second_bit_exact() {
 
     // a low-latency client records what the server sends
     let (mut ws, _) = tungstenite::connect(format!("ws://{addr}/ws/sphere")).unwrap();
-    let init: InitMessage =
-        serde_json::from_str(ws.read().unwrap().to_text().unwrap()).unwrap();
+    let init: InitMessage = serde_json::from_str(ws.read().unwrap().to_text().unwrap()).unwrap();
     ws.send(tungstenite::Message::Text(
         r#"{"type":"subscribe","channel":"lowlatency"}"#.into(),
     ))
@@ -51,7 +50,10 @@ fn a_recording_killed_mid_way_decodes_to_all_but_its_last_second_bit_exact() {
     let t = Instant::now();
     // about 4 s of units from a key frame on (on a slow machine: at least 90 units)
     while t.elapsed() < Duration::from_secs(4) || sent.len() < 90 {
-        assert!(t.elapsed() < Duration::from_secs(120), "the server sends too little");
+        assert!(
+            t.elapsed() < Duration::from_secs(120),
+            "the server sends too little"
+        );
         let m = ws.read().unwrap();
         if let tungstenite::Message::Binary(b) = m {
             let (flags, index, _) = parse_au_header(&b).unwrap();
@@ -75,7 +77,10 @@ fn a_recording_killed_mid_way_decodes_to_all_but_its_last_second_bit_exact() {
 
     // the recording decodes up to its last complete fragment
     let f = Fmp4File::open(&rec, &Fmp4Limits::default()).unwrap();
-    let header = f.header().expect("the init segment carries the header").clone();
+    let header = f
+        .header()
+        .expect("the init segment carries the header")
+        .clone();
     assert_eq!(header.frame.params, init.encoding);
     assert_eq!(header.frame.calibration.as_ref(), Some(&init.calibration));
     let mut reader = VideoReader::new(f, &g).unwrap();

@@ -475,10 +475,7 @@ fn stall_watchdog(hub: &Hub, stop: &AtomicBool, after: std::time::Duration) {
         }
         let idle = now_us().saturating_sub(last);
         if idle > after.as_micros() as u64 {
-            let why = format!(
-                "no frame from the source for {:.1} s",
-                idle as f64 / 1e6
-            );
+            let why = format!("no frame from the source for {:.1} s", idle as f64 / 1e6);
             tracing::warn!("stream {}: {why}", hub.id);
             hub.health.set_stalled(&why);
         }

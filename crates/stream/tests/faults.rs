@@ -214,7 +214,10 @@ async fn an_encoder_that_fails_restarts_at_the_next_key_frame_and_other_streams_
         }
     };
     assert!(saw_config, "new parameter sets before the restarted video");
-    assert!(after & FLAG_KEY != 0, "the first frame after the fault is a key frame");
+    assert!(
+        after & FLAG_KEY != 0,
+        "the first frame after the fault is a key frame"
+    );
     assert_eq!(a.hub.metrics.encoder_restarts.load(Ordering::Relaxed), 1);
     // and it goes on
     let mut last = 0;
@@ -345,7 +348,11 @@ async fn connection_storms_leave_descriptors_and_memory_where_they_were() {
             tcp.read_exact(&mut byte).await.unwrap();
             head.push(byte[0]);
         }
-        assert!(head.starts_with(b"HTTP/1.1 101"), "{}", String::from_utf8_lossy(&head));
+        assert!(
+            head.starts_with(b"HTTP/1.1 101"),
+            "{}",
+            String::from_utf8_lossy(&head)
+        );
         tcp.write_all(&[0x83, 0x05, 1, 2, 3, 4, 5]).await.unwrap();
         let mut buf = vec![0; 1 << 16];
         let _ = tokio::time::timeout(Duration::from_secs(10), tcp.read(&mut buf)).await;
@@ -373,7 +380,10 @@ async fn connection_storms_leave_descriptors_and_memory_where_they_were() {
         .unwrap();
         slow.push(ws);
     }
-    eventually("the server drops readers that never read", || clients() == 0).await;
+    eventually("the server drops readers that never read", || {
+        clients() == 0
+    })
+    .await;
     assert!(!hub.health.get().is_down());
     drop(slow);
     drop(half);

@@ -183,7 +183,10 @@ async fn record_finishes_cleanly_decodes_to_the_sent_frames_and_replays_unchange
     // ffprobe reads it, at the layout's image size
     let r = Mp4Reader::open(&rec, &Limits::default()).unwrap();
     let whole = fringecast_video::recover(&rec, &Limits::default()).unwrap();
-    assert_eq!(whole.torn_tail_bytes, 0, "a finished recording has no torn tail");
+    assert_eq!(
+        whole.torn_tail_bytes, 0,
+        "a finished recording has no torn tail"
+    );
     let n = whole.access_units.len();
     // every frame sent to the client (the recording may also hold earlier ones)
     assert!(n >= units.len(), "{n} frames recorded");
@@ -492,7 +495,11 @@ async fn a_write_error_closes_the_recording_at_its_last_good_fragment_and_the_st
     let (_, last, _) = next_unit(&mut ws).await;
     assert!(last > first_after + 40);
     assert!(!stream.hub.health.get().is_down());
-    assert_eq!(rec.errors.load(Ordering::Relaxed), 1, "one error, then closed");
+    assert_eq!(
+        rec.errors.load(Ordering::Relaxed),
+        1,
+        "one error, then closed"
+    );
     // /metrics says so
     let body = reqwest_metrics(addr).await;
     assert!(
@@ -516,7 +523,10 @@ async fn a_write_error_closes_the_recording_at_its_last_good_fragment_and_the_st
     let r = fringecast_video::fmp4::recover_from(f).unwrap();
     assert_eq!(r.torn_tail_bytes, 0, "{:?}", r.tail);
     assert_eq!(r.complete_fragments as u64, fragments);
-    assert_eq!(r.access_units.len() as u64, rec.frames.load(Ordering::Relaxed));
+    assert_eq!(
+        r.access_units.len() as u64,
+        rec.frames.load(Ordering::Relaxed)
+    );
     assert!(data.len() <= 2_000_000);
     drop(ws);
     drop(stream);

@@ -91,7 +91,10 @@ async fn a_query_string_token_is_not_echoed_into_hls_urls() {
         tokio::time::sleep(std::time::Duration::from_millis(100)).await;
     }
     assert!(playlist.contains("seg_"), "{playlist}");
-    assert!(!playlist.contains("s3cret"), "the token leaks into {playlist}");
+    assert!(
+        !playlist.contains("s3cret"),
+        "the token leaks into {playlist}"
+    );
     assert!(!playlist.contains("token"), "{playlist}");
     // the stream list names its URLs without the token either
     let (status, body) = get(&app, "/streams?token=s3cret-T0KEN").await;
@@ -117,10 +120,11 @@ fn serve(app: Router) -> SocketAddr {
 
 async fn upgrade(addr: SocketAddr, origin: Option<&str>) -> Result<(), u16> {
     use tokio_tungstenite::tungstenite::client::IntoClientRequest;
-    let mut req = format!("ws://{addr}/ws/sphere").into_client_request().unwrap();
+    let mut req = format!("ws://{addr}/ws/sphere")
+        .into_client_request()
+        .unwrap();
     if let Some(o) = origin {
-        req.headers_mut()
-            .insert(header::ORIGIN, o.parse().unwrap());
+        req.headers_mut().insert(header::ORIGIN, o.parse().unwrap());
     }
     match tokio_tungstenite::connect_async(req).await {
         Ok(_) => Ok(()),
@@ -140,7 +144,10 @@ async fn websocket_upgrades_check_origin_against_the_allow_list() {
     let app = router(
         vec![s.hub.clone()],
         ServerConfig {
-            allowed_origins: vec!["https://viewer.example".into(), "http://127.0.0.1:8080".into()],
+            allowed_origins: vec![
+                "https://viewer.example".into(),
+                "http://127.0.0.1:8080".into(),
+            ],
             ..Default::default()
         },
     );

@@ -52,7 +52,9 @@ pub fn run(a: Args) -> Result<()> {
         if a.repair {
             println!("repaired: {name} now ends at byte {}", r.good_bytes);
         } else {
-            println!("(run with --repair to cut the torn tail off; `decode` reads the file as it is)");
+            println!(
+                "(run with --repair to cut the torn tail off; `decode` reads the file as it is)"
+            );
         }
     }
     Ok(())

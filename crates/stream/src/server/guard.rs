@@ -43,8 +43,7 @@ pub fn valid_param(p: &str) -> bool {
         && p.len() <= MAX_PARAM
         && p != "."
         && p != ".."
-        && p
-            .bytes()
+        && p.bytes()
             .all(|b| b.is_ascii_alphanumeric() || matches!(b, b'.' | b'_' | b'-'))
 }
 
@@ -57,7 +56,9 @@ fn bad_path(path: &str) -> Option<&'static str> {
     let lower = path.to_ascii_lowercase();
     if path.split('/').any(|s| s == "." || s == "..")
         || path.contains('\\')
-        || ["%2f", "%5c", "%00", "%2e"].iter().any(|e| lower.contains(e))
+        || ["%2f", "%5c", "%00", "%2e"]
+            .iter()
+            .any(|e| lower.contains(e))
     {
         return Some("no such path (dot segments and encoded separators are refused)\n");
     }
@@ -166,7 +167,15 @@ mod tests {
         }
         assert!(valid_param("sphere"));
         assert!(valid_param("seg_12.ts"));
-        for bad in ["", ".", "..", "a/b", "a\\b", "é", &"x".repeat(MAX_PARAM + 1)] {
+        for bad in [
+            "",
+            ".",
+            "..",
+            "a/b",
+            "a\\b",
+            "é",
+            &"x".repeat(MAX_PARAM + 1),
+        ] {
             assert!(!valid_param(bad), "{bad:?}");
         }
         assert!(bad_path("/hls/../etc/passwd").is_some());
