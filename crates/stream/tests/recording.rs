@@ -15,7 +15,7 @@ use fringecast_codec::{EncodedImage, Limits};
 use fringecast_sim::SceneKind;
 use fringecast_stream::protocol::{parse_au_header, InitMessage, FLAG_CONFIG, FLAG_KEY};
 use fringecast_stream::{router, ServerConfig, SourceSpec, Stream, StreamConfig};
-use fringecast_video::{AccessUnitSource, H264Decoder, Mp4Reader, VideoReader};
+use fringecast_video::{AccessUnitSource, Fmp4Limits, H264Decoder, Mp4Reader, VideoReader};
 
 fn temp_dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("fc-{name}-{}", std::process::id()));
@@ -170,7 +170,7 @@ async fn record_finishes_cleanly_decodes_to_the_sent_frames_and_replays_unchange
     }
     // while recording, the file is under its target name and readable up to its last
     // complete fragment (what a crash would leave)
-    let live = fringecast_video::recover(&rec, &Limits::default()).unwrap();
+    let live = fringecast_video::recover(&rec, &Fmp4Limits::default()).unwrap();
     assert!(live.header.is_some(), "the init segment carries the header");
     drop(ws);
     drop(stream); // programmatic shutdown: what SIGINT/SIGTERM do in `fringecast serve`
@@ -182,7 +182,7 @@ async fn record_finishes_cleanly_decodes_to_the_sent_frames_and_replays_unchange
 
     // ffprobe reads it, at the layout's image size
     let r = Mp4Reader::open(&rec, &Limits::default()).unwrap();
-    let whole = fringecast_video::recover(&rec, &Limits::default()).unwrap();
+    let whole = fringecast_video::recover(&rec, &Fmp4Limits::default()).unwrap();
     assert_eq!(
         whole.torn_tail_bytes, 0,
         "a finished recording has no torn tail"
@@ -327,7 +327,7 @@ fn bad_recordings_are_refused_and_unfinished_ones_stay_readable() {
         }
         // dropped without finish()
     }
-    let half = fringecast_video::recover(&dir.join("half.mp4"), &Limits::default()).unwrap();
+    let half = fringecast_video::recover(&dir.join("half.mp4"), &Fmp4Limits::default()).unwrap();
     assert_eq!(
         (half.complete_fragments, half.torn_tail_bytes),
         (0, 0),
@@ -517,7 +517,7 @@ async fn a_write_error_closes_the_recording_at_its_last_good_fragment_and_the_st
     let f = fringecast_video::Fmp4File::from_reader(
         std::io::Cursor::new(data.clone()),
         "full.mp4",
-        &Limits::default(),
+        &Fmp4Limits::default(),
     )
     .unwrap();
     let r = fringecast_video::fmp4::recover_from(f).unwrap();
