@@ -43,6 +43,10 @@ pub struct RigFileSpec {
     /// Settings of the emulated devices (`kind = "emulated"`).
     #[serde(default)]
     pub emulated: Option<EmulatedConfig>,
+    /// Faults injected into a real camera, by delivered-frame index (tests of slip detection
+    /// on hardware: `crate::inject`).
+    #[serde(default)]
+    pub inject: Vec<FaultSpec>,
 }
 
 /// `[emulated]`: the virtual rig behind emulated devices.
@@ -178,6 +182,8 @@ pub struct RigFile {
     pub sync: SyncConfig,
     /// The `[emulated]` section, defaults filled in.
     pub emulated: EmulatedConfig,
+    /// Faults injected into a real camera (`inject = [...]`).
+    pub inject: Vec<FaultSpec>,
 }
 
 impl RigFile {
@@ -427,6 +433,12 @@ impl RigFile {
             ));
         }
         let emulated = spec.emulated.clone().unwrap_or_default();
+        if cam_emulated && !spec.inject.is_empty() {
+            return Err(bad(
+                "inject",
+                "given with emulated devices, expected [emulated] faults for those".into(),
+            ));
+        }
         if cam_emulated {
             emulated_timing(&emulated, c).map_err(|(k, d)| bad(&format!("emulated.{k}"), d))?;
             fringecast_sim::SceneKind::parse(&emulated.scene)
@@ -447,6 +459,7 @@ impl RigFile {
             camera: spec.camera,
             sync: spec.sync,
             emulated,
+            inject: spec.inject,
         })
     }
 
