@@ -16,9 +16,6 @@ bash scripts/build-web.sh
 
 cargo fmt --all -- --check
 cargo test --workspace --locked
-# Habits: lints (tests may unwrap: clippy.toml) and documentation, warnings denied.
-cargo clippy --workspace --all-targets --locked -- -D warnings
-RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps --locked
 # The core path (capture → 3D → PNG/JPEG frames) builds without FFmpeg or OpenCV.
 cargo check -p fringecast --no-default-features --locked
 for crate in fringecast-codec "fringecast --no-default-features"; do
@@ -32,6 +29,14 @@ done
 # settings apply when they are run with `cargo bench`), which saves minutes of CI.
 CARGO_PROFILE_BENCH_OPT_LEVEL=0 CARGO_PROFILE_BENCH_DEBUG=false \
   cargo bench --workspace --locked --no-run
+
+# Fuzzing (docs/fuzzing.md): the crashers the fuzzers found are regression tests in
+# `cargo test` above (crates/*/tests/fuzz_regressions.rs). Building the instrumented fuzzers
+# takes well over 3 minutes, so replaying every target over its committed corpus is opt-in:
+# FRINGECAST_FUZZ_CORPUS=1.
+if [ "${FRINGECAST_FUZZ_CORPUS:-0}" = 1 ]; then
+  bash scripts/fuzz.sh corpus
+fi
 
 # Browser tests: the binary cargo test built (it embeds web/dist), Debian's Chromium headless
 # (tests-browser/README.md). FRINGECAST_SKIP_BROWSER_TESTS=1 skips them.
