@@ -30,6 +30,17 @@ pub struct FaultyCamera {
     pub applied: Vec<(u64, Fault)>,
 }
 
+impl std::fmt::Debug for FaultyCamera {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("FaultyCamera")
+            .field("camera", &self.inner.name())
+            .field("faults", &self.faults)
+            .field("delivered", &self.delivered)
+            .field("applied", &self.applied)
+            .finish()
+    }
+}
+
 impl FaultyCamera {
     pub fn new(inner: Box<dyn Camera>, faults: BTreeMap<u64, Fault>) -> Self {
         Self {
