@@ -68,6 +68,7 @@ pub mod detect;
 pub mod error;
 pub mod file;
 pub mod import;
+pub mod live;
 pub mod load;
 pub mod solve;
 pub mod yaml;
@@ -77,6 +78,7 @@ pub use correspondence::DecodeOptions;
 pub use detect::CornerRefinement;
 pub use error::CalibError;
 pub use file::{CalibrationFile, FringeInfo};
+pub use live::{collect_poses, BoardSource, LiveOptions, LivePose, Progress, Sequence};
 pub use load::{capture_calibration, read_any_calibration};
 pub use solve::{
     calibrate, CalibrateOptions, CalibrationReport, CalibrationResult, DistortionModel, View,
