@@ -58,6 +58,13 @@
 //! 1.12–1.20× for separate intrinsics, in a one-off parameter study (same captures, a cruder
 //! edge mask).
 //!
+//! # Live capture
+//!
+//! [`live::collect_poses`] collects board poses from a running rig through a
+//! [`live::BoardSource`] (the CLI's `calibrate --live`, `docs/calibration-live.md`): a pose is
+//! taken when the board is found and held still, and discarded when it moved during its
+//! sequence.
+//!
 //! The crate does no I/O: images come in as [`fringecast_core::Plane`]s, and calibration files
 //! as text ([`yaml`] for OpenCV FileStorage, [`file::CalibrationFile`] for fringecast's JSON
 //! through serde).

@@ -223,7 +223,6 @@ pub fn collect_poses(
     opts.validate()?;
     board.validate()?;
     let of = opts.poses;
-    let live = |e: String| CalibError::Live(e);
     let mut taken: Vec<Vec<[f64; 2]>> = Vec::with_capacity(of);
     let mut prev: Option<Vec<[f64; 2]>> = None;
     let mut still = 0usize;
@@ -239,7 +238,7 @@ pub fn collect_poses(
                 board.pattern_size().1
             )));
         }
-        let img = source.white().map_err(live)?;
+        let img = source.white().map_err(CalibError::Live)?;
         frames += 1;
         let Some(img) = img else {
             prev = None;
@@ -285,7 +284,7 @@ pub fn collect_poses(
             }
         }
         progress(&Progress::Capturing { pose, of });
-        let (white, fringes) = match source.sequence().map_err(live)? {
+        let (white, fringes) = match source.sequence().map_err(CalibError::Live)? {
             Sequence::Images { white, fringes } => (white, fringes),
             Sequence::Dropped(reason) => {
                 progress(&Progress::Dropped { pose, of, reason });
@@ -297,7 +296,7 @@ pub fn collect_poses(
         let during = found
             .as_ref()
             .map_or(f64::INFINITY, |c| corner_rms(&held, c));
-        let after = match source.white().map_err(live)? {
+        let after = match source.white().map_err(CalibError::Live)? {
             Some(img) => {
                 frames += 1;
                 find(&img, board)?.map_or(f64::INFINITY, |c| corner_rms(&held, &c))
