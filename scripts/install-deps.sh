@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Installs what fringecast needs on Debian 12, idempotently: the C libraries behind the FFmpeg
 # (video) and OpenCV (calibration) bindings, clang for bindgen, ffmpeg/ffprobe for tests,
-# Chromium for the browser tests, and Node.js + npm (Debian's, ≥ 18) for the browser viewer's
+# Chromium for the browser tests, python3-venv for the Python package's tests, and Node.js + npm (Debian's, ≥ 18) for the browser viewer's
 # build and tests when no `node` is on the PATH. Safe to run again: it only installs what is
 # missing.
 set -euo pipefail
@@ -12,6 +12,7 @@ PKGS=(
   libavdevice-dev libswresample-dev libx264-dev
   libopencv-dev
   chromium fonts-liberation
+  python3-venv python3-pip
 )
 # Node.js: keep one that is already installed (e.g. a newer NodeSource build).
 if ! command -v node >/dev/null 2>&1; then PKGS+=(nodejs); fi
