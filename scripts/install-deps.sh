@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Installs what fringecast needs on Debian 12, idempotently: the C libraries behind the FFmpeg
 # (video) and OpenCV (calibration) bindings, clang for bindgen, ffmpeg/ffprobe for tests,
-# Chromium for the browser tests, python3-venv for the Python package's tests, and Node.js + npm (Debian's, ≥ 18) for the browser viewer's
-# build and tests when no `node` is on the PATH. Safe to run again: it only installs what is
+# Chromium for the browser tests, python3-venv for the Python package's tests, and Node.js +
+# npm (Debian's, ≥ 18) for the browser viewer's build and tests when no `node` is on the PATH. Safe to run again: it only installs what is
 # missing.
 set -euo pipefail
 

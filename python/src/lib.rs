@@ -14,7 +14,7 @@ use std::sync::Mutex;
 
 use numpy::ndarray::{Array1, Array2, Array3};
 use numpy::{
-    IntoPyArray, PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArrayDyn,
+    IntoPyArray, PyArray1, PyArray2, PyArray3, PyReadonlyArrayDyn,
     PyUntypedArray, PyUntypedArrayMethods,
 };
 use pyo3::prelude::*;
@@ -23,7 +23,7 @@ use pyo3::types::{PyBytes, PyList, PyTuple};
 use fringecast_codec::{Container, EncoderConfig, FrameLayout, Limits, TextureMode};
 use fringecast_core::{Calibration as CoreCalibration, FringeAxis, PatternSet as CorePatternSet};
 use fringecast_geometry::{Frame3d, Sensor as CoreSensor, SensorConfig};
-use fringecast_io::{CaptureFolder, FrameBuffers, FrameSlices};
+use fringecast_io::{CaptureFolder, FrameBuffers};
 use fringecast_phase::correspondence::{Correspondence, DecodeConfig, Decoder};
 use fringecast_phase::Thresholds;
 
@@ -263,7 +263,7 @@ impl PatternSet {
         let (w, h) = (set.projector_width, set.projector_height);
         let mut v = Vec::with_capacity(imgs.len() * w * h);
         for p in &imgs {
-            v.extend_from_slice(p.data());
+            v.extend_from_slice(p.as_slice());
         }
         stack(py, v, imgs.len(), h, w)
     }
@@ -983,7 +983,7 @@ fn simulate(
         let n = f.images.len();
         let mut v = Vec::with_capacity(n * w * h);
         for p in &f.images {
-            v.extend_from_slice(p.data());
+            v.extend_from_slice(p.as_slice());
         }
         out.push(SimFrame {
             images: stack(py, v, n, h, w)?.unbind(),

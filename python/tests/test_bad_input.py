@@ -14,7 +14,7 @@ def sensor() -> fc.Sensor:
 
 
 def test_wrong_dtype(sensor: fc.Sensor) -> None:
-    with pytest.raises(fc.InvalidInputError, match="dtype is <f4, expected uint8 or uint16"):
+    with pytest.raises(fc.InvalidInputError, match="dtype is float32, expected uint8 or uint16"):
         sensor.process(np.zeros((6, 480, 640), np.float32))
     with pytest.raises(ValueError):
         sensor.process(np.zeros((6, 480, 640), np.int16))
@@ -50,7 +50,7 @@ def test_mixed_dtypes(sensor: fc.Sensor) -> None:
 def test_files(tmp_path: Path, capture: Path) -> None:
     with pytest.raises(fc.FileError):
         fc.Calibration.load(tmp_path / "missing.json")
-    with pytest.raises(OSError):
+    with pytest.raises(fc.FringecastError, match="not a directory"):
         fc.Capture(tmp_path / "nothing")
     good = (capture / "rig.json").read_bytes()
     (tmp_path / "trunc.json").write_bytes(good[: len(good) // 2])
