@@ -14,8 +14,8 @@ use std::sync::Mutex;
 
 use numpy::ndarray::{Array1, Array2, Array3};
 use numpy::{
-    IntoPyArray, PyArray1, PyArray2, PyArray3, PyReadonlyArrayDyn,
-    PyUntypedArray, PyUntypedArrayMethods,
+    IntoPyArray, PyArray1, PyArray2, PyArray3, PyReadonlyArrayDyn, PyUntypedArray,
+    PyUntypedArrayMethods,
 };
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyList, PyTuple};
@@ -100,8 +100,8 @@ impl Calibration {
     /// Parse a calibration from its JSON text, validated.
     #[staticmethod]
     fn from_json(text: &str) -> PyResult<Self> {
-        let inner: CoreCalibration = serde_json::from_str(text)
-            .map_err(|e| input(format!("calibration JSON: {e}")))?;
+        let inner: CoreCalibration =
+            serde_json::from_str(text).map_err(|e| input(format!("calibration JSON: {e}")))?;
         inner
             .validate()
             .map_err(|e| input(format!("calibration: {e}")))?;
@@ -974,8 +974,7 @@ fn simulate(
         seed,
         ..Default::default()
     };
-    let renderer =
-        fringecast_sim::render::Renderer::new(&rig, &patterns, opts).map_err(input)?;
+    let renderer = fringecast_sim::render::Renderer::new(&rig, &patterns, opts).map_err(input)?;
     let (w, h) = (rig.camera.width, rig.camera.height);
     let mut out = Vec::with_capacity(frames);
     for i in 0..frames {

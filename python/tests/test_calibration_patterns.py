@@ -105,7 +105,10 @@ def test_decode_correspondence_of_projector_images() -> None:
     assert c.shape == (h, w, 2) and c.dtype == np.float32
     x = c[..., 0]
     ok = np.isfinite(x)
-    assert ok.mean() > 0.9
+    # the projector images reach 255 at the fringe peaks (every 5th column of a 4-step,
+    # period-20 set): those samples count as clipped, so those pixels are rejected
+    peaks = (imgs[6:10] == 255).any(axis=0)  # the phase-shift images (after 6 Gray-code)
+    np.testing.assert_array_equal(ok, ~peaks)
     cols = np.broadcast_to(np.arange(w, dtype=np.float32), (h, w))
-    assert np.abs(x[ok] - cols[ok]).max() < 0.1
+    assert np.abs(x[ok] - cols[ok]).max() < 0.05
     assert np.isnan(c[..., 1]).all()  # the set does not encode y
