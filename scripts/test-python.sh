@@ -21,8 +21,10 @@ MATURIN_PEP517_ARGS="--profile ${FRINGECAST_PY_PROFILE:-dev}" \
   "$venv/bin/pip" install --quiet "./python[test]"
 
 # pytest exits 5 when it collects no tests: that is a failure here too (the suite went missing).
+# `bin/pytest`, not `python -m pytest`: the latter puts python/ on sys.path, and its source
+# folder fringecast/ (without the built extension) would shadow the installed package.
 set +e
-(cd python && "$venv/bin/python" -m pytest -q tests)
+(cd python && "$venv/bin/pytest" -q tests)
 rc=$?
 set -e
 if [ "$rc" = 5 ]; then
