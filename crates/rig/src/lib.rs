@@ -17,11 +17,23 @@
 //! FFmpeg input devices (V4L2, x11grab) ([`camera`]), and emulated devices over the virtual rig
 //! for tests ([`emulated`]). The rig file ([`rigfile`], `docs/rig-file.md`) names which.
 
+pub mod camera;
 pub mod config;
+pub mod emulated;
 pub mod error;
+pub mod live;
+pub mod projector;
+pub mod rigfile;
+pub mod sync;
 
+pub use camera::aravis::AravisCamera;
+pub use camera::ffmpeg::FfmpegCamera;
 pub use config::{CameraConfig, ProjectorConfig, SyncConfig, SyncMode};
 pub use error::RigError;
+pub use live::{DeviceHooks, LiveRig, SequenceOutcome};
+pub use projector::WindowProjector;
+pub use rigfile::RigFile;
+pub use sync::{Sequencer, SyncReport, SyncStats, Verdict};
 
 use std::time::{Duration, Instant};
 
