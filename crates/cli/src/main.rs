@@ -50,6 +50,15 @@ enum Command {
     /// Per-stage and whole-path speed on in-memory virtual-rig frames.
     #[cfg(feature = "video")]
     Bench(cmd::bench::Args),
+    /// Show the rig's projector window: a still (white to focus) or the pattern sequence.
+    #[cfg(feature = "rig")]
+    Project(cmd::project::Args),
+    /// Capture N pattern sequences from a live rig into a capture folder (with sync.json).
+    #[cfg(feature = "rig")]
+    Capture(cmd::capture::Args),
+    /// Measure a live rig's pattern-to-frame latency and suggest [sync] settle_ms.
+    #[cfg(feature = "rig")]
+    SyncTest(cmd::sync_test::Args),
     /// Reconstruct a capture and encode every frame as a phase-encoded PNG or JPEG.
     Encode(cmd::encode::Args),
     /// Decode phase-encoded frames back to PLY (+ NPY) and texture.
@@ -87,6 +96,12 @@ fn main() -> std::process::ExitCode {
         Command::Soak(a) => cmd::soak::run(a),
         #[cfg(feature = "video")]
         Command::Bench(a) => cmd::bench::run(a),
+        #[cfg(feature = "rig")]
+        Command::Project(a) => cmd::project::run(a),
+        #[cfg(feature = "rig")]
+        Command::Capture(a) => cmd::capture::run(a),
+        #[cfg(feature = "rig")]
+        Command::SyncTest(a) => cmd::sync_test::run(a),
         Command::Encode(a) => cmd::encode::run(a),
         Command::Decode(a) => cmd::decode::run(a),
         Command::Eval(a) => cmd::eval::run(a),

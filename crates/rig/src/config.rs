@@ -29,6 +29,14 @@ pub struct ProjectorConfig {
     /// sends the patterns as they are.
     #[serde(default)]
     pub gamma: Option<f64>,
+    /// The output range `[low, high]` the patterns are mapped into after the gamma (default
+    /// `[0, 255]`): below full scale where the camera would clip the brightest samples.
+    #[serde(default = "full_levels")]
+    pub levels: [u8; 2],
+}
+
+fn full_levels() -> [u8; 2] {
+    [0, 255]
 }
 
 /// How a monitor is chosen.

@@ -21,6 +21,7 @@ pub mod camera;
 pub mod config;
 pub mod emulated;
 pub mod error;
+pub mod inject;
 pub mod live;
 pub mod projector;
 pub mod rigfile;

@@ -30,10 +30,70 @@ pub struct DeviceHooks {
 }
 
 impl DeviceHooks {
-    /// The implementations built into this crate.
-    // The projector window (crate::projector) and the cameras (crate::camera) register here.
+    /// The implementations built into this crate: the projector window
+    /// ([`crate::WindowProjector`]), a DLP that cycles its stored sequence ([`DlpProjector`]),
+    /// GenICam cameras ([`crate::AravisCamera`]) and FFmpeg input devices
+    /// ([`crate::FfmpegCamera`]).
     pub fn builtin() -> Self {
-        Self::default()
+        Self {
+            window: Some(|rig| {
+                Ok(Box::new(crate::WindowProjector::open(
+                    &rig.projector,
+                    &rig.patterns,
+                )?))
+            }),
+            dlp: Some(|rig| Ok(Box::new(DlpProjector::new(rig)?))),
+            aravis: Some(|rig| Ok(Box::new(crate::AravisCamera::open(&rig.camera)?))),
+            ffmpeg: Some(|rig| Ok(Box::new(crate::FfmpegCamera::open(&rig.camera)?))),
+        }
+    }
+}
+
+/// `[projector] kind = "dlp"`: a projector that cycles its stored sequence (the black marker,
+/// then the pattern set: [`marker_sequence`]) and triggers the camera itself. fringecast shows
+/// nothing on it; [`Projector::show`] only reports the time, and the hardware sequencer assigns
+/// frames by the marker.
+#[derive(Debug)]
+pub struct DlpProjector {
+    size: (usize, usize),
+    count: usize,
+    presents: u64,
+}
+
+impl DlpProjector {
+    /// The stored sequence of a rig file (hardware sync: marker + patterns).
+    pub fn new(rig: &RigFile) -> Result<Self, RigError> {
+        let seq = marker_sequence(&rig.patterns)?;
+        Ok(Self {
+            size: (seq.projector_width, seq.projector_height),
+            count: seq.image_count(),
+            presents: 0,
+        })
+    }
+}
+
+impl Projector for DlpProjector {
+    fn size(&self) -> (usize, usize) {
+        self.size
+    }
+    fn pattern_count(&self) -> usize {
+        self.count
+    }
+    fn show(&mut self, what: crate::Still) -> Result<crate::Presented, RigError> {
+        self.presents += 1;
+        Ok(crate::Presented {
+            pattern: match what {
+                crate::Still::Pattern(k) => Some(k),
+                _ => None,
+            },
+            at: Instant::now(),
+            from_vsync: false,
+            present_id: self.presents,
+        })
+    }
+    fn refresh_period(&self) -> Duration {
+        // the projector's own cycle; only the marker places frames
+        Duration::from_millis(1)
     }
 }
 
@@ -161,6 +221,16 @@ impl LiveRig {
             CameraKind::Ffmpeg => hooks.ffmpeg.ok_or_else(|| missing("the FFmpeg camera"))?,
             CameraKind::Emulated => unreachable_emulated()?,
         }(rig)?;
+        let camera: Box<dyn Camera> = if rig.inject.is_empty() {
+            camera
+        } else {
+            let faults = rig.inject.iter().map(|f| (f.at, f.fault.into())).collect();
+            Box::new(crate::inject::FaultyCamera::new(
+                camera,
+                faults,
+                rig.camera.trigger == TriggerMode::Software,
+            ))
+        };
         if rig.camera.trigger == TriggerMode::Hardware && rig.sync.mode != SyncMode::Hardware {
             return Err(RigError::Config(format!(
                 "{}: camera.trigger = hardware needs sync.mode = hardware",

@@ -43,6 +43,10 @@ pub struct RigFileSpec {
     /// Settings of the emulated devices (`kind = "emulated"`).
     #[serde(default)]
     pub emulated: Option<EmulatedConfig>,
+    /// Faults injected into a real camera, by delivered-frame index (tests of slip detection
+    /// on hardware: `crate::inject`).
+    #[serde(default)]
+    pub inject: Vec<FaultSpec>,
 }
 
 /// `[emulated]`: the virtual rig behind emulated devices.
@@ -178,6 +182,8 @@ pub struct RigFile {
     pub sync: SyncConfig,
     /// The `[emulated]` section, defaults filled in.
     pub emulated: EmulatedConfig,
+    /// Faults injected into a real camera (`inject = [...]`).
+    pub inject: Vec<FaultSpec>,
 }
 
 impl RigFile {
@@ -378,6 +384,13 @@ impl RigFile {
                 return Err(bad("projector.gamma", format!("{g}, expected 0.2 to 5")));
             }
         }
+        let [lo, hi] = spec.projector.levels;
+        if lo >= hi {
+            return Err(bad(
+                "projector.levels",
+                format!("[{lo}, {hi}], expected [low, high] with low < high"),
+            ));
+        }
         let c = &spec.camera;
         if let Some(e) = c.exposure_us {
             if !(e.is_finite() && e > 0.0 && e <= 10_000_000.0) {
@@ -427,6 +440,12 @@ impl RigFile {
             ));
         }
         let emulated = spec.emulated.clone().unwrap_or_default();
+        if cam_emulated && !spec.inject.is_empty() {
+            return Err(bad(
+                "inject",
+                "given with emulated devices, expected [emulated] faults for those".into(),
+            ));
+        }
         if cam_emulated {
             emulated_timing(&emulated, c).map_err(|(k, d)| bad(&format!("emulated.{k}"), d))?;
             fringecast_sim::SceneKind::parse(&emulated.scene)
@@ -447,6 +466,7 @@ impl RigFile {
             camera: spec.camera,
             sync: spec.sync,
             emulated,
+            inject: spec.inject,
         })
     }
 

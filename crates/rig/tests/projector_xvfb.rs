@@ -166,6 +166,7 @@ fn config(display: &str, gamma: Option<f64>, hold: u32) -> ProjectorConfig {
         monitor: None,
         refreshes_per_pattern: hold,
         gamma,
+        levels: [0, 255],
     }
 }
 
@@ -280,14 +281,17 @@ fn window_projector_under_xvfb() {
     );
     drop(p);
 
-    // --- a second window in the same process: horizontal fringes, gamma 2.2 pre-compensated,
-    // two refreshes per pattern
+    // --- a second window in the same process: horizontal fringes, gamma 2.2 pre-compensated
+    // into the output range [12, 230], two refreshes per pattern
     let gamma = 2.2;
+    let (lo, hi) = (12.0, 230.0);
     let set_y = PatternSet::two_frequency(w, h, FringeAxis::Y, 24.0, 300.0);
     let imgs_y = fringecast_phase::pattern::render_set(&set_y).unwrap();
-    let mut p = WindowProjector::open(&config(&x.display, Some(gamma), 2), &set_y).unwrap();
+    let mut cfg = config(&x.display, Some(gamma), 2);
+    cfg.levels = [lo as u8, hi as u8];
+    let mut p = WindowProjector::open(&cfg, &set_y).unwrap();
     let lut: Vec<u8> = (0..=255u32)
-        .map(|v| (255.0 * (v as f64 / 255.0).powf(1.0 / gamma)).round() as u8)
+        .map(|v| (lo + (hi - lo) * (v as f64 / 255.0).powf(1.0 / gamma)).round() as u8)
         .collect();
     let mut last: Option<fringecast_rig::Presented> = None;
     let mut intervals = Vec::new();
@@ -315,8 +319,8 @@ fn window_projector_under_xvfb() {
     p.show(Still::White).unwrap();
     assert_screen(
         &screenshot(&conn, root, w, h),
-        &Plane::new(w, h, 255),
-        "white, gamma",
+        &Plane::new(w, h, hi as u8),
+        "white, gamma and levels",
     );
     drop(p);
 

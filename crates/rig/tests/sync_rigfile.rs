@@ -182,6 +182,15 @@ fn bad_values_name_the_key_and_the_range() {
     assert!(e.contains("jitter_ms") && e.contains("expected"), "{e}");
     let e = load_err(
         d.path(),
+        "g.toml",
+        &EMULATED.replace("[projector]", "[projector]\nlevels = [200, 100]"),
+    );
+    assert!(
+        e.contains("projector.levels") && e.contains("low < high"),
+        "{e}"
+    );
+    let e = load_err(
+        d.path(),
         "d.toml",
         &EMULATED.replace("\"sphere\"", "\"teapot\""),
     );
@@ -232,7 +241,7 @@ fn a_missing_calibration_is_named() {
 }
 
 #[test]
-fn real_devices_without_an_implementation_are_refused_clearly() {
+fn real_devices_without_an_implementation_or_a_display_are_refused_clearly() {
     let d = folder();
     let p = write(
         d.path(),
@@ -251,8 +260,16 @@ mode = "software"
     let r = RigFile::load(&p).unwrap();
     assert_eq!(r.projector.kind, ProjectorKind::Window);
     assert_eq!(r.camera.kind, CameraKind::Aravis);
-    let e = LiveRig::open(&r).unwrap_err().to_string();
+    // hooks without the real implementations: refused by name
+    let e = LiveRig::open_with(&r, &fringecast_rig::DeviceHooks::default())
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("not available"), "{e}");
+    // the built-in ones, on an X display that does not exist: the display is named
+    let mut r = r;
+    r.projector.display = Some(":987".into());
+    let e = LiveRig::open(&r).unwrap_err().to_string();
+    assert!(e.contains(":987"), "{e}");
 }
 
 /// Every ```toml block of docs/rig-file.md is a valid rig file.

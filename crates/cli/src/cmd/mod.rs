@@ -5,6 +5,8 @@
 pub mod bench;
 #[cfg(feature = "calibration")]
 pub mod calibrate;
+#[cfg(feature = "rig")]
+pub mod capture;
 pub mod decode;
 pub mod decode_correspondence;
 #[cfg(feature = "video")]
@@ -14,9 +16,13 @@ pub mod eval;
 #[cfg(feature = "calibration")]
 pub mod import_calibration;
 pub mod patterns;
+#[cfg(feature = "rig")]
+pub mod project;
 pub mod reconstruct;
 #[cfg(feature = "video")]
 pub mod serve;
 pub mod simulate;
 #[cfg(feature = "video")]
 pub mod soak;
+#[cfg(feature = "rig")]
+pub mod sync_test;

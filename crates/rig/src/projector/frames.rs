@@ -9,21 +9,35 @@ use crate::{RigError, Still};
 /// The table that pre-compensates a projector gamma: `lut[v] = round(255 · (v / 255)^(1/γ))`.
 /// `None` (or γ = 1) gives the identity. γ must be finite and positive.
 pub fn gamma_lut(gamma: Option<f64>) -> Result<[u8; 256], RigError> {
-    let mut lut = [0u8; 256];
-    for (v, out) in lut.iter_mut().enumerate() {
-        *out = v as u8;
-    }
-    let Some(g) = gamma else {
-        return Ok(lut);
-    };
-    if !(g.is_finite() && g > 0.0) {
+    output_lut(gamma, [0, 255])
+}
+
+/// The projector's output table: gamma pre-compensation into the output range `levels = [lo,
+/// hi]`, `lut[v] = lo + round((hi − lo) · (v / 255)^(1/γ))`. A range below full scale keeps
+/// the brightest pattern samples under a camera's clipping level (a clipped sample makes its
+/// pixel invalid) and the darkest above a projector's black floor. `lo < hi` is required.
+pub fn output_lut(gamma: Option<f64>, levels: [u8; 2]) -> Result<[u8; 256], RigError> {
+    let [lo, hi] = levels;
+    if lo >= hi {
         return Err(RigError::Config(format!(
-            "projector gamma is {g}, expected a finite number above 0 (typically 1.8–2.6)"
+            "projector levels are [{lo}, {hi}], expected [low, high] with low < high (0–255)"
         )));
     }
+    let g = match gamma {
+        None => 1.0,
+        Some(g) if g.is_finite() && g > 0.0 => g,
+        Some(g) => {
+            return Err(RigError::Config(format!(
+                "projector gamma is {g}, expected a finite number above 0 (typically 1.8–2.6)"
+            )))
+        }
+    };
+    let mut lut = [0u8; 256];
+    let span = f64::from(hi - lo);
     for (v, out) in lut.iter_mut().enumerate() {
         let x = v as f64 / 255.0;
-        *out = (255.0 * x.powf(1.0 / g)).round().clamp(0.0, 255.0) as u8;
+        let y = if g == 1.0 { x } else { x.powf(1.0 / g) };
+        *out = (f64::from(lo) + span * y).round().clamp(0.0, 255.0) as u8;
     }
     Ok(lut)
 }
@@ -160,5 +174,23 @@ mod tests {
         let p = Plane::new(4, 2, 0u8);
         let e = Frames::new(3, 2, &[p], &lut).unwrap_err().to_string();
         assert!(e.contains("4×2") && e.contains("3×2"), "{e}");
+    }
+
+    #[test]
+    fn output_levels_map_the_ends_and_refuse_an_empty_range() {
+        let lut = output_lut(None, [16, 240]).unwrap();
+        assert_eq!((lut[0], lut[255]), (16, 240));
+        assert!(lut.windows(2).all(|w| w[0] <= w[1]));
+        assert_eq!(lut[128], (16.0f64 + 224.0 * 128.0 / 255.0).round() as u8);
+        let g = output_lut(Some(2.2), [10, 200]).unwrap();
+        assert_eq!((g[0], g[255]), (10, 200));
+        assert_eq!(
+            output_lut(None, [0, 255]).unwrap(),
+            gamma_lut(None).unwrap()
+        );
+        for bad in [[200, 200], [201, 200]] {
+            let e = output_lut(None, bad).unwrap_err().to_string();
+            assert!(e.contains("levels") && e.contains("low < high"), "{e}");
+        }
     }
 }

@@ -14,7 +14,7 @@ pub mod frames;
 pub mod monitor;
 pub mod window;
 
-pub use frames::{gamma_lut, Frames};
+pub use frames::{gamma_lut, output_lut, Frames};
 pub use monitor::{MonitorInfo, DEFAULT_REFRESH_HZ};
 pub use window::{display_name, shutdown_window_system, WindowProjector};
 
@@ -191,6 +191,7 @@ mod tests {
                 monitor: None,
                 refreshes_per_pattern: 1,
                 gamma: None,
+                levels: [0, 255],
             };
             let e = run_project(&cfg, &set, ProjectMode::Cycle, &stop).unwrap_err();
             assert!(e.to_string().contains(want), "{e}");

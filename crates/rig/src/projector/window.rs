@@ -29,7 +29,7 @@ use x11rb::connection::Connection;
 use x11rb::protocol::xproto::{ConnectionExt as _, MapState};
 use x11rb::rust_connection::RustConnection;
 
-use super::frames::{gamma_lut, Frames};
+use super::frames::{output_lut, Frames};
 use super::monitor::{self, MonitorInfo};
 use crate::config::{MonitorChoice, ProjectorKind};
 use crate::{Presented, Projector, ProjectorConfig, RigError, Still};
@@ -446,7 +446,7 @@ impl WindowProjector {
                 "[projector] refreshes_per_pattern is 0, expected 1 or more".into(),
             ));
         }
-        let lut = gamma_lut(cfg.gamma)?;
+        let lut = output_lut(cfg.gamma, cfg.levels)?;
         let images = fringecast_phase::pattern::render_set(set)?;
         let size = (set.projector_width, set.projector_height);
         let frames = Frames::new(size.0, size.1, &images, &lut)?;
