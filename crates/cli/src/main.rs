@@ -50,6 +50,9 @@ enum Command {
     /// Per-stage and whole-path speed on in-memory virtual-rig frames.
     #[cfg(feature = "video")]
     Bench(cmd::bench::Args),
+    /// Read a recording cut at any byte: complete fragments, frames, torn tail (--repair cuts it off).
+    #[cfg(feature = "video")]
+    Recover(cmd::recover::Args),
     /// Reconstruct a capture and encode every frame as a phase-encoded PNG or JPEG.
     Encode(cmd::encode::Args),
     /// Decode phase-encoded frames back to PLY (+ NPY) and texture.
@@ -87,6 +90,8 @@ fn main() -> std::process::ExitCode {
         Command::Soak(a) => cmd::soak::run(a),
         #[cfg(feature = "video")]
         Command::Bench(a) => cmd::bench::run(a),
+        #[cfg(feature = "video")]
+        Command::Recover(a) => cmd::recover::run(a),
         Command::Encode(a) => cmd::encode::run(a),
         Command::Decode(a) => cmd::decode::run(a),
         Command::Eval(a) => cmd::eval::run(a),

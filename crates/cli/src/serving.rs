@@ -35,6 +35,10 @@ pub struct ServeArgs {
     /// frames, low-latency channel only).
     #[arg(long, default_value = fringecast_stream::pipeline::DEFAULT_VIDEO)]
     pub video: String,
+    /// Allow WebSocket upgrades only from this Origin (`https://host[:port]`); repeatable.
+    /// Without it, any origin may connect (the token, when set, still applies).
+    #[arg(long = "allow-origin", value_name = "ORIGIN")]
+    pub allow_origin: Vec<String>,
     /// Record the (first) stream to this MP4, finished on Ctrl-C/SIGTERM.
     #[arg(long)]
     pub record: Option<std::path::PathBuf>,
@@ -78,6 +82,7 @@ pub fn serve(a: ServeArgs) -> Result<()> {
     let cfg = ServerConfig {
         token: a.token.clone(),
         max_ws_per_ip: a.max_clients_per_ip,
+        allowed_origins: a.allow_origin.clone(),
         ..Default::default()
     };
     let rt = tokio::runtime::Builder::new_multi_thread()

@@ -97,7 +97,10 @@ fn sigint_and_sigterm_finish_the_recording() {
             "temporary left: {names:?}"
         );
         let r = fringecast_video::Mp4Reader::open(&rec, &Default::default()).unwrap();
-        let n = r.frames().unwrap() as usize;
+        // a finished fragmented MP4: every fragment complete
+        let whole = fringecast_video::recover(&rec, &Default::default()).unwrap();
+        assert_eq!(whole.torn_tail_bytes, 0, "{sig}: {:?}", whole.tail);
+        let n = whole.access_units.len();
         assert!(n >= 1, "{sig}: no frames recorded");
         assert!(r.header().frame.calibration.is_some());
         assert_eq!(ffprobe_frames(&rec), n, "{sig}");

@@ -48,6 +48,41 @@ pub struct Metrics {
     pub stage_us: [AtomicU64; 4],
     /// Last capture → published latency in µs.
     pub pipeline_us: AtomicU64,
+    /// When the capture stage last received a frame, µs since the Unix epoch (0: never).
+    pub last_frame_us: AtomicU64,
+    /// Times the video encoder failed and was restarted.
+    pub encoder_restarts: AtomicU64,
+    /// The stream's recording (`--record`), shared with its video stage.
+    pub recording: Arc<RecordingStatus>,
+}
+
+/// The state of a stream's recording, for `/metrics`.
+#[derive(Debug, Default)]
+pub struct RecordingStatus {
+    /// [`RecordingStatus::NAMES`] index: none, recording, closed (after a write error),
+    /// finished.
+    pub state: AtomicU64,
+    /// Write errors (each one closes the recording at its last good fragment).
+    pub errors: AtomicU64,
+    /// Complete fragments and frames in the file.
+    pub fragments: AtomicU64,
+    pub frames: AtomicU64,
+}
+
+impl RecordingStatus {
+    pub const NAMES: [&'static str; 4] = ["none", "recording", "closed", "finished"];
+    pub const NONE: u64 = 0;
+    pub const RECORDING: u64 = 1;
+    pub const CLOSED: u64 = 2;
+    pub const FINISHED: u64 = 3;
+
+    /// The state's name.
+    pub fn state_name(&self) -> &'static str {
+        Self::NAMES
+            .get(self.state.load(Ordering::Relaxed) as usize)
+            .copied()
+            .unwrap_or("none")
+    }
 }
 
 /// Names of [`Metrics::stage_us`].

@@ -38,12 +38,53 @@ pub struct StreamConfig {
     /// `h264:…` video specification (the codec crate's `VideoSpec`), or `None` for the
     /// lossless PNG-per-frame fallback (no HLS).
     pub video: Option<String>,
-    /// Also record the stream as an MP4 carrying its parameters and calibration (H.264 only).
+    /// Also record the stream as a crash-safe fragmented MP4 carrying its parameters and
+    /// calibration (H.264 only), written under this name (docs/recording.md).
     pub record: Option<std::path::PathBuf>,
+    /// Tests: record into this sink instead of the file `record` (which then only names
+    /// the recording in messages), e.g. one that fails after some bytes.
+    pub record_sink: Option<RecordSinkSlot>,
+    /// A live stream whose source delivers no frame for this long is `stalled` (the stream
+    /// stays up and goes back to `live` with the next frame). `None`: 2 s or ten frame
+    /// periods, whichever is longer.
+    pub stall_after: Option<std::time::Duration>,
+    /// Tests: called with each frame index before video encoding; `true` makes the encoder
+    /// fail on that frame (the stream then restarts its encoder).
+    pub encoder_fault: Option<FaultHook>,
     /// Units a low-latency client may fall behind before it loses some and is told how many
     /// ([`crate::hub::CLIENT_RING`] by default: 3 s at 30 Hz).
     pub client_ring: usize,
 }
+
+/// A sink handed to the stream's recorder (taken once, by the first start).
+#[derive(Clone, Default)]
+pub struct RecordSinkSlot(pub Arc<std::sync::Mutex<Option<crate::video::BoxSink>>>);
+
+impl RecordSinkSlot {
+    pub fn new(sink: crate::video::BoxSink) -> Self {
+        Self(Arc::new(std::sync::Mutex::new(Some(sink))))
+    }
+}
+
+impl std::fmt::Debug for RecordSinkSlot {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("RecordSinkSlot")
+    }
+}
+
+/// A test hook: `true` for the frame indices on which the video encoder is to fail.
+#[derive(Clone)]
+pub struct FaultHook(pub Arc<dyn Fn(u64) -> bool + Send + Sync>);
+
+impl std::fmt::Debug for FaultHook {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("FaultHook")
+    }
+}
+
+/// Encoder failures in a row (each followed by a restart) after which the stream gives up
+/// and goes `down`.
+pub const MAX_ENCODER_RESTARTS_IN_A_ROW: u32 = 3;
 
 /// The default live video: x264 CRF 12 at `ultrafast`, 4:2:0, no B-frames (zerolatency), 1 s
 /// GOPs.
@@ -56,6 +97,9 @@ impl Default for StreamConfig {
             hls_window: 6,
             video: Some(DEFAULT_VIDEO.into()),
             record: None,
+            record_sink: None,
+            stall_after: None,
+            encoder_fault: None,
             client_ring: crate::hub::CLIENT_RING,
         }
     }
@@ -167,6 +211,9 @@ impl Stream {
         cfg: &StreamConfig,
     ) -> Result<Self, StreamError> {
         let info = src.info().clone();
+        let stall_after = cfg.stall_after.unwrap_or_else(|| {
+            std::time::Duration::from_secs_f64((10.0 / info.fps.max(0.1)).max(2.0))
+        });
         let (axis, t1, t2) = two_frequency_periods(&info.patterns)?;
         let mut sensor_cfg = SensorConfig::default();
         if info.bit_depth > 8 {
@@ -209,7 +256,14 @@ impl Stream {
                         params: encoder.params().clone(),
                         calibration: Some(info.calibration.clone()),
                     };
-                    st.record(path, h)?;
+                    let injected = cfg
+                        .record_sink
+                        .as_ref()
+                        .and_then(|slot| slot.0.lock().ok().and_then(|mut g| g.take()));
+                    match injected {
+                        Some(sink) => st.record_to(sink, &path.display().to_string(), h)?,
+                        None => st.record(path, h)?,
+                    }
                 }
                 Box::new(st)
             }
@@ -227,7 +281,7 @@ impl Stream {
             .to_json()
             .map_err(|e| StreamError::Config(e.to_string()))?;
         let codec_name = init.codec["name"].as_str().unwrap_or("unknown").to_string();
-        let hub = Arc::new(Hub::new(
+        let mut hub = Hub::new(
             id,
             init_text,
             info.width,
@@ -238,7 +292,11 @@ impl Stream {
             hls_enabled,
             cfg.hls_window,
             cfg.client_ring,
-        ));
+        );
+        if let Some(r) = video.recording() {
+            hub.metrics.recording = r;
+        }
+        let hub = Arc::new(hub);
         if let Some(ps) = video.parameter_sets() {
             hub.publish(AccessUnit {
                 index: 0,
@@ -281,9 +339,18 @@ impl Stream {
         };
         let video_thread = {
             let hub = hub.clone();
+            let fault = cfg.encoder_fault.clone();
             spawn_stage("video", &hub.clone(), &stop, move || {
-                video_stage(video, &hub, &from_sense, &to_pool)
+                video_stage(video, &hub, &from_sense, &to_pool, fault)
             })?
+        };
+        let watchdog = {
+            let hub = hub.clone();
+            let stop = stop.clone();
+            std::thread::Builder::new()
+                .name(format!("{}-watchdog", hub.id))
+                .spawn(move || stall_watchdog(&hub, &stop, stall_after))
+                .map_err(|e| StreamError::Config(format!("cannot start a thread: {e}")))?
         };
         tracing::info!(
             "stream {} started ({}×{} at {} fps, {} layout)",
@@ -296,7 +363,7 @@ impl Stream {
         Ok(Self {
             hub,
             stop,
-            threads: vec![capture, sense, video_thread],
+            threads: vec![capture, sense, video_thread, watchdog],
         })
     }
 }
@@ -317,6 +384,7 @@ fn capture_stage(
             .unwrap_or_default();
         match src.next(&mut images)? {
             CaptureEvent::Frame { index, captured_at } => {
+                hub.metrics.last_frame_us.store(now_us(), Ordering::Relaxed);
                 hub.health.set_live();
                 Hub::add(&hub.metrics.frames_captured, 1);
                 let c = Captured {
@@ -391,22 +459,79 @@ impl SenseStage {
     }
 }
 
-/// The video stage: video encoding, then publishing units and HLS segments.
+/// Marks a live stream `stalled` when its source has delivered no frame for `after` (a
+/// source that blocks without saying why); the capture stage makes it `live` again with the
+/// next frame.
+fn stall_watchdog(hub: &Hub, stop: &AtomicBool, after: std::time::Duration) {
+    let tick = (after / 4).clamp(
+        std::time::Duration::from_millis(10),
+        std::time::Duration::from_millis(250),
+    );
+    while !stop.load(Ordering::Relaxed) {
+        std::thread::sleep(tick);
+        let last = hub.metrics.last_frame_us.load(Ordering::Relaxed);
+        if last == 0 || hub.health.get() != crate::state::StreamState::Live {
+            continue;
+        }
+        let idle = now_us().saturating_sub(last);
+        if idle > after.as_micros() as u64 {
+            let why = format!("no frame from the source for {:.1} s", idle as f64 / 1e6);
+            tracing::warn!("stream {}: {why}", hub.id);
+            hub.health.set_stalled(&why);
+        }
+    }
+}
+
+/// The video stage: video encoding, then publishing units and HLS segments. An encoder
+/// error restarts the encoder (the stream goes on from the next frame, a key frame);
+/// [`MAX_ENCODER_RESTARTS_IN_A_ROW`] failures in a row end the stage.
 fn video_stage(
     mut video: Box<dyn VideoStage>,
     hub: &Hub,
     from_sense: &Receiver<Sensed>,
     to_pool: &SyncSender<EncodedImage>,
+    fault: Option<FaultHook>,
 ) -> Result<(), StreamError> {
+    let mut in_a_row = 0u32;
     let mut units: Vec<Unit> = Vec::new();
     let m = &hub.metrics;
     let png = !video.is_h264();
     while let Ok(s) = from_sense.recv() {
         let tv = Instant::now();
         units.clear();
-        let r = video.encode(&s.image, s.index, &mut units);
+        let r = if fault.as_ref().is_some_and(|f| (f.0)(s.index)) {
+            Err(StreamError::Config(format!(
+                "the video encoder failed on frame {} (injected fault)",
+                s.index
+            )))
+        } else {
+            video.encode(&s.image, s.index, &mut units)
+        };
         let _ = to_pool.send(s.image);
-        r?;
+        if let Err(e) = r {
+            in_a_row += 1;
+            if in_a_row > MAX_ENCODER_RESTARTS_IN_A_ROW {
+                return Err(e);
+            }
+            units.clear();
+            video.restart()?;
+            Hub::add(&m.encoder_restarts, 1);
+            tracing::warn!(
+                "stream {}: {e}; the encoder restarted, the video goes on from the next frame \
+                 (a key frame)",
+                hub.id
+            );
+            if let Some(ps) = video.parameter_sets() {
+                hub.publish(AccessUnit {
+                    index: s.index,
+                    capture_us: s.capture_us,
+                    flags: FLAG_CONFIG,
+                    data: ps,
+                });
+            }
+            continue;
+        }
+        in_a_row = 0;
         let t3 = Instant::now();
         Hub::add(&m.frames_encoded, 1);
         publish_segments(hub, video.take_segments());

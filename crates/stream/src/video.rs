@@ -6,6 +6,12 @@
 
 use fringecast_codec::{container, Container, EncodedImage, FrameHeader, PngCompression};
 
+use std::sync::atomic::Ordering;
+use std::sync::Arc;
+
+use fringecast_video::fmp4::{Fmp4Recorder, RecordSink, RecorderOptions, SyncRule, TrackConfig};
+
+use crate::hub::RecordingStatus;
 use crate::StreamError;
 
 /// One encoded unit.
@@ -36,6 +42,15 @@ pub trait VideoStage: Send {
     }
     /// The codec's parameter sets, sent first to new low-latency subscribers.
     fn parameter_sets(&self) -> Option<Vec<u8>> {
+        None
+    }
+    /// Start a fresh encoder after a failure: its next unit is a key frame. HLS segments and
+    /// the recording go on.
+    fn restart(&mut self) -> Result<(), StreamError> {
+        Ok(())
+    }
+    /// The status of the stage's recording, when it records.
+    fn recording(&self) -> Option<Arc<RecordingStatus>> {
         None
     }
     /// End of stream: flush and close any recording.
@@ -100,40 +115,94 @@ pub struct H264Stage {
     recorder: Option<Recorder>,
 }
 
-/// An MP4 recording being written: to a hidden temporary file beside the target, renamed to
-/// the target only when it is finished, removed when the stream ends without finishing it
-/// (an error on the way): a half-written recording never appears under the target's name.
-struct Recorder {
-    writer: Option<fringecast_video::Mp4Writer>,
-    tmp: std::path::PathBuf,
-    path: std::path::PathBuf,
-}
+/// Where a recording's bytes go: a file, or (tests) an injected sink that fails on demand.
+pub type BoxSink = Box<dyn RecordSink + Send>;
 
-impl Recorder {
-    fn finish(mut self) -> Result<(), StreamError> {
-        if let Some(w) = self.writer.take() {
-            w.finish()?;
-            std::fs::rename(&self.tmp, &self.path).map_err(|e| {
-                StreamError::Config(format!(
-                    "cannot move the recording {} to {}: {e}",
-                    self.tmp.display(),
-                    self.path.display()
-                ))
-            })?;
-            tracing::info!("recording {} finished", self.path.display());
-        }
-        Ok(())
+/// [`RecordSink`] for a boxed sink.
+#[derive(Debug)]
+pub struct DynSink(pub BoxSink);
+
+impl RecordSink for DynSink {
+    fn append(&mut self, bytes: &[u8]) -> std::io::Result<()> {
+        self.0.append(bytes)
+    }
+    fn sync(&mut self) -> std::io::Result<()> {
+        self.0.sync()
+    }
+    fn truncate(&mut self, len: u64) -> std::io::Result<()> {
+        self.0.truncate(len)
     }
 }
 
-impl Drop for Recorder {
-    fn drop(&mut self) {
-        if self.writer.take().is_some() {
-            let _ = std::fs::remove_file(&self.tmp);
+/// The recorder options of `--record`: one fragment per GOP and at least one a second, each
+/// synced as it is written. A crash (power cut, `kill -9`) loses at most the fragment being
+/// built: about the last second.
+pub fn record_options() -> RecorderOptions {
+    RecorderOptions {
+        sync: SyncRule::EachFragment,
+        fragment_ticks: Some(fringecast_video::CLOCK_HZ),
+    }
+}
+
+/// A crash-safe fragmented-MP4 recording being written under its target name (see
+/// docs/recording.md). A write error closes it at its last good fragment; the stream goes on.
+struct Recorder {
+    rec: Option<Fmp4Recorder<DynSink>>,
+    name: String,
+    status: Arc<RecordingStatus>,
+}
+
+impl Recorder {
+    fn push(&mut self, au: &fringecast_video::AccessUnit) {
+        let Some(r) = self.rec.as_mut() else {
+            return;
+        };
+        let res = r.push(au);
+        let st = r.stats().clone();
+        self.status.fragments.store(st.fragments, Ordering::Relaxed);
+        self.status.frames.store(st.frames, Ordering::Relaxed);
+        if let Err(e) = res {
+            // dropped: the file ends at its last good fragment
+            self.rec = None;
+            self.status.errors.fetch_add(1, Ordering::Relaxed);
+            self.status
+                .state
+                .store(RecordingStatus::CLOSED, Ordering::Relaxed);
             tracing::error!(
-                "recording {} not finished; nothing was written",
-                self.path.display()
+                "recording {} closed after a write error; it keeps its {} complete fragments \
+                 ({} frames); the stream goes on: {e}",
+                self.name,
+                st.fragments,
+                st.frames
             );
+        }
+    }
+
+    fn finish(&mut self) {
+        if let Some(r) = self.rec.take() {
+            match r.finish() {
+                Ok(st) => {
+                    self.status.fragments.store(st.fragments, Ordering::Relaxed);
+                    self.status.frames.store(st.frames, Ordering::Relaxed);
+                    self.status
+                        .state
+                        .store(RecordingStatus::FINISHED, Ordering::Relaxed);
+                    tracing::info!(
+                        "recording {} finished: {} frames in {} fragments, {} bytes",
+                        self.name,
+                        st.frames,
+                        st.fragments,
+                        st.bytes
+                    );
+                }
+                Err(e) => {
+                    self.status.errors.fetch_add(1, Ordering::Relaxed);
+                    self.status
+                        .state
+                        .store(RecordingStatus::CLOSED, Ordering::Relaxed);
+                    tracing::error!("recording {}: its last fragment failed: {e}", self.name);
+                }
+            }
         }
     }
 }
@@ -178,27 +247,43 @@ impl H264Stage {
         })
     }
 
-    /// Also write every access unit into an MP4 recording that carries `header` (the frame
-    /// parameters and calibration), finished when the stream stops.
+    /// Also write every access unit into a crash-safe fragmented-MP4 recording at `path`
+    /// (created or replaced, under that name) that carries `header` (the frame parameters and
+    /// calibration) in its init segment, finished when the stream stops.
     pub fn record(
         &mut self,
         path: &std::path::Path,
         header: FrameHeader,
     ) -> Result<(), StreamError> {
+        let file = std::fs::File::create(path).map_err(|e| {
+            StreamError::Config(format!("--record: cannot create {}: {e}", path.display()))
+        })?;
+        self.record_to(Box::new(file), &path.display().to_string(), header)
+    }
+
+    /// [`record`](Self::record) into any sink (`name` for messages).
+    pub fn record_to(
+        &mut self,
+        sink: BoxSink,
+        name: &str,
+        header: FrameHeader,
+    ) -> Result<(), StreamError> {
         let h = fringecast_video::RecordingHeader::new(header, self.cfg.clone());
-        let name = path
-            .file_name()
-            .ok_or_else(|| {
-                StreamError::Config(format!("--record {}: not a file name", path.display()))
-            })?
-            .to_string_lossy()
-            .into_owned();
-        let tmp = path.with_file_name(format!(".{name}.{}.part", std::process::id()));
-        let writer = fringecast_video::Mp4Writer::create(&tmp, &self.enc, &h)?;
+        let rec = Fmp4Recorder::with_sink(
+            DynSink(sink),
+            name,
+            &h,
+            TrackConfig::h264(&self.enc),
+            record_options(),
+        )?;
+        let status = Arc::new(RecordingStatus::default());
+        status
+            .state
+            .store(RecordingStatus::RECORDING, Ordering::Relaxed);
         self.recorder = Some(Recorder {
-            writer: Some(writer),
-            tmp,
-            path: path.to_path_buf(),
+            rec: Some(rec),
+            name: name.to_string(),
+            status,
         });
         Ok(())
     }
@@ -231,8 +316,8 @@ impl VideoStage for H264Stage {
             if let Some(s) = self.seg.push(&au)? {
                 self.segments.push(s);
             }
-            if let Some(w) = self.recorder.as_mut().and_then(|r| r.writer.as_mut()) {
-                w.write(&au)?;
+            if let Some(r) = self.recorder.as_mut() {
+                r.push(&au);
             }
             out.push(Unit {
                 data: au.data,
@@ -255,16 +340,24 @@ impl VideoStage for H264Stage {
         Some(self.enc.extradata().to_vec())
     }
 
+    fn recording(&self) -> Option<Arc<RecordingStatus>> {
+        self.recorder.as_ref().map(|r| r.status.clone())
+    }
+
+    fn restart(&mut self) -> Result<(), StreamError> {
+        self.enc = fringecast_video::H264Encoder::new(&self.cfg)?;
+        self.aus.clear();
+        Ok(())
+    }
+
     fn finish(&mut self) -> Result<(), StreamError> {
         self.aus.clear();
         self.enc.flush(&mut self.aus)?;
         if let Some(mut r) = self.recorder.take() {
-            if let Some(w) = r.writer.as_mut() {
-                for au in &self.aus {
-                    w.write(au)?;
-                }
+            for au in &self.aus {
+                r.push(au);
             }
-            r.finish()?;
+            r.finish();
         }
         Ok(())
     }

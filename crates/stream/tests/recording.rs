@@ -15,7 +15,7 @@ use fringecast_codec::{EncodedImage, Limits};
 use fringecast_sim::SceneKind;
 use fringecast_stream::protocol::{parse_au_header, InitMessage, FLAG_CONFIG, FLAG_KEY};
 use fringecast_stream::{router, ServerConfig, SourceSpec, Stream, StreamConfig};
-use fringecast_video::{AccessUnitSource, H264Decoder, Mp4Reader, VideoReader};
+use fringecast_video::{AccessUnitSource, Fmp4Limits, H264Decoder, Mp4Reader, VideoReader};
 
 fn temp_dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("fc-{name}-{}", std::process::id()));
@@ -168,8 +168,10 @@ async fn record_finishes_cleanly_decodes_to_the_sent_frames_and_replays_unchange
         );
         units.push((vcfg.pts_of(index), data));
     }
-    // while recording, the target name does not exist yet
-    assert!(!rec.exists(), "{:?}", files_in(&dir));
+    // while recording, the file is under its target name and readable up to its last
+    // complete fragment (what a crash would leave)
+    let live = fringecast_video::recover(&rec, &Fmp4Limits::default()).unwrap();
+    assert!(live.header.is_some(), "the init segment carries the header");
     drop(ws);
     drop(stream); // programmatic shutdown: what SIGINT/SIGTERM do in `fringecast serve`
     assert_eq!(
@@ -180,7 +182,12 @@ async fn record_finishes_cleanly_decodes_to_the_sent_frames_and_replays_unchange
 
     // ffprobe reads it, at the layout's image size
     let r = Mp4Reader::open(&rec, &Limits::default()).unwrap();
-    let n = r.frames().unwrap() as usize;
+    let whole = fringecast_video::recover(&rec, &Fmp4Limits::default()).unwrap();
+    assert_eq!(
+        whole.torn_tail_bytes, 0,
+        "a finished recording has no torn tail"
+    );
+    let n = whole.access_units.len();
     // every frame sent to the client (the recording may also hold earlier ones)
     assert!(n >= units.len(), "{n} frames recorded");
     assert_eq!(r.header().frame.params, init.encoding);
@@ -265,7 +272,7 @@ async fn record_finishes_cleanly_decodes_to_the_sent_frames_and_replays_unchange
 }
 
 #[test]
-fn bad_recordings_and_failed_recordings_leave_nothing() {
+fn bad_recordings_are_refused_and_unfinished_ones_stay_readable() {
     let dir = temp_dir("badrec");
     // not an MP4
     let junk = dir.join("junk.mp4");
@@ -282,7 +289,8 @@ fn bad_recordings_and_failed_recordings_leave_nothing() {
     )
     .unwrap_err();
     assert!(e.to_string().contains("cannot create"), "{e}");
-    // a recording stopped without finishing (an error on the way) leaves no file
+    // a recording stopped without finishing (an error on the way, a crash) leaves a valid
+    // file: the init segment and every complete fragment (none here: 5 frames < 1 s)
     {
         use fringecast_stream::video::{H264Stage, VideoStage};
         let src = fringecast_stream::Source::load(&sphere()).unwrap();
@@ -317,10 +325,20 @@ fn bad_recordings_and_failed_recordings_leave_nothing() {
         for i in 0..5 {
             st.encode(&img, i, &mut units).unwrap();
         }
-        assert!(!dir.join("half.mp4").exists());
         // dropped without finish()
     }
-    assert_eq!(files_in(&dir), vec!["junk.mp4".to_string()]);
+    let half = fringecast_video::recover(&dir.join("half.mp4"), &Fmp4Limits::default()).unwrap();
+    assert_eq!(
+        (half.complete_fragments, half.torn_tail_bytes),
+        (0, 0),
+        "{:?}",
+        half.tail
+    );
+    assert!(half.header.is_some());
+    assert_eq!(
+        files_in(&dir),
+        vec!["half.mp4".to_string(), "junk.mp4".to_string()]
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -407,4 +425,122 @@ async fn bayer_sources_send_the_raw_colour_samples_for_the_client_to_demosaic() 
         coloured > 10_000,
         "the texture is colour, not grey: {coloured} pixels"
     );
+}
+
+/// A recording sink in memory that fails every write once it holds `limit` bytes (a full
+/// disk).
+#[derive(Debug)]
+struct FullDisk {
+    bytes: std::sync::Arc<std::sync::Mutex<Vec<u8>>>,
+    limit: usize,
+}
+
+impl fringecast_video::fmp4::RecordSink for FullDisk {
+    fn append(&mut self, b: &[u8]) -> std::io::Result<()> {
+        let mut v = self.bytes.lock().unwrap();
+        if v.len() + b.len() > self.limit {
+            // a partial write, as a full disk leaves it
+            let room = self.limit - v.len();
+            v.extend_from_slice(&b[..room]);
+            return Err(std::io::Error::other("No space left on device"));
+        }
+        v.extend_from_slice(b);
+        Ok(())
+    }
+    fn sync(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+    fn truncate(&mut self, len: u64) -> std::io::Result<()> {
+        self.bytes.lock().unwrap().truncate(len as usize);
+        Ok(())
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_write_error_closes_the_recording_at_its_last_good_fragment_and_the_stream_goes_on() {
+    use std::sync::atomic::Ordering;
+    let bytes = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+    // room for the init segment and a few fragments
+    let sink = FullDisk {
+        bytes: bytes.clone(),
+        limit: 2_000_000,
+    };
+    let stream = Stream::start(
+        &sphere(),
+        &StreamConfig {
+            record: Some("full.mp4".into()),
+            record_sink: Some(fringecast_stream::pipeline::RecordSinkSlot::new(Box::new(
+                sink,
+            ))),
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let addr = serve(&stream);
+    let (mut ws, _) = subscribe(addr, "sphere").await;
+    let rec = stream.hub.metrics.recording.clone();
+    // units flow until the "disk" is full …
+    let mut got = 0u64;
+    while rec.errors.load(Ordering::Relaxed) == 0 {
+        next_unit(&mut ws).await;
+        got += 1;
+        assert!(got < 30 * 120, "the recording never filled its 2 MB");
+    }
+    assert_eq!(rec.state_name(), "closed");
+    // … and on after it: the stream is not torn down
+    let (_, first_after, _) = next_unit(&mut ws).await;
+    for _ in 0..45 {
+        next_unit(&mut ws).await;
+    }
+    let (_, last, _) = next_unit(&mut ws).await;
+    assert!(last > first_after + 40);
+    assert!(!stream.hub.health.get().is_down());
+    assert_eq!(
+        rec.errors.load(Ordering::Relaxed),
+        1,
+        "one error, then closed"
+    );
+    // /metrics says so
+    let body = reqwest_metrics(addr).await;
+    assert!(
+        body.contains("fringecast_recording_errors_total{stream=\"sphere\"} 1"),
+        "{body}"
+    );
+    assert!(
+        body.contains("fringecast_recording_state{stream=\"sphere\",state=\"closed\"} 1"),
+        "{body}"
+    );
+    // what was written is a valid recording of whole fragments, the partial write cut off
+    let data = bytes.lock().unwrap().clone();
+    let fragments = rec.fragments.load(Ordering::Relaxed);
+    assert!(fragments >= 1, "some fragments fit");
+    let f = fringecast_video::Fmp4File::from_reader(
+        std::io::Cursor::new(data.clone()),
+        "full.mp4",
+        &Fmp4Limits::default(),
+    )
+    .unwrap();
+    let r = fringecast_video::fmp4::recover_from(f).unwrap();
+    assert_eq!(r.torn_tail_bytes, 0, "{:?}", r.tail);
+    assert_eq!(r.complete_fragments as u64, fragments);
+    assert_eq!(
+        r.access_units.len() as u64,
+        rec.frames.load(Ordering::Relaxed)
+    );
+    assert!(data.len() <= 2_000_000);
+    drop(ws);
+    drop(stream);
+    // finishing a closed recording does not reopen or count it again
+    assert_eq!(rec.errors.load(Ordering::Relaxed), 1);
+}
+
+async fn reqwest_metrics(addr: SocketAddr) -> String {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
+    s.write_all(b"GET /metrics HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n")
+        .await
+        .unwrap();
+    let mut out = String::new();
+    s.read_to_string(&mut out).await.unwrap();
+    out
 }

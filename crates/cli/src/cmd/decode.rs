@@ -134,9 +134,31 @@ fn decode_video(a: Args, ext: &str) -> Result<()> {
             a.params.is_none(),
             "--params is for HLS playlists; a recording carries its own"
         );
-        let r = Mp4Reader::open(&a.input, &limits).with_context(|| name.clone())?;
-        let header = r.header().frame.clone();
-        decode_frames(r, &header, calib.as_ref(), &out, a.xyz).with_context(|| name.clone())?
+        // a fragmented-MP4 recording (`serve --record`), read up to its last complete
+        // fragment; else a classic MP4 (older recordings, `encode`)
+        match fringecast_video::Fmp4File::open(&a.input, &fringecast_video::Fmp4Limits::default()) {
+            Ok(f) if f.header().is_some() => {
+                let header = f.header().map(|h| h.frame.clone()).expect("checked");
+                let mut f = f;
+                let n = decode_frames(ByRef(&mut f), &header, calib.as_ref(), &out, a.xyz)
+                    .with_context(|| name.clone())?;
+                if let Some(why) = f.torn() {
+                    tracing::warn!(
+                        "{name}: torn tail after byte {} ({why}); decoded the {} complete \
+                         fragment(s); `fringecast recover --repair` cuts it off",
+                        f.good_bytes(),
+                        f.fragments()
+                    );
+                }
+                n
+            }
+            _ => {
+                let r = Mp4Reader::open(&a.input, &limits).with_context(|| name.clone())?;
+                let header = r.header().frame.clone();
+                decode_frames(r, &header, calib.as_ref(), &out, a.xyz)
+                    .with_context(|| name.clone())?
+            }
+        }
     } else {
         let text = fringecast_io::limits::read_limited(&a.input, MAX_PLAYLIST_BYTES)?;
         let text = String::from_utf8(text).with_context(|| format!("{name} is not UTF-8 text"))?;
@@ -159,6 +181,19 @@ fn decode_video(a: Args, ext: &str) -> Result<()> {
     let path = out.commit()?;
     tracing::info!("decoded {n} frame(s) into {}", path.display());
     Ok(())
+}
+
+/// A source read through a borrow (so that the caller can ask it about its end afterwards).
+#[cfg(feature = "video")]
+struct ByRef<'a, S>(&'a mut S);
+
+#[cfg(feature = "video")]
+impl<S: AccessUnitSource> AccessUnitSource for ByRef<'_, S> {
+    fn next_access_unit(
+        &mut self,
+    ) -> Result<Option<fringecast_video::AccessUnit>, fringecast_video::VideoError> {
+        self.0.next_access_unit()
+    }
 }
 
 #[cfg(feature = "video")]

@@ -16,6 +16,8 @@ pub mod import_calibration;
 pub mod patterns;
 pub mod reconstruct;
 #[cfg(feature = "video")]
+pub mod recover;
+#[cfg(feature = "video")]
 pub mod serve;
 pub mod simulate;
 #[cfg(feature = "video")]

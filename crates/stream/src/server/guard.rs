@@ -19,12 +19,57 @@ fn peer(req: &Request) -> IpAddr {
         .unwrap_or(IpAddr::from([127, 0, 0, 1]))
 }
 
-fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
-    a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+/// `given == secret`, in a time that depends only on the secret's length (not on where the
+/// first difference is, nor on the length of what was given).
+pub(super) fn constant_time_eq(given: &[u8], secret: &[u8]) -> bool {
+    let mut diff = u64::from(given.len() != secret.len());
+    for (i, s) in secret.iter().enumerate() {
+        let g = given.get(i).copied().unwrap_or(!*s);
+        diff |= u64::from(g ^ s);
+        diff = std::hint::black_box(diff);
+    }
+    diff == 0
+}
+
+/// Longest request path accepted (bytes), and longest path parameter (a stream id, a
+/// segment name).
+pub const MAX_PATH: usize = 512;
+pub const MAX_PARAM: usize = 64;
+
+/// A path parameter the server accepts: 1 to [`MAX_PARAM`] bytes of ASCII letters, digits,
+/// `.`, `_` and `-`, and not `.` or `..`.
+pub fn valid_param(p: &str) -> bool {
+    !p.is_empty()
+        && p.len() <= MAX_PARAM
+        && p != "."
+        && p != ".."
+        && p.bytes()
+            .all(|b| b.is_ascii_alphanumeric() || matches!(b, b'.' | b'_' | b'-'))
+}
+
+/// Why a request path is refused before routing: too long, a `.`/`..` segment, an encoded
+/// slash, backslash or NUL (traversal attempts).
+fn bad_path(path: &str) -> Option<&'static str> {
+    if path.len() > MAX_PATH {
+        return Some("the path is too long\n");
+    }
+    let lower = path.to_ascii_lowercase();
+    if path.split('/').any(|s| s == "." || s == "..")
+        || path.contains('\\')
+        || ["%2f", "%5c", "%00", "%2e"]
+            .iter()
+            .any(|e| lower.contains(e))
+    {
+        return Some("no such path (dot segments and encoded separators are refused)\n");
+    }
+    None
 }
 
 /// Token check and per-IP request rate limit.
 pub(super) async fn guard(State(st): State<Shared>, req: Request, next: Next) -> Response {
+    if let Some(why) = bad_path(req.uri().path()) {
+        return (StatusCode::BAD_REQUEST, why).into_response();
+    }
     let public = req.uri().path().starts_with("/app/");
     if let (Some(tok), false) = (&st.cfg.token, public) {
         let from_header = req
@@ -113,6 +158,32 @@ fn take_token(
 mod tests {
     use super::*;
     use std::time::Duration;
+
+    #[test]
+    fn the_token_compare_is_exact_and_paths_are_validated() {
+        assert!(constant_time_eq(b"s3cret", b"s3cret"));
+        for bad in [&b"s3creT"[..], b"s3cre", b"s3crett", b"", b"S3cret"] {
+            assert!(!constant_time_eq(bad, b"s3cret"), "{bad:?}");
+        }
+        assert!(valid_param("sphere"));
+        assert!(valid_param("seg_12.ts"));
+        for bad in [
+            "",
+            ".",
+            "..",
+            "a/b",
+            "a\\b",
+            "é",
+            &"x".repeat(MAX_PARAM + 1),
+        ] {
+            assert!(!valid_param(bad), "{bad:?}");
+        }
+        assert!(bad_path("/hls/../etc/passwd").is_some());
+        assert!(bad_path("/hls/a/%2e%2e%2fpasswd").is_some());
+        assert!(bad_path("/app/..%2F..%2Fetc").is_some());
+        assert!(bad_path(&format!("/ws/{}", "a".repeat(MAX_PATH))).is_some());
+        assert!(bad_path("/hls/sphere/seg_3.ts").is_none());
+    }
 
     #[test]
     fn request_buckets_limit_each_address_and_stay_bounded() {

@@ -11,6 +11,9 @@ pub(super) async fn hls(
     State(st): State<Shared>,
     Path((id, file)): Path<(String, String)>,
 ) -> Response {
+    if !super::valid_param(&id) || !super::valid_param(&file) {
+        return (StatusCode::BAD_REQUEST, "not a stream id or segment name\n").into_response();
+    }
     let Some(hub) = st.hub(&id) else {
         return (StatusCode::NOT_FOUND, "no such stream\n").into_response();
     };

@@ -130,5 +130,40 @@ pub(super) async fn metrics(State(st): State<Shared>) -> Response {
             })
             .collect(),
     );
+    metric(
+        "fringecast_encoder_restarts_total",
+        "counter",
+        "video encoder failures, each followed by a fresh encoder",
+        per(&|h| ld(&h.metrics.encoder_restarts)),
+    );
+    metric(
+        "fringecast_recording_errors_total",
+        "counter",
+        "recording write errors (each closes the recording at its last good fragment)",
+        per(&|h| ld(&h.metrics.recording.errors)),
+    );
+    metric(
+        "fringecast_recording_fragments_total",
+        "counter",
+        "complete fragments written to the recording",
+        per(&|h| ld(&h.metrics.recording.fragments)),
+    );
+    metric(
+        "fringecast_recording_state",
+        "gauge",
+        "1 for the recording's state (none, recording, closed, finished), 0 for the others",
+        st.hubs
+            .iter()
+            .flat_map(|h| {
+                let now = h.metrics.recording.state_name();
+                crate::hub::RecordingStatus::NAMES.iter().map(move |name| {
+                    (
+                        format!("stream=\"{}\",state=\"{name}\"", h.id),
+                        u64::from(now == *name),
+                    )
+                })
+            })
+            .collect(),
+    );
     ([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], s).into_response()
 }

@@ -18,6 +18,7 @@
 //! `?token=T`). Nothing is served from the file system, so no path can escape.
 
 mod guard;
+pub use guard::{valid_param, MAX_PARAM, MAX_PATH};
 mod hls;
 mod metrics;
 mod routes;
@@ -49,6 +50,9 @@ pub struct ServerConfig {
     /// buffer bounds the kernel memory a stalled client holds and makes it lose (and be told
     /// about) units sooner.
     pub send_buffer: Option<usize>,
+    /// When not empty, a WebSocket upgrade must carry an `Origin` header equal to one of
+    /// these (`scheme://host[:port]`, compared without case); others get 403.
+    pub allowed_origins: Vec<String>,
 }
 
 impl Default for ServerConfig {
@@ -60,6 +64,7 @@ impl Default for ServerConfig {
             burst: 1000.0,
             send_timeout: Duration::from_secs(10),
             send_buffer: None,
+            allowed_origins: Vec::new(),
         }
     }
 }

@@ -40,9 +40,31 @@ pub(super) async fn ws(
     State(st): State<Shared>,
     Path(id): Path<String>,
     ConnectInfo(addr): ConnectInfo<SocketAddr>,
-    _headers: HeaderMap,
+    headers: HeaderMap,
     up: WebSocketUpgrade,
 ) -> Response {
+    if !super::valid_param(&id) {
+        return (StatusCode::BAD_REQUEST, "not a stream id\n").into_response();
+    }
+    if !st.cfg.allowed_origins.is_empty() {
+        let origin = headers
+            .get(axum::http::header::ORIGIN)
+            .and_then(|v| v.to_str().ok())
+            .map(|o| o.trim_end_matches('/'));
+        let ok = origin.is_some_and(|o| {
+            st.cfg
+                .allowed_origins
+                .iter()
+                .any(|a| a.trim_end_matches('/').eq_ignore_ascii_case(o))
+        });
+        if !ok {
+            return (
+                StatusCode::FORBIDDEN,
+                "this Origin may not open a WebSocket here (see --allow-origin)\n",
+            )
+                .into_response();
+        }
+    }
     let Some(hub) = st.hub(&id) else {
         return (StatusCode::NOT_FOUND, "no such stream\n").into_response();
     };
