@@ -1,11 +1,13 @@
-//! The guard in front of every route: the token check and the per-address request rate
-//! limit.
+//! The guard in front of every route: path checks (length, traversal, every path parameter
+//! validated before any handler or extractor sees it), the token check and the per-address
+//! request rate limit.
 
 use std::collections::HashMap;
 use std::net::{IpAddr, SocketAddr};
 use std::time::Instant;
 
-use axum::extract::{ConnectInfo, Request, State};
+use axum::extract::rejection::RawPathParamsRejection;
+use axum::extract::{ConnectInfo, RawPathParams, Request, State};
 use axum::http::{header, StatusCode};
 use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
@@ -65,12 +67,36 @@ fn bad_path(path: &str) -> Option<&'static str> {
     None
 }
 
-/// Token check and per-IP request rate limit.
-pub(super) async fn guard(State(st): State<Shared>, req: Request, next: Next) -> Response {
+/// Path checks, token check and per-IP request rate limit.
+pub(super) async fn guard(
+    State(st): State<Shared>,
+    params: Result<RawPathParams, RawPathParamsRejection>,
+    req: Request,
+    next: Next,
+) -> Response {
     if let Some(why) = bad_path(req.uri().path()) {
         return (StatusCode::BAD_REQUEST, why).into_response();
     }
     let public = req.uri().path().starts_with("/app/");
+    // The route's parameters (a stream id, a segment name), decoded, each checked here so that
+    // no handler, and no extractor before its own check, sees a bad one. `/app/{*file}` is a
+    // path into the embedded files (nothing from the file system), checked by its handler.
+    let params_ok = match &params {
+        Ok(p) => public || p.iter().all(|(_, v)| valid_param(v)),
+        // (a route without parameters, or the fallback)
+        Err(RawPathParamsRejection::MissingPathParams(_)) => true,
+        Err(_) => false,
+    };
+    if !params_ok {
+        return (
+            StatusCode::BAD_REQUEST,
+            format!(
+                "a path parameter (stream id, segment name) must be 1 to {MAX_PARAM} ASCII \
+                 letters, digits, '.', '_' or '-'\n"
+            ),
+        )
+            .into_response();
+    }
     if let (Some(tok), false) = (&st.cfg.token, public) {
         let from_header = req
             .headers()
