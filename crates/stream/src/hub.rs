@@ -48,8 +48,6 @@ pub struct Metrics {
     pub stage_us: [AtomicU64; 4],
     /// Last capture → published latency in µs.
     pub pipeline_us: AtomicU64,
-    /// When the capture stage last received a frame, µs since the Unix epoch (0: never).
-    pub last_frame_us: AtomicU64,
     /// Times the video encoder failed and was restarted.
     pub encoder_restarts: AtomicU64,
     /// The stream's recording (`--record`), shared with its video stage.

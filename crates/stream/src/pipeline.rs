@@ -345,12 +345,11 @@ impl Stream {
             })?
         };
         let watchdog = {
-            let hub = hub.clone();
-            let stop = stop.clone();
-            std::thread::Builder::new()
-                .name(format!("{}-watchdog", hub.id))
-                .spawn(move || stall_watchdog(&hub, &stop, stall_after))
-                .map_err(|e| StreamError::Config(format!("cannot start a thread: {e}")))?
+            let (hub, stop) = (hub.clone(), stop.clone());
+            spawn_stage("watchdog", &hub.clone(), &stop.clone(), move || {
+                stall_watchdog(&hub, &stop, stall_after);
+                Ok(())
+            })?
         };
         tracing::info!(
             "stream {} started ({}×{} at {} fps, {} layout)",
@@ -384,8 +383,7 @@ fn capture_stage(
             .unwrap_or_default();
         match src.next(&mut images)? {
             CaptureEvent::Frame { index, captured_at } => {
-                hub.metrics.last_frame_us.store(now_us(), Ordering::Relaxed);
-                hub.health.set_live();
+                hub.health.frame();
                 Hub::add(&hub.metrics.frames_captured, 1);
                 let c = Captured {
                     index,
@@ -460,8 +458,8 @@ impl SenseStage {
 }
 
 /// Marks a live stream `stalled` when its source has delivered no frame for `after` (a
-/// source that blocks without saying why); the capture stage makes it `live` again with the
-/// next frame.
+/// source that blocks without saying why, see [`crate::state::Health::stall_if_silent`]); the
+/// capture stage makes it `live` again with the next frame.
 fn stall_watchdog(hub: &Hub, stop: &AtomicBool, after: std::time::Duration) {
     let tick = (after / 4).clamp(
         std::time::Duration::from_millis(10),
@@ -469,15 +467,8 @@ fn stall_watchdog(hub: &Hub, stop: &AtomicBool, after: std::time::Duration) {
     );
     while !stop.load(Ordering::Relaxed) {
         std::thread::sleep(tick);
-        let last = hub.metrics.last_frame_us.load(Ordering::Relaxed);
-        if last == 0 || hub.health.get() != crate::state::StreamState::Live {
-            continue;
-        }
-        let idle = now_us().saturating_sub(last);
-        if idle > after.as_micros() as u64 {
-            let why = format!("no frame from the source for {:.1} s", idle as f64 / 1e6);
-            tracing::warn!("stream {}: {why}", hub.id);
-            hub.health.set_stalled(&why);
+        if let Some(why) = hub.health.stall_if_silent(after) {
+            tracing::warn!("stream {}: stalled: {why}", hub.id);
         }
     }
 }
