@@ -163,3 +163,102 @@ async fn websocket_upgrades_check_origin_against_the_allow_list() {
     assert_eq!(upgrade(addr, Some("null")).await, Err(403));
     assert_eq!(upgrade(addr, None).await, Err(403), "no Origin at all");
 }
+
+/// Every log line of this test binary, at every level.
+fn captured_log() -> &'static std::sync::Mutex<Vec<u8>> {
+    static LOG: std::sync::OnceLock<&'static std::sync::Mutex<Vec<u8>>> =
+        std::sync::OnceLock::new();
+    LOG.get_or_init(|| {
+        let log: &'static std::sync::Mutex<Vec<u8>> =
+            Box::leak(Box::new(std::sync::Mutex::new(Vec::new())));
+        let _ = tracing_subscriber::fmt()
+            .with_env_filter(tracing_subscriber::EnvFilter::new("trace"))
+            .with_ansi(false)
+            .with_writer(move || Capture(log))
+            .try_init();
+        log
+    })
+}
+
+struct Capture(&'static std::sync::Mutex<Vec<u8>>);
+
+impl std::io::Write for Capture {
+    fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
+        self.0.lock().unwrap().extend_from_slice(b);
+        Ok(b.len())
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_token_is_never_logged() {
+    let log = captured_log();
+    let secret = "n0t-in-the-L0G";
+    let s = sphere(None);
+    let addr = serve(router(
+        vec![s.hub.clone()],
+        ServerConfig {
+            token: Some(secret.into()),
+            ..Default::default()
+        },
+    ));
+    let http = |req: String| async move {
+        use tokio::io::{AsyncReadExt, AsyncWriteExt};
+        let mut c = tokio::net::TcpStream::connect(addr).await.unwrap();
+        c.write_all(req.as_bytes()).await.unwrap();
+        let mut out = String::new();
+        c.read_to_string(&mut out).await.unwrap();
+        out
+    };
+    let head = |path: &str, extra: &str| {
+        format!("GET {path} HTTP/1.1\r\nHost: x\r\n{extra}Connection: close\r\n\r\n")
+    };
+    // right and wrong tokens, in the query and in the header, on every kind of route
+    let ok = http(head(&format!("/streams?token={secret}"), "")).await;
+    assert!(ok.starts_with("HTTP/1.1 200"), "{ok}");
+    let ok = http(head(
+        "/metrics",
+        &format!("Authorization: Bearer {secret}\r\n"),
+    ))
+    .await;
+    assert!(ok.starts_with("HTTP/1.1 200"), "{ok}");
+    let wrong = format!("{secret}x");
+    for path in [
+        format!("/streams?token={wrong}"),
+        format!("/hls/sphere/index.m3u8?token={wrong}"),
+        format!("/ws/sphere?token={wrong}"),
+        format!("/hls/../x?token={secret}"),
+        format!("/ws/{}?token={secret}", "a".repeat(100)),
+    ] {
+        let r = http(head(&path, "")).await;
+        assert!(r.starts_with("HTTP/1.1 4"), "{path}: {r}");
+        assert!(
+            !r.contains(secret),
+            "the reply to {path} echoes the token: {r}"
+        );
+    }
+    let r = http(head(
+        "/streams",
+        &format!("Authorization: Bearer {wrong}\r\n"),
+    ))
+    .await;
+    assert!(r.starts_with("HTTP/1.1 401"), "{r}");
+    // a viewer that connects with the token and gets its init message
+    let (mut ws, _) =
+        tokio_tungstenite::connect_async(format!("ws://{addr}/ws/sphere?token={secret}"))
+            .await
+            .unwrap();
+    use futures_util::StreamExt;
+    let first = ws.next().await.unwrap().unwrap();
+    assert!(first.is_text(), "{first:?}");
+    drop(ws);
+    drop(s);
+    let text = String::from_utf8_lossy(&log.lock().unwrap()).into_owned();
+    assert!(
+        text.contains("stream sphere started"),
+        "the log was not captured: {text}"
+    );
+    assert!(!text.contains(secret), "the token is in the log:\n{text}");
+}
