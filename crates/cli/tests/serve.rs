@@ -9,12 +9,17 @@ use std::time::{Duration, Instant};
 
 /// Start `fringecast serve ARGS` on a free port; returns the child and the address it printed.
 fn serve(args: &[&str]) -> (Child, String) {
+    serve_logging(args, Stdio::null())
+}
+
+/// [`serve`], its log to `log`.
+fn serve_logging(args: &[&str], log: Stdio) -> (Child, String) {
     let mut child = Command::new(env!("CARGO_BIN_EXE_fringecast"))
         .arg("serve")
         .args(["--listen", "127.0.0.1:0"])
         .args(args)
         .stdout(Stdio::piped())
-        .stderr(Stdio::null())
+        .stderr(log)
         .spawn()
         .unwrap();
     let mut out = BufReader::new(child.stdout.take().unwrap());
@@ -73,14 +78,19 @@ fn sigint_and_sigterm_finish_the_recording() {
     let tmp = tempfile::tempdir().unwrap();
     for sig in ["-INT", "-TERM"] {
         let rec = tmp.path().join(format!("rec{sig}.mp4"));
-        let (mut child, addr) = serve(&[
-            "--source",
-            "sim:sphere",
-            "--loop-frames",
-            "2",
-            "--record",
-            rec.to_str().unwrap(),
-        ]);
+        let log_path = tmp.path().join(format!("serve{sig}.log"));
+        let log = std::fs::File::create(&log_path).unwrap();
+        let (mut child, addr) = serve_logging(
+            &[
+                "--source",
+                "sim:sphere",
+                "--loop-frames",
+                "2",
+                "--record",
+                rec.to_str().unwrap(),
+            ],
+            log.into(),
+        );
         // a WebSocket client stays connected through the shutdown
         let ws = std::net::TcpStream::connect(&addr).unwrap();
         std::thread::sleep(Duration::from_secs(2));
@@ -93,7 +103,9 @@ fn sigint_and_sigterm_finish_the_recording() {
             .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
             .collect();
         assert!(
-            names.iter().all(|n| !n.ends_with(".part")),
+            names
+                .iter()
+                .all(|n| !n.ends_with(".part") && !n.starts_with('.')),
             "temporary left: {names:?}"
         );
         let r = fringecast_video::Mp4Reader::open(&rec, &Default::default()).unwrap();
@@ -102,6 +114,19 @@ fn sigint_and_sigterm_finish_the_recording() {
         assert_eq!(whole.torn_tail_bytes, 0, "{sig}: {:?}", whole.tail);
         let n = whole.access_units.len();
         assert!(n >= 1, "{sig}: no frames recorded");
+        // finished, not merely cut at its last fragment as a kill leaves it: the fragment
+        // being built when the signal came is in the file, and the log says so
+        let log = std::fs::read_to_string(&log_path).unwrap();
+        let line = log
+            .lines()
+            .find(|l| l.contains("finished:") && l.contains("recording"))
+            .unwrap_or_else(|| {
+                panic!("{sig}: the log does not say the recording finished:\n{log}")
+            });
+        assert!(
+            line.contains(&format!("finished: {n} frames in")),
+            "{sig}: {n} frames in the file, the log says: {line}"
+        );
         assert!(r.header().frame.calibration.is_some());
         assert_eq!(ffprobe_frames(&rec), n, "{sig}");
         let g = r.header().geometry();
