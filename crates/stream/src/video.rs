@@ -178,6 +178,26 @@ impl Recorder {
         }
     }
 
+    /// Finish the recording now and count it closed (an error) for `why`; the stream goes on.
+    fn close(&mut self, why: &str) {
+        if self.rec.is_none() {
+            return;
+        }
+        self.finish();
+        // (a last fragment that failed has counted its own error)
+        if self.status.state.load(Ordering::Relaxed) == RecordingStatus::FINISHED {
+            self.status.errors.fetch_add(1, Ordering::Relaxed);
+            self.status
+                .state
+                .store(RecordingStatus::CLOSED, Ordering::Relaxed);
+        }
+        tracing::error!(
+            "recording {} closed after {} frames: {why}; the stream goes on",
+            self.name,
+            self.status.frames.load(Ordering::Relaxed)
+        );
+    }
+
     fn finish(&mut self) {
         if let Some(r) = self.rec.take() {
             match r.finish() {
@@ -345,8 +365,16 @@ impl VideoStage for H264Stage {
     }
 
     fn restart(&mut self) -> Result<(), StreamError> {
+        let before = self.enc.extradata().to_vec();
         self.enc = fringecast_video::H264Encoder::new(&self.cfg)?;
         self.aus.clear();
+        // (the recording's init segment holds the first encoder's parameter sets: frames of
+        // an encoder with others would not decode from it)
+        if self.enc.extradata() != before.as_slice() {
+            if let Some(r) = self.recorder.as_mut() {
+                r.close("the restarted video encoder's parameter sets differ from the recording's");
+            }
+        }
         Ok(())
     }
 

@@ -175,11 +175,14 @@ async fn an_encoder_that_fails_restarts_at_the_next_key_frame_and_other_streams_
         }))
     };
     let (a_src, _) = pausing();
+    // stream a also records: the recording goes on across the restart
+    let rec_path = std::env::temp_dir().join(format!("faults-restart-{}.mp4", std::process::id()));
     let a = Stream::start_source(
         "a".into(),
         Box::new(a_src),
         &StreamConfig {
             encoder_fault: Some(hook),
+            record: Some(rec_path.clone()),
             ..Default::default()
         },
     )
@@ -237,6 +240,28 @@ async fn an_encoder_that_fails_restarts_at_the_next_key_frame_and_other_streams_
     );
     assert!(body.contains("fringecast_encoder_restarts_total{stream=\"b\"} 0"));
     drop(ws);
+    // the recording spans the restart: finished (not closed), and every frame in it decodes,
+    // those of the fresh encoder included
+    let rec = a.hub.metrics.recording.clone();
+    let encoded = a.hub.metrics.frames_encoded.load(Ordering::Relaxed);
+    drop(a);
+    assert_eq!(rec.state_name(), "finished");
+    assert_eq!(rec.errors.load(Ordering::Relaxed), 0);
+    let f = fringecast_video::Fmp4File::open(&rec_path, &Default::default()).unwrap();
+    let g = f.header().unwrap().geometry();
+    let mut reader = fringecast_video::VideoReader::new(f, &g).unwrap();
+    let mut img = fringecast_codec::EncodedImage::default();
+    let mut decoded = 0u64;
+    while reader.next_image(&mut img).unwrap().is_some() {
+        decoded += 1;
+    }
+    let _ = std::fs::remove_file(&rec_path);
+    assert_eq!(decoded, rec.frames.load(Ordering::Relaxed));
+    // (every frame encoded, the 40 after the fault included, is in the recording)
+    assert!(
+        decoded >= encoded,
+        "{decoded} frames decoded, {encoded} encoded"
+    );
 }
 
 async fn http_get(addr: SocketAddr, path: &str) -> String {
