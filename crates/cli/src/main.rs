@@ -59,6 +59,9 @@ enum Command {
     /// Measure a live rig's pattern-to-frame latency and suggest [sync] settle_ms.
     #[cfg(feature = "rig")]
     SyncTest(cmd::sync_test::Args),
+    /// Read a recording cut at any byte: complete fragments, frames, torn tail (--repair cuts it off).
+    #[cfg(feature = "video")]
+    Recover(cmd::recover::Args),
     /// Reconstruct a capture and encode every frame as a phase-encoded PNG or JPEG.
     Encode(cmd::encode::Args),
     /// Decode phase-encoded frames back to PLY (+ NPY) and texture.
@@ -102,6 +105,8 @@ fn main() -> std::process::ExitCode {
         Command::Capture(a) => cmd::capture::run(a),
         #[cfg(feature = "rig")]
         Command::SyncTest(a) => cmd::sync_test::run(a),
+        #[cfg(feature = "video")]
+        Command::Recover(a) => cmd::recover::run(a),
         Command::Encode(a) => cmd::encode::run(a),
         Command::Decode(a) => cmd::decode::run(a),
         Command::Eval(a) => cmd::eval::run(a),

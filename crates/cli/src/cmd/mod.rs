@@ -20,6 +20,8 @@ pub mod patterns;
 pub mod project;
 pub mod reconstruct;
 #[cfg(feature = "video")]
+pub mod recover;
+#[cfg(feature = "video")]
 pub mod serve;
 pub mod simulate;
 #[cfg(feature = "video")]
