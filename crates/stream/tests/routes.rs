@@ -96,10 +96,11 @@ async fn streams_health_metrics_and_unknown_paths() {
     assert_eq!(status, StatusCode::NOT_FOUND);
     let (status, _, _) = get(&app, "/nope").await;
     assert_eq!(status, StatusCode::NOT_FOUND);
+    // traversal is refused by the guard before any route (tests/security.rs)
     let (status, _, _) = get(&app, "/hls/sphere/../../etc/passwd").await;
-    assert_eq!(status, StatusCode::NOT_FOUND);
+    assert_eq!(status, StatusCode::BAD_REQUEST);
     let (status, _, _) = get(&app, "/app/../../etc/passwd").await;
-    assert_eq!(status, StatusCode::NOT_FOUND);
+    assert_eq!(status, StatusCode::BAD_REQUEST);
     // `/` is the viewer or the placeholder naming the stream
     let (status, ctype, body) = get(&app, "/").await;
     assert_eq!(status, StatusCode::OK);
