@@ -64,6 +64,9 @@ pub enum CalibError {
     #[error("{0}")]
     File(String),
     /// A plain-text calibration part (matrix, distortion, pose) could not be imported.
+    #[error("live capture: {0}")]
+    Live(String),
+
     #[error("calibration import: {0}")]
     Import(String),
     /// The estimated or imported calibration is not physically valid.

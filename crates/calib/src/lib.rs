@@ -58,6 +58,13 @@
 //! 1.12–1.20× for separate intrinsics, in a one-off parameter study (same captures, a cruder
 //! edge mask).
 //!
+//! # Live capture
+//!
+//! [`live::collect_poses`] collects board poses from a running rig through a
+//! [`live::BoardSource`] (the CLI's `calibrate --live`, `docs/calibration-live.md`): a pose is
+//! taken when the board is found and held still, and discarded when it moved during its
+//! sequence.
+//!
 //! The crate does no I/O: images come in as [`fringecast_core::Plane`]s, and calibration files
 //! as text ([`yaml`] for OpenCV FileStorage, [`file::CalibrationFile`] for fringecast's JSON
 //! through serde).
@@ -68,6 +75,7 @@ pub mod detect;
 pub mod error;
 pub mod file;
 pub mod import;
+pub mod live;
 pub mod load;
 pub mod solve;
 pub mod yaml;
@@ -77,6 +85,7 @@ pub use correspondence::DecodeOptions;
 pub use detect::CornerRefinement;
 pub use error::CalibError;
 pub use file::{CalibrationFile, FringeInfo};
+pub use live::{collect_poses, BoardSource, LiveOptions, LivePose, Progress, Sequence};
 pub use load::{capture_calibration, read_any_calibration};
 pub use solve::{
     calibrate, CalibrateOptions, CalibrationReport, CalibrationResult, DistortionModel, View,

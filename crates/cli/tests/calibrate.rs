@@ -394,3 +394,66 @@ fn a_capture_json_folder_of_gray_code_boards_in_16_bit_tiff_calibrates() {
     assert!(e.contains("no horizontal (y) fringe or code groups"), "{e}");
     assert!(!out2.exists());
 }
+
+/// `calibrate --live` on the emulated rig, whose scene holds no board: it gives up after
+/// `--max-frames` white images with the count, and writes no calibration. The collector itself
+/// (held poses only, never a moving board, the calibration from them) is tested against the
+/// virtual rig in the calib crate (`crates/calib/tests/live_poses.rs`).
+#[test]
+fn live_calibration_without_a_board_gives_up_with_a_message() {
+    let tmp = tempfile::tempdir().unwrap();
+    fringecast_io::write_calibration(&tmp.path().join("rig.json"), &fringecast_sim::default_rig())
+        .unwrap();
+    let rig = tmp.path().join("rig.toml");
+    std::fs::write(
+        &rig,
+        r#"calibration = "rig.json"
+
+[projector]
+kind = "emulated"
+
+[camera]
+kind = "emulated"
+trigger = "software"
+
+[sync]
+mode = "software"
+settle_ms = 20
+
+[emulated]
+scene = "sphere"
+"#,
+    )
+    .unwrap();
+    let out = tmp.path().join("calibration.json");
+    let keep = tmp.path().join("poses");
+    let o = fc()
+        .args(["calibrate", "--live", "--rig"])
+        .arg(&rig)
+        .args(["--board", "21x15:10", "--poses", "3", "--max-frames", "4"])
+        .arg("--keep")
+        .arg(&keep)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let e = stderr_of(&o);
+    assert!(e.contains("0 of 3 poses taken in 4 images"), "{e}");
+    assert!(!out.exists(), "a failed run wrote {}", out.display());
+    assert!(!keep.join("calib_capture.json").exists());
+    // --live needs --rig and --board; a folder and --live exclude each other
+    for (args, needle) in [
+        (vec!["--live", "--board", "21x15:10"], "--rig"),
+        (vec!["--live", "--rig", "r.toml"], "--board"),
+        (
+            vec!["dir", "--live", "--rig", "r.toml", "--board", "21x15:10"],
+            "cannot be used with",
+        ),
+    ] {
+        let o = fc().arg("calibrate").args(&args).output().unwrap();
+        assert!(!o.status.success(), "{args:?}");
+        let e = stderr_of(&o);
+        assert!(e.contains(needle), "{args:?}: expected {needle:?} in\n{e}");
+    }
+}

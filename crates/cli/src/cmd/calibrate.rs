@@ -58,15 +58,45 @@ fn parse_axis(s: &str) -> Result<FringeAxis, String> {
 pub struct Args {
     /// Calibration capture folder: with calib_capture.json, or a capture folder with
     /// capture.json (or --manifest) whose frames are the board poses.
-    dir: PathBuf,
+    #[arg(required_unless_present = "live", conflicts_with = "live")]
+    dir: Option<PathBuf>,
+    /// Capture the board poses live from the rig of --rig (each pose taken when the board is
+    /// found and held still), then calibrate from them (docs/calibration-live.md).
+    #[arg(long, requires = "rig", requires = "board")]
+    live: bool,
+    /// The rig file of --live (docs/rig-file.md); its pattern set is replaced by the board
+    /// patterns (white, then vertical and horizontal multi-frequency fringes).
+    #[arg(long, requires = "live")]
+    rig: Option<PathBuf>,
+    /// --live: board poses to collect.
+    #[arg(long, default_value_t = 15)]
+    poses: usize,
+    /// --live: keep the collected poses in this folder (a calibration capture folder that
+    /// `fringecast calibrate DIR` reads); default: a temporary folder, removed afterwards.
+    #[arg(long, requires = "live")]
+    keep: Option<PathBuf>,
+    /// --live: consecutive white images in which the board must be found, held still.
+    #[arg(long, default_value_t = 5)]
+    still_frames: usize,
+    /// --live: largest RMS corner motion (camera px) between images that counts as still.
+    #[arg(long, default_value_t = 0.5)]
+    still_px: f64,
+    /// --live: refuse a pose whose corners are within this RMS distance (px) of a pose
+    /// already taken (0: take every held pose).
+    #[arg(long, default_value_t = 20.0)]
+    min_change_px: f64,
+    /// --live: give up after this many white images (default: never).
+    #[arg(long)]
+    max_frames: Option<usize>,
     /// The capture manifest for a capture.json folder (default: DIR/capture.json).
     #[arg(long)]
     manifest: Option<PathBuf>,
-    /// The board of a capture.json folder: COLSxROWS:SQUARE_MM (inner corners, e.g. 21x15:10).
+    /// The board of a capture.json folder or of --live: COLSxROWS:SQUARE_MM (inner corners,
+    /// e.g. 21x15:10).
     #[arg(long, value_parser = parse_board)]
     board: Option<BoardGeometry>,
     /// Output calibration file (JSON).
-    #[arg(long)]
+    #[arg(long, default_value = "calibration.json")]
     out: PathBuf,
     /// Also export the calibration as OpenCV FileStorage YAML (K1, D1, K2, D2, R, T).
     #[arg(long)]
@@ -270,6 +300,7 @@ fn read_capture_poses(cap: &fringecast_io::CaptureFolder) -> Result<CapturePoses
 /// Calibrate from the poses and log the per-view results.
 fn solve<T: fringecast_phase::Sample>(
     a: &Args,
+    from: &Path,
     board: &BoardGeometry,
     patterns: &fringecast_core::PatternSet,
     poses: &[Pose<T>],
@@ -296,7 +327,63 @@ fn solve<T: fringecast_phase::Sample>(
     // the amplitude threshold is given on the 8-bit scale
     opts.decode.min_amplitude *= T::FULL_SCALE / 255.0;
     calibrate(board, patterns, &views, &opts)
-        .with_context(|| format!("calibrating from {}", a.dir.display()))
+        .with_context(|| format!("calibrating from {}", from.display()))
+}
+
+/// Calibrate from a capture folder (`calibrate DIR`).
+fn from_folder(
+    a: &Args,
+    dir: &Path,
+    depth_range: Option<DepthRange>,
+) -> Result<fringecast_calib::CalibrationResult> {
+    Ok(if dir.join(MANIFEST_NAME).is_file() {
+        anyhow::ensure!(
+            a.manifest.is_none() && a.board.is_none(),
+            "{} has {MANIFEST_NAME}, which names the board and the patterns: --manifest and --board \
+             are for capture.json folders",
+            dir.display()
+        );
+        let m = read_manifest(dir)?;
+        let poses = read_calib_poses(dir, &m)?;
+        solve(
+            a,
+            dir,
+            &m.board,
+            &m.patterns,
+            &poses,
+            m.saturation,
+            depth_range,
+        )?
+    } else if a.manifest.is_some() || dir.join(fringecast_io::capture::MANIFEST).is_file() {
+        let cap = fringecast_io::CaptureFolder::open_any(dir, a.manifest.as_deref())?;
+        let board = a.board.ok_or_else(|| {
+            anyhow::anyhow!(
+                "{}: a capture.json folder does not name the board: pass --board COLSxROWS:SQUARE_MM",
+                dir.display()
+            )
+        })?;
+        let m = &cap.manifest;
+        anyhow::ensure!(
+            m.bayer.is_none(),
+            "{}: Bayer captures are not supported for calibration (board detection needs a \
+             monochrome camera, or images converted to grey)",
+            dir.display()
+        );
+        fringecast_calib::capture::check_board_patterns(&m.patterns)
+            .with_context(|| format!("the pattern set of {}", dir.display()))?;
+        cap.check_files()?;
+        match read_capture_poses(&cap)? {
+            CapturePoses::U8(p) => solve(a, dir, &board, &m.patterns, &p, 255.0, depth_range)?,
+            CapturePoses::U16(p) => solve(a, dir, &board, &m.patterns, &p, 65535.0, depth_range)?,
+        }
+    } else {
+        anyhow::bail!(
+            "{} has no {MANIFEST_NAME} and no capture.json: expected a calibration capture folder \
+             (made by `fringecast simulate --scene calibration` or by a rig), or a capture folder \
+             whose frames are board poses (with --board)",
+            dir.display()
+        );
+    })
 }
 
 pub fn run(a: Args) -> Result<()> {
@@ -322,45 +409,14 @@ pub fn run(a: Args) -> Result<()> {
             p.display()
         );
     }
-    let result = if a.dir.join(MANIFEST_NAME).is_file() {
-        anyhow::ensure!(
-            a.manifest.is_none() && a.board.is_none(),
-            "{} has {MANIFEST_NAME}, which names the board and the patterns: --manifest and --board \
-             are for capture.json folders",
-            a.dir.display()
-        );
-        let m = read_manifest(&a.dir)?;
-        let poses = read_calib_poses(&a.dir, &m)?;
-        solve(&a, &m.board, &m.patterns, &poses, m.saturation, depth_range)?
-    } else if a.manifest.is_some() || a.dir.join(fringecast_io::capture::MANIFEST).is_file() {
-        let cap = fringecast_io::CaptureFolder::open_any(&a.dir, a.manifest.as_deref())?;
-        let board = a.board.ok_or_else(|| {
-            anyhow::anyhow!(
-                "{}: a capture.json folder does not name the board: pass --board COLSxROWS:SQUARE_MM",
-                a.dir.display()
-            )
-        })?;
-        let m = &cap.manifest;
-        anyhow::ensure!(
-            m.bayer.is_none(),
-            "{}: Bayer captures are not supported for calibration (board detection needs a \
-             monochrome camera, or images converted to grey)",
-            a.dir.display()
-        );
-        fringecast_calib::capture::check_board_patterns(&m.patterns)
-            .with_context(|| format!("the pattern set of {}", a.dir.display()))?;
-        cap.check_files()?;
-        match read_capture_poses(&cap)? {
-            CapturePoses::U8(p) => solve(&a, &board, &m.patterns, &p, 255.0, depth_range)?,
-            CapturePoses::U16(p) => solve(&a, &board, &m.patterns, &p, 65535.0, depth_range)?,
-        }
+    let result = if a.live {
+        run_live(&a, depth_range)?
     } else {
-        anyhow::bail!(
-            "{} has no {MANIFEST_NAME} and no capture.json: expected a calibration capture folder \
-             (made by `fringecast simulate --scene calibration` or by a rig), or a capture folder \
-             whose frames are board poses (with --board)",
-            a.dir.display()
-        );
+        let dir = a
+            .dir
+            .as_deref()
+            .context("expected a capture folder or --live")?;
+        from_folder(&a, dir, depth_range)?
     };
     let rep = &result.report;
     for v in &rep.views {
@@ -415,4 +471,276 @@ pub fn run(a: Args) -> Result<()> {
     }
     tracing::info!("wrote {}", a.out.display());
     Ok(())
+}
+
+#[cfg(not(feature = "rig"))]
+fn run_live(_: &Args, _: Option<DepthRange>) -> Result<fringecast_calib::CalibrationResult> {
+    anyhow::bail!(
+        "calibrate --live drives a live rig; this fringecast was built without its `rig` feature"
+    )
+}
+
+/// `calibrate --live`: collect the poses into a calibration capture folder (--keep or a
+/// temporary one), then calibrate from that folder as `calibrate DIR` does.
+#[cfg(feature = "rig")]
+fn run_live(
+    a: &Args,
+    depth_range: Option<DepthRange>,
+) -> Result<fringecast_calib::CalibrationResult> {
+    let rig_path = a.rig.as_deref().context("--live needs --rig RIG.toml")?;
+    let board = a
+        .board
+        .context("--live needs --board COLSxROWS:SQUARE_MM (the board's inner corners)")?;
+    let opts = fringecast_calib::LiveOptions {
+        poses: a.poses,
+        still_frames: a.still_frames,
+        still_rms_px: a.still_px,
+        min_change_px: a.min_change_px,
+        max_frames: a.max_frames,
+    };
+    opts.validate()?;
+    let (folder, _temp) = match &a.keep {
+        Some(k) => {
+            anyhow::ensure!(
+                a.force || !k.join(MANIFEST_NAME).exists(),
+                "{} already holds a calibration capture (pass --force to replace it)",
+                k.display()
+            );
+            std::fs::create_dir_all(k).with_context(|| format!("creating {}", k.display()))?;
+            (k.clone(), None)
+        }
+        None => {
+            let t = live::TempDir::new()?;
+            (t.0.clone(), Some(t))
+        }
+    };
+    let rig = fringecast_rig::RigFile::load(rig_path)?;
+    let manifest = live::collect(&rig, &board, &opts, &folder)?;
+    let m = read_manifest(&folder)?;
+    anyhow::ensure!(
+        m == manifest,
+        "{}: the manifest changed while calibrating",
+        folder.display()
+    );
+    let poses = read_calib_poses(&folder, &m)?;
+    solve(
+        a,
+        &folder,
+        &m.board,
+        &m.patterns,
+        &poses,
+        m.saturation,
+        depth_range,
+    )
+}
+
+#[cfg(feature = "rig")]
+mod live {
+    use std::path::{Path, PathBuf};
+    use std::time::Duration;
+
+    use anyhow::{Context, Result};
+
+    use fringecast_calib::capture::MANIFEST_NAME;
+    use fringecast_calib::live::{collect_poses, BoardSource, LiveOptions, Progress, Sequence};
+    use fringecast_calib::{BoardGeometry, CalibCapture, CalibError};
+    use fringecast_core::{PatternGroup, Plane};
+    use fringecast_rig::{FrameData, LiveRig, RigError, RigFile, SequenceOutcome, Still, SyncMode};
+
+    /// A temporary pose folder, removed when dropped.
+    pub struct TempDir(pub PathBuf);
+
+    impl TempDir {
+        pub fn new() -> Result<Self> {
+            let p = std::env::temp_dir().join(format!(
+                "fringecast-calibrate-live-{}-{}",
+                std::process::id(),
+                std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)
+                    .map(|d| d.as_nanos())
+                    .unwrap_or(0)
+            ));
+            std::fs::create_dir_all(&p).with_context(|| format!("creating {}", p.display()))?;
+            Ok(Self(p))
+        }
+    }
+
+    impl Drop for TempDir {
+        fn drop(&mut self) {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+
+    fn to_u8(f: FrameData) -> Result<Plane<u8>, String> {
+        match f {
+            FrameData::U8(p) => Ok(p),
+            FrameData::U16(_) => Err("16-bit camera frames: live calibration stores 8-bit board \
+                 images (set camera.pixel_format = \"Mono8\")"
+                .into()),
+        }
+    }
+
+    /// The rig as a board source. With a software-triggered camera a white image is one
+    /// trigger under a white still; otherwise it is the white image of a full sequence.
+    struct RigSource {
+        live: LiveRig,
+        direct: bool,
+        settle: Duration,
+        timeout: Duration,
+        reset: bool,
+        buf: Vec<FrameData>,
+    }
+
+    impl BoardSource for RigSource {
+        fn white(&mut self) -> Result<Option<Plane<u8>>, String> {
+            if self.direct {
+                self.reset = true;
+                self.live
+                    .projector
+                    .show(Still::White)
+                    .map_err(|e| e.to_string())?;
+                std::thread::sleep(self.settle);
+                self.live.camera.trigger().map_err(|e| e.to_string())?;
+                return match self.live.camera.next_frame(self.timeout) {
+                    Ok(f) => to_u8(f.data).map(Some),
+                    Err(e @ RigError::Timeout { .. }) => {
+                        tracing::warn!("{e}");
+                        Ok(None)
+                    }
+                    Err(e) => Err(e.to_string()),
+                };
+            }
+            match self.live.next_sequence(&mut self.buf) {
+                Ok(SequenceOutcome::Good(_)) => match self.buf.first() {
+                    Some(f) => to_u8(f.clone()).map(Some),
+                    None => Ok(None),
+                },
+                Ok(_) => Ok(None),
+                Err(e) => Err(e.to_string()),
+            }
+        }
+
+        fn sequence(&mut self) -> Result<Sequence, String> {
+            if std::mem::take(&mut self.reset) {
+                // the white images were taken past the sequencer: drain before the next run
+                self.live.sequencer.reset();
+            }
+            match self
+                .live
+                .next_sequence(&mut self.buf)
+                .map_err(|e| e.to_string())?
+            {
+                SequenceOutcome::Good(_) => {
+                    let mut imgs = self
+                        .buf
+                        .drain(..)
+                        .map(to_u8)
+                        .collect::<Result<Vec<_>, _>>()?;
+                    if imgs.is_empty() {
+                        return Ok(Sequence::Dropped("no images".into()));
+                    }
+                    let white = imgs.remove(0);
+                    Ok(Sequence::Images {
+                        white,
+                        fringes: imgs,
+                    })
+                }
+                SequenceOutcome::Dropped(_, why) => Ok(Sequence::Dropped(why)),
+                SequenceOutcome::Stalled(e) => {
+                    Ok(Sequence::Dropped(format!("camera stalled: {e}")))
+                }
+            }
+        }
+    }
+
+    /// Collect the poses from the rig into `folder` (pose_NN/img_KK.png, then
+    /// calib_capture.json) and return the manifest.
+    pub fn collect(
+        rig: &RigFile,
+        board: &BoardGeometry,
+        opts: &LiveOptions,
+        folder: &Path,
+    ) -> Result<CalibCapture> {
+        let (pw, ph) = (
+            rig.calibration.projector.width,
+            rig.calibration.projector.height,
+        );
+        let fringes = fringecast_sim::board::calibration_patterns(pw, ph);
+        let mut sequence = fringes.clone();
+        sequence.groups.insert(0, PatternGroup::White);
+        let mut board_rig = rig.clone();
+        board_rig.patterns = sequence;
+        let live = LiveRig::open(&board_rig)
+            .with_context(|| format!("opening the rig of {}", rig.path.display()))?;
+        let sync = live.sequencer.options().clone();
+        tracing::info!(
+            "live calibration on {}: {} poses of the {}×{} board, {} images each",
+            rig.path.display(),
+            opts.poses,
+            board.pattern_size().0,
+            board.pattern_size().1,
+            1 + fringes.image_count()
+        );
+        let mut src = RigSource {
+            direct: sync.mode == SyncMode::Software,
+            settle: sync.settle,
+            timeout: sync.timeout,
+            live,
+            reset: false,
+            buf: Vec::new(),
+        };
+        let pb = crate::progress::bar(opts.poses as u64, "poses");
+        let mut names = Vec::new();
+        let mut size = None;
+        let frames = collect_poses(
+            &mut src,
+            board,
+            opts,
+            &mut |i, p| {
+                let name = format!("pose_{i:02}");
+                let dir = folder.join(&name);
+                if dir.exists() {
+                    std::fs::remove_dir_all(&dir)
+                        .map_err(|e| CalibError::File(format!("{}: {e}", dir.display())))?;
+                }
+                std::fs::create_dir(&dir)
+                    .map_err(|e| CalibError::File(format!("{}: {e}", dir.display())))?;
+                for (k, img) in std::iter::once(&p.white).chain(&p.fringes).enumerate() {
+                    fringecast_io::image::write_grey8(&dir.join(CalibCapture::image_name(k)), img)
+                        .map_err(|e| CalibError::File(e.to_string()))?;
+                }
+                size = Some(p.white.size());
+                names.push(name);
+                Ok(())
+            },
+            &mut |p| {
+                match p {
+                    Progress::Taken { .. } => {
+                        pb.inc(1);
+                        tracing::info!("{p}");
+                    }
+                    Progress::Moved { .. }
+                    | Progress::Dropped { .. }
+                    | Progress::TooSimilar { .. } => tracing::info!("{p}"),
+                    _ => tracing::debug!("{p}"),
+                }
+                pb.set_message(p.to_string());
+            },
+        );
+        pb.finish_and_clear();
+        let frames = frames?;
+        let (w, h) = size.context("no pose collected")?;
+        tracing::info!(
+            "{} poses collected from {frames} white images; {:?}",
+            names.len(),
+            src.live.stats()
+        );
+        let manifest = CalibCapture::new(w, h, *board, fringes, names);
+        manifest.validate()?;
+        fringecast_io::output::write_file(
+            &folder.join(MANIFEST_NAME),
+            serde_json::to_string_pretty(&manifest)?.as_bytes(),
+        )?;
+        Ok(manifest)
+    }
 }
