@@ -19,7 +19,12 @@ python3 - "$T" "$W" "$H" <<'PY'
 import json, sys
 t, w, h = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
 c = json.load(open(f"{t}/sim/rig.json"))
-c["projector"]["width"], c["projector"]["height"] = w, h
+p = c["projector"]
+# the projector scaled to the screen (same field of view, principal point in the same place)
+sx, sy = w / p["width"], h / p["height"]
+p["cx"], p["cy"] = (p["cx"] + 0.5) * sx - 0.5, (p["cy"] + 0.5) * sy - 0.5
+p["fx"], p["fy"] = p["fx"] * sx, p["fy"] * sx
+p["width"], p["height"] = w, h
 json.dump(c, open(f"{t}/calibration.json", "w"))
 PY
 rig() {
@@ -29,6 +34,7 @@ periods = [16.0, 256.0]
 [projector]
 kind = "window"
 display = ":$N"
+levels = [8, 247]
 [camera]
 kind = "ffmpeg"
 format = "x11grab"

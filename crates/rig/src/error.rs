@@ -32,6 +32,8 @@ pub enum RigError {
     Core(#[from] fringecast_core::CoreError),
     #[error(transparent)]
     Phase(#[from] fringecast_phase::PhaseError),
+    #[error(transparent)]
+    Files(#[from] fringecast_io::IoError),
     #[error("{path}: {source}")]
     Io {
         path: String,

@@ -18,6 +18,7 @@
 //! for tests ([`emulated`]). The rig file ([`rigfile`], `docs/rig-file.md`) names which.
 
 pub mod camera;
+pub mod capture;
 pub mod config;
 pub mod emulated;
 pub mod error;
@@ -25,6 +26,7 @@ pub mod inject;
 pub mod live;
 pub mod projector;
 pub mod rigfile;
+pub mod source;
 pub mod sync;
 
 pub use camera::aravis::AravisCamera;

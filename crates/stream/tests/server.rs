@@ -185,8 +185,9 @@ async fn init_message_and_lowlatency_frames_rebuild_3d() {
     );
     let (h, _) = get(addr, "/nope", None).await;
     assert!(h.starts_with("HTTP/1.1 404"), "{h}");
+    // traversal is refused by the guard before any route (tests/security.rs)
     let (h, _) = get(addr, "/hls/sphere/../../etc/passwd", None).await;
-    assert!(h.starts_with("HTTP/1.1 404"), "{h}");
+    assert!(h.starts_with("HTTP/1.1 400"), "{h}");
     drop(stream);
 }
 

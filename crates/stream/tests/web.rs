@@ -61,10 +61,13 @@ async fn viewer_page_and_assets() {
         }
         None => assert!(page.contains("npm run build"), "placeholder page: {page}"),
     }
-    for bad in ["/app/nope.js", "/app/../Cargo.toml", "/app/"] {
+    for bad in ["/app/nope.js", "/app/"] {
         let (h, _) = get(addr, bad).await;
         assert!(h.starts_with("http/1.1 404"), "{bad}: {h}");
     }
+    // traversal is refused by the guard before any route (tests/security.rs)
+    let (h, _) = get(addr, "/app/../Cargo.toml").await;
+    assert!(h.starts_with("http/1.1 400"), "/app/../Cargo.toml: {h}");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
