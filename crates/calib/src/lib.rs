@@ -77,9 +77,9 @@ pub use correspondence::DecodeOptions;
 pub use detect::CornerRefinement;
 pub use error::CalibError;
 pub use file::{CalibrationFile, FringeInfo};
-pub use load::{capture_calibration, read_any_calibration};
+pub use load::{capture_calibration, read_any_calibration, read_any_calibration_with};
 pub use solve::{
     calibrate, CalibrateOptions, CalibrationReport, CalibrationResult, DistortionModel, View,
     ViewReport,
 };
-pub use yaml::{from_opencv_yaml, to_opencv_yaml};
+pub use yaml::{from_opencv_yaml, from_opencv_yaml_with, to_opencv_yaml, YamlImport};

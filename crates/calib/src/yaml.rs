@@ -28,11 +28,24 @@
 //!
 //! # Accepted on import
 //!
-//! The keys above, or the common alternatives: `camera_matrix`/`cameraMatrix1`/`M1` for `K1`,
-//! `dist_coeffs`/`distortion_coefficients`/`distCoeffs1` for `D1`, `projector_matrix`/
-//! `cameraMatrix2`/`M2` for `K2`, `projector_dist_coeffs`/`distCoeffs2` for `D2`; `R` may be a
-//! 3×1 rotation vector (Rodrigues); sizes as `*_width`/`*_height` pairs or as
-//! `image_size`/`imageSize`/`camera_size` and `projector_size` sequences `[w, h]`.
+//! The keys above, or the common alternatives ([`ROLES`]):
+//!
+//! | role | keys tried |
+//! | --- | --- |
+//! | `camera_matrix` | `K1`, `camera_matrix`, `cameraMatrix1`, `M1`, `cam_K`, `Kc` |
+//! | `camera_distortion` | `D1`, `dist_coeffs`, `distortion_coefficients`, `distCoeffs1`, `cam_kc`, `kc` |
+//! | `projector_matrix` | `K2`, `projector_matrix`, `cameraMatrix2`, `M2`, `proj_K`, `Kp` |
+//! | `projector_distortion` | `D2`, `projector_dist_coeffs`, `projector_distortion_coefficients`, `distCoeffs2`, `proj_kc`, `kp` |
+//! | `rotation` | `R`, `rotation` (3×3, or a 3-vector: Rodrigues) |
+//! | `translation` | `T`, `translation` |
+//! | `camera_size` | `camera_width` + `camera_height`, or `image_size`, `imageSize`, `camera_size`, `cam_size` as `[w, h]` |
+//! | `projector_size` | `projector_width` + `projector_height`, or `projector_size`, `projectorSize`, `proj_size` |
+//!
+//! Other spellings (e.g. a rig file with `M4`/`D4` for the projector and `Rlp`/`Tlp` for its
+//! pose) are mapped with [`YamlImport::keys`] (the command line's `--keys
+//! projector_matrix=M4,projector_distortion=D4,rotation=Rlp,translation=Tlp`); sizes missing
+//! from the file come from [`YamlImport::camera_size`]/`projector_size`. A file missing several
+//! keys is refused with all of them named.
 //! Distortion vectors of 4, 5, 8, 12 or 14 coefficients are accepted when every term past
 //! `k3` is zero (the rational and thin-prism models are not supported). Matrices of `float`
 //! or `double` are accepted.
@@ -244,8 +257,118 @@ fn camera(
     })
 }
 
+/// Which FileStorage key names each role of a calibration, beyond the built-in spellings
+/// (tried first), and the image sizes to use when the file has none.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct YamlImport {
+    /// `(role, key)` pairs; roles are those of [`ROLES`].
+    pub keys: Vec<(String, String)>,
+    /// Camera image size when the file has none.
+    pub camera_size: Option<(usize, usize)>,
+    /// Projector image size when the file has none.
+    pub projector_size: Option<(usize, usize)>,
+}
+
+/// The roles of an imported calibration and their built-in key spellings (the table of
+/// `docs/calibration-import.md`): OpenCV `stereoCalibrate` names, fringecast's own, the
+/// `camera_matrix`/`distortion_coefficients` of OpenCV's calibration sample, `M1`/`D1`/`M2`/`D2`
+/// of the stereo sample, and `cam_K`/`cam_kc`/`proj_K`/`proj_kc` of Moreno & Taubin's
+/// scan3d-capture.
+pub const ROLES: &[(&str, &[&str])] = &[
+    (
+        "camera_matrix",
+        &["K1", "camera_matrix", "cameraMatrix1", "M1", "cam_K", "Kc"],
+    ),
+    (
+        "camera_distortion",
+        &[
+            "D1",
+            "dist_coeffs",
+            "distortion_coefficients",
+            "distCoeffs1",
+            "cam_kc",
+            "kc",
+        ],
+    ),
+    (
+        "projector_matrix",
+        &[
+            "K2",
+            "projector_matrix",
+            "cameraMatrix2",
+            "M2",
+            "proj_K",
+            "Kp",
+        ],
+    ),
+    (
+        "projector_distortion",
+        &[
+            "D2",
+            "projector_dist_coeffs",
+            "projector_distortion_coefficients",
+            "distCoeffs2",
+            "proj_kc",
+            "kp",
+        ],
+    ),
+    ("rotation", &["R", "rotation"]),
+    ("translation", &["T", "translation"]),
+    (
+        "camera_size",
+        &["image_size", "imageSize", "camera_size", "cam_size"],
+    ),
+    (
+        "projector_size",
+        &["projector_size", "projectorSize", "proj_size"],
+    ),
+];
+
+impl YamlImport {
+    /// Parse a `role=key,role=key` mapping (the command line's `--keys`); unknown roles are
+    /// errors naming the roles.
+    pub fn parse_keys(text: &str) -> Result<Vec<(String, String)>, CalibError> {
+        let mut out = Vec::new();
+        for part in text.split(',').map(str::trim).filter(|p| !p.is_empty()) {
+            let Some((role, key)) = part.split_once('=') else {
+                return Err(CalibError::Yaml(format!(
+                    "--keys: {part:?} is not role=key"
+                )));
+            };
+            let (role, key) = (role.trim(), key.trim());
+            if !ROLES.iter().any(|(r, _)| *r == role) || key.is_empty() {
+                return Err(CalibError::Yaml(format!(
+                    "--keys: unknown role {role:?} (expected one of {})",
+                    ROLES.iter().map(|(r, _)| *r).collect::<Vec<_>>().join(", ")
+                )));
+            }
+            out.push((role.to_string(), key.to_string()));
+        }
+        Ok(out)
+    }
+
+    fn names(&self, role: &str) -> Vec<String> {
+        let mut v: Vec<String> = self
+            .keys
+            .iter()
+            .filter(|(r, _)| r == role)
+            .map(|(_, k)| k.clone())
+            .collect();
+        if let Some((_, b)) = ROLES.iter().find(|(r, _)| *r == role) {
+            v.extend(b.iter().map(|s| s.to_string()));
+        }
+        v
+    }
+}
+
 /// Read a calibration from OpenCV FileStorage text (YAML or XML; see the module docs).
 pub fn from_opencv_yaml(text: &str) -> Result<Calibration, CalibError> {
+    from_opencv_yaml_with(text, &YamlImport::default())
+}
+
+/// [`from_opencv_yaml`] with extra key names and fallback sizes. Every missing key is named
+/// in one error.
+pub fn from_opencv_yaml_with(text: &str, opts: &YamlImport) -> Result<Calibration, CalibError> {
     if text.len() > MAX_YAML_BYTES {
         return Err(CalibError::Yaml(format!(
             "{} bytes, expected at most {MAX_YAML_BYTES}",
@@ -273,41 +396,88 @@ pub fn from_opencv_yaml(text: &str) -> Result<Calibration, CalibError> {
     if !fs.is_opened().map_err(cv("FileStorage::isOpened"))? {
         return Err(CalibError::Yaml("cannot parse the text".into()));
     }
-    let cam_size = size(
-        &fs,
+    let names = |role: &str| opts.names(role);
+    fn refs(v: &[String]) -> Vec<&str> {
+        v.iter().map(String::as_str).collect()
+    }
+    // every missing key at once
+    let mut missing = Vec::new();
+    for role in [
+        "camera_matrix",
+        "camera_distortion",
+        "projector_matrix",
+        "projector_distortion",
+        "rotation",
+        "translation",
+    ] {
+        let n = names(role);
+        if node(&fs, &refs(&n))?.is_none() {
+            missing.push(format!("{} ({role})", n.join(" / ")));
+        }
+    }
+    let sized = |wh: [&str; 2], role: &str, fallback: Option<(usize, usize)>, what: &str| {
+        let n = names(role);
+        match size(&fs, wh, &refs(&n), what) {
+            Ok(s) => Ok(Some(s)),
+            Err(e) => match fallback {
+                Some(s) => Ok(Some(s)),
+                None if node(&fs, &refs(&n)).ok().flatten().is_some() => Err(e),
+                None => Ok(None),
+            },
+        }
+    };
+    let cam_size = sized(
         ["camera_width", "camera_height"],
-        &["image_size", "imageSize", "camera_size"],
+        "camera_size",
+        opts.camera_size,
         "camera",
     )?;
-    let proj_size = size(
-        &fs,
+    let proj_size = sized(
         ["projector_width", "projector_height"],
-        &["projector_size", "projectorSize"],
+        "projector_size",
+        opts.projector_size,
         "projector",
     )?;
-    let k1 = matrix(&fs, &["K1", "camera_matrix", "cameraMatrix1", "M1"])?;
-    let d1 = matrix(
-        &fs,
-        &[
-            "D1",
-            "dist_coeffs",
-            "distortion_coefficients",
-            "distCoeffs1",
-        ],
-    )?;
-    let cam = camera(k1, d1, cam_size, "camera (K1)")?;
-    let k2 = matrix(&fs, &["K2", "projector_matrix", "cameraMatrix2", "M2"])?;
-    let d2 = matrix(
-        &fs,
-        &[
-            "D2",
-            "projector_dist_coeffs",
-            "projector_distortion_coefficients",
-            "distCoeffs2",
-        ],
-    )?;
+    if cam_size.is_none() {
+        missing.push(format!(
+            "the camera image size (camera_width and camera_height, or {} as [width, height]; \
+             or give --camera-size)",
+            names("camera_size").join(" / ")
+        ));
+    }
+    if proj_size.is_none() {
+        missing.push(format!(
+            "the projector image size (projector_width and projector_height, or {} as [width, \
+             height]; or give --projector-size)",
+            names("projector_size").join(" / ")
+        ));
+    }
+    // a camera that is there is checked first (its own errors are more specific)
+    let cam_here = !missing
+        .iter()
+        .any(|m| m.ends_with("(camera_matrix)") || m.ends_with("(camera_distortion)"));
+    let cam = match cam_size {
+        Some(size) if cam_here => {
+            let k1 = matrix(&fs, &refs(&names("camera_matrix")))?;
+            let d1 = matrix(&fs, &refs(&names("camera_distortion")))?;
+            Some(camera(k1, d1, size, "camera (K1)")?)
+        }
+        _ => None,
+    };
+    if !missing.is_empty() {
+        return Err(CalibError::Yaml(format!(
+            "missing {} (name other keys with --keys role=key,…)",
+            missing.join("; ")
+        )));
+    }
+    let Some(cam) = cam else {
+        return Err(CalibError::Yaml("missing the camera".into()));
+    };
+    let proj_size = proj_size.unwrap_or((0, 0));
+    let k2 = matrix(&fs, &refs(&names("projector_matrix")))?;
+    let d2 = matrix(&fs, &refs(&names("projector_distortion")))?;
     let proj = camera(k2, d2, proj_size, "projector (K2)")?;
-    let (r, rr, rc) = matrix(&fs, &["R", "rotation"])?;
+    let (r, rr, rc) = matrix(&fs, &refs(&names("rotation")))?;
     let rotation = match (rr, rc) {
         (3, 3) => [[r[0], r[1], r[2]], [r[3], r[4], r[5]], [r[6], r[7], r[8]]],
         (3, 1) | (1, 3) => fringecast_core::rotation_from_rodrigues([r[0], r[1], r[2]]),
@@ -317,7 +487,7 @@ pub fn from_opencv_yaml(text: &str) -> Result<Calibration, CalibError> {
             )))
         }
     };
-    let (t, tr, tc) = matrix(&fs, &["T", "translation"])?;
+    let (t, tr, tc) = matrix(&fs, &refs(&names("translation")))?;
     if t.len() != 3 || !(tr == 1 || tc == 1) {
         return Err(CalibError::Yaml(format!(
             "T is {tr}×{tc}, expected a 3-vector"
@@ -449,6 +619,58 @@ T: !!opencv-matrix\n   rows: 1\n   cols: 3\n   dt: d\n   data: [ -200., 0., 60. 
         );
         assert_eq!(c.extrinsics.translation, [-200.0, 0.0, 60.0]);
         assert_eq!(c.depth_range, None);
+    }
+
+    #[test]
+    fn other_key_spellings_are_mapped_all_missing_keys_named_and_sizes_given() {
+        let m = |name: &str, r: i32, c: i32, data: &str| {
+            format!("{name}: !!opencv-matrix\n   rows: {r}\n   cols: {c}\n   dt: d\n   data: [ {data} ]\n")
+        };
+        let text = format!(
+            "%YAML:1.0\n---\n{}{}{}{}{}{}",
+            m("M1", 3, 3, "1500., 0., 319.5, 0., 1500., 239.5, 0., 0., 1."),
+            m("D1", 1, 5, "-0.1, 0.05, 0., 0., 0."),
+            m("M4", 3, 3, "2100., 0., 569.5, 0., 2100., 455.5, 0., 0., 1."),
+            m("D4", 1, 5, "0., 0., 0., 0., 0."),
+            m("Rlp", 3, 1, "0., -0.3, 0."),
+            m("Tlp", 3, 1, "-200., 0., 60."),
+        );
+        // without a mapping: every missing role at once, and both sizes
+        let e = from_opencv_yaml(&text).unwrap_err().to_string();
+        for want in [
+            "(projector_matrix)",
+            "(projector_distortion)",
+            "(rotation)",
+            "(translation)",
+            "camera image size",
+            "--camera-size",
+            "--keys",
+        ] {
+            assert!(e.contains(want), "{want} not in {e}");
+        }
+        assert!(!e.contains("(camera_matrix)"), "{e}");
+        let opts = YamlImport {
+            keys: YamlImport::parse_keys(
+                "projector_matrix=M4, projector_distortion=D4,rotation=Rlp,translation=Tlp",
+            )
+            .unwrap(),
+            camera_size: Some((640, 480)),
+            projector_size: Some((1140, 912)),
+        };
+        let c = from_opencv_yaml_with(&text, &opts).unwrap();
+        assert_eq!((c.camera.width, c.camera.height), (640, 480));
+        assert_eq!((c.projector.width, c.projector.height), (1140, 912));
+        assert_eq!(c.projector.fx, 2100.0);
+        assert_eq!(c.extrinsics.translation, [-200.0, 0.0, 60.0]);
+        // sizes in the file win over the fallback
+        let sized = format!("{text}camera_width: 320\ncamera_height: 240\n");
+        let c = from_opencv_yaml_with(&sized, &opts).unwrap();
+        assert_eq!((c.camera.width, c.camera.height), (320, 240));
+        let e = YamlImport::parse_keys("lens=M4").unwrap_err().to_string();
+        assert!(
+            e.contains("unknown role") && e.contains("projector_matrix"),
+            "{e}"
+        );
     }
 
     #[test]

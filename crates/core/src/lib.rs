@@ -28,8 +28,9 @@ pub use calibration::{Calibration, DepthRange, Extrinsics};
 pub use camera::{BrownDistortion, PinholeCamera};
 pub use error::CoreError;
 pub use pattern::{
-    AxisPlan, BitOrder, CodeKind, FringeAxis, GrayCodeGroup, InverseLayout, PatternGroup,
-    PatternSet, PhaseShiftGroup, Polarity, UnwrapMethod,
+    heterodyne_beats, heterodyne_period, AxisPlan, BitOrder, CodeKind, FringeAxis, GrayCodeGroup,
+    InverseLayout, PatternGroup, PatternSet, PhaseShiftGroup, Polarity, TemporalUnwrap,
+    ThresholdSource, UnwrapMethod,
 };
 pub use plane::Plane;
 

@@ -66,6 +66,37 @@ pub struct PhaseShiftGroup {
     /// Constant phase offset `φ0` (radians) of the patterns.
     #[serde(default)]
     pub phase_offset: f64,
+    /// How the groups of this axis are unwrapped without a Gray code (`None`: automatic, see
+    /// [`TemporalUnwrap`]); every group of the axis that names one must name the same.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub unwrap: Option<TemporalUnwrap>,
+}
+
+/// Temporal (multi-frequency) phase unwrapping of the phase-shift groups along one axis
+/// without a Gray code. Sources are in `docs/capture-manifest.md`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TemporalUnwrap {
+    /// The coarsest period covers the projector; each finer order comes from the level above.
+    Hierarchical,
+    /// Multi-frequency heterodyne: differences of wrapped phases of neighbouring periods give
+    /// beat phases `1/T_ab = 1/T_a − 1/T_b`, repeated until one beat covers the projector; the
+    /// orders are then recovered from the widest beat down to the finest period.
+    Heterodyne,
+    /// Number-theoretic / exhaustive search: the order of the finest period that makes every
+    /// group's wrapped phase agree (least squares over all candidate orders).
+    NumberTheoretic,
+}
+
+impl TemporalUnwrap {
+    /// The name as written in a manifest.
+    pub fn name(self) -> &'static str {
+        match self {
+            TemporalUnwrap::Hierarchical => "hierarchical",
+            TemporalUnwrap::Heterodyne => "heterodyne",
+            TemporalUnwrap::NumberTheoretic => "number_theoretic",
+        }
+    }
 }
 
 /// The manifest form of a [`PhaseShiftGroup`] (optional fields filled in on reading).
@@ -82,6 +113,8 @@ struct PhaseShiftSpec {
     phase_offset: f64,
     #[serde(default)]
     sign: Option<i32>,
+    #[serde(default)]
+    unwrap: Option<TemporalUnwrap>,
 }
 
 impl TryFrom<PhaseShiftSpec> for PhaseShiftGroup {
@@ -107,9 +140,11 @@ impl TryFrom<PhaseShiftSpec> for PhaseShiftGroup {
                 steps,
                 shifts,
                 phase_offset: s.phase_offset,
+                unwrap: s.unwrap,
             },
             None => Self {
                 phase_offset: s.phase_offset,
+                unwrap: s.unwrap,
                 ..Self::new(s.axis, s.period, steps)
             },
         };
@@ -144,6 +179,7 @@ impl PhaseShiftGroup {
             steps,
             shifts,
             phase_offset: 0.0,
+            unwrap: None,
         }
     }
 
@@ -303,12 +339,38 @@ pub enum Polarity {
     WhiteIsZero,
 }
 
+/// Where the decision level of a code bit without inverse images comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ThresholdSource {
+    /// The midpoint of the set's white and black reference images (per pixel).
+    #[default]
+    References,
+    /// The per-pixel mean `I′` of the coarsest phase-shift group along the code's axis (any
+    /// axis when the code's has none).
+    PhaseMean,
+    /// `I′ ± I″` of that phase group as the pixel's white and black levels: the decision level
+    /// is their midpoint `I′`, and the white − black contrast `2I″` is tested like the
+    /// references' (`min_contrast`).
+    PhaseEnvelope,
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
+}
+
+fn is_default_threshold(v: &ThresholdSource) -> bool {
+    *v == ThresholdSource::References
+}
+
 /// Gray-code stripes: `bits` images (plus inverses) coding the index `j` of the cell of
 /// `cell_width` projector pixels that contains the coordinate `c` along `axis`.
 ///
-/// Cell `j` covers the projector coordinates `[j·W − ½, (j+1)·W − ½)` (the pixels `j·W …
-/// j·W + W − 1` for an integer width `W`), so the first cell starts at the left (top) edge of
-/// the projector's first pixel. The cell index is clamped to `0 … 2^bits − 1`.
+/// Cell `j` covers the projector coordinates `[j·W − ½ + o, (j+1)·W − ½ + o)` (the pixels
+/// `j·W … j·W + W − 1` for an integer width `W` and offset `o = 0`), so with `o = 0` the first
+/// cell starts at the left (top) edge of the projector's first pixel; a *shifted* Gray code
+/// (cell edges half a cell away from the phase wraps) has `o = −W/2`. The cell index is
+/// clamped to `0 … 2^bits − 1`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct GrayCodeGroup {
@@ -329,6 +391,14 @@ pub struct GrayCodeGroup {
     /// set's white and black reference images.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub threshold: Option<f64>,
+    /// Without inverse images and without `threshold`: where the per-pixel decision level
+    /// comes from (default: the white and black references).
+    #[serde(default, skip_serializing_if = "is_default_threshold")]
+    pub threshold_from: ThresholdSource,
+    /// Shift `o` of the cell grid in projector pixels, `−W < o ≤ 0` (shifted Gray code:
+    /// `−W/2`); default 0.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub offset: f64,
 }
 
 impl GrayCodeGroup {
@@ -343,6 +413,8 @@ impl GrayCodeGroup {
             inverse: InverseLayout::Interleaved,
             polarity: Polarity::WhiteIsOne,
             threshold: None,
+            threshold_from: ThresholdSource::References,
+            offset: 0.0,
         }
     }
 
@@ -359,9 +431,22 @@ impl GrayCodeGroup {
         1u64 << self.bits.min(40)
     }
 
-    /// The projector pixels the code covers along its axis, `2^bits · cell_width`.
+    /// The projector pixels the code covers along its axis from the projector's first pixel,
+    /// `2^bits · cell_width + offset`.
     pub fn coverage(&self) -> f64 {
-        self.cells() as f64 * self.cell_width
+        self.cells() as f64 * self.cell_width + self.offset
+    }
+
+    /// The left (top) edge of cell `j`, `j·W − ½ + o`.
+    #[inline]
+    pub fn cell_start(&self, j: i64) -> f64 {
+        j as f64 * self.cell_width - 0.5 + self.offset
+    }
+
+    /// The centre of cell `j`, `(j + ½)·W − ½ + o`.
+    #[inline]
+    pub fn cell_centre(&self, j: u32) -> f64 {
+        (j as f64 + 0.5) * self.cell_width - 0.5 + self.offset
     }
 
     /// Image `k` of the group: `(p, inverse)`, where bit `p` has weight `2^p` in the code word
@@ -408,7 +493,7 @@ impl GrayCodeGroup {
     /// The cell containing coordinate `c` (clamped to the code's cells).
     #[inline]
     pub fn cell_of(&self, c: f64) -> u32 {
-        let j = ((c + 0.5) / self.cell_width).floor();
+        let j = ((c + 0.5 - self.offset) / self.cell_width).floor();
         j.clamp(0.0, (self.cells() - 1) as f64) as u32
     }
 
@@ -438,6 +523,27 @@ impl GrayCodeGroup {
                 self.cell_width
             )));
         }
+        if !(self.offset.is_finite() && self.offset <= 0.0 && self.offset > -self.cell_width) {
+            return Err(CoreError::Pattern(format!(
+                "gray_code offset is {}, expected −cell_width < offset ≤ 0 (cell 0 must start at \
+                 or before the projector's first pixel; a code shifted by +s is described as \
+                 offset s − cell_width, with cells covering the projector)",
+                self.offset
+            )));
+        }
+        if self.threshold.is_some() && self.threshold_from != ThresholdSource::References {
+            return Err(CoreError::Pattern(
+                "gray_code has both a fixed threshold and threshold_from: give one".into(),
+            ));
+        }
+        if self.threshold_from != ThresholdSource::References && self.inverse != InverseLayout::None
+        {
+            return Err(CoreError::Pattern(
+                "gray_code has inverse images and threshold_from: bits are decided against the \
+                 inverse images, so leave threshold_from out"
+                    .into(),
+            ));
+        }
         if let Some(t) = self.threshold {
             if !t.is_finite() {
                 return Err(CoreError::Pattern(
@@ -462,12 +568,52 @@ pub enum UnwrapMethod {
     /// The coarsest period covers the projector (one fringe), each finer group takes its
     /// fringe order from the one above (multi-frequency hierarchical unwrapping).
     Hierarchical,
+    /// Multi-frequency heterodyne: beat phases of neighbouring periods, repeated until one beat
+    /// covers the projector (see [`heterodyne_beats`]).
+    Heterodyne,
+    /// The order of the finest period found by searching every candidate for the one on which
+    /// all groups agree (number-theoretic / exhaustive temporal unwrapping).
+    NumberTheoretic,
     /// The Gray code gives the fringe order of the coarsest phase group, then hierarchical.
-    /// `aligned`: cell width = period (code edges on the fringe wraps: half-period edge
-    /// correction); otherwise the cell is at most half the period (plain rounding).
+    /// `aligned`: cell width = period (the code alone is not redundant: the decoder's spatial
+    /// order check repairs misreads next to code edges); otherwise the cell is at most half the
+    /// period (plain rounding, every pixel checked against the code).
     GrayCode { aligned: bool },
     /// A Gray code alone: the coordinate is the centre of the decoded cell.
     CodeOnly,
+}
+
+/// The beat frequencies (1/px, signed) of multi-frequency heterodyne unwrapping: row 0 holds
+/// `1/T_i` for the periods sorted from fine to coarse, row `ℓ` the differences of neighbouring
+/// entries of row `ℓ − 1` (`ν_i − ν_{i+1}`), up to the single top beat. The wrapped beat
+/// phase of an entry is the same difference of wrapped phases, so it is the phase of a fringe
+/// of period `1/|ν|`; the top beat must cover the projector.
+pub fn heterodyne_beats(periods_fine_to_coarse: &[f64]) -> Vec<Vec<f64>> {
+    let mut rows = vec![periods_fine_to_coarse
+        .iter()
+        .map(|t| 1.0 / t)
+        .collect::<Vec<f64>>()];
+    while rows.last().is_some_and(|r| r.len() > 1) {
+        let r = rows
+            .last()
+            .map(|r| r.windows(2).map(|w| w[0] - w[1]).collect());
+        if let Some(r) = r {
+            rows.push(r);
+        }
+    }
+    rows
+}
+
+/// The period (px) of the top heterodyne beat of `periods` (any order), `∞` for equal
+/// neighbours' differences that cancel.
+pub fn heterodyne_period(periods: &[f64]) -> f64 {
+    let mut p: Vec<f64> = periods.to_vec();
+    p.sort_by(f64::total_cmp);
+    let rows = heterodyne_beats(&p);
+    rows.last()
+        .and_then(|r| r.first())
+        .map(|v| 1.0 / v.abs())
+        .unwrap_or(0.0)
 }
 
 /// The groups that give one axis's absolute coordinate.
@@ -560,8 +706,20 @@ impl PatternSet {
         let refs = self.reference_offsets();
         for (i, g) in self.groups.iter().enumerate() {
             if let PatternGroup::GrayCode(c) = g {
+                if c.threshold_from != ThresholdSource::References
+                    && !self
+                        .groups
+                        .iter()
+                        .any(|g| matches!(g, PatternGroup::PhaseShift(_)))
+                {
+                    return Err(CoreError::Pattern(format!(
+                        "group {i} (gray_code) takes its threshold from a phase-shift group \
+                         (threshold_from), but the set has none"
+                    )));
+                }
                 if c.inverse == InverseLayout::None
                     && c.threshold.is_none()
+                    && c.threshold_from == ThresholdSource::References
                     && (refs.0.is_none() || refs.1.is_none())
                 {
                     return Err(CoreError::Pattern(format!(
@@ -698,16 +856,64 @@ impl PatternSet {
             }
         } else {
             let coarsest = phases[0].1.period;
-            if coarsest < extent as f64 {
-                return Err(CoreError::Pattern(format!(
-                    "the coarsest {name} period is {coarsest} px, shorter than the projector's \
-                     {extent} px along {name}, and there is no {name} gray_code: the fringe order \
-                     is ambiguous (add a group with a period of at least {extent} px or a Gray \
-                     code; or, with exactly two groups along one axis, reconstruct with a \
-                     calibration, which unwraps by the geometric constraint)"
-                )));
+            let mut named: Option<TemporalUnwrap> = None;
+            for (_, g) in &phases {
+                if let Some(u) = g.unwrap {
+                    if named.is_some_and(|n| n != u) {
+                        return Err(CoreError::Pattern(format!(
+                            "the {name} phase_shift groups name different unwrap methods ({} and \
+                             {}): give one for the axis",
+                            named.map(TemporalUnwrap::name).unwrap_or(""),
+                            u.name()
+                        )));
+                    }
+                    named = Some(u);
+                }
             }
-            UnwrapMethod::Hierarchical
+            let periods: Vec<f64> = phases.iter().map(|(_, g)| g.period).collect();
+            let beat = if periods.len() >= 2 {
+                heterodyne_period(&periods)
+            } else {
+                0.0
+            };
+            let covers = coarsest >= extent as f64;
+            match named {
+                Some(TemporalUnwrap::Hierarchical) | None if covers => UnwrapMethod::Hierarchical,
+                None if beat >= extent as f64 => UnwrapMethod::Heterodyne,
+                Some(TemporalUnwrap::Heterodyne) => {
+                    if periods.len() < 2 || beat < extent as f64 {
+                        return Err(CoreError::Pattern(format!(
+                            "\"unwrap\": \"heterodyne\" along {name}: the top beat period of \
+                             the {name} periods {periods:?} is {beat:.1} px, shorter than the \
+                             projector's {extent} px (expected periods whose successive beats \
+                             1/|1/T_a − 1/T_b| reach the extent, e.g. fringe counts 64, 58, 53 \
+                             across it)"
+                        )));
+                    }
+                    UnwrapMethod::Heterodyne
+                }
+                Some(TemporalUnwrap::NumberTheoretic) => {
+                    if periods.len() < 2 {
+                        return Err(CoreError::Pattern(format!(
+                            "\"unwrap\": \"number_theoretic\" along {name} needs at least two \
+                             phase_shift groups"
+                        )));
+                    }
+                    UnwrapMethod::NumberTheoretic
+                }
+                _ => {
+                    return Err(CoreError::Pattern(format!(
+                        "the coarsest {name} period is {coarsest} px, shorter than the projector's \
+                         {extent} px along {name}, and there is no {name} gray_code: the fringe order \
+                         is ambiguous (add a group with a period of at least {extent} px or a Gray \
+                         code; periods whose heterodyne beat covers the projector (theirs is \
+                         {beat:.1} px) unwrap with \"unwrap\": \"heterodyne\", and \
+                         \"unwrap\": \"number_theoretic\" searches the orders; or, with exactly \
+                         two groups along one axis, reconstruct with a calibration, which unwraps \
+                         by the geometric constraint)"
+                    )));
+                }
+            }
         };
         Ok(Some(AxisPlan {
             axis,

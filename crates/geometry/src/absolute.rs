@@ -3,14 +3,20 @@
 //! number of periods), or a Gray code alone (see `fringecast_phase::correspondence`).
 //!
 //! Per frame: the correspondence decoder gives the absolute projector coordinate `c`
-//! (projector pixels) along the triangulation axis (`x` when the set encodes it, else `y`) per
-//! camera pixel; the mask is eroded like the two-frequency pipeline's; each valid pixel's
-//! depth comes from the same [`TriangulationMaps`] (mm, camera frame, OpenCV axes).
+//! (projector pixels) along the triangulation axis per camera pixel; the mask is eroded like
+//! the two-frequency pipeline's; each valid pixel's depth comes from the same
+//! [`TriangulationMaps`] (mm, camera frame, OpenCV axes), and points outside the
+//! calibration's depth range (±2 % of it) are dropped and counted (`FrameStats::out_of_range`).
+//!
+//! **Triangulation axis.** When the set encodes both axes the coordinate is chosen from the
+//! calibration ([`axis_sensitivity`]): the one whose projector coordinate moves more per
+//! millimetre of depth (so a pixel of coordinate error moves the point least). A rig whose
+//! baseline is vertical triangulates with `y`. `SensorConfig::axis` forces one.
 
 use std::f64::consts::PI;
 
 use fringecast_core::{Calibration, CfaPattern, FringeAxis, PatternGroup, PatternSet};
-use fringecast_phase::correspondence::{Correspondence, DecodeConfig, Decoder};
+use fringecast_phase::correspondence::{Correspondence, DecodeConfig, Decoder, ManifestWarning};
 use fringecast_phase::demosaic::{demosaic_mhc, grey_to_rgb};
 use fringecast_phase::Sample;
 
@@ -36,13 +42,55 @@ pub struct AbsoluteReconstructor {
     mask: Vec<u8>,
     mask_tmp: Vec<u8>,
     image_count: usize,
+    /// `[x, y]` projector pixels per mm of depth (0 for an axis the set does not encode).
+    sensitivity: [f64; 2],
+    /// Depths kept (mm), from the calibration's depth range.
+    z_keep: Option<(f32, f32)>,
+    warnings: Vec<ManifestWarning>,
+}
+
+/// How many projector pixels the coordinate along each axis (`[x, y]`) moves per millimetre
+/// of depth, averaged over a 5 × 5 grid of camera pixels at the middle of the calibration's
+/// depth range (or at five baselines when it has none). The larger, the better conditioned
+/// the triangulation with that coordinate.
+pub fn axis_sensitivity(calib: &Calibration) -> [f64; 2] {
+    let z = calib
+        .depth_range
+        .map(|d| 0.5 * (d.z_min + d.z_max))
+        .unwrap_or(5.0 * calib.extrinsics.baseline().max(1.0));
+    let cam = &calib.camera;
+    let mut acc = [0.0f64; 2];
+    let mut n = 0;
+    for gy in 0..5 {
+        for gx in 0..5 {
+            let u = (gx as f64 + 0.5) / 5.0 * cam.width as f64 - 0.5;
+            let v = (gy as f64 + 0.5) / 5.0 * cam.height as f64 - 0.5;
+            let Some((x, y)) = cam.pixel_to_normalized(u, v) else {
+                continue;
+            };
+            let at = |z: f64| {
+                calib
+                    .projector
+                    .project(calib.extrinsics.apply([x * z, y * z, z]))
+            };
+            if let (Some(a), Some(b)) = (at(z - 0.5), at(z + 0.5)) {
+                acc[0] += (b.0 - a.0).abs();
+                acc[1] += (b.1 - a.1).abs();
+                n += 1;
+            }
+        }
+    }
+    if n == 0 {
+        return [0.0, 0.0];
+    }
+    [acc[0] / n as f64, acc[1] / n as f64]
 }
 
 impl AbsoluteReconstructor {
     /// Build the decoder and maps. `cfg.min_amplitude`, `min_modulation`, `min_contrast`,
-    /// `min_code_contrast`, `saturation`,
-    /// `jump_fix` and `erode` apply; `z_min` and `fast` do not (no geometric constraint, no
-    /// fused path).
+    /// `min_code_contrast`, `saturation`, `jump_fix`, `erode`, `axis`, `manifest_check` and
+    /// `compensation` apply; `z_min` and `fast` do not (no geometric constraint, no fused
+    /// path).
     pub fn new(
         calib: &Calibration,
         patterns: &PatternSet,
@@ -63,15 +111,43 @@ impl AbsoluteReconstructor {
             min_code_contrast: cfg.min_code_contrast,
             saturation: cfg.saturation,
             jump_fix: cfg.jump_fix,
+            manifest_check: cfg.manifest_check,
+            compensation: cfg.compensation.clone(),
             ..DecodeConfig::default()
         };
         let decoder = Decoder::new(patterns, width, height, dc)?;
         let axes = decoder.axes();
-        let axis = if axes.contains(&FringeAxis::X) {
-            FringeAxis::X
-        } else {
-            FringeAxis::Y
+        let mut sensitivity = axis_sensitivity(calib);
+        for (k, a) in [FringeAxis::X, FringeAxis::Y].into_iter().enumerate() {
+            if !axes.contains(&a) {
+                sensitivity[k] = 0.0;
+            }
+        }
+        let axis = match cfg.axis {
+            Some(a) if axes.contains(&a) => a,
+            Some(a) => {
+                return Err(GeometryError::Patterns(format!(
+                    "the triangulation axis {} was asked for, but the pattern set does not \
+                     encode it",
+                    match a {
+                        FringeAxis::X => "x",
+                        FringeAxis::Y => "y",
+                    }
+                )))
+            }
+            None if axes.len() == 2 => {
+                if sensitivity[1] > sensitivity[0] {
+                    FringeAxis::Y
+                } else {
+                    FringeAxis::X
+                }
+            }
+            None => axes[0],
         };
+        let z_keep = calib.depth_range.map(|d| {
+            let m = 0.02 * (d.z_max - d.z_min).abs();
+            ((d.z_min - m) as f32, (d.z_max + m) as f32)
+        });
         let period = patterns
             .phase_groups(axis)
             .iter()
@@ -105,7 +181,23 @@ impl AbsoluteReconstructor {
             mask: vec![0; n],
             mask_tmp: vec![0; n],
             image_count: patterns.image_count(),
+            sensitivity,
+            z_keep,
+            warnings: Vec::new(),
         })
+    }
+
+    /// Projector pixels per mm of depth along `[x, y]` (0 for an axis not in the set): the
+    /// conditioning behind the axis choice.
+    pub fn sensitivity(&self) -> [f64; 2] {
+        self.sensitivity
+    }
+
+    /// Disagreements with the manifest, and depths outside the calibrated range, found in the
+    /// last frame (with `ManifestCheck::Warn`, or `Auto` below its failure share; when the
+    /// check fails, the frame fails instead).
+    pub fn warnings(&self) -> &[ManifestWarning] {
+        &self.warnings
     }
 
     /// The triangulation axis.
@@ -160,10 +252,10 @@ impl AbsoluteReconstructor {
             std::mem::swap(&mut self.mask, &mut self.mask_tmp);
         }
         let k = (2.0 * PI / self.period) as f32;
-        let mut valid = 0;
+        let mut decoded = 0;
         for i in 0..n {
             out.phase[i] = if self.mask[i] == 1 {
-                valid += 1;
+                decoded += 1;
                 coord[i] * k
             } else {
                 f32::NAN
@@ -171,6 +263,41 @@ impl AbsoluteReconstructor {
         }
         self.maps
             .phase_to_xyz(&out.phase, (self.period / (2.0 * PI)) as f32, &mut out.xyz)?;
+        let mut valid = 0;
+        for (ph, p) in out.phase.iter_mut().zip(out.xyz.chunks_exact_mut(3)) {
+            if !ph.is_finite() {
+                continue;
+            }
+            let keep = p[2].is_finite()
+                && self
+                    .z_keep
+                    .map_or(true, |(lo, hi)| (lo..=hi).contains(&p[2]));
+            if keep {
+                valid += 1;
+            } else {
+                p.fill(f32::NAN);
+                *ph = f32::NAN;
+            }
+        }
+        let out_of_range = decoded - valid;
+        self.warnings.clear();
+        self.warnings.extend(self.corr.warnings.iter().cloned());
+        if decoded >= 500 && out_of_range * 10 > decoded * 3 {
+            self.warnings.push(ManifestWarning {
+                axis: self.axis,
+                share: out_of_range as f32 / decoded as f32,
+                checked: decoded,
+                likely: "the projector's pixel geometry (a diamond-pixel DMD described with its \
+                         native grid?), the projector size, or the calibration",
+                message: format!(
+                    "{:.0} % of the {decoded} decoded pixels triangulate outside the \
+                     calibration's depth range and were dropped; likely cause: the projector's \
+                     pixel geometry (a diamond-pixel DMD described with its native grid?), the \
+                     projector size or the calibration do not match the capture",
+                    100.0 * out_of_range as f32 / decoded as f32
+                ),
+            });
+        }
         let tex_scale = 255.0 / self.saturation.max(1.0);
         match self.cfa {
             Some(cfa) => demosaic_mhc(&self.corr.texture, w, h, cfa, tex_scale, &mut out.texture)?,
@@ -179,6 +306,8 @@ impl AbsoluteReconstructor {
         let jump_fixed = self.corr.stats.iter().flatten().map(|s| s.jump_fixed).sum();
         Ok(FrameStats {
             valid,
+            decoded,
+            out_of_range,
             near_limit: 0,
             jump_fixed,
         })
@@ -246,6 +375,19 @@ impl Sensor {
         match self {
             Self::TwoFrequency(r) => r.maps(),
             Self::Absolute(r) => r.maps(),
+        }
+    }
+
+    /// The coordinate triangulated with.
+    pub fn axis(&self) -> FringeAxis {
+        self.maps().axis()
+    }
+
+    /// Warnings of the last frame (absolute-coded sets; none for the two-frequency pipeline).
+    pub fn warnings(&self) -> &[ManifestWarning] {
+        match self {
+            Self::TwoFrequency(_) => &[],
+            Self::Absolute(r) => r.warnings(),
         }
     }
 }

@@ -30,7 +30,7 @@ mod fast;
 pub mod maps;
 pub mod pipeline;
 
-pub use absolute::{AbsoluteReconstructor, Sensor};
+pub use absolute::{axis_sensitivity, AbsoluteReconstructor, Sensor};
 pub use error::GeometryError;
 pub use maps::{camera_rays, DepthRangeReport, ReferencePhase, TriangulationMaps};
 pub use pipeline::{Frame3d, FrameStats, Reconstructor, SensorConfig};

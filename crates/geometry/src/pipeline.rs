@@ -46,6 +46,14 @@ pub struct SensorConfig {
     /// With `simd`, let the fast path's first pass use AVX-512F when the CPU has it; `false`
     /// keeps it on AVX2 (for testing both).
     pub avx512: bool,
+    /// Absolute-coded sets with both axes: the coordinate to triangulate with; `None` picks
+    /// the better-conditioned one from the calibration
+    /// ([`crate::absolute::axis_sensitivity`]).
+    pub axis: Option<FringeAxis>,
+    /// Absolute-coded sets: what a decode that disagrees with its manifest does.
+    pub manifest_check: fringecast_phase::correspondence::ManifestCheck,
+    /// Absolute-coded sets: phase-error compensation for non-sinusoidal fringes.
+    pub compensation: fringecast_phase::compensate::Compensation,
 }
 
 impl Default for SensorConfig {
@@ -72,6 +80,9 @@ impl SensorConfig {
             fast: true,
             simd: true,
             avx512: true,
+            axis: None,
+            manifest_check: fringecast_phase::correspondence::ManifestCheck::Auto,
+            compensation: fringecast_phase::compensate::Compensation::None,
         }
     }
 }
@@ -114,8 +125,14 @@ impl Frame3d {
 /// Per-frame counters.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct FrameStats {
-    /// Pixels that passed the mask.
+    /// Pixels with a 3D point (for absolute-coded sets: triangulated inside the calibrated
+    /// depth range, not merely decoded).
     pub valid: usize,
+    /// Pixels that passed the mask (decoded), before triangulation and the depth range.
+    pub decoded: usize,
+    /// Decoded pixels whose depth fell outside the calibration's depth range (or did not
+    /// triangulate), and were dropped.
+    pub out_of_range: usize,
     /// Valid pixels whose low-frequency phase lies within 2 % of a period of the depth-range
     /// limits (points there may be outside the usable range and be off by a whole period).
     pub near_limit: usize,
@@ -408,6 +425,8 @@ impl Reconstructor {
                     }
                     return Ok(FrameStats {
                         valid: c.valid,
+                        decoded: c.valid,
+                        out_of_range: 0,
                         near_limit: c.near_limit,
                         jump_fixed: c.jump_fixed,
                     });
@@ -496,6 +515,8 @@ impl Reconstructor {
         }
         Ok(FrameStats {
             valid,
+            decoded: valid,
+            out_of_range: 0,
             near_limit,
             jump_fixed,
         })

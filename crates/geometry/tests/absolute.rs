@@ -110,3 +110,394 @@ fn three_frequency_reconstructs_within_the_bound() {
     };
     check("three-frequency T = 1200, 150, 36", &set);
 }
+
+// ---- issue 20: new kinds, robust orders, axis choice ----
+
+use fringecast_core::{Calibration, TemporalUnwrap, ThresholdSource};
+use fringecast_phase::correspondence::ManifestCheck;
+use fringecast_sim::vertical_baseline_rig;
+
+/// `run` with a rig, render options and sensor options of one's own; also returns the
+/// sensor's axis and its frame stats.
+fn run_on(
+    rig: &Calibration,
+    set: &PatternSet,
+    scene: SceneKind,
+    opts: RenderOptions,
+    cfg: SensorConfig,
+) -> (
+    (f64, usize, usize, f64),
+    FringeAxis,
+    fringecast_geometry::FrameStats,
+) {
+    let (w, h) = (640, 480);
+    let r = Renderer::new(rig, set, opts).unwrap();
+    let mut sensor = Sensor::new(rig, set, w, h, None, cfg).unwrap();
+    let f = r.render(&scene.build(0.0), 0);
+    let imgs: Vec<&[u8]> = f.images.iter().map(|p| p.as_slice()).collect();
+    let mut out = Frame3d::new(w, h);
+    let stats = sensor.process(&imgs, &mut out).unwrap();
+    assert_eq!(
+        stats.valid,
+        out.valid_count(),
+        "valid counts triangulated points"
+    );
+    let (mut se, mut compared, mut gross, mut eligible, mut got) = (0.0, 0, 0, 0usize, 0usize);
+    for i in 0..w * h {
+        let (x, y) = (i % w, i / w);
+        if f.lit[i] != 255 || x < 3 || y < 3 || x + 3 >= w || y + 3 >= h {
+            continue;
+        }
+        let z = f.truth_xyz[3 * i + 2];
+        let edge = (y - 2..=y + 2).any(|yy| {
+            (x - 2..=x + 2).any(|xx| {
+                let zn = f.truth_xyz[3 * (yy * w + xx) + 2];
+                !zn.is_finite() || (zn - z).abs() > 3.0
+            })
+        });
+        if edge {
+            continue;
+        }
+        eligible += 1;
+        let p = &out.xyz[3 * i..3 * i + 3];
+        if !p[2].is_finite() {
+            continue;
+        }
+        got += 1;
+        let e2: f64 = (0..3)
+            .map(|k| ((p[k] - f.truth_xyz[3 * i + k]) as f64).powi(2))
+            .sum();
+        if e2.sqrt() > 1.0 {
+            gross += 1;
+            continue;
+        }
+        se += e2;
+        compared += 1;
+    }
+    (
+        (
+            (se / compared as f64).sqrt(),
+            gross,
+            compared,
+            got as f64 / eligible as f64,
+        ),
+        sensor.axis(),
+        stats,
+    )
+}
+
+fn check_on(name: &str, rig: &Calibration, set: &PatternSet, opts: RenderOptions) {
+    for scene in [SceneKind::Sphere, SceneKind::Steps] {
+        let ((rms, gross, compared, coverage), axis, st) =
+            run_on(rig, set, scene, opts.clone(), SensorConfig::default());
+        eprintln!(
+            "{name}, {}: RMS {rms:.4} mm, gross {gross} of {compared}, coverage {:.2} %, axis \
+             {axis:?}, {st:?}",
+            scene.name(),
+            100.0 * coverage
+        );
+        assert!(
+            rms < 0.15,
+            "{name}: RMS {rms} mm above the foundation's bound"
+        );
+        assert!(
+            (gross as f64) < 1e-4 * compared as f64,
+            "{name}: {gross} gross errors in {compared}"
+        );
+        assert!(coverage >= 0.97, "{name}: coverage {coverage}");
+    }
+}
+
+fn gc(bits: usize, cell: f64) -> GrayCodeGroup {
+    GrayCodeGroup::new(FringeAxis::X, bits, cell)
+}
+
+fn with_refs(mut groups: Vec<PatternGroup>) -> PatternSet {
+    groups.push(PatternGroup::White);
+    groups.push(PatternGroup::Black);
+    PatternSet {
+        projector_width: 1140,
+        projector_height: 912,
+        groups,
+    }
+}
+
+#[test]
+fn shifted_and_complementary_gray_codes_reconstruct_within_the_bound() {
+    let shifted = with_refs(vec![
+        PatternGroup::GrayCode(GrayCodeGroup {
+            offset: -18.0,
+            ..gc(6, 36.0)
+        }),
+        ps(36.0),
+    ]);
+    check_on(
+        "shifted Gray code (6 bits, offset −18) + 3-step T = 36",
+        &default_rig(),
+        &shifted,
+        RenderOptions::default(),
+    );
+    let complementary = with_refs(vec![PatternGroup::GrayCode(gc(7, 18.0)), ps(36.0)]);
+    check_on(
+        "complementary Gray code (7 bits of 18 px) + 3-step T = 36",
+        &default_rig(),
+        &complementary,
+        RenderOptions::default(),
+    );
+}
+
+#[test]
+fn gray_thresholds_from_the_phase_reconstruct_within_the_bound() {
+    for from in [ThresholdSource::PhaseMean, ThresholdSource::PhaseEnvelope] {
+        let set = PatternSet {
+            projector_width: 1140,
+            projector_height: 912,
+            groups: vec![
+                PatternGroup::GrayCode(GrayCodeGroup {
+                    inverse: fringecast_core::InverseLayout::None,
+                    threshold_from: from,
+                    ..gc(5, 36.0)
+                }),
+                ps(36.0),
+            ],
+        };
+        check_on(
+            &format!("Gray code thresholded by {from:?}"),
+            &default_rig(),
+            &set,
+            RenderOptions::default(),
+        );
+    }
+}
+
+#[test]
+fn heterodyne_and_number_theoretic_reconstruct_within_the_bound() {
+    // fringe counts 32, 28, 25 across the 1140 px: beats 4 and 3, then 1
+    let het = PatternSet {
+        projector_width: 1140,
+        projector_height: 912,
+        groups: vec![ps(1140.0 / 32.0), ps(1140.0 / 28.0), ps(1140.0 / 25.0)],
+    };
+    check("three-frequency heterodyne (counts 32, 28, 25)", &het);
+    let mut g = PhaseShiftGroup::new(FringeAxis::X, 1140.0 / 32.0, 3);
+    g.unwrap = Some(TemporalUnwrap::NumberTheoretic);
+    let nt = PatternSet {
+        projector_width: 1140,
+        projector_height: 912,
+        groups: vec![
+            PatternGroup::PhaseShift(g),
+            ps(1140.0 / 27.0),
+            ps(1140.0 / 23.0),
+        ],
+    };
+    check("number-theoretic (counts 32, 27, 23)", &nt);
+}
+
+/// Real captures' code bits are read with unequal bright/dark margins (a dim bright level
+/// against the white/black midpoint) and blur: plain inside-the-cell orders give whole-period
+/// errors next to the code edges; the spatial order check removes them.
+#[test]
+fn unequal_code_margins_with_blur_give_no_period_errors() {
+    let set = with_refs(vec![
+        PatternGroup::GrayCode(GrayCodeGroup {
+            inverse: fringecast_core::InverseLayout::None,
+            ..gc(5, 36.0)
+        }),
+        ps(36.0),
+    ]);
+    let opts = RenderOptions {
+        blur: 2.5,
+        code_levels: (0.0, 0.7),
+        ..RenderOptions::default()
+    };
+    // whole-period errors: decoded projector x more than T/2 from the truth
+    let period_errors = |scene: SceneKind, spatial_order: bool| {
+        let rig = default_rig();
+        let (w, h) = (640, 480);
+        let r = Renderer::new(&rig, &set, opts.clone()).unwrap();
+        let f = r.render(&scene.build(0.0), 0);
+        let imgs: Vec<&[u8]> = f.images.iter().map(|p| p.as_slice()).collect();
+        let dc = fringecast_phase::correspondence::DecodeConfig {
+            spatial_order,
+            manifest_check: ManifestCheck::Warn,
+            ..Default::default()
+        };
+        let mut d = fringecast_phase::correspondence::Decoder::new(&set, w, h, dc).unwrap();
+        let mut c = fringecast_phase::correspondence::Correspondence::default();
+        d.decode(&imgs, &mut c).unwrap();
+        let x = c.x.unwrap();
+        let (mut errors, mut inner, mut n) = (0, 0, 0);
+        for i in 0..w * h {
+            if f.lit[i] != 255 || !x[i].is_finite() {
+                continue;
+            }
+            let p = rig.extrinsics.apply([
+                f.truth_xyz[3 * i] as f64,
+                f.truth_xyz[3 * i + 1] as f64,
+                f.truth_xyz[3 * i + 2] as f64,
+            ]);
+            let Some((u, _)) = rig.projector.project(p) else {
+                continue;
+            };
+            n += 1;
+            if (x[i] as f64 - u).abs() > 18.0 {
+                errors += 1;
+                let (px, py) = (i % w, i / w);
+                let z = f.truth_xyz[3 * i + 2];
+                let edge = px < 3
+                    || py < 3
+                    || px + 3 >= w
+                    || py + 3 >= h
+                    || (py - 2..=py + 2).any(|yy| {
+                        (px - 2..=px + 2).any(|xx| {
+                            let zn = f.truth_xyz[3 * (yy * w + xx) + 2];
+                            !zn.is_finite() || (zn - z).abs() > 3.0
+                        })
+                    });
+                if !edge {
+                    inner += 1;
+                }
+            }
+        }
+        (errors, inner, n, c.stats[0])
+    };
+    for scene in [SceneKind::Sphere, SceneKind::Steps] {
+        let (off, off_inner, n_off, _) = period_errors(scene, false);
+        let (on, on_inner, n_on, st) = period_errors(scene, true);
+        eprintln!(
+            "unequal margins + blur, {}: whole-period errors {off} of {n_off} ({off_inner} away \
+             from depth edges) without the spatial order check, {on} of {n_on} ({on_inner}) \
+             with it ({st:?})",
+            scene.name()
+        );
+        assert!(off_inner > 20, "the failure is reproduced ({off_inner})");
+        // away from depth edges (mixed pixels at silhouettes are the erosion's business)
+        assert_eq!(on_inner, 0, "whole-period errors remain");
+        let ((rms, gross, compared, coverage), _, _) = run_on(
+            &default_rig(),
+            &set,
+            scene,
+            opts.clone(),
+            SensorConfig::default(),
+        );
+        eprintln!(
+            "unequal margins + blur, {}: RMS {rms:.4} mm, gross {gross} of {compared}, \
+             coverage {:.2} %",
+            scene.name(),
+            100.0 * coverage
+        );
+        assert!(rms < 0.15, "RMS {rms}");
+        assert!(
+            (gross as f64) < 1e-4 * compared as f64,
+            "{gross} gross errors"
+        );
+        assert!(coverage >= 0.97, "coverage {coverage}");
+    }
+}
+
+#[test]
+fn a_vertical_baseline_rig_triangulates_with_y() {
+    let rig = vertical_baseline_rig();
+    let set = PatternSet {
+        projector_width: 1140,
+        projector_height: 912,
+        groups: vec![
+            PatternGroup::GrayCode(gc(5, 36.0)),
+            ps(36.0),
+            PatternGroup::GrayCode(GrayCodeGroup::new(FringeAxis::Y, 5, 36.0)),
+            PatternGroup::PhaseShift(PhaseShiftGroup::new(FringeAxis::Y, 36.0, 3)),
+            PatternGroup::White,
+            PatternGroup::Black,
+        ],
+    };
+    let s = fringecast_geometry::axis_sensitivity(&rig);
+    eprintln!("vertical baseline: {s:?} projector px per mm (x, y)");
+    assert!(s[1] > 10.0 * s[0], "{s:?}");
+    check_on(
+        "vertical baseline, both axes coded",
+        &rig,
+        &set,
+        RenderOptions::default(),
+    );
+    // forcing x on this rig: far worse
+    let ((rms, _, _, _), axis, _) = run_on(
+        &rig,
+        &set,
+        SceneKind::Sphere,
+        RenderOptions::default(),
+        SensorConfig {
+            axis: Some(FringeAxis::X),
+            ..SensorConfig::default()
+        },
+    );
+    eprintln!("vertical baseline forced to x: RMS {rms:.3} mm");
+    assert_eq!(axis, FringeAxis::X);
+    assert!(
+        !(rms < 0.15),
+        "x on a vertical baseline should not meet the bound: {rms}"
+    );
+    // the default rig keeps x
+    let s = fringecast_geometry::axis_sensitivity(&default_rig());
+    assert!(s[0] > 10.0 * s[1], "{s:?}");
+}
+
+/// Projector gamma 2.2 without pre-compensation (and square-wave fringes, defocused): the
+/// self-calibrated phase-error table removes most of the periodic ripple.
+#[test]
+fn phase_error_compensation_removes_the_gamma_ripple() {
+    use fringecast_phase::compensate::Compensation;
+    let set = with_refs(vec![PatternGroup::GrayCode(gc(5, 36.0)), ps(36.0)]);
+    let (noise_rms, ..) = run_on(
+        &default_rig(),
+        &set,
+        SceneKind::Sphere,
+        RenderOptions::default(),
+        SensorConfig::default(),
+    )
+    .0;
+    for (what, opts) in [
+        (
+            "gamma 2.2",
+            RenderOptions {
+                gamma: 2.2,
+                ..RenderOptions::default()
+            },
+        ),
+        (
+            "square fringes, blur 2 px",
+            RenderOptions {
+                square_fringes: true,
+                blur: 2.0,
+                ..RenderOptions::default()
+            },
+        ),
+    ] {
+        let rms = |c: Compensation| {
+            run_on(
+                &default_rig(),
+                &set,
+                SceneKind::Sphere,
+                opts.clone(),
+                SensorConfig {
+                    compensation: c,
+                    ..SensorConfig::default()
+                },
+            )
+            .0
+             .0
+        };
+        let before = rms(Compensation::None);
+        let after = rms(Compensation::SelfCalibrated);
+        eprintln!(
+            "{what}: RMS {before:.4} mm uncompensated, {after:.4} mm compensated (noise alone \
+             {noise_rms:.4} mm)"
+        );
+        // the issue's criterion is on gamma 2.2; the defocused square waves are reported
+        if what.starts_with("gamma") {
+            assert!(
+                after - noise_rms <= (before - noise_rms) / 4.0,
+                "{what}: {before} → {after} (noise {noise_rms})"
+            );
+        }
+    }
+}

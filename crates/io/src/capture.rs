@@ -16,7 +16,8 @@
 //! | `frames` | number of 3D frames |
 //! | `frame_rate` | 3D frames per second (for replay and video) |
 //! | `patterns` | the pattern set: `projector_width`, `projector_height`, and `groups` in capture order (below) |
-//! | `frame_dir` | folder of frame `i`, a template with `{frame}` or `{frame:0N}` (default `frame_{frame:06}`); `"."` for a single frame whose images lie beside `capture.json` |
+//! | `frame_dir` | folder of frame `i` inside the capture folder `DIR`, a template with `{frame}` or `{frame:0N}` (default `frame_{frame:06}`); `"."` for a single frame whose images lie in `DIR` itself (beside `capture.json`, or wherever `--manifest` puts the manifest) |
+//! | `images` | instead of `image_name`: the frame's image files in pattern order, each a name in the frame folder or a relative path from it (`../refs/white.png`: shared by every frame) |
 //! | `image_name` | file of image `k` (0-based, in pattern order) in a frame folder, with `{index}` or `{index:0N}` (default `img_{index:02}.png`); PNG, BMP or TIFF whatever the extension |
 //! | `source` | free-form description (the virtual rig writes its scene and options) |
 //!
@@ -235,14 +236,20 @@ impl CaptureManifest {
                 ));
             }
             for name in list {
+                let p = Path::new(name);
+                let last = p.file_name().and_then(|f| f.to_str());
                 if name.is_empty()
-                    || name.contains('/')
                     || name.contains('\\')
-                    || name == ".."
-                    || name == "."
+                    || name.contains('\0')
+                    || p.is_absolute()
+                    || name.starts_with('/')
+                    || last.is_none()
+                    || name.ends_with('/')
                 {
                     return Err(format!(
-                        "images: {name:?} must name a plain file in the frame folder, not a path"
+                        "images: {name:?} must name a file in the frame folder, or a relative \
+                         path from it with `/` (e.g. \"../refs/white.png\" for a reference \
+                         image shared by every frame), not an absolute path or a folder"
                     ));
                 }
             }

@@ -121,3 +121,47 @@ fn frames_are_read_into_reused_buffers_of_the_capture_bit_depth() {
         "{e}"
     );
 }
+
+#[test]
+fn images_may_be_relative_paths_from_the_frame_folder() {
+    let list: Vec<String> = (0..13)
+        .map(|k| format!("\"img_{k:02}.png\""))
+        .chain([
+            "\"../refs/white.png\"".into(),
+            "\"../refs/black.png\"".into(),
+        ])
+        .collect();
+    let text = format!(
+        r#"{{"format": "fringecast-capture", "version": 1, "width": 64, "height": 48,
+        "bit_depth": 8, "bayer": null, "frames": 2, "frame_rate": 1.0,
+        "patterns": {{"projector_width": 1920, "projector_height": 1080, "groups": [{GOOD}]}},
+        "images": [{}]}}"#,
+        list.join(", ")
+    );
+    let tmp = tempfile::tempdir().unwrap();
+    std::fs::write(tmp.path().join("capture.json"), &text).unwrap();
+    let c = CaptureFolder::open(tmp.path()).unwrap();
+    // every frame shares the one reference image, one level up from the frame folders
+    for i in 0..2 {
+        let p = c.image_path(i, 13);
+        assert_eq!(
+            p,
+            tmp.path()
+                .join(format!("frame_{i:06}"))
+                .join("../refs/white.png")
+        );
+    }
+    assert_eq!(
+        c.image_path(1, 0),
+        tmp.path().join("frame_000001/img_00.png")
+    );
+    // absolute paths and folders are refused, saying what is accepted
+    for bad in ["/etc/white.png", "refs/", ""] {
+        let t = text.replace("../refs/black.png", bad);
+        let e = error_of(&t);
+        assert!(
+            e.contains("relative") && e.contains("absolute"),
+            "{bad}: {e}"
+        );
+    }
+}

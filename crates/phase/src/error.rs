@@ -21,6 +21,9 @@ pub enum PhaseError {
         value: f64,
         expected: &'static str,
     },
+    /// The capture disagrees with its manifest (the message names the likely field).
+    #[error("{0}")]
+    Manifest(String),
     /// A pattern set error from `fringecast-core`.
     #[error(transparent)]
     Core(#[from] fringecast_core::CoreError),

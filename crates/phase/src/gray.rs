@@ -17,30 +17,25 @@
 //!
 //! # Fringe order of the coarsest phase group (period `T`, wrapped phase `φ = 2πf`, `f ∈ [0,1)`)
 //!
-//! * **Cell at most half the period** (`W ≤ T/2`): the cell centre `c₀ = (j + ½)W − ½` is within
-//!   `W/2` of the truth, and a misread into the neighbouring cell next to an edge moves it by
-//!   little more than `W/2` again — inside the `T/2` that rounding tolerates — so
-//!   `n = round(c₀/T − f)`.
-//! * **Cell equal to the period** (`W = T`, code edges ½ px before the fringe wraps; the most
-//!   common industrial layout): the code alone is ambiguous exactly where the phase wraps.
-//!   First the order consistent with a correctly read cell, `n₀ = round(c₀/T − f)` as above,
-//!   which puts the pixel at `c = (n₀ + f)·T` inside cell `j` (this resolves the ½ px between
-//!   a code edge at `jW − ½` and the wrap at `jT`). Then the **half-period correction** for a
-//!   code read across the edge the pixel is next to: a misread moves the cell by one across
-//!   the edge whose bit was marginal, and leaves `c` next to the *other* edge of the decoded
-//!   cell. So
-//!   - `c` within `W/4` of the cell's left edge, and the right edge `j|j+1` weak and weaker
-//!     than the left one: the code was read one cell early, `n = n₀ + 1`;
-//!   - `c` within `W/4` of the right edge, and the left edge `j−1|j` weak and weaker than the
-//!     right one: `n = n₀ − 1`;
-//!   - otherwise `n = n₀`;
+//! The candidates are `c_n = (n + f)·T`; the decoded cell `j` covers `[L_j, R_j)` with
+//! `L_j = jW − ½ + o` (`o` the code's `offset`) and centre `c₀`.
 //!
-//!   where an edge's strength is the smallest margin among the bits that flip across it (one bit
-//!   for the reflected code), an edge outside the code (the projector border) is as strong as
-//!   the pixel's strongest bit, and an edge is weak when its strength is below half of that
-//!   strongest bit: a misread can only happen inside the blurred zone of an edge, and away from
-//!   every edge both strengths are the full contrast, where comparing them would only compare
-//!   noise.
+//! * **Cell at most half the period** (`W ≤ T/2`, e.g. the complementary Gray code: one more
+//!   bit than the fringes need): `n = round(c₀/T − f)`, the candidate nearest the centre, which
+//!   is within `T/2`; a misread into the neighbouring cell next to an edge moves the centre by
+//!   `W ≤ T/2`, still inside rounding. The code is **redundant** here: a correctly read pixel
+//!   has `|c − c₀| ≤ W/2`, so a pixel with `|c − c₀|` beyond `W/2` plus a tolerance is
+//!   *inconsistent* ([`CodeTable::consistent`]).
+//! * **Cell equal to the period** (`W = T`, the usual industrial layout, with `o = 0` the code
+//!   edges ½ px before the phase wraps, with `o = −T/2` half a period from them): the one
+//!   candidate inside the decoded cell, `n₀ = round(c₀/T − f)` moved by ±1 when `c_{n₀}` falls
+//!   outside `[L_j, R_j)` (which resolves the ½ px between a code edge and a wrap). The code is
+//!   not redundant: a misread cell next to an edge gives a whole-period error, which no rule on
+//!   one pixel's bit margins can see reliably (dark and bright stripes have unequal margins on
+//!   real captures, so "the weaker edge" is often the wrong one). Those pixels are fixed by the
+//!   **spatial order check** of [`crate::correspondence`]: a pixel within `W/8` of an edge of
+//!   its cell takes the order that is continuous with the nearest pixels away from the edges
+//!   (unless one of them agrees with its own).
 //!
 //! The absolute phase of that group is then `Φ = 2π (n + f)`.
 
@@ -185,34 +180,46 @@ impl CodeTable {
     }
 
     /// The fringe order `n` of a phase group of period `period` at a pixel with fraction
-    /// `f = φ/2π ∈ [0, 1)` and the code reading `r` decoded to cell `j`; `aligned` when the
-    /// cell width equals the period (see the module docs).
+    /// `f = φ/2π ∈ [0, 1)` whose code decoded to cell `j`; `aligned` when the cell width equals
+    /// the period (see the module docs).
     #[inline]
-    pub fn fringe_order(&self, r: &CodeReading, j: u32, f: f32, period: f64, aligned: bool) -> i64 {
-        let w = self.group.cell_width;
+    pub fn fringe_order(&self, j: u32, f: f32, period: f64, aligned: bool) -> i64 {
         let c0 = self.cell_centre(j);
         let n0 = (c0 / period - f as f64).round() as i64;
         if !aligned {
             return n0;
         }
-        let j = j as i64;
         let c = (n0 as f64 + f as f64) * period;
-        let (left, right) = (j as f64 * w - 0.5, (j + 1) as f64 * w - 0.5);
-        let weak = 0.5 * strongest(r);
-        let (sl, sr) = (self.edge_strength(r, j - 1), self.edge_strength(r, j));
-        if c - left < 0.25 * w && sr < weak && sr < sl {
+        let (left, right) = (self.cell_start(j), self.cell_start(j + 1));
+        if c < left {
             n0 + 1
-        } else if right - c < 0.25 * w && sl < weak && sl < sr {
+        } else if c >= right {
             n0 - 1
         } else {
             n0
         }
     }
 
+    /// Whether coordinate `c` agrees with decoded cell `j` when the code is redundant (cell at
+    /// most half the period): within `W/2 + tol` of the cell centre, `tol` a quarter cell (less
+    /// when the period leaves less room: misreads next to an edge stay inside it).
+    #[inline]
+    pub fn consistent(&self, j: u32, c: f64, period: f64) -> bool {
+        let w = self.group.cell_width;
+        let tol = (0.25 * w).min(0.9 * (period / 2.0 - w / 2.0)).max(0.5);
+        (c - self.cell_centre(j)).abs() <= w / 2.0 + tol
+    }
+
     /// The coordinate of the centre of cell `j`.
     #[inline]
     pub fn cell_centre(&self, j: u32) -> f64 {
-        (j as f64 + 0.5) * self.group.cell_width - 0.5
+        self.group.cell_centre(j)
+    }
+
+    /// The left (top) edge of cell `j`.
+    #[inline]
+    pub fn cell_start(&self, j: u32) -> f64 {
+        self.group.cell_start(j as i64)
     }
 }
 
@@ -263,70 +270,75 @@ mod tests {
     }
 
     #[test]
-    fn half_period_correction_fixes_misreads_at_edges() {
-        // cell = period = 10 px; a pixel just after the wrap at c = 50 whose flipping bit was
-        // read on the wrong side (cell 4 instead of 5) comes back as order 5.
+    fn orders_are_the_candidate_inside_the_cell_and_redundant_codes_are_checked() {
+        // cell = period = 10 px: the order puts the coordinate inside the decoded cell,
+        // including the ½ px between a code edge (49.5) and the wrap (50)
         let g = fringecast_core::GrayCodeGroup::new(FringeAxis::X, 4, 10.0);
         let t = CodeTable::new(&g);
-        for (c, want) in [(50.2f64, 5i64), (49.6, 4), (55.0, 5), (44.0, 4)] {
+        for c in [49.6f64, 49.9, 50.2, 55.0, 44.0, 0.0, 159.4] {
             let f = (c / 10.0).rem_euclid(1.0) as f32;
-            // the nearest code edge lies between cells b − 1 and b
-            let b = ((c + 0.5) / 10.0).round() as u32;
-            let p = t.edge_bits(b - 1).trailing_zeros() as usize;
-            for wrong in [false, true] {
-                let mut r = read_at(&t, c, None);
-                // the flipping bit is marginal, and maybe on the wrong side
-                let s = r.contrast[p].signum() * 2.0;
-                r.contrast[p] = if wrong { -s } else { s };
-                let (j, rel) = t.cell(&r);
-                assert!(rel >= 99.0, "reliability ignores the edge bit");
-                let n = t.fringe_order(&r, j, f, 10.0, true);
-                if (0.25..=0.75).contains(&f) {
-                    if !wrong {
-                        assert_eq!(n, want);
-                    }
-                } else {
-                    assert_eq!(n, want, "c = {c}, misread {wrong}: cell {j}");
-                }
-            }
-        }
-        // away from every edge both edges are at full contrast: noise that makes one of them
-        // a little weaker must not move the order (the virtual rig's 12 % regression)
-        for (c, want) in [(51.5f64, 5i64), (52.4, 5), (47.6, 4), (57.9, 5), (41.9, 4)] {
-            let f = (c / 10.0).rem_euclid(1.0) as f32;
-            let j = ((c + 0.5) / 10.0).floor() as u32;
-            for (dp, dn) in [(0.0f32, -3.0f32), (-3.0, 0.0)] {
-                let mut r = read_at(&t, c, None);
-                let (pp, pn) = (
-                    t.edge_bits(j - 1).trailing_zeros() as usize,
-                    t.edge_bits(j).trailing_zeros() as usize,
+            let r = read_at(&t, c, None);
+            let (j, rel) = t.cell(&r);
+            assert!(rel >= 99.0);
+            assert_eq!(
+                t.fringe_order(j, f, 10.0, true),
+                (c / 10.0).floor() as i64,
+                "{c}"
+            );
+            // a misread into the neighbouring cell moves the order by one: the spatial check
+            // of the decoder, not this rule, repairs it
+            if j > 0 {
+                assert_eq!(
+                    t.fringe_order(j - 1, f, 10.0, true),
+                    (c / 10.0).floor() as i64 - 1,
+                    "{c}"
                 );
-                r.contrast[pp] += dp * r.contrast[pp].signum();
-                r.contrast[pn] += dn * r.contrast[pn].signum();
-                let (jj, _) = t.cell(&r);
-                assert_eq!(jj, j);
-                assert_eq!(t.fringe_order(&r, jj, f, 10.0, true), want, "c = {c}");
             }
         }
-        // half-width cells: plain rounding
+        // a shifted code (offset −T/2): cell j covers [10j − 5.5, 10j + 4.5)
+        let g = fringecast_core::GrayCodeGroup {
+            offset: -5.0,
+            ..fringecast_core::GrayCodeGroup::new(FringeAxis::X, 5, 10.0)
+        };
+        let t = CodeTable::new(&g);
+        for c in [0.0f64, 4.4, 4.6, 9.9, 10.1, 77.3, 149.0] {
+            let f = (c / 10.0).rem_euclid(1.0) as f32;
+            let r = read_at(&t, c, None);
+            let (j, _) = t.cell(&r);
+            assert_eq!(j, ((c + 5.5) / 10.0).floor() as u32, "{c}");
+            assert_eq!(
+                t.fringe_order(j, f, 10.0, true),
+                (c / 10.0).floor() as i64,
+                "{c}"
+            );
+        }
+        // half-width cells: plain rounding, and the redundancy check
         let g = fringecast_core::GrayCodeGroup::new(FringeAxis::X, 5, 5.0);
         let t = CodeTable::new(&g);
         for c in [0.0f64, 4.4, 4.6, 9.9, 10.1, 77.3, 149.0] {
             let f = (c / 10.0).rem_euclid(1.0) as f32;
             let r = read_at(&t, c, None);
             let (j, _) = t.cell(&r);
-            assert_eq!(
-                t.fringe_order(&r, j, f, 10.0, false),
-                (c / 10.0).floor() as i64
-            );
+            let n = t.fringe_order(j, f, 10.0, false);
+            assert_eq!(n, (c / 10.0).floor() as i64);
+            assert!(t.consistent(j, (n as f64 + f as f64) * 10.0, 10.0));
             // a misread into the neighbouring cell still rounds right
             for jj in [j.saturating_sub(1), j + 1] {
                 if (t.cell_centre(jj) - c).abs() < 4.9 {
                     assert_eq!(
-                        t.fringe_order(&r, jj, f, 10.0, false),
+                        t.fringe_order(jj, f, 10.0, false),
                         (c / 10.0).floor() as i64
                     );
                 }
+            }
+            // a neighbouring cell read away from its edge (a wrong offset, bit order…) is
+            // inconsistent: the redundant half of the code disagrees with the phase
+            if (t.cell_centre(j) - c).abs() < 1.0 {
+                let m = t.fringe_order(j + 1, f, 10.0, false);
+                assert!(
+                    !t.consistent(j + 1, (m as f64 + f as f64) * 10.0, 10.0),
+                    "{c}"
+                );
             }
         }
     }

@@ -14,6 +14,7 @@
 //! No function here allocates per call unless its name says so (`*_alloc`/`render_*`), and none
 //! does I/O.
 
+pub mod compensate;
 pub mod correspondence;
 pub mod demosaic;
 pub mod error;

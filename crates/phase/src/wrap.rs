@@ -11,8 +11,11 @@
 //! `φ = atan2(√3 (I1 − I3), 2 I2 − I1 − I3)` and `I'' = √(3 (I1 − I3)² + (2 I2 − I1 − I3)²) / 3`.
 //! The data modulation is `γ = I'' / I'`.
 //!
-//! A pixel where any image of the group reaches the saturation level gets `NaN` phase: its
-//! sinusoid was clipped, so its phase is biased.
+//! A pixel where any image of the group reaches the saturation level has a clipped sinusoid.
+//! With three steps its phase would be biased, so it gets `NaN`. With `N > 3` steps the
+//! clipped samples are dropped while at least three remain, and `I'`, `I''` and `φ` are the
+//! least-squares fit of `I' + X cos δ_k − Y sin δ_k` (`φ = atan2(Y, X)`) to the others; with
+//! fewer than three left the pixel gets `NaN`.
 
 use rayon::prelude::*;
 
@@ -79,6 +82,14 @@ pub fn wrap_scalar<T: Sample>(
             c += v * table.cos[k];
             sum += v;
         }
+        if clipped && n > 3 {
+            if let Some((p, a, m)) = fit_unclipped(table, images, i, saturation) {
+                phase[i] = p - table.offset;
+                amplitude[i] = a;
+                mean[i] = m;
+                continue;
+            }
+        }
         phase[i] = if clipped {
             f32::NAN
         } else {
@@ -87,6 +98,58 @@ pub fn wrap_scalar<T: Sample>(
         amplitude[i] = 2.0 * table.inv_n * (s * s + c * c).sqrt();
         mean[i] = sum * table.inv_n;
     }
+}
+
+/// Least-squares phase, amplitude and mean of pixel `i` from its samples below `saturation`
+/// (at least three, with shifts that determine the fit); `None` otherwise.
+#[cold]
+fn fit_unclipped<T: Sample>(
+    table: &ShiftTable,
+    images: &[&[T]],
+    i: usize,
+    saturation: f32,
+) -> Option<(f32, f32, f32)> {
+    // normal equations of v = a + X cos δ − Y sin δ over the unclipped samples
+    let mut m = [[0f64; 3]; 3];
+    let mut r = [0f64; 3];
+    let mut used = 0;
+    for ((img, &cs), &sn) in images.iter().zip(&table.cos).zip(&table.sin) {
+        let v = img[i].to_f32();
+        if v >= saturation {
+            continue;
+        }
+        used += 1;
+        let row = [1.0, cs as f64, -(sn as f64)];
+        for a in 0..3 {
+            for b in 0..3 {
+                m[a][b] += row[a] * row[b];
+            }
+            r[a] += row[a] * v as f64;
+        }
+    }
+    if used < 3 {
+        return None;
+    }
+    // Cramer's rule
+    let det3 = |m: &[[f64; 3]; 3]| {
+        m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+            - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+    };
+    let d = det3(&m);
+    if d.abs() < 1e-6 * used as f64 {
+        return None;
+    }
+    let mut sol = [0f64; 3];
+    for (c, out) in sol.iter_mut().enumerate() {
+        let mut mc = m;
+        for (row, rv) in mc.iter_mut().zip(&r) {
+            row[c] = *rv;
+        }
+        *out = det3(&mc) / d;
+    }
+    let (a, x, y) = (sol[0], sol[1], sol[2]);
+    Some((y.atan2(x) as f32, (x * x + y * y).sqrt() as f32, a as f32))
 }
 
 /// Wrapped phase, amplitude and mean of a whole image, in parallel row strips. `images` holds
@@ -171,6 +234,49 @@ mod tests {
             prop_assert!(wrapped_diff(p[0] as f64, phi).abs() < 1e-4, "phase {} vs {}", p[0], phi);
             prop_assert!((am[0] as f64 - b).abs() < 1e-3 * a);
             prop_assert!((m[0] as f64 - a).abs() < 1e-3 * a);
+        }
+    }
+
+    #[test]
+    fn clipped_samples_are_dropped_when_enough_remain() {
+        // 6 steps, a = 200, b = 100: the peaks clip at 255, the fit of the rest is exact
+        for steps in [4usize, 6, 8] {
+            let g = PhaseShiftGroup::new(FringeAxis::X, 36.0, steps);
+            let t = ShiftTable::new(&g).unwrap();
+            for phi in [-2.5f64, -1.0, 0.3, 1.7, 3.0] {
+                let px: Vec<f32> = synth(&g, phi, 200.0, 100.0)
+                    .iter()
+                    .map(|v| v.min(255.0))
+                    .collect();
+                let clipped = px.iter().filter(|&&v| v >= 255.0).count();
+                let imgs: Vec<Vec<f32>> = px.iter().map(|&v| vec![v]).collect();
+                let refs: Vec<&[f32]> = imgs.iter().map(|v| v.as_slice()).collect();
+                let (mut p, mut am, mut m) = ([0f32], [0f32], [0f32]);
+                wrap_scalar(&t, &refs, 255.0, &mut p, &mut am, &mut m);
+                if steps - clipped >= 3 {
+                    assert!(
+                        wrapped_diff(p[0] as f64, phi).abs() < 1e-3,
+                        "{steps} {phi}: {}",
+                        p[0]
+                    );
+                    assert!((am[0] - 100.0).abs() < 0.1 && (m[0] - 200.0).abs() < 0.1);
+                } else {
+                    assert!(p[0].is_nan());
+                }
+                if clipped == 0 {
+                    continue;
+                }
+                // three steps never drop a sample
+                let g3 = PhaseShiftGroup::new(FringeAxis::X, 36.0, 3);
+                let t3 = ShiftTable::new(&g3).unwrap();
+                let px3: Vec<Vec<f32>> = synth(&g3, phi, 200.0, 100.0)
+                    .iter()
+                    .map(|v| vec![v.min(255.0)])
+                    .collect();
+                let r3: Vec<&[f32]> = px3.iter().map(|v| v.as_slice()).collect();
+                wrap_scalar(&t3, &r3, 255.0, &mut p, &mut am, &mut m);
+                assert_eq!(p[0].is_nan(), px3.iter().any(|v| v[0] >= 255.0));
+            }
         }
     }
 

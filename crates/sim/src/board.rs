@@ -277,6 +277,7 @@ pub fn white_pattern(projector_width: usize, projector_height: usize) -> Pattern
             steps: 3,
             shifts: vec![0.0, 2.0 * PI / 3.0, 4.0 * PI / 3.0],
             phase_offset: -2.0 * PI * centre / period,
+            unwrap: None,
         })],
     }
 }

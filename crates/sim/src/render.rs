@@ -31,6 +31,13 @@ pub struct RenderOptions {
     pub bayer: Option<CfaPattern>,
     /// Seed of the noise.
     pub seed: u64,
+    /// Phase-shift fringes shown as square waves (white where the sinusoid is at least ½):
+    /// with `blur`, the defocused binary patterns of high-speed systems.
+    pub square_fringes: bool,
+    /// The projector levels `(dark, bright)` (0 to 1, before gamma) of the Gray-code images; the
+    /// white and black references stay at 1 and 0. `(0, 1)` is the ideal code; a dim bright
+    /// level gives the unequal bright/dark bit margins of real captures.
+    pub code_levels: (f64, f64),
 }
 
 impl Default for RenderOptions {
@@ -43,6 +50,8 @@ impl Default for RenderOptions {
             blur: 0.0,
             bayer: None,
             seed: 1,
+            square_fringes: false,
+            code_levels: (0.0, 1.0),
         }
     }
 }
@@ -89,6 +98,13 @@ impl RenderOptions {
             "defocus blur (px)",
             self.blur,
             "0 to 50 projector pixels",
+        )?;
+        let (lo, hi) = self.code_levels;
+        check(
+            lo.is_finite() && hi.is_finite() && (0.0..=1.0).contains(&lo) && hi <= 1.0 && hi > lo,
+            "Gray-code bright level",
+            hi,
+            "dark and bright levels with 0 ≤ dark < bright ≤ 1",
         )?;
         Ok(())
     }
@@ -162,8 +178,17 @@ fn build_eval(
     extent: usize,
     opts: &RenderOptions,
 ) -> PatternEval {
-    if opts.gamma == 1.0 && opts.blur == 0.0 {
+    if opts.gamma == 1.0 && opts.blur == 0.0 && !opts.square_fringes {
         return PatternEval::Exact(group.clone(), k);
+    }
+    if opts.square_fringes {
+        return build_table(group.axis, extent, opts, |c| {
+            if group.value(k, c) >= 0.5 {
+                1.0
+            } else {
+                0.0
+            }
+        });
     }
     build_table(group.axis, extent, opts, |c| group.value(k, c))
 }
@@ -181,7 +206,13 @@ fn build_binary_eval(
         _ => FringeAxis::X,
     };
     let extent = axis.extent(patterns.projector_width, patterns.projector_height);
-    build_table(axis, extent, opts, |c| group.value(k, c, c))
+    let (lo, hi) = match group {
+        fringecast_core::PatternGroup::GrayCode(_) => opts.code_levels,
+        _ => (0.0, 1.0),
+    };
+    build_table(axis, extent, opts, |c| {
+        lo + (hi - lo) * group.value(k, c, c)
+    })
 }
 
 fn build_table(

@@ -80,6 +80,29 @@ pub fn rig_with_camera(width: usize, height: usize) -> Calibration {
     r
 }
 
+/// The default rig with the projector *above* the camera (`−y`, the same 227.4 mm), pitched so
+/// that its axis crosses the camera axis at 700 mm: the baseline is vertical, so the
+/// projector's `y` (row) coordinate carries the depth and `x` hardly does.
+pub fn vertical_baseline_rig() -> Calibration {
+    let mut r = default_rig();
+    let theta = DEFAULT_ANGLE_DEG.to_radians();
+    let b = WORKING_DISTANCE * theta.tan();
+    // projector axes in the camera frame: x_p = x, y_p = (0, cos θ, −sin θ),
+    // z_p = (0, sin θ, cos θ) (towards the camera axis at 700 mm from (0, −b, 0))
+    let (s, c) = theta.sin_cos();
+    let rotation = [[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]];
+    let centre = [0.0, -b, 0.0];
+    let mut translation = [0.0; 3];
+    for (t, row) in translation.iter_mut().zip(&rotation) {
+        *t = -(row[0] * centre[0] + row[1] * centre[1] + row[2] * centre[2]);
+    }
+    r.extrinsics = Extrinsics {
+        rotation,
+        translation,
+    };
+    r
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

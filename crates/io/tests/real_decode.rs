@@ -1,0 +1,93 @@
+//! The real capture `shared/data/real/kamino410-object1` (kamino410/phase-shifting: x and y
+//! fringes at T = 200/3 and 100 px, OpenCV Gray code on 100 px cells with inverses), read with
+//! the manifest of `crates/cli/tests/data` and decoded by `fringecast-phase` directly: the
+//! consistency checks must not call a right manifest wrong (no warning), the spatial order
+//! check must leave the coordinates smooth and increasing, and the same capture described with
+//! a wrong Gray-code offset must fail naming `offset`. Skipped, with a message, when the data
+//! folder is absent.
+
+use std::path::{Path, PathBuf};
+
+use fringecast_io::{CaptureFolder, FrameSlices};
+use fringecast_phase::correspondence::{Correspondence, DecodeConfig, Decoder, ManifestCheck};
+use fringecast_phase::PhaseError;
+
+fn data_dir() -> Option<PathBuf> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/real");
+    [
+        root.join("kamino410-object1"),
+        PathBuf::from("/work/shared/data/real/kamino410-object1"),
+    ]
+    .into_iter()
+    .find(|p| p.join("pat00.png").is_file())
+}
+
+#[test]
+fn kamino410_decodes_without_warnings_and_a_wrong_offset_is_named() {
+    let Some(dir) = data_dir() else {
+        eprintln!("SKIPPED: shared/data/real/kamino410-object1 is absent");
+        return;
+    };
+    let manifest = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../cli/tests/data/kamino410-object1.capture.json");
+    let cap = CaptureFolder::open_with(&dir, &manifest).unwrap();
+    let m = cap.manifest.clone();
+    let mut bufs = cap.frame_buffers();
+    cap.read_frame(0, &mut bufs).unwrap();
+    let FrameSlices::U8(imgs) = bufs.as_slices() else {
+        panic!("8-bit capture expected")
+    };
+    let cfg = DecodeConfig {
+        manifest_check: ManifestCheck::Warn,
+        ..DecodeConfig::default()
+    };
+    let mut d = Decoder::new(&m.patterns, m.width, m.height, cfg).unwrap();
+    let mut out = Correspondence::default();
+    d.decode(&imgs, &mut out).unwrap();
+    eprintln!("x: {:?}\ny: {:?}", out.stats[0], out.stats[1]);
+    assert!(out.warnings.is_empty(), "{:?}", out.warnings);
+    let (w, x, y) = (m.width, out.x.as_ref().unwrap(), out.y.as_ref().unwrap());
+    // the object (camera columns 680–1040, rows 400–920): smooth, increasing coordinates
+    let (mut pairs, mut mono) = ([0usize; 2], [0usize; 2]);
+    for v in 400..920 {
+        for u in 680..1040 {
+            let i = v * w + u;
+            if !(x[i].is_finite() && y[i].is_finite()) {
+                continue;
+            }
+            for (k, (a, b)) in [(x[i], x[i + 8]), (y[i], y[i + 8 * w])]
+                .into_iter()
+                .enumerate()
+            {
+                if b.is_finite() {
+                    pairs[k] += 1;
+                    mono[k] += usize::from(b - a > 0.0 && b - a < 24.0);
+                }
+            }
+        }
+    }
+    let f = [
+        mono[0] as f64 / pairs[0] as f64,
+        mono[1] as f64 / pairs[1] as f64,
+    ];
+    eprintln!(
+        "smooth and increasing over 8 px: x {:.4}, y {:.4}",
+        f[0], f[1]
+    );
+    assert!(f[0] > 0.97 && f[1] > 0.97, "{f:?}");
+    // the same capture with a Gray-code offset it does not have
+    let mut wrong = m.patterns.clone();
+    for g in &mut wrong.groups {
+        if let fringecast_core::PatternGroup::GrayCode(c) = g {
+            c.offset = -50.0;
+        }
+    }
+    let mut d = Decoder::new(&wrong, m.width, m.height, DecodeConfig::default()).unwrap();
+    match d.decode(&imgs, &mut out) {
+        Err(PhaseError::Manifest(msg)) => {
+            eprintln!("{msg}");
+            assert!(msg.contains("`offset`"), "{msg}");
+        }
+        other => panic!("a wrong offset was not named: {other:?}"),
+    }
+}
