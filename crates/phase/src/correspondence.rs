@@ -11,7 +11,8 @@
 //!    (number-theoretic), or from the Gray code ([`crate::gray`]);
 //! 3. for a Gray code whose cell equals the period, the **spatial order check**: a pixel within
 //!    `W/8` of an edge of its decoded cell (where a misread bit gives a whole-period error)
-//!    looks along its row and column (up to [`SEARCH`] pixels, not across undecoded ones) for
+//!    looks along its row and column ([`SEARCH`] pixels, or as far as leaving the edge band
+//!    takes, not across undecoded ones) for
 //!    the nearest pixels away from the cell edges; each whose coordinate is continuous with
 //!    this pixel's (within twice the camera's median sampling step per pixel, plus one
 //!    projector pixel, and `T/4`) votes for the order that makes them continuous. The pixel
@@ -61,8 +62,10 @@ use crate::{Sample, Thresholds};
 
 const TWO_PI: f32 = 2.0 * PI;
 
-/// How far (camera pixels, along a row or column) the spatial order check looks for a pixel
-/// away from the cell edges.
+/// How far (camera pixels, along a row or column) the spatial order check looks at least for
+/// a pixel away from the cell edges; further (up to four times as far) where the camera
+/// samples the projector coordinate so finely that the band near an edge (`W/8` on either
+/// side) is wider than that.
 pub const SEARCH: usize = 32;
 
 /// The share of the checked code edges that may disagree with the phase before a decode is
@@ -192,6 +195,10 @@ pub struct DecodeStats {
     pub code_edges: usize,
     /// Of those, the pairs whose coordinates do not sit at the edge.
     pub code_edges_mismatched: usize,
+    /// Of those, the pairs where **both** coordinates are off the edge: the edge itself is
+    /// displaced (what a wrong manifest does). A pair with one coordinate off is a local
+    /// misread next to the edge (its pixel is masked), and does not count against the manifest.
+    pub code_edges_displaced: usize,
     /// Neighbouring pixel pairs whose cells differ by more than one.
     pub code_jumps: usize,
 }
@@ -642,7 +649,11 @@ impl Decoder {
                         }
                     });
             }
-            for f in &self.fail {
+            for (f, r) in self.fail.iter().zip(self.raw.iter_mut()) {
+                // pixels a check failed after the first pass (code edges) still hold a value
+                if *f != OK {
+                    *r = f32::NAN;
+                }
                 match *f {
                     OK => st.decoded += 1,
                     LOW_MODULATION => st.low_modulation += 1,
@@ -655,6 +666,7 @@ impl Decoder {
             if let Some(e) = &edges {
                 st.code_edges = e.edges;
                 st.code_edges_mismatched = e.mismatched;
+                st.code_edges_displaced = e.displaced;
                 st.code_jumps = e.jumps;
             }
             if cfg.manifest_check != ManifestCheck::Off {
@@ -722,6 +734,8 @@ impl Decoder {
 struct EdgeReport {
     edges: usize,
     mismatched: usize,
+    /// mismatched pairs with both coordinates off the edge
+    displaced: usize,
     jumps: usize,
     /// mismatched pairs whose coordinates both sit about half a cell from the edge
     half: usize,
@@ -771,20 +785,20 @@ fn judge(
                 ),
             ));
         }
-        if !ax.levels.is_empty() && e.edges >= 100 && e.mismatched as f32 > limit * e.edges as f32 {
-            let share = e.mismatched as f32 / e.edges as f32;
+        if !ax.levels.is_empty() && e.edges >= 100 && e.displaced as f32 > limit * e.edges as f32 {
+            let share = e.displaced as f32 / e.edges as f32;
             let (likely, how) = if 2 * e.along_phase < e.edges {
                 (
                     "the `axis` of the gray_code or phase_shift groups (swapped?)",
                     "the code changes across the fringes' direction, not along the phase",
                 )
-            } else if 2 * e.half >= e.mismatched {
+            } else if 2 * e.half >= e.displaced {
                 (
                     "the gray_code `offset` (a shifted Gray code has offset −cell_width/2) or \
                      the phase_shift `phase_offset` (off by π)",
                     "the code edges sit half a cell from where the phase puts them",
                 )
-            } else if 2 * e.reversed >= e.mismatched {
+            } else if 2 * e.reversed >= e.displaced {
                 (
                     "the phase_shift `sign` (or the direction of its `shifts`): the phase runs \
                      against the code",
@@ -1043,7 +1057,7 @@ fn refine_pixel(ax: &AxisDecoder, cfg: &DecodeConfig, i: usize, mut abs: f32) ->
 
 /// The spatial order check (cell = period `t0`): every decoded pixel within `W/8` of an edge
 /// of its cell takes the order continuous with the nearest decoded pixel away from the edges
-/// (along its row or column, up to [`SEARCH`] pixels, not across undecoded pixels), when that
+/// (along its row or column, [`SEARCH`] pixels or more, not across undecoded pixels), when that
 /// pixel's coordinate is within `T/4` of the result. Writes the coarse absolute phases to
 /// `out`, updates the cells of changed pixels and returns how many changed.
 #[allow(clippy::too_many_arguments)]
@@ -1071,6 +1085,15 @@ fn spatial_orders(
     };
     let cells: &[i32] = cell;
     let spacing = sampling(raw, fail, cells, w, h, k);
+    // steps to leave the unsafe band (W/8 each side of an edge) with a margin
+    let steps = spacing.map(|sp| {
+        let need = if sp > 0.0 {
+            (1.5 * wc / 8.0 / sp).ceil()
+        } else {
+            f64::INFINITY
+        };
+        need.clamp(SEARCH as f64, 4.0 * SEARCH as f64) as usize
+    });
     let changes: Vec<(usize, f32, i32)> = (0..h)
         .into_par_iter()
         .flat_map_iter(|y| {
@@ -1088,7 +1111,7 @@ fn spatial_orders(
                     .enumerate()
                 {
                     let (mut xx, mut yy) = (x as isize, y as isize);
-                    for step in 1..=SEARCH {
+                    for step in 1..=steps[d / 2] {
                         xx += dx;
                         yy += dy;
                         if xx < 0 || yy < 0 || xx >= w as isize || yy >= h as isize {
@@ -1218,6 +1241,7 @@ fn edge_check(
                     continue;
                 }
                 rep.mismatched += 1;
+                rep.displaced += usize::from(!ok_lo && !ok_hi);
                 let around = |d: f64, m: f64| (d - m).abs() < 0.25;
                 if around(d_lo, 0.5) && around(d_hi, 0.5) {
                     rep.half += 1;
