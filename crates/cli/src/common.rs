@@ -7,13 +7,14 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
-use clap::Args;
+use clap::{Args, ValueEnum};
 
 use fringecast_codec::{EncoderConfig, FrameLayout, TextureMode};
 use fringecast_core::{Calibration, FringeAxis};
 use fringecast_geometry::{Frame3d, FrameStats, Sensor, SensorConfig};
 use fringecast_io::{CaptureFolder, FrameBuffers, FrameSlices};
-use fringecast_phase::correspondence::DecodeConfig;
+use fringecast_phase::compensate::Compensation;
+use fringecast_phase::correspondence::{DecodeConfig, ManifestCheck};
 use fringecast_phase::Thresholds;
 #[cfg(feature = "video")]
 use fringecast_video::VideoSpec;
@@ -57,6 +58,97 @@ pub struct SensingArgs {
     /// Erode the valid mask by this many pixels (removes mixed pixels at edges).
     #[arg(long, default_value_t = 1)]
     pub erode: usize,
+    /// Sets with both axes coded: the coordinate to triangulate with (auto: the one the
+    /// calibration conditions better).
+    #[arg(long, value_enum, default_value_t = AxisArg::Auto)]
+    pub axis: AxisArg,
+    #[command(flatten)]
+    pub decoder: DecoderArgs,
+}
+
+/// `--axis`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum AxisArg {
+    /// The better-conditioned coordinate, from the calibration.
+    Auto,
+    /// The projector column (vertical fringes).
+    X,
+    /// The projector row (horizontal fringes).
+    Y,
+}
+
+/// `--manifest-check` ([`ManifestCheck`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum ManifestCheckArg {
+    /// Warn above 30 % disagreeing code edges (20 % of pixels), fail above 60 % (40 %).
+    Auto,
+    /// Warn, never fail.
+    Warn,
+    /// Fail above 30 % (20 %).
+    Fail,
+    /// No verdict (inconsistent pixels are still masked).
+    Off,
+}
+
+/// `--phase-correction` ([`Compensation`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum PhaseCorrectionArg {
+    /// None.
+    None,
+    /// A look-up table built from each frame's own phase (non-sinusoidal fringes: projector
+    /// gamma, defocused binary patterns).
+    #[value(name = "self")]
+    SelfCalibrated,
+}
+
+/// Decoder options of absolute-coded sets (Gray code, multi-frequency), shared by 3D sensing
+/// and correspondence decoding; `--saturation` applies to every set.
+#[derive(Clone, Debug, Args)]
+pub struct DecoderArgs {
+    /// Sample value at which the sensor clips, in the capture's own DN (default: 255 for
+    /// 8-bit captures, 65535 for 16-bit ones; e.g. 4095 for 12-bit data in 16-bit files).
+    /// Clipped samples are dropped where the phase-shift group has more than three steps.
+    #[arg(long, value_name = "DN")]
+    pub saturation: Option<f32>,
+    /// What a decode that disagrees with its manifest does (see docs/capture-manifest.md).
+    #[arg(long, value_enum, default_value_t = ManifestCheckArg::Auto)]
+    pub manifest_check: ManifestCheckArg,
+    /// Phase-error compensation of the finest phase-shift group.
+    #[arg(long, value_enum, default_value_t = PhaseCorrectionArg::None)]
+    pub phase_correction: PhaseCorrectionArg,
+}
+
+impl DecoderArgs {
+    /// The clipping value for a capture of `bit_depth` bits.
+    pub fn saturation(&self, bit_depth: u8) -> Result<f32> {
+        let max = if bit_depth > 8 { 65535.0 } else { 255.0 };
+        match self.saturation {
+            None => Ok(Thresholds::saturation(bit_depth)),
+            Some(s) if s.is_finite() && s >= 1.0 && s <= max => Ok(s),
+            Some(s) => anyhow::bail!(
+                "--saturation {s}: expected a sample value from 1 to {max} for a {bit_depth}-bit \
+                 capture"
+            ),
+        }
+    }
+
+    /// The manifest check.
+    pub fn manifest_check(&self) -> ManifestCheck {
+        match self.manifest_check {
+            ManifestCheckArg::Auto => ManifestCheck::Auto,
+            ManifestCheckArg::Warn => ManifestCheck::Warn,
+            ManifestCheckArg::Fail => ManifestCheck::Fail,
+            ManifestCheckArg::Off => ManifestCheck::Off,
+        }
+    }
+
+    /// The phase-error compensation.
+    pub fn compensation(&self) -> Compensation {
+        match self.phase_correction {
+            PhaseCorrectionArg::None => Compensation::None,
+            PhaseCorrectionArg::SelfCalibrated => Compensation::SelfCalibrated,
+        }
+    }
 }
 
 impl SensingArgs {
@@ -71,12 +163,20 @@ impl SensingArgs {
     }
 
     /// The sensor configuration for a capture of `bit_depth` bits.
-    pub fn sensor_config(&self, bit_depth: u8, z_min: Option<f64>) -> SensorConfig {
-        SensorConfig {
+    pub fn sensor_config(&self, bit_depth: u8, z_min: Option<f64>) -> Result<SensorConfig> {
+        Ok(SensorConfig {
             z_min,
             erode: self.erode,
+            axis: match self.axis {
+                AxisArg::Auto => None,
+                AxisArg::X => Some(FringeAxis::X),
+                AxisArg::Y => Some(FringeAxis::Y),
+            },
+            saturation: self.decoder.saturation(bit_depth)?,
+            manifest_check: self.decoder.manifest_check(),
+            compensation: self.decoder.compensation(),
             ..SensorConfig::for_capture(self.thresholds(), bit_depth)
-        }
+        })
     }
 }
 
@@ -97,20 +197,27 @@ pub struct DecodeThresholdArgs {
     /// Smallest Gray-code bit margin (DN, 8-bit scale).
     #[arg(long, default_value_t = Thresholds::CORRESPONDENCE.min_code_contrast)]
     pub min_code_contrast: f32,
+    #[command(flatten)]
+    pub decoder: DecoderArgs,
 }
 
 impl DecodeThresholdArgs {
     /// The decoder configuration for a capture of `bit_depth` bits.
-    pub fn decode_config(&self, bit_depth: u8) -> DecodeConfig {
-        DecodeConfig::with_thresholds(
-            Thresholds {
-                min_amplitude: self.min_amplitude,
-                min_modulation: self.min_modulation,
-                min_contrast: self.min_contrast,
-                min_code_contrast: self.min_code_contrast,
-            },
-            bit_depth,
-        )
+    pub fn decode_config(&self, bit_depth: u8) -> Result<DecodeConfig> {
+        Ok(DecodeConfig {
+            saturation: self.decoder.saturation(bit_depth)?,
+            manifest_check: self.decoder.manifest_check(),
+            compensation: self.decoder.compensation(),
+            ..DecodeConfig::with_thresholds(
+                Thresholds {
+                    min_amplitude: self.min_amplitude,
+                    min_modulation: self.min_modulation,
+                    min_contrast: self.min_contrast,
+                    min_code_contrast: self.min_code_contrast,
+                },
+                bit_depth,
+            )
+        })
     }
 }
 
@@ -163,7 +270,7 @@ impl SensedCapture {
         let cap = capture.open()?;
         let m = &cap.manifest;
         let (calib_path, calib) = load_calibration(&capture.dir, calib)?;
-        let cfg = sensing.sensor_config(m.bit_depth, z_min);
+        let cfg = sensing.sensor_config(m.bit_depth, z_min)?;
         let sensor = Sensor::new(&calib, &m.patterns, m.width, m.height, m.bayer, cfg)
             .with_context(|| {
                 format!(
@@ -183,13 +290,35 @@ impl SensedCapture {
         })
     }
 
-    /// Read frame `i` and sense it into `self.frame`.
+    /// Read frame `i` and sense it into `self.frame`; the sensor's warnings (a manifest that
+    /// disagrees with the capture, depths outside the calibrated range) are logged.
     pub fn sense(&mut self, i: usize) -> Result<FrameStats> {
         self.cap.read_frame(i, &mut self.bufs)?;
-        Ok(match self.bufs.as_slices() {
-            FrameSlices::U8(s) => self.sensor.process(&s, &mut self.frame)?,
-            FrameSlices::U16(s) => self.sensor.process(&s, &mut self.frame)?,
-        })
+        let st = match self.bufs.as_slices() {
+            FrameSlices::U8(s) => self.sensor.process(&s, &mut self.frame),
+            FrameSlices::U16(s) => self.sensor.process(&s, &mut self.frame),
+        }
+        .with_context(|| format!("frame {i}"))?;
+        for w in self.sensor.warnings() {
+            tracing::warn!("frame {i}: {w}");
+        }
+        Ok(st)
+    }
+
+    /// Pixels of the last frame with a clipped sample that the phase-shift method could not
+    /// do without, along the triangulation axis (`None` for the two-frequency pipeline, which
+    /// counts them as low modulation).
+    pub fn saturated(&self) -> Option<usize> {
+        match &self.sensor {
+            Sensor::TwoFrequency(_) => None,
+            Sensor::Absolute(r) => {
+                let slot = match r.axis() {
+                    FringeAxis::X => 0,
+                    FringeAxis::Y => 1,
+                };
+                r.correspondence().stats[slot].map(|s| s.saturated)
+            }
+        }
     }
 }
 

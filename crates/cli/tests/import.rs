@@ -306,3 +306,109 @@ fn every_import_form_gives_back_the_rig_and_bad_input_fails_cleanly() {
     assert!(String::from_utf8_lossy(&o2.stderr).contains("--force"));
     assert_eq!(std::fs::read(&keep).unwrap(), b"keep");
 }
+
+/// An OpenCV file with another tool's key names and no image sizes (`M1`/`D1` for the camera,
+/// `M4`/`D4` and `Rlp`/`Tlp` for the projector): without a mapping every missing key is named
+/// at once; with `--keys` and `--camera-size`/`--projector-size` it gives back the rig.
+#[test]
+fn opencv_import_takes_key_mappings_and_sizes_when_the_file_has_none() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    let rig = fringecast_sim::default_rig();
+    let text = fringecast_calib::to_opencv_yaml(&rig).unwrap();
+    let mut other = String::new();
+    for line in text.lines() {
+        if [
+            "camera_width:",
+            "camera_height:",
+            "projector_width:",
+            "projector_height:",
+        ]
+        .iter()
+        .any(|k| line.starts_with(k))
+        {
+            continue;
+        }
+        let line = [
+            ("K1:", "M1:"),
+            ("K2:", "M4:"),
+            ("D2:", "D4:"),
+            ("R:", "Rlp:"),
+            ("T:", "Tlp:"),
+        ]
+        .iter()
+        .find(|(a, _)| line.starts_with(a))
+        .map(|(a, b)| line.replacen(a, b, 1))
+        .unwrap_or_else(|| line.to_string());
+        other.push_str(&line);
+        other.push('\n');
+    }
+    assert!(other.contains("M4:") && !other.contains("camera_width"));
+    let yml = write(d, "other.yml", &other);
+    let opencv = [("--opencv", yml.as_path())];
+    // every missing key in one message, and the option that fixes it
+    let o = fc()
+        .arg("import-calibration")
+        .args(cmd_args(&[], &opencv))
+        .arg("--out")
+        .arg(d.join("x.json"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    for needle in [
+        "(projector_matrix)",
+        "(projector_distortion)",
+        "(rotation)",
+        "(translation)",
+        "camera image size",
+        "projector image size",
+        "--keys",
+    ] {
+        assert!(e.contains(needle), "expected {needle:?} in\n{e}");
+    }
+    assert!(
+        !e.contains("(camera_matrix)"),
+        "M1 is a built-in spelling:\n{e}"
+    );
+    assert!(!d.join("x.json").exists());
+    // the mapping alone: the sizes are still missing, and named
+    let keys = "projector_matrix=M4,projector_distortion=D4,rotation=Rlp,translation=Tlp";
+    fails(
+        &cmd_args(&["--keys", keys], &opencv),
+        &d.join("x2.json"),
+        "--camera-size",
+    );
+    // an unknown role is refused, naming the roles
+    fails(
+        &cmd_args(&["--keys", "projector=M4"], &opencv),
+        &d.join("x3.json"),
+        "projector_distortion",
+    );
+    // mapping and sizes: the rig
+    let c = run_ok(
+        &cmd_args(
+            &[
+                "--keys",
+                keys,
+                "--camera-size",
+                "640x480",
+                "--projector-size",
+                "1140x912",
+            ],
+            &opencv,
+        ),
+        &d.join("c.json"),
+    );
+    assert_rig(&c, &rig, "OpenCV YAML with --keys and sizes");
+    // sizes in the file win over the options
+    let full = write(d, "rig.yml", &text);
+    let c = run_ok(
+        &cmd_args(
+            &["--camera-size", "320x240"],
+            &[("--opencv", full.as_path())],
+        ),
+        &d.join("c2.json"),
+    );
+    assert_eq!((c.camera.width, c.camera.height), (640, 480));
+}

@@ -34,6 +34,11 @@ fn set() -> PatternSet {
 
 /// A one-frame capture folder with `rig.json`.
 fn capture(dir: &Path) {
+    capture_described(dir, &set());
+}
+
+/// A one-frame capture folder of [`set`] whose manifest says `described`.
+fn capture_described(dir: &Path, described: &PatternSet) {
     let rig = default_rig();
     std::fs::create_dir_all(dir).unwrap();
     fringecast_io::write_calibration(&dir.join("rig.json"), &rig).unwrap();
@@ -47,7 +52,7 @@ fn capture(dir: &Path) {
         "format": "fringecast-capture", "version": 1,
         "width": rig.camera.width, "height": rig.camera.height, "bit_depth": 8, "bayer": null,
         "frames": 1, "frame_rate": 1.0, "frame_dir": ".",
-        "patterns": serde_json::to_value(set()).unwrap(),
+        "patterns": serde_json::to_value(described).unwrap(),
     });
     std::fs::write(
         dir.join("capture.json"),
@@ -206,5 +211,109 @@ fn help_shows_every_sensing_default() {
         if cmd != "decode-correspondence" {
             assert_eq!(default_of("--erode"), "1", "{cmd}");
         }
+    }
+}
+
+/// The outcome of `reconstruct` with `args`: the summary's first frame, or the error.
+fn reconstruct_frame(cap: &Path, out: &Path, args: &[&str]) -> Result<serde_json::Value, String> {
+    let o = fc()
+        .arg("reconstruct")
+        .arg(cap)
+        .arg("--out")
+        .arg(out)
+        .args(args)
+        .output()
+        .unwrap();
+    if !o.status.success() {
+        return Err(String::from_utf8_lossy(&o.stderr).into_owned());
+    }
+    let s = json(&out.join("summary.json"));
+    assert_eq!(s["triangulation_axis"], "x", "{s}");
+    Ok(s["per_frame"][0].clone())
+}
+
+/// `--saturation`, `--axis`, `--phase-correction` and `--manifest-check` reach the decoder,
+/// and the summary counts 3D points (`valid`) apart from decoded pixels.
+#[test]
+fn absolute_decoder_options_and_triangulated_counts() {
+    let tmp = tempfile::tempdir().unwrap();
+    let tmp = Box::leak(Box::new(tmp));
+    eprintln!("KEEP {}", tmp.path().display());
+    let cap = tmp.path().join("cap");
+    capture(&cap);
+    let o = |n: &str| tmp.path().join(n);
+
+    let f = reconstruct_frame(&cap, &o("def"), &[]).unwrap();
+    let (valid, decoded) = (f["valid"].as_u64().unwrap(), f["decoded"].as_u64().unwrap());
+    assert!(valid > 10_000 && valid <= decoded, "{f}");
+    assert_eq!(f["out_of_range"].as_u64().unwrap(), decoded - valid, "{f}");
+    assert_eq!(f["saturated"], 0, "{f}");
+    assert_eq!(f["warnings"].as_array().unwrap().len(), 0, "{f}");
+    // the same PLY holds exactly `valid` points
+    let ply = std::fs::read(o("def").join("frame_000000.ply")).unwrap();
+    let head = String::from_utf8_lossy(&ply[..ply.len().min(400)]).into_owned();
+    assert!(
+        head.contains(&format!("element vertex {valid}\n")),
+        "{valid} valid, PLY header:\n{head}"
+    );
+
+    // a clipping level below the bright fringes: pixels are counted as saturated, not as
+    // decoded (three steps cannot drop a sample)
+    let f = reconstruct_frame(&cap, &o("sat"), &["--saturation", "120"]).unwrap();
+    let sat = f["saturated"].as_u64().unwrap();
+    assert!(sat > 1000, "{f}");
+    assert!(f["valid"].as_u64().unwrap() < valid, "{f}");
+    let e = reconstruct_frame(&cap, &o("sat_bad"), &["--saturation", "300"]).unwrap_err();
+    assert!(e.contains("--saturation 300") && e.contains("255"), "{e}");
+    // the same option in decode-correspondence
+    run(fc()
+        .arg("decode-correspondence")
+        .arg(&cap)
+        .arg("--out")
+        .arg(o("c_sat"))
+        .args(["--saturation", "120"]));
+    let c = json(&o("c_sat").join("summary.json"));
+    assert_eq!(
+        c["frames"][0]["x"]["removed"]["saturated"]
+            .as_u64()
+            .unwrap(),
+        sat,
+        "{c}"
+    );
+
+    // the set codes x only: asking for y is refused, x is what auto picks
+    let e = reconstruct_frame(&cap, &o("axis_y"), &["--axis", "y"]).unwrap_err();
+    assert!(e.contains("does not encode"), "{e}");
+    let f = reconstruct_frame(&cap, &o("axis_x"), &["--axis", "x"]).unwrap();
+    assert_eq!(f["valid"].as_u64().unwrap(), valid);
+
+    // the self-calibrated phase correction runs and keeps the surface
+    let f = reconstruct_frame(&cap, &o("pc"), &["--phase-correction", "self"]).unwrap();
+    let v = f["valid"].as_u64().unwrap();
+    assert!(v > valid * 9 / 10, "{v} of {valid}");
+
+    // a shifted Gray code described without its offset... here the reverse: a plain code
+    // described as shifted by half a cell. `fail` refuses it naming the field, `warn` decodes
+    // and records the warning, `off` says nothing.
+    let mut shifted = set();
+    if let PatternGroup::GrayCode(g) = &mut shifted.groups[0] {
+        g.offset = -190.0;
+    }
+    let wrong = tmp.path().join("wrong");
+    capture_described(&wrong, &shifted);
+    let e = reconstruct_frame(&wrong, &o("w_fail"), &["--manifest-check", "fail"]).unwrap_err();
+    assert!(e.contains("`offset`"), "{e}");
+    let f = reconstruct_frame(&wrong, &o("w_warn"), &["--manifest-check", "warn"]).unwrap();
+    let w = f["warnings"].as_array().unwrap();
+    assert!(
+        !w.is_empty() && w[0].as_str().unwrap().contains("`offset`"),
+        "{f}"
+    );
+    let f = reconstruct_frame(&wrong, &o("w_off"), &["--manifest-check", "off"]).unwrap();
+    assert_eq!(f["warnings"].as_array().unwrap().len(), 0, "{f}");
+    // the default warns or fails, never silently decodes
+    match reconstruct_frame(&wrong, &o("w_auto"), &[]) {
+        Err(e) => assert!(e.contains("`offset`"), "{e}"),
+        Ok(f) => assert!(!f["warnings"].as_array().unwrap().is_empty(), "{f}"),
     }
 }

@@ -40,7 +40,7 @@ pub struct Args {
 pub fn run(a: Args) -> Result<()> {
     let cap = a.capture.open()?;
     let m = cap.manifest.clone();
-    let cfg = a.thresholds.decode_config(m.bit_depth);
+    let cfg = a.thresholds.decode_config(m.bit_depth)?;
     let mut dec = Decoder::new(&m.patterns, m.width, m.height, cfg).with_context(|| {
         format!(
             "the pattern set of {} gives no absolute projector coordinate",
@@ -57,8 +57,12 @@ pub fn run(a: Args) -> Result<()> {
     for i in 0..m.frames {
         cap.read_frame(i, &mut bufs)?;
         match bufs.as_slices() {
-            FrameSlices::U8(s) => dec.decode(&s, &mut corr)?,
-            FrameSlices::U16(s) => dec.decode(&s, &mut corr)?,
+            FrameSlices::U8(s) => dec.decode(&s, &mut corr),
+            FrameSlices::U16(s) => dec.decode(&s, &mut corr),
+        }
+        .with_context(|| format!("frame {i}"))?;
+        for w in &corr.warnings {
+            tracing::warn!("frame {i}: {w}");
         }
         let np = m.width * m.height;
         let mut xy = vec![f32::NAN; 2 * np];
@@ -103,11 +107,16 @@ pub fn run(a: Args) -> Result<()> {
                     "coverage": s.decoded as f64 / np as f64,
                     "removed": {
                         "low_modulation": s.low_modulation,
+                        "saturated": s.saturated,
                         "low_white_black_contrast": s.low_contrast,
                         "unreliable_code": s.unreliable_code,
                         "inconsistent_levels": s.inconsistent,
                     },
                     "jump_fixed": s.jump_fixed,
+                    "order_fixed": s.order_fixed,
+                    "code_edges": s.code_edges,
+                    "code_edges_mismatched": s.code_edges_mismatched,
+                    "code_edges_displaced": s.code_edges_displaced,
                 })
             })
         };
@@ -123,6 +132,7 @@ pub fn run(a: Args) -> Result<()> {
             "coverage": both as f64 / np as f64,
             "x": axis(&corr.stats[0]),
             "y": axis(&corr.stats[1]),
+            "warnings": corr.warnings.iter().map(|w| w.message.clone()).collect::<Vec<_>>(),
         }));
         pb.inc(1);
     }

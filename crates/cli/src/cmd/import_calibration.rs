@@ -15,6 +15,7 @@ use anyhow::{Context, Result};
 use clap::{Parser, ValueEnum};
 
 use fringecast_calib::import::{self, ImportOptions, PoseConvention, TextMatrix};
+use fringecast_calib::yaml::YamlImport;
 use fringecast_calib::CalibrationFile;
 use fringecast_core::DepthRange;
 
@@ -31,6 +32,12 @@ pub struct Args {
     /// OpenCV FileStorage calibration (YAML or XML).
     #[arg(long, conflicts_with_all = ["camera_matrix", "projector_matrix"])]
     opencv: Option<PathBuf>,
+    /// With --opencv: key names beyond the built-in spellings, as role=key,role=key (roles:
+    /// camera_matrix, camera_distortion, projector_matrix, projector_distortion, rotation,
+    /// translation, camera_size, projector_size), e.g.
+    /// projector_matrix=M4,projector_distortion=D4,rotation=Rlp,translation=Tlp.
+    #[arg(long, requires = "opencv")]
+    keys: Option<String>,
     /// Camera 3×3 intrinsic matrix (text).
     #[arg(long, requires = "projector_matrix")]
     camera_matrix: Option<PathBuf>,
@@ -71,10 +78,12 @@ pub struct Args {
     /// Millimetres per unit of the given translations (1000 when they are in metres).
     #[arg(long, default_value_t = 1.0)]
     unit_mm: f64,
-    /// Camera image size WxH (pixels; required for text matrices).
+    /// Camera image size WxH (pixels; required for text matrices; with --opencv, used when
+    /// the file has none).
     #[arg(long, value_parser = parse_size)]
     camera_size: Option<(usize, usize)>,
-    /// Projector image size WxH (pixels; required for text matrices).
+    /// Projector image size WxH (pixels; required for text matrices; with --opencv, used when
+    /// the file has none).
     #[arg(long, value_parser = parse_size)]
     projector_size: Option<(usize, usize)>,
     /// Nearest depth (mm) of the working volume, recorded as depth_range.
@@ -128,7 +137,20 @@ pub fn run(a: Args) -> Result<()> {
         },
     };
     let calib = if let Some(p) = &a.opencv {
-        let c = fringecast_calib::read_any_calibration(p)?;
+        let yaml = YamlImport {
+            keys: match &a.keys {
+                Some(k) => YamlImport::parse_keys(k)?,
+                None => Vec::new(),
+            },
+            camera_size: a.camera_size,
+            projector_size: a.projector_size,
+        };
+        anyhow::ensure!(
+            a.keys.is_none() || fringecast_io::is_opencv_calibration(p),
+            "{}: --keys applies to OpenCV FileStorage files (.yml, .yaml or .xml)",
+            p.display()
+        );
+        let c = fringecast_calib::read_any_calibration_with(p, &yaml)?;
         import::reinterpret(c, opts).with_context(|| format!("{}", p.display()))?
     } else if let (Some(pc), Some(pp)) = (&a.camera_projection, &a.projector_projection) {
         let cs = a

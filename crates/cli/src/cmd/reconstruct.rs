@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use anyhow::Result;
 use clap::Parser;
 
+use fringecast_core::FringeAxis;
 use fringecast_geometry::{FrameStats, Sensor};
 use fringecast_io::StagedDir;
 
@@ -50,16 +51,30 @@ pub fn run(a: Args) -> Result<()> {
             Some(range)
         }
         Sensor::Absolute(r) => {
+            let [sx, sy] = r.sensitivity();
             tracing::info!(
-                "absolute coding: triangulating projector {:?} decoded without the depth-range constraint",
-                r.axis()
+                "absolute coding: triangulating with projector {} (projector px per mm of depth: x {sx:.3}, y {sy:.3}){}",
+                axis_name(r.axis()),
+                match sc.calib.depth_range {
+                    Some(d) => format!(
+                        "; points outside the calibration's depth range {:.0}–{:.0} mm (±2 %) are dropped",
+                        d.z_min, d.z_max
+                    ),
+                    None => "; the calibration has no depth range".into(),
+                }
             );
             None
         }
     };
+    let (axis, sensitivity) = match &sc.sensor {
+        Sensor::TwoFrequency(r) => (r.maps().axis(), None),
+        Sensor::Absolute(r) => (r.axis(), Some(r.sensitivity())),
+    };
 
     let out = StagedDir::new(&a.out, a.force)?;
     let mut stats: Vec<FrameStats> = Vec::with_capacity(m.frames);
+    let mut saturated: Vec<Option<usize>> = Vec::with_capacity(m.frames);
+    let mut warnings: Vec<Vec<String>> = Vec::with_capacity(m.frames);
     let pb = crate::progress::bar(m.frames as u64, "reconstruct");
     for i in 0..m.frames {
         let s = sc.sense(i)?;
@@ -84,6 +99,14 @@ pub fn run(a: Args) -> Result<()> {
             a.xyz,
         )?;
         stats.push(s);
+        saturated.push(sc.saturated());
+        warnings.push(
+            sc.sensor
+                .warnings()
+                .iter()
+                .map(|w| w.message.clone())
+                .collect(),
+        );
         pb.inc(1);
     }
     pb.finish_and_clear();
@@ -91,13 +114,27 @@ pub fn run(a: Args) -> Result<()> {
         "capture": a.capture.dir,
         "calibration": calib_path,
         "frames": m.frames,
-        "depth_range_mm": range.map(|range| serde_json::json!({
-            "z_min": range.z_min,
-            "z_max_guaranteed": range.z_max_guaranteed,
-            "z_max_centre": range.z_max_centre,
-        })),
-        "per_frame": stats.iter().map(|s| serde_json::json!({
-            "valid": s.valid, "near_limit": s.near_limit, "jump_fixed": s.jump_fixed,
+        "depth_range_mm": match range {
+            Some(range) => serde_json::json!({
+                "z_min": range.z_min,
+                "z_max_guaranteed": range.z_max_guaranteed,
+                "z_max_centre": range.z_max_centre,
+            }),
+            None => match sc.calib.depth_range {
+                Some(d) => serde_json::json!({ "z_min": d.z_min, "z_max": d.z_max }),
+                None => serde_json::Value::Null,
+            },
+        },
+        "triangulation_axis": axis_name(axis),
+        "axis_sensitivity_px_per_mm": sensitivity.map(|[x, y]| serde_json::json!({ "x": x, "y": y })),
+        "per_frame": stats.iter().zip(&saturated).zip(&warnings).map(|((s, sat), w)| serde_json::json!({
+            "valid": s.valid,
+            "decoded": s.decoded,
+            "out_of_range": s.out_of_range,
+            "saturated": sat,
+            "near_limit": s.near_limit,
+            "jump_fixed": s.jump_fixed,
+            "warnings": w,
         })).collect::<Vec<_>>(),
     });
     fringecast_io::output::write_file(
@@ -106,11 +143,21 @@ pub fn run(a: Args) -> Result<()> {
     )?;
     let path = out.commit()?;
     let valid: usize = stats.iter().map(|s| s.valid).sum();
+    let decoded: usize = stats.iter().map(|s| s.decoded).sum();
+    let all = (m.frames * m.width * m.height).max(1) as f64;
     tracing::info!(
-        "reconstructed {} frame(s) into {} ({:.1}% of pixels valid)",
+        "reconstructed {} frame(s) into {}: {valid} 3D points ({:.1}% of pixels; {decoded} decoded, {} dropped outside the depth range)",
         m.frames,
         path.display(),
-        100.0 * valid as f64 / (m.frames * m.width * m.height) as f64
+        100.0 * valid as f64 / all,
+        decoded - valid
     );
     Ok(())
+}
+
+fn axis_name(a: FringeAxis) -> &'static str {
+    match a {
+        FringeAxis::X => "x",
+        FringeAxis::Y => "y",
+    }
 }
