@@ -3,8 +3,8 @@
 # (video) and OpenCV (calibration) bindings, clang for bindgen, ffmpeg/ffprobe for tests,
 # Chromium for the browser tests, Xvfb and the X client libraries that the projector window
 # loads at run time (winit, softbuffer; tested under Xvfb), and Node.js + npm (Debian's, ≥ 18)
-# for the browser viewer's build and tests when no `node` is on the PATH. Safe to run again: it
-# only installs what is missing.
+# for the browser viewer's build and tests when no `node` is on the PATH, python3-venv for the
+# Python package's tests. Safe to run again: it only installs what is missing.
 set -euo pipefail
 
 PKGS=(
@@ -19,6 +19,8 @@ PKGS=(
   # xsetroot for the x11grab camera test.
   libaravis-dev libusb-1.0-0-dev aravis-tools
   x11-xserver-utils
+  # The Python package's tests (scripts/test-python.sh): a fresh venv.
+  python3-venv python3-pip
 )
 # Node.js: keep one that is already installed (e.g. a newer NodeSource build).
 if ! command -v node >/dev/null 2>&1; then PKGS+=(nodejs); fi

@@ -38,6 +38,16 @@ if [ "${FRINGECAST_FUZZ_CORPUS:-0}" = 1 ]; then
   bash scripts/fuzz.sh corpus
 fi
 
+# The Python package (python/, docs/python.md): built into a fresh venv with the dev profile,
+# reusing the workspace build above; its pytest suite compares against target/debug/fringecast.
+# FRINGECAST_SKIP_PYTHON_TESTS=1 skips it.
+if [ "${FRINGECAST_SKIP_PYTHON_TESTS:-0}" = 1 ]; then
+  echo "test.sh: Python tests skipped (FRINGECAST_SKIP_PYTHON_TESTS=1)"
+else
+  if [ ! -x target/debug/fringecast ]; then cargo build --workspace --locked --bins; fi
+  bash scripts/test-python.sh
+fi
+
 # Browser tests: the binary cargo test built (it embeds web/dist), Debian's Chromium headless
 # (tests-browser/README.md). FRINGECAST_SKIP_BROWSER_TESTS=1 skips them.
 if [ "${FRINGECAST_SKIP_BROWSER_TESTS:-0}" = 1 ]; then

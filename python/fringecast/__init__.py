@@ -1,0 +1,44 @@
+"""fringecast from Python: calibrations, pattern sets, capture folders, 3D sensing, the
+virtual rig and the phase-encoded frame codec, on numpy arrays.
+
+Quick start (no hardware needed)::
+
+    import fringecast as fc
+    frame = fc.simulate("sphere")[0]
+    sensor = fc.Sensor(fc.Calibration.virtual_rig(), fc.PatternSet.two_frequency())
+    out = sensor.process(frame.images)   # out.xyz: (H, W, 3) float32 mm, NaN invalid
+
+See docs/python.md in the repository.
+"""
+
+from ._errors import FileError, FringecastError, InvalidInputError
+from ._native import (
+    Calibration,
+    Capture,
+    Frame,
+    PatternSet,
+    Sensor,
+    SimFrame,
+    decode_correspondence,
+    decode_frame,
+    read_xyz_npy,
+    simulate,
+    xyz_npy_bytes,
+)
+
+__all__ = [
+    "Calibration",
+    "Capture",
+    "FileError",
+    "Frame",
+    "FringecastError",
+    "InvalidInputError",
+    "PatternSet",
+    "Sensor",
+    "SimFrame",
+    "decode_correspondence",
+    "decode_frame",
+    "read_xyz_npy",
+    "simulate",
+    "xyz_npy_bytes",
+]

@@ -1,0 +1,174 @@
+"""Typed API of fringecast (the native module re-exported by the package)."""
+
+from os import PathLike
+from typing import Any, List, Optional, Sequence, Tuple, Union
+
+import numpy as np
+import numpy.typing as npt
+
+from ._errors import FileError as FileError
+from ._errors import FringecastError as FringecastError
+from ._errors import InvalidInputError as InvalidInputError
+
+_Path = Union[str, "PathLike[str]"]
+_Images = Union[
+    npt.NDArray[np.uint8],
+    npt.NDArray[np.uint16],
+    Sequence[npt.NDArray[np.uint8]],
+    Sequence[npt.NDArray[np.uint16]],
+]
+
+class Calibration:
+    """A camera + projector calibration (calibration.json / rig.json)."""
+
+    @staticmethod
+    def load(path: _Path) -> Calibration: ...
+    @staticmethod
+    def from_json(text: str) -> Calibration: ...
+    @staticmethod
+    def virtual_rig() -> Calibration: ...
+    def to_json(self) -> str: ...
+    def save(self, path: _Path) -> None: ...
+    @property
+    def camera_matrix(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def projector_matrix(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def camera_distortion(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def projector_distortion(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def rotation(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def translation(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def camera_size(self) -> Tuple[int, int]: ...
+    @property
+    def projector_size(self) -> Tuple[int, int]: ...
+    @property
+    def depth_range(self) -> Optional[Tuple[float, float]]: ...
+
+class PatternSet:
+    """A projector pattern set (the `patterns` object of capture.json)."""
+
+    @staticmethod
+    def two_frequency(
+        width: int = 1140, height: int = 912, axis: str = "x", t1: float = 36.0, t2: float = 380.0
+    ) -> PatternSet: ...
+    @staticmethod
+    def from_json(text: str) -> PatternSet: ...
+    def to_json(self) -> str: ...
+    @property
+    def image_count(self) -> int: ...
+    @property
+    def projector_size(self) -> Tuple[int, int]: ...
+    def render(self) -> npt.NDArray[np.uint8]: ...
+
+class Capture:
+    """A capture folder (capture.json + images)."""
+
+    def __init__(self, dir: _Path, manifest: Optional[_Path] = None) -> None: ...
+    @property
+    def frames(self) -> int: ...
+    @property
+    def size(self) -> Tuple[int, int]: ...
+    @property
+    def bit_depth(self) -> int: ...
+    @property
+    def frame_rate(self) -> float: ...
+    @property
+    def bayer(self) -> Optional[str]: ...
+    @property
+    def patterns(self) -> PatternSet: ...
+    def calibration(self, calib: Optional[_Path] = None) -> Calibration: ...
+    def read_frame(self, i: int) -> Union[npt.NDArray[np.uint8], npt.NDArray[np.uint16]]: ...
+
+class Frame:
+    """One reconstructed frame (arrays organised like the camera image)."""
+
+    @property
+    def xyz(self) -> npt.NDArray[np.float32]: ...
+    @property
+    def texture(self) -> npt.NDArray[np.uint8]: ...
+    @property
+    def phase(self) -> npt.NDArray[np.float32]: ...
+    @property
+    def modulation(self) -> Optional[npt.NDArray[np.float32]]: ...
+    @property
+    def mask(self) -> npt.NDArray[np.bool_]: ...
+    @property
+    def valid(self) -> int: ...
+
+class Sensor:
+    """The sensing pipeline for one calibration, pattern set and image size."""
+
+    def __init__(
+        self,
+        calibration: Calibration,
+        patterns: PatternSet,
+        *,
+        size: Optional[Tuple[int, int]] = None,
+        bit_depth: int = 8,
+        bayer: Optional[str] = None,
+        z_min: Optional[float] = None,
+        min_amplitude: Optional[float] = None,
+        min_modulation: Optional[float] = None,
+        min_contrast: Optional[float] = None,
+        min_code_contrast: Optional[float] = None,
+        erode: int = 1,
+        jump_fix: bool = True,
+        fast: bool = True,
+    ) -> None: ...
+    @staticmethod
+    def for_capture(
+        capture: Capture, calibration: Optional[Calibration] = None, **options: Any
+    ) -> Sensor: ...
+    @property
+    def image_count(self) -> int: ...
+    @property
+    def size(self) -> Tuple[int, int]: ...
+    @property
+    def period(self) -> float: ...
+    def process(self, images: _Images) -> Frame: ...
+    def encode(
+        self,
+        container: str = "png",
+        layout: str = "paper",
+        scale: Optional[float] = None,
+        embed_calibration: bool = True,
+    ) -> bytes: ...
+
+class SimFrame:
+    """One frame of the virtual rig: captures and ground truth."""
+
+    @property
+    def images(self) -> npt.NDArray[np.uint8]: ...
+    @property
+    def truth_xyz(self) -> npt.NDArray[np.float32]: ...
+    @property
+    def truth_texture(self) -> npt.NDArray[np.uint8]: ...
+
+def simulate(
+    scene: str,
+    *,
+    frames: int = 1,
+    noise: float = 1.0,
+    seed: int = 1,
+    gamma: float = 1.0,
+    blur: float = 0.0,
+    ambient: float = 10.0,
+    bayer: Optional[str] = None,
+) -> List[SimFrame]: ...
+def decode_frame(data: bytes, calibration: Optional[Calibration] = None) -> Frame: ...
+def decode_correspondence(
+    images: _Images,
+    patterns: PatternSet,
+    *,
+    bit_depth: int = 8,
+    min_amplitude: Optional[float] = None,
+    min_modulation: Optional[float] = None,
+    min_contrast: Optional[float] = None,
+    min_code_contrast: Optional[float] = None,
+) -> npt.NDArray[np.float32]: ...
+def read_xyz_npy(path: _Path) -> npt.NDArray[np.float32]: ...
+def xyz_npy_bytes(xyz: npt.NDArray[np.float32]) -> bytes: ...

@@ -1,0 +1,1042 @@
+//! `fringecast._native`: the Python extension module of fringecast (PyO3 + numpy).
+//!
+//! The Python package `fringecast` (python/fringecast) re-exports everything here; its
+//! `__init__.pyi` is the typed API. Images come in as numpy arrays borrowed without a copy
+//! (C-contiguous `uint8`/`uint16`), the GIL is released while a frame is computed, and each
+//! [`Sensor`] owns its pipeline and frame buffers, reused from frame to frame.
+//!
+//! Errors: every library error becomes an instance of `fringecast.InvalidInputError`
+//! (a `ValueError`) or `fringecast.FileError` (an `OSError`), both subclasses of
+//! `fringecast.FringecastError`, with the library's message. Nothing here panics on input.
+
+use std::path::PathBuf;
+use std::sync::Mutex;
+
+use numpy::ndarray::{Array1, Array2, Array3};
+use numpy::{
+    IntoPyArray, PyArray1, PyArray2, PyArray3, PyReadonlyArrayDyn, PyUntypedArray,
+    PyUntypedArrayMethods,
+};
+use pyo3::prelude::*;
+use pyo3::types::{PyBytes, PyList, PyTuple};
+
+use fringecast_codec::{Container, EncoderConfig, FrameLayout, Limits, TextureMode};
+use fringecast_core::{Calibration as CoreCalibration, FringeAxis, PatternSet as CorePatternSet};
+use fringecast_geometry::{Frame3d, Sensor as CoreSensor, SensorConfig};
+use fringecast_io::{CaptureFolder, FrameBuffers};
+use fringecast_phase::correspondence::{Correspondence, DecodeConfig, Decoder};
+use fringecast_phase::Thresholds;
+
+// ---- errors ----
+
+/// An error of the Python API: which exception class, and the message.
+#[derive(Debug)]
+enum Error {
+    /// Bad input (`fringecast.InvalidInputError`, a `ValueError`).
+    Input(String),
+    /// A file that cannot be read or written (`fringecast.FileError`, an `OSError`).
+    File(String),
+}
+
+impl From<Error> for PyErr {
+    fn from(e: Error) -> PyErr {
+        let (class, msg) = match e {
+            Error::Input(m) => ("InvalidInputError", m),
+            Error::File(m) => ("FileError", m),
+        };
+        Python::attach(|py| {
+            match py
+                .import("fringecast._errors")
+                .and_then(|m| m.getattr(class))
+                .and_then(|c| c.call1((msg.clone(),)))
+            {
+                Ok(inst) => PyErr::from_value(inst),
+                Err(e) => e,
+            }
+        })
+    }
+}
+
+fn input(e: impl std::fmt::Display) -> Error {
+    Error::Input(e.to_string())
+}
+
+fn io_err(e: fringecast_io::IoError) -> Error {
+    use fringecast_io::IoError as E;
+    match e {
+        E::Os { .. } | E::Exists { .. } => Error::File(e.to_string()),
+        _ => Error::Input(e.to_string()),
+    }
+}
+
+type Res<T> = Result<T, Error>;
+
+// ---- calibration ----
+
+/// A camera + projector calibration (fringecast's calibration.json / rig.json).
+#[pyclass(module = "fringecast._native", frozen)]
+#[derive(Clone, Debug)]
+struct Calibration {
+    inner: CoreCalibration,
+}
+
+fn mat3(py: Python<'_>, m: [[f64; 3]; 3]) -> Bound<'_, PyArray2<f64>> {
+    let v: Vec<f64> = m.iter().flatten().copied().collect();
+    Array2::from_shape_vec((3, 3), v)
+        .unwrap_or_else(|_| Array2::zeros((3, 3)))
+        .into_pyarray(py)
+}
+
+#[pymethods]
+impl Calibration {
+    /// Read a calibration JSON file (calibration.json or rig.json), validated.
+    #[staticmethod]
+    fn load(path: PathBuf) -> PyResult<Self> {
+        Ok(Self {
+            inner: fringecast_io::read_calibration(&path).map_err(io_err)?,
+        })
+    }
+
+    /// Parse a calibration from its JSON text, validated.
+    #[staticmethod]
+    fn from_json(text: &str) -> PyResult<Self> {
+        let inner: CoreCalibration =
+            serde_json::from_str(text).map_err(|e| input(format!("calibration JSON: {e}")))?;
+        inner
+            .validate()
+            .map_err(|e| input(format!("calibration: {e}")))?;
+        Ok(Self { inner })
+    }
+
+    /// The calibration as pretty JSON text (the format of calibration.json).
+    fn to_json(&self) -> PyResult<String> {
+        Ok(serde_json::to_string_pretty(&self.inner).map_err(input)?)
+    }
+
+    /// Write the calibration as JSON (`fringecast` writes rig.json the same way).
+    fn save(&self, path: PathBuf) -> PyResult<()> {
+        Ok(fringecast_io::write_calibration(&path, &self.inner).map_err(io_err)?)
+    }
+
+    /// The virtual rig's calibration (the rig `fringecast simulate` renders with).
+    #[staticmethod]
+    fn virtual_rig() -> Self {
+        Self {
+            inner: fringecast_sim::default_rig(),
+        }
+    }
+
+    /// Camera matrix K (3×3 float64).
+    #[getter]
+    fn camera_matrix<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        mat3(py, self.inner.camera.matrix())
+    }
+
+    /// Projector matrix K (3×3 float64).
+    #[getter]
+    fn projector_matrix<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        mat3(py, self.inner.projector.matrix())
+    }
+
+    /// Camera Brown distortion (k1, k2, p1, p2, k3), float64.
+    #[getter]
+    fn camera_distortion<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        Array1::from_vec(self.inner.camera.distortion.to_array().to_vec()).into_pyarray(py)
+    }
+
+    /// Projector Brown distortion (k1, k2, p1, p2, k3), float64.
+    #[getter]
+    fn projector_distortion<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        Array1::from_vec(self.inner.projector.distortion.to_array().to_vec()).into_pyarray(py)
+    }
+
+    /// Rotation R from the camera frame to the projector frame (3×3 float64).
+    #[getter]
+    fn rotation<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        let r = self.inner.extrinsics.rotation;
+        mat3(py, [r[0], r[1], r[2]])
+    }
+
+    /// Translation t (mm) from the camera frame to the projector frame (float64, 3).
+    #[getter]
+    fn translation<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        Array1::from_vec(self.inner.extrinsics.translation.to_vec()).into_pyarray(py)
+    }
+
+    /// Camera image size (width, height).
+    #[getter]
+    fn camera_size(&self) -> (usize, usize) {
+        (self.inner.camera.width, self.inner.camera.height)
+    }
+
+    /// Projector image size (width, height).
+    #[getter]
+    fn projector_size(&self) -> (usize, usize) {
+        (self.inner.projector.width, self.inner.projector.height)
+    }
+
+    /// The depth range (z_min, z_max) in mm, or None.
+    #[getter]
+    fn depth_range(&self) -> Option<(f64, f64)> {
+        self.inner.depth_range.map(|d| (d.z_min, d.z_max))
+    }
+
+    fn __eq__(&self, other: &Self) -> bool {
+        self.inner == other.inner
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Calibration(camera={}x{}, projector={}x{})",
+            self.inner.camera.width,
+            self.inner.camera.height,
+            self.inner.projector.width,
+            self.inner.projector.height
+        )
+    }
+}
+
+// ---- patterns ----
+
+fn parse_axis(axis: &str) -> Res<FringeAxis> {
+    match axis {
+        "x" => Ok(FringeAxis::X),
+        "y" => Ok(FringeAxis::Y),
+        other => Err(Error::Input(format!(
+            "axis is {other:?}, expected \"x\" or \"y\""
+        ))),
+    }
+}
+
+/// A projector pattern set (the `patterns` object of capture.json).
+#[pyclass(module = "fringecast._native", frozen)]
+#[derive(Clone, Debug)]
+struct PatternSet {
+    inner: CorePatternSet,
+}
+
+#[pymethods]
+impl PatternSet {
+    /// The paper's set: three-step phase shifts at period `t1`, then at `t2`, along `axis`
+    /// (`fringecast simulate` uses 1140×912, "x", 36, 380).
+    #[staticmethod]
+    #[pyo3(signature = (width=1140, height=912, axis="x", t1=36.0, t2=380.0))]
+    fn two_frequency(width: usize, height: usize, axis: &str, t1: f64, t2: f64) -> PyResult<Self> {
+        let inner = CorePatternSet::two_frequency(width, height, parse_axis(axis)?, t1, t2);
+        inner.validate().map_err(input)?;
+        Ok(Self { inner })
+    }
+
+    /// Parse a pattern set from JSON text (any set capture.json can hold), validated.
+    #[staticmethod]
+    fn from_json(text: &str) -> PyResult<Self> {
+        let inner: CorePatternSet =
+            serde_json::from_str(text).map_err(|e| input(format!("pattern set JSON: {e}")))?;
+        inner.validate().map_err(input)?;
+        Ok(Self { inner })
+    }
+
+    /// The set as JSON text.
+    fn to_json(&self) -> PyResult<String> {
+        Ok(serde_json::to_string_pretty(&self.inner).map_err(input)?)
+    }
+
+    /// Number of images per 3D frame.
+    #[getter]
+    fn image_count(&self) -> usize {
+        self.inner.image_count()
+    }
+
+    /// Projector size (width, height).
+    #[getter]
+    fn projector_size(&self) -> (usize, usize) {
+        (self.inner.projector_width, self.inner.projector_height)
+    }
+
+    /// The projector images as an (N, H, W) uint8 array (what `fringecast patterns` writes
+    /// as pat_NN.png).
+    fn render<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray3<u8>>> {
+        let set = self.inner.clone();
+        let imgs = py
+            .detach(|| fringecast_phase::pattern::render_set(&set))
+            .map_err(input)?;
+        let (w, h) = (set.projector_width, set.projector_height);
+        let mut v = Vec::with_capacity(imgs.len() * w * h);
+        for p in &imgs {
+            v.extend_from_slice(p.as_slice());
+        }
+        stack(py, v, imgs.len(), h, w)
+    }
+
+    fn __eq__(&self, other: &Self) -> bool {
+        self.inner == other.inner
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "PatternSet({} images, projector {}x{})",
+            self.inner.image_count(),
+            self.inner.projector_width,
+            self.inner.projector_height
+        )
+    }
+}
+
+fn stack<T: numpy::Element>(
+    py: Python<'_>,
+    v: Vec<T>,
+    n: usize,
+    h: usize,
+    w: usize,
+) -> PyResult<Bound<'_, PyArray3<T>>> {
+    Ok(Array3::from_shape_vec((n, h, w), v)
+        .map_err(input)?
+        .into_pyarray(py))
+}
+
+// ---- capture folders ----
+
+/// A capture folder (capture.json + images), read frame by frame.
+#[pyclass(module = "fringecast._native", frozen)]
+#[derive(Debug)]
+struct Capture {
+    folder: CaptureFolder,
+}
+
+#[pymethods]
+impl Capture {
+    /// Open `dir` with `dir/capture.json`, or with `manifest` (a capture.json elsewhere).
+    #[new]
+    #[pyo3(signature = (dir, manifest=None))]
+    fn new(dir: PathBuf, manifest: Option<PathBuf>) -> PyResult<Self> {
+        let folder = CaptureFolder::open_any(&dir, manifest.as_deref()).map_err(io_err)?;
+        Ok(Self { folder })
+    }
+
+    /// Number of 3D frames.
+    #[getter]
+    fn frames(&self) -> usize {
+        self.folder.manifest.frames
+    }
+
+    /// Image size (width, height).
+    #[getter]
+    fn size(&self) -> (usize, usize) {
+        (self.folder.manifest.width, self.folder.manifest.height)
+    }
+
+    /// Bits per sample (8 or up to 16).
+    #[getter]
+    fn bit_depth(&self) -> u8 {
+        self.folder.manifest.bit_depth
+    }
+
+    /// Frames per second.
+    #[getter]
+    fn frame_rate(&self) -> f64 {
+        self.folder.manifest.frame_rate
+    }
+
+    /// The Bayer layout ("rggb", …) of a colour camera, or None.
+    #[getter]
+    fn bayer(&self) -> Option<String> {
+        self.folder
+            .manifest
+            .bayer
+            .and_then(|b| serde_json::to_value(b).ok())
+            .and_then(|v| v.as_str().map(str::to_string))
+    }
+
+    /// The pattern set of the capture.
+    #[getter]
+    fn patterns(&self) -> PatternSet {
+        PatternSet {
+            inner: self.folder.manifest.patterns.clone(),
+        }
+    }
+
+    /// The capture's calibration: `calib` when given (JSON), else `dir/rig.json`.
+    #[pyo3(signature = (calib=None))]
+    fn calibration(&self, calib: Option<PathBuf>) -> PyResult<Calibration> {
+        let p = fringecast_io::capture_calibration_path(&self.folder.root, calib.as_deref())
+            .map_err(io_err)?;
+        Calibration::load(p)
+    }
+
+    /// The images of frame `i` as an (N, H, W) array, uint8 for 8-bit captures, else uint16.
+    fn read_frame<'py>(&self, py: Python<'py>, i: usize) -> PyResult<Bound<'py, PyAny>> {
+        let m = &self.folder.manifest;
+        if i >= m.frames {
+            return Err(Error::Input(format!(
+                "frame {i} does not exist: the capture has {} frame(s)",
+                m.frames
+            ))
+            .into());
+        }
+        let mut bufs = self.folder.frame_buffers();
+        py.detach(|| self.folder.read_frame(i, &mut bufs))
+            .map_err(io_err)?;
+        let (w, h) = (m.width, m.height);
+        Ok(match bufs {
+            FrameBuffers::U8(b) => {
+                let n = b.len();
+                stack(py, b.concat(), n, h, w)?.into_any()
+            }
+            FrameBuffers::U16(b) => {
+                let n = b.len();
+                stack(py, b.concat(), n, h, w)?.into_any()
+            }
+        })
+    }
+}
+
+// ---- images in ----
+
+/// Borrowed images of one frame: the numpy borrows keep the memory alive and unchanged.
+enum Borrowed<'py> {
+    U8(Vec<PyReadonlyArrayDyn<'py, u8>>),
+    U16(Vec<PyReadonlyArrayDyn<'py, u16>>),
+}
+
+/// Slices of one frame, one per image, borrowed from [`Borrowed`].
+enum Slices<'a> {
+    U8(Vec<&'a [u8]>),
+    U16(Vec<&'a [u16]>),
+}
+
+fn dtype_name(a: &Bound<'_, PyUntypedArray>) -> String {
+    a.dtype()
+        .str()
+        .map(|s| s.to_string())
+        .unwrap_or_else(|_| "?".into())
+}
+
+/// Accept an (N, H, W) array or a sequence of (H, W) arrays, uint8 or uint16, C-contiguous.
+fn borrow_images<'py>(images: &Bound<'py, PyAny>) -> Res<(Borrowed<'py>, usize, usize, usize)> {
+    let arrays: Vec<Bound<'py, PyAny>> =
+        if images.is_instance_of::<PyList>() || images.is_instance_of::<PyTuple>() {
+            images
+                .try_iter()
+                .map_err(|e| input(format!("images: {e}")))?
+                .collect::<PyResult<_>>()
+                .map_err(|e| input(format!("images: {e}")))?
+        } else {
+            vec![images.clone()]
+        };
+    let stacked = !(images.is_instance_of::<PyList>() || images.is_instance_of::<PyTuple>());
+    let want = if stacked { 3 } else { 2 };
+    let what = if stacked {
+        "an (N, H, W) array"
+    } else {
+        "a list of (H, W) arrays"
+    };
+    if arrays.is_empty() {
+        return Err(Error::Input("images: the list is empty".into()));
+    }
+    let mut shape: Option<Vec<usize>> = None;
+    let mut u8s = Vec::new();
+    let mut u16s = Vec::new();
+    for (k, a) in arrays.iter().enumerate() {
+        let Ok(u) = a.extract::<Bound<'py, PyUntypedArray>>() else {
+            return Err(Error::Input(format!(
+                "images: expected {what} (numpy uint8 or uint16), got {} at {k}",
+                a.get_type()
+                    .name()
+                    .map(|n| n.to_string())
+                    .unwrap_or_else(|_| "?".into())
+            )));
+        };
+        if u.ndim() != want {
+            return Err(Error::Input(format!(
+                "images: expected {what}, got an array of shape {:?}",
+                u.shape()
+            )));
+        }
+        if let Some(s) = &shape {
+            if s.as_slice() != u.shape() {
+                return Err(Error::Input(format!(
+                    "images: image {k} has shape {:?}, the first {:?}",
+                    u.shape(),
+                    s
+                )));
+            }
+        } else {
+            shape = Some(u.shape().to_vec());
+        }
+        if !u.is_c_contiguous() {
+            return Err(Error::Input(format!(
+                "images: array {k} is not C-contiguous (pass numpy.ascontiguousarray(images))"
+            )));
+        }
+        if let Ok(r) = a.extract::<PyReadonlyArrayDyn<'py, u8>>() {
+            u8s.push(r);
+        } else if let Ok(r) = a.extract::<PyReadonlyArrayDyn<'py, u16>>() {
+            u16s.push(r);
+        } else {
+            return Err(Error::Input(format!(
+                "images: dtype is {}, expected uint8 or uint16",
+                dtype_name(&u)
+            )));
+        }
+    }
+    if !u8s.is_empty() && !u16s.is_empty() {
+        return Err(Error::Input(
+            "images: mixed uint8 and uint16 arrays, expected one dtype".into(),
+        ));
+    }
+    let s = shape.unwrap_or_default();
+    let (n, h, w) = if stacked {
+        (s[0], s[1], s[2])
+    } else {
+        (arrays.len(), s[0], s[1])
+    };
+    let b = if u16s.is_empty() {
+        Borrowed::U8(u8s)
+    } else {
+        Borrowed::U16(u16s)
+    };
+    Ok((b, n, h, w))
+}
+
+fn split<'a, T: numpy::Element>(
+    arrays: &'a [PyReadonlyArrayDyn<'_, T>],
+    n: usize,
+    hw: usize,
+) -> Res<Vec<&'a [T]>> {
+    let mut out = Vec::with_capacity(n);
+    for a in arrays {
+        let s = a
+            .as_slice()
+            .map_err(|_| Error::Input("images: array is not C-contiguous".into()))?;
+        if arrays.len() == 1 {
+            // one (N, H, W) array, or a list of one image
+            out.extend(s.chunks_exact(hw.max(1)));
+        } else {
+            out.push(s);
+        }
+    }
+    Ok(out)
+}
+
+impl Borrowed<'_> {
+    fn slices(&self, n: usize, hw: usize) -> Res<Slices<'_>> {
+        Ok(match self {
+            Borrowed::U8(a) => Slices::U8(split(a, n, hw)?),
+            Borrowed::U16(a) => Slices::U16(split(a, n, hw)?),
+        })
+    }
+}
+
+// ---- sensing ----
+
+/// One reconstructed frame.
+#[pyclass(module = "fringecast._native", frozen, get_all)]
+#[derive(Debug)]
+struct Frame {
+    /// XYZ (mm, camera frame), (H, W, 3) float32, NaN where invalid.
+    xyz: Py<PyArray3<f32>>,
+    /// RGB texture, (H, W, 3) uint8.
+    texture: Py<PyArray3<u8>>,
+    /// Absolute phase of the high-frequency group (2π c / T1), (H, W) float32, NaN where
+    /// invalid.
+    phase: Py<PyArray2<f32>>,
+    /// Fringe amplitude I'' (DN) of the high-frequency group, (H, W) float32; None for
+    /// absolute-coding sets.
+    modulation: Option<Py<PyArray2<f32>>>,
+    /// Validity mask, (H, W) bool: True where the pixel has a 3D point.
+    mask: Py<PyArray2<bool>>,
+    /// Number of valid pixels.
+    valid: usize,
+}
+
+/// A frame's outputs copied out of the pipeline's buffers (plain Rust, built without the GIL).
+struct Owned {
+    width: usize,
+    height: usize,
+    xyz: Vec<f32>,
+    texture: Vec<u8>,
+    phase: Vec<f32>,
+    modulation: Option<Vec<f32>>,
+    mask: Vec<bool>,
+    valid: usize,
+}
+
+impl Owned {
+    fn new(f: &Frame3d, amplitude: Option<&[f32]>, valid: usize) -> Self {
+        let n = f.width * f.height;
+        Self {
+            width: f.width,
+            height: f.height,
+            xyz: f.xyz.clone(),
+            texture: f.texture.clone(),
+            phase: f.phase.clone(),
+            modulation: amplitude.filter(|a| a.len() == n).map(<[f32]>::to_vec),
+            mask: f.xyz.chunks_exact(3).map(|p| p[2].is_finite()).collect(),
+            valid,
+        }
+    }
+
+    /// The numpy arrays, taking over the vectors (no copy).
+    fn into_py(self, py: Python<'_>) -> PyResult<Frame> {
+        let (w, h) = (self.width, self.height);
+        let modulation = match self.modulation {
+            Some(a) => Some(
+                Array2::from_shape_vec((h, w), a)
+                    .map_err(input)?
+                    .into_pyarray(py)
+                    .unbind(),
+            ),
+            None => None,
+        };
+        Ok(Frame {
+            xyz: Array3::from_shape_vec((h, w, 3), self.xyz)
+                .map_err(input)?
+                .into_pyarray(py)
+                .unbind(),
+            texture: Array3::from_shape_vec((h, w, 3), self.texture)
+                .map_err(input)?
+                .into_pyarray(py)
+                .unbind(),
+            phase: Array2::from_shape_vec((h, w), self.phase)
+                .map_err(input)?
+                .into_pyarray(py)
+                .unbind(),
+            modulation,
+            mask: Array2::from_shape_vec((h, w), self.mask)
+                .map_err(input)?
+                .into_pyarray(py)
+                .unbind(),
+            valid: self.valid,
+        })
+    }
+}
+
+#[derive(Debug)]
+struct SensorState {
+    sensor: CoreSensor,
+    frame: Frame3d,
+    processed: bool,
+}
+
+/// The sensing pipeline for one calibration, pattern set and image size.
+#[pyclass(module = "fringecast._native", frozen)]
+#[derive(Debug)]
+struct Sensor {
+    calib: CoreCalibration,
+    patterns: CorePatternSet,
+    width: usize,
+    height: usize,
+    bit_depth: u8,
+    bayer: Option<fringecast_core::CfaPattern>,
+    state: Mutex<SensorState>,
+}
+
+fn lock(m: &Mutex<SensorState>) -> std::sync::MutexGuard<'_, SensorState> {
+    m.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+#[pymethods]
+impl Sensor {
+    /// Build the pipeline. The defaults are those of `fringecast reconstruct`
+    /// (Thresholds.SENSING, erode 1, jump fix on, the calibration's z_min).
+    #[new]
+    #[pyo3(signature = (calibration, patterns, *, size=None, bit_depth=8, bayer=None,
+        z_min=None, min_amplitude=None, min_modulation=None, min_contrast=None,
+        min_code_contrast=None, erode=1, jump_fix=true, fast=true))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        calibration: &Calibration,
+        patterns: &PatternSet,
+        size: Option<(usize, usize)>,
+        bit_depth: u8,
+        bayer: Option<&str>,
+        z_min: Option<f64>,
+        min_amplitude: Option<f32>,
+        min_modulation: Option<f32>,
+        min_contrast: Option<f32>,
+        min_code_contrast: Option<f32>,
+        erode: usize,
+        jump_fix: bool,
+        fast: bool,
+    ) -> PyResult<Self> {
+        if !(1..=16).contains(&bit_depth) {
+            return Err(Error::Input(format!("bit_depth is {bit_depth}, expected 1 to 16")).into());
+        }
+        let d = Thresholds::SENSING;
+        let t = Thresholds {
+            min_amplitude: min_amplitude.unwrap_or(d.min_amplitude),
+            min_modulation: min_modulation.unwrap_or(d.min_modulation),
+            min_contrast: min_contrast.unwrap_or(d.min_contrast),
+            min_code_contrast: min_code_contrast.unwrap_or(d.min_code_contrast),
+        };
+        let cfg = SensorConfig {
+            z_min,
+            erode,
+            jump_fix,
+            fast,
+            ..SensorConfig::for_capture(t, bit_depth)
+        };
+        let c = &calibration.inner;
+        let (width, height) = size.unwrap_or((c.camera.width, c.camera.height));
+        let bayer = bayer
+            .map(fringecast_core::CfaPattern::parse)
+            .transpose()
+            .map_err(input)?;
+        let sensor = CoreSensor::new(c, &patterns.inner, width, height, bayer, cfg)
+            .map_err(|e| input(format!("calibration does not fit the capture: {e}")))?;
+        Ok(Self {
+            calib: c.clone(),
+            patterns: patterns.inner.clone(),
+            width,
+            height,
+            bit_depth,
+            bayer,
+            state: Mutex::new(SensorState {
+                sensor,
+                frame: Frame3d::new(width, height),
+                processed: false,
+            }),
+        })
+    }
+
+    /// A sensor for a capture folder, as `fringecast reconstruct DIR` builds it.
+    #[staticmethod]
+    #[pyo3(signature = (capture, calibration=None, **options))]
+    fn for_capture(
+        py: Python<'_>,
+        capture: &Capture,
+        calibration: Option<&Calibration>,
+        options: Option<&Bound<'_, pyo3::types::PyDict>>,
+    ) -> PyResult<Py<Sensor>> {
+        let calib = match calibration {
+            Some(c) => c.clone(),
+            None => capture.calibration(None)?,
+        };
+        let m = &capture.folder.manifest;
+        let kwargs = pyo3::types::PyDict::new(py);
+        if let Some(o) = options {
+            kwargs.update(o.as_mapping())?;
+        }
+        kwargs.set_item("size", (m.width, m.height))?;
+        kwargs.set_item("bit_depth", m.bit_depth)?;
+        kwargs.set_item("bayer", capture.bayer())?;
+        let cls = py.get_type::<Sensor>();
+        let s = cls.call(
+            (
+                Py::new(py, calib)?,
+                Py::new(
+                    py,
+                    PatternSet {
+                        inner: m.patterns.clone(),
+                    },
+                )?,
+            ),
+            Some(&kwargs),
+        )?;
+        Ok(s.extract::<Py<Sensor>>()?)
+    }
+
+    /// Images per 3D frame.
+    #[getter]
+    fn image_count(&self) -> usize {
+        self.patterns.image_count()
+    }
+
+    /// Image size (width, height).
+    #[getter]
+    fn size(&self) -> (usize, usize) {
+        (self.width, self.height)
+    }
+
+    /// The period behind `Frame.phase` (projector pixels).
+    #[getter]
+    fn period(&self, py: Python<'_>) -> f64 {
+        // never wait for the lock while holding the GIL (process holds it without the GIL)
+        py.detach(|| lock(&self.state).sensor.period())
+    }
+
+    /// Reconstruct one frame from its images: an (N, H, W) uint8/uint16 array or a list of
+    /// (H, W) arrays, C-contiguous, in pattern-set order. The GIL is released meanwhile;
+    /// concurrent calls on one sensor run one after the other.
+    fn process(&self, py: Python<'_>, images: &Bound<'_, PyAny>) -> PyResult<Frame> {
+        let (b, n, h, w) = borrow_images(images)?;
+        if (w, h) != (self.width, self.height) {
+            return Err(Error::Input(format!(
+                "images are {w}×{h}, the sensor expects {}×{}",
+                self.width, self.height
+            ))
+            .into());
+        }
+        if n != self.patterns.image_count() {
+            return Err(Error::Input(format!(
+                "{n} images given, the pattern set has {}",
+                self.patterns.image_count()
+            ))
+            .into());
+        }
+        let slices = b.slices(n, w * h)?;
+        let state = &self.state;
+        let owned = py.detach(|| -> Res<Owned> {
+            let mut st = lock(state);
+            let SensorState {
+                sensor,
+                frame,
+                processed,
+            } = &mut *st;
+            let stats = match &slices {
+                Slices::U8(s) => sensor.process(s, frame),
+                Slices::U16(s) => sensor.process(s, frame),
+            }
+            .map_err(input)?;
+            *processed = true;
+            let amp = match &*sensor {
+                CoreSensor::TwoFrequency(r) => Some(r.high_amplitude()),
+                CoreSensor::Absolute(_) => None,
+            };
+            Ok(Owned::new(frame, amp, stats.valid))
+        })?;
+        owned.into_py(py)
+    }
+
+    /// Encode the last processed frame as a phase-encoded image (PNG or JPEG bytes, the
+    /// format `fringecast encode` writes): container "png", "jpeg:Q", "jpeg:Q:420"; layout
+    /// "paper", "luma_tiles", "luma_tiles_dual" or "paper_mosaic".
+    #[pyo3(signature = (container="png", layout="paper", scale=None, embed_calibration=true))]
+    fn encode<'py>(
+        &self,
+        py: Python<'py>,
+        container: &str,
+        layout: &str,
+        scale: Option<f64>,
+        embed_calibration: bool,
+    ) -> PyResult<Bound<'py, PyBytes>> {
+        let container = Container::parse(container).map_err(input)?;
+        let layout = FrameLayout::parse(layout).map_err(input)?;
+        let periods: Vec<(FringeAxis, f64)> = self
+            .patterns
+            .groups
+            .iter()
+            .filter_map(|g| g.as_phase_shift().map(|p| (p.axis, p.period)))
+            .collect();
+        let axis = periods.first().map(|p| p.0).unwrap_or(FringeAxis::X);
+        let bytes = py.detach(|| -> Res<Vec<u8>> {
+            let st = lock(&self.state);
+            if !st.processed {
+                return Err(Error::Input(
+                    "encode: no frame processed yet (call process first)".into(),
+                ));
+            }
+            let t1 = st.sensor.period();
+            let t2 = periods.iter().map(|p| p.1).fold(t1, f64::max);
+            let texture = match self.bayer {
+                Some(cfa) => TextureMode::Bayer { cfa },
+                None => TextureMode::Grey,
+            };
+            let cfg = EncoderConfig {
+                scale,
+                texture,
+                ..EncoderConfig::new(layout, axis, t1, t2)
+            };
+            let (b, _) = fringecast_codec::encode_frame_bytes(
+                &self.calib,
+                &cfg,
+                &st.frame,
+                container,
+                embed_calibration,
+            )
+            .map_err(input)?;
+            Ok(b)
+        })?;
+        let _ = self.bit_depth;
+        Ok(PyBytes::new(py, &bytes))
+    }
+}
+
+/// Decode a phase-encoded frame (PNG/JPEG bytes from `Sensor.encode` or `fringecast encode`)
+/// back to 3D. `calibration` is needed when the frame does not embed one.
+#[pyfunction]
+#[pyo3(signature = (data, calibration=None))]
+fn decode_frame(py: Python<'_>, data: &[u8], calibration: Option<&Calibration>) -> PyResult<Frame> {
+    let calib = calibration.map(|c| c.inner.clone());
+    let (_, f, _) = py
+        .detach(|| fringecast_codec::decode_frame_bytes(data, calib.as_ref(), &Limits::default()))
+        .map_err(input)?;
+    let valid = f.valid_count();
+    Owned::new(&f, None, valid).into_py(py)
+}
+
+/// Projector correspondence of a frame of any absolute pattern set (what
+/// `fringecast decode-correspondence` writes): (H, W, 2) float32 projector x, y (NaN where
+/// undecoded or not encoded). Defaults: Thresholds.CORRESPONDENCE.
+#[pyfunction]
+#[pyo3(signature = (images, patterns, *, bit_depth=8, min_amplitude=None, min_modulation=None,
+    min_contrast=None, min_code_contrast=None))]
+#[allow(clippy::too_many_arguments)]
+fn decode_correspondence<'py>(
+    py: Python<'py>,
+    images: &Bound<'py, PyAny>,
+    patterns: &PatternSet,
+    bit_depth: u8,
+    min_amplitude: Option<f32>,
+    min_modulation: Option<f32>,
+    min_contrast: Option<f32>,
+    min_code_contrast: Option<f32>,
+) -> PyResult<Bound<'py, PyArray3<f32>>> {
+    let (b, n, h, w) = borrow_images(images)?;
+    let d = Thresholds::CORRESPONDENCE;
+    let t = Thresholds {
+        min_amplitude: min_amplitude.unwrap_or(d.min_amplitude),
+        min_modulation: min_modulation.unwrap_or(d.min_modulation),
+        min_contrast: min_contrast.unwrap_or(d.min_contrast),
+        min_code_contrast: min_code_contrast.unwrap_or(d.min_code_contrast),
+    };
+    if n != patterns.inner.image_count() {
+        return Err(Error::Input(format!(
+            "{n} images given, the pattern set has {}",
+            patterns.inner.image_count()
+        ))
+        .into());
+    }
+    let slices = b.slices(n, w * h)?;
+    let set = patterns.inner.clone();
+    let out = py.detach(|| -> Res<Vec<f32>> {
+        let mut dec =
+            Decoder::new(&set, w, h, DecodeConfig::with_thresholds(t, bit_depth)).map_err(input)?;
+        let mut c = Correspondence::default();
+        match &slices {
+            Slices::U8(s) => dec.decode(s, &mut c),
+            Slices::U16(s) => dec.decode(s, &mut c),
+        }
+        .map_err(input)?;
+        let mut v = vec![f32::NAN; 2 * w * h];
+        for (axis, src) in [&c.x, &c.y].into_iter().enumerate() {
+            if let Some(src) = src {
+                for (i, &x) in src.iter().enumerate() {
+                    v[2 * i + axis] = x;
+                }
+            }
+        }
+        Ok(v)
+    })?;
+    Ok(Array3::from_shape_vec((h, w, 2), out)
+        .map_err(input)?
+        .into_pyarray(py))
+}
+
+// ---- the virtual rig ----
+
+/// One rendered frame of the virtual rig: the captures and the ground truth.
+#[pyclass(module = "fringecast._native", frozen, get_all)]
+#[derive(Debug)]
+struct SimFrame {
+    /// The captures, (N, H, W) uint8 in pattern-set order.
+    images: Py<PyArray3<u8>>,
+    /// Ground-truth XYZ (mm), (H, W, 3) float32, NaN where no surface.
+    truth_xyz: Py<PyArray3<f32>>,
+    /// Noise-free texture, (H, W, 3) uint8.
+    truth_texture: Py<PyArray3<u8>>,
+}
+
+/// Render `frames` frames of a scene with the virtual rig, exactly as `fringecast simulate`
+/// does (its rig, `PatternSet.two_frequency()`, 30 fps, the same noise seed). Returns the
+/// frames; `Calibration.virtual_rig()` and `PatternSet.two_frequency()` reconstruct them.
+#[pyfunction]
+#[pyo3(signature = (scene, *, frames=1, noise=1.0, seed=1, gamma=1.0, blur=0.0, ambient=10.0,
+    bayer=None))]
+#[allow(clippy::too_many_arguments)]
+fn simulate(
+    py: Python<'_>,
+    scene: &str,
+    frames: usize,
+    noise: f64,
+    seed: u64,
+    gamma: f64,
+    blur: f64,
+    ambient: f64,
+    bayer: Option<&str>,
+) -> PyResult<Vec<SimFrame>> {
+    let kind = fringecast_sim::SceneKind::parse(scene).map_err(input)?;
+    if !(1..=100_000).contains(&frames) {
+        return Err(Error::Input(format!("frames is {frames}, expected 1 to 100000")).into());
+    }
+    let bayer = bayer
+        .map(fringecast_core::CfaPattern::parse)
+        .transpose()
+        .map_err(input)?;
+    let rig = fringecast_sim::default_rig();
+    let patterns = CorePatternSet::two_frequency(1140, 912, FringeAxis::X, 36.0, 380.0);
+    let opts = fringecast_sim::RenderOptions {
+        noise,
+        ambient,
+        gamma,
+        blur,
+        bayer,
+        seed,
+        ..Default::default()
+    };
+    let renderer = fringecast_sim::render::Renderer::new(&rig, &patterns, opts).map_err(input)?;
+    let (w, h) = (rig.camera.width, rig.camera.height);
+    let mut out = Vec::with_capacity(frames);
+    for i in 0..frames {
+        let f = py.detach(|| renderer.render(&kind.build(i as f64 / 30.0), i as u64));
+        let n = f.images.len();
+        let mut v = Vec::with_capacity(n * w * h);
+        for p in &f.images {
+            v.extend_from_slice(p.as_slice());
+        }
+        out.push(SimFrame {
+            images: stack(py, v, n, h, w)?.unbind(),
+            truth_xyz: Array3::from_shape_vec((h, w, 3), f.truth_xyz)
+                .map_err(input)?
+                .into_pyarray(py)
+                .unbind(),
+            truth_texture: Array3::from_shape_vec((h, w, 3), f.truth_texture)
+                .map_err(input)?
+                .into_pyarray(py)
+                .unbind(),
+        });
+    }
+    Ok(out)
+}
+
+/// Read an NPY file of float32 XYZ (H×W×3) as `fringecast reconstruct --xyz` writes it.
+#[pyfunction]
+fn read_xyz_npy<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyArray3<f32>>> {
+    let (w, h, v) = fringecast_io::npy::read_xyz(&path).map_err(io_err)?;
+    Ok(Array3::from_shape_vec((h, w, 3), v)
+        .map_err(input)?
+        .into_pyarray(py))
+}
+
+/// The NPY bytes `fringecast reconstruct --xyz` writes for an (H, W, 3) float32 array.
+#[pyfunction]
+fn xyz_npy_bytes<'py>(
+    py: Python<'py>,
+    xyz: PyReadonlyArrayDyn<'py, f32>,
+) -> PyResult<Bound<'py, PyBytes>> {
+    let s = xyz.shape().to_vec();
+    if s.len() != 3 || s[2] != 3 {
+        return Err(Error::Input(format!("xyz has shape {s:?}, expected (H, W, 3)")).into());
+    }
+    let v = xyz
+        .as_slice()
+        .map_err(|_| Error::Input("xyz is not C-contiguous".into()))?;
+    let b = fringecast_io::npy::encode_xyz(s[1], s[0], v).map_err(Error::Input)?;
+    Ok(PyBytes::new(py, &b))
+}
+
+#[pymodule]
+fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<Calibration>()?;
+    m.add_class::<PatternSet>()?;
+    m.add_class::<Capture>()?;
+    m.add_class::<Sensor>()?;
+    m.add_class::<Frame>()?;
+    m.add_class::<SimFrame>()?;
+    m.add_function(wrap_pyfunction!(simulate, m)?)?;
+    m.add_function(wrap_pyfunction!(decode_frame, m)?)?;
+    m.add_function(wrap_pyfunction!(decode_correspondence, m)?)?;
+    m.add_function(wrap_pyfunction!(read_xyz_npy, m)?)?;
+    m.add_function(wrap_pyfunction!(xyz_npy_bytes, m)?)?;
+    Ok(())
+}

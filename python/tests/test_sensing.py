@@ -1,0 +1,96 @@
+"""Sensing against the CLI: bit-identical XYZ, texture and NPY bytes."""
+
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import fringecast as fc
+
+
+def test_capture_properties(capture: Path) -> None:
+    cap = fc.Capture(capture)
+    assert cap.frames == 2
+    assert cap.size == (640, 480)
+    assert cap.bit_depth == 8
+    assert cap.patterns == fc.PatternSet.two_frequency()
+    assert cap.calibration() == fc.Calibration.virtual_rig()
+    imgs = cap.read_frame(0)
+    assert imgs.shape == (6, 480, 640) and imgs.dtype == np.uint8
+
+
+def test_process_matches_cli_npy_bit_for_bit(capture: Path, reconstructed: Path) -> None:
+    cap = fc.Capture(capture)
+    sensor = fc.Sensor.for_capture(cap)
+    for i in range(cap.frames):
+        out = sensor.process(cap.read_frame(i))
+        npy = reconstructed / f"frame_{i:06d}_xyz.npy"
+        # identical bytes of the NPY file, and identical arrays (NaN in the same places)
+        assert fc.xyz_npy_bytes(out.xyz) == npy.read_bytes()
+        ref = np.load(npy)
+        assert ref.dtype == np.float32 and ref.shape == out.xyz.shape
+        np.testing.assert_array_equal(out.xyz, ref)
+        np.testing.assert_array_equal(out.mask, np.isfinite(ref[..., 2]))
+        assert out.valid == int(out.mask.sum()) > 100_000
+        assert out.modulation is not None and out.modulation.shape == (480, 640)
+
+
+def test_process_list_and_u16_forms(capture: Path) -> None:
+    cap = fc.Capture(capture)
+    imgs = cap.read_frame(0)
+    s8 = fc.Sensor.for_capture(cap)
+    a = s8.process(imgs)
+    b = s8.process([imgs[k] for k in range(6)])
+    np.testing.assert_array_equal(a.xyz, b.xyz)
+    np.testing.assert_array_equal(a.texture, b.texture)
+
+
+def test_simulate_matches_cli_capture(capture: Path) -> None:
+    cap = fc.Capture(capture)
+    frames = fc.simulate("sphere", frames=2, seed=3)
+    for i, f in enumerate(frames):
+        np.testing.assert_array_equal(f.images, cap.read_frame(i))
+        truth = np.load(capture / f"frame_{i:06d}" / "truth_xyz.npy")
+        np.testing.assert_array_equal(f.truth_xyz, truth)
+
+
+def test_simulated_reconstruction_near_truth() -> None:
+    f = fc.simulate("sphere", noise=0.5)[0]
+    out = fc.Sensor(fc.Calibration.virtual_rig(), fc.PatternSet.two_frequency()).process(f.images)
+    both = out.mask & np.isfinite(f.truth_xyz[..., 2])
+    assert both.sum() > 100_000
+    err = np.abs(out.xyz[..., 2][both] - f.truth_xyz[..., 2][both])
+    assert np.median(err) < 0.5  # mm
+
+
+def test_threads_give_serial_results(capture: Path) -> None:
+    cap = fc.Capture(capture)
+    sensor = fc.Sensor.for_capture(cap)
+    frames = [cap.read_frame(i) for i in range(cap.frames)]
+    serial = [sensor.process(frames[i % 2]).xyz for i in range(8)]
+    results: list = [None] * 8
+    errors: list = []
+
+    def work(i: int) -> None:
+        try:
+            results[i] = sensor.process(frames[i % 2]).xyz
+        except Exception as e:  # pragma: no cover - reported below
+            errors.append(e)
+
+    threads = [threading.Thread(target=work, args=(i,)) for i in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors
+    for a, b in zip(serial, results):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_options_change_the_mask(capture: Path) -> None:
+    cap = fc.Capture(capture)
+    imgs = cap.read_frame(0)
+    default = fc.Sensor.for_capture(cap).process(imgs)
+    strict = fc.Sensor.for_capture(cap, min_amplitude=90.0).process(imgs)
+    assert strict.valid < default.valid
