@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The Python package's tests: build python/ (maturin, PEP 517) into a fresh virtual
 # environment, run its pytest suite (against the CLI in target/debug, see
-# python/tests/conftest.py) and `mypy --strict` on the examples and the tests' stubs use.
+# python/tests/conftest.py) and `mypy --strict` on the stubs, the examples and the tests
+# (and mypy's stubtest of the stubs against the built extension).
 #
 # FRINGECAST_PY_VENV: where to make the venv (default: a fresh temporary folder, removed after).
 # FRINGECAST_PY_PROFILE: the Cargo profile of the extension (default: dev, which reuses the
@@ -84,5 +85,9 @@ elif [ "$rc" != 0 ]; then
   exit "$rc"
 fi
 phase "pytest passed"
-(cd python && "$venv/bin/python" -m mypy --strict examples)
-phase "mypy --strict passed"
+# the stubs (fringecast/__init__.pyi), the examples and the tests
+(cd python && "$venv/bin/python" -m mypy --strict fringecast examples tests)
+# and the stubs against the installed extension (names, signatures, classes), run from inside
+# the venv so that the source folder python/fringecast is not what gets imported
+(cd "$venv" && "$venv/bin/python" -m mypy.stubtest fringecast)
+phase "mypy --strict and stubtest passed"

@@ -1,7 +1,9 @@
 """Typed API of fringecast (the native module re-exported by the package)."""
 
 from os import PathLike
-from typing import Any, List, Optional, Sequence, Tuple, Union
+from typing import Any, List, Optional, Sequence, Tuple, Union, final
+
+from typing_extensions import Self
 
 import numpy as np
 import numpy.typing as npt
@@ -9,6 +11,23 @@ import numpy.typing as npt
 from ._errors import FileError as FileError
 from ._errors import FringecastError as FringecastError
 from ._errors import InvalidInputError as InvalidInputError
+
+__all__ = [
+    "Calibration",
+    "Capture",
+    "FileError",
+    "Frame",
+    "FringecastError",
+    "InvalidInputError",
+    "PatternSet",
+    "Sensor",
+    "SimFrame",
+    "decode_correspondence",
+    "decode_frame",
+    "read_xyz_npy",
+    "simulate",
+    "xyz_npy_bytes",
+]
 
 _Path = Union[str, "PathLike[str]"]
 _Images = Union[
@@ -18,6 +37,7 @@ _Images = Union[
     Sequence[npt.NDArray[np.uint16]],
 ]
 
+@final
 class Calibration:
     """A camera + projector calibration (calibration.json / rig.json)."""
 
@@ -48,6 +68,7 @@ class Calibration:
     @property
     def depth_range(self) -> Optional[Tuple[float, float]]: ...
 
+@final
 class PatternSet:
     """A projector pattern set (the `patterns` object of capture.json)."""
 
@@ -64,10 +85,11 @@ class PatternSet:
     def projector_size(self) -> Tuple[int, int]: ...
     def render(self) -> npt.NDArray[np.uint8]: ...
 
+@final
 class Capture:
     """A capture folder (capture.json + images)."""
 
-    def __init__(self, dir: _Path, manifest: Optional[_Path] = None) -> None: ...
+    def __new__(cls, dir: _Path, manifest: Optional[_Path] = None) -> Self: ...
     @property
     def frames(self) -> int: ...
     @property
@@ -83,6 +105,7 @@ class Capture:
     def calibration(self, calib: Optional[_Path] = None) -> Calibration: ...
     def read_frame(self, i: int) -> Union[npt.NDArray[np.uint8], npt.NDArray[np.uint16]]: ...
 
+@final
 class Frame:
     """One reconstructed frame (arrays organised like the camera image)."""
 
@@ -99,11 +122,12 @@ class Frame:
     @property
     def valid(self) -> int: ...
 
+@final
 class Sensor:
     """The sensing pipeline for one calibration, pattern set and image size."""
 
-    def __init__(
-        self,
+    def __new__(
+        cls,
         calibration: Calibration,
         patterns: PatternSet,
         *,
@@ -118,7 +142,7 @@ class Sensor:
         erode: int = 1,
         jump_fix: bool = True,
         fast: bool = True,
-    ) -> None: ...
+    ) -> Self: ...
     @staticmethod
     def for_capture(
         capture: Capture, calibration: Optional[Calibration] = None, **options: Any
@@ -138,6 +162,7 @@ class Sensor:
         embed_calibration: bool = True,
     ) -> bytes: ...
 
+@final
 class SimFrame:
     """One frame of the virtual rig: captures and ground truth."""
 

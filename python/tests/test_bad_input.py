@@ -15,9 +15,9 @@ def sensor() -> fc.Sensor:
 
 def test_wrong_dtype(sensor: fc.Sensor) -> None:
     with pytest.raises(fc.InvalidInputError, match="dtype is float32, expected uint8 or uint16"):
-        sensor.process(np.zeros((6, 480, 640), np.float32))
+        sensor.process(np.zeros((6, 480, 640), np.float32))  # type: ignore[arg-type]
     with pytest.raises(ValueError):
-        sensor.process(np.zeros((6, 480, 640), np.int16))
+        sensor.process(np.zeros((6, 480, 640), np.int16))  # type: ignore[arg-type]
 
 
 def test_wrong_shape(sensor: fc.Sensor) -> None:
@@ -32,7 +32,7 @@ def test_wrong_shape(sensor: fc.Sensor) -> None:
     with pytest.raises(fc.InvalidInputError, match="the list is empty"):
         sensor.process([])
     with pytest.raises(fc.InvalidInputError, match="got str"):
-        sensor.process(["no"])
+        sensor.process(["no"])  # type: ignore[arg-type]
 
 
 def test_non_contiguous(sensor: fc.Sensor) -> None:

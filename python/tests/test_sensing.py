@@ -2,8 +2,10 @@
 
 import threading
 from pathlib import Path
+from typing import List, Optional
 
 import numpy as np
+import numpy.typing as npt
 import pytest
 
 import fringecast as fc
@@ -69,8 +71,8 @@ def test_threads_give_serial_results(capture: Path) -> None:
     sensor = fc.Sensor.for_capture(cap)
     frames = [cap.read_frame(i) for i in range(cap.frames)]
     serial = [sensor.process(frames[i % 2]).xyz for i in range(8)]
-    results: list = [None] * 8
-    errors: list = []
+    results: List[Optional[npt.NDArray[np.float32]]] = [None] * 8
+    errors: List[BaseException] = []
 
     def work(i: int) -> None:
         try:
@@ -86,6 +88,44 @@ def test_threads_give_serial_results(capture: Path) -> None:
     assert not errors
     for a, b in zip(serial, results):
         np.testing.assert_array_equal(a, b)
+
+
+def test_sensors_in_threads_give_serial_results(capture: Path) -> None:
+    """One Sensor per thread, all computing at once (process releases the GIL): every output
+    array equals that of the serial calls."""
+    cap = fc.Capture(capture)
+    frames = [cap.read_frame(i) for i in range(cap.frames)]
+    reference = fc.Sensor.for_capture(cap)
+    serial = [reference.process(f) for f in frames]
+    n_threads, rounds = 4, 3
+    start = threading.Barrier(n_threads)
+    outputs: List[List[fc.Frame]] = [[] for _ in range(n_threads)]
+    errors: List[BaseException] = []
+
+    def work(k: int) -> None:
+        try:
+            sensor = fc.Sensor.for_capture(cap)
+            start.wait()
+            for r in range(rounds):
+                outputs[k].append(sensor.process(frames[(k + r) % len(frames)]))
+        except BaseException as e:  # pragma: no cover - reported below
+            errors.append(e)
+
+    threads = [threading.Thread(target=work, args=(k,)) for k in range(n_threads)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors, errors
+    for k in range(n_threads):
+        assert len(outputs[k]) == rounds
+        for r, out in enumerate(outputs[k]):
+            want = serial[(k + r) % len(frames)]
+            for name in ("xyz", "texture", "phase", "mask"):
+                np.testing.assert_array_equal(getattr(out, name), getattr(want, name), err_msg=name)
+            assert want.modulation is not None and out.modulation is not None
+            np.testing.assert_array_equal(out.modulation, want.modulation)
+            assert out.valid == want.valid
 
 
 def test_options_change_the_mask(capture: Path) -> None:
