@@ -10,9 +10,10 @@
 #
 # Build time: maturin builds the fringecast-py package alone, so Cargo resolves the features of
 # its dependency graph alone. python/Cargo.toml enables the features that the rest of the
-# workspace enables on shared dependencies, so that after `cargo test --workspace` (same target
-# dir, same dev profile) only pyo3, numpy and fringecast-py itself are compiled here. The check
-# below warns when that drifts (the step still passes, but then rebuilds the compute crates).
+# workspace enables on shared dependencies (and its Rust test puts pyo3 and numpy into the
+# workspace's test build), so that after `cargo test --workspace` (same target dir, dev
+# profile) maturin compiles only fringecast-py itself. The step warns, naming the crates, when
+# it compiled more (it still passes, but took minutes instead of seconds).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 start=$SECONDS
@@ -20,44 +21,6 @@ phase() { echo "test-python.sh: $1 ($((SECONDS - start)) s)"; }
 
 # Packages from PyPI only: no local wheel folders or extra indexes from the environment.
 unset PIP_FIND_LINKS PIP_EXTRA_INDEX_URL PIP_NO_INDEX
-
-features_drift() {
-  local d
-  d="$(mktemp -d)"
-  if cargo tree --locked -p fringecast-py -e normal,build -f '{p}|{f}' --prefix none \
-    --no-dedupe >"$d/py" 2>/dev/null &&
-    cargo tree --locked --workspace -e normal,build,dev -f '{p}|{f}' --prefix none \
-      --no-dedupe >"$d/ws" 2>/dev/null; then
-    python3 - "$d/py" "$d/ws" <<'EOF'
-import sys
-
-def load(path):
-    d = {}
-    with open(path) as f:
-        for line in f:
-            if "|" not in line:
-                continue
-            pkg, feats = line.split("|", 1)
-            pkg = pkg.replace(" (*)", "").strip()
-            d.setdefault(pkg, set()).add(feats.replace(" (*)", "").strip())
-    return d
-
-py, ws = load(sys.argv[1]), load(sys.argv[2])
-for pkg in sorted(py):
-    # cargo tree lists a package once per feature set it is built with (host and target)
-    if not py[pkg] <= ws.get(pkg, set()):
-        print(f"  {pkg}: fringecast-py {sorted(py[pkg])}, workspace {sorted(ws.get(pkg, set()))}")
-EOF
-  fi
-  rm -rf "$d"
-}
-drift="$(features_drift)"
-if [ -n "$drift" ]; then
-  echo "test-python.sh: warning: fringecast-py resolves other features than the workspace on" >&2
-  echo "$drift" >&2
-  echo "  so maturin rebuilds those crates and everything above them: add the workspace's" >&2
-  echo "  features to python/Cargo.toml (see its comment)" >&2
-fi
 
 venv="${FRINGECAST_PY_VENV:-}"
 if [ -z "$venv" ]; then
@@ -67,9 +30,22 @@ fi
 python3 -m venv "$venv"
 phase "venv made"
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$PWD/target}"
-MATURIN_PEP517_ARGS="--profile ${FRINGECAST_PY_PROFILE:-dev}" \
-  "$venv/bin/pip" install --quiet "./python[test]"
+profile="${FRINGECAST_PY_PROFILE:-dev}"
+stamp="$(mktemp)"
+MATURIN_PEP517_ARGS="--profile $profile" "$venv/bin/pip" install --quiet "./python[test]"
 phase "wheel built and installed"
+deps="$CARGO_TARGET_DIR/$([ "$profile" = dev ] && echo debug || echo "$profile")/deps"
+# pyo3, pyo3-ffi and numpy are always compiled again (seconds): maturin points pyo3's build
+# script at the venv's interpreter (PYO3_PYTHON), a new path each run
+rebuilt="$({ find "$deps" -maxdepth 1 -name '*.rlib' -newer "$stamp" 2>/dev/null || true; } |
+  sed -E 's|.*/lib([^/]*)-[0-9a-f]+\.rlib$|\1|' | { grep -vxE 'pyo3|pyo3_ffi|pyo3_macros|numpy' || true; } |
+  sort -u | tr '\n' ' ')"
+rm -f "$stamp"
+if [ -n "$rebuilt" ] && [ "$profile" = dev ]; then
+  echo "test-python.sh: warning: maturin compiled crates that cargo test --workspace had not:" >&2
+  echo "  $rebuilt" >&2
+  echo "  (their features differ from the workspace's: align them in python/Cargo.toml)" >&2
+fi
 
 # pytest exits 5 when it collects no tests: that is a failure here too (the suite went missing).
 # `bin/pytest`, not `python -m pytest`: the latter puts python/ on sys.path, and its source

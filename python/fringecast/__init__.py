@@ -13,6 +13,7 @@ See docs/python.md in the repository.
 
 from ._errors import FileError, FringecastError, InvalidInputError
 from ._native import (
+    HAS_VIDEO,
     Calibration,
     Capture,
     Frame,
@@ -26,16 +27,21 @@ from ._native import (
     xyz_npy_bytes,
 )
 
+if HAS_VIDEO:  # built with the `video` feature (the default): FFmpeg-backed
+    from ._native import Video
+
 __all__ = [
     "Calibration",
     "Capture",
     "FileError",
     "Frame",
     "FringecastError",
+    "HAS_VIDEO",
     "InvalidInputError",
     "PatternSet",
     "Sensor",
     "SimFrame",
+    "Video",
     "decode_correspondence",
     "decode_frame",
     "read_xyz_npy",

@@ -1,7 +1,7 @@
 """Typed API of fringecast (the native module re-exported by the package)."""
 
 from os import PathLike
-from typing import Any, List, Optional, Sequence, Tuple, Union, final
+from typing import Any, Iterator, List, Optional, Sequence, Tuple, Union, final
 
 from typing_extensions import Self
 
@@ -18,10 +18,12 @@ __all__ = [
     "FileError",
     "Frame",
     "FringecastError",
+    "HAS_VIDEO",
     "InvalidInputError",
     "PatternSet",
     "Sensor",
     "SimFrame",
+    "Video",
     "decode_correspondence",
     "decode_frame",
     "read_xyz_npy",
@@ -195,5 +197,29 @@ def decode_correspondence(
     min_contrast: Optional[float] = None,
     min_code_contrast: Optional[float] = None,
 ) -> npt.NDArray[np.float32]: ...
+HAS_VIDEO: bool
+
+@final
+class Video:
+    """The 3D frames of an MP4 recording or an HLS playlist (needs HAS_VIDEO)."""
+
+    def __new__(
+        cls,
+        path: _Path,
+        *,
+        calibration: Optional[Calibration] = None,
+        params: Optional[_Path] = None,
+    ) -> Self: ...
+    @property
+    def size(self) -> Tuple[int, int]: ...
+    @property
+    def frames(self) -> Optional[int]: ...
+    @property
+    def frame_rate(self) -> Optional[float]: ...
+    @property
+    def header(self) -> str: ...
+    def __iter__(self) -> Iterator[Frame]: ...
+    def __next__(self) -> Frame: ...
+
 def read_xyz_npy(path: _Path) -> npt.NDArray[np.float32]: ...
 def xyz_npy_bytes(xyz: npt.NDArray[np.float32]) -> bytes: ...

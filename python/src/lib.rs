@@ -1025,6 +1025,262 @@ fn xyz_npy_bytes<'py>(
     Ok(PyBytes::new(py, &b))
 }
 
+// ---- video: MP4 recordings and HLS playlists ----
+
+#[cfg(feature = "video")]
+mod video {
+    use std::path::{Path, PathBuf};
+    use std::sync::Mutex;
+
+    use fringecast_codec::{Decoder as FrameDecoder, EncodedImage, FrameHeader, Limits};
+    use fringecast_geometry::Frame3d;
+    use fringecast_video::hls::{find_frame_header, parse_playlist, HlsSource};
+    use fringecast_video::{Mp4Reader, VideoError, VideoReader};
+    use pyo3::prelude::*;
+
+    use super::{input, Calibration, Error, Frame, Owned, Res};
+
+    /// The CLI's limits for `decode index.m3u8` (crates/cli/src/cmd/decode.rs).
+    const MAX_PLAYLIST_BYTES: u64 = 4 << 20;
+    const MAX_SEGMENTS: usize = 100_000;
+
+    fn video_err(e: VideoError) -> Error {
+        Error::Input(e.to_string())
+    }
+
+    fn read(path: &Path) -> Res<Vec<u8>> {
+        fringecast_io::limits::read_limited(path, MAX_PLAYLIST_BYTES).map_err(super::io_err)
+    }
+
+    enum Source {
+        Mp4(VideoReader<Mp4Reader>),
+        Hls(VideoReader<HlsSource>),
+    }
+
+    struct State {
+        source: Source,
+        decoder: FrameDecoder,
+        image: EncodedImage,
+        frame: Frame3d,
+        decoded: usize,
+        done: bool,
+    }
+
+    /// The 3D frames of a recording (`rec.mp4` of `fringecast record` / `serve --record`) or
+    /// of an HLS playlist (`index.m3u8` with its segments), decoded one by one as
+    /// `fringecast decode` does. Iterate it for `Frame`s.
+    #[pyclass(module = "fringecast._native", frozen)]
+    pub(crate) struct Video {
+        width: usize,
+        height: usize,
+        frames: Option<u64>,
+        frame_rate: Option<f64>,
+        header: String,
+        state: Mutex<State>,
+    }
+
+    impl std::fmt::Debug for Video {
+        fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+            f.debug_struct("Video")
+                .field("width", &self.width)
+                .field("height", &self.height)
+                .field("frames", &self.frames)
+                .finish_non_exhaustive()
+        }
+    }
+
+    fn lock(m: &Mutex<State>) -> std::sync::MutexGuard<'_, State> {
+        m.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    #[pymethods]
+    impl Video {
+        /// Open `path`: an `.mp4` recording (it carries its codec parameters and usually the
+        /// calibration) or an `.m3u8` playlist, whose parameters come from `params` (default:
+        /// `init.json` beside the playlist: the server's init message or a recording header).
+        /// `calibration` is needed when the stream does not embed one.
+        #[new]
+        #[pyo3(signature = (path, *, calibration=None, params=None))]
+        fn new(
+            py: Python<'_>,
+            path: PathBuf,
+            calibration: Option<&Calibration>,
+            params: Option<PathBuf>,
+        ) -> PyResult<Self> {
+            let calib = calibration.map(|c| c.inner.clone());
+            Ok(py.detach(move || open(&path, calib, params.as_deref()))?)
+        }
+
+        /// Image size (width, height) of the decoded frames.
+        #[getter]
+        fn size(&self) -> (usize, usize) {
+            (self.width, self.height)
+        }
+
+        /// Frames in the MP4's index (None for playlists, or an MP4 without an index).
+        #[getter]
+        fn frames(&self) -> Option<u64> {
+            self.frames
+        }
+
+        /// The recording's frame rate (None for playlists).
+        #[getter]
+        fn frame_rate(&self) -> Option<f64> {
+            self.frame_rate
+        }
+
+        /// The codec parameters and calibration of the frames (the frame header) as JSON.
+        #[getter]
+        fn header(&self) -> String {
+            self.header.clone()
+        }
+
+        fn __iter__(slf: PyRef<'_, Self>) -> PyRef<'_, Self> {
+            slf
+        }
+
+        /// The next decoded frame; StopIteration at the end.
+        fn __next__(&self, py: Python<'_>) -> PyResult<Option<Frame>> {
+            let owned = py.detach(|| -> Res<Option<Owned>> {
+                let mut st = lock(&self.state);
+                if st.done {
+                    return Ok(None);
+                }
+                let State {
+                    source,
+                    decoder,
+                    image,
+                    frame,
+                    decoded,
+                    done,
+                } = &mut *st;
+                let got = match source {
+                    Source::Mp4(r) => r.next_image(image),
+                    Source::Hls(r) => r.next_image(image),
+                };
+                let got = match got {
+                    Ok(g) => g,
+                    Err(e) => {
+                        *done = true;
+                        return Err(video_err(e));
+                    }
+                };
+                if got.is_none() {
+                    *done = true;
+                    if *decoded == 0 {
+                        return Err(Error::Input("the video holds no frames".into()));
+                    }
+                    return Ok(None);
+                }
+                let stats = decoder.decode(image, frame).map_err(input)?;
+                *decoded += 1;
+                Ok(Some(Owned::new(frame, None, stats.valid)))
+            })?;
+            owned.map(|o| o.into_py(py)).transpose()
+        }
+
+        fn __repr__(&self) -> String {
+            format!(
+                "Video({}x{}, frames={:?})",
+                self.width, self.height, self.frames
+            )
+        }
+    }
+
+    fn open(
+        path: &Path,
+        calib: Option<fringecast_core::Calibration>,
+        params: Option<&Path>,
+    ) -> Res<Video> {
+        let name = path.display().to_string();
+        let ext = path
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(str::to_ascii_lowercase)
+            .unwrap_or_default();
+        let limits = Limits::default();
+        let (header, frames, frame_rate, source) = match ext.as_str() {
+            "mp4" => {
+                if params.is_some() {
+                    return Err(Error::Input(
+                        "params is for HLS playlists; a recording carries its own".into(),
+                    ));
+                }
+                let r = Mp4Reader::open(path, &limits)
+                    .map_err(|e| Error::Input(format!("{name}: {e}")))?;
+                let header = r.header().frame.clone();
+                let (frames, fps) = (r.frames(), r.header().video.fps);
+                let g = header
+                    .params
+                    .layout
+                    .geometry(header.params.width, header.params.height);
+                let reader = VideoReader::new(r, &g).map_err(video_err)?;
+                (header, frames, Some(fps), Source::Mp4(reader))
+            }
+            "m3u8" => {
+                let text = String::from_utf8(read(path)?)
+                    .map_err(|_| Error::Input(format!("{name} is not UTF-8 text")))?;
+                let entries = parse_playlist(&text, MAX_SEGMENTS)
+                    .map_err(|e| Error::Input(format!("{name}: {e}")))?;
+                let dir = path.parent().unwrap_or(Path::new(".")).to_path_buf();
+                let side = params.map_or_else(|| dir.join("init.json"), Path::to_path_buf);
+                if !side.is_file() {
+                    return Err(Error::File(format!(
+                        "{name}: an HLS stream carries no fringecast parameters; pass params= or \
+                         put init.json (the server's init message or a recording header) beside \
+                         the playlist ({} does not exist)",
+                        side.display()
+                    )));
+                }
+                let bytes = read(&side)?;
+                let header: FrameHeader =
+                    find_frame_header(&bytes, bytes.len().max(1)).map_err(|e| {
+                        Error::Input(format!("parameters from {}: {e}", side.display()))
+                    })?;
+                let g = header
+                    .params
+                    .layout
+                    .geometry(header.params.width, header.params.height);
+                let reader =
+                    VideoReader::new(HlsSource::new(&dir, &entries), &g).map_err(video_err)?;
+                (header, None, None, Source::Hls(reader))
+            }
+            _ => {
+                return Err(Error::Input(format!(
+                    "{name}: expected an .mp4 recording or an .m3u8 playlist"
+                )))
+            }
+        };
+        let c = match (calib, &header.calibration) {
+            (Some(c), _) => c,
+            (None, Some(c)) => c.clone(),
+            (None, None) => {
+                return Err(Error::Input(format!(
+                    "{name}: the stream embeds no calibration: pass calibration="
+                )))
+            }
+        };
+        let p = &header.params;
+        let decoder = FrameDecoder::new(&c, p).map_err(input)?;
+        let json = String::from_utf8(header.to_json()).unwrap_or_default();
+        Ok(Video {
+            width: p.width,
+            height: p.height,
+            frames,
+            frame_rate,
+            header: json,
+            state: Mutex::new(State {
+                source,
+                decoder,
+                image: EncodedImage::default(),
+                frame: Frame3d::new(p.width, p.height),
+                decoded: 0,
+                done: false,
+            }),
+        })
+    }
+}
+
 #[pymodule]
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Calibration>()?;
@@ -1038,5 +1294,8 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(decode_correspondence, m)?)?;
     m.add_function(wrap_pyfunction!(read_xyz_npy, m)?)?;
     m.add_function(wrap_pyfunction!(xyz_npy_bytes, m)?)?;
+    #[cfg(feature = "video")]
+    m.add_class::<video::Video>()?;
+    m.add("HAS_VIDEO", cfg!(feature = "video"))?;
     Ok(())
 }
