@@ -10,11 +10,12 @@
 //! `fringecast.FringecastError`, with the library's message. Nothing here panics on input.
 
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 
 use numpy::ndarray::{Array1, Array2, Array3};
 use numpy::{
-    IntoPyArray, PyArray1, PyArray2, PyArray3, PyReadonlyArrayDyn, PyUntypedArray,
+    IntoPyArray, PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArray,
     PyUntypedArrayMethods,
 };
 use pyo3::prelude::*;
@@ -530,23 +531,110 @@ impl Borrowed<'_> {
 // ---- sensing ----
 
 /// One reconstructed frame.
-#[pyclass(module = "fringecast._native", frozen, get_all)]
+#[pyclass(module = "fringecast._native", frozen)]
 #[derive(Debug)]
 struct Frame {
     /// XYZ (mm, camera frame), (H, W, 3) float32, NaN where invalid.
+    #[pyo3(get)]
     xyz: Py<PyArray3<f32>>,
     /// RGB texture, (H, W, 3) uint8.
+    #[pyo3(get)]
     texture: Py<PyArray3<u8>>,
     /// Absolute phase of the high-frequency group (2π c / T1), (H, W) float32, NaN where
     /// invalid.
+    #[pyo3(get)]
     phase: Py<PyArray2<f32>>,
     /// Fringe amplitude I'' (DN) of the high-frequency group, (H, W) float32; None for
     /// absolute-coding sets.
+    #[pyo3(get)]
     modulation: Option<Py<PyArray2<f32>>>,
     /// Validity mask, (H, W) bool: True where the pixel has a 3D point.
+    #[pyo3(get)]
     mask: Py<PyArray2<bool>>,
+    /// Number of valid pixels (updated when the frame is reused with `process(…, out=)`).
+    valid: AtomicUsize,
+}
+
+#[pymethods]
+impl Frame {
     /// Number of valid pixels.
-    valid: usize,
+    #[getter]
+    fn valid(&self) -> usize {
+        self.valid.load(Ordering::Relaxed)
+    }
+}
+
+/// Writable views of a [`Frame`]'s arrays, for `process(…, out=frame)`.
+struct OutViews<'py> {
+    xyz: numpy::PyReadwriteArray3<'py, f32>,
+    texture: numpy::PyReadwriteArray3<'py, u8>,
+    phase: numpy::PyReadwriteArray2<'py, f32>,
+    modulation: Option<numpy::PyReadwriteArray2<'py, f32>>,
+    mask: numpy::PyReadwriteArray2<'py, bool>,
+}
+
+fn writable<'py, T: numpy::Element, D: numpy::ndarray::Dimension>(
+    py: Python<'py>,
+    a: &Py<numpy::PyArray<T, D>>,
+    what: &str,
+) -> Res<numpy::PyReadwriteArray<'py, T, D>> {
+    a.bind(py)
+        .try_readwrite()
+        .map_err(|e| Error::Input(format!("out.{what} cannot be written: {e}")))
+}
+
+impl<'py> OutViews<'py> {
+    fn new(py: Python<'py>, f: &Frame, w: usize, h: usize) -> Res<Self> {
+        let v = Self {
+            xyz: writable(py, &f.xyz, "xyz")?,
+            texture: writable(py, &f.texture, "texture")?,
+            phase: writable(py, &f.phase, "phase")?,
+            modulation: f
+                .modulation
+                .as_ref()
+                .map(|m| writable(py, m, "modulation"))
+                .transpose()?,
+            mask: writable(py, &f.mask, "mask")?,
+        };
+        let want3 = [h, w, 3];
+        let want2 = [h, w];
+        let shapes_ok = v.xyz.shape() == want3
+            && v.texture.shape() == want3
+            && v.phase.shape() == want2
+            && v.mask.shape() == want2
+            && v.modulation.as_ref().is_none_or(|m| m.shape() == want2);
+        if !shapes_ok {
+            return Err(Error::Input(format!(
+                "out is a frame of another size (xyz {:?}), the sensor's frames are {w}×{h}",
+                v.xyz.shape()
+            )));
+        }
+        Ok(v)
+    }
+
+    /// The slices to write, checked contiguous.
+    #[allow(clippy::type_complexity)]
+    fn slices(
+        &mut self,
+    ) -> Res<(
+        &mut [f32],
+        &mut [u8],
+        &mut [f32],
+        Option<&mut [f32]>,
+        &mut [bool],
+    )> {
+        let nc = |what: &str| Error::Input(format!("out.{what} is not C-contiguous"));
+        Ok((
+            self.xyz.as_slice_mut().map_err(|_| nc("xyz"))?,
+            self.texture.as_slice_mut().map_err(|_| nc("texture"))?,
+            self.phase.as_slice_mut().map_err(|_| nc("phase"))?,
+            match &mut self.modulation {
+                Some(m) => Some(m.as_slice_mut().map_err(|_| nc("modulation"))?),
+                None => None,
+            },
+            self.mask.as_slice_mut().map_err(|_| nc("mask"))?,
+        ))
+    }
 }
 
 /// A frame's outputs copied out of the pipeline's buffers (plain Rust, built without the GIL).
@@ -606,7 +694,7 @@ impl Owned {
                 .map_err(input)?
                 .into_pyarray(py)
                 .unbind(),
-            valid: self.valid,
+            valid: AtomicUsize::new(self.valid),
         })
     }
 }
@@ -758,7 +846,16 @@ impl Sensor {
     /// Reconstruct one frame from its images: an (N, H, W) uint8/uint16 array or a list of
     /// (H, W) arrays, C-contiguous, in pattern-set order. The GIL is released meanwhile;
     /// concurrent calls on one sensor run one after the other.
-    fn process(&self, py: Python<'_>, images: &Bound<'_, PyAny>) -> PyResult<Frame> {
+    ///
+    /// `out`: a Frame of this sensor's size to write into (its arrays are reused, no new
+    /// memory per frame); it is returned. Without it each call returns new arrays.
+    #[pyo3(signature = (images, *, out=None))]
+    fn process(
+        &self,
+        py: Python<'_>,
+        images: &Bound<'_, PyAny>,
+        out: Option<Py<Frame>>,
+    ) -> PyResult<Py<Frame>> {
         let (b, n, h, w) = borrow_images(images)?;
         if (w, h) != (self.width, self.height) {
             return Err(Error::Input(format!(
@@ -776,7 +873,8 @@ impl Sensor {
         }
         let slices = b.slices(n, w * h)?;
         let state = &self.state;
-        let owned = py.detach(|| -> Res<Owned> {
+        // run the pipeline, then hand the frame (and the amplitude) to `emit`, all without the GIL
+        let run = |emit: &mut dyn FnMut(&Frame3d, Option<&[f32]>, usize) -> Res<()>| -> Res<()> {
             let mut st = lock(state);
             let SensorState {
                 sensor,
@@ -793,9 +891,48 @@ impl Sensor {
                 CoreSensor::TwoFrequency(r) => Some(r.high_amplitude()),
                 CoreSensor::Absolute(_) => None,
             };
-            Ok(Owned::new(frame, amp, stats.valid))
-        })?;
-        owned.into_py(py)
+            emit(frame, amp, stats.valid)
+        };
+        match out {
+            None => {
+                let mut owned = None;
+                py.detach(|| {
+                    run(&mut |f, amp, valid| {
+                        owned = Some(Owned::new(f, amp, valid));
+                        Ok(())
+                    })
+                })?;
+                let owned = owned.ok_or_else(|| Error::Input("process: no output".into()))?;
+                Ok(Py::new(py, owned.into_py(py)?)?)
+            }
+            Some(out) => {
+                let target = out.get();
+                let mut views = OutViews::new(py, target, w, h)?;
+                let (xyz, texture, phase, mut modulation, mask) = views.slices()?;
+                let valid = py.detach(|| -> Res<usize> {
+                    let mut valid = 0;
+                    run(&mut |f, amp, v| {
+                        xyz.copy_from_slice(&f.xyz);
+                        texture.copy_from_slice(&f.texture);
+                        phase.copy_from_slice(&f.phase);
+                        if let (Some(dst), Some(src)) = (modulation.as_deref_mut(), amp) {
+                            if src.len() == dst.len() {
+                                dst.copy_from_slice(src);
+                            }
+                        }
+                        for (m, p) in mask.iter_mut().zip(f.xyz.chunks_exact(3)) {
+                            *m = p[2].is_finite();
+                        }
+                        valid = v;
+                        Ok(())
+                    })?;
+                    Ok(valid)
+                })?;
+                drop(views);
+                target.valid.store(valid, Ordering::Relaxed);
+                Ok(out)
+            }
+        }
     }
 
     /// Encode the last processed frame as a phase-encoded image (PNG or JPEG bytes, the

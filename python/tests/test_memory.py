@@ -27,3 +27,19 @@ def test_thousand_frames_flat_rss() -> None:
     np.testing.assert_array_equal(out.xyz, first.xyz)
     # one frame's outputs are ~7 MB; a leak of anything per frame would show as gigabytes
     assert after - before < 32 << 20, f"RSS grew by {(after - before) >> 20} MiB over 1000 frames"
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc/self/statm")
+def test_thousand_frames_into_one_out_flat_rss() -> None:
+    images = fc.simulate("sphere")[0].images
+    sensor = fc.Sensor(fc.Calibration.virtual_rig(), fc.PatternSet.two_frequency())
+    first = sensor.process(images)
+    out = sensor.process(images)
+    for _ in range(50):
+        sensor.process(images, out=out)
+    before = rss_bytes()
+    for _ in range(1000):
+        sensor.process(images, out=out)
+    after = rss_bytes()
+    np.testing.assert_array_equal(out.xyz, first.xyz)
+    assert after - before < 8 << 20, f"RSS grew by {(after - before) >> 20} MiB over 1000 frames"

@@ -1,5 +1,6 @@
 """Sensing against the CLI: bit-identical XYZ, texture and NPY bytes."""
 
+import json
 import threading
 from pathlib import Path
 from typing import List, Optional
@@ -126,6 +127,41 @@ def test_sensors_in_threads_give_serial_results(capture: Path) -> None:
             assert want.modulation is not None and out.modulation is not None
             np.testing.assert_array_equal(out.modulation, want.modulation)
             assert out.valid == want.valid
+
+
+def test_process_into_out_reuses_the_arrays(capture: Path) -> None:
+    cap = fc.Capture(capture)
+    sensor = fc.Sensor.for_capture(cap)
+    f0, f1 = cap.read_frame(0), cap.read_frame(1)
+    fresh0, fresh1 = sensor.process(f0), sensor.process(f1)
+    out = sensor.process(f0)
+    arrays = (out.xyz, out.texture, out.phase, out.modulation, out.mask)
+    got = sensor.process(f1, out=out)
+    assert got is out
+    for a, b in zip(arrays, (got.xyz, got.texture, got.phase, got.modulation, got.mask)):
+        assert a is b  # the same numpy arrays, written in place
+    for name in ("xyz", "texture", "phase", "modulation", "mask"):
+        np.testing.assert_array_equal(getattr(got, name), getattr(fresh1, name), err_msg=name)
+    assert got.valid == fresh1.valid
+    sensor.process(f0, out=out)
+    np.testing.assert_array_equal(out.xyz, fresh0.xyz)
+    assert out.valid == fresh0.valid
+
+
+def test_process_out_must_fit(capture: Path) -> None:
+    cap = fc.Capture(capture)
+    sensor = fc.Sensor.for_capture(cap)
+    rig = json.loads(fc.Calibration.virtual_rig().to_json())
+    rig["camera"].update(width=320, height=240, cx=160.0, cy=120.0)
+    small = fc.Sensor(
+        fc.Calibration.from_json(json.dumps(rig)), fc.PatternSet.two_frequency()
+    ).process(np.zeros((6, 240, 320), np.uint8))
+    with pytest.raises(fc.InvalidInputError, match="out is a frame of another size"):
+        sensor.process(cap.read_frame(0), out=small)
+    out = sensor.process(cap.read_frame(0))
+    out.xyz.setflags(write=False)
+    with pytest.raises(fc.InvalidInputError, match="out.xyz cannot be written"):
+        sensor.process(cap.read_frame(0), out=out)
 
 
 def test_options_change_the_mask(capture: Path) -> None:
