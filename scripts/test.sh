@@ -16,6 +16,11 @@ bash scripts/build-web.sh
 
 cargo fmt --all -- --check
 cargo test --workspace --locked
+# Lints and docs with warnings denied (clippy.toml; the lints are in Cargo.toml's
+# [workspace.lints]). Clippy checks the dependencies once in check mode; the check below reuses
+# them.
+cargo clippy --workspace --all-targets --locked -- -D warnings
+RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps --lib --locked
 # The core path (capture → 3D → PNG/JPEG frames) builds without FFmpeg or OpenCV.
 cargo check -p fringecast --no-default-features --locked
 for crate in fringecast-codec "fringecast --no-default-features"; do

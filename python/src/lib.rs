@@ -3,7 +3,7 @@
 //! The Python package `fringecast` (python/fringecast) re-exports everything here; its
 //! `__init__.pyi` is the typed API. Images come in as numpy arrays borrowed without a copy
 //! (C-contiguous `uint8`/`uint16`), the GIL is released while a frame is computed, and each
-//! [`Sensor`] owns its pipeline and frame buffers, reused from frame to frame.
+//! `Sensor` owns its pipeline and frame buffers, reused from frame to frame.
 //!
 //! Errors: every library error becomes an instance of `fringecast.InvalidInputError`
 //! (a `ValueError`) or `fringecast.FileError` (an `OSError`), both subclasses of
@@ -1189,6 +1189,8 @@ mod video {
         fringecast_io::limits::read_limited(path, MAX_PLAYLIST_BYTES).map_err(super::io_err)
     }
 
+    // one per open video, for its lifetime: the size difference costs nothing
+    #[allow(clippy::large_enum_variant)]
     enum Source {
         Mp4(VideoReader<Mp4Reader>),
         Hls(VideoReader<HlsSource>),

@@ -137,7 +137,7 @@ pub fn intrinsics(
                 format!("distortion is {}×{}, expected a vector", dv.rows, dv.cols),
             ));
         }
-        if !matches!(v.len(), 1 | 2 | 4 | 5) && !(v.len() > 5 && v[5..].iter().all(|&x| x == 0.0)) {
+        if !matches!(v.len(), 1 | 2 | 4 | 5) && (v.len() <= 5 || v[5..].iter().any(|&x| x != 0.0)) {
             return Err(err(
                 what,
                 format!(
@@ -461,6 +461,7 @@ mod tests {
                 }
             }
             for i in 0..3 {
+                #[allow(clippy::needless_range_loop)] // two matrices compared entry by entry
                 for j in 0..3 {
                     assert!((posec.0[i][j] - rc[i][j]).abs() < 1e-9);
                 }
@@ -559,13 +560,13 @@ mod tests {
         let (c, p) = cams();
         let r = rotation_from_rodrigues([0.02, -0.3, 0.01]);
         let t = [120.0, -5.0, 30.0];
-        let a = assemble(c.clone(), p.clone(), (r, t), ImportOptions::default()).unwrap();
+        let a = assemble(c, p, (r, t), ImportOptions::default()).unwrap();
         // the same rig stated projector → camera, in metres
         let rt = mat3_transpose(&r);
         let ct = mat3_mul_vec(&rt, &t);
         let b = assemble(
-            c.clone(),
-            p.clone(),
+            c,
+            p,
             (rt, [-ct[0] / 1000.0, -ct[1] / 1000.0, -ct[2] / 1000.0]),
             ImportOptions {
                 convention: PoseConvention::ProjectorToCamera,

@@ -348,6 +348,7 @@ pub fn quantise(v: f32) -> u8 {
 /// then hold the integer). Equal to [`quantise`] except at exact ties `k + ½`, which round to
 /// even instead of away from zero (at most 1 DN apart). NaN gives 0, as the cast does.
 #[inline(always)]
+#[allow(clippy::manual_clamp)] // clamp keeps NaN; max/min turns it into 0, as documented
 pub fn quantise_fast(v: f32) -> u8 {
     let x = (127.5 + 127.5 * v).max(0.0).min(255.0);
     (x + 8_388_608.0).to_bits() as u8
@@ -671,6 +672,7 @@ fn encode_rows_portable(
                     }
                 }
                 (Texture::PlaneF32(t), _) => {
+                    #[allow(clippy::manual_clamp)] // NaN → 0: clamp would keep NaN
                     for (v, &f) in tv[..n].iter_mut().zip(&t[i0..i0 + n]) {
                         // (the 2²³ rounding of `quantise_fast`; NaN → 0 as the cast does)
                         *v = (f.max(0.0).min(255.0) + 8_388_608.0).to_bits() as u8;

@@ -253,6 +253,7 @@ impl AbsoluteReconstructor {
         }
         let k = (2.0 * PI / self.period) as f32;
         let mut decoded = 0;
+        #[allow(clippy::needless_range_loop)] // three arrays read at i, one written
         for i in 0..n {
             out.phase[i] = if self.mask[i] == 1 {
                 decoded += 1;
@@ -268,10 +269,8 @@ impl AbsoluteReconstructor {
             if !ph.is_finite() {
                 continue;
             }
-            let keep = p[2].is_finite()
-                && self
-                    .z_keep
-                    .map_or(true, |(lo, hi)| (lo..=hi).contains(&p[2]));
+            let keep =
+                p[2].is_finite() && self.z_keep.is_none_or(|(lo, hi)| (lo..=hi).contains(&p[2]));
             if keep {
                 valid += 1;
             } else {

@@ -600,6 +600,7 @@ fn far_flags_generic(up: &[f32], cur: &[f32], dn: &[f32], far: &mut [u8]) {
     let w = cur.len();
     far.fill(0);
     if w < 3 {
+        #[allow(clippy::needless_range_loop)] // far_at reads the rows at x
         for x in 0..w {
             far[x] = far_at(up, cur, dn, x);
         }

@@ -5,6 +5,8 @@
 //! The bounds are the foundation's (`tests/accuracy.rs`): with a finest period of 36 px and
 //! three steps the noise-propagated RMS bound over these scenes is 0.03–0.15 mm; gross errors
 //! (> 1 mm) below 10⁻⁴ of the compared pixels; coverage of lit, non-edge pixels ≥ 97 %.
+// Test code: a failed unwrap is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use fringecast_core::{FringeAxis, GrayCodeGroup, PatternGroup, PatternSet, PhaseShiftGroup};
 use fringecast_geometry::{Frame3d, Sensor, SensorConfig};
@@ -327,6 +329,7 @@ fn unequal_code_margins_with_blur_give_no_period_errors() {
         d.decode(&imgs, &mut c).unwrap();
         let x = c.x.unwrap();
         let (mut errors, mut inner, mut n) = (0, 0, 0);
+        #[allow(clippy::needless_range_loop)] // lit, x and the truth read at i
         for i in 0..w * h {
             if f.lit[i] != 255 || !x[i].is_finite() {
                 continue;
@@ -433,7 +436,7 @@ fn a_vertical_baseline_rig_triangulates_with_y() {
     eprintln!("vertical baseline forced to x: RMS {rms:.3} mm");
     assert_eq!(axis, FringeAxis::X);
     assert!(
-        !(rms < 0.15),
+        rms >= 0.15 || rms.is_nan(),
         "x on a vertical baseline should not meet the bound: {rms}"
     );
     // the default rig keeps x

@@ -72,6 +72,8 @@ pub fn wrap_scalar<T: Sample>(
     mean: &mut [f32],
 ) {
     let n = table.steps();
+    // indexed loops: the image stack is read by column (images[k][i]), which vectorises
+    #[allow(clippy::needless_range_loop)]
     for i in 0..phase.len() {
         let (mut s, mut c, mut sum) = (0.0f32, 0.0f32, 0.0f32);
         let mut clipped = false;

@@ -67,7 +67,7 @@ impl Frame {
             origin,
         }
     }
-    fn to_local(&self, p: Vec3) -> Vec3 {
+    fn to_local(self, p: Vec3) -> Vec3 {
         mat3_mul_vec(&mat3_transpose(&self.rotation), &sub(p, self.origin))
     }
     fn dir_to_local(&self, d: Vec3) -> Vec3 {

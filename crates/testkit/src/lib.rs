@@ -1,7 +1,7 @@
 //! Test scaffolding shared by fringecast's test suites, so that no test file carries its own
 //! copy. Not published; a dev-dependency only.
 //!
-//! * [`rig`]: the virtual rig's calibration at any scale and exact phase maps of simple scenes;
+//! * [`rig`](mod@rig): the virtual rig's calibration at any scale and exact phase maps of simple scenes;
 //! * [`mask`]: masks of ground-truth images (pixels near depth edges);
 //! * [`http`]: raw HTTP requests for server tests.
 

@@ -2,7 +2,7 @@
 //! recordings that carry their own parameters, MPEG-TS segments and HLS playlists.
 //!
 //! The frame codec ([`Encoder`](fringecast_codec::Encoder)) turns each 3D frame into an
-//! [`EncodedImage`]; this module puts a sequence of them through H.264 and back:
+//! [`EncodedImage`](fringecast_codec::EncodedImage); this module puts a sequence of them through H.264 and back:
 //!
 //! ```text
 //! EncodedImage ──H264Encoder──► AccessUnit (Annex-B) ──► Mp4Writer (rec.mp4)

@@ -326,7 +326,7 @@ pub fn run(a: Args) -> Result<()> {
     st.try_run(&name, || {
         aus.clear();
         x264.encode(
-            if k % 2 == 0 { &img_a } else { &img_b },
+            if k.is_multiple_of(2) { &img_a } else { &img_b },
             vcfg.pts_of(k),
             &mut aus,
         )?;
@@ -364,7 +364,7 @@ pub fn run(a: Args) -> Result<()> {
     st.try_run(
         "live path: 6 images → 3D → frame encoding → x264 (per frame)",
         || {
-            fast.process(if k % 2 == 0 { &imgs } else { &imgs_b }, &mut out)?;
+            fast.process(if k.is_multiple_of(2) { &imgs } else { &imgs_b }, &mut out)?;
             encoder.encode_frame(&out, &mut img)?;
             aus.clear();
             x264.encode(&img, vcfg.pts_of(k), &mut aus)?;
@@ -398,7 +398,7 @@ pub fn run(a: Args) -> Result<()> {
             let start = Instant::now();
             let mut k = 0u64;
             while k < 10 || start.elapsed().as_secs_f64() < a.seconds {
-                fast.process(if k % 2 == 0 { &imgs } else { &imgs_b }, &mut out)?;
+                fast.process(if k.is_multiple_of(2) { &imgs } else { &imgs_b }, &mut out)?;
                 // (a closed pool or queue means the x264 thread failed: its error follows)
                 let Ok(mut img) = pool.recv() else { break };
                 encoder.encode_frame(&out, &mut img)?;
