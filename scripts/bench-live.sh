@@ -19,12 +19,13 @@ python3 - "$T" "$W" "$H" <<'PY'
 import json, sys
 t, w, h = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
 c = json.load(open(f"{t}/sim/rig.json"))
-p = c["projector"]
-# the projector scaled to the screen (same field of view, principal point in the same place)
-sx, sy = w / p["width"], h / p["height"]
-p["cx"], p["cy"] = (p["cx"] + 0.5) * sx - 0.5, (p["cy"] + 0.5) * sy - 0.5
-p["fx"], p["fy"] = p["fx"] * sx, p["fy"] * sx
-p["width"], p["height"] = w, h
+# camera and projector scaled to the screen (same field of view, principal point in the same
+# place): camera pixel = projector pixel
+for p in (c["camera"], c["projector"]):
+    sx, sy = w / p["width"], h / p["height"]
+    p["cx"], p["cy"] = (p["cx"] + 0.5) * sx - 0.5, (p["cy"] + 0.5) * sy - 0.5
+    p["fx"], p["fy"] = p["fx"] * sx, p["fy"] * sx
+    p["width"], p["height"] = w, h
 json.dump(c, open(f"{t}/calibration.json", "w"))
 PY
 rig() {
@@ -63,9 +64,9 @@ lat.sort()
 print(f"3D frame rate {m['frame_rate']:.2f}/s; presented→received p50 {lat[len(lat)//2]:.1f} ms; stats {s['stats']}")
 PY
 echo "== serve --source live: for $SECONDS_SERVE s"
-"$FC" serve --listen 127.0.0.1:0 --video png --source "live:$T/rig.toml" > "$T/serve.out" 2>/dev/null &
+"$FC" serve --listen 127.0.0.1:0 --video png --source "live:$T/rig.toml" > "$T/serve.out" 2>"$T/serve.err" &
 SP=$!
-while ! grep -q http "$T/serve.out" 2>/dev/null; do sleep 0.2; done
+for _ in $(seq 300); do grep -q http "$T/serve.out" 2>/dev/null && break; kill -0 $SP 2>/dev/null || { cat "$T/serve.err"; exit 1; }; sleep 0.2; done
 ADDR=$(sed -n 's|.*http://\([^/]*\)/.*|\1|p' "$T/serve.out")
 sleep 3
 c0=$(curl -s "http://$ADDR/metrics" | awk '/^fringecast_frames_sensed_total/{s+=$2} END{print s}')

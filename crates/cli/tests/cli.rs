@@ -270,3 +270,24 @@ fn simulate_rejects_unknown_scenes_and_options() {
         .stderr(predicates_str("gamma"));
     assert!(entries(tmp.path()).is_empty());
 }
+
+/// A log written to a pipe (not a terminal) carries no colour codes, even at trace level.
+#[test]
+fn logs_to_a_pipe_have_no_colour_codes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = fc()
+        .args(["-vv", "simulate", "--scene", "sphere", "--out"])
+        .arg(tmp.path().join("cap"))
+        .env_remove("NO_COLOR")
+        .env_remove("RUST_LOG")
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(log.contains("DEBUG") || log.contains("INFO"), "no log at all: {log}");
+    assert!(
+        !log.contains('\u{1b}'),
+        "escape codes in a piped log: {:?}",
+        log.lines().next()
+    );
+}
