@@ -284,7 +284,10 @@ fn logs_to_a_pipe_have_no_colour_codes() {
         .unwrap();
     assert!(out.status.success());
     let log = String::from_utf8_lossy(&out.stderr);
-    assert!(log.contains("DEBUG") || log.contains("INFO"), "no log at all: {log}");
+    assert!(
+        log.contains("DEBUG") || log.contains("INFO"),
+        "no log at all: {log}"
+    );
     assert!(
         !log.contains('\u{1b}'),
         "escape codes in a piped log: {:?}",

@@ -440,3 +440,156 @@ fn serve_streams_the_live_rig() {
     assert!(streams.contains("\"live-rig\""), "{streams}");
     assert!(streams.contains("\"live\""), "{streams}");
 }
+
+/// `serve --source live:` with a GenICam camera (the Aravis fake GigE Vision camera on
+/// loopback) behind the projector window. The fake camera shows its own test image, not the
+/// patterns, so every sequence fails the image check and the stream reports that reason: it
+/// proves frames arrive and are checked. The camera process is then killed mid-stream → the
+/// server keeps running and the stream's reason becomes the camera's error, naming it; the
+/// camera is started again → the stream reconnects by itself and its frames are checked again.
+#[test]
+fn serve_survives_a_lost_genicam_camera_and_reconnects_when_it_returns() {
+    const FAKE: &str = "arv-fake-gv-camera-0.8";
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    if !have(FAKE) {
+        eprintln!("skipping: {FAKE} not found (install the Debian package aravis-tools)");
+        return;
+    }
+    let Some(x) = Xvfb::start(3) else { return };
+    let tmp = tempfile::tempdir().unwrap();
+    write_calibration(&tmp.path().join("calibration.json"));
+    let serial = format!("FC{}", std::process::id() % 100_000);
+    let rig = tmp.path().join("rig.toml");
+    std::fs::write(
+        &rig,
+        format!(
+            r#"calibration = "calibration.json"
+periods = [16.0, 256.0]
+
+[projector]
+kind = "window"
+display = ":{n}"
+
+[camera]
+kind = "aravis"
+id = "Aravis-Fake-{serial}"
+pixel_format = "Mono8"
+roi = [0, 0, {W}, {H}]
+trigger = "software"
+
+[sync]
+mode = "software"
+settle_ms = 5
+timeout_ms = 1000
+quality_limit = 10
+"#,
+            n = x.n
+        ),
+    )
+    .unwrap();
+    /// The fake camera process, killed on drop.
+    struct Fake(Option<Child>);
+    impl Fake {
+        fn start(serial: &str) -> Fake {
+            Fake(Some(
+                Command::new(FAKE)
+                    .args(["-i", "127.0.0.1", "-s", serial])
+                    .stdout(Stdio::null())
+                    .stderr(Stdio::null())
+                    .spawn()
+                    .unwrap(),
+            ))
+        }
+        fn kill(&mut self) {
+            if let Some(mut c) = self.0.take() {
+                let _ = c.kill();
+                let _ = c.wait();
+            }
+        }
+    }
+    impl Drop for Fake {
+        fn drop(&mut self) {
+            self.kill();
+        }
+    }
+    let mut fake = Fake::start(&serial);
+    std::thread::sleep(Duration::from_millis(500));
+
+    let mut child = fc()
+        .args([
+            "serve",
+            "--listen",
+            "127.0.0.1:0",
+            "--video",
+            "png",
+            "--source",
+        ])
+        .arg(format!("live:{}", rig.display()))
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    struct Kill(Child);
+    impl Drop for Kill {
+        fn drop(&mut self) {
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+    }
+    let mut out = std::io::BufReader::new(child.stdout.take().unwrap());
+    let server = Kill(child);
+    let mut line = String::new();
+    std::io::BufRead::read_line(&mut out, &mut line).unwrap();
+    std::thread::spawn(move || std::io::copy(&mut out, &mut std::io::sink()));
+    let addr = line
+        .split("http://")
+        .nth(1)
+        .and_then(|r| r.split('/').next())
+        .unwrap_or_else(|| panic!("no address in {line:?}"))
+        .to_string();
+    let wait_for = |what: &str, ok: &dyn Fn() -> bool| {
+        let t = Instant::now();
+        while !ok() {
+            assert!(
+                t.elapsed() < Duration::from_secs(90),
+                "{what} within 90 s; /streams: {}",
+                http_get(&addr, "/streams")
+            );
+            std::thread::sleep(Duration::from_millis(300));
+        }
+    };
+    let reason = || {
+        let body = http_get(&addr, "/streams");
+        body.split("\"reason\":\"")
+            .nth(1)
+            .and_then(|r| r.split('"').next())
+            .unwrap_or("")
+            .to_string()
+    };
+    let checked = |r: &str| r.contains("modulated");
+    wait_for("frames from the camera reaching the image check", &|| {
+        checked(&reason())
+    });
+
+    // the camera goes away: the server stays up, the stream names the camera's error
+    fake.kill();
+    wait_for("the camera's error as the stall reason", &|| {
+        let r = reason();
+        !r.is_empty() && !checked(&r)
+    });
+    let lost = reason();
+    eprintln!("camera lost: {lost}");
+    assert!(
+        lost.contains(&serial),
+        "the reason names the camera: {lost}"
+    );
+
+    // the camera comes back: the stream reconnects and checks its frames again
+    let _fake = Fake::start(&serial);
+    wait_for("frames again after the camera returned", &|| {
+        checked(&reason())
+    });
+    let health = http_get(&addr, "/healthz");
+    eprintln!("after the camera returned: {} / {health}", reason());
+    drop(server);
+}
