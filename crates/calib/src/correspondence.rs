@@ -19,7 +19,7 @@
 
 use fringecast_core::PatternSet;
 use fringecast_phase::correspondence::{Correspondence, DecodeConfig, Decoder};
-use fringecast_phase::Sample;
+use fringecast_phase::{Sample, Thresholds};
 
 use crate::capture::check_board_patterns;
 use crate::error::CalibError;
@@ -42,7 +42,7 @@ pub struct DecodeOptions {
 impl Default for DecodeOptions {
     fn default() -> Self {
         Self {
-            min_amplitude: 8.0,
+            min_amplitude: Thresholds::BOARD.min_amplitude,
             saturation: 255.0,
             radius: 6,
             min_valid_fraction: 0.6,
@@ -80,10 +80,10 @@ pub fn decode<T: Sample>(
     let k = opts.saturation / 255.0;
     let cfg = DecodeConfig {
         min_amplitude: opts.min_amplitude,
-        // board squares are dark and bright: the amplitude test alone, as before
-        min_modulation: 0.0,
-        min_contrast: DecodeConfig::default().min_contrast * k,
-        min_code_contrast: DecodeConfig::default().min_code_contrast * k,
+        // board squares are dark and bright: the amplitude test alone (Thresholds::BOARD)
+        min_modulation: Thresholds::BOARD.min_modulation,
+        min_contrast: Thresholds::BOARD.min_contrast * k,
+        min_code_contrast: Thresholds::BOARD.min_code_contrast * k,
         saturation: opts.saturation,
         // an isolated wrong fringe order (next to a Gray-code edge) is 1 period off: it would
         // drag the window's first fit away from every other pixel

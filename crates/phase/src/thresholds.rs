@@ -5,7 +5,7 @@
 //! modulation, a ratio, is not scaled). [`Thresholds::saturation`] is the clipping value of
 //! each sample type.
 //!
-//! There are two presets, because two kinds of output are made:
+//! There are three presets, because three kinds of output are made:
 //!
 //! * [`Thresholds::SENSING`] — 3D sensing (`reconstruct`, `encode`, `eval`, the server's
 //!   pipeline, `fringecast_geometry::SensorConfig::default`): a pixel becomes a 3D point, so
@@ -13,9 +13,13 @@
 //! * [`Thresholds::CORRESPONDENCE`] — camera → projector maps (`decode-correspondence`,
 //!   [`crate::correspondence::DecodeConfig::default`]): coverage matters more than per-pixel
 //!   noise (the maps of real captures are checked for coverage and smoothness, and dim
-//!   surfaces must still decode).
+//!   surfaces must still decode);
+//! * [`Thresholds::BOARD`] — the projector coordinates of calibration board images
+//!   (`calibrate`, `fringecast_calib::DecodeOptions::default`): the board's dark squares have
+//!   low modulation by design, so only the amplitude is tested, and each corner averages a
+//!   window of pixels.
 //!
-//! Both share the contrast thresholds of the references and of the code bits.
+//! All share the contrast thresholds of the references and of the code bits.
 
 /// The mask thresholds of a pixel (8-bit scale unless scaled by [`Self::for_bit_depth`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -43,6 +47,14 @@ impl Thresholds {
     pub const CORRESPONDENCE: Self = Self {
         min_amplitude: 5.0,
         min_modulation: 0.05,
+        min_contrast: 10.0,
+        min_code_contrast: 3.0,
+    };
+
+    /// Calibration boards: calibrate (amplitude only; dark squares have low modulation).
+    pub const BOARD: Self = Self {
+        min_amplitude: 8.0,
+        min_modulation: 0.0,
         min_contrast: 10.0,
         min_code_contrast: 3.0,
     };
