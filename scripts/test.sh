@@ -19,7 +19,11 @@ cargo test --workspace --locked
 # Lints and docs with warnings denied (clippy.toml; the lints are in Cargo.toml's
 # [workspace.lints]). Clippy checks the dependencies once in check mode; the check below reuses
 # them.
-cargo clippy --workspace --all-targets --locked -- -D warnings
+# Test code may unwrap (a failed unwrap is a failed test): clippy.toml allows it in #[test]
+# functions, the second run also in the helpers of the test crates.
+cargo clippy --workspace --lib --bins --examples --locked -- -D warnings
+cargo clippy --workspace --tests --benches --locked -- -D warnings \
+  -A clippy::unwrap_used -A clippy::expect_used
 RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps --lib --locked
 # The core path (capture → 3D → PNG/JPEG frames) builds without FFmpeg or OpenCV.
 cargo check -p fringecast --no-default-features --locked

@@ -5,8 +5,6 @@
 //! same units as maturin's build of this package afterwards: scripts/test-python.sh then
 //! compiles only the extension module itself. The module's behaviour is tested from Python
 //! (python/tests, scripts/test-python.sh).
-// Test code: a failed unwrap is a failed test.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 #[test]
 fn pyproject_version_is_the_crate_version() {

@@ -2,7 +2,7 @@
 //! against the true rig, and 3D reconstruction with the estimated calibration against the
 //! reconstruction with the true one.
 
-#![allow(clippy::unwrap_used, clippy::needless_range_loop)]
+#![allow(clippy::needless_range_loop)]
 
 use std::sync::OnceLock;
 use std::time::Instant;

@@ -4,8 +4,6 @@
 //! exactly the held poses, in order, never a moving board, and the calibration from them must
 //! be close to the true rig.
 
-#![allow(clippy::unwrap_used)]
-
 use fringecast_calib::live::corner_rms;
 use fringecast_calib::{
     calibrate, collect_poses, BoardGeometry, BoardSource, CalibError, CalibrateOptions,

@@ -1,7 +1,5 @@
 //! `fringecast bench`: the JSON report (every stage the issue names, consistent units, the
 //! memory bound), `--only`, and bad options. Speed itself is not asserted (shared machines).
-// Test code: a failed unwrap is a failed test.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod common;
 use common::fc;

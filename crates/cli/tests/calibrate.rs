@@ -1,7 +1,5 @@
 //! End to end: `simulate --scene calibration` → `calibrate` → `reconstruct --calib`, and bad
 //! calibration input that must fail with a clear message and write no calibration file.
-// Test code: a failed unwrap is a failed test.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod common;
 use common::fc;

@@ -1,7 +1,5 @@
 //! End-to-end tests of the `fringecast` binary: simulate → reconstruct against ground truth,
 //! and bad input that must fail cleanly without leaving output behind.
-// Test code: a failed unwrap is a failed test.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod common;
 use common::fc;

@@ -1,6 +1,4 @@
 //! `fringecast encode / decode / eval` end to end, and bad input that leaves nothing behind.
-// Test code: a failed unwrap is a failed test.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod common;
 use common::fc;

@@ -3,8 +3,6 @@
 //! about the last second, bit-exact with the frames a WebSocket client received from the
 //! same server at the same time; `fringecast recover` reports it and `--repair` cuts its torn
 //! tail; `fringecast decode` reads it as it is.
-// Test code: a failed unwrap is a failed test.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 #![cfg(feature = "video")]
 
 use std::collections::BTreeMap;

@@ -5,8 +5,6 @@
 //! TIFF (`sample · 257`). Every form must give the 8-bit PNG's 3D (the 8-bit colour forms
 //! bit for bit; the 16-bit ones to float rounding), and the 8-bit result must meet the
 //! ground-truth bound.
-// Test code: a failed unwrap is a failed test.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::path::Path;
 

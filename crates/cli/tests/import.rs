@@ -3,8 +3,6 @@
 //! Rodrigues vector and a translation in metres for the opposite convention, two world poses,
 //! two 3×4 projection matrices — must each come back as the rig; bad input fails with a
 //! message and writes nothing.
-// Test code: a failed unwrap is a failed test.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod common;
 use common::fc;

@@ -8,8 +8,6 @@
 //!
 //! Skipped with a message when Xvfb is missing (scripts/install-deps.sh installs it).
 //! `FRINGECAST_LIVE_FRAMES` sets the closed loop's sequence count (default 300).
-// Test code: a failed unwrap is a failed test.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};

@@ -4,8 +4,6 @@
 //! `kamino410-object1`: 32 8-bit PNGs, 1936×1216, from kamino410/phase-shifting (x and y
 //! fringes at T = 200/3 and 100 px, OpenCV Gray code on 100 px cells with inverses, white,
 //! black), decoded with the manifest `tests/data/kamino410-object1.capture.json`.
-// Test code: a failed unwrap is a failed test.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::path::{Path, PathBuf};
 

@@ -5,8 +5,6 @@
 //! gives the same valid-pixel count through `reconstruct`, `encode` and
 //! `decode-correspondence` when their thresholds are equal; `reconstruct` and `encode` share
 //! their defaults; and `--help` shows every default.
-// Test code: a failed unwrap is a failed test.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::path::Path;
 

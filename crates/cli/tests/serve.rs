@@ -1,8 +1,6 @@
 //! `fringecast serve --record rec.mp4`: SIGINT and SIGTERM shut the server down cleanly and
 //! finish the recording (readable by ffprobe, every frame decodable, no temporary left); the
 //! recording then serves as `--source rec.mp4`.
-// Test code: a failed unwrap is a failed test.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::io::{BufRead, BufReader};
 use std::path::Path;

@@ -1,7 +1,5 @@
 //! `fringecast encode --codec h264:…`, `decode rec.mp4 | index.m3u8` and `eval` with H.264,
 //! end to end on a short simulated sequence; bad recordings fail and leave nothing behind.
-// Test code: a failed unwrap is a failed test.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod common;
 use common::fc;

@@ -1,6 +1,4 @@
 //! Truncated, corrupt and foreign input, and mismatched calibrations: clear errors.
-// Test code: a failed unwrap is a failed test.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use fringecast_codec::*;
 use fringecast_core::FringeAxis;

@@ -1,8 +1,6 @@
 //! The fuzzers' inputs replayed in `cargo test` (docs/fuzzing.md): every file of the committed
 //! corpora and crashers (`fuzz/corpus/TARGET`, `fuzz/regressions/TARGET`) through the same
 //! decoder as the fuzz target, which must return (an error or a value), never panic.
-// Test code: a failed unwrap is a failed test.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::path::Path;
 

@@ -1,6 +1,4 @@
 //! OBJ export parses back; metrics follow their stated rule.
-// Test code: a failed unwrap is a failed test.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use fringecast_codec::*;
 use fringecast_geometry::Frame3d;

@@ -1,6 +1,4 @@
 //! Property tests on a reduced rig (64×48 camera, same geometry).
-// Test code: a failed unwrap is a failed test.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::f32::consts::PI;
 use std::sync::{Mutex, OnceLock};

@@ -1,6 +1,4 @@
 //! PNG and JPEG round trips on the full-size rig with scenes at 620–900 mm.
-// Test code: a failed unwrap is a failed test.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use fringecast_codec::*;
 use fringecast_core::{CfaPattern, FringeAxis};

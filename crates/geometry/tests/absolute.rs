@@ -5,8 +5,6 @@
 //! The bounds are the foundation's (`tests/accuracy.rs`): with a finest period of 36 px and
 //! three steps the noise-propagated RMS bound over these scenes is 0.03–0.15 mm; gross errors
 //! (> 1 mm) below 10⁻⁴ of the compared pixels; coverage of lit, non-edge pixels ≥ 97 %.
-// Test code: a failed unwrap is a failed test.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use fringecast_core::{FringeAxis, GrayCodeGroup, PatternGroup, PatternSet, PhaseShiftGroup};
 use fringecast_geometry::{Frame3d, Sensor, SensorConfig};

@@ -6,8 +6,6 @@
 //! error is `σ_c = σ_φ · T1 / 2π`, and the 3D error `σ_X = σ_c · |dX/dc|` with the rig's
 //! per-pixel sensitivity. The bound reported is the RMS of `σ_X` over the compared pixels,
 //! using the true (noise-free) amplitude measured from a noise-free render.
-// Test code: a failed unwrap is a failed test.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use fringecast_core::{FringeAxis, PatternSet};
 use fringecast_geometry::{Frame3d, Reconstructor, SensorConfig};

@@ -1,8 +1,6 @@
 //! The fused fast path against the scalar oracle, pixel by pixel, on virtual-rig frames
 //! (monochrome and Bayer, with and without the jump fix and erosion), with each kernel set:
 //! the best the CPU has (AVX-512F where present), AVX2 + FMA, and the portable code.
-// Test code: a failed unwrap is a failed test.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use fringecast_core::{CfaPattern, FringeAxis, PatternSet};
 use fringecast_geometry::{Frame3d, Reconstructor, SensorConfig};

@@ -1,6 +1,4 @@
 //! Malformed capture manifests get errors that say exactly what is wrong.
-// Test code: a failed unwrap is a failed test.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use fringecast_core::FringeAxis;
 use fringecast_io::{CaptureFolder, CaptureManifest};

@@ -5,8 +5,6 @@
 //! check must leave the coordinates smooth and increasing, and the same capture described with
 //! a wrong Gray-code offset must fail naming `offset`. Skipped, with a message, when the data
 //! folder is absent.
-// Test code: a failed unwrap is a failed test.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::path::{Path, PathBuf};
 

@@ -125,7 +125,6 @@ impl PhaseLut {
 }
 
 #[cfg(test)]
-#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
 

@@ -1,8 +1,6 @@
 //! GenICam cameras through Aravis, against the Aravis fake GigE Vision camera
 //! (`arv-fake-gv-camera-0.8`, Debian package aravis-tools) on loopback. The fake camera binds
 //! GVCP port 3956 on 127.0.0.1, so the tests that run one take turns (FAKE_LOCK).
-// Test code: a failed unwrap is a failed test.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::process::{Child, Command, Stdio};
 use std::sync::Mutex;

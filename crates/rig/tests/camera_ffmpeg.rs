@@ -1,7 +1,5 @@
 //! FFmpeg input devices through libavdevice, against an X virtual framebuffer (`Xvfb`, Debian
 //! package xvfb) painted with `xsetroot` (x11-xserver-utils) and read with x11grab.
-// Test code: a failed unwrap is a failed test.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::collections::BTreeMap;
 use std::path::Path;

@@ -5,8 +5,6 @@
 //! winit opens the window system once per process, so every case runs in one test, on one
 //! Xvfb, in sequence. Without Xvfb (Debian package `xvfb`) the test says so and passes.
 
-#![allow(clippy::unwrap_used)]
-
 use std::io::ErrorKind;
 use std::path::Path;
 use std::process::{Child, Command, Stdio};

@@ -2,7 +2,6 @@
 //! and counted in every mode, and a faulty sequence's images are never returned as good. These
 //! tests fail if slip detection (frame-id, timestamp and marker checks) or the quality check is
 //! removed: the counts would be zero and wrong images would pass as good.
-#![allow(clippy::unwrap_used)]
 
 mod sync_common;
 

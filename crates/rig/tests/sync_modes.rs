@@ -1,6 +1,5 @@
 //! The three sync modes against the emulated rig: every sequence good, every good sequence's
 //! images exactly the images of its patterns (no undetected slip), and the latency test.
-#![allow(clippy::unwrap_used)]
 
 mod sync_common;
 

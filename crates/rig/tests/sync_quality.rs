@@ -1,6 +1,5 @@
 //! The quality metric on the virtual rig: good sequences against sequences with one image
 //! showing another pattern, over scenes, noise, projector gamma and defocus.
-#![allow(clippy::unwrap_used)]
 
 mod sync_common;
 

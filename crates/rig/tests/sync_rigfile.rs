@@ -1,7 +1,6 @@
 //! Rig files: good TOML and JSON files (and every example of docs/rig-file.md), unknown keys,
 //! bad values, a missing calibration, inconsistent sections — each error names the file, the
 //! key and what was expected — and an emulated rig opened from a file.
-#![allow(clippy::unwrap_used)]
 
 mod sync_common;
 

@@ -207,7 +207,6 @@ impl CaptureSource for Looped {
 }
 
 #[cfg(test)]
-#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
 

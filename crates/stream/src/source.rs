@@ -289,7 +289,6 @@ pub fn read_folder(
 }
 
 #[cfg(test)]
-#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
 

@@ -5,8 +5,6 @@
 //! half-open and garbage-sending sockets, oversized client frames, readers that never read):
 //! the process's file descriptors and memory come back to their starting level.
 
-#![allow(clippy::unwrap_used)]
-
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;

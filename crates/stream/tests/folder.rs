@@ -1,8 +1,6 @@
 //! A 16-bit capture folder with its manifest and calibration elsewhere streams: its frames
 //! arrive as the same 3D as sensing the same captures locally with 16-bit thresholds.
 
-#![allow(clippy::unwrap_used)]
-
 use std::path::Path;
 
 use fringecast_core::{FringeAxis, PatternSet};

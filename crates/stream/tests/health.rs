@@ -5,8 +5,6 @@
 //! when frames flow again. Routing is tested on the `Router` without a socket; the WebSocket
 //! part on a loopback port.
 
-#![allow(clippy::unwrap_used)]
-
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;

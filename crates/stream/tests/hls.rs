@@ -2,8 +2,6 @@
 //! as encoding and decoding the same captures locally (matched by timestamp → frame index);
 //! 50 WebSocket and 50 HLS clients get their data while one WebSocket client reads nothing,
 //! the pipeline keeps pace, and the stalled client is told how many frames it lost.
-// Test code: a failed unwrap is a failed test.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::collections::BTreeMap;
 use std::net::SocketAddr;

@@ -2,8 +2,6 @@
 //! stream stops (never visible half-written), ffprobe reads it, it decodes to the same pictures
 //! as the units the low-latency channel sent; replaying it re-sends its access units unchanged
 //! (looped) with an init message built from its header; bad recordings are refused.
-// Test code: a failed unwrap is a failed test.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::collections::BTreeMap;
 use std::net::SocketAddr;

@@ -4,8 +4,6 @@
 //! WebSocket handshake, before the init message, right after subscribing, mid-stream, in the
 //! middle of a segment download) — after which the server still serves, every per-address slot
 //! and client gauge is back to zero, and the pipeline kept running.
-// Test code: a failed unwrap is a failed test.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::net::SocketAddr;
 use std::sync::atomic::Ordering;

@@ -2,8 +2,6 @@
 //! refusals, unknown paths and the token guard. Sockets and WebSocket sessions:
 //! `tests/server.rs`, `tests/robustness.rs`, `tests/health.rs`.
 
-#![allow(clippy::unwrap_used)]
-
 use axum::body::Body;
 use axum::http::{header, Request, StatusCode};
 use axum::Router;

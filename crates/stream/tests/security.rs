@@ -1,8 +1,6 @@
 //! Who gets in: the token compare (exact; never in the logs or in HLS URLs), the WebSocket
 //! `Origin` allow-list, and path parameters (bounded, no traversal).
 
-#![allow(clippy::unwrap_used)]
-
 use std::net::SocketAddr;
 
 use axum::body::Body;

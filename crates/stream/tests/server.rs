@@ -1,8 +1,6 @@
 //! The server on a free loopback port: stream list, init message, the low-latency channel
 //! (whose frames decode to the same 3D as a local decode), tokens, limits and unknown paths.
 //! Many clients at once with a stalled one: `tests/hls.rs`.
-// Test code: a failed unwrap is a failed test.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::net::SocketAddr;
 use std::sync::Arc;

@@ -2,8 +2,6 @@
 //! Rust build ran without `web/dist`), `GET /app/…` its files with their content types and
 //! without a token, unknown files are 404.
 
-#![allow(clippy::unwrap_used)]
-
 use std::net::SocketAddr;
 
 use fringecast_sim::SceneKind;

@@ -2,8 +2,6 @@
 //! muxed into init + fragments that ffprobe/ffmpeg read and decode exactly like the raw
 //! stream; our reader round-trips the access units; recordings cut at any byte recover
 //! exactly their complete fragments; bad boxes and write errors fail clearly.
-// Test code: a failed unwrap is a failed test.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::io::Cursor;
 use std::path::Path;

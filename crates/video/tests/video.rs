@@ -2,8 +2,6 @@
 //! interval, zerolatency gives one access unit per frame, lossy luma layouts decode without
 //! fringe-order errors, MP4 recordings and MPEG-TS/HLS segments round-trip, bad input fails
 //! clearly.
-// Test code: a failed unwrap is a failed test.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::path::Path;
 

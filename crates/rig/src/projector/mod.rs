@@ -134,7 +134,6 @@ pub fn run_project(
 }
 
 #[cfg(test)]
-#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
 

@@ -103,7 +103,6 @@ pub fn check_size(monitor: &MonitorInfo, projector: (usize, usize)) -> Result<()
 }
 
 #[cfg(test)]
-#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
 
