@@ -106,9 +106,11 @@ def test_decode_correspondence_of_projector_images() -> None:
     x = c[..., 0]
     ok = np.isfinite(x)
     # the projector images reach 255 at the fringe peaks (every 5th column of a 4-step,
-    # period-20 set): those samples count as clipped, so those pixels are rejected
+    # period-20 set): those samples count as clipped, and with four steps the clipped one is
+    # dropped and the phase taken from the other three, so every pixel decodes
     peaks = (imgs[6:10] == 255).any(axis=0)  # the phase-shift images (after 6 Gray-code)
-    np.testing.assert_array_equal(ok, ~peaks)
+    assert peaks.any()
+    assert ok.all()
     cols = np.broadcast_to(np.arange(w, dtype=np.float32), (h, w))
     assert np.abs(x[ok] - cols[ok]).max() < 0.05
     assert np.isnan(c[..., 1]).all()  # the set does not encode y
