@@ -15,67 +15,14 @@ use std::process::{Child, Command, Stdio};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
+use fringecast_testkit::x11::{have, Xvfb};
+
 /// The projector (= screen = camera) size.
 const W: usize = 256;
 const H: usize = 192;
 
 /// One closed loop at a time (each has its own X server, but they share the CPU).
 static SERIAL: Mutex<()> = Mutex::new(());
-
-fn have(cmd: &str) -> bool {
-    Command::new("sh")
-        .arg("-c")
-        .arg(format!("command -v {cmd}"))
-        .stdout(Stdio::null())
-        .status()
-        .map(|s| s.success())
-        .unwrap_or(false)
-}
-
-fn display_free(n: u32) -> bool {
-    !Path::new(&format!("/tmp/.X11-unix/X{n}")).exists()
-        && !Path::new(&format!("/tmp/.X{n}-lock")).exists()
-}
-
-/// An Xvfb server on display `:n`, killed on drop.
-struct Xvfb {
-    n: u32,
-    child: Child,
-}
-
-impl Xvfb {
-    fn start(salt: u32) -> Option<Xvfb> {
-        if !have("Xvfb") {
-            eprintln!("skipping: Xvfb not found (install the Debian package xvfb)");
-            return None;
-        }
-        let base = 600 + (std::process::id() % 300) * 4 + salt;
-        let n = (base..base + 400)
-            .find(|&n| display_free(n))
-            .expect("a free X display number");
-        let child = Command::new("Xvfb")
-            .args([&format!(":{n}"), "-screen", "0", &format!("{W}x{H}x24")])
-            .args(["-nolisten", "tcp", "-noreset"])
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("start Xvfb");
-        let t = Instant::now();
-        while !Path::new(&format!("/tmp/.X11-unix/X{n}")).exists() {
-            assert!(t.elapsed() < Duration::from_secs(30), "Xvfb :{n} came up");
-            std::thread::sleep(Duration::from_millis(50));
-        }
-        std::thread::sleep(Duration::from_millis(300));
-        Some(Xvfb { n, child })
-    }
-}
-
-impl Drop for Xvfb {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
 
 /// A calibration whose projector is the screen (decode-correspondence needs none; the rig
 /// file and the stream want one of the right projector size).
@@ -281,14 +228,16 @@ fn capture_and_check(dir: &Path, rig: &Path, frames: usize) -> serde_json::Value
 #[test]
 fn closed_loop_gives_the_identity_map_with_no_undetected_slip() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let Some(x) = Xvfb::start(0) else { return };
+    let Some(x) = Xvfb::start(W, H, 0) else {
+        return;
+    };
     let tmp = tempfile::tempdir().unwrap();
-    let settle = measured_settle(tmp.path(), x.n);
+    let settle = measured_settle(tmp.path(), x.number());
     let frames = std::env::var("FRINGECAST_LIVE_FRAMES")
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(300usize);
-    let rig = write_rig(tmp.path(), x.n, settle, "");
+    let rig = write_rig(tmp.path(), x.number(), settle, "");
     let s = capture_and_check(tmp.path(), &rig, frames);
     let st = &s["stats"];
     eprintln!("settle {settle:.1} ms, stats {st}");
@@ -309,14 +258,16 @@ fn closed_loop_gives_the_identity_map_with_no_undetected_slip() {
 #[test]
 fn an_injected_slip_is_detected_counted_and_not_written() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let Some(x) = Xvfb::start(1) else { return };
+    let Some(x) = Xvfb::start(W, H, 1) else {
+        return;
+    };
     let tmp = tempfile::tempdir().unwrap();
-    let settle = measured_settle(tmp.path(), x.n);
+    let settle = measured_settle(tmp.path(), x.number());
     // a doubled frame in sequence 2 (frame ids repeat) and, in sequence 5, a frame showing the
     // previous pattern with a fresh id and timestamp (only the image check can see it)
     let rig = write_rig(
         tmp.path(),
-        x.n,
+        x.number(),
         settle,
         "inject = [{ at = 14, fault = \"double\" }, { at = 33, fault = \"previous_pattern\" }]",
     );
@@ -389,9 +340,11 @@ fn metric(text: &str, name: &str) -> f64 {
 #[test]
 fn serve_streams_the_live_rig() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let Some(x) = Xvfb::start(2) else { return };
+    let Some(x) = Xvfb::start(W, H, 2) else {
+        return;
+    };
     let tmp = tempfile::tempdir().unwrap();
-    let rig = write_rig(tmp.path(), x.n, 40.0, "");
+    let rig = write_rig(tmp.path(), x.number(), 40.0, "");
     let mut child = fc()
         .args([
             "serve",
@@ -453,7 +406,9 @@ fn serve_survives_a_lost_genicam_camera_and_reconnects_when_it_returns() {
         eprintln!("skipping: {FAKE} not found (install the Debian package aravis-tools)");
         return;
     }
-    let Some(x) = Xvfb::start(3) else { return };
+    let Some(x) = Xvfb::start(W, H, 3) else {
+        return;
+    };
     let tmp = tempfile::tempdir().unwrap();
     write_calibration(&tmp.path().join("calibration.json"));
     let serial = format!("FC{}", std::process::id() % 100_000);
@@ -481,7 +436,7 @@ settle_ms = 5
 timeout_ms = 1000
 quality_limit = 10
 "#,
-            n = x.n
+            n = x.number()
         ),
     )
     .unwrap();

@@ -2,22 +2,12 @@
 //! package xvfb) painted with `xsetroot` (x11-xserver-utils) and read with x11grab.
 
 use std::collections::BTreeMap;
-use std::path::Path;
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use fringecast_rig::config::{CameraConfig, CameraKind};
 use fringecast_rig::{Camera, CameraFrame, FfmpegCamera, FrameData, RigError, TriggerMode};
-
-fn have(cmd: &str) -> bool {
-    Command::new("sh")
-        .arg("-c")
-        .arg(format!("command -v {cmd}"))
-        .stdout(Stdio::null())
-        .status()
-        .map(|s| s.success())
-        .unwrap_or(false)
-}
+use fringecast_testkit::x11::{free_display, have, Xvfb};
 
 fn skip_without_x() -> bool {
     for (cmd, package) in [("Xvfb", "xvfb"), ("xsetroot", "x11-xserver-utils")] {
@@ -29,79 +19,28 @@ fn skip_without_x() -> bool {
     false
 }
 
-/// An Xvfb server on display `:n`, killed on drop (also when a test panics).
-struct Xvfb {
-    n: u32,
-    child: Option<Child>,
+/// A 320×240 Xvfb on display `:n`, painted black once it answers (stopped on drop).
+fn start_x(n: u32) -> Xvfb {
+    let x = Xvfb::start_on(n, 320, 240);
+    let started = Instant::now();
+    while !paint(&x, "#000000") {
+        assert!(
+            started.elapsed() < Duration::from_secs(30),
+            "Xvfb :{n} came up"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    x
 }
 
-fn display_free(n: u32) -> bool {
-    !Path::new(&format!("/tmp/.X11-unix/X{n}")).exists()
-        && !Path::new(&format!("/tmp/.X{n}-lock")).exists()
-}
-
-impl Xvfb {
-    /// A free display number from the process id (and a salt per test).
-    fn free_display(salt: u32) -> u32 {
-        let base = 200 + (std::process::id() % 400) * 8 + salt;
-        (base..base + 400)
-            .find(|&n| display_free(n) && display_free(n + 7))
-            .expect("a free X display number")
-    }
-
-    fn start(n: u32) -> Xvfb {
-        let child = Command::new("Xvfb")
-            .args([
-                &format!(":{n}"),
-                "-screen",
-                "0",
-                "320x240x24",
-                "-nolisten",
-                "tcp",
-                // Keep the root background when the last client (xsetroot) leaves.
-                "-noreset",
-            ])
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("start Xvfb");
-        let x = Xvfb {
-            n,
-            child: Some(child),
-        };
-        let started = Instant::now();
-        while !x.paint("#000000") {
-            assert!(
-                started.elapsed() < Duration::from_secs(30),
-                "Xvfb :{n} came up"
-            );
-            std::thread::sleep(Duration::from_millis(100));
-        }
-        x
-    }
-
-    /// Fill the root window with a colour; `false` while the server is not up.
-    fn paint(&self, colour: &str) -> bool {
-        Command::new("xsetroot")
-            .args(["-display", &format!(":{}", self.n), "-solid", colour])
-            .stderr(Stdio::null())
-            .status()
-            .map(|s| s.success())
-            .unwrap_or(false)
-    }
-
-    fn kill(&mut self) {
-        if let Some(mut c) = self.child.take() {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
-}
-
-impl Drop for Xvfb {
-    fn drop(&mut self) {
-        self.kill();
-    }
+/// Fill the root window with a colour; `false` while the server is not up.
+fn paint(x: &Xvfb, colour: &str) -> bool {
+    Command::new("xsetroot")
+        .args(["-display", &x.display(), "-solid", colour])
+        .stderr(Stdio::null())
+        .status()
+        .map(|s| s.success())
+        .unwrap_or(false)
 }
 
 fn config(url: &str, trigger: TriggerMode) -> CameraConfig {
@@ -142,9 +81,9 @@ fn x11grab_frames_grey_values_timestamps_and_recovery() {
     if skip_without_x() {
         return;
     }
-    let n = Xvfb::free_display(0);
-    let mut x = Xvfb::start(n);
-    assert!(x.paint("#404040"));
+    let n = free_display(0);
+    let mut x = start_x(n);
+    assert!(paint(&x, "#404040"));
     let url = format!(":{n}.0+0,0");
     let mut cam = FfmpegCamera::open(&config(&url, TriggerMode::FreeRunning)).expect("open");
     assert_eq!(cam.size(), (320, 240));
@@ -177,7 +116,7 @@ fn x11grab_frames_grey_values_timestamps_and_recovery() {
     let mut cam = FfmpegCamera::open(&config(&url, TriggerMode::Software)).expect("open");
     cam.start().expect("start");
     for (colour, value) in [("#c0c0c0", 192u8), ("#ff0000", 76), ("#404040", 64)] {
-        assert!(x.paint(colour));
+        assert!(paint(&x, colour));
         cam.trigger().expect("trigger");
         let f = cam
             .next_frame(Duration::from_secs(5))
@@ -206,8 +145,8 @@ fn x11grab_frames_grey_values_timestamps_and_recovery() {
     assert!(err.to_string().contains(&url), "names the device: {err}");
     let away = cam.reopen().expect_err("no server to reopen");
     assert!(away.to_string().contains(&url), "{away}");
-    let x2 = Xvfb::start(n);
-    assert!(x2.paint("#c0c0c0"));
+    let x2 = start_x(n);
+    assert!(paint(&x2, "#c0c0c0"));
     cam.reopen().expect("reopen after the server is back");
     cam.trigger().expect("trigger");
     let f = cam
@@ -224,7 +163,7 @@ fn missing_device_unknown_format_and_options_are_clear_errors() {
         return;
     }
     // No server on this display.
-    let n = Xvfb::free_display(3) + 7;
+    let n = free_display(3) + 7;
     let url = format!(":{n}.0+0,0");
     let err =
         FfmpegCamera::open(&config(&url, TriggerMode::FreeRunning)).expect_err("no X server there");
@@ -245,8 +184,8 @@ fn missing_device_unknown_format_and_options_are_clear_errors() {
     assert!(err.to_string().contains("hardware"), "{err}");
 
     // An option x11grab does not know, on a live server.
-    let x = Xvfb::start(Xvfb::free_display(5));
-    let url = format!(":{}.0+0,0", x.n);
+    let x = start_x(free_display(5));
+    let url = format!(":{}.0+0,0", x.number());
     let mut cfg = config(&url, TriggerMode::FreeRunning);
     cfg.options.insert("no_such_option".into(), "1".into());
     let err = FfmpegCamera::open(&cfg).expect_err("unknown option");

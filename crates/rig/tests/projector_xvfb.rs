@@ -5,109 +5,38 @@
 //! winit opens the window system once per process, so every case runs in one test, on one
 //! Xvfb, in sequence. Without Xvfb (Debian package `xvfb`) the test says so and passes.
 
-use std::io::ErrorKind;
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use fringecast_core::{FringeAxis, PatternSet, Plane};
 use fringecast_rig::config::{MonitorChoice, ProjectorKind};
 use fringecast_rig::projector::shutdown_window_system;
 use fringecast_rig::{Projector, ProjectorConfig, RigError, Still, WindowProjector};
+use fringecast_testkit::x11::Xvfb;
 use x11rb::connection::Connection;
 use x11rb::protocol::xproto::{ConnectionExt as _, ImageFormat, ImageOrder};
 use x11rb::rust_connection::RustConnection;
 
-/// An Xvfb server of this test; stopped on drop (also when the test panics), after the
-/// projector's window thread has been shut down.
-struct Xvfb {
-    child: Child,
+/// The Xvfb of this test (testkit), whose drop first shuts the projector's window thread
+/// down, then stops the server.
+struct Screen {
     display: String,
+    _x: Xvfb,
 }
 
-impl Xvfb {
-    /// Start `Xvfb :N -screen 0 W×H×24` on a free display number, trying from 90 + pid % 50.
-    /// `None` when Xvfb is not installed.
-    fn start(width: usize, height: usize) -> Option<Xvfb> {
-        let base = 90 + std::process::id() % 50;
-        for n in (base..).take(40) {
-            let lock = format!("/tmp/.X{n}-lock");
-            if lock_owner(&lock).is_some_and(|pid| Path::new(&format!("/proc/{pid}")).exists()) {
-                continue; // a live server has it (a stale lock Xvfb removes itself)
-            }
-            let spawned = Command::new("Xvfb")
-                .arg(format!(":{n}"))
-                .args(["-screen", "0", &format!("{width}x{height}x24")])
-                .args(["-nolisten", "tcp", "-noreset"])
-                .stdin(Stdio::null())
-                .stdout(Stdio::null())
-                .stderr(Stdio::null())
-                .spawn();
-            let child = match spawned {
-                Ok(c) => c,
-                Err(e) if e.kind() == ErrorKind::NotFound => {
-                    eprintln!(
-                        "SKIPPED: Xvfb is not installed (Debian package `xvfb`, installed by \
-                         scripts/install-deps.sh); the projector window is not tested"
-                    );
-                    return None;
-                }
-                Err(e) => panic!("cannot start Xvfb: {e}"),
-            };
-            let mut x = Xvfb {
-                child,
-                display: format!(":{n}"),
-            };
-            if x.wait_ready(&lock) {
-                return Some(x);
-            }
-            // taken by another server meanwhile (our Xvfb exited): try the next number
-        }
-        panic!("no free X display number from {base} on");
-    }
-
-    /// Wait until our Xvfb accepts connections. `false` if it exited (display taken).
-    fn wait_ready(&mut self, lock: &str) -> bool {
-        let start = Instant::now();
-        while start.elapsed() < Duration::from_secs(20) {
-            if let Ok(Some(_)) = self.child.try_wait() {
-                return false;
-            }
-            // the lock file names the server that owns the display: it must be ours
-            let ours = lock_owner(lock) == Some(self.child.id());
-            if ours && x11rb::connect(Some(&self.display)).is_ok() {
-                return true;
-            }
-            std::thread::sleep(Duration::from_millis(50));
-        }
-        panic!(
-            "Xvfb {} did not accept connections within 20 s",
-            self.display
-        );
+impl Screen {
+    fn start(width: usize, height: usize) -> Option<Screen> {
+        let x = Xvfb::start(width, height, 0)?;
+        Some(Screen {
+            display: x.display(),
+            _x: x,
+        })
     }
 }
 
-/// The process id in an X lock file (`/tmp/.XN-lock`).
-fn lock_owner(lock: &str) -> Option<u32> {
-    std::fs::read_to_string(lock).ok()?.trim().parse().ok()
-}
-
-impl Drop for Xvfb {
+impl Drop for Screen {
     fn drop(&mut self) {
         shutdown_window_system();
-        // SIGTERM first, so that Xvfb removes its lock file and socket; SIGKILL if it lingers
-        let _ = Command::new("kill")
-            .args(["-TERM", &self.child.id().to_string()])
-            .status();
-        let start = Instant::now();
-        while start.elapsed() < Duration::from_secs(5) {
-            if let Ok(Some(_)) = self.child.try_wait() {
-                return;
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        let _ = self.child.kill();
-        let _ = self.child.wait();
     }
 }
 
@@ -175,7 +104,7 @@ fn ms(d: Duration) -> f64 {
 #[test]
 fn window_projector_under_xvfb() {
     let (w, h) = (320, 240);
-    let Some(x) = Xvfb::start(w, h) else {
+    let Some(x) = Screen::start(w, h) else {
         return;
     };
     let (conn, screen) = x11rb::connect(Some(&x.display)).unwrap();
