@@ -8,19 +8,10 @@ use std::time::{Duration, Instant};
 
 use fringecast_rig::config::{CameraConfig, CameraKind};
 use fringecast_rig::{AravisCamera, Camera, FrameData, RigError, TriggerMode};
+use fringecast_testkit::x11::have;
 
 const FAKE: &str = "arv-fake-gv-camera-0.8";
 static FAKE_LOCK: Mutex<()> = Mutex::new(());
-
-fn have(cmd: &str) -> bool {
-    Command::new("sh")
-        .arg("-c")
-        .arg(format!("command -v {cmd}"))
-        .stdout(Stdio::null())
-        .status()
-        .map(|s| s.success())
-        .unwrap_or(false)
-}
 
 fn skip_without_fake() -> bool {
     if have(FAKE) {
