@@ -337,14 +337,18 @@ fn metric(text: &str, name: &str) -> f64 {
         .sum()
 }
 
-#[test]
-fn serve_streams_the_live_rig() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let Some(x) = Xvfb::start(W, H, 2) else {
-        return;
-    };
-    let tmp = tempfile::tempdir().unwrap();
-    let rig = write_rig(tmp.path(), x.number(), 40.0, "");
+/// A `fringecast serve` process, killed on drop (also when a test panics).
+struct Server(Child);
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// `serve --video png --source live:RIG` on a free loopback port: the process and its address.
+fn serve_live(rig: &Path) -> (Server, String) {
     let mut child = fc()
         .args([
             "serve",
@@ -360,6 +364,7 @@ fn serve_streams_the_live_rig() {
         .spawn()
         .unwrap();
     let mut out = std::io::BufReader::new(child.stdout.take().unwrap());
+    let server = Server(child);
     let mut line = String::new();
     std::io::BufRead::read_line(&mut out, &mut line).unwrap();
     std::thread::spawn(move || std::io::copy(&mut out, &mut std::io::sink()));
@@ -369,6 +374,18 @@ fn serve_streams_the_live_rig() {
         .and_then(|r| r.split('/').next())
         .unwrap_or_else(|| panic!("no address in {line:?}"))
         .to_string();
+    (server, addr)
+}
+
+#[test]
+fn serve_streams_the_live_rig() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(x) = Xvfb::start(W, H, 2) else {
+        return;
+    };
+    let tmp = tempfile::tempdir().unwrap();
+    let rig = write_rig(tmp.path(), x.number(), 40.0, "");
+    let (server, addr) = serve_live(&rig);
     let t = Instant::now();
     let mut captured = 0.0;
     while t.elapsed() < Duration::from_secs(60) {
@@ -382,8 +399,7 @@ fn serve_streams_the_live_rig() {
         std::thread::sleep(Duration::from_millis(300));
     }
     let streams = http_get(&addr, "/streams");
-    let _ = child.kill();
-    let _ = child.wait();
+    drop(server);
     assert!(
         captured >= 3.0,
         "live frames captured: {captured}; /streams: {streams}"
@@ -468,38 +484,7 @@ quality_limit = 10
     let mut fake = Fake::start(&serial);
     std::thread::sleep(Duration::from_millis(500));
 
-    let mut child = fc()
-        .args([
-            "serve",
-            "--listen",
-            "127.0.0.1:0",
-            "--video",
-            "png",
-            "--source",
-        ])
-        .arg(format!("live:{}", rig.display()))
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    struct Kill(Child);
-    impl Drop for Kill {
-        fn drop(&mut self) {
-            let _ = self.0.kill();
-            let _ = self.0.wait();
-        }
-    }
-    let mut out = std::io::BufReader::new(child.stdout.take().unwrap());
-    let server = Kill(child);
-    let mut line = String::new();
-    std::io::BufRead::read_line(&mut out, &mut line).unwrap();
-    std::thread::spawn(move || std::io::copy(&mut out, &mut std::io::sink()));
-    let addr = line
-        .split("http://")
-        .nth(1)
-        .and_then(|r| r.split('/').next())
-        .unwrap_or_else(|| panic!("no address in {line:?}"))
-        .to_string();
+    let (server, addr) = serve_live(&rig);
     let wait_for = |what: &str, ok: &dyn Fn() -> bool| {
         let t = Instant::now();
         while !ok() {
