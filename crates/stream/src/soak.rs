@@ -3,7 +3,8 @@
 //! every new segment) and some stalled WebSocket clients (subscribe, never read), run for a
 //! while, and report frames delivered, latency from capture to the client, losses, memory
 //! (resident set, sampled every second) and CPU (this process: pipeline, server and clients
-//! together). Loopback only.
+//! together). Churning clients connect, read a little and leave (half of them without a
+//! close handshake) over and over. Loopback only.
 
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -27,6 +28,9 @@ pub struct SoakConfig {
     pub stalled: usize,
     /// HLS clients.
     pub hls_clients: usize,
+    /// Churning WebSocket clients: each connects, subscribes, reads for 0.2–2 s, leaves (half
+    /// of the time without a close handshake) and comes back, for the whole run.
+    pub churn: usize,
     pub duration: Duration,
 }
 
@@ -42,8 +46,17 @@ pub struct SoakReport {
     pub units_received_total: u64,
     pub units_per_client_per_second: f64,
     pub units_dropped_reported: u64,
+    /// Units missing from the healthy (reading) clients: for each client, the units that any
+    /// client received between the first and the last unit this one received, less those it
+    /// received (frames the pipeline itself dropped are not counted: no client has them).
+    pub units_lost_healthy: u64,
     /// WebSocket clients that were disconnected or failed before the end.
     pub clients_failed: usize,
+    pub churn_clients: usize,
+    /// Connections the churning clients made, and those that failed (connect, subscribe, or no
+    /// unit within 5 s).
+    pub churn_connects: u64,
+    pub churn_failures: u64,
     pub hls_clients: usize,
     pub hls_segments_total: u64,
     pub hls_segments_per_client_per_minute: f64,
@@ -65,6 +78,9 @@ pub struct SoakReport {
     pub latency_ms_p95: f64,
     pub latency_ms_max: f64,
     pub rss_mib_start: f64,
+    /// Resident memory 60 s into the run (or at its middle, for shorter runs): after the
+    /// windows and queues have filled, the baseline that "flat" compares with.
+    pub rss_mib_warm: f64,
     pub rss_mib_end: f64,
     pub rss_mib_max: f64,
     pub cpu_seconds: f64,
@@ -162,6 +178,90 @@ async fn hls_client(addr: SocketAddr, id: String, deadline: Instant) -> (u64, u6
     (segs, bytes, errors, behind)
 }
 
+/// The unit indices any healthy client received, as a bit set from a base index.
+#[derive(Debug, Default)]
+struct Seen {
+    base: Option<u64>,
+    bits: Vec<u64>,
+}
+
+impl Seen {
+    fn insert(&mut self, index: u64) {
+        // a little below the first index seen, for clients a few units behind the first one
+        let base = *self.base.get_or_insert(index.saturating_sub(10_000));
+        let Some(k) = index.checked_sub(base) else {
+            return;
+        };
+        let (w, b) = ((k / 64) as usize, k % 64);
+        if w >= self.bits.len() {
+            self.bits.resize(w + 1, 0);
+        }
+        self.bits[w] |= 1 << b;
+    }
+
+    /// Indices in `first..=last` that are in the set.
+    fn count(&self, first: u64, last: u64) -> u64 {
+        let Some(base) = self.base else { return 0 };
+        (first.max(base)..=last)
+            .filter(|&i| {
+                let k = i - base;
+                self.bits
+                    .get((k / 64) as usize)
+                    .is_some_and(|w| w & (1 << (k % 64)) != 0)
+            })
+            .count() as u64
+    }
+}
+
+/// A churning client: connect, subscribe, read for a while, leave, again until `deadline`.
+/// Returns (connections, failures).
+async fn churn_client(url: String, seed: u64, deadline: Instant) -> (u64, u64) {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand::rngs::SmallRng::seed_from_u64(seed);
+    let subscribe = r#"{"type":"subscribe","channel":"lowlatency"}"#;
+    let (mut connects, mut failures) = (0u64, 0u64);
+    while Instant::now() < deadline {
+        connects += 1;
+        let stay = Duration::from_millis(rng.random_range(200..2000));
+        let Ok((mut ws, _)) = tokio_tungstenite::connect_async(&url).await else {
+            failures += 1;
+            tokio::time::sleep(Duration::from_millis(200)).await;
+            continue;
+        };
+        if ws.send(Message::Text(subscribe.into())).await.is_err() {
+            failures += 1;
+            continue;
+        }
+        let until = Instant::now() + stay;
+        let mut got = false;
+        loop {
+            let wait = if got {
+                until.saturating_duration_since(Instant::now())
+            } else {
+                Duration::from_secs(5)
+            };
+            match tokio::time::timeout(wait, ws.next()).await {
+                Ok(Some(Ok(Message::Binary(_)))) => got = true,
+                Ok(Some(Ok(_))) => {}
+                Err(_) => break,
+                _ => break,
+            }
+            if got && Instant::now() >= until {
+                break;
+            }
+        }
+        if !got {
+            failures += 1;
+        }
+        if rng.random_bool(0.5) {
+            let _ = ws.close(None).await;
+        } // else: drop the socket without a close handshake
+        drop(ws);
+        tokio::time::sleep(Duration::from_millis(rng.random_range(50..500))).await;
+    }
+    (connects, failures)
+}
+
 /// Run the soak against `hub` (already started) on a free loopback port.
 pub async fn run(hub: Arc<Hub>, cfg: SoakConfig) -> Result<SoakReport, StreamError> {
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
@@ -171,7 +271,7 @@ pub async fn run(hub: Arc<Hub>, cfg: SoakConfig) -> Result<SoakReport, StreamErr
     let app = router(
         vec![hub.clone()],
         ServerConfig {
-            max_ws_per_ip: cfg.clients + cfg.stalled + 8,
+            max_ws_per_ip: cfg.clients + cfg.stalled + cfg.churn * 2 + 8,
             // every client is on 127.0.0.1: the per-address request limit would throttle the
             // HLS clients together
             requests_per_second: 1e6,
@@ -187,13 +287,24 @@ pub async fn run(hub: Arc<Hub>, cfg: SoakConfig) -> Result<SoakReport, StreamErr
         .await
     });
     let rss_max = Arc::new(AtomicU64::new(0));
+    let rss_warm = Arc::new(AtomicU64::new(0));
+    let warm_at = (cfg.duration.as_secs_f64() / 2.0).min(60.0);
     let samples = Arc::new(std::sync::Mutex::new(Vec::<[u64; 5]>::new()));
     let sampler = {
-        let (rss_max, samples, hub) = (rss_max.clone(), samples.clone(), hub.clone());
+        let (rss_max, rss_warm, samples, hub) = (
+            rss_max.clone(),
+            rss_warm.clone(),
+            samples.clone(),
+            hub.clone(),
+        );
+        let warm_tick = (warm_at * 10.0) as u64;
         tokio::spawn(async move {
             for k in 0u64.. {
                 if k % 10 == 0 {
                     rss_max.fetch_max((rss_mib() * 1024.0) as u64, Ordering::Relaxed);
+                }
+                if k == warm_tick {
+                    rss_warm.store((rss_mib() * 1024.0) as u64, Ordering::Relaxed);
                 }
                 let m = &hub.metrics;
                 let ld = |a: &AtomicU64| a.load(Ordering::Relaxed);
@@ -231,27 +342,39 @@ pub async fn run(hub: Arc<Hub>, cfg: SoakConfig) -> Result<SoakReport, StreamErr
     let hls_tasks: Vec<_> = (0..cfg.hls_clients)
         .map(|_| tokio::spawn(hls_client(addr, hub.id.clone(), deadline)))
         .collect();
+    let churn_tasks: Vec<_> = (0..cfg.churn)
+        .map(|k| tokio::spawn(churn_client(url.clone(), k as u64 + 1, deadline)))
+        .collect();
     let failed = Arc::new(AtomicU64::new(0));
+    let seen = Arc::new(std::sync::Mutex::new(Seen::default()));
     let mut tasks = Vec::new();
     for _ in 0..cfg.clients {
         let failed = failed.clone();
-        let (url, received, dropped) = (url.clone(), received.clone(), dropped.clone());
+        let (url, received, dropped, seen) =
+            (url.clone(), received.clone(), dropped.clone(), seen.clone());
         tasks.push(tokio::spawn(async move {
             let mut lat = Vec::new();
+            // first and last unit index received, units received
+            let mut span: Option<(u64, u64, u64)> = None;
             let Ok((mut ws, _)) = tokio_tungstenite::connect_async(&url).await else {
                 failed.fetch_add(1, Ordering::Relaxed);
-                return lat;
+                return (lat, None);
             };
             if ws.send(Message::Text(subscribe.into())).await.is_err() {
                 failed.fetch_add(1, Ordering::Relaxed);
-                return lat;
+                return (lat, None);
             }
             while Instant::now() < deadline {
                 let left = deadline.saturating_duration_since(Instant::now());
                 match tokio::time::timeout(left, ws.next()).await {
                     Ok(Some(Ok(Message::Binary(b)))) => {
-                        if let Some((_, _, cap)) = parse_au_header(&b) {
+                        if let Some((_, index, cap)) = parse_au_header(&b) {
                             received.fetch_add(1, Ordering::Relaxed);
+                            let (first, _, n) = span.unwrap_or((index, index, 0));
+                            span = Some((first, index, n + 1));
+                            if let Ok(mut s) = seen.lock() {
+                                s.insert(index);
+                            }
                             lat.push(now_us().saturating_sub(cap) as f64 / 1e3);
                         }
                     }
@@ -273,15 +396,24 @@ pub async fn run(hub: Arc<Hub>, cfg: SoakConfig) -> Result<SoakReport, StreamErr
                     }
                 }
             }
-            lat
+            (lat, span)
         }));
     }
     let mut lat: Vec<f64> = Vec::new();
+    let mut spans = Vec::new();
     for t in tasks {
-        if let Ok(l) = t.await {
+        if let Ok((l, span)) = t.await {
             lat.extend(l);
+            spans.extend(span);
         }
     }
+    let lost = match seen.lock() {
+        Ok(s) => spans
+            .iter()
+            .map(|&(first, last, n)| s.count(first, last).saturating_sub(n))
+            .sum(),
+        Err(_) => 0,
+    };
     let (mut hls_segs, mut hls_bytes, mut hls_err, mut hls_behind) = (0, 0, 0, 0);
     for t in hls_tasks {
         if let Ok((s, b, e, l)) = t.await {
@@ -289,6 +421,13 @@ pub async fn run(hub: Arc<Hub>, cfg: SoakConfig) -> Result<SoakReport, StreamErr
             hls_bytes += b;
             hls_err += e;
             hls_behind += l;
+        }
+    }
+    let (mut churn_connects, mut churn_failures) = (0, 0);
+    for t in churn_tasks {
+        if let Ok((c, f)) = t.await {
+            churn_connects += c;
+            churn_failures += f;
         }
     }
     drop(stalled);
@@ -330,7 +469,11 @@ pub async fn run(hub: Arc<Hub>, cfg: SoakConfig) -> Result<SoakReport, StreamErr
         units_received_total: total,
         units_per_client_per_second: total as f64 / cfg.clients.max(1) as f64 / secs,
         units_dropped_reported: dropped.load(Ordering::Relaxed),
+        units_lost_healthy: lost,
         clients_failed: failed.load(Ordering::Relaxed) as usize,
+        churn_clients: cfg.churn,
+        churn_connects,
+        churn_failures,
         hls_clients: cfg.hls_clients,
         hls_segments_total: hls_segs,
         hls_segments_per_client_per_minute: hls_segs as f64
@@ -346,9 +489,32 @@ pub async fn run(hub: Arc<Hub>, cfg: SoakConfig) -> Result<SoakReport, StreamErr
         latency_ms_p95: q(0.95),
         latency_ms_max: q(1.0),
         rss_mib_start: rss0,
+        rss_mib_warm: rss_warm.load(Ordering::Relaxed) as f64 / 1024.0,
         rss_mib_end: rss_mib(),
         rss_mib_max: (rss_max.load(Ordering::Relaxed) as f64 / 1024.0).max(rss_mib()),
         cpu_seconds: cpu,
         cpu_cores_used: cpu / secs,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Seen;
+
+    #[test]
+    fn seen_counts_what_any_client_received_in_a_span() {
+        let mut s = Seen::default();
+        assert_eq!(s.count(0, 100), 0);
+        for i in [20_000u64, 20_001, 20_003, 20_064, 20_200] {
+            s.insert(i);
+        }
+        s.insert(19_990); // a client a few units behind the first one
+        s.insert(3); // far below the base: ignored, not a panic
+        assert_eq!(s.count(20_000, 20_003), 3);
+        assert_eq!(s.count(19_990, 20_064), 5);
+        assert_eq!(s.count(20_065, 20_199), 0);
+        assert_eq!(s.count(0, 30_000), 6);
+        // a client that got 20_000..=20_003 except 20_001 missed one unit
+        assert_eq!(s.count(20_000, 20_003) - 2, 1);
+    }
 }

@@ -329,6 +329,7 @@ async fn soak_run_reports_what_its_clients_got() {
             clients: 2,
             stalled: 1,
             hls_clients: 2,
+            churn: 2,
             duration: Duration::from_secs(4),
         },
     )
@@ -342,4 +343,10 @@ async fn soak_run_reports_what_its_clients_got() {
     );
     assert!(r.rss_mib_max >= r.rss_mib_start.min(r.rss_mib_end), "{r:?}");
     assert!(r.hls_segments_total >= 1 && r.hls_bytes_total > 0, "{r:?}");
+    // two churning clients reading 0.2–2 s each in 4 s: at least two connections each, each
+    // of which received a unit
+    assert!(r.churn_connects >= 4, "{r:?}");
+    assert_eq!(r.churn_failures, 0, "{r:?}");
+    // two healthy readers on loopback get every unit the other one got
+    assert_eq!(r.units_lost_healthy, 0, "{r:?}");
 }
