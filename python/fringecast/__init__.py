@@ -1,5 +1,5 @@
 """fringecast from Python: calibrations, pattern sets, capture folders, 3D sensing, the
-virtual rig and the phase-encoded frame codec, on numpy arrays.
+virtual rig, the phase-encoded frame codec, recordings and live streams, on numpy arrays.
 
 Quick start (no hardware needed)::
 
@@ -11,8 +11,9 @@ Quick start (no hardware needed)::
 See docs/python.md in the repository.
 """
 
-from ._errors import FileError, FringecastError, InvalidInputError
+from ._errors import FileError, FringecastError, InvalidInputError, StreamError, StreamTimeout
 from ._native import (
+    HAS_OPENCV,
     HAS_VIDEO,
     Calibration,
     Capture,
@@ -28,7 +29,7 @@ from ._native import (
 )
 
 if HAS_VIDEO:  # built with the `video` feature (the default): FFmpeg-backed
-    from ._native import Video
+    from ._native import Live, Video
 
 __all__ = [
     "Calibration",
@@ -36,11 +37,15 @@ __all__ = [
     "FileError",
     "Frame",
     "FringecastError",
+    "HAS_OPENCV",
     "HAS_VIDEO",
     "InvalidInputError",
+    "Live",
     "PatternSet",
     "Sensor",
     "SimFrame",
+    "StreamError",
+    "StreamTimeout",
     "Video",
     "decode_correspondence",
     "decode_frame",

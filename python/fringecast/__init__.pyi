@@ -1,7 +1,8 @@
 """Typed API of fringecast (the native module re-exported by the package)."""
 
 from os import PathLike
-from typing import Any, Iterator, List, Optional, Sequence, Tuple, Union, final
+from types import TracebackType
+from typing import Any, Iterator, List, Mapping, Optional, Sequence, Tuple, Type, Union, final
 
 from typing_extensions import Self
 
@@ -11,6 +12,8 @@ import numpy.typing as npt
 from ._errors import FileError as FileError
 from ._errors import FringecastError as FringecastError
 from ._errors import InvalidInputError as InvalidInputError
+from ._errors import StreamError as StreamError
+from ._errors import StreamTimeout as StreamTimeout
 
 __all__ = [
     "Calibration",
@@ -18,11 +21,15 @@ __all__ = [
     "FileError",
     "Frame",
     "FringecastError",
+    "HAS_OPENCV",
     "HAS_VIDEO",
     "InvalidInputError",
+    "Live",
     "PatternSet",
     "Sensor",
     "SimFrame",
+    "StreamError",
+    "StreamTimeout",
     "Video",
     "decode_correspondence",
     "decode_frame",
@@ -38,18 +45,77 @@ _Images = Union[
     Sequence[npt.NDArray[np.uint8]],
     Sequence[npt.NDArray[np.uint16]],
 ]
+# a matrix of an import: numbers (nested sequences or an array) or a text matrix file's path
+_Matrix = Union[_Path, npt.ArrayLike]
+_Size = Tuple[int, int]
 
 @final
 class Calibration:
     """A camera + projector calibration (calibration.json / rig.json)."""
 
     @staticmethod
-    def load(path: _Path) -> Calibration: ...
+    def load(
+        path: _Path,
+        *,
+        keys: Optional[Mapping[str, str]] = None,
+        camera_size: Optional[_Size] = None,
+        projector_size: Optional[_Size] = None,
+    ) -> Calibration: ...
     @staticmethod
     def from_json(text: str) -> Calibration: ...
     @staticmethod
+    def from_opencv_yaml(
+        text: str,
+        *,
+        keys: Optional[Mapping[str, str]] = None,
+        camera_size: Optional[_Size] = None,
+        projector_size: Optional[_Size] = None,
+    ) -> Calibration: ...
+    @staticmethod
+    def import_opencv(
+        path: _Path,
+        *,
+        keys: Optional[Mapping[str, str]] = None,
+        camera_size: Optional[_Size] = None,
+        projector_size: Optional[_Size] = None,
+        convention: str = "camera-to-projector",
+        unit_mm: float = 1.0,
+        depth_range: Optional[Tuple[float, float]] = None,
+    ) -> Calibration: ...
+    @staticmethod
+    def import_matrices(
+        camera_matrix: _Matrix,
+        projector_matrix: _Matrix,
+        *,
+        camera_size: _Size,
+        projector_size: _Size,
+        camera_distortion: Optional[_Matrix] = None,
+        projector_distortion: Optional[_Matrix] = None,
+        rotation: Optional[_Matrix] = None,
+        translation: Optional[_Matrix] = None,
+        pose: Optional[_Matrix] = None,
+        camera_pose: Optional[_Matrix] = None,
+        projector_pose: Optional[_Matrix] = None,
+        convention: str = "camera-to-projector",
+        unit_mm: float = 1.0,
+        depth_range: Optional[Tuple[float, float]] = None,
+    ) -> Calibration: ...
+    @staticmethod
+    def import_projections(
+        camera_projection: _Matrix,
+        projector_projection: _Matrix,
+        *,
+        camera_size: _Size,
+        projector_size: _Size,
+        camera_distortion: Optional[_Matrix] = None,
+        projector_distortion: Optional[_Matrix] = None,
+        unit_mm: float = 1.0,
+        depth_range: Optional[Tuple[float, float]] = None,
+    ) -> Calibration: ...
+    @staticmethod
     def virtual_rig() -> Calibration: ...
     def to_json(self) -> str: ...
+    def to_opencv_yaml(self) -> str: ...
     def save(self, path: _Path) -> None: ...
     @property
     def camera_matrix(self) -> npt.NDArray[np.float64]: ...
@@ -198,6 +264,7 @@ def decode_correspondence(
     min_code_contrast: Optional[float] = None,
 ) -> npt.NDArray[np.float32]: ...
 HAS_VIDEO: bool
+HAS_OPENCV: bool
 
 @final
 class Video:
@@ -218,6 +285,49 @@ class Video:
     def frame_rate(self) -> Optional[float]: ...
     @property
     def header(self) -> str: ...
+    def __iter__(self) -> Iterator[Frame]: ...
+    def __next__(self) -> Frame: ...
+
+@final
+class Live:
+    """A live stream of `fringecast serve` (ws://HOST:PORT/ws/STREAM), decoded frame by frame
+    (needs HAS_VIDEO)."""
+
+    def __new__(
+        cls, url: str, *, token: Optional[str] = None, timeout: Optional[float] = 10.0
+    ) -> Self: ...
+    @property
+    def stream(self) -> str: ...
+    @property
+    def size(self) -> Tuple[int, int]: ...
+    @property
+    def fps(self) -> float: ...
+    @property
+    def codec(self) -> str: ...
+    @property
+    def init(self) -> str: ...
+    @property
+    def calibration(self) -> Calibration: ...
+    @property
+    def index(self) -> Optional[int]: ...
+    @property
+    def capture_time_us(self) -> Optional[int]: ...
+    @property
+    def dropped(self) -> int: ...
+    @property
+    def state(self) -> str: ...
+    @property
+    def reason(self) -> Optional[str]: ...
+    @property
+    def closed(self) -> bool: ...
+    def close(self) -> None: ...
+    def __enter__(self) -> Self: ...
+    def __exit__(
+        self,
+        exc_type: Optional[Type[BaseException]],
+        exc: Optional[BaseException],
+        tb: Optional[TracebackType],
+    ) -> bool: ...
     def __iter__(self) -> Iterator[Frame]: ...
     def __next__(self) -> Frame: ...
 

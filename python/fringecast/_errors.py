@@ -12,3 +12,12 @@ class InvalidInputError(FringecastError, ValueError):
 
 class FileError(FringecastError, OSError):
     """A file or folder that cannot be read or written."""
+
+
+class StreamError(FringecastError, ConnectionError):
+    """A live stream (fringecast.Live) that cannot be reached, is not a fringecast stream,
+    refused the token, or ended (the server closed it or the stream went down)."""
+
+
+class StreamTimeout(StreamError, TimeoutError):
+    """No answer from a live stream within the timeout (the stream itself may go on)."""

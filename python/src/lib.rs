@@ -37,6 +37,14 @@ enum Error {
     Input(String),
     /// A file that cannot be read or written (`fringecast.FileError`, an `OSError`).
     File(String),
+    /// A live stream that cannot be reached or ended (`fringecast.StreamError`, a
+    /// `ConnectionError`).
+    #[cfg_attr(not(feature = "video"), allow(dead_code))]
+    Stream(String),
+    /// No answer from a live stream in time (`fringecast.StreamTimeout`, a `StreamError` and a
+    /// `TimeoutError`).
+    #[cfg_attr(not(feature = "video"), allow(dead_code))]
+    Timeout(String),
 }
 
 impl From<Error> for PyErr {
@@ -44,6 +52,8 @@ impl From<Error> for PyErr {
         let (class, msg) = match e {
             Error::Input(m) => ("InvalidInputError", m),
             Error::File(m) => ("FileError", m),
+            Error::Stream(m) => ("StreamError", m),
+            Error::Timeout(m) => ("StreamTimeout", m),
         };
         Python::attach(|py| {
             match py
@@ -72,6 +82,18 @@ fn io_err(e: fringecast_io::IoError) -> Error {
 
 type Res<T> = Result<T, Error>;
 
+#[cfg(not(feature = "calibration"))]
+fn no_opencv() -> Error {
+    Error::Input(
+        "OpenCV calibrations need the package's `calibration` feature (this build has none)".into(),
+    )
+}
+
+#[cfg(feature = "calibration")]
+mod calib;
+#[cfg(feature = "video")]
+mod live;
+
 // ---- calibration ----
 
 /// A camera + projector calibration (fringecast's calibration.json / rig.json).
@@ -90,12 +112,252 @@ fn mat3(py: Python<'_>, m: [[f64; 3]; 3]) -> Bound<'_, PyArray2<f64>> {
 
 #[pymethods]
 impl Calibration {
-    /// Read a calibration JSON file (calibration.json or rig.json), validated.
+    /// Read a calibration file, validated: fringecast JSON (calibration.json, rig.json), or
+    /// OpenCV FileStorage YAML/XML by its extension (.yml, .yaml, .xml; the keys of
+    /// `fringecast import-calibration --opencv`), as every command reads `--calib`.
+    /// For OpenCV files: `keys` maps roles to further key names ({"projector_matrix": "M4"},
+    /// the command line's `--keys`), `camera_size`/`projector_size` (width, height) are used
+    /// when the file has none.
     #[staticmethod]
-    fn load(path: PathBuf) -> PyResult<Self> {
-        Ok(Self {
-            inner: fringecast_io::read_calibration(&path).map_err(io_err)?,
-        })
+    #[pyo3(signature = (path, *, keys=None, camera_size=None, projector_size=None))]
+    fn load(
+        path: PathBuf,
+        keys: Option<std::collections::BTreeMap<String, String>>,
+        camera_size: Option<(usize, usize)>,
+        projector_size: Option<(usize, usize)>,
+    ) -> PyResult<Self> {
+        #[cfg(feature = "calibration")]
+        {
+            let yaml = calib::yaml_import(
+                keys.map(|k| k.into_iter().collect()),
+                camera_size,
+                projector_size,
+            )?;
+            Ok(Self {
+                inner: calib::read_calibration(&path, &yaml)?,
+            })
+        }
+        #[cfg(not(feature = "calibration"))]
+        {
+            if fringecast_io::is_opencv_calibration(&path) {
+                return Err(no_opencv().into());
+            }
+            if keys.is_some() || camera_size.is_some() || projector_size.is_some() {
+                return Err(Error::Input(
+                    "keys, camera_size and projector_size apply to OpenCV files".into(),
+                )
+                .into());
+            }
+            Ok(Self {
+                inner: fringecast_io::read_calibration(&path).map_err(io_err)?,
+            })
+        }
+    }
+
+    /// Parse OpenCV FileStorage text (YAML or XML) as `load` reads a .yml file.
+    #[staticmethod]
+    #[pyo3(signature = (text, *, keys=None, camera_size=None, projector_size=None))]
+    fn from_opencv_yaml(
+        text: &str,
+        keys: Option<std::collections::BTreeMap<String, String>>,
+        camera_size: Option<(usize, usize)>,
+        projector_size: Option<(usize, usize)>,
+    ) -> PyResult<Self> {
+        #[cfg(feature = "calibration")]
+        {
+            let yaml = calib::yaml_import(
+                keys.map(|k| k.into_iter().collect()),
+                camera_size,
+                projector_size,
+            )?;
+            Ok(Self {
+                inner: fringecast_calib::from_opencv_yaml_with(text, &yaml)
+                    .map_err(calib::calib_err)?,
+            })
+        }
+        #[cfg(not(feature = "calibration"))]
+        {
+            let _ = (text, keys, camera_size, projector_size);
+            Err(no_opencv().into())
+        }
+    }
+
+    /// The calibration as OpenCV FileStorage YAML (K1, D1, K2, D2, R, T, the sizes and the
+    /// depth range: what `fringecast calibrate --yaml` writes; 17 significant digits, so
+    /// reading it back gives this calibration exactly).
+    fn to_opencv_yaml(&self) -> PyResult<String> {
+        #[cfg(feature = "calibration")]
+        {
+            Ok(fringecast_calib::to_opencv_yaml(&self.inner).map_err(calib::calib_err)?)
+        }
+        #[cfg(not(feature = "calibration"))]
+        {
+            Err(no_opencv().into())
+        }
+    }
+
+    /// `fringecast import-calibration --opencv PATH`: an OpenCV FileStorage file (or
+    /// fringecast JSON) whose pose is `convention` ("camera-to-projector": X_p = R X_c + t,
+    /// "projector-to-camera": inverted), its translations in units of `unit_mm` millimetres,
+    /// with `depth_range` (z_min, z_max) recorded when given. `keys`, `camera_size`,
+    /// `projector_size` as for `load`.
+    #[staticmethod]
+    #[pyo3(signature = (path, *, keys=None, camera_size=None, projector_size=None,
+        convention="camera-to-projector", unit_mm=1.0, depth_range=None))]
+    fn import_opencv(
+        path: PathBuf,
+        keys: Option<std::collections::BTreeMap<String, String>>,
+        camera_size: Option<(usize, usize)>,
+        projector_size: Option<(usize, usize)>,
+        convention: &str,
+        unit_mm: f64,
+        depth_range: Option<(f64, f64)>,
+    ) -> PyResult<Self> {
+        #[cfg(feature = "calibration")]
+        {
+            let yaml = calib::yaml_import(
+                keys.map(|k| k.into_iter().collect()),
+                camera_size,
+                projector_size,
+            )?;
+            let opts = calib::options(convention, unit_mm, depth_range)?;
+            Ok(Self {
+                inner: calib::import_opencv(&path, &yaml, opts)?,
+            })
+        }
+        #[cfg(not(feature = "calibration"))]
+        {
+            let _ = (
+                path,
+                keys,
+                camera_size,
+                projector_size,
+                convention,
+                unit_mm,
+                depth_range,
+            );
+            Err(no_opencv().into())
+        }
+    }
+
+    /// `fringecast import-calibration --camera-matrix … --projector-matrix …`: 3×3
+    /// intrinsics (+ distortion k1 k2 p1 p2 k3) and one pose: `rotation` (3×3 or Rodrigues)
+    /// with `translation`, or `pose` (3×4 [R | t] or 4×4), or the world poses `camera_pose`
+    /// and `projector_pose` (3×4 each, combined). Each matrix is an array-like of numbers or
+    /// the path of a text matrix file (read as the command reads it). `convention`,
+    /// `unit_mm`, `depth_range` as for `import_opencv` (world poses ignore `convention`).
+    #[staticmethod]
+    #[pyo3(signature = (camera_matrix, projector_matrix, *, camera_size, projector_size,
+        camera_distortion=None, projector_distortion=None, rotation=None, translation=None,
+        pose=None, camera_pose=None, projector_pose=None, convention="camera-to-projector",
+        unit_mm=1.0, depth_range=None))]
+    #[allow(clippy::too_many_arguments)]
+    fn import_matrices(
+        camera_matrix: &Bound<'_, PyAny>,
+        projector_matrix: &Bound<'_, PyAny>,
+        camera_size: (usize, usize),
+        projector_size: (usize, usize),
+        camera_distortion: Option<&Bound<'_, PyAny>>,
+        projector_distortion: Option<&Bound<'_, PyAny>>,
+        rotation: Option<&Bound<'_, PyAny>>,
+        translation: Option<&Bound<'_, PyAny>>,
+        pose: Option<&Bound<'_, PyAny>>,
+        camera_pose: Option<&Bound<'_, PyAny>>,
+        projector_pose: Option<&Bound<'_, PyAny>>,
+        convention: &str,
+        unit_mm: f64,
+        depth_range: Option<(f64, f64)>,
+    ) -> PyResult<Self> {
+        #[cfg(feature = "calibration")]
+        {
+            let opts = calib::options(convention, unit_mm, depth_range)?;
+            Ok(Self {
+                inner: calib::from_matrices(
+                    camera_matrix,
+                    projector_matrix,
+                    camera_size,
+                    projector_size,
+                    camera_distortion,
+                    projector_distortion,
+                    rotation,
+                    translation,
+                    pose,
+                    camera_pose,
+                    projector_pose,
+                    opts,
+                )?,
+            })
+        }
+        #[cfg(not(feature = "calibration"))]
+        {
+            let _ = (
+                camera_matrix,
+                projector_matrix,
+                camera_size,
+                projector_size,
+                camera_distortion,
+                projector_distortion,
+                rotation,
+                translation,
+                pose,
+                camera_pose,
+                projector_pose,
+                convention,
+                unit_mm,
+                depth_range,
+            );
+            Err(no_opencv().into())
+        }
+    }
+
+    /// `fringecast import-calibration --camera-projection … --projector-projection …`: one
+    /// 3×4 projection matrix P = K [R | t] per device, world → pixels, in one world frame
+    /// (decomposed, the two world poses combined); distortion, `unit_mm` and `depth_range`
+    /// as for `import_matrices`.
+    #[staticmethod]
+    #[pyo3(signature = (camera_projection, projector_projection, *, camera_size,
+        projector_size, camera_distortion=None, projector_distortion=None, unit_mm=1.0,
+        depth_range=None))]
+    #[allow(clippy::too_many_arguments)]
+    fn import_projections(
+        camera_projection: &Bound<'_, PyAny>,
+        projector_projection: &Bound<'_, PyAny>,
+        camera_size: (usize, usize),
+        projector_size: (usize, usize),
+        camera_distortion: Option<&Bound<'_, PyAny>>,
+        projector_distortion: Option<&Bound<'_, PyAny>>,
+        unit_mm: f64,
+        depth_range: Option<(f64, f64)>,
+    ) -> PyResult<Self> {
+        #[cfg(feature = "calibration")]
+        {
+            let opts = calib::options("camera-to-projector", unit_mm, depth_range)?;
+            Ok(Self {
+                inner: calib::from_projections(
+                    camera_projection,
+                    projector_projection,
+                    camera_size,
+                    projector_size,
+                    camera_distortion,
+                    projector_distortion,
+                    opts,
+                )?,
+            })
+        }
+        #[cfg(not(feature = "calibration"))]
+        {
+            let _ = (
+                camera_projection,
+                projector_projection,
+                camera_size,
+                projector_size,
+                camera_distortion,
+                projector_distortion,
+                unit_mm,
+                depth_range,
+            );
+            Err(no_opencv().into())
+        }
     }
 
     /// Parse a calibration from its JSON text, validated.
@@ -114,9 +376,25 @@ impl Calibration {
         Ok(serde_json::to_string_pretty(&self.inner).map_err(input)?)
     }
 
-    /// Write the calibration as JSON (`fringecast` writes rig.json the same way).
+    /// Write the calibration: OpenCV YAML for a .yml/.yaml path (`to_opencv_yaml`), else
+    /// JSON (`fringecast` writes rig.json the same way).
     fn save(&self, path: PathBuf) -> PyResult<()> {
-        Ok(fringecast_io::write_calibration(&path, &self.inner).map_err(io_err)?)
+        let ext = path
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(str::to_ascii_lowercase);
+        match ext.as_deref() {
+            Some("yml" | "yaml") => {
+                let text = self.to_opencv_yaml()?;
+                Ok(fringecast_io::output::write_file(&path, text.as_bytes()).map_err(io_err)?)
+            }
+            Some("xml") => Err(Error::Input(format!(
+                "{}: OpenCV XML is read, not written: save as .yml",
+                path.display()
+            ))
+            .into()),
+            _ => Ok(fringecast_io::write_calibration(&path, &self.inner).map_err(io_err)?),
+        }
     }
 
     /// The virtual rig's calibration (the rig `fringecast simulate` renders with).
@@ -356,12 +634,13 @@ impl Capture {
         }
     }
 
-    /// The capture's calibration: `calib` when given (JSON), else `dir/rig.json`.
+    /// The capture's calibration: `calib` when given (JSON, or OpenCV YAML/XML), else
+    /// `dir/rig.json`.
     #[pyo3(signature = (calib=None))]
     fn calibration(&self, calib: Option<PathBuf>) -> PyResult<Calibration> {
         let p = fringecast_io::capture_calibration_path(&self.folder.root, calib.as_deref())
             .map_err(io_err)?;
-        Calibration::load(p)
+        Calibration::load(p, None, None, None)
     }
 
     /// The images of frame `i` as an (N, H, W) array, uint8 for 8-bit captures, else uint16.
@@ -1435,6 +1714,9 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(xyz_npy_bytes, m)?)?;
     #[cfg(feature = "video")]
     m.add_class::<video::Video>()?;
+    #[cfg(feature = "video")]
+    m.add_class::<live::Live>()?;
     m.add("HAS_VIDEO", cfg!(feature = "video"))?;
+    m.add("HAS_OPENCV", cfg!(feature = "calibration"))?;
     Ok(())
 }
