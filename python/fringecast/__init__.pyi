@@ -2,7 +2,7 @@
 
 from os import PathLike
 from types import TracebackType
-from typing import Any, Iterator, List, Mapping, Optional, Sequence, Tuple, Type, Union, final
+from typing import Any, Dict, Iterator, List, Optional, Sequence, Tuple, Type, Union, final
 
 from typing_extensions import Self
 
@@ -57,7 +57,7 @@ class Calibration:
     def load(
         path: _Path,
         *,
-        keys: Optional[Mapping[str, str]] = None,
+        keys: Optional[Dict[str, str]] = None,
         camera_size: Optional[_Size] = None,
         projector_size: Optional[_Size] = None,
     ) -> Calibration: ...
@@ -67,7 +67,7 @@ class Calibration:
     def from_opencv_yaml(
         text: str,
         *,
-        keys: Optional[Mapping[str, str]] = None,
+        keys: Optional[Dict[str, str]] = None,
         camera_size: Optional[_Size] = None,
         projector_size: Optional[_Size] = None,
     ) -> Calibration: ...
@@ -75,7 +75,7 @@ class Calibration:
     def import_opencv(
         path: _Path,
         *,
-        keys: Optional[Mapping[str, str]] = None,
+        keys: Optional[Dict[str, str]] = None,
         camera_size: Optional[_Size] = None,
         projector_size: Optional[_Size] = None,
         convention: str = "camera-to-projector",
