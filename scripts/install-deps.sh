@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Installs what fringecast needs on Debian 12, idempotently: the C libraries behind the FFmpeg
 # (video) and OpenCV (calibration) bindings, clang for bindgen, ffmpeg/ffprobe for tests,
-# Chromium for the browser tests, Xvfb and the X client libraries that the projector window
+# Chromium and WebKitGTK (with GStreamer's H.264 decoders) for the browser tests, Xvfb and the X client libraries that the projector window
 # loads at run time (winit, softbuffer; tested under Xvfb), and Node.js + npm (Debian's, ≥ 18)
 # for the browser viewer's build and tests when no `node` is on the PATH, python3-venv for the
 # Python package's tests. Safe to run again: it only installs what is missing.
@@ -19,6 +19,10 @@ PKGS=(
   # xsetroot for the x11grab camera test.
   libaravis-dev libusb-1.0-0-dev aravis-tools
   x11-xserver-utils
+  # WebKit for the browser tests (tests-browser/lib/webkit.mjs): WebKitGTK's MiniBrowser driven by
+  # WebKitWebDriver under Xvfb; WebKitGTK decodes video through GStreamer, so H.264 for WebCodecs
+  # and MSE needs the libav decoders and the parsers in plugins-bad.
+  webkit2gtk-driver gstreamer1.0-libav gstreamer1.0-plugins-bad
   # The Python package's tests (scripts/test-python.sh): a fresh venv.
   python3-venv python3-pip
 )

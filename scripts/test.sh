@@ -57,8 +57,10 @@ else
   bash scripts/test-python.sh
 fi
 
-# Browser tests: the binary cargo test built (it embeds web/dist), Debian's Chromium headless
-# (tests-browser/README.md). FRINGECAST_SKIP_BROWSER_TESTS=1 skips them.
+# Browser tests: the binary cargo test built (it embeds web/dist), Debian's Chromium headless,
+# including phone-sized touch emulation, and WebKit (WebKitGTK's MiniBrowser through
+# WebKitWebDriver on an Xvfb display the runner starts), both also over HTTPS/WSS from
+# `serve --tls-self-signed` (tests-browser/README.md). FRINGECAST_SKIP_BROWSER_TESTS=1 skips them.
 if [ "${FRINGECAST_SKIP_BROWSER_TESTS:-0}" = 1 ]; then
   echo "test.sh: browser tests skipped (FRINGECAST_SKIP_BROWSER_TESTS=1)"
   exit 0

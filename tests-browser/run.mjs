@@ -17,13 +17,14 @@ import fs from 'node:fs';
 import os from 'node:os';
 import path from 'node:path';
 import { launch, openPage } from './lib/browser.mjs';
+import { launchWebKit, webkitAvailable } from './lib/webkit.mjs';
 import { startServer, metrics } from './lib/server.mjs';
 import { writePng } from './lib/files.mjs';
 import { startReplay } from './lib/replay.mjs';
 import { Suite } from './lib/harness.mjs';
 import {
   assert, stats, waitFor, watch, steady, screenshotStats, assertPicture, rawMember, serverDecode,
-  compareGeometry, checkFrame, hlsPlanesCompare,
+  compareGeometry, checkFrame, hlsPlanesCompare, pictureStats,
 } from './lib/checks.mjs';
 
 const suite = new Suite();
@@ -120,16 +121,38 @@ test('hls', async (t) => {
   if (!init.hls) return { note: `skipped: the server offers no HLS for the ${init.codec.name} codec`, skipped: true };
   // The page leaves the low-latency channel: the test takes it (a later test gets a fresh one).
   const { page, server, calibText, encodingText } = await t.take('live');
+  const r = await hlsCheck(page, server, init, calibText, encodingText, 'hls');
+  report.measurements.hls = r.measured;
+  report.measurements.hlsPlanes = r.planes;
+  report.measurements.geometryHls = r.geometry;
+  return { note: r.note };
+});
+
+/** A picture of the view: Playwright's clipped page screenshot, or WebKit's element screenshot. */
+async function viewPicture(page, file) {
+  if (page.locator) return screenshotStats(page, file);
+  const png = await page.screenshot('#view');
+  fs.writeFileSync(file, png);
+  return pictureStats(png);
+}
+
+/**
+ * The page (Chromium's or WebKit's) on HLS: steady frames; the frame on screen's planes equal
+ * ffmpeg's decode of the server's segments at its PTS; its geometry matches `fringecast decode`;
+ * the view shows the object.
+ */
+async function hlsCheck(page, server, init, calibText, encodingText, tag) {
   await page.goto(`${server.url}/?mode=hls`);
   await waitFor(page, () => window.fringecast && window.fringecast.stats.mode === 'hls' && window.fringecast.stats.framesRendered >= 3, null, 90000, 'three HLS frames');
   await page.waitForTimeout(3000); // past hls.js's start-up (buffering, catching up to live)
   const w = await watch(page, SECONDS);
-  report.measurements.hls = {
-    framesPerSecond: w.renderedPerSecond, decodedPerSecond: w.decodedPerSecond, latencyP50Ms: w.latencyP50Ms,
+  const st = w.samples[w.samples.length - 1];
+  const measured = {
+    path: st.path, framesPerSecond: w.renderedPerSecond, decodedPerSecond: w.decodedPerSecond, latencyP50Ms: w.latencyP50Ms,
     latencyP95Ms: w.latencyP95Ms, latencyMeanMs: w.latencyMeanMs, latencyHow: w.latencyHow, latencyParts: w.latencyParts, bitrateKbps: w.bitrateKbps,
     pixelFormat: w.pixelFormat, perSecond: w.perSecond,
   };
-  steady(w, 'HLS');
+  steady(w, `HLS (${tag})`);
   await page.evaluate(() => window.fringecast.freeze(true));
   await page.waitForTimeout(300);
   const f = await page.evaluate(() => window.fringecast.frame);
@@ -138,16 +161,17 @@ test('hls', async (t) => {
   // The frame's planes against ffmpeg's decode of the same frame from the server's segments
   // (found by its PTS: this also checks the page's frame index and so its latency clock).
   const planes = await hlsPlanesCompare(server.url, init, f, mine);
-  report.measurements.hlsPlanes = planes;
   assert(planes.equal, `HLS frame differs from ffmpeg's decode of the segment: ${JSON.stringify(planes)}`);
-  const ref = await serverDecode(BIN, writePng(f.width, f.height, f.channels, mine, `{"params":${encodingText}}`), calibText, 'hls');
+  const ref = await serverDecode(BIN, writePng(f.width, f.height, f.channels, mine, `{"params":${encodingText}}`), calibText, tag);
   const r = await compareGeometry(page, ref, init.width, init.height, 0.05);
-  report.measurements.geometryHls = r;
   await page.evaluate(() => window.fringecast.freeze(false));
-  const s = await screenshotStats(page, path.join(OUT, 'hls-texture.png'));
-  assertPicture(s, 'HLS view');
-  return { note: `${w.renderedPerSecond.toFixed(1)} frames/s, latency p50 ${w.latencyP50Ms} ms (${w.latencyHow}), planes = ffmpeg's (frame offset ${planes.offsetFrames}), geometry max |Δ| ${r.maxErrMm.toExponential(2)} mm` };
-});
+  const s = await viewPicture(page, path.join(OUT, `${tag}-texture.png`));
+  assertPicture(s, `HLS view (${tag})`);
+  return {
+    measured, planes, geometry: r,
+    note: `${st.path}: ${w.renderedPerSecond.toFixed(1)} frames/s, latency p50 ${w.latencyP50Ms} ms (${w.latencyHow}), planes = ffmpeg's (frame offset ${planes.offsetFrames}), geometry max |Δ| ${r.maxErrMm.toExponential(2)} mm`,
+  };
+}
 
 test('layouts-and-pixel-formats', async (t) => {
   // The other frame layouts (luma_tiles as H.264 4:2:0 is the main server's), and the H.264
@@ -237,6 +261,245 @@ test('message-without-codec', async (t) => {
   const msg = await p.textContent('#message');
   assert(/cannot decode|unavailable/i.test(msg), `message: ${msg}`);
   return { note: msg.slice(0, 100) };
+});
+
+// ---- phones: touch and small screens (Chromium's mobile emulation) ---------------------------
+
+/** The controls and the stats lie within the viewport, nothing scrolls sideways, the page is not zoomed. */
+async function assertFits(page, what) {
+  const f = await page.evaluate(() => {
+    const W = window.innerWidth, H = window.innerHeight;
+    const items = [];
+    for (const el of document.querySelectorAll('#bar label, #bar select, #bar button, #stats')) {
+      const r = el.getBoundingClientRect();
+      if (getComputedStyle(el).display === 'none' || r.width === 0) continue;
+      items.push({ el: el.id || el.tagName.toLowerCase(), left: r.left, right: r.right, top: r.top, bottom: r.bottom, h: r.height });
+    }
+    const bar = document.getElementById('bar').getBoundingClientRect();
+    const st = document.getElementById('stats').getBoundingClientRect();
+    return {
+      W, H, scrollW: document.documentElement.scrollWidth, scrollH: document.documentElement.scrollHeight,
+      scale: window.visualViewport ? window.visualViewport.scale : 1, barHeight: bar.height, barBottom: bar.bottom, statsTop: st.top, items,
+    };
+  });
+  const out = f.items.filter((r) => r.left < -0.5 || r.top < -0.5 || r.right > f.W + 0.5 || r.bottom > f.H + 0.5);
+  assert(out.length === 0, `${what}: outside the ${f.W}×${f.H} viewport: ${JSON.stringify(out)}`);
+  assert(f.scrollW <= f.W && f.scrollH <= f.H, `${what}: the page scrolls (${f.scrollW}×${f.scrollH} in ${f.W}×${f.H})`);
+  assert(Math.abs(f.scale - 1) < 1e-6, `${what}: zoomed to ${f.scale}`);
+  assert(f.barHeight <= 0.3 * f.H, `${what}: the control bar takes ${f.barHeight} of ${f.H} px`);
+  assert(f.statsTop >= f.barBottom, `${what}: the stats overlap the control bar`);
+  const smallest = Math.min(...f.items.filter((r) => r.el === 'select' || r.el === 'reset').map((r) => r.h));
+  return { viewport: `${f.W}×${f.H}`, barHeight: Math.round(f.barHeight), smallestControlPx: Math.round(smallest) };
+}
+
+const camera = (page) => page.evaluate(() => window.fringecast.camera);
+const sub = (a, b) => a.map((v, i) => v - b[i]);
+const dot = (a, b) => a.reduce((s, v, i) => s + v * b[i], 0);
+const norm = (a) => Math.sqrt(dot(a, a));
+const near = (a, b, tol) => Math.abs(a - b) <= tol;
+
+/**
+ * One-finger orbit, pinch zoom, two-finger pan and double-tap reset through `touch(type,
+ * points)` (CDP Input.dispatchTouchEvent here); asserts the camera moved as OrbitControls' rules
+ * say (rotation 2π per view height dragged, distance ÷ the pinch's spread ratio, the target
+ * moved 2·d·tan(fov/2)/height per pixel panned), and that the double-tap returns to the start.
+ */
+async function touchGestures(page, touch, what) {
+  const c0 = await camera(page);
+  const h = c0.height, cx = Math.round(c0.width / 2), cy = Math.round(c0.height / 2);
+  const drag = async (from, to, steps) => {
+    await touch('touchStart', from);
+    for (let k = 1; k <= steps; k++) await touch('touchMove', from.map((p, i) => ({ x: Math.round(p.x + ((to[i].x - p.x) * k) / steps), y: Math.round(p.y + ((to[i].y - p.y) * k) / steps) })));
+    await touch('touchEnd', []);
+  };
+  const doubleTap = async () => {
+    for (let k = 0; k < 2; k++) { await touch('touchStart', [{ x: cx, y: cy }]); await touch('touchEnd', []); }
+  };
+  const atStart = async (why) => {
+    const c = await camera(page);
+    const d = Math.max(norm(sub(c.position, c0.position)), norm(sub(c.target, c0.target)));
+    assert(d <= 1e-6 * c0.distance, `${what}: ${why}: the double-tap did not reset the camera (off by ${d} mm)`);
+  };
+  const res = {};
+  // One finger: orbit.
+  const dx = 80, dy = 30;
+  await drag([{ x: cx, y: cy }], [{ x: cx + dx, y: cy + dy }], 8);
+  let c = await camera(page);
+  const wantAz = (-2 * Math.PI * dx) / h, wantPol = (-2 * Math.PI * dy) / h;
+  res.orbit = { azimuth: c.azimuth - c0.azimuth, expectedAzimuth: wantAz, polar: c.polar - c0.polar, expectedPolar: wantPol };
+  assert(near(c.azimuth - c0.azimuth, wantAz, 0.01 * Math.abs(wantAz) + 1e-3) && near(c.polar - c0.polar, wantPol, 0.01 * Math.abs(wantPol) + 1e-3), `${what}: orbit ${JSON.stringify(res.orbit)}`);
+  assert(near(c.distance, c0.distance, 1e-6 * c0.distance), `${what}: orbit changed the distance`);
+  await doubleTap();
+  await atStart('after the orbit');
+  // Two fingers spreading from 120 to 240 px apart: zoom in 2×.
+  await drag([{ x: cx - 60, y: cy }, { x: cx + 60, y: cy }], [{ x: cx - 120, y: cy }, { x: cx + 120, y: cy }], 8);
+  c = await camera(page);
+  res.pinch = { distanceRatio: c.distance / c0.distance, expected: 0.5, targetMovedMm: norm(sub(c.target, c0.target)) };
+  assert(near(res.pinch.distanceRatio, 0.5, 0.01), `${what}: pinch ${JSON.stringify(res.pinch)}`);
+  assert(res.pinch.targetMovedMm <= 0.02 * c0.distance, `${what}: the pinch moved the target ${JSON.stringify(res.pinch)}`);
+  assert(near(c.azimuth, c0.azimuth, 1e-3) && near(c.polar, c0.polar, 1e-3), `${what}: the pinch rotated the view`);
+  await doubleTap();
+  await atStart('after the pinch');
+  // Two fingers moving together 60 px right: pan (the target and the camera move left in view).
+  const px = 60;
+  await drag([{ x: cx, y: cy - 60 }, { x: cx, y: cy + 60 }], [{ x: cx + px, y: cy - 60 }, { x: cx + px, y: cy + 60 }], 12);
+  c = await camera(page);
+  const moved = sub(c.target, c0.target);
+  const wantMm = (2 * px * c0.distance * Math.tan((c0.fov * Math.PI) / 360)) / h;
+  const want = c0.right.map((v) => -v * wantMm);
+  res.pan = { targetMovedMm: norm(moved), expectedMm: wantMm, alongRight: dot(moved, c0.right), alongUp: dot(moved, c0.up), distanceRatio: c.distance / c0.distance };
+  assert(norm(sub(moved, want)) <= 0.02 * wantMm, `${what}: pan ${JSON.stringify(res.pan)}`);
+  assert(near(res.pan.distanceRatio, 1, 0.005) && near(c.azimuth, c0.azimuth, 1e-3), `${what}: the pan zoomed or rotated ${JSON.stringify(res.pan)}`);
+  await doubleTap();
+  await atStart('after the pan');
+  return res;
+}
+
+test('phone-touch-and-small-screens', async (t) => {
+  // A phone: 390×844 CSS px portrait, then 844×390 landscape, touch, mobile viewport, 2×
+  // pixels, on the self-signed HTTPS/WSS server (the low-latency channel needs the secure
+  // context that a phone on the LAN gets only over HTTPS).
+  const server = await t.use('tlsServer');
+  const b = await launch({ viewport: { width: 390, height: 844 }, context: { hasTouch: true, isMobile: true, deviceScaleFactor: 2, ignoreHTTPSErrors: true } });
+  t.cleanup(() => b.close());
+  const { page } = await openPage(b.ctx, `${server.url}/?mode=lowlatency`);
+  await waitFor(page, () => window.fringecast && window.fringecast.stats.framesRendered >= 3, null, 120000, 'three frames over WSS on the phone');
+  const secure = await page.evaluate(() => ({ protocol: location.protocol, secure: window.isSecureContext, path: window.fringecast.stats.path }));
+  assert(secure.protocol === 'https:' && secure.secure, `not a secure context: ${JSON.stringify(secure)}`);
+  assert(secure.path === 'websocket+webcodecs', `path ${secure.path}`);
+  const cdp = await b.ctx.newCDPSession(page);
+  const touch = (type, points) => cdp.send('Input.dispatchTouchEvent', { type, touchPoints: points.map((p, i) => ({ x: p.x, y: p.y, id: i })) });
+  const out = { path: secure.path };
+  for (const [w, h] of [[390, 844], [844, 390]]) {
+    const key = w < h ? 'portrait' : 'landscape';
+    await page.setViewportSize({ width: w, height: h });
+    await page.waitForFunction(([ww, hh]) => window.innerWidth === ww && window.innerHeight === hh && window.fringecast.camera.height === hh, [w, h]);
+    await page.evaluate(() => { window.fringecast.setRender('texture'); window.fringecast.resetView(); });
+    const fit = await assertFits(page, key);
+    const gestures = await touchGestures(page, touch, key);
+    await page.waitForTimeout(1500);
+    const s = await screenshotStats(page, path.join(OUT, `phone-${key}.png`));
+    assertPicture(s, `phone ${key}`);
+    out[key] = { fit, gestures, objectFraction: Number(s.objectFraction.toFixed(3)) };
+  }
+  const st = await stats(page);
+  assert(st.errors === 0, `errors: ${st.lastError}`);
+  report.measurements.phone = out;
+  return { note: `https+wss ${out.path}; portrait ${out.portrait.fit.barHeight} px bar, landscape ${out.landscape.fit.barHeight} px; orbit Δazimuth ${out.portrait.gestures.orbit.azimuth.toFixed(4)} (want ${out.portrait.gestures.orbit.expectedAzimuth.toFixed(4)}), pinch ×${out.portrait.gestures.pinch.distanceRatio.toFixed(4)} (want 0.5), pan ${out.portrait.gestures.pan.targetMovedMm.toFixed(2)} mm (want ${out.portrait.gestures.pan.expectedMm.toFixed(2)})` };
+});
+
+// ---- WebKit (WebKitGTK's MiniBrowser through WebKitWebDriver) --------------------------------
+
+/** What this WebKit offers the viewer: WebCodecs, MSE, native HLS, WebGL2. */
+const FEATURES = async () => {
+  const o = { userAgent: navigator.userAgent, secure: window.isSecureContext };
+  o.VideoDecoder = typeof VideoDecoder === 'function';
+  o.VideoFrame = typeof VideoFrame === 'function';
+  o.MediaSource = typeof MediaSource === 'function';
+  o.ManagedMediaSource = typeof ManagedMediaSource === 'function';
+  o.DecompressionStream = typeof DecompressionStream === 'function';
+  const v = document.createElement('video');
+  o.nativeHls = v.canPlayType('application/vnd.apple.mpegurl') || 'no';
+  o.mseH264 = o.MediaSource && MediaSource.isTypeSupported('video/mp4; codecs="avc1.64001f"');
+  o.webcodecsH264 = o.VideoDecoder && (await VideoDecoder.isConfigSupported({ codec: 'avc1.64001f', optimizeForLatency: true }).then((r) => r.supported, () => false));
+  const gl = document.createElement('canvas').getContext('webgl2');
+  o.webgl2 = !!gl;
+  o.pointerEvents = typeof PointerEvent === 'function';
+  o.maxTouchPoints = navigator.maxTouchPoints;
+  return o;
+};
+
+async function webkitFixture(t, server, { acceptInsecureCerts = false } = {}) {
+  const wk = await launchWebKit({ acceptInsecureCerts });
+  t.cleanup(() => wk.close());
+  return wk;
+}
+
+test('webkit-lowlatency-tls', async (t) => {
+  const why = webkitAvailable();
+  if (why) return { note: `skipped: ${why}`, skipped: true };
+  const server = await t.use('tlsServer');
+  const { page } = await webkitFixture(t, server, { acceptInsecureCerts: true });
+  await page.goto(`${server.url}/?mode=lowlatency`);
+  const features = await page.evaluate(FEATURES);
+  report.measurements.webkitFeatures = features;
+  await waitFor(page, () => window.fringecast && (window.fringecast.stats.framesRendered >= 3 || window.fringecast.stats.state === 'error'), null, 120000, 'three frames in WebKit');
+  const first = await stats(page);
+  assert(first.framesRendered >= 3, `WebKit: ${first.message} (${first.lastError})`);
+  await page.waitForTimeout(2000);
+  const w = await watch(page, Math.min(SECONDS, 5));
+  steady(w, 'WebKit low-latency channel');
+  const st = w.samples[w.samples.length - 1];
+  const init = await page.evaluate(() => window.fringecast.init);
+  const initText = await page.evaluate(() => window.fringecast.initText);
+  const r = await checkFrame(BIN, page, init, rawMember(initText, 'calibration'), rawMember(initText, 'encoding'), 'webkit');
+  await page.evaluate(() => { window.fringecast.setRender('texture'); window.fringecast.resetView(); });
+  await page.waitForTimeout(1500);
+  const png = await page.screenshot('#view');
+  fs.writeFileSync(path.join(OUT, 'webkit-texture.png'), png);
+  const s = await pictureStats(png);
+  assertPicture(s, 'WebKit texture view');
+  report.measurements.webkitLowLatency = {
+    path: st.path, codec: st.codec, pixelFormat: st.pixelFormat, renderer: st.renderer, framesPerSecond: w.renderedPerSecond,
+    latencyP50Ms: w.latencyP50Ms, geometry: r, screenshot: s,
+  };
+  assert(st.path === 'websocket+webcodecs' || st.path === 'websocket+png', `path ${st.path}`);
+  return { note: `${features.userAgent.match(/AppleWebKit\/\S+/)[0]}: https+wss ${st.path} (${st.codec} ${st.pixelFormat}), ${w.renderedPerSecond.toFixed(1)} frames/s, geometry max |Δ| ${r.maxErrMm.toExponential(1)} mm, planes = ffmpeg's; WebCodecs H.264 ${features.webcodecsH264}, MSE H.264 ${features.mseH264}, native HLS ${features.nativeHls}` };
+});
+
+test('webkit-hls', async (t) => {
+  // WebKitGTK here has MSE with H.264 (GStreamer), so the viewer plays HLS through hls.js as in
+  // Chromium; it has no native HLS in <video> (canPlayType of application/vnd.apple.mpegurl is
+  // empty), the path iOS Safari takes when MSE is missing.
+  const why = webkitAvailable();
+  if (why) return { note: `skipped: ${why}`, skipped: true };
+  const server = await t.use('server');
+  const { page } = await webkitFixture(t, server);
+  await page.goto(`${server.url}/?mode=lowlatency`);
+  await waitFor(page, () => window.fringecast && window.fringecast.initText, null, 60000, 'the init message in WebKit');
+  const initText = await page.evaluate(() => window.fringecast.initText);
+  const init = JSON.parse(initText);
+  if (!init.hls) return { note: `skipped: the server offers no HLS for the ${init.codec.name} codec`, skipped: true };
+  const r = await hlsCheck(page, server, init, rawMember(initText, 'calibration'), rawMember(initText, 'encoding'), 'webkit-hls');
+  report.measurements.webkitHls = r.measured;
+  assert(['hls.js+mse', 'native-hls'].includes(r.measured.path), `path ${r.measured.path}`);
+  return { note: r.note };
+});
+
+test('webkit-touch', async (t) => {
+  // WebKitWebDriver (WebKitGTK 2.50) takes W3C pointer actions of pointerType "touch" but
+  // delivers them as mouse pointer events (pointerType "mouse", one pointer id for every
+  // finger, no touch events), so two-finger gestures (pinch, pan) cannot be driven in WebKit
+  // here; "pen" actions do arrive as pen pointers. What can be driven is checked: a one-finger
+  // drag orbits by 2π per view height dragged, and a double tap (two pen taps) resets the view.
+  const why = webkitAvailable();
+  if (why) return { note: `skipped: ${why}`, skipped: true };
+  const server = await t.use('server');
+  const { page } = await webkitFixture(t, server);
+  await page.goto(`${server.url}/?mode=lowlatency`);
+  await waitFor(page, () => window.fringecast && window.fringecast.stats.framesRendered >= 2, null, 120000, 'frames in WebKit');
+  await page.evaluate(() => {
+    window.__pointers = [];
+    document.getElementById('view').addEventListener('pointerdown', (e) => window.__pointers.push(e.pointerType));
+  });
+  const c0 = await camera(page);
+  const x = Math.round(c0.width / 2), y = Math.round(c0.height / 2), dx = 90;
+  const finger = (id, type, moves) => ({ type: 'pointer', id, parameters: { pointerType: type }, actions: moves });
+  await page.actions([finger('f1', 'touch', [
+    { type: 'pointerMove', x, y, origin: 'viewport' }, { type: 'pointerDown', button: 0 },
+    { type: 'pointerMove', x: x + dx, y, duration: 200, origin: 'viewport' }, { type: 'pointerUp', button: 0 },
+  ])]);
+  const c1 = await camera(page);
+  const types = await page.evaluate(() => window.__pointers);
+  const want = (-2 * Math.PI * dx) / c0.height;
+  assert(near(c1.azimuth - c0.azimuth, want, 0.01 * Math.abs(want) + 1e-3), `WebKit one-finger orbit: Δazimuth ${c1.azimuth - c0.azimuth}, want ${want} (pointers ${types})`);
+  const tap = { type: 'pointerMove', x, y, origin: 'viewport' };
+  await page.actions([finger('p1', 'pen', [tap, { type: 'pointerDown', button: 0 }, { type: 'pointerUp', button: 0 }, { type: 'pause', duration: 60 }, { type: 'pointerDown', button: 0 }, { type: 'pointerUp', button: 0 }])]);
+  const c2 = await camera(page);
+  const off = Math.max(norm(sub(c2.position, c0.position)), norm(sub(c2.target, c0.target)));
+  assert(off <= 1e-6 * c0.distance, `WebKit double tap: the camera is ${off} mm off the start`);
+  report.measurements.webkitTouch = { pointerTypes: types, azimuth: c1.azimuth - c0.azimuth, expected: want };
+  return { note: `one-finger "touch" action arrives as pointerType ${[...new Set(types)].join('/')}; orbit Δazimuth ${(c1.azimuth - c0.azimuth).toFixed(4)} (want ${want.toFixed(4)}); pen double tap resets; pinch and two-finger pan not drivable (one pointer for all fingers)` };
 });
 
 // Last: it stops the main server (it takes it, so a test after it would get a fresh one).

@@ -15,11 +15,12 @@ export const ARGS = [
   '--enable-unsafe-swiftshader', '--use-angle=swiftshader',
 ];
 
-export async function launch({ extraArgs = [], viewport = { width: 960, height: 720 } } = {}) {
+/** Chromium; `context`: more Playwright context options (hasTouch, isMobile, ignoreHTTPSErrors…). */
+export async function launch({ extraArgs = [], viewport = { width: 960, height: 720 }, context = {} } = {}) {
   if (!fs.existsSync(CHROMIUM)) throw new Error(`${CHROMIUM} not found (apt-get install chromium, or set CHROMIUM)`);
   const dir = fs.mkdtempSync(path.join(os.tmpdir(), 'chr-profile-'));
   const ctx = await chromium.launchPersistentContext(dir, {
-    executablePath: CHROMIUM, headless: true, viewport, args: [...ARGS, ...extraArgs],
+    executablePath: CHROMIUM, headless: true, viewport, args: [...ARGS, ...extraArgs], ...context,
   });
   const close = async () => {
     await ctx.close().catch(() => {});

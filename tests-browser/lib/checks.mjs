@@ -63,7 +63,7 @@ export function steady(w, name) {
   assert(min >= 0.3 * 2 * rate, `${name}: unsteady, per-second frames ${w.perSecond.join(', ')}`);
 }
 
-/** Screenshot → {png, objectFraction, lumaStd, colours}. */
+/** Screenshot of the view → {width, height, objectFraction, lumaStd, colours}. */
 export async function screenshotStats(page, file) {
   // A page screenshot clipped to the view, not the element's own (which waits for the element
   // to be "stable" over animation frames: on a loaded machine SwiftShader's slow frames made that
@@ -71,6 +71,11 @@ export async function screenshotStats(page, file) {
   const box = await page.locator('#view').boundingBox();
   assert(box, 'the view has no box');
   const buf = await page.screenshot({ path: file, clip: box, timeout: 120000 });
+  return pictureStats(buf);
+}
+
+/** Statistics of a PNG picture of the view: the fraction that is not the background, etc. */
+export async function pictureStats(buf) {
   const img = await decodePng(new Uint8Array(buf));
   const c = img.channels;
   let obj = 0, sum = 0, sum2 = 0;

@@ -35,6 +35,8 @@ export function options(argv = process.argv.slice(2)) {
 /**
  * The fixtures every test may ask for:
  * - `server`: `fringecast serve --source sim:bust --loop-frames 4` on a free loopback port;
+ * - `tlsServer`: the same with `--tls-self-signed` (HTTPS and WSS; the browsers ignore the
+ *   certificate error, the tests check the printed fingerprint's form);
  * - `browser`: one headless Chromium (lib/browser.mjs);
  * - `live`: a page of that browser on the server's low-latency channel, past its first three
  *   frames and two seconds more, with the init message (`init`, `initText`) and its raw
@@ -46,6 +48,13 @@ const FIXTURES = {
   async server(s) {
     const server = await startServer({ bin: s.opts.bin, loopFrames: 4 });
     s.log(`# server at ${server.url} (sim:bust)`);
+    return { value: server, teardown: () => server.stop() };
+  },
+  async tlsServer(s) {
+    const server = await startServer({ bin: s.opts.bin, loopFrames: 4, extra: ['--tls-self-signed'] });
+    assert(server.url.startsWith('https://'), `not an HTTPS server: ${server.url}`);
+    assert(server.fingerprint, `no SHA-256 fingerprint printed:\n${server.log()}`);
+    s.log(`# TLS server at ${server.url} (sim:bust, self-signed, SHA-256 ${server.fingerprint})`);
     return { value: server, teardown: () => server.stop() };
   },
   async browser() {
@@ -154,7 +163,7 @@ export class Suite {
       }
     } finally {
       // Pages before the browser, the browser before the server.
-      for (const name of ['live', 'browser', 'server']) await this.drop((n) => n === name);
+      for (const name of ['live', 'browser', 'server', 'tlsServer']) await this.drop((n) => n === name);
     }
     const r = this.report;
     const pageLog = this.pageLogs.flat();

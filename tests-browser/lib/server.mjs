@@ -28,7 +28,7 @@ export function startServer({ bin = findBinary(), sources = ['sim:bust'], listen
   return new Promise((resolve, reject) => {
     const t = setTimeout(() => { proc.kill('SIGKILL'); reject(new Error(`server did not start in ${timeoutMs / 1000} s:\n${out}`)); }, timeoutMs);
     const check = () => {
-      const m = out.match(/serving \d+ stream\(s\) at (http:\/\/[^/\s]+)\//);
+      const m = out.match(/serving \d+ stream\(s\) at (https?:\/\/[^/\s]+)\//);
       if (m) {
         clearTimeout(t);
         proc.stdout.off('data', check);
@@ -40,7 +40,9 @@ export function startServer({ bin = findBinary(), sources = ['sim:bust'], listen
           proc.kill('SIGTERM');
           setTimeout(() => proc.kill('SIGKILL'), 5000);
         });
-        resolve({ url, port, proc, stop, log: () => out });
+        // With --tls-self-signed (or --tls-cert) the server printed its certificate's SHA-256.
+        const fp = out.match(/SHA-256(?: fingerprint)? ([0-9A-F:]{95})/);
+        resolve({ url, port, proc, stop, log: () => out, fingerprint: fp ? fp[1] : null });
       }
     };
     proc.stdout.on('data', check);

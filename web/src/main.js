@@ -65,6 +65,9 @@ class App {
       latencyP50Ms: null, latencyP95Ms: null, latencyHow: null, latencyParts: null, vertices: 0, gridVertices: 0,
       frameIndex: null, pixelFormat: null, width: 0, height: 0, errors: 0, lastError: null,
       reconnects: 0, mapsMs: null, renderer: null, connected: false, step: 1,
+      // How frames reach the screen: 'websocket+webcodecs', 'websocket+png', 'hls.js+mse' or
+      // 'native-hls' (the <video> element's own HLS, as on iOS Safari).
+      path: null,
     };
     this.modePref = ['auto', 'lowlatency', 'hls'].includes(params.get('mode')) ? params.get('mode') : 'auto';
     this.renderMode = RENDER_MODES.includes(params.get('render')) ? params.get('render') : 'texture';
@@ -347,10 +350,14 @@ class App {
     if (!mode) {
       this.stats.state = 'error';
       this.stats.mode = null;
+      this.stats.path = null;
       this.say(`This browser cannot decode the stream: ${ll.reason}${init.hls ? `; ${hs.reason}` : ''}.`, 'error');
       return;
     }
     this.stats.mode = mode;
+    this.stats.path = mode === 'lowlatency'
+      ? (init.codec.name === 'png' ? 'websocket+png' : 'websocket+webcodecs')
+      : (hs.native ? 'native-hls' : 'hls.js+mse');
     this.stats.state = 'live';
     this.say(note, note ? 'warn' : 'info');
     const channels = this.rec.geometry.channels;
@@ -488,7 +495,7 @@ class App {
     const how = { 'live-edge': ' (≈ live edge)', pts: ' (PTS)', 'program-date-time': ' (PDT)' }[s.latencyHow] || '';
     const lat = s.latencyMs === null ? '–' : `${s.latencyMs.toFixed(0)} ms${how}`;
     $('stats').textContent = [
-      `${s.stream || '–'} · ${s.mode || '–'} · ${s.codec || '–'}${s.pixelFormat && s.codec !== 'png' ? ` (${s.pixelFormat})` : ''} · ${s.layout || '–'}`,
+      `${s.stream || '–'} · ${s.path || s.mode || '–'} · ${s.codec || '–'}${s.pixelFormat && s.codec !== 'png' ? ` (${s.pixelFormat})` : ''} · ${s.layout || '–'}`,
       `3D fps ${s.fps.toFixed(1)}   render fps ${s.renderFps.toFixed(1)}`,
       `decoded ${s.framesDecoded}   skipped ${s.framesSkipped}   dropped ${s.framesDropped}`,
       `bitrate ${(s.bitrateKbps / 1000).toFixed(2)} Mbit/s`,
@@ -635,5 +642,7 @@ window.fringecast = {
   /** Grid step 1, 2 or 4 (0: automatic). */
   setDetail: (s) => { if (s === 0) { app.autoDetail = true; $('detail').value = '0'; } else app.setStep(s); },
   resetView: () => app.view && app.view.resetView(),
+  /** The viewing camera (View.cameraState): position, target, distance, azimuth, polar, fov. */
+  get camera() { return app.view ? app.view.cameraState() : null; },
 };
 app.start();

@@ -1,6 +1,8 @@
 // The 3D view: a W×H grid (every `step`-th camera pixel) whose vertices the vertex shader moves to
 // the rebuilt XYZ; drawn as a textured or lit mesh or as points. Orbit, zoom and pan with mouse,
-// wheel or touch (three's OrbitControls), reset to the real camera's viewpoint.
+// wheel or touch (three's OrbitControls on pointer events: one finger orbits, two pinch to zoom
+// and move together to pan), reset to the real camera's viewpoint (button, R, double-click or
+// double-tap).
 
 import * as THREE from 'three';
 import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
@@ -81,6 +83,9 @@ export class View {
     this.controls.enableDamping = false;
     this.controls.screenSpacePanning = true;
     this.controls.addEventListener('change', () => { this.dirty = true; });
+    // The page must not scroll or zoom under a gesture (OrbitControls sets this too).
+    canvas.style.touchAction = 'none';
+    this._watchTaps(canvas);
     this.mode = 'texture';
     this.step = 1;
     this.dirty = true;
@@ -89,6 +94,62 @@ export class View {
     this.home = null;
     this.resize();
     window.addEventListener('resize', () => this.resize());
+  }
+
+  /**
+   * Double-tap (two taps within 350 ms and 30 px, each a single finger that moved under 10 px
+   * and lifted within 300 ms) or double-click: back to the camera's viewpoint.
+   */
+  _watchTaps(canvas) {
+    const down = new Map(); // pointerId → {x, y, t, moved}
+    let multi = false;
+    let last = null; // the last tap: {x, y, t}
+    canvas.addEventListener('pointerdown', (e) => {
+      down.set(e.pointerId, { x: e.clientX, y: e.clientY, t: e.timeStamp, moved: false });
+      if (down.size > 1) multi = true;
+    });
+    canvas.addEventListener('pointermove', (e) => {
+      const p = down.get(e.pointerId);
+      if (p && Math.hypot(e.clientX - p.x, e.clientY - p.y) > 10) p.moved = true;
+    });
+    const up = (e, cancelled) => {
+      const p = down.get(e.pointerId);
+      down.delete(e.pointerId);
+      if (!p) return;
+      const tap = !cancelled && !multi && !p.moved && e.pointerType !== 'mouse' && e.timeStamp - p.t < 300;
+      if (down.size === 0) multi = false;
+      if (!tap) { last = null; return; }
+      if (last && e.timeStamp - last.t < 350 && Math.hypot(e.clientX - last.x, e.clientY - last.y) < 30) {
+        last = null;
+        this.resetView();
+      } else {
+        last = { x: e.clientX, y: e.clientY, t: e.timeStamp };
+      }
+    };
+    canvas.addEventListener('pointerup', (e) => up(e, false));
+    canvas.addEventListener('pointercancel', (e) => up(e, true));
+    canvas.addEventListener('dblclick', () => this.resetView());
+  }
+
+  /** The viewing camera: position and target (three's world frame, mm), distance, azimuth
+   * and polar angle (rad, OrbitControls' spherical coordinates about the target), vertical
+   * field of view (deg), the camera's right and up axes, and the canvas's CSS size (px). */
+  cameraState() {
+    const c = this.controls;
+    this.camera.updateMatrix();
+    const col = (i) => new THREE.Vector3().setFromMatrixColumn(this.camera.matrix, i).toArray();
+    return {
+      position: this.camera.position.toArray(),
+      target: c.target.toArray(),
+      distance: c.getDistance(),
+      azimuth: c.getAzimuthalAngle(),
+      polar: c.getPolarAngle(),
+      fov: this.camera.fov,
+      right: col(0),
+      up: col(1),
+      width: this.canvas.clientWidth,
+      height: this.canvas.clientHeight,
+    };
   }
 
   get gl() {

@@ -43,6 +43,64 @@ pub struct ServeArgs {
     /// Record the (first) stream to this MP4, finished on Ctrl-C/SIGTERM.
     #[arg(long)]
     pub record: Option<std::path::PathBuf>,
+    #[command(flatten)]
+    pub tls: TlsArgs,
+}
+
+/// HTTPS and WSS (docs/tls.md); plain HTTP without these.
+#[derive(Debug, Default, clap::Args)]
+pub struct TlsArgs {
+    /// Serve HTTPS/WSS with this PEM certificate chain (end-entity certificate first).
+    #[arg(
+        long,
+        value_name = "PEM",
+        requires = "tls_key",
+        conflicts_with = "tls_self_signed"
+    )]
+    pub tls_cert: Option<std::path::PathBuf>,
+    /// The PEM private key of --tls-cert (PKCS#8, RSA or EC).
+    #[arg(long, value_name = "PEM", requires = "tls_cert")]
+    pub tls_key: Option<std::path::PathBuf>,
+    /// Serve HTTPS/WSS with a certificate made at start for this machine's host name,
+    /// localhost, 127.0.0.1, ::1 and the listening (or, on 0.0.0.0, every interface's)
+    /// addresses; prints its SHA-256 fingerprint.
+    #[arg(long)]
+    pub tls_self_signed: bool,
+    /// With --tls-self-signed: also write its certificate (PEM, no key) here, for a client to
+    /// trust.
+    #[arg(long, value_name = "FILE", requires = "tls_self_signed")]
+    pub tls_cert_out: Option<std::path::PathBuf>,
+}
+
+/// The TLS identity the flags ask for (printing a self-signed certificate's fingerprint).
+pub fn tls_identity(t: &TlsArgs, listen: &str) -> Result<Option<fringecast_stream::TlsIdentity>> {
+    use fringecast_stream::TlsIdentity;
+    if let (Some(c), Some(k)) = (&t.tls_cert, &t.tls_key) {
+        let id = TlsIdentity::from_pem_files(c, k)?;
+        println!(
+            "fringecast: TLS certificate {} (SHA-256 {})",
+            c.display(),
+            id.fingerprint_sha256
+        );
+        return Ok(Some(id));
+    }
+    if !t.tls_self_signed {
+        return Ok(None);
+    }
+    let addr = listen.parse::<std::net::SocketAddr>().ok();
+    let id = TlsIdentity::from_self_signed(addr)?;
+    println!(
+        "fringecast: self-signed TLS certificate for {}",
+        id.names.join(", ")
+    );
+    println!("fringecast: SHA-256 fingerprint {}", id.fingerprint_sha256);
+    if let Some(out) = &t.tls_cert_out {
+        std::fs::write(out, &id.cert_pem).map_err(|e| {
+            anyhow::anyhow!("cannot write the certificate to {}: {e}", out.display())
+        })?;
+        println!("fringecast: certificate saved to {}", out.display());
+    }
+    Ok(Some(id))
 }
 
 /// The stream options of `serve`, `demo` and `soak`.
@@ -90,8 +148,10 @@ pub fn serve(a: ServeArgs) -> Result<()> {
         token: a.token.clone(),
         max_ws_per_ip: a.max_clients_per_ip,
         allowed_origins: a.allow_origin.clone(),
+        tls: tls_identity(&a.tls, &a.listen)?,
         ..Default::default()
     };
+    let scheme = cfg.scheme();
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -103,7 +163,7 @@ pub fn serve(a: ServeArgs) -> Result<()> {
             .map(|t| format!("?token={t}"))
             .unwrap_or_default();
         println!(
-            "fringecast: serving {} stream(s) at http://{addr}/{q} (Ctrl-C to stop)",
+            "fringecast: serving {} stream(s) at {scheme}://{addr}/{q} (Ctrl-C to stop)",
             a.source.len()
         );
     }))?;

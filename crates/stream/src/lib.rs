@@ -23,7 +23,7 @@ pub mod web;
 pub use capture::{CaptureEvent, CaptureImages, CaptureSource, Pacer, SourceInfo};
 pub use hub::{Hub, Metrics};
 pub use pipeline::{Stream, StreamConfig};
-pub use server::{router, serve, serve_on, ServerConfig};
+pub use server::{router, self_signed_names, serve, serve_on, ServerConfig, TlsIdentity};
 pub use source::{Capture, Source, SourceSpec};
 pub use state::StreamState;
 
@@ -49,6 +49,33 @@ pub enum StreamError {
     },
     #[error("server: {0}")]
     Server(#[source] std::io::Error),
+    /// A TLS certificate or key file that cannot be read.
+    #[error("cannot read the TLS {what} file {}: {source}", path.display())]
+    TlsFile {
+        path: std::path::PathBuf,
+        what: &'static str,
+        #[source]
+        source: std::io::Error,
+    },
+    /// A TLS file that does not hold what it should.
+    #[error("{}: expected {expected}, found {found}", path.display())]
+    TlsPem {
+        path: std::path::PathBuf,
+        expected: &'static str,
+        found: String,
+    },
+    /// A private key that is not the certificate's.
+    #[error(
+        "the TLS private key {} does not belong to the certificate {} (expected the key whose public key the certificate carries)",
+        key.display(),
+        cert.display()
+    )]
+    TlsKeyMismatch {
+        cert: std::path::PathBuf,
+        key: std::path::PathBuf,
+    },
+    #[error("TLS: {0}")]
+    Tls(String),
     #[error("{0}")]
     Config(String),
     /// A capture source reported [`CaptureEvent::End`].

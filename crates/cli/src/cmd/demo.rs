@@ -23,5 +23,6 @@ pub fn run(a: Args) -> Result<()> {
         video: fringecast_stream::pipeline::DEFAULT_VIDEO.into(),
         allow_origin: Vec::new(),
         record: None,
+        tls: Default::default(),
     })
 }

@@ -11,7 +11,8 @@
 //!   (Prometheus text).
 //!
 //! By concern: `guard` (token, request rate), `routes` (viewer, stream list, health),
-//! `metrics`, `hls`, `ws` (WebSocket sessions).
+//! `metrics`, `hls`, `ws` (WebSocket sessions), [`tls`] (HTTPS and WSS when
+//! [`ServerConfig::tls`] is set: docs/tls.md).
 //!
 //! Limits: WebSocket connections per IP, requests per second per IP (token bucket), client
 //! message size; an optional token required on every endpoint (`Authorization: Bearer T` or
@@ -22,7 +23,9 @@ pub use guard::{valid_param, MAX_PARAM, MAX_PATH};
 mod hls;
 mod metrics;
 mod routes;
+pub mod tls;
 mod ws;
+pub use tls::{self_signed_names, TlsIdentity};
 
 use std::collections::HashMap;
 use std::net::{IpAddr, SocketAddr};
@@ -53,6 +56,19 @@ pub struct ServerConfig {
     /// When not empty, a WebSocket upgrade must carry an `Origin` header equal to one of
     /// these (`scheme://host[:port]`, compared without case); others get 403.
     pub allowed_origins: Vec<String>,
+    /// Serve HTTPS and WSS with this certificate and key instead of plain HTTP and WS.
+    pub tls: Option<TlsIdentity>,
+}
+
+impl ServerConfig {
+    /// `https` with TLS, else `http`.
+    pub fn scheme(&self) -> &'static str {
+        if self.tls.is_some() {
+            "https"
+        } else {
+            "http"
+        }
+    }
 }
 
 impl Default for ServerConfig {
@@ -65,6 +81,7 @@ impl Default for ServerConfig {
             send_timeout: Duration::from_secs(10),
             send_buffer: None,
             allowed_origins: Vec::new(),
+            tls: None,
         }
     }
 }
@@ -133,6 +150,20 @@ pub async fn serve_on(
 ) -> Result<(), StreamError> {
     use axum::serve::ListenerExt;
     let send_buffer = cfg.send_buffer;
+    if let Some(id) = cfg.tls.clone() {
+        // The TLS listener sets the send buffer itself; the no-op tap gives axum the peer
+        // address (`ConnectInfo<SocketAddr>`) of a listener of its own kind.
+        let tls = tls::TlsListener::new(listener, &id, send_buffer)
+            .map_err(StreamError::Server)?
+            .tap_io(|_| {});
+        return axum::serve(
+            tls,
+            router(hubs, cfg).into_make_service_with_connect_info::<SocketAddr>(),
+        )
+        .with_graceful_shutdown(shutdown)
+        .await
+        .map_err(StreamError::Server);
+    }
     let listener = listener.tap_io(move |tcp| {
         if let Some(n) = send_buffer {
             if let Err(e) = socket2::SockRef::from(&*tcp).set_send_buffer_size(n) {
