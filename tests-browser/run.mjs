@@ -313,7 +313,13 @@ async function touchGestures(page, touch, what) {
     await touch('touchEnd', []);
   };
   const doubleTap = async () => {
-    for (let k = 0; k < 2; k++) { await touch('touchStart', [{ x: cx, y: cy }]); await touch('touchEnd', []); }
+    // Event times set by the test (so a loaded machine does not stretch the taps): down and up
+    // 50 ms apart, the second tap 150 ms after the first.
+    const t0 = Date.now() / 1000;
+    for (let k = 0; k < 2; k++) {
+      await touch('touchStart', [{ x: cx, y: cy }], t0 + 0.15 * k);
+      await touch('touchEnd', [], t0 + 0.15 * k + 0.05);
+    }
   };
   const atStart = async (why) => {
     const c = await camera(page);
@@ -368,7 +374,7 @@ test('phone-touch-and-small-screens', async (t) => {
   assert(secure.protocol === 'https:' && secure.secure, `not a secure context: ${JSON.stringify(secure)}`);
   assert(secure.path === 'websocket+webcodecs', `path ${secure.path}`);
   const cdp = await b.ctx.newCDPSession(page);
-  const touch = (type, points) => cdp.send('Input.dispatchTouchEvent', { type, touchPoints: points.map((p, i) => ({ x: p.x, y: p.y, id: i })) });
+  const touch = (type, points, timestamp) => cdp.send('Input.dispatchTouchEvent', { type, touchPoints: points.map((p, i) => ({ x: p.x, y: p.y, id: i })), ...(timestamp ? { timestamp } : {}) });
   const out = { path: secure.path };
   for (const [w, h] of [[390, 844], [844, 390]]) {
     const key = w < h ? 'portrait' : 'landscape';

@@ -120,6 +120,8 @@ pub fn stream_config(
 /// Serve the sources of `a` until stopped (`serve` and `demo`).
 pub fn serve(a: ServeArgs) -> Result<()> {
     let layout = FrameLayout::parse(&a.layout)?;
+    // The certificate first: bad TLS files fail before any source loads.
+    let tls = tls_identity(&a.tls, &a.listen)?;
     let mut streams = Vec::new();
     for s in &a.source {
         tracing::info!("loading source {s}…");
@@ -148,7 +150,7 @@ pub fn serve(a: ServeArgs) -> Result<()> {
         token: a.token.clone(),
         max_ws_per_ip: a.max_clients_per_ip,
         allowed_origins: a.allow_origin.clone(),
-        tls: tls_identity(&a.tls, &a.listen)?,
+        tls,
         ..Default::default()
     };
     let scheme = cfg.scheme();

@@ -50,12 +50,12 @@ pub enum StreamError {
     #[error("server: {0}")]
     Server(#[source] std::io::Error),
     /// A TLS certificate or key file that cannot be read.
-    #[error("cannot read the TLS {what} file {}: {source}", path.display())]
+    /// (The I/O error is in the message, not a `source`, so that it is printed once.)
+    #[error("cannot read the TLS {what} file {}: {error}", path.display())]
     TlsFile {
         path: std::path::PathBuf,
         what: &'static str,
-        #[source]
-        source: std::io::Error,
+        error: std::io::Error,
     },
     /// A TLS file that does not hold what it should.
     #[error("{}: expected {expected}, found {found}", path.display())]

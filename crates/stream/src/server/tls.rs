@@ -103,10 +103,10 @@ fn found(secs: &[(SectionKind, Vec<u8>)]) -> String {
 /// Read a PEM file of at most [`MAX_PEM_BYTES`].
 fn read_pem_file(path: &Path, what: &'static str) -> Result<Vec<u8>, StreamError> {
     use std::io::Read;
-    let io = |source| StreamError::TlsFile {
+    let io = |error| StreamError::TlsFile {
         path: path.to_path_buf(),
         what,
-        source,
+        error,
     };
     let f = std::fs::File::open(path).map_err(io)?;
     let mut bytes = Vec::new();
