@@ -368,14 +368,20 @@ pub async fn run(hub: Arc<Hub>, cfg: SoakConfig) -> Result<SoakReport, StreamErr
                 let left = deadline.saturating_duration_since(Instant::now());
                 match tokio::time::timeout(left, ws.next()).await {
                     Ok(Some(Ok(Message::Binary(b)))) => {
-                        if let Some((_, index, cap)) = parse_au_header(&b) {
+                        if let Some((flags, index, cap)) = parse_au_header(&b) {
                             received.fetch_add(1, Ordering::Relaxed);
+                            lat.push(now_us().saturating_sub(cap) as f64 / 1e3);
+                            // The parameter sets sent on subscribing carry the index of the
+                            // key frame they came with, before the units a new subscriber
+                            // skips until its first key frame: not a frame of the span.
+                            if flags & crate::protocol::FLAG_CONFIG != 0 {
+                                continue;
+                            }
                             let (first, _, n) = span.unwrap_or((index, index, 0));
                             span = Some((first, index, n + 1));
                             if let Ok(mut s) = seen.lock() {
                                 s.insert(index);
                             }
-                            lat.push(now_us().saturating_sub(cap) as f64 / 1e3);
                         }
                     }
                     Ok(Some(Ok(Message::Text(t)))) => {
