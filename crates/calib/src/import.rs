@@ -388,6 +388,7 @@ pub fn assemble(
             translation,
         },
         depth_range: opts.depth_range,
+        projector_pixels: fringecast_core::PixelGeometry::Square,
     };
     calib.validate()?;
     Ok(calib)

@@ -479,6 +479,7 @@ pub fn calibrate<T: Sample>(
             translation,
         },
         depth_range: Some(depth_range),
+        projector_pixels: fringecast_core::PixelGeometry::Square,
     };
     calibration.validate()?;
     let stereo_pv = per_view

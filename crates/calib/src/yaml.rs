@@ -513,6 +513,7 @@ pub fn from_opencv_yaml_with(text: &str, opts: &YamlImport) -> Result<Calibratio
             translation: [t[0], t[1], t[2]],
         },
         depth_range,
+        projector_pixels: fringecast_core::PixelGeometry::Square,
     };
     calib.validate()?;
     Ok(calib)
@@ -563,6 +564,7 @@ mod tests {
                 z_min: 580.0,
                 z_max: 930.5,
             }),
+            projector_pixels: fringecast_core::PixelGeometry::Square,
         }
     }
 

@@ -90,17 +90,6 @@ pub enum ManifestCheckArg {
     Off,
 }
 
-/// `--phase-correction` ([`Compensation`]).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum PhaseCorrectionArg {
-    /// None.
-    None,
-    /// A look-up table built from each frame's own phase (non-sinusoidal fringes: projector
-    /// gamma, defocused binary patterns).
-    #[value(name = "self")]
-    SelfCalibrated,
-}
-
 /// Decoder options of absolute-coded sets (Gray code, multi-frequency), shared by 3D sensing
 /// and correspondence decoding; `--saturation` applies to every set.
 #[derive(Clone, Debug, Args)]
@@ -113,9 +102,39 @@ pub struct DecoderArgs {
     /// What a decode that disagrees with its manifest does (see docs/capture-manifest.md).
     #[arg(long, value_enum, default_value_t = ManifestCheckArg::Auto)]
     pub manifest_check: ManifestCheckArg,
-    /// Phase-error compensation of the finest phase-shift group.
-    #[arg(long, value_enum, default_value_t = PhaseCorrectionArg::None)]
-    pub phase_correction: PhaseCorrectionArg,
+    /// Phase-error compensation of the finest phase-shift group (non-sinusoidal fringes:
+    /// projector gamma, defocused binary patterns): `none`, `self` (a look-up table built from
+    /// each frame's own phase) or the path of a calibrated phase table (docs/phase-lut.md).
+    /// Default: the manifest's `phase_correction`, else none.
+    #[arg(long, value_name = "none|self|FILE")]
+    pub phase_correction: Option<String>,
+}
+
+/// The compensation named `spec` (`none`, `self` or a phase-table path, resolved against
+/// `base` when relative).
+pub fn compensation_from(spec: &str, base: &Path) -> Result<Compensation> {
+    Ok(match spec {
+        "none" => Compensation::None,
+        "self" => Compensation::SelfCalibrated,
+        path => {
+            let p = base.join(path);
+            let bytes = fringecast_io::limits::read_limited(
+                &p,
+                fringecast_phase::compensate::MAX_TEXT as u64,
+            )
+            .with_context(|| format!("phase table {}", p.display()))?;
+            let text = std::str::from_utf8(&bytes).map_err(|_| {
+                anyhow::anyhow!(
+                    "phase table {}: not UTF-8 text (docs/phase-lut.md)",
+                    p.display()
+                )
+            })?;
+            let lut = fringecast_phase::compensate::PhaseLut::parse(text).map_err(|e| {
+                anyhow::anyhow!("phase table {}: {e} (docs/phase-lut.md)", p.display())
+            })?;
+            Compensation::Lut(lut)
+        }
+    })
 }
 
 impl DecoderArgs {
@@ -142,11 +161,14 @@ impl DecoderArgs {
         }
     }
 
-    /// The phase-error compensation.
-    pub fn compensation(&self) -> Compensation {
-        match self.phase_correction {
-            PhaseCorrectionArg::None => Compensation::None,
-            PhaseCorrectionArg::SelfCalibrated => Compensation::SelfCalibrated,
+    /// The phase-error compensation: `--phase-correction` (a path relative to the working
+    /// directory), else the manifest's `phase_correction` (relative to the capture folder
+    /// `root`), else none.
+    pub fn compensation(&self, manifest: Option<&str>, root: &Path) -> Result<Compensation> {
+        match (&self.phase_correction, manifest) {
+            (Some(s), _) => compensation_from(s, Path::new(".")),
+            (None, Some(s)) => compensation_from(s, root),
+            (None, None) => Ok(Compensation::None),
         }
     }
 }
@@ -163,7 +185,12 @@ impl SensingArgs {
     }
 
     /// The sensor configuration for a capture of `bit_depth` bits.
-    pub fn sensor_config(&self, bit_depth: u8, z_min: Option<f64>) -> Result<SensorConfig> {
+    pub fn sensor_config(
+        &self,
+        bit_depth: u8,
+        z_min: Option<f64>,
+        compensation: Compensation,
+    ) -> Result<SensorConfig> {
         Ok(SensorConfig {
             z_min,
             erode: self.erode,
@@ -174,7 +201,7 @@ impl SensingArgs {
             },
             saturation: self.decoder.saturation(bit_depth)?,
             manifest_check: self.decoder.manifest_check(),
-            compensation: self.decoder.compensation(),
+            compensation,
             ..SensorConfig::for_capture(self.thresholds(), bit_depth)
         })
     }
@@ -203,11 +230,11 @@ pub struct DecodeThresholdArgs {
 
 impl DecodeThresholdArgs {
     /// The decoder configuration for a capture of `bit_depth` bits.
-    pub fn decode_config(&self, bit_depth: u8) -> Result<DecodeConfig> {
+    pub fn decode_config(&self, bit_depth: u8, compensation: Compensation) -> Result<DecodeConfig> {
         Ok(DecodeConfig {
             saturation: self.decoder.saturation(bit_depth)?,
             manifest_check: self.decoder.manifest_check(),
-            compensation: self.decoder.compensation(),
+            compensation,
             ..DecodeConfig::with_thresholds(
                 Thresholds {
                     min_amplitude: self.min_amplitude,
@@ -270,7 +297,10 @@ impl SensedCapture {
         let cap = capture.open()?;
         let m = &cap.manifest;
         let (calib_path, calib) = load_calibration(&capture.dir, calib)?;
-        let cfg = sensing.sensor_config(m.bit_depth, z_min)?;
+        let comp = sensing
+            .decoder
+            .compensation(m.phase_correction.as_deref(), &cap.root)?;
+        let cfg = sensing.sensor_config(m.bit_depth, z_min, comp)?;
         let sensor = Sensor::new(&calib, &m.patterns, m.width, m.height, m.bayer, cfg)
             .with_context(|| {
                 format!(

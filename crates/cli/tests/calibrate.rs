@@ -280,6 +280,7 @@ fn a_capture_json_folder_of_gray_code_boards_in_16_bit_tiff_calibrates() {
     let set = PatternSet {
         projector_width: rig.projector.width,
         projector_height: rig.projector.height,
+        projector_pixels: Default::default(),
         groups,
     };
     let renderer =

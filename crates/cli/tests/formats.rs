@@ -18,6 +18,7 @@ fn set() -> PatternSet {
     PatternSet {
         projector_width: 1140,
         projector_height: 912,
+        projector_pixels: Default::default(),
         groups: vec![
             PatternGroup::GrayCode(GrayCodeGroup::new(FringeAxis::X, 5, 36.0)),
             PatternGroup::PhaseShift(PhaseShiftGroup::new(FringeAxis::X, 36.0, 3)),

@@ -22,6 +22,7 @@ fn set() -> PatternSet {
     PatternSet {
         projector_width: 1140,
         projector_height: 912,
+        projector_pixels: Default::default(),
         groups: vec![
             PatternGroup::GrayCode(GrayCodeGroup::new(FringeAxis::X, 2, 380.0)),
             PatternGroup::PhaseShift(PhaseShiftGroup::new(FringeAxis::X, 380.0, 3)),
@@ -168,7 +169,7 @@ fn equal_thresholds_give_equal_valid_pixels_through_every_sensing_command() {
         &o("r_explicit"),
         &[
             "--min-amplitude",
-            "15",
+            "8",
             "--min-modulation",
             "0.15",
             "--min-contrast",
@@ -185,9 +186,9 @@ fn equal_thresholds_give_equal_valid_pixels_through_every_sensing_command() {
 #[test]
 fn help_shows_every_sensing_default() {
     for (cmd, amplitude, modulation) in [
-        ("reconstruct", "15", "0.15"),
-        ("encode", "15", "0.15"),
-        ("eval", "15", "0.15"),
+        ("reconstruct", "8", "0.15"),
+        ("encode", "8", "0.15"),
+        ("eval", "8", "0.15"),
         ("decode-correspondence", "5", "0.05"),
     ] {
         let o = fc().args([cmd, "--help"]).output().unwrap();
@@ -316,4 +317,143 @@ fn absolute_decoder_options_and_triangulated_counts() {
         Err(e) => assert!(e.contains("`offset`"), "{e}"),
         Ok(f) => assert!(!f["warnings"].as_array().unwrap().is_empty(), "{f}"),
     }
+}
+
+/// A calibrated phase table through the CLI: `decode-correspondence --phase-correction self
+/// --write-phase-table FILE` writes it, `reconstruct --phase-correction FILE` and a manifest's
+/// `phase_correction` read it (the same points either way), and a bad table is refused with
+/// the rule it breaks.
+#[test]
+fn phase_tables_are_written_and_read_and_bad_ones_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cap = tmp.path().join("cap");
+    capture(&cap);
+    let lut = tmp.path().join("board.lut");
+    run(fc()
+        .arg("decode-correspondence")
+        .arg(&cap)
+        .arg("--out")
+        .arg(tmp.path().join("corr"))
+        .args(["--phase-correction", "self", "--write-phase-table"])
+        .arg(&lut));
+    let text = std::fs::read_to_string(&lut).unwrap();
+    assert!(text.starts_with("fringecast-phase-lut 1\n"), "{text:.80}");
+    fringecast_phase::compensate::PhaseLut::parse(&text).unwrap();
+    let lut_arg = lut.to_str().unwrap();
+    let by_flag = reconstruct(
+        &cap,
+        &tmp.path().join("r_flag"),
+        &["--phase-correction", lut_arg],
+    );
+    assert!(by_flag > 10_000, "{by_flag}");
+    // the same table named by the manifest, relative to the capture folder
+    std::fs::copy(&lut, cap.join("board.lut")).unwrap();
+    let mut m = json(&cap.join("capture.json"));
+    m["phase_correction"] = "board.lut".into();
+    std::fs::write(cap.join("capture.json"), serde_json::to_vec(&m).unwrap()).unwrap();
+    let by_manifest = reconstruct(&cap, &tmp.path().join("r_manifest"), &[]);
+    assert_eq!(by_manifest, by_flag);
+    // the flag overrides the manifest
+    let none = reconstruct(
+        &cap,
+        &tmp.path().join("r_none"),
+        &["--phase-correction", "none"],
+    );
+    assert!(none > 10_000);
+    // bad tables
+    for (name, body, want) in [
+        (
+            "short.lut",
+            "fringecast-phase-lut 1\nbins 16\n0 1 2\n",
+            "expected bins + 1",
+        ),
+        ("pgm.lut", "P5 16 16 255\n", "first line"),
+        (
+            "nan.lut",
+            "fringecast-phase-lut 1\nbins 16\nNaN 1 1 1 1 1 1 1 1 1 1 1 1 1 1 1 7\n",
+            "finite",
+        ),
+    ] {
+        let p = tmp.path().join(name);
+        std::fs::write(&p, body).unwrap();
+        let e = reconstruct_frame(
+            &cap,
+            &tmp.path().join(format!("bad_{name}")),
+            &["--phase-correction", p.to_str().unwrap()],
+        )
+        .unwrap_err();
+        assert!(
+            e.contains(want) && e.contains("phase-lut.md"),
+            "{name}: {e}"
+        );
+    }
+    let e = reconstruct_frame(
+        &cap,
+        &tmp.path().join("missing"),
+        &["--phase-correction", "no-such.lut"],
+    )
+    .unwrap_err();
+    assert!(e.contains("no-such.lut"), "{e}");
+}
+
+/// `simulate --patterns FILE` renders any kind: an N-ary (3-level) Gray code set, and a
+/// diamond-pixel set on the diamond-pixel rig; both reconstruct without warnings.
+#[test]
+fn simulate_renders_nary_and_diamond_pattern_sets() {
+    let tmp = tempfile::tempdir().unwrap();
+    let nary = serde_json::json!({
+        "projector_width": 1140, "projector_height": 912, "groups": [
+            {"kind": "gray_code", "axis": "x", "levels": 3, "bits": 4, "cell_width": 36},
+            {"kind": "phase_shift", "axis": "x", "period": 36, "steps": 3},
+            {"kind": "white"}, {"kind": "black"}]
+    });
+    let diamond = serde_json::json!({
+        "projector_width": 912, "projector_height": 1140, "projector_pixels": "diamond",
+        "groups": [
+            {"kind": "gray_code", "axis": "x", "bits": 5, "cell_width": 36,
+             "inverse": "interleaved"},
+            {"kind": "phase_shift", "axis": "x", "period": 36, "steps": 3},
+            {"kind": "white"}, {"kind": "black"}]
+    });
+    for (name, set) in [("nary", nary), ("diamond", diamond)] {
+        let p = tmp.path().join(format!("{name}.json"));
+        std::fs::write(&p, serde_json::to_vec(&set).unwrap()).unwrap();
+        let cap = tmp.path().join(format!("cap_{name}"));
+        run(fc()
+            .args(["simulate", "--scene", "sphere", "--patterns"])
+            .arg(&p)
+            .arg("--out")
+            .arg(&cap));
+        let m = json(&cap.join("capture.json"));
+        let kept: PatternSet = serde_json::from_value(m["patterns"].clone()).unwrap();
+        let given: PatternSet = serde_json::from_value(set.clone()).unwrap();
+        assert_eq!(kept, given, "{name}: the manifest keeps the set");
+        let out = tmp.path().join(format!("rec_{name}"));
+        let valid = reconstruct(&cap, &out, &[]);
+        let s = json(&out.join("summary.json"));
+        eprintln!("{name}: {valid} points, {}", s["per_frame"][0]);
+        assert!(valid > 150_000, "{name}: {valid}");
+        assert_eq!(
+            s["per_frame"][0]["warnings"].as_array().map(Vec::len),
+            Some(0)
+        );
+        assert_eq!(s["per_frame"][0]["out_of_range"], 0);
+    }
+    // a set for neither rig
+    let p = tmp.path().join("odd.json");
+    std::fs::write(
+        &p,
+        r#"{"projector_width": 800, "projector_height": 600, "groups": [
+            {"kind": "phase_shift", "axis": "x", "period": 800, "steps": 3}]}"#,
+    )
+    .unwrap();
+    let o = fc()
+        .args(["simulate", "--scene", "sphere", "--patterns"])
+        .arg(&p)
+        .arg("--out")
+        .arg(tmp.path().join("odd"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("1140×912"));
 }

@@ -4,6 +4,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::camera::PinholeCamera;
 use crate::error::CoreError;
+use crate::pattern::PixelGeometry;
 use crate::{mat3_mul, mat3_mul_vec, mat3_transpose, Mat3, Vec3};
 
 /// Rigid transform from the camera frame to the projector frame: `X_p = R · X_c + t`
@@ -64,6 +65,13 @@ pub struct Calibration {
     /// The working volume, when known (the virtual rig always writes it).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub depth_range: Option<DepthRange>,
+    /// The projector's native pixel layout. With `diamond` (a LightCrafter-class DMD), the
+    /// `projector` intrinsics and size are in the **square frame** of column-pitch units
+    /// (`x_s = u + ¼`, `y_s = v/2` of native column `u` and row `v`; 912 × 570 for a 912 × 1140
+    /// array), and a pattern set used with it must say `projector_pixels: diamond`
+    /// ([`crate::PixelGeometry`]). Default square.
+    #[serde(default, skip_serializing_if = "PixelGeometry::is_square")]
+    pub projector_pixels: PixelGeometry,
 }
 
 impl Calibration {
@@ -165,6 +173,7 @@ mod tests {
                 z_min: 600.0,
                 z_max: 800.0,
             }),
+            projector_pixels: PixelGeometry::Square,
         }
     }
 

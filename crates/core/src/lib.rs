@@ -29,8 +29,8 @@ pub use camera::{BrownDistortion, PinholeCamera};
 pub use error::CoreError;
 pub use pattern::{
     heterodyne_beats, heterodyne_period, AxisPlan, BitOrder, CodeKind, FringeAxis, GrayCodeGroup,
-    InverseLayout, PatternGroup, PatternSet, PhaseShiftGroup, Polarity, TemporalUnwrap,
-    ThresholdSource, UnwrapMethod,
+    InverseLayout, PatternGroup, PatternSet, PhaseShiftGroup, PixelGeometry, Polarity,
+    TemporalUnwrap, ThresholdSource, UnwrapMethod,
 };
 pub use plane::Plane;
 

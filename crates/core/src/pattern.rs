@@ -47,6 +47,66 @@ impl FringeAxis {
     }
 }
 
+/// How the projector's native pixels are laid out (manifest `projector_pixels`, calibration
+/// `projector_pixels`).
+///
+/// A **diamond** (half-row) array, as on LightCrafter-class DMDs (the DLP LightCrafter 4500's
+/// 912 × 1140), addresses its pixels by native `(column u, row v)` where the rows are at half
+/// the column pitch and every odd row is offset by half a column. Patterns and manifests use
+/// the native addressing (the images sent to the DMD); a calibration uses the **square frame**
+/// of column-pitch units, in which a native coordinate is
+///
+/// ```text
+/// x_s = u + ¼      (the mean of the even rows' 0 and the odd rows' +½ column offset)
+/// y_s = v / 2      (native rows at half pitch)
+/// ```
+///
+/// so the square frame of a `W × H` diamond array is `W × H/2` (912 × 570).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PixelGeometry {
+    /// Square pixels on a regular grid: native coordinates are the square frame.
+    #[default]
+    Square,
+    /// A diamond (half-row) array: native rows at half the column pitch, odd rows offset by
+    /// half a column.
+    Diamond,
+}
+
+impl PixelGeometry {
+    /// Whether this is the default square grid.
+    pub fn is_square(&self) -> bool {
+        *self == PixelGeometry::Square
+    }
+
+    /// The name as written in a manifest or calibration.
+    pub fn name(self) -> &'static str {
+        match self {
+            PixelGeometry::Square => "square",
+            PixelGeometry::Diamond => "diamond",
+        }
+    }
+
+    /// `(scale, shift)` of the native coordinate along `axis` into the square frame:
+    /// `c_s = scale · c + shift`.
+    #[inline]
+    pub fn to_square(self, axis: FringeAxis) -> (f64, f64) {
+        match (self, axis) {
+            (PixelGeometry::Square, _) => (1.0, 0.0),
+            (PixelGeometry::Diamond, FringeAxis::X) => (1.0, 0.25),
+            (PixelGeometry::Diamond, FringeAxis::Y) => (0.5, 0.0),
+        }
+    }
+
+    /// The square-frame size of a `width × height` native grid.
+    pub fn square_size(self, width: usize, height: usize) -> (usize, usize) {
+        match self {
+            PixelGeometry::Square => (width, height),
+            PixelGeometry::Diamond => (width, height / 2),
+        }
+    }
+}
+
 /// One phase-shifted set of sinusoidal fringes.
 ///
 /// In a manifest, `shifts` may be left out (equally spaced, [`PhaseShiftGroup::new`]), `steps`
@@ -399,7 +459,25 @@ pub struct GrayCodeGroup {
     /// `−W/2`); default 0.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub offset: f64,
+    /// Intensity levels per code image: 2 for a binary (Gray) code, 3 to 8 for an **N-ary
+    /// grey-level code** (base-`levels` reflected Gray code, `bits` digits, digit `d` shown at
+    /// `d/(levels − 1)` of full white). N-ary digits are read against the per-pixel white and
+    /// black levels (the references, or `threshold_from: "phase_envelope"`), so they take no
+    /// inverse images and no fixed threshold.
+    #[serde(default = "two", skip_serializing_if = "is_two")]
+    pub levels: usize,
 }
+
+fn two() -> usize {
+    2
+}
+
+fn is_two(v: &usize) -> bool {
+    *v == 2
+}
+
+/// Largest number of cells of a code (`levels^bits`).
+pub const MAX_CODE_CELLS: u64 = 1 << 24;
 
 impl GrayCodeGroup {
     /// A reflected code, most significant bit first, each image followed by its inverse.
@@ -415,6 +493,34 @@ impl GrayCodeGroup {
             threshold: None,
             threshold_from: ThresholdSource::References,
             offset: 0.0,
+            levels: 2,
+        }
+    }
+
+    /// An N-ary grey-level code: `digits` images of `levels` intensities each, reflected (each
+    /// neighbouring pair of cells differs in one digit by one level), most significant digit
+    /// first, without inverse images (digits read against the white and black references).
+    pub fn nary(axis: FringeAxis, levels: usize, digits: usize, cell_width: f64) -> Self {
+        Self {
+            inverse: InverseLayout::None,
+            levels,
+            ..Self::new(axis, digits, cell_width)
+        }
+    }
+
+    /// `levels^p`, the weight of digit `p` in a code word.
+    #[inline]
+    pub fn weight(&self, p: usize) -> u32 {
+        (self.levels as u32).pow(p as u32)
+    }
+
+    /// Digit `p` of a code word.
+    #[inline]
+    pub fn digit(&self, word: u32, p: usize) -> u32 {
+        if self.levels == 2 {
+            (word >> p) & 1
+        } else {
+            (word / self.weight(p)) % self.levels as u32
         }
     }
 
@@ -426,9 +532,13 @@ impl GrayCodeGroup {
         }
     }
 
-    /// Number of cells the code can name, `2^bits`.
+    /// Number of cells the code can name, `levels^bits` (`2^bits` for a binary code).
     pub fn cells(&self) -> u64 {
-        1u64 << self.bits.min(40)
+        if self.levels == 2 {
+            1u64 << self.bits.min(40)
+        } else {
+            (self.levels.clamp(2, 16) as u64).saturating_pow(self.bits.min(40) as u32)
+        }
     }
 
     /// The projector pixels the code covers along its axis from the projector's first pixel,
@@ -464,18 +574,59 @@ impl GrayCodeGroup {
         (p, inv)
     }
 
-    /// The code word of cell `j`.
+    /// The code word of cell `j` (base `levels`: digit `p` has weight `levels^p`).
     #[inline]
     pub fn encode(&self, j: u32) -> u32 {
+        if self.levels != 2 {
+            return self.encode_nary(j);
+        }
         match self.code {
             CodeKind::Reflected => j ^ (j >> 1),
             CodeKind::Binary => j,
         }
     }
 
+    /// Base-N code word: plain digits of `j`, or (reflected) digit `p` mirrored,
+    /// `N − 1 − b_p`, where the number formed by the higher digits, `⌊j / N^(p+1)⌋`, is odd.
+    fn encode_nary(&self, j: u32) -> u32 {
+        let n = self.levels as u32;
+        let mut word = 0u32;
+        for p in 0..self.bits {
+            let w = self.weight(p);
+            let b = (j / w) % n;
+            let higher = j / w / n;
+            let g = if self.code == CodeKind::Reflected && higher % 2 == 1 {
+                n - 1 - b
+            } else {
+                b
+            };
+            word += g * w;
+        }
+        word
+    }
+
+    /// The cell index of a base-N code word (inverse of [`Self::encode_nary`]).
+    fn decode_nary(&self, word: u32) -> u32 {
+        let n = self.levels as u32;
+        let mut j = 0u32;
+        for p in (0..self.bits).rev() {
+            let g = self.digit(word, p);
+            let b = if self.code == CodeKind::Reflected && j % 2 == 1 {
+                n - 1 - g
+            } else {
+                g
+            };
+            j = j * n + b;
+        }
+        j
+    }
+
     /// The cell index of a code word.
     #[inline]
     pub fn decode(&self, word: u32) -> u32 {
+        if self.levels != 2 {
+            return self.decode_nary(word);
+        }
         match self.code {
             CodeKind::Reflected => {
                 let mut j = word;
@@ -497,9 +648,19 @@ impl GrayCodeGroup {
         j.clamp(0.0, (self.cells() - 1) as f64) as u32
     }
 
-    /// Pattern value (0 or 1) of image `k` at coordinate `c` along the axis.
+    /// Pattern value of image `k` at coordinate `c` along the axis: 0 or 1 for a binary code,
+    /// `d/(levels − 1)` for digit `d` of an N-ary code.
     pub fn value(&self, k: usize, c: f64) -> f64 {
         let (p, inv) = self.image_bit(k);
+        if self.levels != 2 {
+            let top = (self.levels - 1) as f64;
+            let d = self.digit(self.encode(self.cell_of(c)), p) as f64;
+            return if self.polarity == Polarity::WhiteIsZero {
+                (top - d) / top
+            } else {
+                d / top
+            };
+        }
         let bit = (self.encode(self.cell_of(c)) >> p) & 1 == 1;
         let white = bit ^ (self.polarity == Polarity::WhiteIsZero) ^ inv;
         if white {
@@ -516,6 +677,34 @@ impl GrayCodeGroup {
                 "gray_code bits is {}, expected 1 to 24",
                 self.bits
             )));
+        }
+        if !(2..=8).contains(&self.levels) {
+            return Err(CoreError::Pattern(format!(
+                "gray_code levels is {}, expected 2 (binary) to 8 (an N-ary grey-level code)",
+                self.levels
+            )));
+        }
+        if self.levels > 2 {
+            let cells = (self.levels as u64).saturating_pow(self.bits as u32);
+            if cells > MAX_CODE_CELLS {
+                return Err(CoreError::Pattern(format!(
+                    "gray_code with {} levels and {} digits names {cells} cells, expected at \
+                     most 2^24 (fewer digits)",
+                    self.levels, self.bits
+                )));
+            }
+            if self.inverse != InverseLayout::None
+                || self.threshold.is_some()
+                || self.threshold_from == ThresholdSource::PhaseMean
+            {
+                return Err(CoreError::Pattern(format!(
+                    "gray_code with {} levels (an N-ary code) reads each digit against the \
+                     pixel's black and white levels: expected no inverse images, no fixed \
+                     threshold, and threshold_from \"references\" (white and black groups) or \
+                     \"phase_envelope\"",
+                    self.levels
+                )));
+            }
         }
         if !(self.cell_width.is_finite() && self.cell_width >= 1.0 && self.cell_width <= 1e6) {
             return Err(CoreError::Pattern(format!(
@@ -630,9 +819,15 @@ pub struct AxisPlan<'a> {
 /// The whole sequence of projector images per 3D frame, in capture order.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PatternSet {
+    /// Projector columns (native addressing).
     pub projector_width: usize,
+    /// Projector rows (native addressing: a diamond array's half rows).
     pub projector_height: usize,
     pub groups: Vec<PatternGroup>,
+    /// The projector's native pixel layout; the groups' coordinates are native (see
+    /// [`PixelGeometry`]). Default square.
+    #[serde(default, skip_serializing_if = "PixelGeometry::is_square")]
+    pub projector_pixels: PixelGeometry,
 }
 
 impl PatternSet {
@@ -651,7 +846,53 @@ impl PatternSet {
                 PatternGroup::PhaseShift(PhaseShiftGroup::new(axis, t1, 3)),
                 PatternGroup::PhaseShift(PhaseShiftGroup::new(axis, t2, 3)),
             ],
+            projector_pixels: PixelGeometry::Square,
         }
+    }
+
+    /// The square-frame size of the projector ([`PixelGeometry::square_size`]): what a
+    /// calibration of this projector names.
+    pub fn square_size(&self) -> (usize, usize) {
+        self.projector_pixels
+            .square_size(self.projector_width, self.projector_height)
+    }
+
+    /// A set of phase-shift groups (and references) on a diamond-pixel projector as the
+    /// equivalent set in the square frame: along `y` the period halves, along `x` the phase
+    /// offset takes the ¼-column mean row offset (`2π(x_s − ¼)/T = 2πx_s/T − π/(2T)`). The
+    /// set itself for square pixels; an error for a set with a Gray code (decode natively and
+    /// map the coordinates with [`PixelGeometry::to_square`] instead).
+    pub fn in_square_frame(&self) -> Result<PatternSet, CoreError> {
+        if self.projector_pixels.is_square() {
+            return Ok(self.clone());
+        }
+        let (w, h) = self.square_size();
+        let mut groups = Vec::with_capacity(self.groups.len());
+        for g in &self.groups {
+            groups.push(match g {
+                PatternGroup::PhaseShift(p) => {
+                    let (scale, shift) = self.projector_pixels.to_square(p.axis);
+                    let mut q = p.clone();
+                    q.period = p.period * scale;
+                    q.phase_offset = p.phase_offset - 2.0 * PI * shift / q.period;
+                    PatternGroup::PhaseShift(q)
+                }
+                PatternGroup::GrayCode(_) => {
+                    return Err(CoreError::Pattern(
+                        "a Gray code on a diamond-pixel projector has no square-frame \
+                         equivalent set (its coordinates are mapped after decoding)"
+                            .into(),
+                    ))
+                }
+                other => other.clone(),
+            });
+        }
+        Ok(PatternSet {
+            projector_width: w,
+            projector_height: h,
+            groups,
+            projector_pixels: PixelGeometry::Square,
+        })
     }
 
     /// Total number of images.
@@ -678,6 +919,15 @@ impl PatternSet {
     /// code), which is unwrapped with the calibration's geometric constraint instead.
     pub fn validate(&self) -> Result<(), CoreError> {
         crate::plane::check_size(self.projector_width, self.projector_height)?;
+        if self.projector_pixels == PixelGeometry::Diamond
+            && !self.projector_height.is_multiple_of(2)
+        {
+            return Err(CoreError::Pattern(format!(
+                "projector_pixels is \"diamond\" but projector_height is {}: expected an even \
+                 number of native (half) rows, e.g. 1140 for the 912 × 570 square frame",
+                self.projector_height
+            )));
+        }
         if self.groups.is_empty() {
             return Err(CoreError::Pattern("no pattern groups".into()));
         }
@@ -833,7 +1083,9 @@ impl PatternSet {
                     c.cells(),
                     c.cell_width,
                     c.coverage(),
-                    ((extent as f64 / c.cell_width).log2().ceil()).max(1.0)
+                    ((extent as f64 / c.cell_width).ln() / (c.levels.max(2) as f64).ln())
+                        .ceil()
+                        .max(1.0)
                 )));
             }
             match phases.first() {
@@ -959,6 +1211,7 @@ mod tests {
         let s = PatternSet {
             projector_width: 1140,
             projector_height: 912,
+            projector_pixels: Default::default(),
             groups: vec![],
         };
         assert!(s.validate().is_err());

@@ -12,6 +12,14 @@
 //! calibration ([`axis_sensitivity`]): the one whose projector coordinate moves more per
 //! millimetre of depth (so a pixel of coordinate error moves the point least). A rig whose
 //! baseline is vertical triangulates with `y`. `SensorConfig::axis` forces one.
+//!
+//! **Diamond-pixel projectors.** For a set with `projector_pixels: diamond` the decoder works
+//! in native columns and half rows; each decoded coordinate is mapped into the calibration's
+//! square frame (`x_s = u + ¼`, `y_s = v/2`, `fringecast_core::PixelGeometry::to_square`)
+//! before triangulation, and the axis choice compares the sensitivities per native pixel. A
+//! mismatch that survives the size checks (a calibration edited to the native grid) puts most
+//! depths outside the calibrated range: they are masked, counted (`out_of_range`) and, above
+//! 30 % of the decoded pixels, warned about, naming the pixel geometry.
 
 use std::f64::consts::PI;
 
@@ -46,6 +54,9 @@ pub struct AbsoluteReconstructor {
     sensitivity: [f64; 2],
     /// Depths kept (mm), from the calibration's depth range.
     z_keep: Option<(f32, f32)>,
+    /// `(scale, shift)` from the decoded (native) coordinate to the calibration's square frame
+    /// (`(1, 0)` for square pixels; see `fringecast_core::PixelGeometry`).
+    to_square: (f32, f32),
     warnings: Vec<ManifestWarning>,
 }
 
@@ -122,6 +133,9 @@ impl AbsoluteReconstructor {
             if !axes.contains(&a) {
                 sensitivity[k] = 0.0;
             }
+            // per native pixel (the decoder's unit): a diamond array's half rows move twice as
+            // far per mm as the square frame's rows
+            sensitivity[k] /= patterns.projector_pixels.to_square(a).0;
         }
         let axis = match cfg.axis {
             Some(a) if axes.contains(&a) => a,
@@ -167,7 +181,10 @@ impl AbsoluteReconstructor {
         };
         let maps = TriangulationMaps::new(calib, axis)?;
         let n = width * height;
+        let to_square = patterns.projector_pixels.to_square(axis);
+        let period = period * to_square.0;
         Ok(Self {
+            to_square: (to_square.0 as f32, to_square.1 as f32),
             width,
             height,
             cfa,
@@ -205,7 +222,8 @@ impl AbsoluteReconstructor {
         self.axis
     }
 
-    /// The period behind `Frame3d::phase` (projector pixels).
+    /// The period behind `Frame3d::phase` (projector pixels of the calibration's square
+    /// frame: for a diamond-pixel projector along `y`, half the native period).
     pub fn period(&self) -> f64 {
         self.period
     }
@@ -252,12 +270,13 @@ impl AbsoluteReconstructor {
             std::mem::swap(&mut self.mask, &mut self.mask_tmp);
         }
         let k = (2.0 * PI / self.period) as f32;
+        let (a, b) = self.to_square;
         let mut decoded = 0;
         #[allow(clippy::needless_range_loop)] // three arrays read at i, one written
         for i in 0..n {
             out.phase[i] = if self.mask[i] == 1 {
                 decoded += 1;
-                coord[i] * k
+                (a * coord[i] + b) * k
             } else {
                 f32::NAN
             };

@@ -432,6 +432,7 @@ mod tests {
                 z_min: 600.0,
                 z_max: 900.0,
             }),
+            projector_pixels: fringecast_core::PixelGeometry::Square,
         }
     }
 

@@ -239,15 +239,40 @@ pub(crate) fn check_sizes(
             actual: format!("{}×{}", calib.camera.width, calib.camera.height),
         });
     }
-    if (calib.projector.width, calib.projector.height)
-        != (patterns.projector_width, patterns.projector_height)
-    {
+    if !calib.projector_pixels.is_square() && patterns.projector_pixels.is_square() {
+        return Err(GeometryError::Mismatch {
+            what: "projector pixel geometry",
+            expected: format!(
+                "\"projector_pixels\": \"{}\" in the manifest's patterns, as in the calibration \
+                 (a diamond-pixel DMD: the patterns are in native columns × half rows, the \
+                 calibration in its square frame)",
+                calib.projector_pixels.name()
+            ),
+            actual: "square (the manifest's default)".into(),
+        });
+    }
+    let square = patterns.square_size();
+    if (calib.projector.width, calib.projector.height) != square {
+        let (pw, ph) = (patterns.projector_width, patterns.projector_height);
+        let hint = if patterns.projector_pixels.is_square()
+            && pw == calib.projector.width
+            && ph == 2 * calib.projector.height
+        {
+            " — a diamond-pixel projector (LightCrafter class) whose calibration is in its square \
+             frame? Then give the manifest's patterns \"projector_pixels\": \"diamond\""
+        } else {
+            ""
+        };
         return Err(GeometryError::Mismatch {
             what: "calibration projector size",
-            expected: format!(
-                "{}×{} (the pattern set)",
-                patterns.projector_width, patterns.projector_height
-            ),
+            expected: if patterns.projector_pixels.is_square() {
+                format!("{pw}×{ph} (the pattern set){hint}")
+            } else {
+                format!(
+                    "{}×{} (the square frame of the pattern set's {pw}×{ph} diamond array)",
+                    square.0, square.1
+                )
+            },
             actual: format!("{}×{}", calib.projector.width, calib.projector.height),
         });
     }
@@ -268,6 +293,12 @@ impl Reconstructor {
         calib.validate()?;
         patterns.validate().map_err(GeometryError::Calibration)?;
         check_sizes(calib, patterns, width, height)?;
+        // a diamond-pixel projector: the same fringes described in the calibration's square
+        // frame (periods along y halve, x phases take the mean row offset)
+        let square = patterns
+            .in_square_frame()
+            .map_err(GeometryError::Calibration)?;
+        let patterns = &square;
         let (axis, (ho, hg), (lo, lg)) = find_two_frequency(patterns)?;
         let z_min =
             cfg.z_min

@@ -91,6 +91,7 @@ fn gray_code_plus_phase_shift_reconstructs_within_the_bound() {
     let set = PatternSet {
         projector_width: 1140,
         projector_height: 912,
+        projector_pixels: Default::default(),
         groups: vec![
             PatternGroup::GrayCode(GrayCodeGroup::new(FringeAxis::X, 5, 36.0)),
             ps(36.0),
@@ -106,6 +107,7 @@ fn three_frequency_reconstructs_within_the_bound() {
     let set = PatternSet {
         projector_width: 1140,
         projector_height: 912,
+        projector_pixels: Default::default(),
         groups: vec![ps(1200.0), ps(150.0), ps(36.0)],
     };
     check("three-frequency T = 1200, 150, 36", &set);
@@ -218,6 +220,7 @@ fn with_refs(mut groups: Vec<PatternGroup>) -> PatternSet {
     PatternSet {
         projector_width: 1140,
         projector_height: 912,
+        projector_pixels: Default::default(),
         groups,
     }
 }
@@ -252,6 +255,7 @@ fn gray_thresholds_from_the_phase_reconstruct_within_the_bound() {
         let set = PatternSet {
             projector_width: 1140,
             projector_height: 912,
+            projector_pixels: Default::default(),
             groups: vec![
                 PatternGroup::GrayCode(GrayCodeGroup {
                     inverse: fringecast_core::InverseLayout::None,
@@ -276,6 +280,7 @@ fn heterodyne_and_number_theoretic_reconstruct_within_the_bound() {
     let het = PatternSet {
         projector_width: 1140,
         projector_height: 912,
+        projector_pixels: Default::default(),
         groups: vec![ps(1140.0 / 32.0), ps(1140.0 / 28.0), ps(1140.0 / 25.0)],
     };
     check("three-frequency heterodyne (counts 32, 28, 25)", &het);
@@ -284,6 +289,7 @@ fn heterodyne_and_number_theoretic_reconstruct_within_the_bound() {
     let nt = PatternSet {
         projector_width: 1140,
         projector_height: 912,
+        projector_pixels: Default::default(),
         groups: vec![
             PatternGroup::PhaseShift(g),
             ps(1140.0 / 27.0),
@@ -402,6 +408,7 @@ fn a_vertical_baseline_rig_triangulates_with_y() {
     let set = PatternSet {
         projector_width: 1140,
         projector_height: 912,
+        projector_pixels: Default::default(),
         groups: vec![
             PatternGroup::GrayCode(gc(5, 36.0)),
             ps(36.0),
@@ -501,4 +508,357 @@ fn phase_error_compensation_removes_the_gamma_ripple() {
             );
         }
     }
+}
+
+// ---- issue 20, round two: N-ary codes, diamond pixels, calibrated phase tables, defaults ----
+
+/// N-ary (multi-level) Gray codes on the virtual rig: 3 levels with cell = period, 4 levels
+/// with cell = T/2 (complementary-like), and 3 levels read against `I′ ± I″` (no references).
+#[test]
+fn nary_gray_codes_reconstruct_within_the_bound() {
+    let nary = |levels, digits, cell| GrayCodeGroup::nary(FringeAxis::X, levels, digits, cell);
+    check_on(
+        "3-level Gray code (4 digits of 36 px) + 3-step T = 36",
+        &default_rig(),
+        &with_refs(vec![PatternGroup::GrayCode(nary(3, 4, 36.0)), ps(36.0)]),
+        RenderOptions::default(),
+    );
+    check_on(
+        "4-level Gray code (3 digits of 18 px) + 3-step T = 36",
+        &default_rig(),
+        &with_refs(vec![PatternGroup::GrayCode(nary(4, 3, 18.0)), ps(36.0)]),
+        RenderOptions::default(),
+    );
+    let envelope = PatternSet {
+        projector_width: 1140,
+        projector_height: 912,
+        projector_pixels: Default::default(),
+        groups: vec![
+            PatternGroup::GrayCode(GrayCodeGroup {
+                threshold_from: ThresholdSource::PhaseEnvelope,
+                ..nary(3, 4, 36.0)
+            }),
+            ps(36.0),
+        ],
+    };
+    check_on(
+        "3-level Gray code thresholded by I′ ± I″",
+        &default_rig(),
+        &envelope,
+        RenderOptions::default(),
+    );
+}
+
+/// A 912 × 1140 diamond-pixel projector (LightCrafter 4500 class) with both axes coded in its
+/// native addressing.
+fn diamond_set(pixels: fringecast_core::PixelGeometry) -> PatternSet {
+    PatternSet {
+        projector_width: 912,
+        projector_height: 1140,
+        projector_pixels: pixels,
+        groups: vec![
+            PatternGroup::GrayCode(gc(5, 36.0)),
+            ps(36.0),
+            PatternGroup::GrayCode(GrayCodeGroup::new(FringeAxis::Y, 5, 36.0)),
+            PatternGroup::PhaseShift(PhaseShiftGroup::new(FringeAxis::Y, 36.0, 3)),
+            PatternGroup::White,
+            PatternGroup::Black,
+        ],
+    }
+}
+
+/// Described as diamond, a diamond-pixel projector reconstructs within the bounds, on a
+/// horizontal baseline (x) and a vertical one (y: the half rows), and with the paper's
+/// two-frequency set.
+#[test]
+fn a_diamond_pixel_projector_reconstructs_within_the_bound_when_described() {
+    use fringecast_core::PixelGeometry;
+    use fringecast_sim::diamond_rig;
+    // the default projector's focal length per column (2100 px), so that a projector pixel of
+    // coordinate noise is as many millimetres as on the default rig and the foundation's
+    // bounds apply unchanged (`diamond_rig`'s 1680 px gives 1.25× the mm per pixel: RMS
+    // 0.101 mm on the sphere, and low-amplitude limb pixels above 1 mm at 2·10⁻⁴)
+    let rig_for = |vertical| {
+        let mut r = diamond_rig(vertical);
+        r.projector.fx = 2100.0;
+        r.projector.fy = 2100.0;
+        r
+    };
+    for (vertical, want) in [(false, FringeAxis::X), (true, FringeAxis::Y)] {
+        let rig = rig_for(vertical);
+        let set = diamond_set(PixelGeometry::Diamond);
+        for scene in [SceneKind::Sphere, SceneKind::Steps] {
+            let ((rms, gross, compared, coverage), axis, st) = run_on(
+                &rig,
+                &set,
+                scene,
+                RenderOptions::default(),
+                SensorConfig::default(),
+            );
+            eprintln!(
+                "diamond, vertical baseline {vertical}, {}: RMS {rms:.4} mm, gross {gross} of \
+                 {compared}, coverage {:.2} %, axis {axis:?}, {st:?}",
+                scene.name(),
+                100.0 * coverage
+            );
+            assert_eq!(axis, want);
+            assert!(rms < 0.15, "RMS {rms} mm above the foundation's bound");
+            assert!(
+                (gross as f64) < 1e-4 * compared as f64,
+                "{gross} gross errors"
+            );
+            assert!(coverage >= 0.97, "coverage {coverage}");
+            assert_eq!(st.out_of_range, 0, "{st:?}");
+        }
+    }
+    // the paper's two-frequency set along the 912 columns (geometric unwrapping)
+    let mut paper = PatternSet::two_frequency(912, 1140, FringeAxis::X, 36.0, 380.0);
+    paper.projector_pixels = PixelGeometry::Diamond;
+    let ((rms, gross, compared, coverage), _, _) = run_on(
+        &rig_for(false),
+        &paper,
+        SceneKind::Sphere,
+        RenderOptions::default(),
+        SensorConfig::default(),
+    );
+    eprintln!(
+        "diamond, two-frequency 36/380: RMS {rms:.4} mm, gross {gross} of {compared}, coverage \
+         {:.2} %",
+        100.0 * coverage
+    );
+    assert!(rms < 0.15 && (gross as f64) < 1e-4 * compared as f64 && coverage >= 0.97);
+}
+
+/// The same diamond capture described as square: with the calibration's square frame the
+/// sizes disagree and the message names `projector_pixels`; with the calibration's size
+/// edited to the native grid (what made real captures give depths of metres) the depths fall
+/// far outside the calibrated range and are masked, counted and warned about.
+#[test]
+fn a_diamond_pixel_projector_described_as_square_is_flagged() {
+    use fringecast_core::PixelGeometry;
+    use fringecast_sim::diamond_rig;
+    let rig = diamond_rig(true);
+    let shown = diamond_set(PixelGeometry::Diamond);
+    let square = diamond_set(PixelGeometry::Square);
+    let e = Sensor::new(&rig, &square, 640, 480, None, SensorConfig::default()).unwrap_err();
+    eprintln!("{e}");
+    assert!(e.to_string().contains("projector_pixels"), "{e}");
+    let mut plain = rig.clone();
+    plain.projector_pixels = PixelGeometry::Square;
+    let e = Sensor::new(&plain, &square, 640, 480, None, SensorConfig::default()).unwrap_err();
+    assert!(
+        e.to_string().contains("diamond"),
+        "the size hint names it: {e}"
+    );
+    // the native grid written into the calibration, intrinsics left in the square frame
+    let mut native = plain.clone();
+    native.projector.height = 1140;
+    let (w, h) = (640, 480);
+    let r = Renderer::new(&rig, &shown, RenderOptions::default()).unwrap();
+    let f = r.render(&SceneKind::Sphere.build(0.0), 0);
+    let imgs: Vec<&[u8]> = f.images.iter().map(|p| p.as_slice()).collect();
+    let mut sensor = Sensor::new(&native, &square, w, h, None, SensorConfig::default()).unwrap();
+    let mut out = Frame3d::new(w, h);
+    let st = sensor.process(&imgs, &mut out).unwrap();
+    let warnings: Vec<String> = sensor.warnings().iter().map(|w| w.to_string()).collect();
+    eprintln!("described as square: {st:?}\n{warnings:?}");
+    assert!(st.out_of_range * 10 > st.decoded * 3, "{st:?}");
+    assert!(
+        warnings
+            .iter()
+            .any(|w| w.contains("pixel geometry") && w.contains("diamond")),
+        "{warnings:?}"
+    );
+    // whatever stays valid is counted as such, and nothing far outside the range is reported
+    assert_eq!(st.valid, out.valid_count());
+    let d = native.depth_range.unwrap();
+    for p in out.xyz.chunks_exact(3).filter(|p| p[2].is_finite()) {
+        assert!(
+            (p[2] as f64) > d.z_min - 0.05 * (d.z_max - d.z_min)
+                && (p[2] as f64) < d.z_max + 0.05 * (d.z_max - d.z_min),
+            "{p:?} reported valid outside the calibrated range"
+        );
+    }
+}
+
+/// A calibrated phase table: built once from a flat board with projector gamma 2.2 (the
+/// decoder's self-calibrated table of that frame), written in the text form of
+/// docs/phase-lut.md and read back, then applied to the sphere (gamma 2.2, and defocused
+/// square-wave fringes with their own board table).
+#[test]
+fn a_calibrated_phase_table_from_a_flat_board_removes_the_ripple() {
+    use fringecast_phase::compensate::{Compensation, PhaseLut};
+    use fringecast_phase::correspondence::{Correspondence, DecodeConfig, Decoder};
+    use fringecast_sim::scene::{Frame, Plane, Scene};
+    use std::sync::Arc;
+    let set = with_refs(vec![PatternGroup::GrayCode(gc(5, 36.0)), ps(36.0)]);
+    let board = Scene {
+        surfaces: vec![Box::new(Plane {
+            frame: Frame::new([0.0, 0.0, 760.0], [0.12, -0.08, 0.0]),
+            half_size: None,
+            albedo: Arc::new(|_, _| [0.8, 0.8, 0.8]),
+        })],
+    };
+    let (noise_rms, ..) = run_on(
+        &default_rig(),
+        &set,
+        SceneKind::Sphere,
+        RenderOptions::default(),
+        SensorConfig::default(),
+    )
+    .0;
+    for (what, opts) in [
+        (
+            "gamma 2.2",
+            RenderOptions {
+                gamma: 2.2,
+                ..RenderOptions::default()
+            },
+        ),
+        (
+            "square fringes, blur 2 px",
+            RenderOptions {
+                square_fringes: true,
+                blur: 2.0,
+                ..RenderOptions::default()
+            },
+        ),
+    ] {
+        // the board capture → the table (a different noise seed from the sphere's)
+        let rig = default_rig();
+        let r = Renderer::new(
+            &rig,
+            &set,
+            RenderOptions {
+                seed: 7,
+                ..opts.clone()
+            },
+        )
+        .unwrap();
+        let f = r.render(&board, 0);
+        let imgs: Vec<&[u8]> = f.images.iter().map(|p| p.as_slice()).collect();
+        let mut d = Decoder::new(
+            &set,
+            640,
+            480,
+            DecodeConfig {
+                compensation: Compensation::SelfCalibrated,
+                ..DecodeConfig::default()
+            },
+        )
+        .unwrap();
+        let mut c = Correspondence::default();
+        d.decode(&imgs, &mut c).unwrap();
+        let lut = c.phase_luts[0]
+            .clone()
+            .expect("the board spans many fringes");
+        let text = lut.to_text();
+        let lut = PhaseLut::parse(&text).unwrap();
+        let rms = |c: Compensation| {
+            run_on(
+                &rig,
+                &set,
+                SceneKind::Sphere,
+                opts.clone(),
+                SensorConfig {
+                    compensation: c,
+                    ..SensorConfig::default()
+                },
+            )
+            .0
+             .0
+        };
+        let before = rms(Compensation::None);
+        let selfc = rms(Compensation::SelfCalibrated);
+        let after = rms(Compensation::Lut(lut.clone()));
+        eprintln!(
+            "{what}: sphere RMS {before:.4} mm uncompensated, {selfc:.4} mm self-calibrated, \
+             {after:.4} mm with the board's table ({} bins, largest correction {:.4} rad, {} \
+             bytes of text); noise alone {noise_rms:.4} mm",
+            lut.table().len() - 1,
+            lut.max_correction(),
+            text.len()
+        );
+        assert!(
+            after - noise_rms <= (before - noise_rms) / 4.0,
+            "{what}: {before} → {after} (noise {noise_rms})"
+        );
+    }
+}
+
+/// The sensing defaults on a dim surface: fringe amplitude about 14 DN (a real sphere's dim
+/// top is 12.5 DN). The old 15 DN limit dropped most of it; the 8 DN default keeps it, and
+/// with noise of σ = 2 DN no pixel the projector does not light becomes a point.
+#[test]
+fn the_sensing_defaults_keep_a_dim_surface_without_admitting_noise() {
+    use fringecast_phase::Thresholds;
+    let set = with_refs(vec![PatternGroup::GrayCode(gc(5, 36.0)), ps(36.0)]);
+    let rig = default_rig();
+    let dim = RenderOptions {
+        gain: 36.0,
+        noise: 2.0,
+        ..RenderOptions::default()
+    };
+    let old = Thresholds {
+        min_amplitude: 15.0,
+        ..Thresholds::SENSING
+    };
+    let (w, h) = (640, 480);
+    let r = Renderer::new(&rig, &set, dim).unwrap();
+    let mut results = Vec::new();
+    for (name, t) in [("old 15 DN", old), ("default", Thresholds::SENSING)] {
+        let mut kept = [0usize; 2];
+        let mut lit = [0usize; 2];
+        let mut unlit_points = 0;
+        let mut far = 0;
+        for (k, scene) in [SceneKind::Sphere, SceneKind::Steps]
+            .into_iter()
+            .enumerate()
+        {
+            let f = r.render(&scene.build(0.0), 0);
+            let imgs: Vec<&[u8]> = f.images.iter().map(|p| p.as_slice()).collect();
+            let mut sensor =
+                Sensor::new(&rig, &set, w, h, None, SensorConfig::for_capture(t, 8)).unwrap();
+            let mut out = Frame3d::new(w, h);
+            sensor.process(&imgs, &mut out).unwrap();
+            for i in 0..w * h {
+                let p = &out.xyz[3 * i..3 * i + 3];
+                if f.lit[i] != 255 {
+                    unlit_points += usize::from(p[2].is_finite());
+                    continue;
+                }
+                lit[k] += 1;
+                if p[2].is_finite() {
+                    kept[k] += 1;
+                    let e: f32 = (0..3)
+                        .map(|j| (p[j] - f.truth_xyz[3 * i + j]).powi(2))
+                        .sum::<f32>()
+                        .sqrt();
+                    far += usize::from(e > 10.0);
+                }
+            }
+        }
+        let share = [
+            kept[0] as f64 / lit[0] as f64,
+            kept[1] as f64 / lit[1] as f64,
+        ];
+        eprintln!(
+            "dim surface (I'' ≈ 14 DN, σ = 2 DN), {name} thresholds: kept {:.1} % (sphere), \
+             {:.1} % (steps) of the lit pixels; {unlit_points} points on unlit pixels; {far} \
+             points more than 10 mm off",
+            100.0 * share[0],
+            100.0 * share[1]
+        );
+        assert_eq!(unlit_points, 0, "{name}: noise became points");
+        assert_eq!(far, 0, "{name}: whole-period errors");
+        results.push(share);
+    }
+    assert!(results[0][0] < 0.5, "the old limit dropped the dim surface");
+    // (the sphere's grazing rim, cos θ < 0.55, stays below 8 DN: 85 % of its lit pixels
+    // remain)
+    assert!(
+        results[1][0] > 0.8 && results[1][1] > 0.9,
+        "the default keeps it: {:?}",
+        results[1]
+    );
 }

@@ -90,6 +90,12 @@ pub struct CaptureManifest {
     pub images_per_frame: Option<usize>,
     #[serde(default)]
     pub source: serde_json::Value,
+    /// Phase-error compensation of the finest phase-shift group (`reconstruct`,
+    /// `decode-correspondence`; `--phase-correction` overrides it): `"none"`, `"self"` (a
+    /// table from each frame's own phase) or the path of a calibrated phase table
+    /// (docs/phase-lut.md), relative to the capture folder.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub phase_correction: Option<String>,
 }
 
 /// Substitute `{name}` / `{name:0N}` in a template.
@@ -167,11 +173,21 @@ impl CaptureManifest {
             images: None,
             images_per_frame: None,
             source: serde_json::Value::Null,
+            phase_correction: None,
         }
     }
 
     /// Check every field; the message says what was expected.
     pub fn validate(&self) -> Result<(), String> {
+        if let Some(p) = &self.phase_correction {
+            if p.is_empty() || p.len() > 4096 || p.contains('\0') {
+                return Err(format!(
+                    "phase_correction is {:?}, expected \"none\", \"self\" or the path of a \
+                     phase table (1 to 4096 bytes, no NUL)",
+                    p.chars().take(80).collect::<String>()
+                ));
+            }
+        }
         if self.format != CAPTURE_FORMAT {
             return Err(format!(
                 "format is {:?}, expected {CAPTURE_FORMAT:?}",

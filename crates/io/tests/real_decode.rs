@@ -91,3 +91,82 @@ fn kamino410_decodes_without_warnings_and_a_wrong_offset_is_named() {
         other => panic!("a wrong offset was not named: {other:?}"),
     }
 }
+
+/// The sensing defaults on the real capture: the 8 DN amplitude limit (it was 15) keeps more
+/// of the real surface, and what it adds is as smooth as the rest (it admits no noise). The
+/// roughness measure: decoded pixels whose `x` differs from the median of its 3×3 decoded
+/// neighbours by more than 2 projector pixels.
+#[test]
+fn kamino410_sensing_defaults_keep_more_surface_without_noise() {
+    use fringecast_phase::Thresholds;
+    let Some(dir) = data_dir() else {
+        eprintln!("SKIPPED: shared/data/real/kamino410-object1 is absent");
+        return;
+    };
+    let manifest = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../cli/tests/data/kamino410-object1.capture.json");
+    let cap = CaptureFolder::open_with(&dir, &manifest).unwrap();
+    let m = cap.manifest.clone();
+    let mut bufs = cap.frame_buffers();
+    cap.read_frame(0, &mut bufs).unwrap();
+    let FrameSlices::U8(imgs) = bufs.as_slices() else {
+        panic!("8-bit capture expected")
+    };
+    let (w, h) = (m.width, m.height);
+    let old = Thresholds {
+        min_amplitude: 15.0,
+        ..Thresholds::SENSING
+    };
+    let mut rows = Vec::new();
+    for (name, t) in [
+        ("old sensing (15 DN, 0.15)", old),
+        ("sensing default", Thresholds::SENSING),
+        ("correspondence (5 DN, 0.05)", Thresholds::CORRESPONDENCE),
+    ] {
+        let cfg = DecodeConfig {
+            manifest_check: ManifestCheck::Warn,
+            ..DecodeConfig::with_thresholds(t, 8)
+        };
+        let mut d = Decoder::new(&m.patterns, w, h, cfg).unwrap();
+        let mut out = Correspondence::default();
+        d.decode(&imgs, &mut out).unwrap();
+        let x = out.x.as_ref().unwrap();
+        let (mut decoded, mut rough) = (0usize, 0usize);
+        let mut nb = Vec::with_capacity(9);
+        for v in 1..h - 1 {
+            for u in 1..w - 1 {
+                let i = v * w + u;
+                if !x[i].is_finite() {
+                    continue;
+                }
+                decoded += 1;
+                nb.clear();
+                for dv in [-1isize, 0, 1] {
+                    for du in [-1isize, 0, 1] {
+                        let j = (i as isize + dv * w as isize + du) as usize;
+                        if x[j].is_finite() {
+                            nb.push(x[j]);
+                        }
+                    }
+                }
+                nb.sort_by(f32::total_cmp);
+                rough += usize::from((x[i] - nb[nb.len() / 2]).abs() > 2.0);
+            }
+        }
+        let r = rough as f64 / decoded as f64;
+        eprintln!(
+            "{name}: {decoded} pixels decoded along x ({:.2} % of the image), {:.4} % rough",
+            100.0 * decoded as f64 / (w * h) as f64,
+            100.0 * r
+        );
+        rows.push((decoded, r));
+    }
+    let (old, new, corr) = (rows[0], rows[1], rows[2]);
+    assert!(
+        new.0 > old.0,
+        "the default keeps more of the surface: {rows:?}"
+    );
+    // what it adds is not noise: no rougher than the old limit's result (to 0.05 points)
+    assert!(new.1 <= old.1 + 5e-4, "{rows:?}");
+    assert!(new.0 <= corr.0, "{rows:?}");
+}

@@ -300,6 +300,10 @@ pub struct Correspondence {
     /// Disagreements between the capture and its manifest found in this frame (with
     /// [`ManifestCheck::Warn`], or [`ManifestCheck::Auto`] below its failure share).
     pub warnings: Vec<ManifestWarning>,
+    /// Per axis (`[x, y]`), the phase-error table applied to the finest group in this frame
+    /// (with [`Compensation::SelfCalibrated`]: the table built from this frame's phase — from a
+    /// flat board, the calibrated table to reuse with [`Compensation::Lut`]).
+    pub phase_luts: [Option<PhaseLut>; 2],
 }
 
 /// The decoder for one pattern set and image size.
@@ -528,6 +532,7 @@ impl Decoder {
         let mut coords = [out.x.take(), out.y.take()];
         let mut amps = std::mem::take(&mut out.amplitude);
         out.stats = [None, None];
+        out.phase_luts = [None, None];
         out.warnings.clear();
         out.texture.clear();
         out.texture.resize(n, 0.0);
@@ -564,6 +569,11 @@ impl Decoder {
                 };
                 if let Some(t) = lut {
                     t.apply(&mut l.phase);
+                    let slot = match ax.axis {
+                        FringeAxis::X => 0,
+                        FringeAxis::Y => 1,
+                    };
+                    out.phase_luts[slot] = Some(t);
                 }
             }
             if self.white.is_none() {
@@ -777,8 +787,8 @@ fn judge(
             return Some(warn(
                 e.jumps as f32 / transitions as f32,
                 transitions,
-                "the gray_code `bit_order`, `code` (reflected or binary), `polarity` or \
-                 `inverse` layout",
+                "the gray_code `bit_order`, `code` (reflected or binary), `levels`, `polarity` \
+                 or `inverse` layout",
                 format!(
                     "code transitions: neighbouring pixels decode to cells that are not \
                      neighbours ({name} gray_code)"
@@ -880,12 +890,14 @@ fn first_pixel<T: Sample>(
         }
     }
     let mut threshold = 0.0;
+    let mut span = 0.0;
     if let Some((wh, bl)) = refs {
         let (wv, bv) = (wh[i].to_f32(), bl[i].to_f32());
         if wv - bv < cfg.min_contrast {
             return (f32::NAN, -1, LOW_CONTRAST);
         }
         threshold = 0.5 * (wv + bv);
+        span = wv - bv;
     }
     let mut abs;
     match (&ax.code, ax.method) {
@@ -903,9 +915,10 @@ fn first_pixel<T: Sample>(
                     return (f32::NAN, -1, LOW_CONTRAST);
                 }
                 threshold = l.mean[i];
+                span = 2.0 * l.amplitude[i];
             }
             let thr = table.group.threshold.map(|t| t as f32).unwrap_or(threshold);
-            let r = table.read(|k| code_images[k][i].to_f32(), thr);
+            let r = table.read(|k| code_images[k][i].to_f32(), thr, span);
             let (j, reliability) = table.cell(&r);
             if reliability < cfg.min_code_contrast {
                 return (f32::NAN, -1, UNRELIABLE);
@@ -1359,6 +1372,7 @@ mod tests {
         let set = PatternSet {
             projector_width: 1920,
             projector_height: 1080,
+            projector_pixels: Default::default(),
             groups: vec![
                 ps(FringeAxis::X, 200.0 / 3.0, 3),
                 ps(FringeAxis::X, 100.0, 3),
@@ -1378,6 +1392,7 @@ mod tests {
         let set = PatternSet {
             projector_width: 1920,
             projector_height: 1080,
+            projector_pixels: Default::default(),
             groups: vec![
                 PatternGroup::GrayCode(GrayCodeGroup {
                     inverse: InverseLayout::None,
@@ -1396,6 +1411,7 @@ mod tests {
         let set = PatternSet {
             projector_width: 1920,
             projector_height: 1080,
+            projector_pixels: Default::default(),
             groups: vec![
                 ps(FringeAxis::X, 2000.0, 4),
                 ps(FringeAxis::X, 200.0, 4),
@@ -1410,6 +1426,7 @@ mod tests {
         let set = PatternSet {
             projector_width: 1920,
             projector_height: 1080,
+            projector_pixels: Default::default(),
             groups: vec![
                 ps(FringeAxis::X, 100.0, 3),
                 ps(FringeAxis::X, 66.0, 3),
@@ -1426,6 +1443,7 @@ mod tests {
         let set = PatternSet {
             projector_width: 1920,
             projector_height: 1080,
+            projector_pixels: Default::default(),
             groups: vec![gray(FringeAxis::X, 5, 100.0), ps(FringeAxis::X, 60.0, 3)],
         };
         let e = set.validate().unwrap_err().to_string();
@@ -1433,6 +1451,7 @@ mod tests {
         let set = PatternSet {
             projector_width: 1920,
             projector_height: 1080,
+            projector_pixels: Default::default(),
             groups: vec![gray(FringeAxis::X, 4, 100.0), ps(FringeAxis::X, 100.0, 3)],
         };
         let e = set.validate().unwrap_err().to_string();
@@ -1453,6 +1472,7 @@ mod tests {
         PatternSet {
             projector_width: PW,
             projector_height: PH,
+            projector_pixels: Default::default(),
             groups,
         }
     }
@@ -1729,6 +1749,109 @@ mod tests {
         let out = decode_as(&shifted, &base, cfg).unwrap();
         assert_eq!(out.warnings.len(), 1);
         assert!(out.warnings[0].likely.contains("offset"));
+    }
+
+    /// N-ary (multi-level) Gray codes: 3 and 4 levels, cell = period and cell = T/2, digits
+    /// read against the references or `I′ ± I″`; then each wrong description warns (or fails)
+    /// naming the field.
+    #[test]
+    fn nary_codes_decode_and_wrong_descriptions_are_named() {
+        let nary = |levels: usize, digits: usize, cell: f64| {
+            GrayCodeGroup::nary(FringeAxis::X, levels, digits, cell)
+        };
+        let cases: Vec<(&str, PatternSet)> = vec![
+            (
+                "3 levels, 4 digits, cell = T",
+                industrial(nary(3, 4, 36.0), psg(36.0, 3)),
+            ),
+            (
+                "4 levels, 3 digits, cell = T/2",
+                industrial(nary(4, 3, 18.0), psg(36.0, 4)),
+            ),
+            (
+                "3 levels, shifted (offset −T/2)",
+                industrial(
+                    GrayCodeGroup {
+                        offset: -18.0,
+                        ..nary(3, 4, 36.0)
+                    },
+                    psg(36.0, 3),
+                ),
+            ),
+            (
+                "4 levels thresholded by I′ ± I″",
+                set(vec![
+                    PatternGroup::PhaseShift(psg(36.0, 3)),
+                    PatternGroup::GrayCode(GrayCodeGroup {
+                        threshold_from: ThresholdSource::PhaseEnvelope,
+                        ..nary(4, 3, 36.0)
+                    }),
+                ]),
+            ),
+            (
+                "5 levels alone (a code without phase)",
+                set(vec![
+                    PatternGroup::GrayCode(nary(5, 4, 4.0)),
+                    PatternGroup::White,
+                    PatternGroup::Black,
+                ]),
+            ),
+        ];
+        for (name, s) in cases {
+            let out = decode_as(&s, &s, DecodeConfig::default())
+                .unwrap_or_else(|e| panic!("{name}: {e}"));
+            let (share, worst) = score_x(&out);
+            eprintln!(
+                "N-ary {name}: {:?}, decoded {share:.3}, worst {worst:.3} px",
+                out.stats[0]
+            );
+            assert!(out.warnings.is_empty(), "{name}: {:?}", out.warnings);
+            assert!(share > 0.97, "{name}: decoded {share}");
+            // a code alone gives the centre of its 4 px cell (within 2 px); with a phase, the
+            // phase's accuracy
+            let bound = if name.contains("alone") { 2.1 } else { 0.6 };
+            assert!(worst < bound, "{name}: worst error {worst} px");
+        }
+        let base = industrial(nary(3, 4, 36.0), psg(36.0, 3));
+        // a shifted N-ary code described without its offset
+        let shifted = industrial(
+            GrayCodeGroup {
+                offset: -18.0,
+                ..nary(3, 4, 36.0)
+            },
+            psg(36.0, 3),
+        );
+        let m = warn_of(&shifted, &base);
+        assert!(m.contains("`offset`") && m.contains("half a cell"), "{m}");
+        // the digits in the other order
+        let lsb = industrial(
+            GrayCodeGroup {
+                bit_order: fringecast_core::BitOrder::LsbFirst,
+                ..nary(3, 4, 36.0)
+            },
+            psg(36.0, 3),
+        );
+        let m = warn_of(&lsb, &base);
+        assert!(m.contains("`bit_order`"), "{m}");
+        // 4 levels shown, 3 described (levels misread: the cells jump)
+        let four = industrial(nary(4, 4, 36.0), psg(36.0, 3));
+        let m = warn_of(&four, &base);
+        assert!(m.contains("`levels`"), "{m}");
+        // the phase off by π
+        let pi = industrial(
+            nary(3, 4, 36.0),
+            PhaseShiftGroup {
+                phase_offset: std::f64::consts::PI,
+                ..psg(36.0, 3)
+            },
+        );
+        let m = warn_of(&pi, &base);
+        assert!(m.contains("`phase_offset`"), "{m}");
+        // the default check fails the frame for a manifest describing another capture
+        match decode_as(&shifted, &base, DecodeConfig::default()) {
+            Err(PhaseError::Manifest(m)) => assert!(m.contains("likely cause")),
+            other => panic!("expected a manifest failure, got {other:?}"),
+        }
     }
 
     /// An independent decode of the common layouts, written from the textbook formulas in

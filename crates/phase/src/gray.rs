@@ -44,17 +44,32 @@ use fringecast_core::GrayCodeGroup;
 /// Largest number of code bits.
 pub const MAX_BITS: usize = 24;
 
-/// The bits of one pixel: signed contrasts by bit position (`s[p] > 0` ⇔ bit `p` is 1).
+/// The bits (digits) of one pixel. Binary code: signed contrasts by bit position
+/// (`contrast[p] > 0` ⇔ bit `p` is 1). N-ary code: the digit read at each position and its
+/// margin (DN, ≥ 0) to the nearest decision level.
 #[derive(Clone, Copy, Debug)]
 pub struct CodeReading {
     pub contrast: [f32; MAX_BITS],
+    /// N-ary digits (unused for a binary code).
+    pub digit: [u8; MAX_BITS],
     pub bits: usize,
+    /// Levels per digit (2 for a binary code).
+    pub levels: u32,
 }
 
 impl CodeReading {
     /// The code word.
     #[inline]
     pub fn word(&self) -> u32 {
+        if self.levels != 2 {
+            let mut w = 0u32;
+            let mut weight = 1u32;
+            for p in 0..self.bits {
+                w += self.digit[p] as u32 * weight;
+                weight = weight.saturating_mul(self.levels);
+            }
+            return w;
+        }
         let mut w = 0u32;
         for p in 0..self.bits {
             if self.contrast[p] > 0.0 {
@@ -118,10 +133,44 @@ impl CodeTable {
     }
 
     /// Read the bits of one pixel: `value(k)` is image `k` of the group at the pixel and
-    /// `threshold` the decision level when the group has no inverse images.
+    /// `threshold` the decision level when the group has no inverse images. N-ary codes read
+    /// each digit from `v = (value − threshold)/span + ½` (0 at the pixel's black level, 1 at its
+    /// white level, `span` = white − black), the nearest of the levels `d/(N − 1)`; its margin is
+    /// the distance (DN) to the nearest decision level between two digits.
     #[inline]
-    pub fn read(&self, value: impl Fn(usize) -> f32, threshold: f32) -> CodeReading {
+    pub fn read(&self, value: impl Fn(usize) -> f32, threshold: f32, span: f32) -> CodeReading {
         let mut contrast = [0f32; MAX_BITS];
+        let mut digit = [0u8; MAX_BITS];
+        let levels = self.group.levels as u32;
+        if levels != 2 {
+            let top = (levels - 1) as f32;
+            for (p, &(k, _)) in self.slots.iter().enumerate() {
+                let mut x = ((value(k) - threshold) / span + 0.5) * top;
+                if self.sign < 0.0 {
+                    x = top - x;
+                }
+                if !(span > 0.0 && x.is_finite()) {
+                    // no decision possible: digit 0 with no margin (unreliable)
+                    continue;
+                }
+                let d = x.round().clamp(0.0, top);
+                let margin = if d == 0.0 {
+                    0.5 - x
+                } else if d == top {
+                    x - (top - 0.5)
+                } else {
+                    0.5 - (x - d).abs()
+                };
+                digit[p] = d as u8;
+                contrast[p] = margin.max(0.0) * span / top;
+            }
+            return CodeReading {
+                contrast,
+                digit,
+                bits: self.group.bits,
+                levels,
+            };
+        }
         for (p, &(k, inv)) in self.slots.iter().enumerate() {
             let d = match inv {
                 Some(ki) => value(k) - value(ki),
@@ -131,14 +180,26 @@ impl CodeTable {
         }
         CodeReading {
             contrast,
+            digit,
             bits: self.group.bits,
+            levels,
         }
     }
 
-    /// The bits that flip between cells `a` and `a + 1`.
+    /// The bits (digit positions) that change between cells `a` and `a + 1`.
     #[inline]
     pub fn edge_bits(&self, a: u32) -> u32 {
-        self.group.encode(a) ^ self.group.encode(a + 1)
+        let (x, y) = (self.group.encode(a), self.group.encode(a + 1));
+        if self.group.levels == 2 {
+            return x ^ y;
+        }
+        let mut m = 0u32;
+        for p in 0..self.group.bits {
+            if self.group.digit(x, p) != self.group.digit(y, p) {
+                m |= 1 << p;
+            }
+        }
+        m
     }
 
     /// Strength of the edge between cells `a` and `a + 1`; an edge outside the code (the
@@ -230,7 +291,7 @@ mod tests {
 
     fn read_at(t: &CodeTable, c: f64, blur_bit: Option<(usize, f32)>) -> CodeReading {
         let g = &t.group;
-        let mut r = t.read(|k| g.value(k, c) as f32 * 200.0, 100.0);
+        let mut r = t.read(|k| g.value(k, c) as f32 * 200.0, 100.0, 200.0);
         if let Some((p, v)) = blur_bit {
             r.contrast[p] = v;
         }
@@ -341,5 +402,68 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn nary_codes_decode_every_cell_and_neighbours_differ_in_one_digit() {
+        for levels in [3usize, 4, 5] {
+            for code in [CodeKind::Reflected, CodeKind::Binary] {
+                for polarity in [Polarity::WhiteIsOne, Polarity::WhiteIsZero] {
+                    let g = fringecast_core::GrayCodeGroup {
+                        code,
+                        polarity,
+                        ..fringecast_core::GrayCodeGroup::nary(FringeAxis::X, levels, 3, 7.0)
+                    };
+                    g.validate().unwrap();
+                    let cells = g.cells() as u32;
+                    assert_eq!(cells as usize, levels.pow(3));
+                    let t = CodeTable::new(&g);
+                    for j in 0..cells {
+                        // round trip of the code itself
+                        assert_eq!(g.decode(g.encode(j)), j, "{levels} {code:?}");
+                        if code == CodeKind::Reflected && j + 1 < cells {
+                            // one digit changes, by one level
+                            let m = t.edge_bits(j);
+                            assert_eq!(m.count_ones(), 1, "{levels}: cells {j}, {}", j + 1);
+                            let p = m.trailing_zeros() as usize;
+                            let (a, b) = (g.digit(g.encode(j), p), g.digit(g.encode(j + 1), p));
+                            assert_eq!(a.abs_diff(b), 1);
+                        }
+                        // read from images: black 20 DN, white 220 DN, threshold the midpoint
+                        let c = j as f64 * 7.0 + 3.0;
+                        let r = t.read(|k| 20.0 + g.value(k, c) as f32 * 200.0, 120.0, 200.0);
+                        let (cell, rel) = t.cell(&r);
+                        assert_eq!(cell, j, "{levels} {code:?} {polarity:?}");
+                        // every digit sits on its level: the margin is half a level step
+                        let half = 100.0 / (levels - 1) as f32;
+                        assert!((rel - half).abs() < 1e-3, "{rel} vs {half}");
+                    }
+                }
+            }
+        }
+        // a digit read halfway between two levels has no margin; no span, no decision
+        let g = fringecast_core::GrayCodeGroup::nary(FringeAxis::X, 3, 2, 10.0);
+        let t = CodeTable::new(&g);
+        let r = t.read(|_| 70.0, 120.0, 200.0); // v = 0.25: between levels 0 and ½
+        assert!(r.contrast[0] < 1e-3 && r.contrast[1] < 1e-3);
+        let r = t.read(|_| 70.0, 120.0, 0.0);
+        assert_eq!(r.contrast[..2], [0.0, 0.0]);
+        // N-ary codes refuse inverse images and fixed thresholds
+        let bad = fringecast_core::GrayCodeGroup {
+            levels: 3,
+            ..fringecast_core::GrayCodeGroup::new(FringeAxis::X, 4, 10.0)
+        };
+        assert!(bad.validate().unwrap_err().to_string().contains("N-ary"));
+        let bad = fringecast_core::GrayCodeGroup {
+            levels: 9,
+            ..fringecast_core::GrayCodeGroup::nary(FringeAxis::X, 3, 4, 10.0)
+        };
+        assert!(bad
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("levels is 9"));
+        let bad = fringecast_core::GrayCodeGroup::nary(FringeAxis::X, 8, 24, 10.0);
+        assert!(bad.validate().unwrap_err().to_string().contains("2^24"));
     }
 }

@@ -36,8 +36,16 @@ pub struct Thresholds {
 
 impl Thresholds {
     /// 3D sensing: reconstruct, encode, eval, the server.
+    ///
+    /// The amplitude limit is 8 DN (it was 15): a dim real surface (a sphere's top at
+    /// `I'' ≈ 12.5 DN`, modulation 0.62) is kept, while sensor noise alone — a three-step
+    /// amplitude of `0.82 σ · Rayleigh`, above 8 DN with probability `exp(−48/σ²)`
+    /// (10⁻²¹ at σ = 1 DN, 6·10⁻⁶ at σ = 2 DN, per group) — is not; the modulation limit
+    /// (0.15) still removes ambient-lit pixels. Justified on the real capture
+    /// (`crates/io/tests/real_decode.rs`) and the virtual rig
+    /// (`crates/geometry/tests/absolute.rs`, dim-surface test).
     pub const SENSING: Self = Self {
-        min_amplitude: 15.0,
+        min_amplitude: 8.0,
         min_modulation: 0.15,
         min_contrast: 10.0,
         min_code_contrast: 3.0,
@@ -96,7 +104,7 @@ mod tests {
     #[test]
     fn sixteen_bit_scales_the_dn_thresholds_only() {
         let t = Thresholds::SENSING.for_bit_depth(16);
-        assert_eq!(t.min_amplitude, 15.0 * 257.0);
+        assert_eq!(t.min_amplitude, 8.0 * 257.0);
         assert_eq!(t.min_contrast, 10.0 * 257.0);
         assert_eq!(t.min_code_contrast, 3.0 * 257.0);
         assert_eq!(t.min_modulation, 0.15);

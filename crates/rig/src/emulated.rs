@@ -303,6 +303,7 @@ impl EmulatedRig {
         let all = PatternSet {
             projector_width: sequence.projector_width,
             projector_height: sequence.projector_height,
+            projector_pixels: Default::default(),
             groups,
         };
         let renderer = Renderer::new(calib, &all, render).map_err(sim)?;

@@ -289,6 +289,7 @@ impl RigFile {
                 PatternSet {
                     projector_width: pw,
                     projector_height: ph,
+                    projector_pixels: Default::default(),
                     groups: periods
                         .iter()
                         .map(|&t| PatternGroup::PhaseShift(PhaseShiftGroup::new(axis, t, steps)))

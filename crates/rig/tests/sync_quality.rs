@@ -83,6 +83,7 @@ fn four_step_sets_add_the_least_squares_residual() {
     let set = PatternSet {
         projector_width: 1140,
         projector_height: 912,
+        projector_pixels: Default::default(),
         groups: vec![
             fringecast_core::PatternGroup::PhaseShift(fringecast_core::PhaseShiftGroup::new(
                 FringeAxis::X,

@@ -83,6 +83,7 @@ fn a_json_rig_file_with_a_patterns_file_and_hardware_sync() {
     let four = fringecast_core::PatternSet {
         projector_width: 1140,
         projector_height: 912,
+        projector_pixels: Default::default(),
         groups: vec![
             fringecast_core::PatternGroup::PhaseShift(fringecast_core::PhaseShiftGroup::new(
                 fringecast_core::FringeAxis::X,

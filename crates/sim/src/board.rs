@@ -258,6 +258,7 @@ pub fn calibration_patterns(projector_width: usize, projector_height: usize) -> 
     PatternSet {
         projector_width,
         projector_height,
+        projector_pixels: Default::default(),
         groups,
     }
 }
@@ -271,6 +272,7 @@ pub fn white_pattern(projector_width: usize, projector_height: usize) -> Pattern
     PatternSet {
         projector_width,
         projector_height,
+        projector_pixels: Default::default(),
         groups: vec![PatternGroup::PhaseShift(PhaseShiftGroup {
             axis: FringeAxis::X,
             period,

@@ -28,5 +28,5 @@ pub mod scene;
 
 pub use error::SimError;
 pub use render::{render_frame, RenderOptions, RenderedFrame};
-pub use rig::{default_rig, rig_with_camera, vertical_baseline_rig};
+pub use rig::{default_rig, diamond_rig, rig_with_camera, vertical_baseline_rig};
 pub use scene::{Scene, SceneKind};

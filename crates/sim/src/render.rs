@@ -280,6 +280,8 @@ fn stream_seed(seed: u64, frame: u64, image: u64, row: u64) -> u64 {
 #[derive(Debug)]
 pub struct Renderer {
     calib: Calibration,
+    /// The projector is a diamond-pixel array: patterns are evaluated at native coordinates.
+    diamond: bool,
     rays: Vec<[f64; 3]>,
     patterns: Vec<PatternEval>,
     opts: RenderOptions,
@@ -297,13 +299,19 @@ impl Renderer {
         calib.validate()?;
         patterns.validate()?;
         opts.validate()?;
-        if (patterns.projector_width, patterns.projector_height)
-            != (calib.projector.width, calib.projector.height)
-        {
+        if patterns.square_size() != (calib.projector.width, calib.projector.height) {
             return Err(SimError::Option {
                 what: "pattern set projector width",
                 value: patterns.projector_width as f64,
-                expected: "the rig's projector size",
+                expected: "the rig's projector size (for a diamond-pixel set: the square frame, \
+                           native width × half the native rows)",
+            });
+        }
+        if !calib.projector_pixels.is_square() && patterns.projector_pixels.is_square() {
+            return Err(SimError::Option {
+                what: "pattern set projector_pixels (square)",
+                value: 0.0,
+                expected: "\"diamond\", as the rig's projector",
             });
         }
         let cam = &calib.camera;
@@ -337,6 +345,7 @@ impl Renderer {
         }
         Ok(Self {
             calib: calib.clone(),
+            diamond: patterns.projector_pixels == fringecast_core::PixelGeometry::Diamond,
             rays,
             patterns: evals,
             opts,
@@ -391,7 +400,12 @@ impl Renderer {
                                 if !scene.occluded(start, l, dist - 1.0) {
                                     lit_here = true;
                                     for (r, e) in radiance.iter_mut().zip(&self.patterns) {
-                                        *r = o.gain * cos_i * e.value(e.axis().pick(up, vp));
+                                        let v = if self.diamond {
+                                            diamond_value(e, up, vp)
+                                        } else {
+                                            e.value(e.axis().pick(up, vp))
+                                        };
+                                        *r = o.gain * cos_i * v;
                                     }
                                 }
                             }
@@ -454,6 +468,19 @@ impl Renderer {
             truth_texture,
             lit,
         }
+    }
+}
+
+/// The pattern value a camera pixel sees at square-frame projector point `(x_s, y_s)` of a
+/// diamond-pixel projector (native column `u`, row `v`; see [`fringecast_core::PixelGeometry`]):
+/// along `y` the native row coordinate `v = 2 y_s`; along `x` the even rows show the pattern at
+/// `u = x_s` and the odd rows, offset by half a column, at `u = x_s − ½`, and the camera pixel
+/// (several native half-rows tall on any practical rig) integrates both.
+#[inline]
+fn diamond_value(e: &PatternEval, xs: f64, ys: f64) -> f64 {
+    match e.axis() {
+        FringeAxis::X => 0.5 * (e.value(xs) + e.value(xs - 0.5)),
+        FringeAxis::Y => e.value(2.0 * ys),
     }
 }
 

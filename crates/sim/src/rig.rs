@@ -62,6 +62,7 @@ pub fn default_rig() -> Calibration {
             z_min: 600.0,
             z_max: 950.0,
         }),
+        projector_pixels: fringecast_core::PixelGeometry::Square,
     }
 }
 
@@ -100,6 +101,30 @@ pub fn vertical_baseline_rig() -> Calibration {
         rotation,
         translation,
     };
+    r
+}
+
+/// A diamond-pixel projector (LightCrafter 4500 class: 912 native columns × 1140 native half
+/// rows, [`fringecast_core::PixelGeometry::Diamond`]) on the default rig's geometry, or, with
+/// `vertical`, on [`vertical_baseline_rig`]'s: the calibration is in the 912 × 570 square
+/// frame (column pitch), `f = 1680 px` (the default projector's field per column), centred.
+/// Pattern sets for it are 912 × 1140 with `projector_pixels: diamond`.
+pub fn diamond_rig(vertical: bool) -> Calibration {
+    let mut r = if vertical {
+        vertical_baseline_rig()
+    } else {
+        default_rig()
+    };
+    r.projector = PinholeCamera {
+        width: 912,
+        height: 570,
+        fx: 1680.0,
+        fy: 1680.0,
+        cx: 455.5,
+        cy: 284.5,
+        distortion: BrownDistortion::default(),
+    };
+    r.projector_pixels = fringecast_core::PixelGeometry::Diamond;
     r
 }
 

@@ -35,12 +35,21 @@ pub struct Args {
     /// Replace the output folder if it exists.
     #[arg(long)]
     force: bool,
+    /// Write the phase-error table of frame 0 to FILE (docs/phase-lut.md): decode a flat
+    /// board (or any scene spanning many fringes) with `--phase-correction self` and reuse the
+    /// table with `--phase-correction FILE` (the first coded axis's table, x before y).
+    #[arg(long, value_name = "FILE")]
+    write_phase_table: Option<PathBuf>,
 }
 
 pub fn run(a: Args) -> Result<()> {
     let cap = a.capture.open()?;
     let m = cap.manifest.clone();
-    let cfg = a.thresholds.decode_config(m.bit_depth)?;
+    let comp = a
+        .thresholds
+        .decoder
+        .compensation(m.phase_correction.as_deref(), &cap.root)?;
+    let cfg = a.thresholds.decode_config(m.bit_depth, comp)?;
     let mut dec = Decoder::new(&m.patterns, m.width, m.height, cfg).with_context(|| {
         format!(
             "the pattern set of {} gives no absolute projector coordinate",
@@ -63,6 +72,25 @@ pub fn run(a: Args) -> Result<()> {
         .with_context(|| format!("frame {i}"))?;
         for w in &corr.warnings {
             tracing::warn!("frame {i}: {w}");
+        }
+        if i == 0 {
+            if let Some(path) = &a.write_phase_table {
+                let lut = corr.phase_luts.iter().flatten().next().with_context(|| {
+                    format!(
+                        "--write-phase-table {}: frame 0 gave no phase table (decode with \
+                         --phase-correction self a capture spanning many fringes; the table \
+                         needs at least 50 modulated pixels per bin in every bin)",
+                        path.display()
+                    )
+                })?;
+                crate::common::write_staged_file(path, lut.to_text().as_bytes(), true)?;
+                tracing::info!(
+                    "wrote the phase table ({} bins, largest correction {:.4} rad) to {}",
+                    lut.table().len() - 1,
+                    lut.max_correction(),
+                    path.display()
+                );
+            }
         }
         let np = m.width * m.height;
         let mut xy = vec![f32::NAN; 2 * np];

@@ -43,6 +43,7 @@ pub fn run(a: Args) -> Result<()> {
     let set = PatternSet {
         projector_width: a.width,
         projector_height: a.height,
+        projector_pixels: Default::default(),
         groups: a
             .periods
             .iter()

@@ -45,6 +45,12 @@ pub struct Args {
     /// Bayer colour camera layout (rggb, bggr, grbg, gbrg); monochrome when absent.
     #[arg(long)]
     bayer: Option<String>,
+    /// A pattern set (JSON, the manifest's `patterns` object, docs/capture-manifest.md) to
+    /// render instead of the paper's two-frequency set: any kind (Gray, N-ary, heterodyne…).
+    /// A 1140 × 912 set renders on the default rig, a 912 × 1140 `"projector_pixels":
+    /// "diamond"` set on the diamond-pixel rig.
+    #[arg(long, value_name = "FILE")]
+    patterns: Option<PathBuf>,
     /// Output capture folder.
     #[arg(long)]
     out: PathBuf,
@@ -87,8 +93,33 @@ pub fn run(a: Args) -> Result<()> {
         a.frames
     );
     let bayer = a.bayer.as_deref().map(CfaPattern::parse).transpose()?;
-    let rig = default_rig();
-    let patterns = paper_patterns();
+    let (rig, patterns) = match &a.patterns {
+        None => (default_rig(), paper_patterns()),
+        Some(p) => {
+            let bytes =
+                fringecast_io::limits::read_limited(p, fringecast_io::limits::MAX_JSON_BYTES)?;
+            let set: PatternSet = serde_json::from_slice(&bytes)
+                .with_context(|| format!("--patterns {}: not a pattern set", p.display()))?;
+            set.validate()
+                .with_context(|| format!("--patterns {}", p.display()))?;
+            let rig = if set.projector_pixels.is_square() {
+                default_rig()
+            } else {
+                fringecast_sim::diamond_rig(false)
+            };
+            anyhow::ensure!(
+                set.square_size() == (rig.projector.width, rig.projector.height),
+                "--patterns {}: the projector is {}×{} ({}), expected 1140×912 (square pixels, \
+                 the default rig) or 912×1140 with \"projector_pixels\": \"diamond\" (the \
+                 diamond-pixel rig)",
+                p.display(),
+                set.projector_width,
+                set.projector_height,
+                set.projector_pixels.name()
+            );
+            (rig, set)
+        }
+    };
     let opts = RenderOptions {
         noise: a.noise,
         ambient: a.ambient,

@@ -43,6 +43,7 @@ pub fn marker_sequence(set: &PatternSet) -> Result<PatternSet, RigError> {
     Ok(PatternSet {
         projector_width: set.projector_width,
         projector_height: set.projector_height,
+        projector_pixels: Default::default(),
         groups,
     })
 }
