@@ -352,7 +352,8 @@ mod tests {
                 seed ^= seed << 13;
                 seed ^= seed >> 17;
                 seed ^= seed << 5;
-                b.push(b"0123456789.-e \n#x"[(seed % 18) as usize]);
+                let alphabet = b"0123456789.-e \n#x";
+                b.push(alphabet[seed as usize % alphabet.len()]);
             }
             let _ = PhaseLut::parse(&String::from_utf8_lossy(&b));
         }

@@ -769,6 +769,12 @@ fn judge(
     limit: f32,
 ) -> Option<ManifestWarning> {
     let name = axis_name(ax.axis);
+    let nary = match &ax.code {
+        Some((_, t)) if t.group.levels > 2 => {
+            "; with an N-ary code also its `levels` (digits read with another number of levels)"
+        }
+        _ => "",
+    };
     let warn = |share: f32, checked: usize, likely: &'static str, what: String| ManifestWarning {
         axis: ax.axis,
         share,
@@ -776,7 +782,7 @@ fn judge(
         likely,
         message: format!(
             "the {name} decode disagrees with the manifest at {:.0} % of {checked} {what}; \
-             likely cause: {likely} (the capture is not what the manifest describes; \
+             likely cause: {likely}{nary} (the capture is not what the manifest describes; \
              decoding it would give wrong coordinates)",
             100.0 * share
         ),

@@ -435,8 +435,14 @@ mod tests {
                         let (cell, rel) = t.cell(&r);
                         assert_eq!(cell, j, "{levels} {code:?} {polarity:?}");
                         // every digit sits on its level: the margin is half a level step
+                        // (a plain base-N carry changes several digits at once, and with all
+                        // of them skipped as the weaker edge's the reliability is unbounded)
                         let half = 100.0 / (levels - 1) as f32;
-                        assert!((rel - half).abs() < 1e-3, "{rel} vs {half}");
+                        if code == CodeKind::Reflected {
+                            assert!((rel - half).abs() < 1e-3, "{rel} vs {half}");
+                        } else {
+                            assert!(rel >= half - 1e-3, "{rel} vs {half}");
+                        }
                     }
                 }
             }
