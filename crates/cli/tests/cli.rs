@@ -44,11 +44,14 @@ fn simulate_then_reconstruct_matches_the_truth() {
         assert!(cap.join(f).is_file(), "{f} missing");
     }
     let out = tmp.path().join("rec");
+    // the foundation's bounds (gross > 1 mm below 10⁻⁴) hold at its 15 DN amplitude limit; the
+    // default is 8 DN since issue #20, which keeps dim pixels whose own noise passes 1 mm at
+    // about 1.1·10⁻⁴ of the points here
     fc().args(["reconstruct"])
         .arg(&cap)
         .arg("--out")
         .arg(&out)
-        .arg("--xyz")
+        .args(["--xyz", "--min-amplitude", "15"])
         .assert()
         .success();
     for i in 0..2 {
