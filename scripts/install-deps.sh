@@ -21,6 +21,8 @@ PKGS=(
   x11-xserver-utils
   # The Python package's tests (scripts/test-python.sh): a fresh venv.
   python3-venv python3-pip
+  # A real HTTP cache in front of the server (crates/cli/tests/nginx.rs, deploy/nginx/).
+  nginx-light
 )
 # Node.js: keep one that is already installed (e.g. a newer NodeSource build).
 if ! command -v node >/dev/null 2>&1; then PKGS+=(nodejs); fi

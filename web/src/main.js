@@ -8,6 +8,7 @@ import Hls from 'hls.js';
 import { Reconstructor } from './reconstruct.js';
 import { View, RENDER_MODES } from './view.js';
 import { HlsSource, lowLatencySupport, hlsSupport, nowUs } from './sources.js';
+import { httpOnlyUrls, fetchInit } from './httponly.js';
 import { countValid } from './layout.js';
 import { decodePixelCpu } from './cpu.js';
 
@@ -187,6 +188,22 @@ class App {
 
   // ---- connection ----------------------------------------------------------------------------
   async discover(connect) {
+    const httpOnly = httpOnlyUrls(params, location.href);
+    if (httpOnly) {
+      // ?hls=URL: the playlist and the init message over HTTP, no WebSocket (httponly.js)
+      if (!connect) return;
+      this.modePref = 'hls';
+      if (!this.worker) this.startWorker();
+      try {
+        const init = await fetchInit(httpOnly, token ? { Authorization: `Bearer ${token}` } : {});
+        this.stats.stream = init.stream;
+        this.connectedTo = init.stream;
+        await this.onInit(init);
+      } catch (e) {
+        this.scheduleReconnect(`${e.message}.`);
+      }
+      return;
+    }
     let list;
     try {
       const r = await fetch(withToken('/streams'), { cache: 'no-store' });

@@ -43,6 +43,14 @@ pub struct ServeArgs {
     /// Record the (first) stream to this MP4, finished on Ctrl-C/SIGTERM.
     #[arg(long)]
     pub record: Option<std::path::PathBuf>,
+    /// Also publish each stream's live HLS into DIR/ID/ (index.m3u8, seg_N.ts, init.json;
+    /// written atomically, old segments removed: docs/hls-publish.md), for any web server.
+    #[arg(long, value_name = "DIR")]
+    pub hls_dir: Option<std::path::PathBuf>,
+    /// Also upload each stream's live HLS to URL/ID/ with HTTP PUT (old segments: DELETE), as
+    /// FFmpeg's HLS muxer does; a slow or failing target never stalls the stream.
+    #[arg(long, value_name = "URL")]
+    pub hls_push: Option<String>,
 }
 
 /// The stream options of `serve`, `demo` and `soak`.
@@ -86,6 +94,20 @@ pub fn serve(a: ServeArgs) -> Result<()> {
         streams.push(st);
     }
     let hubs: Vec<_> = streams.iter().map(|s| s.hub.clone()).collect();
+    for h in hubs.iter().filter(|h| h.hls_enabled) {
+        use fringecast_stream::publish::{start, Target};
+        let window = fringecast_stream::StreamConfig::default().hls_window;
+        if let Some(d) = &a.hls_dir {
+            start(h, Target::Dir(d.join(&h.id)), window)?;
+        }
+        if let Some(u) = &a.hls_push {
+            start(
+                h,
+                Target::Push(format!("{}/{}/", u.trim_end_matches('/'), h.id)),
+                window,
+            )?;
+        }
+    }
     let cfg = ServerConfig {
         token: a.token.clone(),
         max_ws_per_ip: a.max_clients_per_ip,

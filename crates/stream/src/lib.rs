@@ -12,6 +12,7 @@ pub mod capture;
 pub mod hub;
 pub mod pipeline;
 pub mod protocol;
+pub mod publish;
 pub mod replay;
 pub mod server;
 pub mod soak;

@@ -124,7 +124,16 @@ async fn http_get(addr: SocketAddr, path: &str) -> std::io::Result<(u16, Vec<u8>
 
 /// What one HLS client did: segments, bytes, errors, segments behind the live edge at the end.
 async fn hls_client(addr: SocketAddr, id: String, deadline: Instant) -> (u64, u64, u64, u64) {
-    let list = format!("/hls/{id}/index.m3u8");
+    hls_client_at(addr, format!("/hls/{id}/"), deadline).await
+}
+
+/// The same for the HLS at `prefix` (a path ending in `/`, holding `index.m3u8`) on `addr`.
+async fn hls_client_at(
+    addr: SocketAddr,
+    prefix: String,
+    deadline: Instant,
+) -> (u64, u64, u64, u64) {
+    let list = format!("{prefix}index.m3u8");
     let (mut segs, mut bytes, mut errors) = (0u64, 0u64, 0u64);
     let mut next: Option<u64> = None; // next media sequence to fetch
     let mut live_edge = 0u64;
@@ -142,7 +151,7 @@ async fn hls_client(addr: SocketAddr, id: String, deadline: Instant) -> (u64, u6
                         if e.sequence < want {
                             continue;
                         }
-                        match http_get(addr, &format!("/hls/{id}/{}", e.uri)).await {
+                        match http_get(addr, &format!("{prefix}{}", e.uri)).await {
                             Ok((200, b)) => {
                                 segs += 1;
                                 bytes += b.len() as u64;
@@ -350,5 +359,108 @@ pub async fn run(hub: Arc<Hub>, cfg: SoakConfig) -> Result<SoakReport, StreamErr
         rss_mib_max: (rss_max.load(Ordering::Relaxed) as f64 / 1024.0).max(rss_mib()),
         cpu_seconds: cpu,
         cpu_cores_used: cpu / secs,
+    })
+}
+
+/// What the HLS clients of [`run_hls_at`] did.
+#[derive(Clone, Debug, Serialize)]
+pub struct HlsLoadReport {
+    pub base: String,
+    pub hls_clients: usize,
+    pub seconds: f64,
+    pub hls_segments_total: u64,
+    pub hls_segments_per_client_per_minute: f64,
+    pub hls_bytes_total: u64,
+    /// Failed requests (see [`SoakReport::hls_errors`]).
+    pub hls_errors: u64,
+    /// Media sequences a client was behind the live edge at the end: mean and most.
+    pub hls_lag_segments: f64,
+    pub hls_lag_segments_max: u64,
+    /// This process (the clients only).
+    pub cpu_seconds: f64,
+    pub rss_mib_max: f64,
+}
+
+/// `http://host:port/path/` → the socket address and the path (ending in `/`).
+pub fn parse_base(base: &str) -> Result<(SocketAddr, String), StreamError> {
+    use std::net::ToSocketAddrs;
+    let bad = || {
+        StreamError::Config(format!(
+            "--hls-base {base:?}: expected http://HOST:PORT/PATH/ (the folder of index.m3u8)"
+        ))
+    };
+    let rest = base.strip_prefix("http://").ok_or_else(bad)?;
+    let (authority, path) = rest.split_at(rest.find('/').unwrap_or(rest.len()));
+    let addr = authority
+        .to_socket_addrs()
+        .map_err(|_| bad())?
+        .next()
+        .ok_or_else(bad)?;
+    let mut path = if path.is_empty() {
+        "/".to_string()
+    } else {
+        path.to_string()
+    };
+    if let Some(dir) = path.strip_suffix("index.m3u8") {
+        path = dir.to_string();
+    }
+    if !path.ends_with('/') {
+        path.push('/');
+    }
+    Ok((addr, path))
+}
+
+/// `clients` HLS clients (as in [`run`]) polling the playlist at `base` (any server: fringecast,
+/// a cache in front of it, a published `--hls-dir`) for `duration`.
+pub async fn run_hls_at(
+    base: &str,
+    clients: usize,
+    duration: Duration,
+) -> Result<HlsLoadReport, StreamError> {
+    let (addr, prefix) = parse_base(base)?;
+    let cpu0 = cpu_seconds();
+    let deadline = Instant::now() + duration;
+    let rss_max = Arc::new(AtomicU64::new(0));
+    let sampler = {
+        let rss_max = rss_max.clone();
+        tokio::spawn(async move {
+            loop {
+                rss_max.fetch_max((rss_mib() * 1024.0) as u64, Ordering::Relaxed);
+                tokio::time::sleep(Duration::from_secs(1)).await;
+            }
+        })
+    };
+    let mut tasks = Vec::new();
+    for i in 0..clients {
+        tasks.push(tokio::spawn(hls_client_at(addr, prefix.clone(), deadline)));
+        if i % 20 == 19 {
+            // spread the clients' polls over the 0.5 s period
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+    }
+    let (mut segs, mut bytes, mut errors, mut behind, mut most) = (0, 0, 0, 0, 0);
+    for t in tasks {
+        if let Ok((s, b, e, l)) = t.await {
+            segs += s;
+            bytes += b;
+            errors += e;
+            behind += l;
+            most = most.max(l);
+        }
+    }
+    sampler.abort();
+    let secs = duration.as_secs_f64();
+    Ok(HlsLoadReport {
+        base: base.to_string(),
+        hls_clients: clients,
+        seconds: secs,
+        hls_segments_total: segs,
+        hls_segments_per_client_per_minute: segs as f64 / clients.max(1) as f64 / (secs / 60.0),
+        hls_bytes_total: bytes,
+        hls_errors: errors,
+        hls_lag_segments: behind as f64 / clients.max(1) as f64,
+        hls_lag_segments_max: most,
+        cpu_seconds: cpu_seconds() - cpu0,
+        rss_mib_max: (rss_max.load(Ordering::Relaxed) as f64 / 1024.0).max(rss_mib()),
     })
 }

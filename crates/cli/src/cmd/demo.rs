@@ -22,6 +22,8 @@ pub fn run(a: Args) -> Result<()> {
         max_clients_per_ip: 128,
         video: fringecast_stream::pipeline::DEFAULT_VIDEO.into(),
         allow_origin: Vec::new(),
+        hls_dir: None,
+        hls_push: None,
         record: None,
     })
 }

@@ -40,6 +40,73 @@ pub struct Args {
     /// Print JSON.
     #[arg(long)]
     json: bool,
+    /// Point the HLS clients at this base URL instead (http://HOST:PORT/PATH/, the folder of
+    /// index.m3u8: a fringecast server, a cache in front of it, a published --hls-dir); no
+    /// stream and no WebSocket clients are started here.
+    #[arg(long, value_name = "URL")]
+    hls_base: Option<String>,
+    /// With --hls-base: the origin fringecast server (http://HOST:PORT), whose /metrics are
+    /// read before and after to report the requests that reached it per segment.
+    #[arg(long, value_name = "URL")]
+    origin: Option<String>,
+}
+
+/// The origin's HLS counters from its /metrics: (playlist requests, segment requests,
+/// segments made), summed over streams.
+fn origin_counts(origin: &str) -> Result<[u64; 3]> {
+    let (addr, _) = fringecast_stream::soak::parse_base(origin)?;
+    use std::io::{Read, Write};
+    let mut s = std::net::TcpStream::connect(addr)?;
+    s.write_all(b"GET /metrics HTTP/1.1\r\nHost: soak\r\nConnection: close\r\n\r\n")?;
+    let mut text = String::new();
+    s.read_to_string(&mut text)?;
+    let mut c = [0u64; 3];
+    for l in text.lines() {
+        let v = || {
+            l.rsplit(' ')
+                .next()
+                .and_then(|v| v.parse::<u64>().ok())
+                .unwrap_or(0)
+        };
+        if l.starts_with("fringecast_hls_requests_total{") && l.contains("kind=\"playlist\"") {
+            c[0] += v();
+        } else if l.starts_with("fringecast_hls_requests_total{") && l.contains("kind=\"segment\"")
+        {
+            c[1] += v();
+        } else if l.starts_with("fringecast_hls_segments_total{") {
+            c[2] += v();
+        }
+    }
+    Ok(c)
+}
+
+/// `--hls-base`: HLS clients only, against any URL.
+fn run_remote(a: &Args, base: &str) -> Result<()> {
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    let before = a.origin.as_deref().map(origin_counts).transpose()?;
+    let r = rt.block_on(fringecast_stream::soak::run_hls_at(
+        base,
+        a.hls_clients,
+        std::time::Duration::from_secs_f64(a.seconds),
+    ))?;
+    let after = a.origin.as_deref().map(origin_counts).transpose()?;
+    let origin = before.zip(after).map(|(b, e)| {
+        let d = [e[0] - b[0], e[1] - b[1], e[2] - b[2]];
+        serde_json::json!({
+            "playlist_requests": d[0], "segment_requests": d[1], "segments_made": d[2],
+            "segment_requests_per_segment": d[1] as f64 / d[2].max(1) as f64,
+            "playlist_requests_per_second": d[0] as f64 / a.seconds,
+            "client_requests_per_origin_request": (r.hls_segments_total as f64 + a.seconds * 2.0 * a.hls_clients as f64)
+                / (d[0] + d[1]).max(1) as f64,
+        })
+    });
+    let mut v = serde_json::to_value(&r)?;
+    v["origin"] = origin.unwrap_or(serde_json::Value::Null);
+    println!("{}", serde_json::to_string_pretty(&v)?);
+    Ok(())
 }
 
 pub fn run(mut a: Args) -> Result<()> {
@@ -57,6 +124,9 @@ pub fn run(mut a: Args) -> Result<()> {
         a.clients,
         a.hls_clients
     );
+    if let Some(base) = a.hls_base.clone() {
+        return run_remote(&a, &base);
+    }
     let layout = FrameLayout::parse(&a.layout)?;
     let spec = SourceSpec::parse(&a.source, a.loop_frames)?;
     let stream = Stream::start(&spec, &stream_config(layout, &a.video, None))?;

@@ -78,6 +78,8 @@ pub(super) async fn guard(
         return (StatusCode::BAD_REQUEST, why).into_response();
     }
     let public = req.uri().path().starts_with("/app/");
+    // (a CORS preflight carries no credentials and gets no data, only the allowed methods)
+    let preflight = req.method() == axum::http::Method::OPTIONS;
     // The route's parameters (a stream id, a segment name), decoded, each checked here so that
     // no handler, and no extractor before its own check, sees a bad one. `/app/{*file}` is a
     // path into the embedded files (nothing from the file system), checked by its handler.
@@ -97,7 +99,7 @@ pub(super) async fn guard(
         )
             .into_response();
     }
-    if let (Some(tok), false) = (&st.cfg.token, public) {
+    if let (Some(tok), false) = (&st.cfg.token, public || preflight) {
         let from_header = req
             .headers()
             .get(header::AUTHORIZATION)

@@ -1,71 +1,358 @@
-//! Live HLS: the playlist and the segments of an H.264 stream's window.
+//! Live HLS and the init message over HTTP, served as an origin that HTTP caches and CDNs can
+//! carry (docs/streaming.md, "HLS origin"): the playlist with a `max-age` under the segment
+//! duration, segments `immutable`, `ETag`/`Last-Modified`, conditional requests (304), single
+//! byte ranges (206/416), `HEAD`, CORS, and `EXT-X-PROGRAM-DATE-TIME` on every segment.
 
+use std::time::SystemTime;
+
+use axum::body::Body;
 use axum::extract::{Path, State};
-use axum::http::{header, StatusCode};
+use axum::http::{header, HeaderMap, HeaderValue, Method, StatusCode};
 use axum::response::{IntoResponse, Response};
 
 use super::Shared;
-use crate::hub::Hub;
+use crate::hub::{http_date, Hub};
+
+/// `Cache-Control` of segments: they never change under their name (sequence numbers are
+/// unique across restarts, see [`Hub::sequence_base`]).
+pub const SEGMENT_CACHE: &str = "public, max-age=31536000, immutable";
+/// `Cache-Control` of the init message: revalidated (by `ETag`) every few seconds, since a
+/// restarted server may carry a new calibration under the same URL.
+pub const INIT_CACHE: &str = "public, max-age=5";
+
+/// The playlist's `max-age` (s) for a target duration: half of it, rounded down, at least 1 s
+/// — always under the segment duration, so a cache collapses the polls of all its viewers into
+/// about one origin request per `max-age` while no viewer misses a segment.
+pub fn playlist_max_age(target_duration: u64) -> u64 {
+    (target_duration / 2).max(1)
+}
+
+/// FNV-1a (64 bits): the `ETag` of a text.
+fn fnv64(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
+    })
+}
+
+/// What to serve: the bytes and their validators.
+struct Entity<'a> {
+    bytes: Vec<u8>,
+    content_type: &'static str,
+    cache: String,
+    etag: String,
+    modified: Option<SystemTime>,
+    req: &'a HeaderMap,
+}
+
+/// The CORS headers for a request from `origin`: `*` when the server has no `--allow-origin`
+/// list, else the request's origin echoed when it is in the list (with `Vary: Origin`), else
+/// none.
+fn cors(st: &super::AppState, req: &HeaderMap, out: &mut HeaderMap) {
+    let allowed = &st.cfg.allowed_origins;
+    let value = if allowed.is_empty() {
+        Some(HeaderValue::from_static("*"))
+    } else {
+        out.insert(header::VARY, HeaderValue::from_static("Origin"));
+        req.get(header::ORIGIN)
+            .and_then(|o| o.to_str().ok())
+            .filter(|o| allowed.iter().any(|a| a.eq_ignore_ascii_case(o)))
+            .and_then(|o| HeaderValue::from_str(o).ok())
+    };
+    if let Some(v) = value {
+        out.insert(header::ACCESS_CONTROL_ALLOW_ORIGIN, v);
+        out.insert(
+            header::ACCESS_CONTROL_EXPOSE_HEADERS,
+            HeaderValue::from_static("Content-Length, Content-Range, ETag, Last-Modified, Age"),
+        );
+    }
+}
+
+/// A single byte range of `len` bytes: `Ok(None)` for none (or one the server ignores: several
+/// ranges, another unit, bad syntax, as RFC 9110 allows), `Err(())` when unsatisfiable.
+#[allow(clippy::result_unit_err)]
+pub fn byte_range(value: Option<&str>, len: u64) -> Result<Option<(u64, u64)>, ()> {
+    let Some(spec) = value.and_then(|v| v.trim().strip_prefix("bytes=")) else {
+        return Ok(None);
+    };
+    if spec.contains(',') {
+        return Ok(None);
+    }
+    let Some((a, b)) = spec.trim().split_once('-') else {
+        return Ok(None);
+    };
+    let (a, b) = (a.trim(), b.trim());
+    let range = if a.is_empty() {
+        // the last b bytes
+        let Ok(n) = b.parse::<u64>() else {
+            return Ok(None);
+        };
+        if n == 0 || len == 0 {
+            return Err(());
+        }
+        (len.saturating_sub(n), len - 1)
+    } else {
+        let Ok(start) = a.parse::<u64>() else {
+            return Ok(None);
+        };
+        let end = if b.is_empty() {
+            len.saturating_sub(1)
+        } else {
+            match b.parse::<u64>() {
+                Ok(e) if e >= start => e.min(len.saturating_sub(1)),
+                _ => return Ok(None),
+            }
+        };
+        if start >= len {
+            return Err(());
+        }
+        (start, end)
+    };
+    Ok(Some(range))
+}
+
+fn respond(st: &super::AppState, e: Entity<'_>) -> Response {
+    let mut h = HeaderMap::new();
+    cors(st, e.req, &mut h);
+    let cache = if st.cfg.token.is_some() {
+        // a shared cache must not hand a token-protected response to anyone who asks
+        e.cache.replacen("public", "private", 1)
+    } else {
+        e.cache
+    };
+    if let Ok(v) = HeaderValue::from_str(&cache) {
+        h.insert(header::CACHE_CONTROL, v);
+    }
+    if let Ok(v) = HeaderValue::from_str(&e.etag) {
+        h.insert(header::ETAG, v);
+    }
+    let modified = e.modified.map(http_date);
+    if let Some(v) = modified
+        .as_deref()
+        .and_then(|m| HeaderValue::from_str(m).ok())
+    {
+        h.insert(header::LAST_MODIFIED, v);
+    }
+    h.insert(header::ACCEPT_RANGES, HeaderValue::from_static("bytes"));
+    let text = |n: header::HeaderName| e.req.get(n).and_then(|v| v.to_str().ok());
+    let not_modified = match text(header::IF_NONE_MATCH) {
+        Some(inm) => inm
+            .split(',')
+            .map(|t| t.trim().trim_start_matches("W/"))
+            .any(|t| t == "*" || t == e.etag),
+        None => text(header::IF_MODIFIED_SINCE).is_some_and(|ims| Some(ims) == modified.as_deref()),
+    };
+    if not_modified {
+        return (StatusCode::NOT_MODIFIED, h).into_response();
+    }
+    h.insert(
+        header::CONTENT_TYPE,
+        HeaderValue::from_static(e.content_type),
+    );
+    let len = e.bytes.len() as u64;
+    match byte_range(text(header::RANGE), len) {
+        Ok(None) => {
+            h.insert(header::CONTENT_LENGTH, HeaderValue::from(len));
+            (StatusCode::OK, h, Body::from(e.bytes)).into_response()
+        }
+        Ok(Some((a, b))) => {
+            if let Ok(v) = HeaderValue::from_str(&format!("bytes {a}-{b}/{len}")) {
+                h.insert(header::CONTENT_RANGE, v);
+            }
+            h.insert(header::CONTENT_LENGTH, HeaderValue::from(b - a + 1));
+            let part = e.bytes[a as usize..=b as usize].to_vec();
+            (StatusCode::PARTIAL_CONTENT, h, Body::from(part)).into_response()
+        }
+        Err(()) => {
+            if let Ok(v) = HeaderValue::from_str(&format!("bytes */{len}")) {
+                h.insert(header::CONTENT_RANGE, v);
+            }
+            h.remove(header::CACHE_CONTROL);
+            (
+                StatusCode::RANGE_NOT_SATISFIABLE,
+                h,
+                format!("the range is outside the {len} bytes\n"),
+            )
+                .into_response()
+        }
+    }
+}
+
+fn error(
+    st: &super::AppState,
+    req: &HeaderMap,
+    status: StatusCode,
+    text: &'static str,
+) -> Response {
+    let mut h = HeaderMap::new();
+    cors(st, req, &mut h);
+    // errors are never cached: the segment may exist in a moment
+    h.insert(header::CACHE_CONTROL, HeaderValue::from_static("no-store"));
+    if status == StatusCode::SERVICE_UNAVAILABLE {
+        h.insert(header::RETRY_AFTER, HeaderValue::from_static("1"));
+    }
+    (status, h, text).into_response()
+}
+
+/// `OPTIONS` on an HLS or init URL: the CORS preflight (methods, the `Range` and
+/// `Authorization` headers).
+pub(super) async fn preflight(State(st): State<Shared>, req: HeaderMap) -> Response {
+    let mut h = HeaderMap::new();
+    cors(&st, &req, &mut h);
+    h.insert(
+        header::ACCESS_CONTROL_ALLOW_METHODS,
+        HeaderValue::from_static("GET, HEAD, OPTIONS"),
+    );
+    h.insert(
+        header::ACCESS_CONTROL_ALLOW_HEADERS,
+        HeaderValue::from_static("Range, Authorization, If-None-Match, If-Modified-Since"),
+    );
+    h.insert(
+        header::ACCESS_CONTROL_MAX_AGE,
+        HeaderValue::from_static("86400"),
+    );
+    (StatusCode::NO_CONTENT, h).into_response()
+}
+
+/// `GET /streams/{id}/init.json`: the init message (the same JSON as the WebSocket's first
+/// message), cacheable and validated by its `ETag`.
+pub(super) async fn init_json(
+    State(st): State<Shared>,
+    Path(id): Path<String>,
+    req: HeaderMap,
+) -> Response {
+    let Some(hub) = st.hub(&id) else {
+        return error(&st, &req, StatusCode::NOT_FOUND, "no such stream\n");
+    };
+    Hub::add(&hub.metrics.init_requests, 1);
+    let bytes = hub.init.as_bytes().to_vec();
+    respond(
+        &st,
+        Entity {
+            etag: format!("\"i{:016x}\"", fnv64(&bytes)),
+            bytes,
+            content_type: "application/json",
+            cache: INIT_CACHE.into(),
+            modified: Some(hub.started),
+            req: &req,
+        },
+    )
+}
 
 pub(super) async fn hls(
     State(st): State<Shared>,
     Path((id, file)): Path<(String, String)>,
+    method: Method,
+    req: HeaderMap,
 ) -> Response {
     if !super::valid_param(&id) || !super::valid_param(&file) {
         return (StatusCode::BAD_REQUEST, "not a stream id or segment name\n").into_response();
     }
     let Some(hub) = st.hub(&id) else {
-        return (StatusCode::NOT_FOUND, "no such stream\n").into_response();
+        return error(&st, &req, StatusCode::NOT_FOUND, "no such stream\n");
     };
     if !hub.hls_enabled {
-        return (
+        return error(
+            &st,
+            &req,
             StatusCode::NOT_FOUND,
             "this stream's codec cannot be carried by HLS\n",
-        )
-            .into_response();
+        );
     }
     Hub::add(&hub.metrics.hls_requests, 1);
+    let head = method == Method::HEAD;
     if file == "index.m3u8" {
-        return match hub.playlist() {
-            Some(p) => {
-                Hub::add(&hub.metrics.bytes_sent_hls, p.len() as u64);
-                (
-                    [
-                        (header::CONTENT_TYPE, "application/vnd.apple.mpegurl"),
-                        (header::CACHE_CONTROL, "no-cache"),
-                    ],
-                    p,
-                )
-                    .into_response()
-            }
-            None => (
+        Hub::add(&hub.metrics.hls_playlist_requests, 1);
+        let Some((p, modified)) = hub.playlist_and_time() else {
+            return error(
+                &st,
+                &req,
                 StatusCode::SERVICE_UNAVAILABLE,
-                [(header::RETRY_AFTER, "1")],
                 "no segment yet\n",
-            )
-                .into_response(),
+            );
         };
+        let target = p
+            .lines()
+            .find_map(|l| l.strip_prefix("#EXT-X-TARGETDURATION:"))
+            .and_then(|t| t.parse().ok())
+            .unwrap_or(1);
+        if !head {
+            Hub::add(&hub.metrics.bytes_sent_hls, p.len() as u64);
+        }
+        let bytes = p.into_bytes();
+        return respond(
+            &st,
+            Entity {
+                etag: format!("\"p{:016x}\"", fnv64(&bytes)),
+                bytes,
+                content_type: "application/vnd.apple.mpegurl",
+                cache: format!("public, max-age={}", playlist_max_age(target)),
+                modified: Some(modified),
+                req: &req,
+            },
+        );
     }
     let seq = file
         .strip_prefix("seg_")
         .and_then(|f| f.strip_suffix(".ts"))
         .and_then(|n| n.parse::<u64>().ok());
-    match seq.and_then(|s| hub.segment(s)) {
-        Some(bytes) => {
-            Hub::add(&hub.metrics.bytes_sent_hls, bytes.len() as u64);
-            (
-                [
-                    (header::CONTENT_TYPE, "video/mp2t"),
-                    (header::CACHE_CONTROL, "max-age=60"),
-                ],
-                bytes.as_ref().clone(),
+    Hub::add(&hub.metrics.hls_segment_requests, 1);
+    match seq.and_then(|s| hub.live_segment(s)) {
+        Some(seg) => {
+            if !head {
+                Hub::add(&hub.metrics.bytes_sent_hls, seg.bytes.len() as u64);
+            }
+            respond(
+                &st,
+                Entity {
+                    etag: format!("\"s{}-{:x}\"", seg.sequence, seg.bytes.len()),
+                    bytes: seg.bytes.as_ref().clone(),
+                    content_type: "video/mp2t",
+                    cache: SEGMENT_CACHE.into(),
+                    modified: Some(seg.completed),
+                    req: &req,
+                },
             )
-                .into_response()
         }
-        None => (
+        None => error(
+            &st,
+            &req,
             StatusCode::NOT_FOUND,
             "no such segment (it may have left the window)\n",
-        )
-            .into_response(),
+        ),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn byte_ranges_follow_rfc_9110() {
+        assert_eq!(byte_range(None, 100), Ok(None));
+        assert_eq!(byte_range(Some("bytes=0-9"), 100), Ok(Some((0, 9))));
+        assert_eq!(byte_range(Some("bytes=90-"), 100), Ok(Some((90, 99))));
+        assert_eq!(byte_range(Some("bytes=-10"), 100), Ok(Some((90, 99))));
+        assert_eq!(byte_range(Some("bytes=-500"), 100), Ok(Some((0, 99))));
+        assert_eq!(byte_range(Some("bytes=50-500"), 100), Ok(Some((50, 99))));
+        assert_eq!(byte_range(Some("bytes=100-"), 100), Err(()));
+        assert_eq!(byte_range(Some("bytes=-0"), 100), Err(()));
+        // ignored: several ranges, other units, nonsense, a backwards range
+        for ignored in [
+            "bytes=0-1,5-6",
+            "items=0-1",
+            "bytes=x-1",
+            "bytes=9-3",
+            "bytes=5",
+        ] {
+            assert_eq!(byte_range(Some(ignored), 100), Ok(None), "{ignored}");
+        }
+    }
+
+    #[test]
+    fn the_playlist_max_age_stays_under_the_segment_duration() {
+        for target in 1..=10u64 {
+            let a = playlist_max_age(target);
+            assert!(a >= 1 && (a < target || target == 1), "{target} → {a}");
+        }
     }
 }

@@ -1,6 +1,7 @@
 //! `/metrics`: the streams' counters and gauges in the Prometheus text format.
 
-use std::sync::atomic::Ordering;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
 
 use axum::extract::State;
 use axum::http::header;
@@ -87,6 +88,78 @@ pub(super) async fn metrics(State(st): State<Shared>) -> Response {
             })
             .collect(),
     );
+    metric(
+        "fringecast_hls_requests_total",
+        "counter",
+        "HLS and init requests reaching this server, by kind (behind a cache: its misses)",
+        st.hubs
+            .iter()
+            .flat_map(|h| {
+                [
+                    ("playlist", ld(&h.metrics.hls_playlist_requests)),
+                    ("segment", ld(&h.metrics.hls_segment_requests)),
+                    ("init", ld(&h.metrics.init_requests)),
+                ]
+                .map(|(kind, v)| (format!("stream=\"{}\",kind=\"{kind}\"", h.id), v))
+            })
+            .collect(),
+    );
+    metric(
+        "fringecast_hls_segments_total",
+        "counter",
+        "segments that entered the live HLS window",
+        per(&|h| ld(&h.metrics.hls_segments)),
+    );
+    let publishers: Vec<(String, Arc<crate::publish::PublishStats>)> = st
+        .hubs
+        .iter()
+        .flat_map(|h| {
+            let v = h
+                .metrics
+                .publishers
+                .lock()
+                .map(|v| v.clone())
+                .unwrap_or_default();
+            v.into_iter()
+                .enumerate()
+                .map(|(i, p)| (format!("stream=\"{}\",target=\"{}{i}\"", h.id, p.kind), p))
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    type Counter = fn(&crate::publish::PublishStats) -> &AtomicU64;
+    let publish: [(&str, &str, Counter); 6] = [
+        (
+            "files",
+            "files written or uploaded by HLS publishers",
+            |p| &p.files,
+        ),
+        ("segments", "segments published", |p| &p.segments),
+        ("removed", "old segments removed from the target", |p| {
+            &p.removed
+        }),
+        ("retries", "publishing attempts retried", |p| &p.retries),
+        (
+            "errors",
+            "publishing operations failed after every retry",
+            |p| &p.errors,
+        ),
+        (
+            "dropped",
+            "segments dropped because the publisher fell behind (oldest first)",
+            |p| &p.dropped,
+        ),
+    ];
+    for (name, help, f) in publish {
+        metric(
+            &format!("fringecast_publish_{name}_total"),
+            "counter",
+            help,
+            publishers
+                .iter()
+                .map(|(l, p)| (l.clone(), ld(f(p))))
+                .collect(),
+        );
+    }
     metric(
         "fringecast_stage_latency_microseconds",
         "gauge",

@@ -6,7 +6,9 @@
 //!   are the same public code for everyone and carry no stream data);
 //! * `GET /streams` — JSON list of streams;
 //! * `GET /ws/{id}` — WebSocket: init message, then the low-latency channel on request;
-//! * `GET /hls/{id}/index.m3u8`, `GET /hls/{id}/seg_N.ts` — live HLS (H.264 streams only);
+//! * `GET /streams/{id}/init.json` — the init message over HTTP (for HLS-only clients);
+//! * `GET /hls/{id}/index.m3u8`, `GET /hls/{id}/seg_N.ts` — live HLS (H.264 streams only),
+//!   served as a cacheable origin (`hls`: cache headers, validators, ranges, CORS);
 //! * `GET /healthz` (503 naming each stream that is down, see [`crate::state`]), `GET /metrics`
 //!   (Prometheus text).
 //!
@@ -100,7 +102,11 @@ pub fn router(hubs: Vec<Arc<Hub>>, cfg: ServerConfig) -> Router {
         .route("/metrics", get(metrics::metrics))
         .route("/streams", get(routes::streams))
         .route("/ws/{id}", get(ws::ws))
-        .route("/hls/{id}/{file}", get(hls::hls))
+        .route(
+            "/streams/{id}/init.json",
+            get(hls::init_json).options(hls::preflight),
+        )
+        .route("/hls/{id}/{file}", get(hls::hls).options(hls::preflight))
         .layer(middleware::from_fn_with_state(state.clone(), guard::guard))
         .with_state(state)
 }
