@@ -20,12 +20,22 @@ struct Proc(Child);
 
 impl Drop for Proc {
     fn drop(&mut self) {
+        // SIGTERM first: nginx's master then stops its workers (SIGKILL would orphan them)
+        let _ = Command::new("kill")
+            .args(["-TERM", &self.0.id().to_string()])
+            .status();
+        for _ in 0..50 {
+            if let Ok(Some(_)) = self.0.try_wait() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
         let _ = self.0.kill();
         let _ = self.0.wait();
     }
 }
 
-/// One HTTP/1.1 request (`Connection: close`): status, head (lower-cased), body.
+/// One HTTP/1.1 request (`Connection: close`): status, head, body.
 fn req(addr: &str, method: &str, path: &str, headers: &[&str]) -> (u16, String, Vec<u8>) {
     let mut s = TcpStream::connect(addr).expect("connect");
     s.set_read_timeout(Some(Duration::from_secs(30))).unwrap();
@@ -41,7 +51,7 @@ fn req(addr: &str, method: &str, path: &str, headers: &[&str]) -> (u16, String, 
         .windows(4)
         .position(|w| w == b"\r\n\r\n")
         .expect("a response head");
-    let head = String::from_utf8_lossy(&buf[..split]).to_ascii_lowercase();
+    let head = String::from_utf8_lossy(&buf[..split]).into_owned();
     let status = head
         .split_whitespace()
         .nth(1)
@@ -54,10 +64,12 @@ fn get(addr: &str, path: &str) -> (u16, String, Vec<u8>) {
     req(addr, "GET", path, &[])
 }
 
+/// The value of header `name` (lower case) in `head`, as sent.
 fn header<'a>(head: &'a str, name: &str) -> Option<&'a str> {
-    head.lines()
-        .find_map(|l| l.strip_prefix(&format!("{name}:")))
-        .map(str::trim)
+    head.lines().find_map(|l| {
+        let (n, v) = l.split_once(':')?;
+        n.eq_ignore_ascii_case(name).then(|| v.trim())
+    })
 }
 
 /// `fringecast serve --source sim:sphere` on a free loopback port, with extra arguments.
@@ -214,7 +226,7 @@ fn the_origin_serves_cacheable_hls_and_the_init_message() {
     assert_eq!(st, 204);
     assert!(header(&h, "access-control-allow-headers")
         .unwrap()
-        .contains("range"));
+        .contains("Range"));
 
     // the init message over HTTP: the WebSocket's first message, byte for byte
     let (st, h, init) = get(&o, "/streams/sphere/init.json");
@@ -248,7 +260,7 @@ fn an_allow_origin_list_limits_the_cors_origins() {
         header(&h, "access-control-allow-origin"),
         Some("https://good.example")
     );
-    assert_eq!(header(&h, "vary"), Some("origin"));
+    assert_eq!(header(&h, "vary"), Some("Origin"));
     let (_, h, _) = req(
         &o,
         "GET",
