@@ -11,11 +11,14 @@
 
 import { pngSupported } from './png.js';
 import { frameToImage } from './planes.js';
+import { VIDEO_CODECS } from './unit.js';
 
 /** Wall-clock now in µs since the Unix epoch (sub-millisecond). */
 export function nowUs() {
   return (performance.timeOrigin + performance.now()) * 1000;
 }
+
+const CODEC_NAMES = { h264: 'H.264', hevc: 'HEVC', av1: 'AV1' };
 
 /** Can this browser decode the stream's codec on the low-latency channel? {ok, reason}. */
 export async function lowLatencySupport(init) {
@@ -24,14 +27,14 @@ export async function lowLatencySupport(init) {
     return pngSupported() ? { ok: true }
       : { ok: false, reason: 'this browser has no DecompressionStream, needed to read the PNG frames' };
   }
-  if (name === 'h264') {
+  if (VIDEO_CODECS.includes(name)) {
     if (typeof VideoDecoder !== 'function') {
       return { ok: false, reason: 'this browser has no WebCodecs VideoDecoder (it needs a secure context: https or localhost)' };
     }
     const codec = init.codec.codec_string;
     try {
       const r = await VideoDecoder.isConfigSupported({ codec, optimizeForLatency: true });
-      return r.supported ? { ok: true } : { ok: false, reason: `WebCodecs cannot decode ${codec}` };
+      return r.supported ? { ok: true } : { ok: false, reason: `WebCodecs cannot decode ${CODEC_NAMES[name]} (${codec}) in this browser` };
     } catch (e) {
       return { ok: false, reason: `WebCodecs refuses ${codec}: ${e.message}` };
     }

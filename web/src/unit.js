@@ -19,3 +19,11 @@ export function parseUnit(buf) {
   const captureUs = Number(dv.getBigUint64(16, true));
   return { flags: b[5], index, captureUs, payload: b.subarray(AU_HEADER) };
 }
+
+/** The video codecs of the init message's `codec.name` (access units on the low-latency channel). */
+export const VIDEO_CODECS = ['h264', 'hevc', 'av1'];
+
+/** Whether an init message's stream carries video access units (not PNG frames). */
+export function isVideoCodec(init) {
+  return !!(init && init.codec && VIDEO_CODECS.includes(init.codec.name));
+}

@@ -15,7 +15,7 @@
 
 import { decodePng } from './png.js';
 import { frameToImage } from './planes.js';
-import { parseUnit, FLAG_CONFIG, FLAG_KEY, FLAG_PNG } from './unit.js';
+import { parseUnit, isVideoCodec, FLAG_CONFIG, FLAG_KEY, FLAG_PNG } from './unit.js';
 
 let ws = null;
 let init = null;
@@ -82,7 +82,7 @@ function makeDecoder() {
       }
     },
     error: (e) => {
-      error(`H.264 decoder error: ${e.message}; waiting for the next key frame`);
+      error(`${init.codec.name} decoder error: ${e.message}; waiting for the next key frame`);
       waitKey = true;
       if (subscribed) makeDecoder();
     },
@@ -137,12 +137,13 @@ function onBinary(buf) {
     decodePngUnit(u, meta);
     return;
   }
-  if (!init || init.codec.name !== 'h264') { error('an H.264 unit on a PNG stream'); return; }
+  if (!isVideoCodec(init)) { error('a video unit on a PNG stream'); return; }
   if (u.flags & FLAG_CONFIG) { config = u.payload.slice(); return; }
   const key = (u.flags & FLAG_KEY) !== 0;
   if (waitKey && !key) return;
   let data = u.payload;
-  if (key && config && !hasSps(data)) {
+  // (H.264 only: HEVC key frames carry their VPS/SPS/PPS, AV1 ones their sequence header)
+  if (key && config && init.codec.name === 'h264' && !hasSps(data)) {
     data = new Uint8Array(config.length + u.payload.length);
     data.set(config);
     data.set(u.payload, config.length);
@@ -214,7 +215,7 @@ self.onmessage = (e) => {
       channels = m.channels;
       subscribed = true;
       waitKey = true;
-      if (init && init.codec.name === 'h264') makeDecoder();
+      if (isVideoCodec(init)) makeDecoder();
       if (ws && ws.readyState === WebSocket.OPEN) ws.send(JSON.stringify({ type: 'subscribe', channel: 'lowlatency' }));
       break;
     case 'unsubscribe':

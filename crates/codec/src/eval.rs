@@ -30,10 +30,12 @@ use crate::{
 /// The frame rate the Mbps figure is given at (the paper's 30 Hz).
 pub const MBPS_FPS: f64 = 30.0;
 
-/// Whether a codec name is a video specification (`h264` or `h264:…`, run through a
-/// [`VideoCodec`]) rather than a still container (`png`, `jpeg:Q`).
+/// Whether a codec name is a video specification (`h264`, `hevc`, `hevc10`, `av1` or `av110`,
+/// alone or followed by `:…`, run through a [`VideoCodec`]) rather than a still container
+/// (`png`, `jpeg:Q`).
 pub fn is_video_codec(name: &str) -> bool {
-    name == "h264" || name.starts_with("h264:")
+    let prefix = name.split(':').next().unwrap_or("");
+    matches!(prefix, "h264" | "hevc" | "hevc10" | "av1" | "av110")
 }
 
 /// A video codec under evaluation, supplied by the caller.

@@ -231,7 +231,17 @@ impl Stream {
         // The texture: grey for grey sensors; for Bayer sensors the raw colour-filter samples
         // (the Malvar–He–Cutler demosaic keeps each pixel's own channel), which the client
         // demosaics with the layout named in `encoding.texture` and the init message's `bayer`.
-        let mut ecfg = EncoderConfig::new(cfg.layout, axis, t1, t2);
+        // (a video specification's layout= and fine= override the stream's layout)
+        let spec = cfg
+            .video
+            .as_deref()
+            .map(fringecast_video::VideoSpec::parse)
+            .transpose()?;
+        let layout = spec.as_ref().and_then(|s| s.layout).unwrap_or(cfg.layout);
+        let mut ecfg = EncoderConfig::new(layout, axis, t1, t2);
+        if let Some(k) = spec.as_ref().and_then(|s| s.fine_factor) {
+            ecfg.fine_factor = k;
+        }
         if let Some(cfa) = info.bayer {
             ecfg.texture = TextureMode::Bayer { cfa };
         }
@@ -244,7 +254,7 @@ impl Stream {
             None => {
                 if cfg.record.is_some() {
                     return Err(StreamError::Config(
-                        "--record needs an h264 video codec".into(),
+                        "--record needs a video codec (h264 or hevc)".into(),
                     ));
                 }
                 Box::new(PngStage::new(header))
@@ -288,7 +298,7 @@ impl Stream {
             info.height,
             info.fps,
             codec_name,
-            cfg.layout.name().into(),
+            layout.name().into(),
             hls_enabled,
             cfg.hls_window,
             cfg.client_ring,
@@ -486,7 +496,7 @@ fn video_stage(
     let mut in_a_row = 0u32;
     let mut units: Vec<Unit> = Vec::new();
     let m = &hub.metrics;
-    let png = !video.is_h264();
+    let png = video.is_png();
     while let Ok(s) = from_sense.recv() {
         let tv = Instant::now();
         units.clear();

@@ -2,7 +2,7 @@
 //!
 //! [`PngStage`] (every frame a lossless PNG with its fringecast header, every unit a key
 //! frame) is the fallback that needs no video codec; it serves the low-latency channel but not
-//! HLS. The H.264 stage plugs in behind the same trait.
+//! HLS. The video stage ([`H264Stage`]: H.264, HEVC or AV1) plugs in behind the same trait.
 
 use fringecast_codec::{container, Container, EncodedImage, FrameHeader, PngCompression};
 
@@ -34,8 +34,12 @@ pub trait VideoStage: Send {
         index: u64,
         out: &mut Vec<Unit>,
     ) -> Result<(), StreamError>;
-    /// True when the units are H.264 that HLS segments can carry.
+    /// True when the units are H.264 that HLS (MPEG-TS) segments can carry.
     fn is_h264(&self) -> bool;
+    /// True when the units are PNG frames (not video access units).
+    fn is_png(&self) -> bool {
+        false
+    }
     /// HLS segments finished since the last call.
     fn take_segments(&mut self) -> Vec<fringecast_video::TsSegment> {
         Vec::new()
@@ -101,10 +105,15 @@ impl VideoStage for PngStage {
     fn is_h264(&self) -> bool {
         false
     }
+
+    fn is_png(&self) -> bool {
+        true
+    }
 }
 
-/// H.264 through x264 (the codec crate's video module), cut into MPEG-TS segments for HLS
-/// at every key frame.
+/// Video through the video crate's encoder: H.264 (x264, also cut into MPEG-TS segments for
+/// HLS at every key frame), HEVC (x265) or AV1 (SVT-AV1); HEVC and AV1 serve the low-latency
+/// channel (and HEVC recordings) but no HLS until the fMP4 HLS segments carry them.
 pub struct H264Stage {
     enc: fringecast_video::H264Encoder,
     cfg: fringecast_video::VideoConfig,
@@ -245,8 +254,21 @@ pub fn codec_string(parameter_sets: &[u8]) -> String {
         .unwrap_or_else(|| "avc1.640028".into())
 }
 
+/// The RFC 6381 / WebCodecs codec string of an encoder's stream: `avc1.PPCCLL`,
+/// `hvc1.P.C.Lnn.Bxx` (from the SPS) or `av01.P.LLT.DD` (from the sequence header).
+pub fn encoder_codec_string(enc: &fringecast_video::VideoEncoder) -> Result<String, StreamError> {
+    use fringecast_video::Codec;
+    let c = enc.config();
+    Ok(match c.codec {
+        Codec::H264 => codec_string(enc.extradata()),
+        Codec::Hevc => TrackConfig::hevc(enc.extradata(), c.fps)?.codec_string()?,
+        Codec::Av1 => fringecast_video::obu::codec_string(enc.extradata())?,
+    })
+}
+
 impl H264Stage {
-    /// An encoder for the images of `geometry` at `fps` with an `h264:…` specification.
+    /// An encoder for the images of `geometry` at `fps` with a video specification (`h264:…`,
+    /// `hevc:…`, `hevc10:…`, `av1:…`, `av110:…`).
     pub fn new(
         spec: &str,
         geometry: &fringecast_codec::LayoutGeometry,
@@ -255,7 +277,7 @@ impl H264Stage {
         let vs = fringecast_video::VideoSpec::parse(spec)?;
         let cfg = vs.config(geometry, fps);
         let enc = fringecast_video::H264Encoder::new(&cfg)?;
-        let codec_string = codec_string(enc.extradata());
+        let codec_string = encoder_codec_string(&enc)?;
         Ok(Self {
             seg: fringecast_video::TsSegmenter::new(fps),
             enc,
@@ -293,7 +315,7 @@ impl H264Stage {
             DynSink(sink),
             name,
             &h,
-            TrackConfig::h264(&self.enc),
+            TrackConfig::of_encoder(&self.enc)?,
             record_options(),
         )?;
         let status = Arc::new(RecordingStatus::default());
@@ -317,8 +339,10 @@ impl H264Stage {
 impl VideoStage for H264Stage {
     fn describe(&self) -> serde_json::Value {
         serde_json::json!({
-            "name": "h264",
+            "name": self.cfg.codec.name(),
             "codec_string": self.codec_string,
+            "bit_depth": self.cfg.pixel.bit_depth(),
+            "range": "full",
             "video": self.cfg,
         })
     }
@@ -333,8 +357,10 @@ impl VideoStage for H264Stage {
         self.enc
             .encode(img, self.cfg.pts_of(index), &mut self.aus)?;
         for au in self.aus.drain(..) {
-            if let Some(s) = self.seg.push(&au)? {
-                self.segments.push(s);
+            if self.cfg.codec.in_ts() {
+                if let Some(s) = self.seg.push(&au)? {
+                    self.segments.push(s);
+                }
             }
             if let Some(r) = self.recorder.as_mut() {
                 r.push(&au);
@@ -349,7 +375,7 @@ impl VideoStage for H264Stage {
     }
 
     fn is_h264(&self) -> bool {
-        true
+        self.cfg.codec.in_ts()
     }
 
     fn take_segments(&mut self) -> Vec<fringecast_video::TsSegment> {
@@ -357,7 +383,8 @@ impl VideoStage for H264Stage {
     }
 
     fn parameter_sets(&self) -> Option<Vec<u8>> {
-        Some(self.enc.extradata().to_vec())
+        // (AV1 key frames carry their sequence header; a bare one is no chunk to decode)
+        (self.cfg.codec != fringecast_video::Codec::Av1).then(|| self.enc.extradata().to_vec())
     }
 
     fn recording(&self) -> Option<Arc<RecordingStatus>> {

@@ -1,22 +1,26 @@
-//! [`H264Decoder`]: H.264 access units → encoded images (FFmpeg's decoder).
+//! [`VideoDecoder`]: H.264, HEVC or AV1 access units → encoded images (FFmpeg's decoders).
 
 use ffmpeg_next::codec::{self, threading};
 use ffmpeg_next::util::frame;
 use ffmpeg_next::{Dictionary, Packet};
 
 use super::planes::read_frame;
-use super::{ff, init};
+use super::{ff, init, Codec};
 use crate::error::VideoError;
 use fringecast_codec::layout::{EncodedImage, LayoutGeometry};
 
-/// Decodes an H.264 stream back into the encoded images of one layout geometry.
+/// The decoder of H.264 streams (the name from before there was a choice of codec).
+pub type H264Decoder = VideoDecoder;
+
+/// Decodes an H.264, HEVC or AV1 stream back into the encoded images of one layout geometry.
 ///
 /// Feed access units with [`send`](Self::send) (Annex-B, or the samples of the stream the
 /// decoder was opened for) and take pictures with [`receive`](Self::receive) until it returns
 /// `None`; at the end [`send_eof`](Self::send_eof) and receive the rest. Pictures come out in
 /// presentation order. Bitstream errors are errors (FFmpeg's `err_detect=explode`), never
 /// concealed pictures; pictures of another size than the layout's are refused.
-pub struct H264Decoder {
+pub struct VideoDecoder {
+    codec: Codec,
     dec: ffmpeg_next::decoder::Video,
     frame: frame::Video,
     width: usize,
@@ -24,9 +28,10 @@ pub struct H264Decoder {
     channels: usize,
 }
 
-impl std::fmt::Debug for H264Decoder {
+impl std::fmt::Debug for VideoDecoder {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("H264Decoder")
+        f.debug_struct("VideoDecoder")
+            .field("codec", &self.codec)
             .field("width", &self.width)
             .field("height", &self.height)
             .field("channels", &self.channels)
@@ -34,11 +39,18 @@ impl std::fmt::Debug for H264Decoder {
     }
 }
 
-impl H264Decoder {
-    /// A decoder for Annex-B access units of `geometry`'s images, with frame threads (some
-    /// frames of delay).
+impl VideoDecoder {
+    /// An H.264 decoder for Annex-B access units of `geometry`'s images, with frame threads
+    /// (some frames of delay).
     pub fn new(geometry: &LayoutGeometry) -> Result<Self, VideoError> {
-        Self::with_options(
+        Self::for_codec(Codec::H264, geometry)
+    }
+
+    /// A decoder of `codec` for `geometry`'s images (Annex-B for H.264 and HEVC, the
+    /// low-overhead OBU format for AV1), with frame threads.
+    pub fn for_codec(codec: Codec, geometry: &LayoutGeometry) -> Result<Self, VideoError> {
+        Self::with_codec(
+            codec,
             geometry.image_width,
             geometry.image_height,
             geometry.channels,
@@ -46,7 +58,7 @@ impl H264Decoder {
         )
     }
 
-    /// A decoder for Annex-B access units of `width × height × channels` images.
+    /// An H.264 decoder for Annex-B access units of `width × height × channels` images.
     /// `low_latency`: slice threads only, so each access unit in gives its picture out at once.
     pub fn with_options(
         width: usize,
@@ -54,20 +66,31 @@ impl H264Decoder {
         channels: usize,
         low_latency: bool,
     ) -> Result<Self, VideoError> {
-        init()?;
-        let codec = ffmpeg_next::decoder::find(codec::Id::H264)
-            .ok_or_else(|| VideoError::Video("this FFmpeg has no H.264 decoder".into()))?;
-        let ctx = codec::Context::new_with_codec(codec);
-        Self::open(ctx, width, height, channels, low_latency)
+        Self::with_codec(Codec::H264, width, height, channels, low_latency)
     }
 
-    fn open(
-        mut ctx: codec::Context,
+    /// [`with_options`](Self::with_options) for any codec.
+    pub fn with_codec(
+        kind: Codec,
         width: usize,
         height: usize,
         channels: usize,
         low_latency: bool,
     ) -> Result<Self, VideoError> {
+        init()?;
+        let names = kind.decoder_names();
+        let codec = names
+            .iter()
+            .find_map(|n| ffmpeg_next::decoder::find_by_name(n))
+            .ok_or_else(|| {
+                VideoError::Video(format!(
+                    "this FFmpeg has no {} decoder (looked for {}; `ffmpeg -decoders` lists \
+                     what it has)",
+                    kind.name(),
+                    names.join(", ")
+                ))
+            })?;
+        let mut ctx = codec::Context::new_with_codec(codec);
         if channels != 1 && channels != 3 {
             return Err(VideoError::Mismatch {
                 what: "channels of the decoded images",
@@ -84,8 +107,6 @@ impl H264Decoder {
             count: 0,
             ..Default::default()
         });
-        let codec = ffmpeg_next::decoder::find(codec::Id::H264)
-            .ok_or_else(|| VideoError::Video("this FFmpeg has no H.264 decoder".into()))?;
         let mut opts = Dictionary::new();
         opts.set("err_detect", "crccheck+bitstream+buffer+explode");
         // Not `ec=0`: FFmpeg 5.1 then flags every multi-slice picture (x264's sliced threads)
@@ -94,8 +115,9 @@ impl H264Decoder {
             .decoder()
             .open_as_with(codec, opts)
             .and_then(|o| o.video())
-            .map_err(|e| ff("cannot open the H.264 decoder", e))?;
+            .map_err(|e| ff(&format!("cannot open the {} decoder", kind.name()), e))?;
         Ok(Self {
+            codec: kind,
             dec,
             frame: frame::Video::empty(),
             width,
@@ -108,16 +130,26 @@ impl H264Decoder {
     pub fn send(&mut self, data: &[u8], pts: i64) -> Result<(), VideoError> {
         let mut p = Packet::copy(data);
         p.set_pts(Some(pts));
-        self.dec
-            .send_packet(&p)
-            .map_err(|e| ff("H.264 decoding failed (corrupt or not H.264)", e))
+        self.dec.send_packet(&p).map_err(|e| {
+            ff(
+                &format!(
+                    "{} decoding failed (corrupt or not {})",
+                    self.codec.name(),
+                    self.codec.name()
+                ),
+                e,
+            )
+        })
     }
 
     /// Signal the end of the stream (then [`receive`](Self::receive) the delayed pictures).
     pub fn send_eof(&mut self) -> Result<(), VideoError> {
         match self.dec.send_eof() {
             Ok(()) | Err(ffmpeg_next::Error::Eof) => Ok(()),
-            Err(e) => Err(ff("H.264 decoder end of stream", e)),
+            Err(e) => Err(ff(
+                &format!("{} decoder end of stream", self.codec.name()),
+                e,
+            )),
         }
     }
 
@@ -130,12 +162,18 @@ impl H264Decoder {
             Err(ffmpeg_next::Error::Other { errno }) if errno == ffmpeg_next::error::EAGAIN => {
                 return Ok(None)
             }
-            Err(e) => return Err(ff("H.264 decoding failed (corrupt or not H.264)", e)),
+            Err(e) => {
+                return Err(ff(
+                    &format!("{} decoding failed (corrupt stream)", self.codec.name()),
+                    e,
+                ))
+            }
         }
         if self.frame.is_corrupt() || self.frame.has_decode_errors() {
             return Err(VideoError::Video(format!(
-                "H.264 decoding failed: the decoder flagged a corrupt picture (pts {:?}, \
+                "{} decoding failed: the decoder flagged a corrupt picture (pts {:?}, \
                  corrupt {}, error flags {:?})",
+                self.codec.name(),
                 self.frame.pts(),
                 self.frame.is_corrupt(),
                 self.frame.decode_error_flags()

@@ -1,4 +1,5 @@
-//! [`H264Encoder`]: encoded images → H.264 access units (libx264 through FFmpeg).
+//! [`VideoEncoder`]: encoded images → H.264, HEVC or AV1 access units (libx264, libx265 or
+//! libsvtav1 through FFmpeg).
 
 use ffmpeg_next::codec::{self, threading};
 use ffmpeg_next::util::{color, frame, picture};
@@ -6,16 +7,32 @@ use ffmpeg_next::{Dictionary, Packet, Rational};
 
 use super::nal::{self, AvcConfig};
 use super::planes::{fill_frame, pixel_format};
-use super::{ff, init, AccessUnit, PixelMode, VideoConfig, VideoMode, CLOCK_HZ};
+use super::{ff, init, obu, AccessUnit, Codec, PixelMode, VideoConfig, VideoMode, CLOCK_HZ};
 use crate::error::VideoError;
 use fringecast_codec::layout::EncodedImage;
 
-/// An H.264 encoder for one stream of encoded images (see the [module docs](super)).
+/// SVT-AV1's preset when none is given (a live-capable speed at 640×480 on two cores).
+pub(crate) const SVT_DEFAULT_PRESET: &str = "10";
+
+/// The encoder of H.264 streams (the name from before there was a choice of codec).
+pub type H264Encoder = VideoEncoder;
+
+/// A video encoder for one stream of encoded images (see the [module docs](super)).
 ///
 /// Options given to x264: the preset, `tune` (plus `zerolatency` when asked), `qp=0`
 /// (lossless) or `crf=N`, and `keyint=K:min-keyint=K:scenecut=0:aud=1` (fixed GOPs,
 /// access-unit delimiters) followed by [`VideoConfig::x264_params`].
-pub struct H264Encoder {
+///
+/// To x265: the preset, `tune`, `crf=N` or `lossless=1`, and
+/// `keyint=K:min-keyint=K:scenecut=0:open-gop=0:aud=1:log-level=error` (with `zerolatency`
+/// also `bframes=0:rc-lookahead=0`… through x265's own `tune=zerolatency`), then the `x265=`
+/// options. To SVT-AV1: the numeric preset, `crf=N`, the GOP as the intra period with
+/// `irefresh-type=2` (closed GOPs of key frames), `scd=0`, and with `zerolatency`
+/// `pred-struct=1` (low delay, no look-ahead), then the `svtav1=` options.
+///
+/// Every key-frame access unit holds its codec's parameters: the SPS/PPS (H.264) or
+/// VPS/SPS/PPS (HEVC) in Annex-B, or the sequence header OBU (AV1, low-overhead OBU format).
+pub struct VideoEncoder {
     cfg: VideoConfig,
     enc: ffmpeg_next::encoder::video::Encoder,
     frame: frame::Video,
@@ -24,9 +41,9 @@ pub struct H264Encoder {
     flushed: bool,
 }
 
-impl std::fmt::Debug for H264Encoder {
+impl std::fmt::Debug for VideoEncoder {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("H264Encoder")
+        f.debug_struct("VideoEncoder")
             .field("config", &self.cfg)
             .field("parameter_sets", &self.avc.parameter_sets.len())
             .finish_non_exhaustive()
@@ -45,21 +62,23 @@ pub(crate) fn fps_rational(fps: f64) -> Rational {
     }
 }
 
-impl H264Encoder {
-    /// Open libx264 for `cfg` (checked with [`VideoConfig::validate`]).
+impl VideoEncoder {
+    /// Open the configuration's encoder for `cfg` (checked with [`VideoConfig::validate`]).
     pub fn new(cfg: &VideoConfig) -> Result<Self, VideoError> {
         cfg.validate()?;
         init()?;
-        let codec = ffmpeg_next::encoder::find_by_name("libx264").ok_or_else(|| {
-            VideoError::Video(
-                "this FFmpeg has no libx264 encoder (install libx264 / an FFmpeg built with it)"
-                    .into(),
-            )
+        let name = cfg.codec.encoder_name();
+        let codec = ffmpeg_next::encoder::find_by_name(name).ok_or_else(|| {
+            VideoError::Video(format!(
+                "this FFmpeg has no {name} encoder, needed for {} (install an FFmpeg built \
+                 with {name}; `ffmpeg -encoders` lists what it has)",
+                cfg.codec.name()
+            ))
         })?;
         let mut v = codec::Context::new_with_codec(codec)
             .encoder()
             .video()
-            .map_err(|e| ff("libx264 context", e))?;
+            .map_err(|e| ff(&format!("{name} context"), e))?;
         v.set_width(cfg.width as u32);
         v.set_height(cfg.height as u32);
         v.set_format(pixel_format(cfg.pixel));
@@ -75,6 +94,8 @@ impl H264Encoder {
             color::Space::BT470BG
         });
         v.set_color_range(color::Range::JPEG);
+        // (libsvtav1's global header is its sequence header OBU; key frames that lack it get it
+        // in `drain`, as H.264/HEVC key frames get their parameter sets)
         v.set_flags(codec::Flags::GLOBAL_HEADER);
         // libx264 takes sliced threads from the thread type (zerolatency needs them: frame
         // threads delay the output).
@@ -88,31 +109,80 @@ impl H264Encoder {
             ..Default::default()
         });
         let mut opts = Dictionary::new();
-        opts.set("preset", &cfg.preset);
+        let k = cfg.gop();
         let tune = match (&cfg.tune, cfg.zerolatency) {
             (Some(t), true) => Some(format!("{t},zerolatency")),
             (Some(t), false) => Some(t.clone()),
             (None, true) => Some("zerolatency".into()),
             (None, false) => None,
         };
-        if let Some(t) = &tune {
-            opts.set("tune", t);
-        }
-        match cfg.mode {
-            VideoMode::Lossless => opts.set("qp", "0"),
-            VideoMode::Crf(c) => opts.set("crf", &c.to_string()),
-        }
-        let k = cfg.gop();
-        let mut params = format!("keyint={k}:min-keyint={k}:scenecut=0:aud=1");
+        let (key, mut params) = match cfg.codec {
+            Codec::H264 => {
+                opts.set("preset", &cfg.preset);
+                if let Some(t) = &tune {
+                    opts.set("tune", t);
+                }
+                match cfg.mode {
+                    VideoMode::Lossless => opts.set("qp", "0"),
+                    VideoMode::Crf(c) => opts.set("crf", &c.to_string()),
+                }
+                (
+                    "x264-params",
+                    format!("keyint={k}:min-keyint={k}:scenecut=0:aud=1"),
+                )
+            }
+            Codec::Hevc => {
+                opts.set("preset", &cfg.preset);
+                // x265 takes one tune only: zerolatency wins (psnr/ssim go into x265= options)
+                let tune = if cfg.zerolatency {
+                    Some("zerolatency".to_string())
+                } else {
+                    cfg.tune.clone()
+                };
+                if let Some(t) = &tune {
+                    opts.set("tune", t);
+                }
+                let mut p = format!(
+                    "keyint={k}:min-keyint={k}:scenecut=0:open-gop=0:aud=1:log-level=error"
+                );
+                match cfg.mode {
+                    VideoMode::Lossless => p.push_str(":lossless=1"),
+                    VideoMode::Crf(c) => opts.set("crf", &c.to_string()),
+                }
+                if cfg.zerolatency {
+                    p.push_str(":bframes=0:rc-lookahead=0:frame-threads=1");
+                }
+                ("x265-params", p)
+            }
+            Codec::Av1 => {
+                let preset: i32 = cfg.preset.parse().map_err(|_| VideoError::Mismatch {
+                    what: "SVT-AV1 preset",
+                    expected: "a number, 0 (slowest) to 13 (fastest)".into(),
+                    actual: format!("{:?}", cfg.preset),
+                })?;
+                opts.set("preset", &preset.to_string());
+                if let VideoMode::Crf(c) = cfg.mode {
+                    opts.set("crf", &c.to_string());
+                }
+                let mut p = "irefresh-type=2:scd=0".to_string();
+                if cfg.zerolatency {
+                    p.push_str(":pred-struct=1");
+                }
+                if cfg.tune.as_deref() == Some("psnr") {
+                    p.push_str(":tune=1");
+                }
+                ("svtav1-params", p)
+            }
+        };
         if !cfg.x264_params.is_empty() {
             params.push(':');
             params.push_str(&cfg.x264_params);
         }
-        opts.set("x264-params", &params);
+        opts.set(key, &params);
         let enc = v.open_as_with(codec, opts).map_err(|e| {
             ff(
                 &format!(
-                    "cannot open libx264 ({}×{} {}, preset {:?}, tune {:?}, x264-params {params:?})",
+                    "cannot open {name} ({}×{} {}, preset {:?}, tune {:?}, {key} {params:?})",
                     cfg.width,
                     cfg.height,
                     cfg.pixel.name(),
@@ -123,15 +193,22 @@ impl H264Encoder {
             )
         })?;
         let extradata = super::ffi::context_extradata(&enc);
+        let parameter_sets = match cfg.codec {
+            Codec::H264 => nal::parameter_sets(&extradata),
+            Codec::Hevc => nal::hevc_parameter_sets(&extradata),
+            Codec::Av1 => obu::sequence_header(&extradata)?
+                .map(<[u8]>::to_vec)
+                .unwrap_or_default(),
+        };
+        if parameter_sets.is_empty() {
+            return Err(VideoError::Video(format!(
+                "{name} produced no parameter sets in its global header"
+            )));
+        }
         let avc = AvcConfig {
             length_size: 0,
-            parameter_sets: nal::parameter_sets(&extradata),
+            parameter_sets,
         };
-        if avc.parameter_sets.is_empty() {
-            return Err(VideoError::Video(
-                "libx264 produced no SPS/PPS in its global header".into(),
-            ));
-        }
         let frame = frame::Video::new(pixel_format(cfg.pixel), cfg.width as u32, cfg.height as u32);
         Ok(Self {
             cfg: cfg.clone(),
@@ -148,8 +225,9 @@ impl H264Encoder {
         &self.cfg
     }
 
-    /// The stream's parameter sets, SPS then PPS, Annex-B with 4-byte start codes (the same
-    /// bytes precede every key frame's slices).
+    /// The stream's parameter sets, Annex-B with 4-byte start codes: SPS then PPS (H.264),
+    /// VPS, SPS, PPS (HEVC); the same bytes precede every key frame's slices. For AV1 the
+    /// sequence header OBU (in every key frame's temporal unit too).
     pub fn extradata(&self) -> &[u8] {
         &self.avc.parameter_sets
     }
@@ -191,7 +269,7 @@ impl H264Encoder {
         self.frame.set_kind(picture::Type::None);
         self.enc
             .send_frame(&self.frame)
-            .map_err(|e| ff("libx264 send_frame", e))?;
+            .map_err(|e| ff(&format!("{} send_frame", self.cfg.codec.encoder_name()), e))?;
         self.drain(out)
     }
 
@@ -199,7 +277,9 @@ impl H264Encoder {
     pub fn flush(&mut self, out: &mut Vec<AccessUnit>) -> Result<(), VideoError> {
         if !self.flushed {
             self.flushed = true;
-            self.enc.send_eof().map_err(|e| ff("libx264 send_eof", e))?;
+            self.enc
+                .send_eof()
+                .map_err(|e| ff(&format!("{} send_eof", self.cfg.codec.encoder_name()), e))?;
         }
         self.drain(out)
     }
@@ -212,12 +292,31 @@ impl H264Encoder {
                     let pts = self.packet.pts().unwrap_or(0);
                     let dts = self.packet.dts().unwrap_or(pts);
                     let mut data = Vec::with_capacity(self.packet.size() + 64);
-                    nal::avcc_to_annexb(
-                        self.packet.data().unwrap_or(&[]),
-                        &self.avc,
-                        key,
-                        &mut data,
-                    )?;
+                    let bytes = self.packet.data().unwrap_or(&[]);
+                    match self.cfg.codec {
+                        Codec::H264 => nal::avcc_to_annexb(bytes, &self.avc, key, &mut data)?,
+                        Codec::Hevc => {
+                            nal::hevc_with_parameter_sets(
+                                bytes,
+                                &self.avc.parameter_sets,
+                                key,
+                                &mut data,
+                            );
+                        }
+                        Codec::Av1 => {
+                            if key {
+                                if let Some(sh) = obu::sequence_header(bytes)? {
+                                    self.avc.parameter_sets = sh.to_vec();
+                                }
+                            }
+                            obu::with_sequence_header(
+                                bytes,
+                                &self.avc.parameter_sets,
+                                key,
+                                &mut data,
+                            )?;
+                        }
+                    }
                     out.push(AccessUnit {
                         data,
                         pts,
@@ -229,7 +328,12 @@ impl H264Encoder {
                 Err(ffmpeg_next::Error::Other { errno }) if errno == ffmpeg_next::error::EAGAIN => {
                     return Ok(())
                 }
-                Err(e) => return Err(ff("libx264 receive_packet", e)),
+                Err(e) => {
+                    return Err(ff(
+                        &format!("{} receive_packet", self.cfg.codec.encoder_name()),
+                        e,
+                    ))
+                }
             }
         }
     }

@@ -96,7 +96,9 @@ impl VideoCodec for H264Codec {
             self.bytes_by_pts.insert(au.pts, au.data.len());
         }
         let src = VecSource(std::mem::take(&mut self.aus).into());
-        self.reader = Some(VideoReader::new(src, &self.geometry).map_err(cv)?);
+        self.reader = Some(
+            VideoReader::with_codec(src, &self.geometry, self.venc.config().codec).map_err(cv)?,
+        );
         Ok(())
     }
 

@@ -107,6 +107,19 @@ impl TrackConfig {
         }
     }
 
+    /// The track of any encoder's stream: [`h264`](Self::h264) or [`hevc`](Self::hevc) (AV1
+    /// tracks are not written yet: an error that says so).
+    pub fn of_encoder(encoder: &H264Encoder) -> Result<Self, VideoError> {
+        let c = encoder.config();
+        match c.codec {
+            crate::Codec::H264 => Ok(Self::h264(encoder)),
+            crate::Codec::Hevc => Self::hevc(encoder.extradata(), c.fps),
+            crate::Codec::Av1 => Err(err(
+                "fMP4: AV1 tracks (av01 with av1C) are not written yet; record H.264 or HEVC",
+            )),
+        }
+    }
+
     /// An HEVC track from its parameter sets (Annex-B VPS, SPS, PPS); the picture size is
     /// read from the SPS (conformance window applied).
     pub fn hevc(parameter_sets: &[u8], fps: f64) -> Result<Self, VideoError> {

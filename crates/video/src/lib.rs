@@ -61,6 +61,7 @@ pub mod fmp4;
 pub mod hls;
 pub mod mp4;
 pub mod nal;
+pub mod obu;
 
 mod decoder;
 mod encoder;
@@ -71,8 +72,8 @@ use serde::{Deserialize, Serialize};
 
 use fringecast_codec::layout::{FrameLayout, LayoutGeometry};
 
-pub use decoder::H264Decoder;
-pub use encoder::H264Encoder;
+pub use decoder::{H264Decoder, VideoDecoder};
+pub use encoder::{H264Encoder, VideoEncoder};
 pub use error::VideoError;
 pub use fmp4::{
     recover, Fmp4File, Fmp4Limits, Fmp4Muxer, Fmp4Reader, Fmp4Recorder, Fragment, Recovered,
@@ -83,6 +84,79 @@ pub use mp4::{AccessUnitSource, Mp4Reader, Mp4Writer, RecordingHeader, VideoRead
 
 /// The clock of all video timestamps (ticks per second): 90 kHz, as MPEG-TS.
 pub const CLOCK_HZ: i64 = 90_000;
+
+/// The video codec of a stream.
+///
+/// | codec | encoder (FFmpeg) | decoder (FFmpeg) | pixel modes | CRF | lossless |
+/// | --- | --- | --- | --- | --- | --- |
+/// | `h264` | `libx264` | `h264` | all | 0–51 | QP 0 |
+/// | `hevc` | `libx265` | `hevc` | `yuv420p` (Main), `yuv420p10` (Main 10) | 0–51 | `lossless=1` |
+/// | `av1` | `libsvtav1` | `libdav1d`, else `av1` | `yuv420p` (Main 8-bit), `yuv420p10` (Main 10-bit) | 0–63 | no |
+///
+/// Encoders and decoders are looked up by name in the linked FFmpeg; one it lacks is an error
+/// that names it.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Codec {
+    #[default]
+    H264,
+    Hevc,
+    Av1,
+}
+
+impl Codec {
+    /// Every codec.
+    pub const ALL: [Codec; 3] = [Codec::H264, Codec::Hevc, Codec::Av1];
+
+    /// The name used in JSON, in the init message and on command lines.
+    pub fn name(self) -> &'static str {
+        match self {
+            Codec::H264 => "h264",
+            Codec::Hevc => "hevc",
+            Codec::Av1 => "av1",
+        }
+    }
+
+    /// The FFmpeg encoder used.
+    pub fn encoder_name(self) -> &'static str {
+        match self {
+            Codec::H264 => "libx264",
+            Codec::Hevc => "libx265",
+            Codec::Av1 => "libsvtav1",
+        }
+    }
+
+    /// The FFmpeg decoders tried, in order.
+    pub fn decoder_names(self) -> &'static [&'static str] {
+        match self {
+            Codec::H264 => &["h264"],
+            Codec::Hevc => &["hevc"],
+            Codec::Av1 => &["libdav1d", "av1"],
+        }
+    }
+
+    /// The encoder's own options key of a [`VideoSpec`] (`x264=`, `x265=`, `svtav1=`).
+    pub fn params_key(self) -> &'static str {
+        match self {
+            Codec::H264 => "x264",
+            Codec::Hevc => "x265",
+            Codec::Av1 => "svtav1",
+        }
+    }
+
+    /// The largest CRF.
+    pub fn max_crf(self) -> u8 {
+        match self {
+            Codec::Av1 => 63,
+            _ => 51,
+        }
+    }
+
+    /// Whether units of this codec fit the MPEG-TS HLS segments ([`TsSegmenter`]): H.264 only.
+    pub fn in_ts(self) -> bool {
+        self == Codec::H264
+    }
+}
 
 /// Rate control.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -161,9 +235,12 @@ impl PixelMode {
     }
 }
 
-/// Everything the H.264 encoder needs.
+/// Everything the video encoder needs.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct VideoConfig {
+    /// The codec (H.264 when absent: recordings from before there was a choice).
+    #[serde(default)]
+    pub codec: Codec,
     /// Size of the encoded image (the layout's image, not the camera's).
     pub width: usize,
     pub height: usize,
@@ -197,6 +274,7 @@ impl VideoConfig {
     /// `medium`, no zerolatency, the [default pixel mode](PixelMode::default_for).
     pub fn for_layout(geometry: &LayoutGeometry, fps: f64, mode: VideoMode) -> Self {
         Self {
+            codec: Codec::H264,
             width: geometry.image_width,
             height: geometry.image_height,
             channels: geometry.channels,
@@ -265,6 +343,38 @@ impl VideoConfig {
                 actual: format!("{}×{}", self.width, self.height),
             });
         }
+        if self.codec != Codec::H264 {
+            if !subsampled {
+                return Err(VideoError::Mismatch {
+                    what: "pixel mode for HEVC/AV1",
+                    expected: "yuv420p or yuv420p10 (Main / Main 10, what phones and browsers \
+                               decode)"
+                        .into(),
+                    actual: self.pixel.name().into(),
+                });
+            }
+            if self.codec == Codec::Av1 && self.mode == VideoMode::Lossless {
+                return Err(VideoError::Mismatch {
+                    what: "AV1 rate control",
+                    expected: "crf=N (libsvtav1 has no lossless mode)".into(),
+                    actual: "lossless".into(),
+                });
+            }
+            if let VideoMode::Crf(c) = self.mode {
+                if c > self.codec.max_crf() {
+                    return bad(
+                        "CRF",
+                        c as f64,
+                        if self.codec == Codec::Av1 {
+                            "0 to 63"
+                        } else {
+                            "0 to 51"
+                        },
+                    );
+                }
+                return Ok(());
+            }
+        }
         match (self.channels, self.pixel, self.mode) {
             (1, PixelMode::Gbr, _) => Err(VideoError::Mismatch {
                 what: "pixel mode for a grey layout",
@@ -301,16 +411,20 @@ pub struct AccessUnit {
     pub key: bool,
 }
 
-/// A parsed `h264:…` codec specification (the command line's `--codec`).
+/// A parsed video codec specification (the command line's `--codec` / `--video`).
 ///
-/// Grammar: `h264:lossless` or `h264:crf=N`, then optional `:key=value` options —
+/// Grammar: a codec prefix, `h264:`, `hevc:` (Main), `hevc10:` (Main 10), `av1:` (8-bit) or
+/// `av110:` (10-bit), then `lossless` or `crf=N`, then optional `:key=value` options —
 /// `pix=gbr|yuv420p|yuv420p10|gray|gray10`, `preset=P`, `tune=T`, `keyint=K`, `zerolatency`,
 /// `layout=L` (overrides the command's `--layout`), `fine=K` (fine factor of
-/// `luma_tiles_dual`), and last `x264=…` (the rest of the string, x264's own `k=v:k=v`).
+/// `luma_tiles_dual`), and last the encoder's own options (the rest of the string, `k=v:k=v`):
+/// `x264=…`, `x265=…` or `svtav1=…`. `hevc10` and `av110` default to `pix=yuv420p10`, `hevc`
+/// and `av1` to `yuv420p`. For AV1 the preset is SVT-AV1's number (0–13).
 #[derive(Clone, Debug, PartialEq)]
 pub struct VideoSpec {
     /// The string it was parsed from.
     pub text: String,
+    pub codec: Codec,
     pub mode: VideoMode,
     pub pixel: Option<PixelMode>,
     pub preset: Option<String>,
@@ -319,11 +433,22 @@ pub struct VideoSpec {
     pub zerolatency: bool,
     pub layout: Option<FrameLayout>,
     pub fine_factor: Option<f64>,
+    /// The encoder's own options (`x264=`, `x265=` or `svtav1=`).
     pub x264_params: String,
 }
 
+/// The codec prefixes of [`VideoSpec`]: name, codec, default pixel mode.
+const PREFIXES: [(&str, Codec, Option<PixelMode>); 5] = [
+    ("h264", Codec::H264, None),
+    ("hevc", Codec::Hevc, Some(PixelMode::Yuv420p)),
+    ("hevc10", Codec::Hevc, Some(PixelMode::Yuv420p10)),
+    ("av1", Codec::Av1, Some(PixelMode::Yuv420p)),
+    ("av110", Codec::Av1, Some(PixelMode::Yuv420p10)),
+];
+
 impl VideoSpec {
-    /// True when `s` names a video codec (starts with `h264`).
+    /// True when `s` names a video codec (`h264`, `hevc`, `hevc10`, `av1`, `av110`, alone or
+    /// followed by `:`).
     pub fn is_video(s: &str) -> bool {
         fringecast_codec::eval::is_video_codec(s)
     }
@@ -332,36 +457,45 @@ impl VideoSpec {
     pub fn parse(s: &str) -> Result<Self, VideoError> {
         let bad = |why: &str| {
             VideoError::Video(format!(
-                "codec {s:?}: {why}; expected h264:lossless or h264:crf=N, then options \
-                 :pix=…:preset=…:tune=…:keyint=K:zerolatency:layout=…:fine=K:x264=…"
+                "codec {s:?}: {why}; expected h264:, hevc:, hevc10:, av1: or av110:, then \
+                 lossless or crf=N, then options \
+                 :pix=…:preset=…:tune=…:keyint=K:zerolatency:layout=…:fine=K:x264=…|x265=…|svtav1=…"
             ))
         };
-        let rest = s.strip_prefix("h264:").ok_or_else(|| bad("not h264"))?;
-        let (head, x264) = match rest.find("x264=") {
-            Some(i) => (&rest[..i], rest[i + 5..].to_string()),
+        let (prefix, rest) = s.split_once(':').unwrap_or((s, ""));
+        let &(_, codec, default_pixel) = PREFIXES
+            .iter()
+            .find(|p| p.0 == prefix)
+            .ok_or_else(|| bad("unknown codec"))?;
+        let key = format!("{}=", codec.params_key());
+        let (head, params) = match rest.find(&key) {
+            Some(i) => (&rest[..i], rest[i + key.len()..].to_string()),
             None => (rest, String::new()),
         };
         let mut spec = VideoSpec {
             text: s.to_string(),
+            codec,
             mode: VideoMode::Lossless,
-            pixel: None,
+            pixel: default_pixel,
             preset: None,
             tune: None,
             keyint: None,
             zerolatency: false,
             layout: None,
             fine_factor: None,
-            x264_params: x264,
+            x264_params: params,
         };
+        let max = codec.max_crf();
+        let crf_range = format!("CRF must be 0–{max}");
         let mut mode = None;
         for part in head.split(':').filter(|p| !p.is_empty()) {
             let (k, v) = part.split_once('=').unwrap_or((part, ""));
             match k {
                 "lossless" if v.is_empty() => mode = Some(VideoMode::Lossless),
                 "crf" => {
-                    let c: u8 = v.parse().map_err(|_| bad("CRF must be 0–51"))?;
-                    if c > 51 {
-                        return Err(bad("CRF must be 0–51"));
+                    let c: u8 = v.parse().map_err(|_| bad(&crf_range))?;
+                    if c > max {
+                        return Err(bad(&crf_range));
                     }
                     mode = Some(VideoMode::Crf(c));
                 }
@@ -396,6 +530,10 @@ impl VideoSpec {
     /// The encoder configuration for the images of `geometry` at `fps`.
     pub fn config(&self, geometry: &LayoutGeometry, fps: f64) -> VideoConfig {
         let mut c = VideoConfig::for_layout(geometry, fps, self.mode);
+        c.codec = self.codec;
+        if self.codec == Codec::Av1 && self.preset.is_none() {
+            c.preset = encoder::SVT_DEFAULT_PRESET.into();
+        }
         if let Some(p) = self.pixel {
             c.pixel = p;
         }

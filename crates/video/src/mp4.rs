@@ -446,11 +446,20 @@ impl<S: AccessUnitSource> std::fmt::Debug for VideoReader<S> {
 }
 
 impl<S: AccessUnitSource> VideoReader<S> {
-    /// Decode `source`'s access units as images of `geometry`.
+    /// Decode `source`'s H.264 access units as images of `geometry`.
     pub fn new(source: S, geometry: &LayoutGeometry) -> Result<Self, VideoError> {
+        Self::with_codec(source, geometry, crate::Codec::H264)
+    }
+
+    /// Decode `source`'s access units of `codec` as images of `geometry`.
+    pub fn with_codec(
+        source: S,
+        geometry: &LayoutGeometry,
+        codec: crate::Codec,
+    ) -> Result<Self, VideoError> {
         Ok(Self {
             source,
-            decoder: H264Decoder::new(geometry)?,
+            decoder: H264Decoder::for_codec(codec, geometry)?,
             eof: false,
             sent: 0,
             decoded: 0,

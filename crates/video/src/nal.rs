@@ -205,3 +205,51 @@ mod tests {
         assert!(parse_avcc(&avcc[..9]).is_err());
     }
 }
+
+/// The type (bits 1–6 of the first byte) of an HEVC NAL unit.
+fn hevc_type(nal: &[u8]) -> u8 {
+    nal.first().map_or(0, |b| (b >> 1) & 0x3f)
+}
+
+/// The VPS, SPS and PPS units (types 32–34) of an Annex-B HEVC stream, re-emitted with
+/// 4-byte start codes (x265's global header also holds an SEI, left out).
+pub fn hevc_parameter_sets(data: &[u8]) -> Vec<u8> {
+    let mut out = Vec::new();
+    for n in split_annexb(data) {
+        if (32..=34).contains(&hevc_type(n)) {
+            out.extend_from_slice(&[0, 0, 0, 1]);
+            out.extend_from_slice(n);
+        }
+    }
+    out
+}
+
+/// An HEVC access-unit delimiter (type 35, `pic_type` 2: I, P or B slices), with its start code.
+pub const HEVC_AUD: [u8; 7] = [0, 0, 0, 1, 0x46, 0x01, 0x50];
+
+/// An HEVC access unit (Annex-B) into `out` with 4-byte start codes: an AUD first (its own,
+/// or [`HEVC_AUD`]), then on key frames `parameter_sets` unless the unit has its own SPS, then
+/// the other NAL units in order.
+pub fn hevc_with_parameter_sets(data: &[u8], parameter_sets: &[u8], key: bool, out: &mut Vec<u8>) {
+    out.clear();
+    let nals = split_annexb(data);
+    let has_sps = nals.iter().any(|n| hevc_type(n) == 33);
+    let mut rest = nals.as_slice();
+    if let Some((first, tail)) = nals.split_first() {
+        if hevc_type(first) == 35 {
+            out.extend_from_slice(&[0, 0, 0, 1]);
+            out.extend_from_slice(first);
+            rest = tail;
+        }
+    }
+    if out.is_empty() {
+        out.extend_from_slice(&HEVC_AUD);
+    }
+    if key && !has_sps {
+        out.extend_from_slice(parameter_sets);
+    }
+    for n in rest {
+        out.extend_from_slice(&[0, 0, 0, 1]);
+        out.extend_from_slice(n);
+    }
+}
