@@ -189,6 +189,58 @@ test('layouts-and-pixel-formats', async (t) => {
   return { note: notes.join('; ') };
 });
 
+test('codecs', async (t) => {
+  // HEVC (Main, Main 10) and AV1 (8-, 10-bit) on the low-latency channel, each on its own small
+  // server. What this Chromium reports it can decode (VideoDecoder.isConfigSupported) must
+  // decode: the page's planes equal ffmpeg's decode of the same units (bit-exact) and the
+  // rebuilt geometry matches the server's decode of that image. What it cannot decode must end
+  // in the clear "cannot decode" message, naming the codec.
+  const configs = [
+    'av1:crf=30:zerolatency', 'av110:crf=30:zerolatency',
+    'hevc:crf=20:preset=ultrafast:zerolatency', 'hevc10:crf=20:preset=ultrafast:zerolatency',
+  ];
+  const out = {};
+  const notes = [];
+  const b = await launch();
+  t.cleanup(() => b.close());
+  for (const video of configs) {
+    const key = video.split(':')[0];
+    const srv = await startServer({ bin: BIN, sources: ['sim:sphere'], loopFrames: 2, extra: ['--layout', 'luma_tiles', '--video', video] });
+    try {
+      const { page: p } = await openPage(b.ctx, `${srv.url}/?mode=lowlatency`);
+      await p.waitForFunction(() => window.fringecast && window.fringecast.initText, null, { timeout: 60000, polling: 250 });
+      const it = await p.evaluate(() => window.fringecast.initText);
+      const pi = JSON.parse(it);
+      assert(pi.codec.name === key.replace(/10$/, ''), `${key}: init names ${pi.codec.name}`);
+      const bits = /10$/.test(key) ? 10 : 8;
+      assert(pi.codec.bit_depth === bits, `${key}: init bit depth ${pi.codec.bit_depth}`);
+      const cs = pi.codec.codec_string;
+      assert(key.startsWith('av1') ? new RegExp(`^av01\\.0\\.\\d\\d[MH]\\.${bits === 10 ? '10' : '08'}$`).test(cs) : new RegExp(`^hvc1\\.${bits === 10 ? 2 : 1}\\.`).test(cs), `${key}: codec string ${cs}`);
+      const supported = await p.evaluate(async (codec) => {
+        try { return (await VideoDecoder.isConfigSupported({ codec, optimizeForLatency: true })).supported; } catch (_) { return false; }
+      }, cs);
+      await p.waitForFunction(() => window.fringecast.stats.framesRendered >= 3 || window.fringecast.stats.state === 'error' || window.fringecast.stats.errors > 0, null, { timeout: 120000, polling: 250 });
+      const st = await stats(p);
+      if (!supported) {
+        const msg = await p.textContent('#message');
+        out[key] = { supported, codecString: cs, message: msg, state: st.state };
+        notes.push(`${key} (${cs}): not decodable here, message shown`);
+        assert(st.state === 'error' && /cannot decode/.test(msg) && msg.includes(cs), `${key}: message ${JSON.stringify(msg)}`);
+        continue;
+      }
+      assert(st.framesRendered >= 3, `${key}: ${cs} reported decodable but not decoded: ${st.lastError || st.message}`);
+      assert(st.codec === pi.codec.name && st.codecString === cs && st.mode === 'lowlatency', `${key}: stats ${st.mode} ${st.codec} ${st.codecString}`);
+      const r = await checkFrame(BIN, p, pi, rawMember(it, 'calibration'), rawMember(it, 'encoding'), key);
+      out[key] = { supported, codecString: cs, pixelFormat: st.pixelFormat, maxErrMm: r.maxErrMm, p999ErrMm: r.p999ErrMm, disagree: r.onlyGpu + r.onlyServer, textureWorstDn: r.textureWorstDn, planes: r.planesExact };
+      notes.push(`${key} (${cs}): ${st.pixelFormat}, planes = ffmpeg's, max |Δ| ${r.maxErrMm.toExponential(1)} mm`);
+    } finally {
+      await srv.stop();
+    }
+  }
+  report.measurements.codecs = out;
+  return { note: notes.join('; ') };
+});
+
 test('bayer-texture-replay', async (t) => {
   // The live pipeline sends grey texture; a Bayer-texture frame from `fringecast encode` of a
   // colour capture, replayed by a stand-in server, exercises the demosaicing shader.

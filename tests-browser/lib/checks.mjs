@@ -300,11 +300,13 @@ export function ffmpegCompare(units, f, mine, init) {
   const dir = fs.mkdtempSync(path.join(os.tmpdir(), 'fc-h264-'));
   try {
     const es = Buffer.concat(units.map((u) => Buffer.from(u.data, 'base64')));
-    const file = path.join(dir, 'gop.h264');
+    // (the low-latency units: Annex-B H.264 or HEVC, or AV1 temporal units of OBUs)
+    const demux = { h264: 'h264', hevc: 'hevc', av1: 'obu' }[init.codec.name] || 'h264';
+    const file = path.join(dir, `gop.${demux}`);
     fs.writeFileSync(file, es);
-    const probe = JSON.parse(execFileSync('ffprobe', ['-v', 'error', '-show_streams', '-of', 'json', file]).toString());
+    const probe = JSON.parse(execFileSync('ffprobe', ['-v', 'error', '-f', demux, '-show_streams', '-of', 'json', file]).toString());
     const pix = probe.streams[0].pix_fmt;
-    const raw = execFileSync('ffmpeg', ['-v', 'error', '-f', 'h264', '-i', file, '-fps_mode', 'passthrough', '-f', 'rawvideo', '-'], { maxBuffer: 1 << 30 });
+    const raw = execFileSync('ffmpeg', ['-v', 'error', '-f', demux, '-i', file, '-fps_mode', 'passthrough', '-f', 'rawvideo', '-'], { maxBuffer: 1 << 30 });
     const w = f.width, h = f.height;
     const hi = /10le$/.test(pix);
     const bps = hi ? 2 : 1;

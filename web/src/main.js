@@ -8,6 +8,7 @@ import Hls from 'hls.js';
 import { Reconstructor } from './reconstruct.js';
 import { View, RENDER_MODES } from './view.js';
 import { HlsSource, lowLatencySupport, hlsSupport, nowUs } from './sources.js';
+import { isVideoCodec } from './unit.js';
 import { countValid } from './layout.js';
 import { decodePixelCpu } from './cpu.js';
 
@@ -304,6 +305,7 @@ class App {
     this.init = init;
     this.stats.connected = true;
     this.stats.codec = init.codec && init.codec.name;
+    this.stats.codecString = init.codec && init.codec.codec_string;
     this.stats.layout = init.encoding && init.encoding.layout;
     this.stats.width = init.width;
     this.stats.height = init.height;
@@ -488,7 +490,7 @@ class App {
     const how = { 'live-edge': ' (≈ live edge)', pts: ' (PTS)', 'program-date-time': ' (PDT)' }[s.latencyHow] || '';
     const lat = s.latencyMs === null ? '–' : `${s.latencyMs.toFixed(0)} ms${how}`;
     $('stats').textContent = [
-      `${s.stream || '–'} · ${s.mode || '–'} · ${s.codec || '–'}${s.pixelFormat && s.codec !== 'png' ? ` (${s.pixelFormat})` : ''} · ${s.layout || '–'}`,
+      `${s.stream || '–'} · ${s.mode || '–'} · ${s.codec || '–'}${s.codecString ? ` ${s.codecString}` : ''}${s.pixelFormat && s.codec !== 'png' ? ` (${s.pixelFormat})` : ''} · ${s.layout || '–'}`,
       `3D fps ${s.fps.toFixed(1)}   render fps ${s.renderFps.toFixed(1)}`,
       `decoded ${s.framesDecoded}   skipped ${s.framesSkipped}   dropped ${s.framesDropped}`,
       `bitrate ${(s.bitrateKbps / 1000).toFixed(2)} Mbit/s`,
@@ -618,7 +620,7 @@ window.fringecast = {
    * channel), base64 each; resolves to [] for PNG or HLS. */
   gopBase64: async () => {
     const m = app.current && app.current.meta;
-    if (!m || m.source !== 'lowlatency' || app.stats.codec !== 'h264') return [];
+    if (!m || m.source !== 'lowlatency' || !isVideoCodec(app.init)) return [];
     const units = await app.gop(m.index);
     return units.map((u) => ({ index: u.index, key: u.key, data: b64(u.data) }));
   },

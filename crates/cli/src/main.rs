@@ -71,6 +71,11 @@ enum Command {
 }
 
 fn main() -> std::process::ExitCode {
+    // SVT-AV1 prints its configuration banner on every encoder start unless told otherwise:
+    // errors only (before any thread starts; SVT_LOG set by the user wins).
+    if std::env::var_os("SVT_LOG").is_none() {
+        std::env::set_var("SVT_LOG", "1");
+    }
     let cli = Cli::parse();
     init_logging(cli.verbose);
     if let Some(n) = cli.threads {

@@ -36,6 +36,10 @@ pub struct ServeArgs {
     /// frames, low-latency channel only).
     #[arg(long, default_value = fringecast_stream::pipeline::DEFAULT_VIDEO)]
     pub video: String,
+    /// Video codec by name, at the server's defaults for it (h264, hevc, hevc10, av1, av110:
+    /// the table in docs/streaming.md); instead of --video.
+    #[arg(long, conflicts_with = "video")]
+    pub codec: Option<String>,
     /// Allow WebSocket upgrades only from this Origin (`https://host[:port]`); repeatable.
     /// Without it, any origin may connect (the token, when set, still applies).
     #[arg(long = "allow-origin", value_name = "ORIGIN")]
@@ -62,6 +66,10 @@ pub fn stream_config(
 /// Serve the sources of `a` until stopped (`serve` and `demo`).
 pub fn serve(a: ServeArgs) -> Result<()> {
     let layout = FrameLayout::parse(&a.layout)?;
+    let video = match &a.codec {
+        Some(c) => fringecast_stream::pipeline::codec_preset(c)?.to_string(),
+        None => a.video.clone(),
+    };
     let mut streams = Vec::new();
     for s in &a.source {
         tracing::info!("loading source {s}…");
@@ -70,7 +78,7 @@ pub fn serve(a: ServeArgs) -> Result<()> {
         } else {
             None
         };
-        let cfg = stream_config(layout, &a.video, record);
+        let cfg = stream_config(layout, &video, record);
         #[cfg(feature = "rig")]
         let st = match s.strip_prefix("live:") {
             Some(path) => fringecast_rig::source::start(std::path::Path::new(path), &cfg)?,

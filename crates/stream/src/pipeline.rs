@@ -90,6 +90,48 @@ pub const MAX_ENCODER_RESTARTS_IN_A_ROW: u32 = 3;
 /// GOPs.
 pub const DEFAULT_VIDEO: &str = "h264:crf=12:pix=yuv420p:preset=ultrafast:zerolatency";
 
+/// The live video of each codec name (`serve --codec NAME`): the one defaults table. All are
+/// low latency (no B-frames, no look-ahead), 1 s GOPs, 4:2:0 that browsers and phones decode;
+/// the HEVC/AV1 rows use the dual-pair layout at the settings BENCHMARKS.md measured
+/// ("Codecs").
+pub const CODEC_PRESETS: [(&str, &str); 5] = [
+    ("h264", DEFAULT_VIDEO),
+    (
+        "hevc",
+        "hevc:crf=24:preset=ultrafast:zerolatency:layout=luma_tiles_dual:fine=16",
+    ),
+    (
+        "hevc10",
+        "hevc10:crf=24:preset=ultrafast:zerolatency:layout=luma_tiles_dual:fine=16",
+    ),
+    (
+        "av1",
+        "av1:crf=34:preset=10:zerolatency:layout=luma_tiles_dual:fine=16",
+    ),
+    (
+        "av110",
+        "av110:crf=34:preset=10:zerolatency:layout=luma_tiles_dual:fine=16",
+    ),
+];
+
+/// The video specification of a codec name in [`CODEC_PRESETS`].
+pub fn codec_preset(name: &str) -> Result<&'static str, StreamError> {
+    CODEC_PRESETS
+        .iter()
+        .find(|(n, _)| *n == name)
+        .map(|(_, v)| *v)
+        .ok_or_else(|| {
+            StreamError::Config(format!(
+                "--codec {name:?}: expected one of {}",
+                CODEC_PRESETS
+                    .iter()
+                    .map(|(n, _)| *n)
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ))
+        })
+}
+
 impl Default for StreamConfig {
     fn default() -> Self {
         Self {

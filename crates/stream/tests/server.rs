@@ -314,3 +314,101 @@ async fn h264_stream_serves_a_live_hls_playlist_that_ffprobe_reads() {
     let _ = std::fs::remove_dir_all(&dir);
     drop(stream);
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn hevc_and_av1_streams_send_decodable_units_on_the_lowlatency_channel_and_no_hls() {
+    for (spec, name, prefix) in [
+        (
+            "hevc10:crf=24:preset=ultrafast:zerolatency",
+            "hevc",
+            "hvc1.2.",
+        ),
+        ("av110:crf=36:zerolatency", "av1", "av01.0."),
+        (
+            "av1:crf=36:zerolatency:layout=luma_tiles_dual",
+            "av1",
+            "av01.0.",
+        ),
+    ] {
+        let (addr, stream) = start_with(
+            ServerConfig::default(),
+            StreamConfig {
+                video: Some(spec.into()),
+                ..Default::default()
+            },
+        )
+        .await;
+        let (mut ws, init) = connect(addr, "sphere").await;
+        assert_eq!(init.codec["name"], name, "{spec}");
+        let cs = init.codec["codec_string"].as_str().unwrap().to_string();
+        let bits = if spec.contains("10:") { 10 } else { 8 };
+        assert!(cs.starts_with(prefix), "{spec}: {cs}");
+        assert!(
+            cs.ends_with(&format!(".{bits:02}")) || name == "hevc",
+            "{spec}: {cs}"
+        );
+        assert_eq!(init.codec["bit_depth"], bits, "{spec}");
+        assert_eq!(init.hls, None, "{spec}: MPEG-TS HLS carries H.264 only");
+        // a spec's layout= is the stream's
+        let layout = if spec.contains("layout=luma_tiles_dual") {
+            "luma_tiles_dual"
+        } else {
+            "luma_tiles"
+        };
+        assert_eq!(init.encoding.layout.name(), layout, "{spec}");
+        ws.send(Message::Text(
+            r#"{"type":"subscribe","channel":"lowlatency"}"#.into(),
+        ))
+        .await
+        .unwrap();
+        // from the first key frame: the units decode with FFmpeg's decoder of that codec
+        let g = init
+            .encoding
+            .layout
+            .geometry(init.encoding.width, init.encoding.height);
+        let codec = fringecast_video::VideoSpec::parse(spec).unwrap().codec;
+        let mut dec = fringecast_video::VideoDecoder::for_codec(codec, &g).unwrap();
+        let (mut got, mut sent, mut started) = (0, 0, false);
+        let mut img = fringecast_codec::EncodedImage::default();
+        while sent < 6 {
+            let b = next_binary(&mut ws).await;
+            let (flags, index, _) = parse_au_header(&b).unwrap();
+            assert_eq!(flags & FLAG_PNG, 0, "{spec}: video units are not PNG");
+            if flags & fringecast_stream::protocol::FLAG_CONFIG != 0 {
+                assert_ne!(name, "av1", "AV1 sends no parameter-set unit");
+                continue;
+            }
+            started |= flags & FLAG_KEY != 0;
+            if !started {
+                continue;
+            }
+            dec.send(&b[24..], index as i64).unwrap();
+            sent += 1;
+            while dec.receive(&mut img).unwrap().is_some() {
+                got += 1;
+                assert_eq!((img.width, img.height), (g.image_width, g.image_height));
+            }
+        }
+        dec.send_eof().unwrap();
+        while dec.receive(&mut img).unwrap().is_some() {
+            got += 1;
+        }
+        assert_eq!(got, sent, "{spec}: every unit decodes to a picture");
+        drop(stream);
+    }
+}
+
+#[test]
+fn every_codec_preset_opens_its_encoder() {
+    use fringecast_stream::pipeline::{codec_preset, CODEC_PRESETS};
+    let g = fringecast_codec::FrameLayout::LumaTilesDual.geometry(128, 96);
+    for (name, spec) in CODEC_PRESETS {
+        assert_eq!(codec_preset(name).unwrap(), spec);
+        let vs = fringecast_video::VideoSpec::parse(spec).unwrap();
+        assert_eq!(vs.codec.name(), name.trim_end_matches("10"), "{spec}");
+        let cfg = vs.config(&g, 30.0);
+        fringecast_video::VideoEncoder::new(&cfg).unwrap();
+    }
+    let e = codec_preset("vp9").unwrap_err().to_string();
+    assert!(e.contains("h264, hevc, hevc10, av1, av110"), "{e}");
+}

@@ -39,6 +39,8 @@ pub struct VideoEncoder {
     packet: Packet,
     avc: AvcConfig,
     flushed: bool,
+    /// A frame went in.
+    sent: bool,
 }
 
 impl std::fmt::Debug for VideoEncoder {
@@ -59,6 +61,19 @@ pub(crate) fn fps_rational(fps: f64) -> Rational {
         Rational::new(ntsc.round() as i32 * 1000, 1001)
     } else {
         Rational::new((fps * 1000.0).round() as i32, 1000)
+    }
+}
+
+impl Drop for VideoEncoder {
+    /// An encoder dropped before [`flush`](Self::flush) is flushed first (its access units
+    /// discarded): libsvtav1 (SVT-AV1 1.4, FFmpeg 5.1) hangs when closed without its end of
+    /// stream, and also when the end of stream comes before any frame, so an AV1 encoder that
+    /// encoded nothing first encodes one throwaway frame.
+    fn drop(&mut self) {
+        if !self.flushed {
+            self.flushed = true;
+            self.end_discarding();
+        }
     }
 }
 
@@ -217,6 +232,7 @@ impl VideoEncoder {
             packet: Packet::empty(),
             avc,
             flushed: false,
+            sent: false,
         })
     }
 
@@ -267,6 +283,7 @@ impl VideoEncoder {
         fill_frame(image, c.pixel, &mut self.frame);
         self.frame.set_pts(Some(pts));
         self.frame.set_kind(picture::Type::None);
+        self.sent = true;
         self.enc
             .send_frame(&self.frame)
             .map_err(|e| ff(&format!("{} send_frame", self.cfg.codec.encoder_name()), e))?;
@@ -275,6 +292,12 @@ impl VideoEncoder {
 
     /// Finish the stream: the delayed access units (none with `zerolatency`) go to `out`.
     pub fn flush(&mut self, out: &mut Vec<AccessUnit>) -> Result<(), VideoError> {
+        if !self.flushed && !self.sent && self.cfg.codec == Codec::Av1 {
+            // (nothing to give back; see `Drop`)
+            self.flushed = true;
+            self.end_discarding();
+            return Ok(());
+        }
         if !self.flushed {
             self.flushed = true;
             self.enc
@@ -282,6 +305,17 @@ impl VideoEncoder {
                 .map_err(|e| ff(&format!("{} send_eof", self.cfg.codec.encoder_name()), e))?;
         }
         self.drain(out)
+    }
+
+    /// End the stream and throw its last access units away (see `Drop`).
+    fn end_discarding(&mut self) {
+        if self.cfg.codec == Codec::Av1 && !self.sent {
+            self.frame.set_pts(Some(0));
+            self.sent = self.enc.send_frame(&self.frame).is_ok();
+        }
+        if self.enc.send_eof().is_ok() {
+            while self.enc.receive_packet(&mut self.packet).is_ok() {}
+        }
     }
 
     fn drain(&mut self, out: &mut Vec<AccessUnit>) -> Result<(), VideoError> {

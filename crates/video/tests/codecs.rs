@@ -273,6 +273,15 @@ fn bad_specifications_fail_clearly() {
         .unwrap()
         .config(&g, 30.0);
     assert_eq!(cfg.x264_params, "no-such-option=1");
+    // an AV1 encoder that encoded nothing flushes and drops without hanging (libsvtav1 does
+    // when it ends a stream of no frames)
+    let av1 = VideoSpec::parse("av1:crf=40").unwrap().config(&g, 30.0);
+    let mut e = VideoEncoder::new(&av1).unwrap();
+    let mut none = Vec::new();
+    e.flush(&mut none).unwrap();
+    assert!(none.is_empty());
+    drop(e);
+    drop(VideoEncoder::new(&av1).unwrap());
     // AV1 is refused in an MPEG-TS segmenter's codecs; its config names the codec
     assert!(!Codec::Av1.in_ts() && !Codec::Hevc.in_ts() && Codec::H264.in_ts());
     let j = serde_json::to_value(&cfg).unwrap();

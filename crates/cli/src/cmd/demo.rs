@@ -21,6 +21,7 @@ pub fn run(a: Args) -> Result<()> {
         token: None,
         max_clients_per_ip: 128,
         video: fringecast_stream::pipeline::DEFAULT_VIDEO.into(),
+        codec: None,
         allow_origin: Vec::new(),
         record: None,
     })

@@ -103,6 +103,13 @@ fn encode_video(a: Args) -> Result<()> {
     let enc = Encoder::new(&s.calib, &cfg)?;
     let fps = a.fps.unwrap_or(s.cap.manifest.frame_rate);
     let vcfg = spec.config(enc.geometry(), fps);
+    anyhow::ensure!(
+        vcfg.codec == fringecast_video::Codec::H264,
+        "encode --codec {}: encode writes H.264 (MP4 and MPEG-TS); {} video is measured by \
+         `eval` and recorded by `serve --record` (fMP4, HEVC)",
+        a.codec,
+        vcfg.codec.name()
+    );
     let mut venc = H264Encoder::new(&vcfg)?;
     let header = RecordingHeader::new(
         FrameHeader {
