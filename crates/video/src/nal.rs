@@ -170,42 +170,6 @@ fn push_units(nals: &[&[u8]], cfg: &AvcConfig, key: bool, out: &mut Vec<u8>) {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn split_and_parameter_sets() {
-        let s = [
-            0, 0, 0, 1, 0x67, 1, 2, 0, 0, 1, 0x68, 3, 0, 0, 0, 1, 0x65, 9, 9, 0,
-        ];
-        let n = split_annexb(&s);
-        assert_eq!(n, vec![&[0x67, 1, 2][..], &[0x68, 3], &[0x65, 9, 9]]);
-        assert_eq!(
-            parameter_sets(&s),
-            vec![0, 0, 0, 1, 0x67, 1, 2, 0, 0, 0, 1, 0x68, 3]
-        );
-        assert!(has_idr(&s));
-    }
-
-    #[test]
-    fn avcc_round_trip() {
-        let avcc = [1, 0x64, 0, 0x1e, 0xff, 0xe1, 0, 2, 0x67, 7, 1, 0, 1, 0x68];
-        let cfg = parse_avcc(&avcc).expect("valid");
-        assert_eq!(cfg.length_size, 4);
-        let sample = [0, 0, 0, 2, 0x65, 5, 0, 0, 0, 1, 0x06];
-        let mut out = Vec::new();
-        avcc_to_annexb(&sample, &cfg, true, &mut out).expect("valid");
-        let n = split_annexb(&out);
-        assert_eq!(
-            n.iter().map(|n| nal_type(n)).collect::<Vec<_>>(),
-            [9, 7, 8, 5, 6]
-        );
-        assert!(avcc_to_annexb(&sample[..5], &cfg, true, &mut out).is_err());
-        assert!(parse_avcc(&avcc[..9]).is_err());
-    }
-}
-
 /// The type (bits 1–6 of the first byte) of an HEVC NAL unit.
 fn hevc_type(nal: &[u8]) -> u8 {
     nal.first().map_or(0, |b| (b >> 1) & 0x3f)
@@ -251,5 +215,41 @@ pub fn hevc_with_parameter_sets(data: &[u8], parameter_sets: &[u8], key: bool, o
     for n in rest {
         out.extend_from_slice(&[0, 0, 0, 1]);
         out.extend_from_slice(n);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn split_and_parameter_sets() {
+        let s = [
+            0, 0, 0, 1, 0x67, 1, 2, 0, 0, 1, 0x68, 3, 0, 0, 0, 1, 0x65, 9, 9, 0,
+        ];
+        let n = split_annexb(&s);
+        assert_eq!(n, vec![&[0x67, 1, 2][..], &[0x68, 3], &[0x65, 9, 9]]);
+        assert_eq!(
+            parameter_sets(&s),
+            vec![0, 0, 0, 1, 0x67, 1, 2, 0, 0, 0, 1, 0x68, 3]
+        );
+        assert!(has_idr(&s));
+    }
+
+    #[test]
+    fn avcc_round_trip() {
+        let avcc = [1, 0x64, 0, 0x1e, 0xff, 0xe1, 0, 2, 0x67, 7, 1, 0, 1, 0x68];
+        let cfg = parse_avcc(&avcc).expect("valid");
+        assert_eq!(cfg.length_size, 4);
+        let sample = [0, 0, 0, 2, 0x65, 5, 0, 0, 0, 1, 0x06];
+        let mut out = Vec::new();
+        avcc_to_annexb(&sample, &cfg, true, &mut out).expect("valid");
+        let n = split_annexb(&out);
+        assert_eq!(
+            n.iter().map(|n| nal_type(n)).collect::<Vec<_>>(),
+            [9, 7, 8, 5, 6]
+        );
+        assert!(avcc_to_annexb(&sample[..5], &cfg, true, &mut out).is_err());
+        assert!(parse_avcc(&avcc[..9]).is_err());
     }
 }
