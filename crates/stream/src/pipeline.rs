@@ -90,6 +90,48 @@ pub const MAX_ENCODER_RESTARTS_IN_A_ROW: u32 = 3;
 /// GOPs.
 pub const DEFAULT_VIDEO: &str = "h264:crf=12:pix=yuv420p:preset=ultrafast:zerolatency";
 
+/// The live video of each codec name (`serve --codec NAME`): the one defaults table. All are
+/// low latency (no B-frames, no look-ahead), 1 s GOPs, 4:2:0 that browsers and phones decode;
+/// the HEVC/AV1 rows use the dual-pair layout at the settings BENCHMARKS.md measured
+/// ("Codecs").
+pub const CODEC_PRESETS: [(&str, &str); 5] = [
+    ("h264", DEFAULT_VIDEO),
+    (
+        "hevc",
+        "hevc:crf=24:preset=ultrafast:zerolatency:layout=luma_tiles_dual:fine=16",
+    ),
+    (
+        "hevc10",
+        "hevc10:crf=24:preset=ultrafast:zerolatency:layout=luma_tiles_dual:fine=16",
+    ),
+    (
+        "av1",
+        "av1:crf=34:preset=10:zerolatency:layout=luma_tiles_dual:fine=16",
+    ),
+    (
+        "av110",
+        "av110:crf=34:preset=10:zerolatency:layout=luma_tiles_dual:fine=16",
+    ),
+];
+
+/// The video specification of a codec name in [`CODEC_PRESETS`].
+pub fn codec_preset(name: &str) -> Result<&'static str, StreamError> {
+    CODEC_PRESETS
+        .iter()
+        .find(|(n, _)| *n == name)
+        .map(|(_, v)| *v)
+        .ok_or_else(|| {
+            StreamError::Config(format!(
+                "--codec {name:?}: expected one of {}",
+                CODEC_PRESETS
+                    .iter()
+                    .map(|(n, _)| *n)
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ))
+        })
+}
+
 impl Default for StreamConfig {
     fn default() -> Self {
         Self {
@@ -231,7 +273,17 @@ impl Stream {
         // The texture: grey for grey sensors; for Bayer sensors the raw colour-filter samples
         // (the Malvar–He–Cutler demosaic keeps each pixel's own channel), which the client
         // demosaics with the layout named in `encoding.texture` and the init message's `bayer`.
-        let mut ecfg = EncoderConfig::new(cfg.layout, axis, t1, t2);
+        // (a video specification's layout= and fine= override the stream's layout)
+        let spec = cfg
+            .video
+            .as_deref()
+            .map(fringecast_video::VideoSpec::parse)
+            .transpose()?;
+        let layout = spec.as_ref().and_then(|s| s.layout).unwrap_or(cfg.layout);
+        let mut ecfg = EncoderConfig::new(layout, axis, t1, t2);
+        if let Some(k) = spec.as_ref().and_then(|s| s.fine_factor) {
+            ecfg.fine_factor = k;
+        }
         if let Some(cfa) = info.bayer {
             ecfg.texture = TextureMode::Bayer { cfa };
         }
@@ -244,7 +296,7 @@ impl Stream {
             None => {
                 if cfg.record.is_some() {
                     return Err(StreamError::Config(
-                        "--record needs an h264 video codec".into(),
+                        "--record needs a video codec (h264 or hevc)".into(),
                     ));
                 }
                 Box::new(PngStage::new(header))
@@ -288,7 +340,7 @@ impl Stream {
             info.height,
             info.fps,
             codec_name,
-            cfg.layout.name().into(),
+            layout.name().into(),
             hls_enabled,
             cfg.hls_window,
             cfg.client_ring,
@@ -486,7 +538,7 @@ fn video_stage(
     let mut in_a_row = 0u32;
     let mut units: Vec<Unit> = Vec::new();
     let m = &hub.metrics;
-    let png = !video.is_h264();
+    let png = video.is_png();
     while let Ok(s) = from_sense.recv() {
         let tv = Instant::now();
         units.clear();
