@@ -12,6 +12,7 @@
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
+use std::time::Instant;
 
 use numpy::ndarray::{Array1, Array2, Array3};
 use numpy::{
@@ -23,7 +24,7 @@ use pyo3::types::{PyBytes, PyList, PyTuple};
 
 use fringecast_codec::{Container, EncoderConfig, FrameLayout, Limits, TextureMode};
 use fringecast_core::{Calibration as CoreCalibration, FringeAxis, PatternSet as CorePatternSet};
-use fringecast_geometry::{Frame3d, Sensor as CoreSensor, SensorConfig};
+use fringecast_geometry::{Frame3d, Frame3dMut, Sensor as CoreSensor, SensorConfig};
 use fringecast_io::{CaptureFolder, FrameBuffers};
 use fringecast_phase::correspondence::{Correspondence, DecodeConfig, Decoder};
 use fringecast_phase::Thresholds;
@@ -824,7 +825,8 @@ struct Frame {
     #[pyo3(get)]
     phase: Py<PyArray2<f32>>,
     /// Fringe amplitude I'' (DN) of the high-frequency group, (H, W) float32; None for
-    /// absolute-coding sets.
+    /// absolute-coding sets and for frames of the fused fast path (8-bit images, fast=True),
+    /// which does not compute it.
     #[pyo3(get)]
     modulation: Option<Py<PyArray2<f32>>>,
     /// Validity mask, (H, W) bool: True where the pixel has a 3D point.
@@ -832,6 +834,46 @@ struct Frame {
     mask: Py<PyArray2<bool>>,
     /// Number of valid pixels (updated when the frame is reused with `process(…, out=)`).
     valid: AtomicUsize,
+}
+
+impl Frame {
+    /// A frame of zeros (numpy's calloc: the pages are touched when written).
+    fn zeros(py: Python<'_>, w: usize, h: usize, modulation: bool) -> Self {
+        Self {
+            xyz: PyArray3::zeros(py, [h, w, 3], false).unbind(),
+            texture: PyArray3::zeros(py, [h, w, 3], false).unbind(),
+            phase: PyArray2::zeros(py, [h, w], false).unbind(),
+            modulation: modulation.then(|| PyArray2::zeros(py, [h, w], false).unbind()),
+            mask: PyArray2::zeros(py, [h, w], false).unbind(),
+            valid: AtomicUsize::new(0),
+        }
+    }
+
+    /// A copy of the arrays as a [`Frame3d`] (for the encoder).
+    fn to_frame3d(&self, py: Python<'_>) -> Res<Frame3d> {
+        let xyz = self.xyz.bind(py).readonly();
+        let (h, w) = (xyz.shape()[0], xyz.shape()[1]);
+        let nc = |what: &str| Error::Input(format!("frame.{what} is not C-contiguous"));
+        Ok(Frame3d {
+            width: w,
+            height: h,
+            xyz: xyz.as_slice().map_err(|_| nc("xyz"))?.to_vec(),
+            phase: self
+                .phase
+                .bind(py)
+                .readonly()
+                .as_slice()
+                .map_err(|_| nc("phase"))?
+                .to_vec(),
+            texture: self
+                .texture
+                .bind(py)
+                .readonly()
+                .as_slice()
+                .map_err(|_| nc("texture"))?
+                .to_vec(),
+        })
+    }
 }
 
 #[pymethods]
@@ -981,7 +1023,6 @@ impl Owned {
 #[derive(Debug)]
 struct SensorState {
     sensor: CoreSensor,
-    frame: Frame3d,
     processed: bool,
 }
 
@@ -995,7 +1036,23 @@ struct Sensor {
     height: usize,
     bit_depth: u8,
     bayer: Option<fringecast_core::CfaPattern>,
+    /// The two-frequency pipeline (it has an amplitude I'').
+    two_frequency: bool,
+    /// It takes the fused fast path for 8-bit images.
+    fast: bool,
     state: Mutex<SensorState>,
+    /// The frame of the last `process` (for `encode`); locked only with the GIL held, briefly.
+    last: Mutex<Option<Py<Frame>>>,
+}
+
+fn lock_last(m: &Mutex<Option<Py<Frame>>>) -> std::sync::MutexGuard<'_, Option<Py<Frame>>> {
+    m.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// `FRINGECAST_PY_PROFILE=1`: `process` prints the time of its pieces to stderr.
+fn profiling() -> bool {
+    static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *ON.get_or_init(|| std::env::var_os("FRINGECAST_PY_PROFILE").is_some_and(|v| v != "0"))
 }
 
 fn lock(m: &Mutex<SensorState>) -> std::sync::MutexGuard<'_, SensorState> {
@@ -1058,11 +1115,13 @@ impl Sensor {
             height,
             bit_depth,
             bayer,
+            two_frequency: matches!(sensor, CoreSensor::TwoFrequency(_)),
+            fast: matches!(&sensor, CoreSensor::TwoFrequency(r) if r.uses_fast_path()),
             state: Mutex::new(SensorState {
                 sensor,
-                frame: Frame3d::new(width, height),
                 processed: false,
             }),
+            last: Mutex::new(None),
         })
     }
 
@@ -1126,8 +1185,9 @@ impl Sensor {
     /// (H, W) arrays, C-contiguous, in pattern-set order. The GIL is released meanwhile;
     /// concurrent calls on one sensor run one after the other.
     ///
-    /// `out`: a Frame of this sensor's size to write into (its arrays are reused, no new
-    /// memory per frame); it is returned. Without it each call returns new arrays.
+    /// `out`: a Frame of this sensor's size to write into (the pipeline writes straight into
+    /// its arrays, no copy and no new memory per frame); it is returned. Without it each call
+    /// returns new arrays (written the same way).
     #[pyo3(signature = (images, *, out=None))]
     fn process(
         &self,
@@ -1151,67 +1211,68 @@ impl Sensor {
             .into());
         }
         let slices = b.slices(n, w * h)?;
+        // the fused fast path (8-bit images) does not compute the amplitude I''
+        let modulation = self.two_frequency && !(self.fast && matches!(slices, Slices::U8(_)));
+        let out = match out {
+            Some(o) => o,
+            None => Py::new(py, Frame::zeros(py, w, h, modulation))?,
+        };
+        let target = out.get();
+        let mut views = OutViews::new(py, target, w, h)?;
+        let (xyz, texture, phase, modulation_out, mask) = views.slices()?;
+        let prof = profiling();
+        let t0 = prof.then(Instant::now);
         let state = &self.state;
-        // run the pipeline, then hand the frame (and the amplitude) to `emit`, all without the GIL
-        let run = |emit: &mut dyn FnMut(&Frame3d, Option<&[f32]>, usize) -> Res<()>| -> Res<()> {
+        // the pipeline writes straight into the numpy arrays, without the GIL
+        let valid = py.detach(|| -> Res<usize> {
             let mut st = lock(state);
-            let SensorState {
-                sensor,
-                frame,
-                processed,
-            } = &mut *st;
+            let t1 = prof.then(Instant::now);
+            let f = Frame3dMut {
+                width: w,
+                height: h,
+                phase: &mut *phase,
+                xyz: &mut *xyz,
+                texture: &mut *texture,
+            };
             let stats = match &slices {
-                Slices::U8(s) => sensor.process(s, frame),
-                Slices::U16(s) => sensor.process(s, frame),
+                Slices::U8(s) => st.sensor.process_into(s, f),
+                Slices::U16(s) => st.sensor.process_into(s, f),
             }
             .map_err(input)?;
-            *processed = true;
-            let amp = match &*sensor {
-                CoreSensor::TwoFrequency(r) => Some(r.high_amplitude()),
-                CoreSensor::Absolute(_) => None,
-            };
-            emit(frame, amp, stats.valid)
-        };
-        match out {
-            None => {
-                let mut owned = None;
-                py.detach(|| {
-                    run(&mut |f, amp, valid| {
-                        owned = Some(Owned::new(f, amp, valid));
-                        Ok(())
-                    })
-                })?;
-                let owned = owned.ok_or_else(|| Error::Input("process: no output".into()))?;
-                Ok(Py::new(py, owned.into_py(py)?)?)
+            st.processed = true;
+            let t2 = prof.then(Instant::now);
+            for (m, p) in mask.iter_mut().zip(xyz.chunks_exact(3)) {
+                *m = p[2].is_finite();
             }
-            Some(out) => {
-                let target = out.get();
-                let mut views = OutViews::new(py, target, w, h)?;
-                let (xyz, texture, phase, mut modulation, mask) = views.slices()?;
-                let valid = py.detach(|| -> Res<usize> {
-                    let mut valid = 0;
-                    run(&mut |f, amp, v| {
-                        xyz.copy_from_slice(&f.xyz);
-                        texture.copy_from_slice(&f.texture);
-                        phase.copy_from_slice(&f.phase);
-                        if let (Some(dst), Some(src)) = (modulation.as_deref_mut(), amp) {
-                            if src.len() == dst.len() {
-                                dst.copy_from_slice(src);
-                            }
+            let t3 = prof.then(Instant::now);
+            if let Some(dst) = modulation_out {
+                match &st.sensor {
+                    CoreSensor::TwoFrequency(r) if modulation => {
+                        let src = r.high_amplitude();
+                        if src.len() == dst.len() {
+                            dst.copy_from_slice(src);
                         }
-                        for (m, p) in mask.iter_mut().zip(f.xyz.chunks_exact(3)) {
-                            *m = p[2].is_finite();
-                        }
-                        valid = v;
-                        Ok(())
-                    })?;
-                    Ok(valid)
-                })?;
-                drop(views);
-                target.valid.store(valid, Ordering::Relaxed);
-                Ok(out)
+                    }
+                    _ => dst.fill(f32::NAN),
+                }
             }
-        }
+            if let (Some(t0), Some(t1), Some(t2), Some(t3)) = (t0, t1, t2, t3) {
+                let us = |a: Instant, b: Instant| (b - a).as_secs_f64() * 1e6;
+                eprintln!(
+                    "fringecast-profile: lock {:.1} us, process_into {:.1} us, mask {:.1} us, \
+                     modulation {:.1} us",
+                    us(t0, t1),
+                    us(t1, t2),
+                    us(t2, t3),
+                    us(t3, Instant::now())
+                );
+            }
+            Ok(stats.valid)
+        })?;
+        drop(views);
+        target.valid.store(valid, Ordering::Relaxed);
+        *lock_last(&self.last) = Some(out.clone_ref(py));
+        Ok(out)
     }
 
     /// Encode the last processed frame as a phase-encoded image (PNG or JPEG bytes, the
@@ -1235,13 +1296,15 @@ impl Sensor {
             .filter_map(|g| g.as_phase_shift().map(|p| (p.axis, p.period)))
             .collect();
         let axis = periods.first().map(|p| p.0).unwrap_or(FringeAxis::X);
+        let last = lock_last(&self.last)
+            .as_ref()
+            .map(|f| f.clone_ref(py))
+            .ok_or_else(|| {
+                Error::Input("encode: no frame processed yet (call process first)".into())
+            })?;
+        let frame = last.get().to_frame3d(py)?;
         let bytes = py.detach(|| -> Res<Vec<u8>> {
             let st = lock(&self.state);
-            if !st.processed {
-                return Err(Error::Input(
-                    "encode: no frame processed yet (call process first)".into(),
-                ));
-            }
             let t1 = st.sensor.period();
             let t2 = periods.iter().map(|p| p.1).fold(t1, f64::max);
             let texture = match self.bayer {
@@ -1256,7 +1319,7 @@ impl Sensor {
             let (b, _) = fringecast_codec::encode_frame_bytes(
                 &self.calib,
                 &cfg,
-                &st.frame,
+                &frame,
                 container,
                 embed_calibration,
             )

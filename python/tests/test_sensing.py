@@ -36,7 +36,7 @@ def test_process_matches_cli_npy_bit_for_bit(capture: Path, reconstructed: Path)
         np.testing.assert_array_equal(out.xyz, ref)
         np.testing.assert_array_equal(out.mask, np.isfinite(ref[..., 2]))
         assert out.valid == int(out.mask.sum()) > 100_000
-        assert out.modulation is not None and out.modulation.shape == (480, 640)
+        assert out.modulation is None  # the fused fast path does not compute I''
 
 
 def test_process_list_and_u16_forms(capture: Path) -> None:
@@ -124,8 +124,7 @@ def test_sensors_in_threads_give_serial_results(capture: Path) -> None:
             want = serial[(k + r) % len(frames)]
             for name in ("xyz", "texture", "phase", "mask"):
                 np.testing.assert_array_equal(getattr(out, name), getattr(want, name), err_msg=name)
-            assert want.modulation is not None and out.modulation is not None
-            np.testing.assert_array_equal(out.modulation, want.modulation)
+            assert out.modulation is None and want.modulation is None
             assert out.valid == want.valid
 
 
@@ -140,8 +139,9 @@ def test_process_into_out_reuses_the_arrays(capture: Path) -> None:
     assert got is out
     for a, b in zip(arrays, (got.xyz, got.texture, got.phase, got.modulation, got.mask)):
         assert a is b  # the same numpy arrays, written in place
-    for name in ("xyz", "texture", "phase", "modulation", "mask"):
+    for name in ("xyz", "texture", "phase", "mask"):
         np.testing.assert_array_equal(getattr(got, name), getattr(fresh1, name), err_msg=name)
+    assert got.modulation is None and fresh1.modulation is None
     assert got.valid == fresh1.valid
     sensor.process(f0, out=out)
     np.testing.assert_array_equal(out.xyz, fresh0.xyz)
@@ -170,3 +170,74 @@ def test_options_change_the_mask(capture: Path) -> None:
     default = fc.Sensor.for_capture(cap).process(imgs)
     strict = fc.Sensor.for_capture(cap, min_amplitude=90.0).process(imgs)
     assert strict.valid < default.valid
+
+
+def _scribble(f: fc.Frame) -> None:
+    """Fill every array of a frame with values no pipeline writes where they stand."""
+    f.xyz.fill(7.0)
+    f.texture.fill(123)
+    f.phase.fill(-7.0)
+    f.mask.fill(True)
+    if f.modulation is not None:
+        f.modulation.fill(-1.0)
+
+
+@pytest.mark.parametrize("fast", [True, False])
+@pytest.mark.parametrize("dtype", [np.uint8, np.uint16])
+def test_out_writes_every_element_bit_identical(
+    capture: Path, reconstructed: Path, fast: bool, dtype: "type[np.generic]"
+) -> None:
+    # the out= form writes straight into the numpy arrays: whatever they held before, the
+    # result is bit for bit the allocation form's, and (8-bit, default options) the CLI's NPY
+    cap = fc.Capture(capture)
+    sensor = fc.Sensor.for_capture(cap, fast=fast)
+    out: Optional[fc.Frame] = None
+    for i in range(cap.frames):
+        imgs = cap.read_frame(i).astype(dtype)
+        fresh = sensor.process(imgs)
+        if out is None:
+            out = sensor.process(imgs)
+        _scribble(out)
+        got = sensor.process(imgs, out=out)
+        assert got is out
+        for name in ("xyz", "texture", "phase", "mask"):
+            a, b = getattr(got, name), getattr(fresh, name)
+            assert a.dtype == b.dtype and a.shape == b.shape, name
+            assert a.tobytes() == b.tobytes(), name  # bit for bit, NaN payloads included
+        assert got.valid == fresh.valid == int(got.mask.sum()) > 100_000
+        np.testing.assert_array_equal(got.mask, np.isfinite(got.xyz[..., 2]))
+        # the fused fast path (8-bit, fast=True) has no I''; every other path does
+        has_mod = not (fast and dtype == np.uint8)
+        assert (fresh.modulation is not None) == has_mod
+        if fresh.modulation is not None:
+            assert got.modulation is not None
+            assert got.modulation.tobytes() == fresh.modulation.tobytes()
+            m = fresh.modulation[fresh.mask]
+            assert np.isfinite(m).all() and float(m.min()) > 0.0
+        if fast and dtype == np.uint8:
+            npy = reconstructed / f"frame_{i:06d}_xyz.npy"
+            assert fc.xyz_npy_bytes(got.xyz) == npy.read_bytes()
+
+
+def test_out_without_modulation_is_filled_with_nan(capture: Path) -> None:
+    # a frame of the scalar path (with I'') reused by the fast path (without): NaN, not stale
+    cap = fc.Capture(capture)
+    imgs = cap.read_frame(0)
+    out = fc.Sensor.for_capture(cap, fast=False).process(imgs)
+    assert out.modulation is not None
+    fc.Sensor.for_capture(cap).process(imgs, out=out)
+    assert out.modulation is not None and np.isnan(out.modulation).all()
+
+
+def test_encode_uses_the_last_frame(capture: Path) -> None:
+    # encode() encodes the frame of the last process(), with or without out=
+    cap = fc.Capture(capture)
+    sensor = fc.Sensor.for_capture(cap)
+    with pytest.raises(fc.InvalidInputError, match="no frame processed yet"):
+        sensor.encode()
+    out = sensor.process(cap.read_frame(0))
+    e0 = sensor.encode()
+    sensor.process(cap.read_frame(1), out=out)
+    e1 = sensor.encode()
+    sensor.process(cap.read_frame(0))
+    assert sensor.encode() == e0 != e1

@@ -22,7 +22,7 @@ use fringecast_phase::Sample;
 
 use crate::error::GeometryError;
 use crate::maps::TriangulationMaps;
-use crate::pipeline::{Frame3d, FrameStats, SensorConfig};
+use crate::pipeline::{Frame3d, Frame3dMut, FrameStats, SensorConfig};
 
 /// The sensing pipeline for a pattern set with absolute coding.
 #[derive(Debug)]
@@ -225,18 +225,30 @@ impl AbsoluteReconstructor {
         &self.corr
     }
 
-    /// Process one frame: `images` are the captures in pattern-set order.
+    /// Process one frame: `images` are the captures in pattern-set order. `out` is resized
+    /// to the pipeline's frame size when it has another.
     pub fn process<T: Sample>(
         &mut self,
         images: &[&[T]],
         out: &mut Frame3d,
     ) -> Result<FrameStats, GeometryError> {
+        if (out.width, out.height) != (self.width, self.height) {
+            *out = Frame3d::new(self.width, self.height);
+        }
+        self.process_into(images, out.as_mut())
+    }
+
+    /// [`AbsoluteReconstructor::process`] into caller-owned buffers of exactly the frame's
+    /// size (every element is written).
+    pub fn process_into<T: Sample>(
+        &mut self,
+        images: &[&[T]],
+        mut out: Frame3dMut<'_>,
+    ) -> Result<FrameStats, GeometryError> {
         let (w, h) = (self.width, self.height);
         let n = w * h;
+        out.check(w, h)?;
         self.decoder.decode(images, &mut self.corr)?;
-        if (out.width, out.height) != (w, h) {
-            *out = Frame3d::new(w, h);
-        }
         let coord = match self.axis {
             FringeAxis::X => self.corr.x.as_deref(),
             FringeAxis::Y => self.corr.y.as_deref(),
@@ -358,6 +370,18 @@ impl Sensor {
         match self {
             Self::TwoFrequency(r) => r.process(images, out),
             Self::Absolute(r) => r.process(images, out),
+        }
+    }
+
+    /// Process one frame into caller-owned buffers of exactly the frame's size.
+    pub fn process_into<T: Sample>(
+        &mut self,
+        images: &[&[T]],
+        out: Frame3dMut<'_>,
+    ) -> Result<FrameStats, GeometryError> {
+        match self {
+            Self::TwoFrequency(r) => r.process_into(images, out),
+            Self::Absolute(r) => r.process_into(images, out),
         }
     }
 

@@ -33,4 +33,4 @@ pub mod pipeline;
 pub use absolute::{axis_sensitivity, AbsoluteReconstructor, Sensor};
 pub use error::GeometryError;
 pub use maps::{camera_rays, DepthRangeReport, ReferencePhase, TriangulationMaps};
-pub use pipeline::{Frame3d, FrameStats, Reconstructor, SensorConfig};
+pub use pipeline::{Frame3d, Frame3dMut, FrameStats, Reconstructor, SensorConfig};

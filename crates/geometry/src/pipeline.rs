@@ -113,12 +113,66 @@ impl Frame3d {
         }
     }
 
+    /// The frame as a [`Frame3dMut`] over its own vectors.
+    pub fn as_mut(&mut self) -> Frame3dMut<'_> {
+        Frame3dMut {
+            width: self.width,
+            height: self.height,
+            phase: &mut self.phase,
+            xyz: &mut self.xyz,
+            texture: &mut self.texture,
+        }
+    }
+
     /// Number of pixels with a 3D point.
     pub fn valid_count(&self) -> usize {
         self.xyz
             .chunks_exact(3)
             .filter(|p| p[2].is_finite())
             .count()
+    }
+}
+
+/// A frame's outputs in memory the caller owns (e.g. numpy arrays): the same layout as
+/// [`Frame3d`], every element written by `process_into`.
+#[derive(Debug)]
+pub struct Frame3dMut<'a> {
+    pub width: usize,
+    pub height: usize,
+    /// `width · height` (see [`Frame3d::phase`]).
+    pub phase: &'a mut [f32],
+    /// `3 · width · height` (see [`Frame3d::xyz`]).
+    pub xyz: &'a mut [f32],
+    /// `3 · width · height` (see [`Frame3d::texture`]).
+    pub texture: &'a mut [u8],
+}
+
+impl Frame3dMut<'_> {
+    /// Check the view against a pipeline's frame size.
+    pub(crate) fn check(&self, w: usize, h: usize) -> Result<(), GeometryError> {
+        let n = w * h;
+        let got = (
+            self.width,
+            self.height,
+            self.phase.len(),
+            self.xyz.len(),
+            self.texture.len(),
+        );
+        if got != (w, h, n, 3 * n, 3 * n) {
+            return Err(GeometryError::Mismatch {
+                what: "output frame",
+                expected: format!(
+                    "{w}×{h}: phase {n}, xyz {}, texture {} elements",
+                    3 * n,
+                    3 * n
+                ),
+                actual: format!(
+                    "{}×{}: phase {}, xyz {}, texture {}",
+                    got.0, got.1, got.2, got.3, got.4
+                ),
+            });
+        }
+        Ok(())
     }
 }
 
@@ -375,14 +429,29 @@ impl Reconstructor {
         self.image_count
     }
 
-    /// Process one frame: `images` are the captures in pattern-set order.
+    /// Process one frame: `images` are the captures in pattern-set order. `out` is resized
+    /// to the pipeline's frame size when it has another.
     pub fn process<T: Sample>(
         &mut self,
         images: &[&[T]],
         out: &mut Frame3d,
     ) -> Result<FrameStats, GeometryError> {
+        if (out.width, out.height) != (self.width, self.height) {
+            *out = Frame3d::new(self.width, self.height);
+        }
+        self.process_into(images, out.as_mut())
+    }
+
+    /// [`Reconstructor::process`] into caller-owned buffers of exactly the frame's size
+    /// (every element is written; nothing is allocated).
+    pub fn process_into<T: Sample>(
+        &mut self,
+        images: &[&[T]],
+        mut out: Frame3dMut<'_>,
+    ) -> Result<FrameStats, GeometryError> {
         let (w, h) = (self.width, self.height);
         let n = w * h;
+        out.check(w, h)?;
         if images.len() != self.image_count {
             return Err(GeometryError::Mismatch {
                 what: "number of images",
@@ -396,9 +465,6 @@ impl Reconstructor {
                 expected: format!("{n} ({w}×{h})"),
                 actual: format!("{} (image {bad})", images[bad].len()),
             });
-        }
-        if (out.width, out.height) != (w, h) {
-            *out = Frame3d::new(w, h);
         }
         let tex_scale = 255.0 / self.cfg.saturation.max(1.0);
         if self.cfg.fast {
