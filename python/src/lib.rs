@@ -1195,6 +1195,8 @@ impl Sensor {
         images: &Bound<'_, PyAny>,
         out: Option<Py<Frame>>,
     ) -> PyResult<Py<Frame>> {
+        let prof = profiling();
+        let tin = prof.then(Instant::now);
         let (b, n, h, w) = borrow_images(images)?;
         if (w, h) != (self.width, self.height) {
             return Err(Error::Input(format!(
@@ -1220,11 +1222,10 @@ impl Sensor {
         let target = out.get();
         let mut views = OutViews::new(py, target, w, h)?;
         let (xyz, texture, phase, modulation_out, mask) = views.slices()?;
-        let prof = profiling();
         let t0 = prof.then(Instant::now);
         let state = &self.state;
         // the pipeline writes straight into the numpy arrays, without the GIL
-        let valid = py.detach(|| -> Res<usize> {
+        let (valid, times) = py.detach(|| -> Res<(usize, [Option<Instant>; 3])> {
             let mut st = lock(state);
             let t1 = prof.then(Instant::now);
             let f = Frame3dMut {
@@ -1233,6 +1234,7 @@ impl Sensor {
                 phase: &mut *phase,
                 xyz: &mut *xyz,
                 texture: &mut *texture,
+                mask: Some(&mut *mask),
             };
             let stats = match &slices {
                 Slices::U8(s) => st.sensor.process_into(s, f),
@@ -1241,10 +1243,6 @@ impl Sensor {
             .map_err(input)?;
             st.processed = true;
             let t2 = prof.then(Instant::now);
-            for (m, p) in mask.iter_mut().zip(xyz.chunks_exact(3)) {
-                *m = p[2].is_finite();
-            }
-            let t3 = prof.then(Instant::now);
             if let Some(dst) = modulation_out {
                 match &st.sensor {
                     CoreSensor::TwoFrequency(r) if modulation => {
@@ -1256,22 +1254,24 @@ impl Sensor {
                     _ => dst.fill(f32::NAN),
                 }
             }
-            if let (Some(t0), Some(t1), Some(t2), Some(t3)) = (t0, t1, t2, t3) {
-                let us = |a: Instant, b: Instant| (b - a).as_secs_f64() * 1e6;
-                eprintln!(
-                    "fringecast-profile: lock {:.1} us, process_into {:.1} us, mask {:.1} us, \
-                     modulation {:.1} us",
-                    us(t0, t1),
-                    us(t1, t2),
-                    us(t2, t3),
-                    us(t3, Instant::now())
-                );
-            }
-            Ok(stats.valid)
+            let t3 = prof.then(Instant::now);
+            Ok((stats.valid, [t1, t2, t3]))
         })?;
         drop(views);
         target.valid.store(valid, Ordering::Relaxed);
         *lock_last(&self.last) = Some(out.clone_ref(py));
+        if let (Some(tin), Some(t0), [Some(t1), Some(t2), Some(t3)]) = (tin, t0, times) {
+            let us = |a: Instant, b: Instant| (b - a).as_secs_f64() * 1e6;
+            eprintln!(
+                "fringecast-profile: checks+views {:.1} us, detach+lock {:.1} us, \
+                 pipeline+mask {:.1} us, modulation {:.1} us, attach+finish {:.1} us",
+                us(tin, t0),
+                us(t0, t1),
+                us(t1, t2),
+                us(t2, t3),
+                us(t3, Instant::now())
+            );
+        }
         Ok(out)
     }
 

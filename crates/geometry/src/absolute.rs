@@ -314,6 +314,9 @@ impl AbsoluteReconstructor {
             Some(cfa) => demosaic_mhc(&self.corr.texture, w, h, cfa, tex_scale, &mut out.texture)?,
             None => grey_to_rgb(&self.corr.texture, tex_scale, &mut out.texture)?,
         }
+        if let Some(m) = out.mask {
+            crate::pipeline::fill_mask(out.xyz, m);
+        }
         let jump_fixed = self.corr.stats.iter().flatten().map(|s| s.jump_fixed).sum();
         Ok(FrameStats {
             valid,

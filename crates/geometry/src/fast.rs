@@ -33,6 +33,18 @@ const INV_TWO_PI: f32 = 1.0 / (2.0 * PI);
 const SQRT3: f32 = 1.732_050_8;
 const STRIP: usize = 60;
 
+/// `n` chunks of `len` of an optional slice, or `n` times `None`.
+fn optional_chunks<T: Send>(
+    o: Option<&mut [T]>,
+    len: usize,
+    n: usize,
+) -> impl IndexedParallelIterator<Item = Option<&mut [T]>> {
+    match o {
+        Some(m) => rayon::iter::Either::Left(m.par_chunks_mut(len).map(Some)),
+        None => rayon::iter::Either::Right(rayon::iter::repeat_n((), n).map(|_| None)),
+    }
+}
+
 /// Per-strip scratch: `rows` halo-extended rows of absolute phase, mask and mean intensity.
 #[derive(Debug)]
 struct StripScratch {
@@ -187,7 +199,9 @@ impl FastPlan {
     }
 
     /// Run the fast path. `mean_out` receives the mean intensity for demosaicing when `Some`;
-    /// otherwise the texture is written as grey.
+    /// otherwise the texture is written as grey. `mask_out`, when `Some`, receives per pixel
+    /// whether it has a 3D point (z finite), written per strip while its XYZ is in cache.
+    #[allow(clippy::too_many_arguments)]
     pub(crate) fn run(
         &mut self,
         images: &[&[u8]],
@@ -195,43 +209,58 @@ impl FastPlan {
         xyz: &mut [f32],
         texture: &mut [u8],
         mean_out: Option<&mut [f32]>,
+        mask_out: Option<&mut [bool]>,
         tex_scale: f32,
     ) -> FastCounts {
         let w = self.w;
         let mut strips = std::mem::take(&mut self.strips);
         let plan = &*self;
-        let work = |(j, ((((ph, xy), tex), scratch), mean)): (
+        type Item<'a> = (
             usize,
             (
-                (((&mut [f32], &mut [f32]), &mut [u8]), &mut StripScratch),
-                Option<&mut [f32]>,
+                (
+                    (
+                        ((&'a mut [f32], &'a mut [f32]), &'a mut [u8]),
+                        &'a mut StripScratch,
+                    ),
+                    Option<&'a mut [f32]>,
+                ),
+                Option<&'a mut [bool]>,
             ),
-        )| plan.strip(j * STRIP, images, scratch, ph, xy, tex, mean, tex_scale);
+        );
+        let work = |(j, (((((ph, xy), tex), scratch), mean), mask)): Item<'_>| {
+            let c = plan.strip(
+                j * STRIP,
+                images,
+                scratch,
+                ph,
+                &mut *xy,
+                tex,
+                mean,
+                tex_scale,
+            );
+            if let Some(m) = mask {
+                crate::pipeline::fill_mask(xy, m);
+            }
+            c
+        };
         let sum = |a: FastCounts, b: FastCounts| FastCounts {
             valid: a.valid + b.valid,
             near_limit: a.near_limit + b.near_limit,
             jump_fixed: a.jump_fixed + b.jump_fixed,
         };
-        let outs = phase
+        let n = plan.h.div_ceil(STRIP);
+        // (optional chunks as `Either`, not a per-frame Vec of them: nothing is allocated)
+        let counts = phase
             .par_chunks_mut(STRIP * w)
             .zip(xyz.par_chunks_mut(3 * STRIP * w))
             .zip(texture.par_chunks_mut(3 * STRIP * w))
-            .zip(strips.par_iter_mut());
-        // (two arms rather than a per-frame Vec of optional chunks: nothing is allocated)
-        let counts = match mean_out {
-            Some(m) => outs
-                .zip(m.par_chunks_mut(STRIP * w).map(Some))
-                .enumerate()
-                .map(work)
-                .reduce(FastCounts::default, sum),
-            None => {
-                let n = plan.h.div_ceil(STRIP);
-                outs.zip(rayon::iter::repeat_n((), n).map(|_| None))
-                    .enumerate()
-                    .map(work)
-                    .reduce(FastCounts::default, sum)
-            }
-        };
+            .zip(strips.par_iter_mut())
+            .zip(optional_chunks(mean_out, STRIP * w, n))
+            .zip(optional_chunks(mask_out, STRIP * w, n))
+            .enumerate()
+            .map(work)
+            .reduce(FastCounts::default, sum);
         self.strips = strips;
         counts
     }

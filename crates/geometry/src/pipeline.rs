@@ -121,6 +121,7 @@ impl Frame3d {
             phase: &mut self.phase,
             xyz: &mut self.xyz,
             texture: &mut self.texture,
+            mask: None,
         }
     }
 
@@ -145,6 +146,8 @@ pub struct Frame3dMut<'a> {
     pub xyz: &'a mut [f32],
     /// `3 · width · height` (see [`Frame3d::texture`]).
     pub texture: &'a mut [u8],
+    /// `width · height`, when wanted: true where the pixel has a 3D point (z finite).
+    pub mask: Option<&'a mut [bool]>,
 }
 
 impl Frame3dMut<'_> {
@@ -158,6 +161,13 @@ impl Frame3dMut<'_> {
             self.xyz.len(),
             self.texture.len(),
         );
+        if let Some(m) = self.mask.as_deref().filter(|m| m.len() != n) {
+            return Err(GeometryError::Mismatch {
+                what: "output mask",
+                expected: format!("{n} elements ({w}×{h})"),
+                actual: m.len().to_string(),
+            });
+        }
         if got != (w, h, n, 3 * n, 3 * n) {
             return Err(GeometryError::Mismatch {
                 what: "output frame",
@@ -484,6 +494,7 @@ impl Reconstructor {
                         &mut out.xyz,
                         &mut out.texture,
                         self.cfa.map(|_| &mut self.s.raw[..]),
+                        out.mask.as_deref_mut(),
                         tex_scale,
                     );
                     if let Some(cfa) = self.cfa {
@@ -579,6 +590,9 @@ impl Reconstructor {
             Some(cfa) => demosaic_mhc(&s.raw, w, h, cfa, tex_scale, &mut out.texture)?,
             None => grey_to_rgb(&s.raw, tex_scale, &mut out.texture)?,
         }
+        if let Some(m) = out.mask {
+            fill_mask(out.xyz, m);
+        }
         Ok(FrameStats {
             valid,
             decoded: valid,
@@ -586,6 +600,13 @@ impl Reconstructor {
             near_limit,
             jump_fixed,
         })
+    }
+}
+
+/// `mask[i]` = pixel `i` of interleaved XYZ has a 3D point (z finite).
+pub(crate) fn fill_mask(xyz: &[f32], mask: &mut [bool]) {
+    for (m, p) in mask.iter_mut().zip(xyz.chunks_exact(3)) {
+        *m = p[2].is_finite();
     }
 }
 

@@ -198,3 +198,82 @@ fn fast_path_matches_the_oracle_bayer_and_options() {
         4.0,
     );
 }
+
+#[test]
+fn process_into_caller_buffers_is_bit_identical_and_writes_every_element() {
+    // caller-owned buffers full of values no pipeline writes, a size whose last strip is short:
+    // process_into gives process's frame bit for bit, and the mask is "z finite", on the fused
+    // fast path and the scalar one; buffers of the wrong size are refused
+    let rig = fringecast_sim::rig_with_camera(635, 401);
+    let set = PatternSet::two_frequency(1140, 912, FringeAxis::X, 36.0, 380.0);
+    let (w, h) = (rig.camera.width, rig.camera.height);
+    let f = Renderer::new(&rig, &set, RenderOptions::default())
+        .unwrap()
+        .render(&SceneKind::Bust.build(0.1), 2);
+    let imgs: Vec<&[u8]> = f.images.iter().map(|p| p.as_slice()).collect();
+    for fast in [true, false] {
+        let cfg = SensorConfig {
+            fast,
+            ..SensorConfig::default()
+        };
+        let mut rec = Reconstructor::new(&rig, &set, w, h, None, cfg).unwrap();
+        assert_eq!(rec.uses_fast_path(), fast);
+        let mut want = Frame3d::new(w, h);
+        let ws = rec.process(&imgs, &mut want).unwrap();
+        let n = w * h;
+        let (mut phase, mut xyz, mut texture) =
+            (vec![7.0f32; n], vec![-7.0f32; 3 * n], vec![9u8; 3 * n]);
+        let mut mask = vec![true; n];
+        let gs = rec
+            .process_into(
+                &imgs,
+                fringecast_geometry::Frame3dMut {
+                    width: w,
+                    height: h,
+                    phase: &mut phase,
+                    xyz: &mut xyz,
+                    texture: &mut texture,
+                    mask: Some(&mut mask),
+                },
+            )
+            .unwrap();
+        assert_eq!(gs, ws);
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&phase), bits(&want.phase), "fast {fast}");
+        assert_eq!(bits(&xyz), bits(&want.xyz), "fast {fast}");
+        assert_eq!(texture, want.texture, "fast {fast}");
+        let z_finite: Vec<bool> = want.xyz.chunks_exact(3).map(|p| p[2].is_finite()).collect();
+        assert_eq!(mask, z_finite, "fast {fast}");
+        assert_eq!(mask.iter().filter(|&&m| m).count(), ws.valid);
+        assert!(ws.valid > 50_000 && ws.valid < n);
+        let mut short = vec![false; n - 1];
+        let err = rec
+            .process_into(
+                &imgs,
+                fringecast_geometry::Frame3dMut {
+                    width: w,
+                    height: h,
+                    phase: &mut phase,
+                    xyz: &mut xyz,
+                    texture: &mut texture,
+                    mask: Some(&mut short),
+                },
+            )
+            .unwrap_err();
+        assert!(err.to_string().contains("output mask"), "{err}");
+        let err = rec
+            .process_into(
+                &imgs,
+                fringecast_geometry::Frame3dMut {
+                    width: w,
+                    height: h,
+                    phase: &mut phase[1..],
+                    xyz: &mut xyz,
+                    texture: &mut texture,
+                    mask: None,
+                },
+            )
+            .unwrap_err();
+        assert!(err.to_string().contains("output frame"), "{err}");
+    }
+}
