@@ -1024,6 +1024,8 @@ impl Owned {
 struct SensorState {
     sensor: CoreSensor,
     processed: bool,
+    /// The frame of `_time_native` (allocated on its first call).
+    native: Option<Frame3d>,
 }
 
 /// The sensing pipeline for one calibration, pattern set and image size.
@@ -1120,6 +1122,7 @@ impl Sensor {
             state: Mutex::new(SensorState {
                 sensor,
                 processed: false,
+                native: None,
             }),
             last: Mutex::new(None),
         })
@@ -1273,6 +1276,36 @@ impl Sensor {
             );
         }
         Ok(out)
+    }
+
+    /// For benchmarks: the seconds one `Reconstructor::process` of `images` into a Rust-owned,
+    /// reused frame takes inside the extension (what `fast_path_loop` times: no numpy outputs,
+    /// no mask, no Python call), so that a script can pair it call by call with `process`.
+    fn _time_native(&self, py: Python<'_>, images: &Bound<'_, PyAny>) -> PyResult<f64> {
+        let (b, n, h, w) = borrow_images(images)?;
+        if (w, h) != (self.width, self.height) || n != self.patterns.image_count() {
+            return Err(Error::Input(format!(
+                "images: {n} of {w}×{h}, the sensor expects {} of {}×{}",
+                self.patterns.image_count(),
+                self.width,
+                self.height
+            ))
+            .into());
+        }
+        let slices = b.slices(n, w * h)?;
+        let state = &self.state;
+        Ok(py.detach(|| -> Res<f64> {
+            let mut st = lock(state);
+            let SensorState { sensor, native, .. } = &mut *st;
+            let frame = native.get_or_insert_with(|| Frame3d::new(w, h));
+            let t = Instant::now();
+            match &slices {
+                Slices::U8(s) => sensor.process(s, frame),
+                Slices::U16(s) => sensor.process(s, frame),
+            }
+            .map_err(input)?;
+            Ok(t.elapsed().as_secs_f64())
+        })?)
     }
 
     /// Encode the last processed frame as a phase-encoded image (PNG or JPEG bytes, the
