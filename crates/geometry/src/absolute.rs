@@ -243,7 +243,7 @@ impl AbsoluteReconstructor {
     pub fn process_into<T: Sample>(
         &mut self,
         images: &[&[T]],
-        mut out: Frame3dMut<'_>,
+        out: Frame3dMut<'_>,
     ) -> Result<FrameStats, GeometryError> {
         let (w, h) = (self.width, self.height);
         let n = w * h;
@@ -275,7 +275,7 @@ impl AbsoluteReconstructor {
             };
         }
         self.maps
-            .phase_to_xyz(&out.phase, (self.period / (2.0 * PI)) as f32, &mut out.xyz)?;
+            .phase_to_xyz(out.phase, (self.period / (2.0 * PI)) as f32, out.xyz)?;
         let mut valid = 0;
         for (ph, p) in out.phase.iter_mut().zip(out.xyz.chunks_exact_mut(3)) {
             if !ph.is_finite() {
@@ -311,8 +311,8 @@ impl AbsoluteReconstructor {
         }
         let tex_scale = 255.0 / self.saturation.max(1.0);
         match self.cfa {
-            Some(cfa) => demosaic_mhc(&self.corr.texture, w, h, cfa, tex_scale, &mut out.texture)?,
-            None => grey_to_rgb(&self.corr.texture, tex_scale, &mut out.texture)?,
+            Some(cfa) => demosaic_mhc(&self.corr.texture, w, h, cfa, tex_scale, out.texture)?,
+            None => grey_to_rgb(&self.corr.texture, tex_scale, out.texture)?,
         }
         if let Some(m) = out.mask {
             crate::pipeline::fill_mask(out.xyz, m);

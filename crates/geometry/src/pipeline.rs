@@ -490,15 +490,15 @@ impl Reconstructor {
                 if all {
                     let c = plan.run(
                         &bytes[..images.len()],
-                        &mut out.phase,
-                        &mut out.xyz,
-                        &mut out.texture,
+                        out.phase,
+                        out.xyz,
+                        out.texture,
                         self.cfa.map(|_| &mut self.s.raw[..]),
                         out.mask.as_deref_mut(),
                         tex_scale,
                     );
                     if let Some(cfa) = self.cfa {
-                        demosaic_mhc(&self.s.raw, w, h, cfa, tex_scale, &mut out.texture)?;
+                        demosaic_mhc(&self.s.raw, w, h, cfa, tex_scale, out.texture)?;
                     }
                     return Ok(FrameStats {
                         valid: c.valid,
@@ -570,7 +570,7 @@ impl Reconstructor {
             &mut s.raw,
         )?;
         let jump_fixed = if self.cfg.jump_fix {
-            jump_fix(&s.raw, w, h, &mut out.phase)?
+            jump_fix(&s.raw, w, h, out.phase)?
         } else {
             out.phase.copy_from_slice(&s.raw);
             0
@@ -578,7 +578,7 @@ impl Reconstructor {
 
         // XYZ.
         let scale = (self.high.group.period / (2.0 * PI)) as f32;
-        self.maps.phase_to_xyz(&out.phase, scale, &mut out.xyz)?;
+        self.maps.phase_to_xyz(out.phase, scale, out.xyz)?;
 
         // Texture: the mean of every fringe image.
         let (nh, nl) = (self.high.group.steps as f32, self.low.group.steps as f32);
@@ -587,8 +587,8 @@ impl Reconstructor {
             s.raw[i] = wh * s.mean_h[i] + wl * s.mean_l[i];
         }
         match self.cfa {
-            Some(cfa) => demosaic_mhc(&s.raw, w, h, cfa, tex_scale, &mut out.texture)?,
-            None => grey_to_rgb(&s.raw, tex_scale, &mut out.texture)?,
+            Some(cfa) => demosaic_mhc(&s.raw, w, h, cfa, tex_scale, out.texture)?,
+            None => grey_to_rgb(&s.raw, tex_scale, out.texture)?,
         }
         if let Some(m) = out.mask {
             fill_mask(out.xyz, m);
