@@ -30,7 +30,7 @@ use fringecast_phase::Sample;
 
 use crate::error::GeometryError;
 use crate::maps::TriangulationMaps;
-use crate::pipeline::{Frame3d, FrameStats, SensorConfig};
+use crate::pipeline::{Frame3d, Frame3dMut, FrameStats, SensorConfig};
 
 /// The sensing pipeline for a pattern set with absolute coding.
 #[derive(Debug)]
@@ -243,18 +243,30 @@ impl AbsoluteReconstructor {
         &self.corr
     }
 
-    /// Process one frame: `images` are the captures in pattern-set order.
+    /// Process one frame: `images` are the captures in pattern-set order. `out` is resized
+    /// to the pipeline's frame size when it has another.
     pub fn process<T: Sample>(
         &mut self,
         images: &[&[T]],
         out: &mut Frame3d,
     ) -> Result<FrameStats, GeometryError> {
+        if (out.width, out.height) != (self.width, self.height) {
+            *out = Frame3d::new(self.width, self.height);
+        }
+        self.process_into(images, out.as_mut())
+    }
+
+    /// [`AbsoluteReconstructor::process`] into caller-owned buffers of exactly the frame's
+    /// size (every element is written).
+    pub fn process_into<T: Sample>(
+        &mut self,
+        images: &[&[T]],
+        out: Frame3dMut<'_>,
+    ) -> Result<FrameStats, GeometryError> {
         let (w, h) = (self.width, self.height);
         let n = w * h;
+        out.check(w, h)?;
         self.decoder.decode(images, &mut self.corr)?;
-        if (out.width, out.height) != (w, h) {
-            *out = Frame3d::new(w, h);
-        }
         let coord = match self.axis {
             FringeAxis::X => self.corr.x.as_deref(),
             FringeAxis::Y => self.corr.y.as_deref(),
@@ -282,7 +294,7 @@ impl AbsoluteReconstructor {
             };
         }
         self.maps
-            .phase_to_xyz(&out.phase, (self.period / (2.0 * PI)) as f32, &mut out.xyz)?;
+            .phase_to_xyz(out.phase, (self.period / (2.0 * PI)) as f32, out.xyz)?;
         let mut valid = 0;
         for (ph, p) in out.phase.iter_mut().zip(out.xyz.chunks_exact_mut(3)) {
             if !ph.is_finite() {
@@ -318,8 +330,11 @@ impl AbsoluteReconstructor {
         }
         let tex_scale = 255.0 / self.saturation.max(1.0);
         match self.cfa {
-            Some(cfa) => demosaic_mhc(&self.corr.texture, w, h, cfa, tex_scale, &mut out.texture)?,
-            None => grey_to_rgb(&self.corr.texture, tex_scale, &mut out.texture)?,
+            Some(cfa) => demosaic_mhc(&self.corr.texture, w, h, cfa, tex_scale, out.texture)?,
+            None => grey_to_rgb(&self.corr.texture, tex_scale, out.texture)?,
+        }
+        if let Some(m) = out.mask {
+            crate::pipeline::fill_mask(out.xyz, m);
         }
         let jump_fixed = self.corr.stats.iter().flatten().map(|s| s.jump_fixed).sum();
         Ok(FrameStats {
@@ -377,6 +392,18 @@ impl Sensor {
         match self {
             Self::TwoFrequency(r) => r.process(images, out),
             Self::Absolute(r) => r.process(images, out),
+        }
+    }
+
+    /// Process one frame into caller-owned buffers of exactly the frame's size.
+    pub fn process_into<T: Sample>(
+        &mut self,
+        images: &[&[T]],
+        out: Frame3dMut<'_>,
+    ) -> Result<FrameStats, GeometryError> {
+        match self {
+            Self::TwoFrequency(r) => r.process_into(images, out),
+            Self::Absolute(r) => r.process_into(images, out),
         }
     }
 

@@ -113,12 +113,76 @@ impl Frame3d {
         }
     }
 
+    /// The frame as a [`Frame3dMut`] over its own vectors.
+    pub fn as_mut(&mut self) -> Frame3dMut<'_> {
+        Frame3dMut {
+            width: self.width,
+            height: self.height,
+            phase: &mut self.phase,
+            xyz: &mut self.xyz,
+            texture: &mut self.texture,
+            mask: None,
+        }
+    }
+
     /// Number of pixels with a 3D point.
     pub fn valid_count(&self) -> usize {
         self.xyz
             .chunks_exact(3)
             .filter(|p| p[2].is_finite())
             .count()
+    }
+}
+
+/// A frame's outputs in memory the caller owns (e.g. numpy arrays): the same layout as
+/// [`Frame3d`], every element written by `process_into`.
+#[derive(Debug)]
+pub struct Frame3dMut<'a> {
+    pub width: usize,
+    pub height: usize,
+    /// `width · height` (see [`Frame3d::phase`]).
+    pub phase: &'a mut [f32],
+    /// `3 · width · height` (see [`Frame3d::xyz`]).
+    pub xyz: &'a mut [f32],
+    /// `3 · width · height` (see [`Frame3d::texture`]).
+    pub texture: &'a mut [u8],
+    /// `width · height`, when wanted: true where the pixel has a 3D point (z finite).
+    pub mask: Option<&'a mut [bool]>,
+}
+
+impl Frame3dMut<'_> {
+    /// Check the view against a pipeline's frame size.
+    pub(crate) fn check(&self, w: usize, h: usize) -> Result<(), GeometryError> {
+        let n = w * h;
+        let got = (
+            self.width,
+            self.height,
+            self.phase.len(),
+            self.xyz.len(),
+            self.texture.len(),
+        );
+        if let Some(m) = self.mask.as_deref().filter(|m| m.len() != n) {
+            return Err(GeometryError::Mismatch {
+                what: "output mask",
+                expected: format!("{n} elements ({w}×{h})"),
+                actual: m.len().to_string(),
+            });
+        }
+        if got != (w, h, n, 3 * n, 3 * n) {
+            return Err(GeometryError::Mismatch {
+                what: "output frame",
+                expected: format!(
+                    "{w}×{h}: phase {n}, xyz {}, texture {} elements",
+                    3 * n,
+                    3 * n
+                ),
+                actual: format!(
+                    "{}×{}: phase {}, xyz {}, texture {}",
+                    got.0, got.1, got.2, got.3, got.4
+                ),
+            });
+        }
+        Ok(())
     }
 }
 
@@ -406,14 +470,29 @@ impl Reconstructor {
         self.image_count
     }
 
-    /// Process one frame: `images` are the captures in pattern-set order.
+    /// Process one frame: `images` are the captures in pattern-set order. `out` is resized
+    /// to the pipeline's frame size when it has another.
     pub fn process<T: Sample>(
         &mut self,
         images: &[&[T]],
         out: &mut Frame3d,
     ) -> Result<FrameStats, GeometryError> {
+        if (out.width, out.height) != (self.width, self.height) {
+            *out = Frame3d::new(self.width, self.height);
+        }
+        self.process_into(images, out.as_mut())
+    }
+
+    /// [`Reconstructor::process`] into caller-owned buffers of exactly the frame's size
+    /// (every element is written; nothing is allocated).
+    pub fn process_into<T: Sample>(
+        &mut self,
+        images: &[&[T]],
+        mut out: Frame3dMut<'_>,
+    ) -> Result<FrameStats, GeometryError> {
         let (w, h) = (self.width, self.height);
         let n = w * h;
+        out.check(w, h)?;
         if images.len() != self.image_count {
             return Err(GeometryError::Mismatch {
                 what: "number of images",
@@ -427,9 +506,6 @@ impl Reconstructor {
                 expected: format!("{n} ({w}×{h})"),
                 actual: format!("{} (image {bad})", images[bad].len()),
             });
-        }
-        if (out.width, out.height) != (w, h) {
-            *out = Frame3d::new(w, h);
         }
         let tex_scale = 255.0 / self.cfg.saturation.max(1.0);
         if self.cfg.fast {
@@ -445,14 +521,15 @@ impl Reconstructor {
                 if all {
                     let c = plan.run(
                         &bytes[..images.len()],
-                        &mut out.phase,
-                        &mut out.xyz,
-                        &mut out.texture,
+                        out.phase,
+                        out.xyz,
+                        out.texture,
                         self.cfa.map(|_| &mut self.s.raw[..]),
+                        out.mask.as_deref_mut(),
                         tex_scale,
                     );
                     if let Some(cfa) = self.cfa {
-                        demosaic_mhc(&self.s.raw, w, h, cfa, tex_scale, &mut out.texture)?;
+                        demosaic_mhc(&self.s.raw, w, h, cfa, tex_scale, out.texture)?;
                     }
                     return Ok(FrameStats {
                         valid: c.valid,
@@ -524,7 +601,7 @@ impl Reconstructor {
             &mut s.raw,
         )?;
         let jump_fixed = if self.cfg.jump_fix {
-            jump_fix(&s.raw, w, h, &mut out.phase)?
+            jump_fix(&s.raw, w, h, out.phase)?
         } else {
             out.phase.copy_from_slice(&s.raw);
             0
@@ -532,7 +609,7 @@ impl Reconstructor {
 
         // XYZ.
         let scale = (self.high.group.period / (2.0 * PI)) as f32;
-        self.maps.phase_to_xyz(&out.phase, scale, &mut out.xyz)?;
+        self.maps.phase_to_xyz(out.phase, scale, out.xyz)?;
 
         // Texture: the mean of every fringe image.
         let (nh, nl) = (self.high.group.steps as f32, self.low.group.steps as f32);
@@ -541,8 +618,11 @@ impl Reconstructor {
             s.raw[i] = wh * s.mean_h[i] + wl * s.mean_l[i];
         }
         match self.cfa {
-            Some(cfa) => demosaic_mhc(&s.raw, w, h, cfa, tex_scale, &mut out.texture)?,
-            None => grey_to_rgb(&s.raw, tex_scale, &mut out.texture)?,
+            Some(cfa) => demosaic_mhc(&s.raw, w, h, cfa, tex_scale, out.texture)?,
+            None => grey_to_rgb(&s.raw, tex_scale, out.texture)?,
+        }
+        if let Some(m) = out.mask {
+            fill_mask(out.xyz, m);
         }
         Ok(FrameStats {
             valid,
@@ -551,6 +631,13 @@ impl Reconstructor {
             near_limit,
             jump_fixed,
         })
+    }
+}
+
+/// `mask[i]` = pixel `i` of interleaved XYZ has a 3D point (z finite).
+pub(crate) fn fill_mask(xyz: &[f32], mask: &mut [bool]) {
+    for (m, p) in mask.iter_mut().zip(xyz.chunks_exact(3)) {
+        *m = p[2].is_finite();
     }
 }
 
