@@ -622,11 +622,8 @@ impl Stream {
     ) -> Result<Self, StreamError> {
         let params = rec.header.frame.params.clone();
         let vcfg = rec.header.video.clone();
-        let codec = serde_json::json!({
-            "name": "h264",
-            "codec_string": crate::video::codec_string(&rec.parameter_sets),
-            "video": vcfg,
-        });
+        let codec =
+            crate::video::describe_codec(&vcfg, &crate::video::codec_string(&rec.parameter_sets));
         let init = InitMessage::new(
             &id,
             params.clone(),

@@ -49,6 +49,14 @@ impl Recording {
             ))
         })?;
         header.video.validate()?;
+        if header.video.codec != fringecast_video::Codec::H264 {
+            return Err(StreamError::Config(format!(
+                "{}: a {} recording; replaying as a source takes H.264 recordings only \
+                 (`fringecast decode` reads the others)",
+                path.display(),
+                header.video.codec.name()
+            )));
+        }
         let first = r.next_access_unit()?.ok_or_else(|| {
             StreamError::Config(format!("{}: the recording has no frames", path.display()))
         })?;

@@ -187,6 +187,60 @@ async fn hls_client_at(
     (segs, bytes, errors, behind)
 }
 
+/// Capture → client latencies in 50 µs bins up to 20 s (the last bin holds the rest), so a
+/// long soak's measuring takes the same memory at the end as at the start; one for all
+/// clients.
+#[derive(Debug)]
+struct LatencyHistogram {
+    bins: Vec<AtomicU64>,
+    max_us: AtomicU64,
+}
+
+impl LatencyHistogram {
+    const BIN_US: u64 = 50;
+    const BINS: usize = 400_000;
+
+    fn new() -> Self {
+        Self {
+            bins: (0..Self::BINS).map(|_| AtomicU64::new(0)).collect(),
+            max_us: AtomicU64::new(0),
+        }
+    }
+
+    fn add(&self, us: u64) {
+        let k = ((us / Self::BIN_US) as usize).min(Self::BINS - 1);
+        self.bins[k].fetch_add(1, Ordering::Relaxed);
+        self.max_us.fetch_max(us, Ordering::Relaxed);
+    }
+
+    /// The `p` quantile in ms (the middle of its bin; `p` = 1: the largest value); NaN when
+    /// empty.
+    fn quantile_ms(&self, p: f64) -> f64 {
+        let bins: Vec<u64> = self
+            .bins
+            .iter()
+            .map(|b| b.load(Ordering::Relaxed))
+            .collect();
+        let max_us = self.max_us.load(Ordering::Relaxed);
+        let n: u64 = bins.iter().sum();
+        if n == 0 {
+            return f64::NAN;
+        }
+        if p >= 1.0 {
+            return max_us as f64 / 1e3;
+        }
+        let rank = ((n - 1) as f64 * p) as u64;
+        let mut seen = 0;
+        for (k, &c) in bins.iter().enumerate() {
+            seen += c;
+            if seen > rank {
+                return (k as u64 * Self::BIN_US + Self::BIN_US / 2) as f64 / 1e3;
+            }
+        }
+        max_us as f64 / 1e3
+    }
+}
+
 /// The unit indices any healthy client received, as a bit set from a base index.
 #[derive(Debug, Default)]
 struct Seen {
@@ -356,22 +410,27 @@ pub async fn run(hub: Arc<Hub>, cfg: SoakConfig) -> Result<SoakReport, StreamErr
         .collect();
     let failed = Arc::new(AtomicU64::new(0));
     let seen = Arc::new(std::sync::Mutex::new(Seen::default()));
+    let lat = Arc::new(LatencyHistogram::new());
     let mut tasks = Vec::new();
     for _ in 0..cfg.clients {
         let failed = failed.clone();
-        let (url, received, dropped, seen) =
-            (url.clone(), received.clone(), dropped.clone(), seen.clone());
+        let (url, received, dropped, seen, lat) = (
+            url.clone(),
+            received.clone(),
+            dropped.clone(),
+            seen.clone(),
+            lat.clone(),
+        );
         tasks.push(tokio::spawn(async move {
-            let mut lat = Vec::new();
             // first and last unit index received, units received
             let mut span: Option<(u64, u64, u64)> = None;
             let Ok((mut ws, _)) = tokio_tungstenite::connect_async(&url).await else {
                 failed.fetch_add(1, Ordering::Relaxed);
-                return (lat, None);
+                return None;
             };
             if ws.send(Message::Text(subscribe.into())).await.is_err() {
                 failed.fetch_add(1, Ordering::Relaxed);
-                return (lat, None);
+                return None;
             }
             while Instant::now() < deadline {
                 let left = deadline.saturating_duration_since(Instant::now());
@@ -379,7 +438,7 @@ pub async fn run(hub: Arc<Hub>, cfg: SoakConfig) -> Result<SoakReport, StreamErr
                     Ok(Some(Ok(Message::Binary(b)))) => {
                         if let Some((flags, index, cap)) = parse_au_header(&b) {
                             received.fetch_add(1, Ordering::Relaxed);
-                            lat.push(now_us().saturating_sub(cap) as f64 / 1e3);
+                            lat.add(now_us().saturating_sub(cap));
                             // The parameter sets sent on subscribing carry the index of the
                             // key frame they came with, before the units a new subscriber
                             // skips until its first key frame: not a frame of the span.
@@ -411,14 +470,12 @@ pub async fn run(hub: Arc<Hub>, cfg: SoakConfig) -> Result<SoakReport, StreamErr
                     }
                 }
             }
-            (lat, span)
+            span
         }));
     }
-    let mut lat: Vec<f64> = Vec::new();
     let mut spans = Vec::new();
     for t in tasks {
-        if let Ok((l, span)) = t.await {
-            lat.extend(l);
+        if let Ok(span) = t.await {
             spans.extend(span);
         }
     }
@@ -448,14 +505,7 @@ pub async fn run(hub: Arc<Hub>, cfg: SoakConfig) -> Result<SoakReport, StreamErr
     drop(stalled);
     server.abort();
     sampler.abort();
-    lat.sort_by(f64::total_cmp);
-    let q = |p: f64| {
-        if lat.is_empty() {
-            f64::NAN
-        } else {
-            lat[((lat.len() - 1) as f64 * p) as usize]
-        }
-    };
+    let q = |p: f64| lat.quantile_ms(p);
     let samples = samples.lock().map(|v| v.clone()).unwrap_or_default();
     let mut publish: Vec<f64> = samples.iter().map(|s| s[0] as f64 / 1e3).collect();
     publish.sort_by(f64::total_cmp);
@@ -617,7 +667,21 @@ pub async fn run_hls_at(
 
 #[cfg(test)]
 mod tests {
-    use super::Seen;
+    use super::{LatencyHistogram, Seen};
+
+    #[test]
+    fn latency_quantiles_from_the_histogram() {
+        let h = LatencyHistogram::new();
+        assert!(h.quantile_ms(0.5).is_nan());
+        for us in [1_000u64, 2_000, 3_000, 4_000, 100_000] {
+            h.add(us);
+        }
+        h.add(60_000_000); // past the last bin: counted there, and the maximum
+        assert_eq!(h.quantile_ms(0.0), 1.025);
+        assert_eq!(h.quantile_ms(0.5), 3.025);
+        assert_eq!(h.quantile_ms(0.8), 100.025);
+        assert_eq!(h.quantile_ms(1.0), 60_000.0);
+    }
 
     #[test]
     fn seen_counts_what_any_client_received_in_a_span() {

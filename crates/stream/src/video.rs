@@ -336,15 +336,24 @@ impl H264Stage {
     }
 }
 
+/// The init message's `codec` object for a video stream (live or replayed from a recording):
+/// the one place its fields are named.
+pub fn describe_codec(
+    cfg: &fringecast_video::VideoConfig,
+    codec_string: &str,
+) -> serde_json::Value {
+    serde_json::json!({
+        "name": cfg.codec.name(),
+        "codec_string": codec_string,
+        "bit_depth": cfg.pixel.bit_depth(),
+        "range": "full",
+        "video": cfg,
+    })
+}
+
 impl VideoStage for H264Stage {
     fn describe(&self) -> serde_json::Value {
-        serde_json::json!({
-            "name": self.cfg.codec.name(),
-            "codec_string": self.codec_string,
-            "bit_depth": self.cfg.pixel.bit_depth(),
-            "range": "full",
-            "video": self.cfg,
-        })
+        describe_codec(&self.cfg, &self.codec_string)
     }
 
     fn encode(
