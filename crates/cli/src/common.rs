@@ -354,7 +354,6 @@ impl SensedCapture {
 
 /// Write a whole file through a hidden sibling and a rename, refusing to replace `target`
 /// unless `force`.
-#[cfg(feature = "calibration")]
 pub fn write_staged_file(target: &Path, bytes: &[u8], force: bool) -> Result<()> {
     anyhow::ensure!(
         force || !target.exists(),
