@@ -325,8 +325,10 @@ fn start_nginx(bin: &Path, prefix: &Path, origin: &str, hls_dir: &Path) -> (Proc
 }
 
 /// One HLS client through `addr` for `polls` playlist polls 250 ms apart: segments fetched
-/// (sequence → bytes length), errors, the last sequence it fetched, playlist polls made.
-fn client(addr: &str, polls: usize) -> (BTreeMap<u64, usize>, u64, u64, u64) {
+/// (sequence → bytes length), errors, how far its last fetched sequence is behind the origin's
+/// live edge read the moment it stops, playlist polls made. The edge is read per client, not
+/// after every client has stopped: on a loaded machine the threads end seconds apart.
+fn client(addr: &str, origin: &str, polls: usize) -> (BTreeMap<u64, usize>, u64, u64, u64) {
     let mut got = BTreeMap::new();
     let (mut errors, mut next, mut made) = (0, None::<u64>, 0);
     for _ in 0..polls {
@@ -352,7 +354,10 @@ fn client(addr: &str, polls: usize) -> (BTreeMap<u64, usize>, u64, u64, u64) {
         }
         std::thread::sleep(Duration::from_millis(250));
     }
-    (got, errors, next.unwrap_or(0).saturating_sub(1), made)
+    let last = next.unwrap_or(0).saturating_sub(1);
+    let live = parse_playlist(&playlist(origin, "/hls/sphere/index.m3u8", 1), 100).unwrap();
+    let edge = live.last().unwrap().sequence;
+    (got, errors, edge.saturating_sub(last), made)
 }
 
 #[test]
@@ -376,8 +381,8 @@ fn behind_nginx_the_origin_sees_each_segment_once_and_a_playlist_per_max_age() {
     const POLLS: usize = 40;
     let threads: Vec<_> = (0..CLIENTS)
         .map(|_| {
-            let n = n.clone();
-            std::thread::spawn(move || client(&n, POLLS))
+            let (n, o) = (n.clone(), o.clone());
+            std::thread::spawn(move || client(&n, &o, POLLS))
         })
         .collect();
     let results: Vec<_> = threads.into_iter().map(|t| t.join().unwrap()).collect();
@@ -385,19 +390,18 @@ fn behind_nginx_the_origin_sees_each_segment_once_and_a_playlist_per_max_age() {
     let playlist_requests = metric(&o, "fringecast_hls_requests_total", "kind=\"playlist\"") - p0;
     let segment_requests = metric(&o, "fringecast_hls_requests_total", "kind=\"segment\"") - s0;
 
-    // every client played: no errors, segments in a row, at the live edge at the end
-    let live = parse_playlist(&playlist(&o, "/hls/sphere/index.m3u8", 1), 100).unwrap();
-    let edge = live.last().unwrap().sequence;
+    // every client played: no errors, segments in a row, at the live edge at the end (the
+    // cached playlist may be up to its 1 s max-age old, plus a 250 ms poll, plus one segment)
     let mut distinct = BTreeMap::new();
     let mut polls = 0;
-    for (got, errors, last, made) in &results {
+    for (got, errors, behind, made) in &results {
         assert_eq!(*errors, 0, "a client had errors");
         assert!(got.len() >= 3, "a client got {} segments", got.len());
         let seqs: Vec<u64> = got.keys().copied().collect();
         assert!(seqs.windows(2).all(|w| w[1] == w[0] + 1), "gaps: {seqs:?}");
         assert!(
-            edge - last <= 3,
-            "a client ended at {last}, the live edge is {edge}"
+            *behind <= 3,
+            "a client ended {behind} segments behind the origin's live edge"
         );
         distinct.extend(got.iter().map(|(k, v)| (*k, *v)));
         polls += made;
