@@ -56,7 +56,45 @@ pub struct ServeArgs {
     #[arg(long, value_name = "URL")]
     pub hls_push: Option<String>,
     #[command(flatten)]
+    pub hls: HlsArgs,
+    #[command(flatten)]
     pub tls: TlsArgs,
+}
+
+/// How HLS is packaged (docs/streaming.md, "HLS").
+#[derive(Debug, Default, Clone, clap::Args)]
+pub struct HlsArgs {
+    /// HLS segments: ts (MPEG-TS, H.264 only) or fmp4 (CMAF fragmented MP4, needed for HEVC
+    /// and Low-Latency HLS). Default: ts for H.264, fmp4 for the other codecs.
+    #[arg(long, value_name = "ts|fmp4")]
+    pub hls_format: Option<String>,
+    /// Low-Latency HLS: parts of MS milliseconds (default 200) with blocking playlist reload
+    /// and preload hints, for ~1 s latency in hls.js and Safari (fMP4 segments).
+    #[arg(long, value_name = "MS", num_args = 0..=1, default_missing_value = "200")]
+    pub ll_hls: Option<u32>,
+}
+
+impl HlsArgs {
+    /// The stream's HLS options. Errors: an unknown format, a part outside 50–1000 ms.
+    pub fn options(&self) -> Result<fringecast_stream::HlsOptions> {
+        let format = match self.hls_format.as_deref() {
+            None => None,
+            Some(f) => Some(
+                fringecast_stream::HlsFormat::parse(f)
+                    .ok_or_else(|| anyhow::anyhow!("--hls-format {f:?}: expected ts or fmp4"))?,
+            ),
+        };
+        if let Some(ms) = self.ll_hls {
+            anyhow::ensure!(
+                (50..=1000).contains(&ms),
+                "--ll-hls {ms}: expected a part duration of 50 to 1000 ms"
+            );
+        }
+        Ok(fringecast_stream::HlsOptions {
+            format: format.or(self.ll_hls.map(|_| fringecast_stream::HlsFormat::Fmp4)),
+            part_target: self.ll_hls.map(|ms| f64::from(ms) / 1e3),
+        })
+    }
 }
 
 /// HTTPS and WSS (docs/tls.md); plain HTTP without these.
@@ -120,11 +158,13 @@ pub fn stream_config(
     layout: FrameLayout,
     video: &str,
     record: Option<std::path::PathBuf>,
+    hls: fringecast_stream::HlsOptions,
 ) -> StreamConfig {
     StreamConfig {
         layout,
         video: (video != "png").then(|| video.to_string()),
         record,
+        hls,
         ..Default::default()
     }
 }
@@ -138,6 +178,7 @@ pub fn serve(a: ServeArgs) -> Result<()> {
         Some(c) => fringecast_stream::pipeline::codec_preset(c)?.to_string(),
         None => a.video.clone(),
     };
+    let hls = a.hls.options()?;
     let mut streams = Vec::new();
     for s in &a.source {
         tracing::info!("loading source {s}…");
@@ -146,7 +187,7 @@ pub fn serve(a: ServeArgs) -> Result<()> {
         } else {
             None
         };
-        let cfg = stream_config(layout, &video, record);
+        let cfg = stream_config(layout, &video, record, hls);
         #[cfg(feature = "rig")]
         let st = match s.strip_prefix("live:") {
             Some(path) => fringecast_rig::source::start(std::path::Path::new(path), &cfg)?,

@@ -18,13 +18,73 @@ pub struct AccessUnit {
     pub data: Vec<u8>,
 }
 
-/// One HLS media segment (MPEG-TS bytes).
+/// One HLS media segment (MPEG-TS, or fMP4 `moof mdat` … after the stream's init segment).
 #[derive(Clone, Debug)]
 pub struct Segment {
     /// The segmenter's sequence (0, 1, 2 …); the hub lists it under
     /// [`Hub::sequence_base`] + this.
     pub sequence: u64,
     pub duration: f64,
+    pub bytes: Arc<Vec<u8>>,
+}
+
+/// One part of an fMP4 media segment (Low-Latency HLS `EXT-X-PART`).
+#[derive(Clone, Debug)]
+pub struct Part {
+    /// The segmenter's sequence of its segment (see [`Segment::sequence`]).
+    pub segment: u64,
+    /// Its index in the segment (0, 1, 2 …).
+    pub index: u32,
+    pub duration: f64,
+    /// It starts with a key frame.
+    pub independent: bool,
+    pub bytes: Arc<Vec<u8>>,
+}
+
+/// A part in the window, under its segment's media sequence number.
+#[derive(Clone, Debug)]
+pub struct LivePart {
+    pub sequence: u64,
+    pub index: u32,
+    pub duration: f64,
+    pub independent: bool,
+    pub bytes: Arc<Vec<u8>>,
+}
+
+/// How HLS segments are packaged.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum HlsFormat {
+    /// MPEG-TS segments (`seg_N.ts`; H.264 only).
+    Ts,
+    /// CMAF: fragmented-MP4 segments (`seg_N.m4s`) after an init segment (`EXT-X-MAP`),
+    /// with optional Low-Latency HLS parts (`part_N_K.m4s`).
+    Fmp4,
+}
+
+impl HlsFormat {
+    /// The name on the command line and in the init message: `ts` or `fmp4`.
+    pub fn name(self) -> &'static str {
+        match self {
+            HlsFormat::Ts => "ts",
+            HlsFormat::Fmp4 => "fmp4",
+        }
+    }
+
+    /// A format by [`name`](Self::name).
+    pub fn parse(s: &str) -> Option<Self> {
+        match s {
+            "ts" => Some(HlsFormat::Ts),
+            "fmp4" => Some(HlsFormat::Fmp4),
+            _ => None,
+        }
+    }
+}
+
+/// An fMP4 init segment (`EXT-X-MAP`): its URI, unique across restarts like the segments'.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct HlsMap {
+    pub uri: String,
     pub bytes: Arc<Vec<u8>>,
 }
 
@@ -40,12 +100,89 @@ pub struct LiveSegment {
     /// Wall-clock time of its first frame: `completed` − its duration
     /// (`EXT-X-PROGRAM-DATE-TIME`), ms since the Unix epoch.
     pub start_ms: u64,
+    /// The init segment it follows (fMP4; `None`: MPEG-TS).
+    pub map: Option<Arc<HlsMap>>,
+    /// Init segment changes before it (`EXT-X-DISCONTINUITY-SEQUENCE`).
+    pub discontinuity: u64,
 }
 
-/// A rolling window of segments.
+impl LiveSegment {
+    /// Its URI: `seg_N.ts` or `seg_N.m4s`.
+    pub fn uri(&self) -> String {
+        let format = if self.map.is_some() {
+            HlsFormat::Fmp4
+        } else {
+            HlsFormat::Ts
+        };
+        segment_uri(self.sequence, format)
+    }
+}
+
+/// A rolling window of segments, the parts of the last few and of the one being built, and
+/// the init segment in force.
 #[derive(Debug, Default)]
 pub struct HlsWindow {
     pub segments: VecDeque<LiveSegment>,
+    pub parts: VecDeque<LivePart>,
+    pub map: Option<Arc<HlsMap>>,
+    /// Init segment changes so far.
+    pub discontinuity: u64,
+}
+
+/// Segments, besides the one being built, whose parts a Low-Latency playlist lists (and the
+/// hub keeps): the last three, over three target durations as RFC 8216bis asks.
+pub const PART_SEGMENTS: u64 = 3;
+
+/// The Low-Latency HLS state of a playlist.
+#[derive(Clone, Copy, Debug)]
+pub struct LowLatency {
+    /// `PART-TARGET` (s).
+    pub part_target: f64,
+}
+
+impl HlsWindow {
+    /// The media sequence number of the last complete segment.
+    pub fn last_complete(&self) -> Option<u64> {
+        self.segments.back().map(|s| s.sequence)
+    }
+
+    /// The next part to come: (media sequence, index): the one after the last part of the
+    /// segment being built, or the first of the segment after the last complete one.
+    pub fn next_part(&self) -> Option<(u64, u32)> {
+        let open = self.last_complete()? + 1;
+        let k = self
+            .parts
+            .iter()
+            .filter(|p| p.sequence == open)
+            .map(|p| p.index + 1)
+            .max()
+            .unwrap_or(0);
+        Some((open, k))
+    }
+
+    /// Whether the window holds what a blocking playlist request waits for
+    /// (`_HLS_msn=msn`, `_HLS_part=part`): part `part` of segment `msn` (or a later one), or
+    /// without `part` the complete segment `msn`.
+    pub fn holds(&self, msn: u64, part: Option<u32>) -> bool {
+        let Some(last) = self.last_complete() else {
+            return false;
+        };
+        match part {
+            _ if msn <= last => true,
+            None => false,
+            Some(p) => self
+                .next_part()
+                .is_some_and(|(m, k)| m > msn || (m == msn && k > p)),
+        }
+    }
+
+    /// Part `index` of segment `sequence`, if in the window.
+    pub fn part(&self, sequence: u64, index: u32) -> Option<LivePart> {
+        self.parts
+            .iter()
+            .find(|p| p.sequence == sequence && p.index == index)
+            .cloned()
+    }
 }
 
 /// Counters of one stream (exported by `/metrics`).
@@ -67,6 +204,11 @@ pub struct Metrics {
     pub init_requests: AtomicU64,
     /// Segments that entered the HLS window.
     pub hls_segments: AtomicU64,
+    /// Low-Latency HLS parts that entered the window, part requests, and blocking playlist
+    /// or part requests that waited.
+    pub hls_parts: AtomicU64,
+    pub hls_part_requests: AtomicU64,
+    pub hls_blocking_requests: AtomicU64,
     /// The stream's HLS publishers (`--hls-dir`, `--hls-push`).
     pub publishers: Mutex<Vec<Arc<crate::publish::PublishStats>>>,
     /// Last per-stage latencies in µs: queue wait, sensing, frame encoding, video encoding.
@@ -123,6 +265,10 @@ pub struct Hub {
     pub codec: String,
     pub layout: String,
     pub hls_enabled: bool,
+    /// How HLS segments are packaged (`None`: no HLS).
+    pub hls_format: Option<HlsFormat>,
+    /// Low-Latency HLS parts (fMP4 only), when on.
+    pub low_latency: Option<LowLatency>,
     pub metrics: Metrics,
     /// Live, stalled or down (see [`crate::state`]).
     pub health: crate::state::Health,
@@ -138,39 +284,163 @@ pub struct Hub {
     /// When the hub was made (the init message's `Last-Modified`).
     pub started: SystemTime,
     segments_tx: broadcast::Sender<LiveSegment>,
+    /// Bumped at every new part, segment or init segment: blocking playlist and part requests
+    /// wait on it.
+    progress: tokio::sync::watch::Sender<u64>,
 }
 
 /// Segments a publisher may have pending before it loses the oldest (see
 /// [`Hub::subscribe_segments`]).
 pub const SEGMENT_QUEUE: usize = 8;
 
-/// A live media playlist of `segments` (oldest first; none: an empty playlist): version 3,
-/// target duration the longest segment rounded up, `EXT-X-PROGRAM-DATE-TIME` on every
-/// segment, segment URIs `seg_N.ts`.
+/// A live media playlist of `segments` (oldest first; none: an empty playlist): target
+/// duration the longest segment rounded up, `EXT-X-PROGRAM-DATE-TIME` on every segment,
+/// segment URIs `seg_N.ts` (version 3) or, after their init segment (`EXT-X-MAP`, version 7),
+/// `seg_N.m4s`; a change of init segment is an `EXT-X-DISCONTINUITY`.
 pub fn render_playlist<'a>(segments: impl Iterator<Item = &'a LiveSegment> + Clone) -> String {
+    render(segments, None)
+}
+
+/// The playlist of a window: [`render_playlist`], and with `ll` the Low-Latency HLS tags
+/// (version 9): `EXT-X-SERVER-CONTROL` (blocking reload, `PART-HOLD-BACK` three part
+/// targets), `EXT-X-PART-INF`, the parts of the last [`PART_SEGMENTS`] segments and of the
+/// one being built, and an `EXT-X-PRELOAD-HINT` for the next part.
+pub fn render_window(w: &HlsWindow, ll: Option<LowLatency>) -> String {
+    render(w.segments.iter(), ll.map(|l| (l, w)))
+}
+
+fn render<'a>(
+    segments: impl Iterator<Item = &'a LiveSegment> + Clone,
+    ll: Option<(LowLatency, &HlsWindow)>,
+) -> String {
     let target = segments
         .clone()
         .map(|s| s.duration)
         .fold(1.0f64, f64::max)
         .ceil() as u64;
-    let first = segments.clone().next().map_or(0, |s| s.sequence);
-    let mut s = format!(
-        "#EXTM3U\n#EXT-X-VERSION:3\n#EXT-X-TARGETDURATION:{target}\n#EXT-X-MEDIA-SEQUENCE:{first}\n#EXT-X-INDEPENDENT-SEGMENTS\n"
-    );
-    for seg in segments {
+    let first = segments.clone().next();
+    let fmp4 = first.is_some_and(|s| s.map.is_some());
+    let version = match (ll.is_some(), fmp4) {
+        (true, _) => 9,
+        (false, true) => 7,
+        (false, false) => 3,
+    };
+    let mut s = format!("#EXTM3U\n#EXT-X-VERSION:{version}\n#EXT-X-TARGETDURATION:{target}\n");
+    if let Some((l, _)) = ll {
         s.push_str(&format!(
-            "#EXT-X-PROGRAM-DATE-TIME:{}\n#EXTINF:{:.3},\n{}\n",
-            rfc3339_ms(seg.start_ms),
-            seg.duration,
-            segment_uri(seg.sequence)
+            "#EXT-X-SERVER-CONTROL:CAN-BLOCK-RELOAD=YES,PART-HOLD-BACK={:.3}\n\
+             #EXT-X-PART-INF:PART-TARGET={:.3}\n",
+            3.0 * l.part_target,
+            l.part_target
         ));
+    }
+    s.push_str(&format!(
+        "#EXT-X-MEDIA-SEQUENCE:{}\n",
+        first.map_or(0, |f| f.sequence)
+    ));
+    if let Some(d) = first.map(|f| f.discontinuity).filter(|&d| d > 0) {
+        s.push_str(&format!("#EXT-X-DISCONTINUITY-SEQUENCE:{d}\n"));
+    }
+    s.push_str("#EXT-X-INDEPENDENT-SEGMENTS\n");
+    let parts_from = ll
+        .and_then(|(_, w)| w.last_complete())
+        .map_or(u64::MAX, |l| l.saturating_sub(PART_SEGMENTS - 1));
+    let write_parts = |s: &mut String, seq: u64| {
+        if let Some((_, w)) = ll {
+            for p in w.parts.iter().filter(|p| p.sequence == seq) {
+                s.push_str(&format!(
+                    "#EXT-X-PART:DURATION={:.5},URI=\"{}\"{}\n",
+                    p.duration,
+                    part_uri(p.sequence, p.index),
+                    if p.independent {
+                        ",INDEPENDENT=YES"
+                    } else {
+                        ""
+                    }
+                ));
+            }
+        }
+    };
+    let mut map: Option<&HlsMap> = None;
+    for seg in segments {
+        if let Some(m) = seg.map.as_deref() {
+            if map.is_some_and(|old| old != m) {
+                s.push_str("#EXT-X-DISCONTINUITY\n");
+            }
+            if map != Some(m) {
+                s.push_str(&format!("#EXT-X-MAP:URI=\"{}\"\n", m.uri));
+            }
+            map = Some(m);
+        }
+        s.push_str(&format!(
+            "#EXT-X-PROGRAM-DATE-TIME:{}\n",
+            rfc3339_ms(seg.start_ms)
+        ));
+        if seg.sequence >= parts_from {
+            write_parts(&mut s, seg.sequence);
+        }
+        s.push_str(&format!("#EXTINF:{:.3},\n{}\n", seg.duration, seg.uri()));
+    }
+    if let Some((_, w)) = ll {
+        if let Some((open, k)) = w.next_part() {
+            if let Some(m) = w
+                .map
+                .as_deref()
+                .filter(|m| map.is_some_and(|old| old != *m))
+            {
+                s.push_str(&format!(
+                    "#EXT-X-DISCONTINUITY\n#EXT-X-MAP:URI=\"{}\"\n",
+                    m.uri
+                ));
+            }
+            write_parts(&mut s, open);
+            s.push_str(&format!(
+                "#EXT-X-PRELOAD-HINT:TYPE=PART,URI=\"{}\"\n",
+                part_uri(open, k)
+            ));
+        }
     }
     s
 }
 
-/// The URI (file name) of segment `sequence`: `seg_N.ts`.
-pub fn segment_uri(sequence: u64) -> String {
-    format!("seg_{sequence}.ts")
+/// The URI (file name) of segment `sequence`: `seg_N.ts` or `seg_N.m4s`.
+pub fn segment_uri(sequence: u64, format: HlsFormat) -> String {
+    match format {
+        HlsFormat::Ts => format!("seg_{sequence}.ts"),
+        HlsFormat::Fmp4 => format!("seg_{sequence}.m4s"),
+    }
+}
+
+/// The URI of part `index` of segment `sequence`: `part_N_K.m4s`.
+pub fn part_uri(sequence: u64, index: u32) -> String {
+    format!("part_{sequence}_{index}.m4s")
+}
+
+/// A segment, part or init-segment file name parsed back.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum HlsFile {
+    Segment(u64, HlsFormat),
+    Part(u64, u32),
+    Map(u64),
+}
+
+impl HlsFile {
+    /// `seg_N.ts`, `seg_N.m4s`, `part_N_K.m4s`, `init_N.mp4`; anything else: `None`.
+    pub fn parse(name: &str) -> Option<Self> {
+        let num = |t: &str| t.parse::<u64>().ok().filter(|_| !t.starts_with('+'));
+        if let Some(n) = name.strip_prefix("seg_") {
+            if let Some(n) = n.strip_suffix(".ts") {
+                return num(n).map(|n| HlsFile::Segment(n, HlsFormat::Ts));
+            }
+            return num(n.strip_suffix(".m4s")?).map(|n| HlsFile::Segment(n, HlsFormat::Fmp4));
+        }
+        if let Some(n) = name.strip_prefix("part_") {
+            let (a, b) = n.strip_suffix(".m4s")?.split_once('_')?;
+            let k = num(b).and_then(|k| u32::try_from(k).ok())?;
+            return num(a).map(|a| HlsFile::Part(a, k));
+        }
+        num(name.strip_prefix("init_")?.strip_suffix(".mp4")?).map(HlsFile::Map)
+    }
 }
 
 /// Units a client may fall behind before it loses some (the default of
@@ -187,7 +457,7 @@ impl Hub {
         fps: f64,
         codec: String,
         layout: String,
-        hls_enabled: bool,
+        hls: Option<HlsFormat>,
         hls_window: usize,
         client_ring: usize,
     ) -> Self {
@@ -200,7 +470,9 @@ impl Hub {
             fps,
             codec,
             layout,
-            hls_enabled,
+            hls_enabled: hls.is_some(),
+            hls_format: hls,
+            low_latency: None,
             metrics: Metrics::default(),
             health: crate::state::Health::new(),
             tx,
@@ -209,6 +481,7 @@ impl Hub {
             hls_window: hls_window.max(2),
             started: SystemTime::now(),
             segments_tx: broadcast::channel(SEGMENT_QUEUE).0,
+            progress: tokio::sync::watch::channel(0).0,
             sequence_base: SystemTime::now()
                 .duration_since(UNIX_EPOCH)
                 .map_or(0, |d| d.as_secs() * 10),
@@ -237,27 +510,83 @@ impl Hub {
         (self.tx.subscribe(), cfg)
     }
 
-    /// Add a finished segment; the oldest leaves the window.
+    /// Make `bytes` the init segment (`EXT-X-MAP`) of the fMP4 segments pushed from now on,
+    /// named after the first of them (`init_N.mp4`, unique across restarts like them); a
+    /// change after the first is an `EXT-X-DISCONTINUITY` in the playlist.
+    pub fn set_map(&self, bytes: Vec<u8>, first_segment: u64) {
+        let map = Arc::new(HlsMap {
+            uri: format!("init_{}.mp4", self.sequence_base + first_segment),
+            bytes: Arc::new(bytes),
+        });
+        if let Ok(mut w) = self.hls.lock() {
+            if w.map.as_ref().is_some_and(|m| m.bytes != map.bytes) {
+                w.discontinuity += 1;
+            }
+            w.map = Some(map);
+        }
+        self.progress.send_modify(|v| *v += 1);
+    }
+
+    /// The init segment `init_N.mp4` if it is the one in force or one a listed segment
+    /// follows.
+    pub fn map(&self, n: u64) -> Option<Arc<HlsMap>> {
+        let uri = format!("init_{n}.mp4");
+        let w = self.hls.lock().ok()?;
+        w.map
+            .iter()
+            .chain(w.segments.iter().filter_map(|s| s.map.as_ref()))
+            .find(|m| m.uri == uri)
+            .cloned()
+    }
+
+    /// Add a part of the segment being built (Low-Latency HLS).
+    pub fn push_part(&self, p: Part) {
+        if let Ok(mut w) = self.hls.lock() {
+            w.parts.push_back(LivePart {
+                sequence: self.sequence_base + p.segment,
+                index: p.index,
+                duration: p.duration,
+                independent: p.independent,
+                bytes: p.bytes,
+            });
+        }
+        Hub::add(&self.metrics.hls_parts, 1);
+        self.progress.send_modify(|v| *v += 1);
+    }
+
+    /// Add a finished segment; the oldest leaves the window (with its parts).
     pub fn push_segment(&self, seg: Segment) {
         let completed = SystemTime::now();
         let done_ms = completed
             .duration_since(UNIX_EPOCH)
             .map_or(0, |d| d.as_millis() as u64);
+        let Ok(mut w) = self.hls.lock() else {
+            return;
+        };
+        let fmp4 = self.hls_format == Some(HlsFormat::Fmp4);
         let live = LiveSegment {
             sequence: self.sequence_base + seg.sequence,
             duration: seg.duration,
             start_ms: done_ms.saturating_sub((seg.duration.max(0.0) * 1e3) as u64),
             bytes: seg.bytes,
             completed,
+            map: if fmp4 { w.map.clone() } else { None },
+            discontinuity: w.discontinuity,
         };
         let _ = self.segments_tx.send(live.clone());
-        if let Ok(mut w) = self.hls.lock() {
-            w.segments.push_back(live);
-            while w.segments.len() > self.hls_window {
-                w.segments.pop_front();
-            }
+        w.segments.push_back(live);
+        while w.segments.len() > self.hls_window {
+            w.segments.pop_front();
         }
-        Self::add(&self.metrics.hls_segments, 1);
+        let keep_from = w
+            .last_complete()
+            .map_or(0, |l| l.saturating_sub(PART_SEGMENTS));
+        while w.parts.front().is_some_and(|p| p.sequence < keep_from) {
+            w.parts.pop_front();
+        }
+        drop(w);
+        Hub::add(&self.metrics.hls_segments, 1);
+        self.progress.send_modify(|v| *v += 1);
     }
 
     /// The live playlist, or `None` before the first segment.
@@ -265,11 +594,48 @@ impl Hub {
         self.playlist_and_time().map(|p| p.0)
     }
 
-    /// The live playlist and the time its last segment completed (its `Last-Modified`).
+    /// The live playlist (with its Low-Latency tags when on) and the time its last segment
+    /// completed (its `Last-Modified`).
     pub fn playlist_and_time(&self) -> Option<(String, SystemTime)> {
         let w = self.hls.lock().ok()?;
         let last = w.segments.back()?;
-        Some((render_playlist(w.segments.iter()), last.completed))
+        Some((render_window(&w, self.low_latency), last.completed))
+    }
+
+    /// Whether the window holds part `part` of segment `msn` (or, without `part`, the
+    /// complete segment): see [`HlsWindow::holds`].
+    pub fn holds(&self, msn: u64, part: Option<u32>) -> bool {
+        self.hls.lock().is_ok_and(|w| w.holds(msn, part))
+    }
+
+    /// The next part to come (media sequence, index), once a segment is complete.
+    pub fn next_part(&self) -> Option<(u64, u32)> {
+        self.hls.lock().ok()?.next_part()
+    }
+
+    /// Wait until `ready()` holds or `timeout` passes (blocking playlist reloads and preload
+    /// hints); true when it holds.
+    pub async fn wait_until(
+        &self,
+        timeout: std::time::Duration,
+        ready: impl Fn(&Hub) -> bool,
+    ) -> bool {
+        let mut rx = self.progress.subscribe();
+        let deadline = tokio::time::Instant::now() + timeout;
+        loop {
+            if ready(self) {
+                return true;
+            }
+            match tokio::time::timeout_at(deadline, rx.changed()).await {
+                Ok(Ok(())) => continue,
+                _ => return ready(self),
+            }
+        }
+    }
+
+    /// Part `index` of segment `sequence`, if in the window.
+    pub fn live_part(&self, sequence: u64, index: u32) -> Option<LivePart> {
+        self.hls.lock().ok()?.part(sequence, index)
     }
 
     /// Segments as they enter the window (for publishers: `--hls-dir`, `--hls-push`). The

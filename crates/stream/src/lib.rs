@@ -22,11 +22,12 @@ pub mod video;
 pub mod web;
 
 pub use capture::{CaptureEvent, CaptureImages, CaptureSource, Pacer, SourceInfo};
-pub use hub::{Hub, Metrics};
+pub use hub::{HlsFormat, Hub, Metrics};
 pub use pipeline::{Stream, StreamConfig};
 pub use server::{router, self_signed_names, serve, serve_on, ServerConfig, TlsIdentity};
 pub use source::{Capture, Source, SourceSpec};
 pub use state::StreamState;
+pub use video::HlsOptions;
 
 /// Errors of sources, pipelines and the server.
 #[derive(Debug, thiserror::Error)]

@@ -23,10 +23,10 @@ use fringecast_geometry::{Frame3d, Reconstructor, SensorConfig};
 use fringecast_io::FrameSlices;
 
 use crate::capture::{CaptureEvent, CaptureImages, CaptureSource, Pacer};
-use crate::hub::{AccessUnit, Hub, Segment};
+use crate::hub::{AccessUnit, HlsFormat, Hub, LowLatency, Part, Segment};
 use crate::protocol::{InitMessage, FLAG_CONFIG, FLAG_KEY, FLAG_PNG};
 use crate::source::{Source, SourceSpec};
-use crate::video::{H264Stage, PngStage, Unit, VideoStage};
+use crate::video::{H264Stage, HlsOptions, HlsOutput, PngStage, Unit, VideoStage};
 use crate::StreamError;
 
 /// Options of a stream.
@@ -54,6 +54,8 @@ pub struct StreamConfig {
     /// Units a low-latency client may fall behind before it loses some and is told how many
     /// ([`crate::hub::CLIENT_RING`] by default: 3 s at 30 Hz).
     pub client_ring: usize,
+    /// HLS packaging and Low-Latency parts (`serve --hls-format`, `--ll-hls`).
+    pub hls: HlsOptions,
 }
 
 /// A sink handed to the stream's recorder (taken once, by the first start).
@@ -143,6 +145,7 @@ impl Default for StreamConfig {
             stall_after: None,
             encoder_fault: None,
             client_ring: crate::hub::CLIENT_RING,
+            hls: HlsOptions::default(),
         }
     }
 }
@@ -292,7 +295,7 @@ impl Stream {
             params: encoder.params().clone(),
             calibration: None,
         };
-        let video: Box<dyn VideoStage> = match &cfg.video {
+        let mut video: Box<dyn VideoStage> = match &cfg.video {
             None => {
                 if cfg.record.is_some() {
                     return Err(StreamError::Config(
@@ -302,7 +305,7 @@ impl Stream {
                 Box::new(PngStage::new(header))
             }
             Some(spec) => {
-                let mut st = H264Stage::new(spec, encoder.geometry(), info.fps)?;
+                let mut st = H264Stage::new(spec, encoder.geometry(), info.fps, cfg.hls)?;
                 if let Some(path) = &cfg.record {
                     let h = FrameHeader {
                         params: encoder.params().clone(),
@@ -320,14 +323,18 @@ impl Stream {
                 Box::new(st)
             }
         };
-        let hls_enabled = video.is_h264();
+        let hls_format = video.hls_format();
+        let low_latency = video
+            .hls_part_target()
+            .map(|part_target| LowLatency { part_target });
         let init = InitMessage::new(
             &id,
             encoder.params().clone(),
             info.calibration.clone(),
             info.fps,
             video.describe(),
-            hls_enabled,
+            hls_format,
+            low_latency,
         );
         let init_text = init
             .to_json()
@@ -341,14 +348,17 @@ impl Stream {
             info.fps,
             codec_name,
             layout.name().into(),
-            hls_enabled,
+            hls_format,
             cfg.hls_window,
             cfg.client_ring,
         );
+        hub.low_latency = low_latency;
         if let Some(r) = video.recording() {
             hub.metrics.recording = r;
         }
         let hub = Arc::new(hub);
+        // the init segment before any segment
+        publish_hls(&hub, video.take_hls());
         if let Some(ps) = video.parameter_sets() {
             hub.publish(AccessUnit {
                 index: 0,
@@ -558,6 +568,7 @@ fn video_stage(
             }
             units.clear();
             video.restart()?;
+            publish_hls(hub, video.take_hls());
             Hub::add(&m.encoder_restarts, 1);
             tracing::warn!(
                 "stream {}: {e}; the encoder restarted, the video goes on from the next frame \
@@ -577,7 +588,7 @@ fn video_stage(
         in_a_row = 0;
         let t3 = Instant::now();
         Hub::add(&m.frames_encoded, 1);
-        publish_segments(hub, video.take_segments());
+        publish_hls(hub, video.take_hls());
         for u in units.drain(..) {
             let flags = (if u.key { FLAG_KEY } else { 0 })
                 | (if u.config { FLAG_CONFIG } else { 0 })
@@ -601,7 +612,25 @@ fn video_stage(
     video.finish()
 }
 
-fn publish_segments(hub: &Hub, segments: Vec<fringecast_video::TsSegment>) {
+/// Into the hub's HLS window, in order: parts, the segments they complete, a new init
+/// segment.
+fn publish_hls(hub: &Hub, out: HlsOutput) {
+    for p in out.parts {
+        hub.push_part(Part {
+            segment: p.segment,
+            index: p.index,
+            duration: p.duration(),
+            independent: p.independent,
+            bytes: Arc::new(p.data),
+        });
+    }
+    publish_segments(hub, out.segments);
+    if let Some((bytes, first)) = out.map {
+        hub.set_map(bytes, first);
+    }
+}
+
+fn publish_segments(hub: &Hub, segments: Vec<fringecast_video::MediaSegment>) {
     for s in segments {
         hub.push_segment(Segment {
             sequence: s.sequence,
@@ -630,7 +659,8 @@ impl Stream {
             rec.calibration.clone(),
             vcfg.fps,
             codec,
-            true,
+            Some(HlsFormat::Ts),
+            None,
         );
         let init_text = init
             .to_json()
@@ -643,7 +673,7 @@ impl Stream {
             vcfg.fps,
             "h264".into(),
             params.layout.name().into(),
-            true,
+            Some(HlsFormat::Ts),
             cfg.hls_window,
             cfg.client_ring,
         ));

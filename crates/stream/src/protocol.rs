@@ -65,6 +65,12 @@ pub struct InitMessage {
     pub calibration: fringecast_core::Calibration,
     /// The live HLS playlist, when the codec allows HLS.
     pub hls: Option<String>,
+    /// How its segments are packaged (`ts` or `fmp4`), when there is HLS.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hls_format: Option<crate::hub::HlsFormat>,
+    /// Low-Latency HLS: `{"part_target": seconds}` when the playlist has parts.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ll_hls: Option<serde_json::Value>,
     /// How to ask for the low-latency channel.
     pub lowlatency: serde_json::Value,
 }
@@ -78,7 +84,8 @@ impl InitMessage {
         calibration: fringecast_core::Calibration,
         fps: f64,
         codec: serde_json::Value,
-        hls: bool,
+        hls: Option<crate::hub::HlsFormat>,
+        low_latency: Option<crate::hub::LowLatency>,
     ) -> Self {
         let bayer = match encoding.texture {
             fringecast_codec::TextureMode::Bayer { cfa } => Some(cfa),
@@ -95,7 +102,9 @@ impl InitMessage {
             codec,
             encoding,
             calibration,
-            hls: hls.then(|| format!("/hls/{stream}/index.m3u8")),
+            hls: hls.map(|_| format!("/hls/{stream}/index.m3u8")),
+            hls_format: hls,
+            ll_hls: low_latency.map(|l| serde_json::json!({ "part_target": l.part_target })),
             lowlatency: serde_json::json!({
                 "subscribe": { "type": "subscribe", "channel": "lowlatency" },
                 "header_bytes": AU_HEADER,

@@ -19,7 +19,7 @@ use std::time::Duration;
 
 use tokio::sync::broadcast::error::RecvError;
 
-use crate::hub::{render_playlist, segment_uri, Hub, LiveSegment};
+use crate::hub::{render_playlist, Hub, LiveSegment};
 use crate::StreamError;
 
 /// Retries of a failed upload or write before it counts as an error.
@@ -239,8 +239,9 @@ pub fn start(hub: &Arc<Hub>, target: Target, window: usize) -> Result<Publisher,
                 false
             };
             let mut init_done = false;
+            let mut map_done: Option<String> = None;
             let mut listed: VecDeque<LiveSegment> = VecDeque::new();
-            let mut on_disk: VecDeque<u64> = VecDeque::new();
+            let mut on_disk: VecDeque<String> = VecDeque::new();
             loop {
                 let seg = match rx.blocking_recv() {
                     Ok(s) => s,
@@ -258,13 +259,30 @@ pub fn start(hub: &Arc<Hub>, target: Target, window: usize) -> Result<Publisher,
                         st.files.fetch_add(1, Ordering::Relaxed);
                     }
                 }
-                let name = segment_uri(seg.sequence);
-                if !retry(&name, &mut || sink.put(&name, "video/mp2t", &seg.bytes)) {
+                // fMP4: the init segment before the first segment that follows it (init
+                // segments change only when a restarted encoder has new parameter sets; the
+                // few old ones are left in place)
+                if let Some(m) = seg.map.as_deref() {
+                    if map_done.as_deref() != Some(m.uri.as_str()) {
+                        if !retry(&m.uri, &mut || sink.put(&m.uri, "video/mp4", &m.bytes)) {
+                            continue;
+                        }
+                        st.files.fetch_add(1, Ordering::Relaxed);
+                        map_done = Some(m.uri.clone());
+                    }
+                }
+                let name = seg.uri();
+                let kind = if seg.map.is_some() {
+                    "video/mp4"
+                } else {
+                    "video/mp2t"
+                };
+                if !retry(&name, &mut || sink.put(&name, kind, &seg.bytes)) {
                     continue; // not listed: the playlist names only segments that are there
                 }
                 st.files.fetch_add(1, Ordering::Relaxed);
                 st.segments.fetch_add(1, Ordering::Relaxed);
-                on_disk.push_back(seg.sequence);
+                on_disk.push_back(name);
                 listed.push_back(seg);
                 while listed.len() > window {
                     listed.pop_front();
@@ -283,7 +301,6 @@ pub fn start(hub: &Arc<Hub>, target: Target, window: usize) -> Result<Publisher,
                     let Some(old) = on_disk.pop_front() else {
                         break;
                     };
-                    let old = segment_uri(old);
                     if retry(&old, &mut || sink.delete(&old)) {
                         st.removed.fetch_add(1, Ordering::Relaxed);
                     }

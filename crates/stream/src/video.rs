@@ -10,8 +10,9 @@ use std::sync::atomic::Ordering;
 use std::sync::Arc;
 
 use fringecast_video::fmp4::{Fmp4Recorder, RecordSink, RecorderOptions, SyncRule, TrackConfig};
+use fringecast_video::{CmafPart, CmafSegmenter, MediaSegment, TsSegmenter};
 
-use crate::hub::RecordingStatus;
+use crate::hub::{HlsFormat, RecordingStatus};
 use crate::StreamError;
 
 /// One encoded unit.
@@ -34,15 +35,19 @@ pub trait VideoStage: Send {
         index: u64,
         out: &mut Vec<Unit>,
     ) -> Result<(), StreamError>;
-    /// True when the units are H.264 that HLS (MPEG-TS) segments can carry.
-    fn is_h264(&self) -> bool;
+    /// How the stage packages HLS segments (`None`: no HLS, e.g. PNG frames).
+    fn hls_format(&self) -> Option<HlsFormat>;
+    /// The Low-Latency HLS part target (s), when the stage cuts parts.
+    fn hls_part_target(&self) -> Option<f64> {
+        None
+    }
     /// True when the units are PNG frames (not video access units).
     fn is_png(&self) -> bool {
         false
     }
-    /// HLS segments finished since the last call.
-    fn take_segments(&mut self) -> Vec<fringecast_video::TsSegment> {
-        Vec::new()
+    /// HLS parts, segments and init segments finished since the last call.
+    fn take_hls(&mut self) -> HlsOutput {
+        HlsOutput::default()
     }
     /// The codec's parameter sets, sent first to new low-latency subscribers.
     fn parameter_sets(&self) -> Option<Vec<u8>> {
@@ -61,6 +66,34 @@ pub trait VideoStage: Send {
     fn finish(&mut self) -> Result<(), StreamError> {
         Ok(())
     }
+}
+
+/// What a video stage made for HLS since it was last asked, in this order: parts, then the
+/// segments they complete, then a new init segment for the segments after them.
+#[derive(Debug, Default)]
+pub struct HlsOutput {
+    pub parts: Vec<CmafPart>,
+    pub segments: Vec<MediaSegment>,
+    /// A new fMP4 init segment (the first, or after an encoder restart with other parameter
+    /// sets), in force from the segmenter's sequence `.1` on.
+    pub map: Option<(Vec<u8>, u64)>,
+}
+
+/// What the server asks of HLS (`serve --hls-format`, `--ll-hls`).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct HlsOptions {
+    /// The packaging; `None`: the codec's default (MPEG-TS for H.264, fMP4 for HEVC).
+    pub format: Option<HlsFormat>,
+    /// Cut Low-Latency HLS parts of this many seconds (fMP4 only).
+    pub part_target: Option<f64>,
+}
+
+/// The HLS segmenter of a video stage.
+#[derive(Debug)]
+enum Segmenter {
+    None,
+    Ts(TsSegmenter),
+    Cmaf(CmafSegmenter),
 }
 
 /// Every frame as a PNG with its fringecast header.
@@ -102,8 +135,8 @@ impl VideoStage for PngStage {
         Ok(())
     }
 
-    fn is_h264(&self) -> bool {
-        false
+    fn hls_format(&self) -> Option<HlsFormat> {
+        None
     }
 
     fn is_png(&self) -> bool {
@@ -111,15 +144,16 @@ impl VideoStage for PngStage {
     }
 }
 
-/// Video through the video crate's encoder: H.264 (x264, also cut into MPEG-TS segments for
-/// HLS at every key frame), HEVC (x265) or AV1 (SVT-AV1); HEVC and AV1 serve the low-latency
-/// channel (and HEVC recordings) but no HLS until the fMP4 HLS segments carry them.
+/// Video through the video crate's encoder: H.264 (x264), HEVC (x265) or AV1 (SVT-AV1), cut
+/// into HLS segments at every key frame: MPEG-TS (H.264) or CMAF fMP4 (H.264, HEVC, AV1),
+/// with Low-Latency HLS parts on request.
 pub struct H264Stage {
     enc: fringecast_video::H264Encoder,
     cfg: fringecast_video::VideoConfig,
-    seg: fringecast_video::TsSegmenter,
+    seg: Segmenter,
+    part_target: Option<f64>,
     aus: Vec<fringecast_video::AccessUnit>,
-    segments: Vec<fringecast_video::TsSegment>,
+    hls: HlsOutput,
     codec_string: String,
     recorder: Option<Recorder>,
 }
@@ -273,17 +307,59 @@ impl H264Stage {
         spec: &str,
         geometry: &fringecast_codec::LayoutGeometry,
         fps: f64,
+        hls: HlsOptions,
     ) -> Result<Self, StreamError> {
+        use fringecast_video::Codec;
         let vs = fringecast_video::VideoSpec::parse(spec)?;
         let cfg = vs.config(geometry, fps);
         let enc = fringecast_video::H264Encoder::new(&cfg)?;
         let codec_string = encoder_codec_string(&enc)?;
+        let name = cfg.codec.name();
+        let format = match (cfg.codec, hls.format, hls.part_target) {
+            (_, Some(HlsFormat::Ts), Some(_)) => {
+                return Err(StreamError::Config(
+                    "Low-Latency HLS parts (--ll-hls) need fMP4 segments (--hls-format fmp4)"
+                        .into(),
+                ))
+            }
+            (Codec::H264, f, None) => f.unwrap_or(HlsFormat::Ts),
+            (_, Some(HlsFormat::Ts), None) => {
+                return Err(StreamError::Config(format!(
+                    "{name} cannot be carried in MPEG-TS HLS segments; use --hls-format fmp4"
+                )))
+            }
+            _ => HlsFormat::Fmp4,
+        };
+        let seg = match format {
+            HlsFormat::Ts => Segmenter::Ts(TsSegmenter::new(fps)),
+            HlsFormat::Fmp4 => match TrackConfig::of_encoder(&enc) {
+                Ok(track) => {
+                    let part = hls
+                        .part_target
+                        .map(|s| (s * fringecast_video::CLOCK_HZ as f64).round() as i64);
+                    Segmenter::Cmaf(CmafSegmenter::new(track, part)?)
+                }
+                // (AV1 tracks are not written yet: the stream goes on without HLS)
+                Err(e) if hls.format.is_none() && hls.part_target.is_none() => {
+                    tracing::info!("no HLS for this {name} stream: {e}");
+                    Segmenter::None
+                }
+                Err(e) => return Err(e.into()),
+            },
+        };
+        let mut out = HlsOutput::default();
+        if let Segmenter::Cmaf(c) = &seg {
+            out.map = Some((c.init_segment().to_vec(), c.open_sequence()));
+        }
         Ok(Self {
-            seg: fringecast_video::TsSegmenter::new(fps),
+            part_target: matches!(seg, Segmenter::Cmaf(_))
+                .then_some(hls.part_target)
+                .flatten(),
+            seg,
             enc,
             cfg,
             aus: Vec::new(),
-            segments: Vec::new(),
+            hls: out,
             codec_string,
             recorder: None,
         })
@@ -366,9 +442,17 @@ impl VideoStage for H264Stage {
         self.enc
             .encode(img, self.cfg.pts_of(index), &mut self.aus)?;
         for au in self.aus.drain(..) {
-            if self.cfg.codec.in_ts() {
-                if let Some(s) = self.seg.push(&au)? {
-                    self.segments.push(s);
+            match &mut self.seg {
+                Segmenter::None => {}
+                Segmenter::Ts(t) => {
+                    if let Some(s) = t.push(&au)? {
+                        self.hls.segments.push(s);
+                    }
+                }
+                Segmenter::Cmaf(c) => {
+                    c.push(&au)?;
+                    self.hls.parts.extend(c.take_parts());
+                    self.hls.segments.extend(c.take_segments());
                 }
             }
             if let Some(r) = self.recorder.as_mut() {
@@ -383,12 +467,20 @@ impl VideoStage for H264Stage {
         Ok(())
     }
 
-    fn is_h264(&self) -> bool {
-        self.cfg.codec.in_ts()
+    fn hls_format(&self) -> Option<HlsFormat> {
+        match self.seg {
+            Segmenter::None => None,
+            Segmenter::Ts(_) => Some(HlsFormat::Ts),
+            Segmenter::Cmaf(_) => Some(HlsFormat::Fmp4),
+        }
     }
 
-    fn take_segments(&mut self) -> Vec<fringecast_video::TsSegment> {
-        std::mem::take(&mut self.segments)
+    fn hls_part_target(&self) -> Option<f64> {
+        self.part_target
+    }
+
+    fn take_hls(&mut self) -> HlsOutput {
+        std::mem::take(&mut self.hls)
     }
 
     fn parameter_sets(&self) -> Option<Vec<u8>> {
@@ -409,6 +501,13 @@ impl VideoStage for H264Stage {
         if self.enc.extradata() != before.as_slice() {
             if let Some(r) = self.recorder.as_mut() {
                 r.close("the restarted video encoder's parameter sets differ from the recording's");
+            }
+            // fMP4 HLS: the open segment ends, a new init segment starts the next one
+            if let Segmenter::Cmaf(c) = &mut self.seg {
+                c.restart(TrackConfig::of_encoder(&self.enc)?)?;
+                self.hls.parts.extend(c.take_parts());
+                self.hls.segments.extend(c.take_segments());
+                self.hls.map = Some((c.init_segment().to_vec(), c.open_sequence()));
             }
         }
         Ok(())

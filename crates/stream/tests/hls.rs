@@ -16,10 +16,12 @@ use fringecast_core::FringeAxis;
 use fringecast_geometry::{Frame3d, Reconstructor};
 use fringecast_sim::SceneKind;
 use fringecast_stream::protocol::{parse_au_header, InitMessage};
-use fringecast_stream::{serve_on, ServerConfig, Source, SourceSpec, Stream, StreamConfig};
+use fringecast_stream::{
+    serve_on, HlsFormat, HlsOptions, ServerConfig, Source, SourceSpec, Stream, StreamConfig,
+};
 use fringecast_testkit::http::get;
-use fringecast_video::hls::{parse_playlist, HlsSource, TS_OFFSET};
-use fringecast_video::{VideoReader, CLOCK_HZ};
+use fringecast_video::hls::{parse_media_playlist, parse_playlist, HlsSource, TS_OFFSET};
+use fringecast_video::{Codec, Fmp4Limits, Fmp4Reader, VideoCodec, VideoReader, CLOCK_HZ};
 
 const SUBSCRIBE: &str = r#"{"type":"subscribe","channel":"lowlatency"}"#;
 
@@ -32,6 +34,10 @@ fn sphere() -> SourceSpec {
 }
 
 async fn start(video: &str, cfg: ServerConfig) -> (SocketAddr, Stream) {
+    start_hls(video, HlsOptions::default(), cfg).await
+}
+
+async fn start_hls(video: &str, hls: HlsOptions, cfg: ServerConfig) -> (SocketAddr, Stream) {
     let stream = Stream::start(
         &sphere(),
         &StreamConfig {
@@ -39,6 +45,7 @@ async fn start(video: &str, cfg: ServerConfig) -> (SocketAddr, Stream) {
             // a short ring, so that the stalled client overruns it well within the server's
             // 10 s send timeout even on a slow (shared, debug-build) machine
             client_ring: 16,
+            hls,
             ..Default::default()
         },
     )
@@ -71,6 +78,36 @@ async fn init_of(addr: SocketAddr) -> InitMessage {
         .unwrap();
     let first = ws.next().await.unwrap().unwrap();
     serde_json::from_str(first.to_text().unwrap()).unwrap()
+}
+
+/// The sphere's two captures, sensed and frame-encoded here as the server does (luma tiles).
+fn local_pictures(init: &InitMessage) -> Vec<EncodedImage> {
+    let src = Source::load(&sphere()).unwrap();
+    let mut rec = Reconstructor::new(
+        &src.calibration,
+        &src.patterns,
+        640,
+        480,
+        None,
+        Default::default(),
+    )
+    .unwrap();
+    let enc = Encoder::new(
+        &src.calibration,
+        &EncoderConfig::new(FrameLayout::LumaTiles, FringeAxis::X, 36.0, 380.0),
+    )
+    .unwrap();
+    assert_eq!(enc.params(), &init.encoding);
+    let mut local_img = Vec::new();
+    for f in &src.frames {
+        let refs: Vec<&[u8]> = f.iter().map(|p| p.as_slice()).collect();
+        let mut frame = Frame3d::new(640, 480);
+        rec.process(&refs, &mut frame).unwrap();
+        let mut e = EncodedImage::default();
+        enc.encode_frame(&frame, &mut e).unwrap();
+        local_img.push(e);
+    }
+    local_img
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -112,32 +149,8 @@ async fn hls_segments_rebuild_the_same_3d_as_a_local_decode() {
     assert!(pictures.len() >= 40, "{} pictures", pictures.len());
 
     // the same captures, sensed and frame-encoded here, then decoded with the init message
-    let src = Source::load(&sphere()).unwrap();
-    let mut rec = Reconstructor::new(
-        &src.calibration,
-        &src.patterns,
-        640,
-        480,
-        None,
-        Default::default(),
-    )
-    .unwrap();
-    let enc = Encoder::new(
-        &src.calibration,
-        &EncoderConfig::new(FrameLayout::LumaTiles, FringeAxis::X, 36.0, 380.0),
-    )
-    .unwrap();
-    assert_eq!(enc.params(), &init.encoding);
+    let local_img = local_pictures(&init);
     let mut dec = fringecast_codec::Decoder::new(&init.calibration, &init.encoding).unwrap();
-    let mut local_img = Vec::new();
-    for f in &src.frames {
-        let refs: Vec<&[u8]> = f.iter().map(|p| p.as_slice()).collect();
-        let mut frame = Frame3d::new(640, 480);
-        rec.process(&refs, &mut frame).unwrap();
-        let mut e = EncodedImage::default();
-        enc.encode_frame(&frame, &mut e).unwrap();
-        local_img.push(e);
-    }
     let (mut a, mut b) = (Frame3d::new(640, 480), Frame3d::new(640, 480));
     let mut checked_3d = [false; 2];
     for (index, pic) in &pictures {
@@ -349,4 +362,259 @@ async fn soak_run_reports_what_its_clients_got() {
     assert_eq!(r.churn_failures, 0, "{r:?}");
     // two healthy readers on loopback get every unit the other one got
     assert_eq!(r.units_lost_healthy, 0, "{r:?}");
+}
+
+/// `ATTR=value` of an HLS tag line (quotes removed).
+fn attr<'a>(line: &'a str, name: &str) -> Option<&'a str> {
+    let at = line.find(&format!("{name}="))? + name.len() + 1;
+    let rest = &line[at..];
+    Some(match rest.strip_prefix('"') {
+        Some(q) => q.split('"').next().unwrap_or(""),
+        None => rest.split(',').next().unwrap_or(""),
+    })
+}
+
+/// Fetch the segments a playlist lists (those still there), its init segment, into `dir`.
+async fn fetch_fmp4(
+    addr: SocketAddr,
+    text: &str,
+    dir: &std::path::Path,
+) -> fringecast_video::hls::MediaPlaylist {
+    let mut p = parse_media_playlist(text, 100).unwrap();
+    let map = p.map.clone().expect("an EXT-X-MAP");
+    let (h, init) = get(addr, &format!("/hls/sphere/{map}")).await;
+    assert!(
+        h.starts_with("HTTP/1.1 200") && h.contains("video/mp4"),
+        "{h}"
+    );
+    assert!(h.contains("immutable"), "{h}");
+    std::fs::write(dir.join(&map), init).unwrap();
+    let mut kept = Vec::new();
+    for e in &p.entries {
+        let (h, bytes) = get(addr, &format!("/hls/sphere/{}", e.uri)).await;
+        if h.starts_with("HTTP/1.1 200") {
+            assert!(h.contains("video/mp4"), "{h}");
+            std::fs::write(dir.join(&e.uri), bytes).unwrap();
+            kept.push(e.clone());
+        }
+    }
+    p.entries = kept;
+    p
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn ll_hls_fmp4_parts_block_and_rebuild_the_same_pictures() {
+    let (addr, stream) = start_hls(
+        "h264:lossless:pix=gray:preset=ultrafast:zerolatency",
+        HlsOptions {
+            format: Some(HlsFormat::Fmp4),
+            part_target: Some(0.2),
+        },
+        ServerConfig::default(),
+    )
+    .await;
+    let init = init_of(addr).await;
+    assert_eq!(init.hls_format, Some(HlsFormat::Fmp4));
+    assert_eq!(init.ll_hls.as_ref().unwrap()["part_target"], 0.2);
+    let url = init.hls.clone().unwrap();
+    let text = playlist(addr, &url, 3).await;
+    for tag in [
+        "#EXT-X-VERSION:9\n",
+        "#EXT-X-SERVER-CONTROL:CAN-BLOCK-RELOAD=YES,PART-HOLD-BACK=0.600\n",
+        "#EXT-X-PART-INF:PART-TARGET=0.200\n",
+        "#EXT-X-MAP:URI=\"init_",
+        "#EXT-X-PRELOAD-HINT:TYPE=PART,URI=\"part_",
+    ] {
+        assert!(text.contains(tag), "{tag:?} missing:\n{text}");
+    }
+    // parts: at most the target long, the first of each segment independent, and a
+    // segment's parts are its bytes
+    let mut parts: Vec<(String, f64, bool)> = Vec::new();
+    let mut complete: Option<(String, Vec<(String, f64, bool)>)> = None;
+    for l in text.lines() {
+        if l.starts_with("#EXT-X-PART:") {
+            let d: f64 = attr(l, "DURATION").unwrap().parse().unwrap();
+            assert!(d > 0.0 && d <= 0.2 + 1e-6, "{l}");
+            parts.push((
+                attr(l, "URI").unwrap().into(),
+                d,
+                l.contains("INDEPENDENT=YES"),
+            ));
+        } else if !l.starts_with('#') && !parts.is_empty() {
+            complete = Some((l.to_string(), std::mem::take(&mut parts)));
+        }
+    }
+    let (seg_uri, seg_parts) = complete.expect("a complete segment listed with its parts");
+    assert!(
+        seg_parts[0].2 && seg_parts[1..].iter().all(|p| !p.2),
+        "{seg_parts:?}"
+    );
+    let (h, seg) = get(addr, &format!("/hls/sphere/{seg_uri}")).await;
+    assert!(h.starts_with("HTTP/1.1 200"), "{h}");
+    let mut cat = Vec::new();
+    for (u, _, _) in &seg_parts {
+        let (h, b) = get(addr, &format!("/hls/sphere/{u}")).await;
+        assert!(
+            h.starts_with("HTTP/1.1 200") && h.contains("immutable"),
+            "{h}"
+        );
+        cat.extend(b);
+    }
+    assert!(cat == seg, "{seg_uri} is not its parts concatenated");
+
+    // blocking reload: from a fresh playlist, ask for the first part of the segment after
+    // the one being built (about a second away) and, at the same time, for the hinted part:
+    // the playlist answer lists the part asked for, the part answer is the hinted part's bytes
+    let (_, fresh) = get(addr, &url).await;
+    let fresh = String::from_utf8(fresh).unwrap();
+    let hint = fresh
+        .lines()
+        .find(|l| l.starts_with("#EXT-X-PRELOAD-HINT"))
+        .and_then(|l| attr(l, "URI"))
+        .unwrap()
+        .to_string();
+    let (msn, _) = hint
+        .strip_prefix("part_")
+        .and_then(|h| h.strip_suffix(".m4s"))
+        .and_then(|h| h.split_once('_'))
+        .map(|(a, b)| (a.parse::<u64>().unwrap(), b.parse::<u32>().unwrap()))
+        .unwrap();
+    let blocked = format!("{url}?_HLS_msn={}&_HLS_part=0", msn + 1);
+    let hinted = format!("/hls/sphere/{hint}");
+    let (pl, part) = tokio::join!(get(addr, &blocked), get(addr, &hinted));
+    assert!(pl.0.starts_with("HTTP/1.1 200"), "{}", pl.0);
+    let pl_text = String::from_utf8(pl.1).unwrap();
+    // a blocking reload's answer is cacheable for six target durations (a unique URL)
+    let target: u64 = pl_text
+        .lines()
+        .find_map(|l| l.strip_prefix("#EXT-X-TARGETDURATION:"))
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(
+        pl.0.contains(&format!("max-age={}\r", 6 * target)),
+        "{}",
+        pl.0
+    );
+    let want = format!("URI=\"part_{}_0.m4s\"", msn + 1);
+    assert!(pl_text.contains(&want), "{want} not in\n{pl_text}");
+    assert!(
+        pl_text.contains(&format!("URI=\"{hint}\"")),
+        "{hint} not in\n{pl_text}"
+    );
+    assert!(
+        part.0.starts_with("HTTP/1.1 200") && !part.1.is_empty(),
+        "{}",
+        part.0
+    );
+    // refused at once: too far ahead, a part without a sequence number, a name not served
+    let last = parse_playlist(&pl_text, 100)
+        .unwrap()
+        .last()
+        .unwrap()
+        .sequence;
+    for (q, status) in [
+        (format!("{url}?_HLS_msn={}", last + 3), "400"),
+        (format!("{url}?_HLS_part=1"), "400"),
+        (format!("{url}?_HLS_msn=x"), "400"),
+        ("/hls/sphere/seg_1.ts".to_string(), "404"),
+        (format!("/hls/sphere/part_{}_0.m4s", last + 5), "404"),
+        ("/hls/sphere/init_1.mp4".to_string(), "404"),
+    ] {
+        let (h, _) = get(addr, &q).await;
+        assert!(h.starts_with(&format!("HTTP/1.1 {status}")), "{q}: {h}");
+    }
+
+    // the segments, read after their init segment, are exactly the frames encoded here
+    let dir = tempfile::tempdir().unwrap();
+    let text = playlist(addr, &url, 3).await;
+    let p = fetch_fmp4(addr, &text, dir.path()).await;
+    drop(stream);
+    assert!(p.entries.len() >= 2, "{text}");
+    let g = init.encoding.layout.geometry(init.width, init.height);
+    let src = HlsSource::with_map(dir.path(), &p, &Fmp4Limits::default()).unwrap();
+    assert_eq!(src.codec(), Codec::H264);
+    let mut reader = VideoReader::new(src, &g).unwrap();
+    let local = local_pictures(&init);
+    let (mut img, mut n) = (EncodedImage::default(), 0);
+    while let Some(pts) = reader.next_image(&mut img).unwrap() {
+        // fMP4 keeps the access units' own times: index · 90 kHz / fps
+        let index = (pts as f64 * init.fps / CLOCK_HZ as f64).round() as u64;
+        assert!(
+            img.data == local[(index % 2) as usize].data,
+            "fMP4 HLS picture of frame {index} differs from the local encoding"
+        );
+        n += 1;
+    }
+    assert!(n >= 40, "{n} pictures");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn hevc_streams_carry_fmp4_hls_with_an_hvc1_track() {
+    let (addr, stream) = start(
+        "hevc:crf=24:preset=ultrafast:zerolatency",
+        ServerConfig::default(),
+    )
+    .await;
+    let init = init_of(addr).await;
+    assert_eq!(init.hls_format, Some(HlsFormat::Fmp4));
+    assert!(init.ll_hls.is_none());
+    let url = init.hls.clone().unwrap();
+    let text = playlist(addr, &url, 2).await;
+    assert!(
+        text.contains("#EXT-X-VERSION:7\n") && !text.contains("#EXT-X-PART"),
+        "{text}"
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let p = fetch_fmp4(addr, &text, dir.path()).await;
+    drop(stream);
+    let map = std::fs::read(dir.path().join(p.map.as_ref().unwrap())).unwrap();
+    let r = Fmp4Reader::parse(&map, &Fmp4Limits::default()).unwrap();
+    let g = init.encoding.layout.geometry(init.width, init.height);
+    assert_eq!(
+        (r.codec(), r.size()),
+        (
+            VideoCodec::Hevc,
+            (g.image_width as u32, g.image_height as u32)
+        )
+    );
+    let src = HlsSource::with_map(dir.path(), &p, &Fmp4Limits::default()).unwrap();
+    assert_eq!(src.codec(), Codec::Hevc);
+    let mut reader = VideoReader::with_codec(src, &g, Codec::Hevc).unwrap();
+    let mut img = EncodedImage::default();
+    let mut n = 0;
+    while reader.next_image(&mut img).unwrap().is_some() {
+        n += 1;
+    }
+    assert!(n >= 20, "{n} HEVC pictures");
+    // HEVC in MPEG-TS, or LL-HLS parts in MPEG-TS, are refused with what to do instead
+    for (video, hls, want) in [
+        (
+            "hevc:crf=24:preset=ultrafast:zerolatency",
+            HlsOptions {
+                format: Some(HlsFormat::Ts),
+                part_target: None,
+            },
+            "--hls-format fmp4",
+        ),
+        (
+            "h264:crf=20:preset=ultrafast:zerolatency",
+            HlsOptions {
+                format: Some(HlsFormat::Ts),
+                part_target: Some(0.2),
+            },
+            "need fMP4 segments",
+        ),
+    ] {
+        let cfg = StreamConfig {
+            video: Some(video.into()),
+            hls,
+            ..Default::default()
+        };
+        let e = Stream::start(&sphere(), &cfg)
+            .err()
+            .expect("refused")
+            .to_string();
+        assert!(e.contains(want), "{e}");
+    }
 }

@@ -628,6 +628,11 @@ pub struct MuxOptions {
     /// Start every fragment with an `styp` box (brands `msdh`, `msix`, `cmfs`), as for
     /// separate HLS/DASH segment files.
     pub styp: bool,
+    /// Parts never span more than [`part_ticks`](Self::part_ticks) (LL-HLS `PART-TARGET`):
+    /// when a gap in the decoding times (dropped frames) would stretch the part being built
+    /// past it, that part ends with a nominal last frame and the timeline has a hole. Without
+    /// it the gap lengthens the last sample (a continuous timeline, as recordings want).
+    pub bounded_parts: bool,
 }
 
 /// One media fragment: `[styp] moof mdat`.
@@ -912,6 +917,19 @@ impl Fmp4Muxer {
         if au.key && !self.pending.is_empty() {
             let f = self.close(Some(au.dts))?;
             self.ready.push_back(f);
+        }
+        if let (Some(part), true, Some(first)) = (
+            self.opts.part_ticks,
+            self.opts.bounded_parts,
+            self.pending.first().map(|p| p.dts),
+        ) {
+            if au.dts + self.track.frame_ticks - first > part {
+                // this unit does not fit: the part ends before it, at its own dts when that
+                // keeps it within the target, else after a nominal last frame (a hole)
+                let end = (au.dts - first <= part).then_some(au.dts);
+                let f = self.close(end)?;
+                self.ready.push_back(f);
+            }
         }
         self.last_dts = Some(au.dts);
         if au.key {
@@ -2233,6 +2251,7 @@ impl<S: RecordSink> Fmp4Recorder<S> {
         let mux = Fmp4Muxer::with_options(
             track,
             MuxOptions {
+                bounded_parts: false,
                 part_ticks: opts.fragment_ticks,
                 styp: false,
             },

@@ -41,12 +41,13 @@ pub const PID_VIDEO: u16 = 0x0100;
 const TS: usize = 188;
 const MASK33: i64 = (1 << 33) - 1;
 
-/// One finished MPEG-TS segment.
+/// One finished media segment: MPEG-TS ([`TsSegmenter`]) or CMAF fMP4
+/// ([`CmafSegmenter`](super::cmaf::CmafSegmenter)).
 #[derive(Clone, Debug, PartialEq, Eq)]
-pub struct TsSegment {
+pub struct MediaSegment {
     /// 0, 1, 2 … in the order the segmenter produced them (the playlist's media sequence).
     pub sequence: u64,
-    /// The segment file's bytes (a multiple of 188).
+    /// The segment file's bytes (MPEG-TS: a multiple of 188; fMP4: `moof mdat` …).
     pub data: Vec<u8>,
     /// PTS of its first (key) frame, in the access units' clock (without [`TS_OFFSET`]).
     pub first_pts: i64,
@@ -56,7 +57,10 @@ pub struct TsSegment {
     pub frames: usize,
 }
 
-impl TsSegment {
+/// An MPEG-TS segment (the name before fMP4 segments existed).
+pub type TsSegment = MediaSegment;
+
+impl MediaSegment {
     /// Duration in seconds.
     pub fn duration(&self) -> f64 {
         self.duration_ticks as f64 / CLOCK_HZ as f64
@@ -387,11 +391,58 @@ impl HlsPlaylist {
     }
 }
 
-/// The segments of a local media playlist. Refused: master playlists, encryption, fMP4
-/// segments (`#EXT-X-MAP`), URIs with a scheme, absolute paths or `..`, and more than
-/// `max_entries` segments.
+/// A media playlist's segments and, for fMP4 segments, its init segment (`EXT-X-MAP`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct MediaPlaylist {
+    pub entries: Vec<HlsEntry>,
+    /// The `URI` of `EXT-X-MAP` (fMP4 segments); `None`: MPEG-TS segments.
+    pub map: Option<String>,
+}
+
+fn check_uri(l: &str, what: &str) -> Result<(), VideoError> {
+    let p = Path::new(l);
+    if l.is_empty()
+        || l.contains("://")
+        || p.is_absolute()
+        || p.components()
+            .any(|c| matches!(c, std::path::Component::ParentDir))
+    {
+        return Err(VideoError::Video(format!(
+            "HLS playlist: {what} URI {l:?}: only relative paths below the playlist's folder are read"
+        )));
+    }
+    Ok(())
+}
+
+/// The `URI` of an `EXT-X-MAP` tag's attributes; a `BYTERANGE` is refused.
+fn map_uri(attrs: &str) -> Result<String, VideoError> {
+    let bad = |m: &str| VideoError::Video(format!("HLS playlist: #EXT-X-MAP: {m}"));
+    if attrs.contains("BYTERANGE=") {
+        return Err(bad("byte ranges of an init segment are not supported"));
+    }
+    let uri = attrs
+        .split_once("URI=\"")
+        .and_then(|(_, r)| r.split_once('"'))
+        .map(|(u, _)| u.to_string())
+        .ok_or_else(|| bad("expected URI=\"…\""))?;
+    check_uri(&uri, "init segment")?;
+    Ok(uri)
+}
+
+/// The segments of a local media playlist (see [`parse_media_playlist`]; its init segment,
+/// if any, is not returned).
 pub fn parse_playlist(text: &str, max_entries: usize) -> Result<Vec<HlsEntry>, VideoError> {
+    parse_media_playlist(text, max_entries).map(|p| p.entries)
+}
+
+/// A local media playlist: its segments (MPEG-TS, or fMP4 after one init segment,
+/// `EXT-X-MAP`). Low-Latency HLS tags (parts, preload hints) are skipped: the segments hold
+/// the same bytes. Refused: master playlists, encryption, a second, different init segment,
+/// init segment byte ranges, URIs with a scheme, absolute paths or `..`, and more than
+/// `max_entries` segments.
+pub fn parse_media_playlist(text: &str, max_entries: usize) -> Result<MediaPlaylist, VideoError> {
     let bad = |m: String| VideoError::Video(format!("HLS playlist: {m}"));
+    let mut map: Option<String> = None;
     let mut lines = text.lines().map(str::trim).filter(|l| !l.is_empty());
     if lines.next() != Some("#EXTM3U") {
         return Err(bad("does not start with #EXTM3U".into()));
@@ -421,23 +472,26 @@ pub fn parse_playlist(text: &str, max_entries: usize) -> Result<Vec<HlsEntry>, V
             if !v.contains("METHOD=NONE") {
                 return Err(bad("encrypted segments are not supported".into()));
             }
-        } else if l.starts_with("#EXT-X-MAP") {
-            return Err(bad(
-                "fMP4 segments (#EXT-X-MAP) are not supported; use MPEG-TS segments".into(),
-            ));
+        } else if let Some(v) = l.strip_prefix("#EXT-X-MAP:") {
+            let uri = map_uri(v)?;
+            if map.as_ref().is_some_and(|m| *m != uri) {
+                return Err(bad(format!(
+                    "a second init segment ({uri:?} after {:?}): a stream whose parameters \
+                     change is not read; cut it at the #EXT-X-DISCONTINUITY",
+                    map.unwrap_or_default()
+                )));
+            }
+            if !out.is_empty() && map.is_none() {
+                return Err(bad(format!(
+                    "#EXT-X-MAP {uri:?} after {} MPEG-TS segments: mixed segment formats",
+                    out.len()
+                )));
+            }
+            map = Some(uri);
         } else if l.starts_with('#') {
             continue;
         } else {
-            let p = Path::new(l);
-            if l.contains("://")
-                || p.is_absolute()
-                || p.components()
-                    .any(|c| matches!(c, std::path::Component::ParentDir))
-            {
-                return Err(bad(format!(
-                    "segment URI {l:?}: only relative paths below the playlist's folder are read"
-                )));
-            }
+            check_uri(l, "segment")?;
             if exhausted {
                 return Err(bad(format!(
                     "segment {l:?} follows media sequence number {}, the largest there is",
@@ -470,13 +524,16 @@ pub fn parse_playlist(text: &str, max_entries: usize) -> Result<Vec<HlsEntry>, V
     if out.is_empty() {
         return Err(bad("lists no segments".into()));
     }
-    Ok(out)
+    Ok(MediaPlaylist { entries: out, map })
 }
 
-/// The access units of the MPEG-TS segments of a playlist, in order.
+/// The access units of the segments of a playlist, in order: MPEG-TS, or fMP4 after an init
+/// segment ([`with_map`](Self::with_map)).
 pub struct HlsSource {
     files: VecDeque<PathBuf>,
     current: Option<Demuxed>,
+    fmp4: Option<(super::fmp4::Fmp4Reader, super::fmp4::Fmp4Limits)>,
+    pending: VecDeque<AccessUnit>,
 }
 
 impl std::fmt::Debug for HlsSource {
@@ -493,12 +550,76 @@ impl HlsSource {
         Self {
             files: entries.iter().map(|e| dir.join(&e.uri)).collect(),
             current: None,
+            fmp4: None,
+            pending: VecDeque::new(),
+        }
+    }
+
+    /// Read the segments of a [`MediaPlaylist`] in folder `dir`: fMP4 after its init segment
+    /// when it has one (read now, within `limits`), else MPEG-TS.
+    pub fn with_map(
+        dir: &Path,
+        playlist: &MediaPlaylist,
+        limits: &super::fmp4::Fmp4Limits,
+    ) -> Result<Self, VideoError> {
+        let mut s = Self::new(dir, &playlist.entries);
+        if let Some(m) = &playlist.map {
+            let path = dir.join(m);
+            let init = read_bounded(&path, limits.max_init_bytes, "fMP4 init segment (bytes)")?;
+            let r = super::fmp4::Fmp4Reader::parse(&init, limits)
+                .map_err(|e| VideoError::Video(format!("{}: {e}", path.display())))?;
+            s.fmp4 = Some((r, limits.clone()));
+        }
+        Ok(s)
+    }
+}
+
+impl HlsSource {
+    /// The codec of the segments: the init segment's (fMP4), H.264 (MPEG-TS).
+    pub fn codec(&self) -> super::Codec {
+        match self.fmp4.as_ref().map(|(r, _)| r.codec()) {
+            Some(super::fmp4::VideoCodec::Hevc) => super::Codec::Hevc,
+            _ => super::Codec::H264,
         }
     }
 }
 
+/// A whole file of at most `limit` bytes (checked before reading).
+fn read_bounded(path: &Path, limit: u64, what: &'static str) -> Result<Vec<u8>, VideoError> {
+    let io = |e: std::io::Error| VideoError::Video(format!("{}: {e}", path.display()));
+    let len = std::fs::metadata(path).map_err(io)?.len();
+    if len > limit {
+        return Err(VideoError::TooLarge {
+            what,
+            value: len,
+            limit,
+        });
+    }
+    std::fs::read(path).map_err(io)
+}
+
 impl AccessUnitSource for HlsSource {
     fn next_access_unit(&mut self) -> Result<Option<AccessUnit>, VideoError> {
+        if let Some((r, limits)) = &self.fmp4 {
+            loop {
+                if let Some(au) = self.pending.pop_front() {
+                    return Ok(Some(au));
+                }
+                let Some(p) = self.files.pop_front() else {
+                    return Ok(None);
+                };
+                let seg = read_bounded(&p, limits.max_fragment_bytes, "fMP4 segment (bytes)")?;
+                let mut aus = Vec::new();
+                let mut at = 0;
+                while at < seg.len() {
+                    let info = r.read_fragment(&seg[at..], &mut aus).map_err(|e| {
+                        VideoError::Video(format!("{} at byte {at}: {e}", p.display()))
+                    })?;
+                    at += info.bytes.max(1);
+                }
+                self.pending.extend(aus);
+            }
+        }
         loop {
             if let Some(d) = &mut self.current {
                 if let Some(au) = d.next_access_unit()? {

@@ -55,6 +55,7 @@
 //! playlist. Reading HLS back ([`hls::HlsSource`]) takes a local media playlist and its
 //! segment files; the parameters come from a sidecar JSON (see [`hls::find_frame_header`]).
 
+pub mod cmaf;
 pub mod error;
 pub mod eval;
 pub mod fmp4;
@@ -72,6 +73,7 @@ use serde::{Deserialize, Serialize};
 
 use fringecast_codec::layout::{FrameLayout, LayoutGeometry};
 
+pub use cmaf::{CmafPart, CmafSegmenter};
 pub use decoder::{H264Decoder, VideoDecoder};
 pub use encoder::{H264Encoder, VideoEncoder};
 pub use error::VideoError;
@@ -79,7 +81,7 @@ pub use fmp4::{
     recover, Fmp4File, Fmp4Limits, Fmp4Muxer, Fmp4Reader, Fmp4Recorder, Fragment, Recovered,
     TrackConfig, VideoCodec,
 };
-pub use hls::{HlsPlaylist, TsSegment, TsSegmenter};
+pub use hls::{HlsPlaylist, MediaSegment, TsSegment, TsSegmenter};
 pub use mp4::{AccessUnitSource, Mp4Reader, Mp4Writer, RecordingHeader, VideoReader};
 
 /// The clock of all video timestamps (ticks per second): 90 kHz, as MPEG-TS.

@@ -368,6 +368,7 @@ fn ll_hls_parts_are_independent_only_at_key_frames() {
         MuxOptions {
             part_ticks: Some(6000),
             styp: true,
+            bounded_parts: false,
         },
     );
     assert_eq!(
@@ -1091,6 +1092,7 @@ fn an_fmp4_hls_playlist_of_our_segments_plays_in_ffmpeg() {
         MuxOptions {
             part_ticks: None,
             styp: true,
+            bounded_parts: false,
         },
     );
     let tmp = tempfile::tempdir().unwrap();
@@ -1123,4 +1125,111 @@ fn an_fmp4_hls_playlist_of_our_segments_plays_in_ffmpeg() {
         raw == want,
         "ffmpeg's decode of the HLS stream is the lossless input"
     );
+}
+
+fn cmaf(s: &Stream, part_ticks: Option<i64>) -> (CmafSegmenter, Vec<CmafPart>, Vec<MediaSegment>) {
+    let mut c = CmafSegmenter::new(s.track.clone(), part_ticks).expect("segmenter");
+    let (mut parts, mut segs) = (Vec::new(), Vec::new());
+    for au in &s.aus {
+        c.push(au).expect("push");
+        // a part is always out before the segment it completes
+        let new_parts = c.take_parts();
+        let new_segs = c.take_segments();
+        for sg in &new_segs {
+            assert!(parts
+                .iter()
+                .chain(&new_parts)
+                .any(|p: &CmafPart| p.segment == sg.sequence));
+        }
+        parts.extend(new_parts);
+        segs.extend(new_segs);
+    }
+    c.finish().unwrap();
+    parts.extend(c.take_parts());
+    segs.extend(c.take_segments());
+    (c, parts, segs)
+}
+
+#[test]
+fn cmaf_segments_are_their_parts_concatenated_and_start_at_key_frames() {
+    let s = stream(FrameLayout::LumaTiles, 13, |c| {
+        c.mode = VideoMode::Crf(24);
+        c.keyint = 5;
+        c.zerolatency = true;
+    });
+    let r = Fmp4Reader::parse(
+        CmafSegmenter::new(s.track.clone(), None)
+            .unwrap()
+            .init_segment(),
+        &limits(),
+    )
+    .unwrap();
+    for part_ticks in [Some(6000), Some(3000), None] {
+        let (c, parts, segs) = cmaf(&s, part_ticks);
+        // one segment per GOP of 5 frames: 5, 5, 3
+        assert_eq!(segs.iter().map(|g| g.frames).collect::<Vec<_>>(), [5, 5, 3]);
+        assert_eq!(
+            segs.iter().map(|g| g.sequence).collect::<Vec<_>>(),
+            [0, 1, 2]
+        );
+        let mut back = Vec::new();
+        for g in &segs {
+            let mine: Vec<&CmafPart> = parts.iter().filter(|p| p.segment == g.sequence).collect();
+            let cat: Vec<u8> = mine.iter().flat_map(|p| p.data.iter().copied()).collect();
+            assert!(cat == g.data, "segment {} is its parts", g.sequence);
+            assert_eq!(
+                mine.iter().map(|p| p.index).collect::<Vec<_>>(),
+                (0..mine.len() as u32).collect::<Vec<_>>()
+            );
+            assert_eq!(
+                mine.iter().map(|p| p.independent).collect::<Vec<_>>(),
+                (0..mine.len()).map(|i| i == 0).collect::<Vec<_>>()
+            );
+            assert_eq!(
+                g.duration_ticks,
+                mine.iter().map(|p| p.duration_ticks).sum::<i64>()
+            );
+            if let Some(t) = part_ticks {
+                assert!(mine.iter().all(|p| p.duration_ticks <= t), "{part_ticks:?}");
+            } else {
+                assert_eq!(mine.len(), 1);
+            }
+            // each segment alone after the init segment: its access units, key frame first
+            let mut aus = Vec::new();
+            let mut at = 0;
+            while at < g.data.len() {
+                let info = r.read_fragment(&g.data[at..], &mut aus).unwrap();
+                at += info.bytes as usize;
+            }
+            assert!(aus[0].key && aus[1..].iter().all(|a| !a.key));
+            back.extend(aus);
+        }
+        assert_eq!(back, s.aus, "{part_ticks:?}");
+        assert_eq!(c.part_ticks(), part_ticks);
+    }
+    // parts of 2 frames: 2+2+1 per GOP of 5
+    let (_, parts, _) = cmaf(&s, Some(6000));
+    assert_eq!(
+        parts.iter().map(|p| p.frames).collect::<Vec<_>>(),
+        [2, 2, 1, 2, 2, 1, 2, 1]
+    );
+    // dropped frames (a gap in the decoding times) never stretch a part past its target
+    let mut gappy = Stream {
+        aus: s.aus.clone(),
+        images: Vec::new(),
+        track: s.track.clone(),
+        header: s.header.clone(),
+        geometry: s.geometry.clone(),
+    };
+    gappy.aus.drain(2..4); // frames 2 and 3 of the first GOP
+    let (_, parts, segs) = cmaf(&gappy, Some(9000));
+    assert!(
+        parts.iter().all(|p| p.duration_ticks <= 9000),
+        "{:?}",
+        parts.iter().map(|p| p.duration_ticks).collect::<Vec<_>>()
+    );
+    assert_eq!(segs.iter().map(|g| g.frames).collect::<Vec<_>>(), [3, 5, 3]);
+    // a part target under one frame is refused
+    let e = CmafSegmenter::new(s.track.clone(), Some(1000)).unwrap_err();
+    assert!(e.to_string().contains("at least one frame"), "{e}");
 }

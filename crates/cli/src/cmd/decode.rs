@@ -14,7 +14,7 @@ use fringecast_io::StagedDir;
 use {
     fringecast_codec::{CodecError, Decoder, EncodedImage, FrameHeader},
     fringecast_geometry::Frame3d,
-    fringecast_video::hls::{find_frame_header, parse_playlist, HlsSource},
+    fringecast_video::hls::{find_frame_header, parse_media_playlist, HlsSource},
     fringecast_video::{AccessUnitSource, Mp4Reader, VideoReader},
 };
 
@@ -139,9 +139,14 @@ fn decode_video(a: Args, ext: &str) -> Result<()> {
         match fringecast_video::Fmp4File::open(&a.input, &fringecast_video::Fmp4Limits::default()) {
             Ok(f) if f.header().is_some() => {
                 let header = f.header().map(|h| h.frame.clone()).expect("checked");
+                let codec = match f.reader().codec() {
+                    fringecast_video::VideoCodec::Hevc => fringecast_video::Codec::Hevc,
+                    fringecast_video::VideoCodec::H264 => fringecast_video::Codec::H264,
+                };
                 let mut f = f;
-                let n = decode_frames(ByRef(&mut f), &header, calib.as_ref(), &out, a.xyz)
-                    .with_context(|| name.clone())?;
+                let n =
+                    decode_frames_of(ByRef(&mut f), codec, &header, calib.as_ref(), &out, a.xyz)
+                        .with_context(|| name.clone())?;
                 if let Some(why) = f.torn() {
                     tracing::warn!(
                         "{name}: torn tail after byte {} ({why}); decoded the {} complete \
@@ -162,7 +167,7 @@ fn decode_video(a: Args, ext: &str) -> Result<()> {
     } else {
         let text = fringecast_io::limits::read_limited(&a.input, MAX_PLAYLIST_BYTES)?;
         let text = String::from_utf8(text).with_context(|| format!("{name} is not UTF-8 text"))?;
-        let entries = parse_playlist(&text, MAX_SEGMENTS).with_context(|| name.clone())?;
+        let playlist = parse_media_playlist(&text, MAX_SEGMENTS).with_context(|| name.clone())?;
         let dir = a.input.parent().unwrap_or(Path::new(".")).to_path_buf();
         let side = a.params.clone().unwrap_or_else(|| dir.join("init.json"));
         anyhow::ensure!(
@@ -175,8 +180,11 @@ fn decode_video(a: Args, ext: &str) -> Result<()> {
         let bytes = fringecast_io::limits::read_limited(&side, MAX_PLAYLIST_BYTES)?;
         let header = find_frame_header(&bytes, bytes.len().max(1))
             .with_context(|| format!("parameters from {}", side.display()))?;
-        let src = HlsSource::new(&dir, &entries);
-        decode_frames(src, &header, calib.as_ref(), &out, a.xyz).with_context(|| name.clone())?
+        let src = HlsSource::with_map(&dir, &playlist, &fringecast_video::Fmp4Limits::default())
+            .with_context(|| name.clone())?;
+        let codec = src.codec();
+        decode_frames_of(src, codec, &header, calib.as_ref(), &out, a.xyz)
+            .with_context(|| name.clone())?
     };
     let path = out.commit()?;
     tracing::info!("decoded {n} frame(s) into {}", path.display());
@@ -204,6 +212,25 @@ fn decode_frames<S: AccessUnitSource>(
     out: &StagedDir,
     xyz: bool,
 ) -> Result<usize> {
+    decode_frames_of(
+        source,
+        fringecast_video::Codec::H264,
+        header,
+        calib,
+        out,
+        xyz,
+    )
+}
+
+#[cfg(feature = "video")]
+fn decode_frames_of<S: AccessUnitSource>(
+    source: S,
+    codec: fringecast_video::Codec,
+    header: &FrameHeader,
+    calib: Option<&fringecast_core::Calibration>,
+    out: &StagedDir,
+    xyz: bool,
+) -> Result<usize> {
     let c = match (calib, &header.calibration) {
         (Some(c), _) => c,
         (None, Some(c)) => c,
@@ -212,7 +239,7 @@ fn decode_frames<S: AccessUnitSource>(
     let p = &header.params;
     let mut dec = Decoder::new(c, p)?;
     let g = p.layout.geometry(p.width, p.height);
-    let mut reader = VideoReader::new(source, &g)?;
+    let mut reader = VideoReader::with_codec(source, &g, codec)?;
     let mut img = EncodedImage::default();
     let mut frame = Frame3d::new(p.width, p.height);
     let mut i = 0;

@@ -26,6 +26,7 @@ pub fn run(a: Args) -> Result<()> {
         hls_dir: None,
         hls_push: None,
         record: None,
+        hls: Default::default(),
         tls: Default::default(),
     })
 }

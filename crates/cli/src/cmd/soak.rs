@@ -11,6 +11,8 @@ use crate::serving::stream_config;
 
 #[derive(Debug, Parser)]
 pub struct Args {
+    #[command(flatten)]
+    hls: crate::serving::HlsArgs,
     /// The source to stream.
     #[arg(long, default_value = "sim:bust")]
     source: String,
@@ -146,7 +148,10 @@ pub fn run(mut a: Args) -> Result<()> {
     }
     let layout = FrameLayout::parse(&a.layout)?;
     let spec = SourceSpec::parse(&a.source, a.loop_frames)?;
-    let stream = Stream::start(&spec, &stream_config(layout, &a.video, a.record.clone()))?;
+    let stream = Stream::start(
+        &spec,
+        &stream_config(layout, &a.video, a.record.clone(), a.hls.options()?),
+    )?;
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()

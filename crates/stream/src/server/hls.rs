@@ -238,30 +238,107 @@ pub(super) async fn init_json(
     )
 }
 
+/// The `_HLS_msn` and `_HLS_part` of a blocking playlist request (RFC 8216bis 6.2.5.2):
+/// `Ok(None)` without them, `Err` for malformed values (or a part without a sequence number).
+#[allow(clippy::type_complexity)]
+pub fn blocking_params(query: Option<&str>) -> Result<Option<(u64, Option<u32>)>, &'static str> {
+    let (mut msn, mut part) = (None, None);
+    for kv in query.unwrap_or("").split('&') {
+        let (k, v) = kv.split_once('=').unwrap_or((kv, ""));
+        match k {
+            "_HLS_msn" => msn = Some(v.parse::<u64>().map_err(|_| "_HLS_msn is not a number")?),
+            "_HLS_part" => part = Some(v.parse::<u32>().map_err(|_| "_HLS_part is not a number")?),
+            _ => {}
+        }
+    }
+    match (msn, part) {
+        (None, Some(_)) => Err("_HLS_part without _HLS_msn"),
+        (None, None) => Ok(None),
+        (Some(m), p) => Ok(Some((m, p))),
+    }
+}
+
+/// How long a blocking playlist or preload-hinted part request waits: three target durations
+/// (RFC 8216bis), at most 6 s; then 503.
+fn block_timeout(hub: &Hub) -> std::time::Duration {
+    let target = hub
+        .playlist_and_time()
+        .and_then(|(p, _)| {
+            p.lines()
+                .find_map(|l| l.strip_prefix("#EXT-X-TARGETDURATION:"))
+                .and_then(|t| t.parse::<u64>().ok())
+        })
+        .unwrap_or(1);
+    std::time::Duration::from_secs((3 * target).clamp(1, 6))
+}
+
 pub(super) async fn hls(
     State(st): State<Shared>,
     Path((id, file)): Path<(String, String)>,
     method: Method,
+    uri: axum::http::Uri,
     req: HeaderMap,
 ) -> Response {
+    use crate::hub::{HlsFile, HlsFormat};
     if !super::valid_param(&id) || !super::valid_param(&file) {
         return (StatusCode::BAD_REQUEST, "not a stream id or segment name\n").into_response();
     }
     let Some(hub) = st.hub(&id) else {
         return error(&st, &req, StatusCode::NOT_FOUND, "no such stream\n");
     };
-    if !hub.hls_enabled {
+    let Some(format) = hub.hls_format else {
         return error(
             &st,
             &req,
             StatusCode::NOT_FOUND,
             "this stream's codec cannot be carried by HLS\n",
         );
-    }
+    };
     Hub::add(&hub.metrics.hls_requests, 1);
     let head = method == Method::HEAD;
+    let sent = |n: usize| {
+        if !head {
+            Hub::add(&hub.metrics.bytes_sent_hls, n as u64);
+        }
+    };
     if file == "index.m3u8" {
         Hub::add(&hub.metrics.hls_playlist_requests, 1);
+        let blocking = match blocking_params(uri.query()) {
+            Ok(b) => b,
+            Err(why) => return error(&st, &req, StatusCode::BAD_REQUEST, why),
+        };
+        if let Some((msn, part)) = blocking {
+            if hub.low_latency.is_none() {
+                return error(
+                    &st,
+                    &req,
+                    StatusCode::BAD_REQUEST,
+                    "this stream has no Low-Latency HLS (serve --ll-hls): no blocking reload\n",
+                );
+            }
+            // RFC 8216bis: a sequence number more than two past the last one is refused at once
+            let last = hub.next_part().map(|(open, _)| open - 1);
+            if last.is_some_and(|l| msn > l + 2) {
+                return error(
+                    &st,
+                    &req,
+                    StatusCode::BAD_REQUEST,
+                    "_HLS_msn is more than two segments past the playlist's last\n",
+                );
+            }
+            if !hub.holds(msn, part) {
+                Hub::add(&hub.metrics.hls_blocking_requests, 1);
+                let timeout = block_timeout(&hub);
+                if !hub.wait_until(timeout, |h| h.holds(msn, part)).await {
+                    return error(
+                        &st,
+                        &req,
+                        StatusCode::SERVICE_UNAVAILABLE,
+                        "the segment or part asked for did not come in time\n",
+                    );
+                }
+            }
+        }
         let Some((p, modified)) = hub.playlist_and_time() else {
             return error(
                 &st,
@@ -275,50 +352,116 @@ pub(super) async fn hls(
             .find_map(|l| l.strip_prefix("#EXT-X-TARGETDURATION:"))
             .and_then(|t| t.parse().ok())
             .unwrap_or(1);
-        if !head {
-            Hub::add(&hub.metrics.bytes_sent_hls, p.len() as u64);
-        }
+        sent(p.len());
         let bytes = p.into_bytes();
+        // A blocking reload's answer (a unique URL per part) stays right for anyone who asks
+        // the same: a cache may keep it for the whole window; a plain poll only under the
+        // segment duration.
+        let cache = if blocking.is_some() {
+            format!("public, max-age={}", 6 * target)
+        } else {
+            format!("public, max-age={}", playlist_max_age(target))
+        };
         return respond(
             &st,
             Entity {
                 etag: format!("\"p{:016x}\"", fnv64(&bytes)),
                 bytes,
                 content_type: "application/vnd.apple.mpegurl",
-                cache: format!("public, max-age={}", playlist_max_age(target)),
+                cache,
                 modified: Some(modified),
                 req: &req,
             },
         );
     }
-    let seq = file
-        .strip_prefix("seg_")
-        .and_then(|f| f.strip_suffix(".ts"))
-        .and_then(|n| n.parse::<u64>().ok());
-    Hub::add(&hub.metrics.hls_segment_requests, 1);
-    match seq.and_then(|s| hub.live_segment(s)) {
-        Some(seg) => {
-            if !head {
-                Hub::add(&hub.metrics.bytes_sent_hls, seg.bytes.len() as u64);
+    let parsed = HlsFile::parse(&file);
+    match parsed {
+        Some(HlsFile::Segment(n, f)) if f == format => {
+            Hub::add(&hub.metrics.hls_segment_requests, 1);
+            match hub.live_segment(n) {
+                Some(seg) => {
+                    sent(seg.bytes.len());
+                    respond(
+                        &st,
+                        Entity {
+                            etag: format!("\"s{}-{:x}\"", seg.sequence, seg.bytes.len()),
+                            bytes: seg.bytes.as_ref().clone(),
+                            content_type: match format {
+                                HlsFormat::Ts => "video/mp2t",
+                                HlsFormat::Fmp4 => "video/mp4",
+                            },
+                            cache: SEGMENT_CACHE.into(),
+                            modified: Some(seg.completed),
+                            req: &req,
+                        },
+                    )
+                }
+                None => error(
+                    &st,
+                    &req,
+                    StatusCode::NOT_FOUND,
+                    "no such segment (it may have left the window)\n",
+                ),
             }
-            respond(
+        }
+        Some(HlsFile::Part(n, k)) if hub.low_latency.is_some() => {
+            Hub::add(&hub.metrics.hls_part_requests, 1);
+            // the part the playlist hints (EXT-X-PRELOAD-HINT) is held until it is there
+            if hub.live_part(n, k).is_none() && hub.next_part() == Some((n, k)) {
+                Hub::add(&hub.metrics.hls_blocking_requests, 1);
+                let timeout = block_timeout(&hub);
+                hub.wait_until(timeout, |h| h.live_part(n, k).is_some())
+                    .await;
+            }
+            match hub.live_part(n, k) {
+                Some(p) => {
+                    sent(p.bytes.len());
+                    respond(
+                        &st,
+                        Entity {
+                            etag: format!("\"q{n}-{k}-{:x}\"", p.bytes.len()),
+                            bytes: p.bytes.as_ref().clone(),
+                            content_type: "video/mp4",
+                            cache: SEGMENT_CACHE.into(),
+                            modified: None,
+                            req: &req,
+                        },
+                    )
+                }
+                None => error(
+                    &st,
+                    &req,
+                    StatusCode::NOT_FOUND,
+                    "no such part (it may have left the window, or is not the next one)\n",
+                ),
+            }
+        }
+        Some(HlsFile::Map(n)) if format == HlsFormat::Fmp4 => match hub.map(n) {
+            Some(m) => {
+                sent(m.bytes.len());
+                respond(
+                    &st,
+                    Entity {
+                        etag: format!("\"m{n}-{:016x}\"", fnv64(&m.bytes)),
+                        bytes: m.bytes.as_ref().clone(),
+                        content_type: "video/mp4",
+                        cache: SEGMENT_CACHE.into(),
+                        modified: Some(hub.started),
+                        req: &req,
+                    },
+                )
+            }
+            None => error(&st, &req, StatusCode::NOT_FOUND, "no such init segment\n"),
+        },
+        _ => {
+            Hub::add(&hub.metrics.hls_segment_requests, 1);
+            error(
                 &st,
-                Entity {
-                    etag: format!("\"s{}-{:x}\"", seg.sequence, seg.bytes.len()),
-                    bytes: seg.bytes.as_ref().clone(),
-                    content_type: "video/mp2t",
-                    cache: SEGMENT_CACHE.into(),
-                    modified: Some(seg.completed),
-                    req: &req,
-                },
+                &req,
+                StatusCode::NOT_FOUND,
+                "no such file in this stream's HLS\n",
             )
         }
-        None => error(
-            &st,
-            &req,
-            StatusCode::NOT_FOUND,
-            "no such segment (it may have left the window)\n",
-        ),
     }
 }
 
@@ -345,6 +488,25 @@ mod tests {
             "bytes=5",
         ] {
             assert_eq!(byte_range(Some(ignored), 100), Ok(None), "{ignored}");
+        }
+    }
+
+    #[test]
+    fn blocking_reload_parameters_are_parsed_or_refused() {
+        assert_eq!(blocking_params(None), Ok(None));
+        assert_eq!(blocking_params(Some("token=x")), Ok(None));
+        assert_eq!(blocking_params(Some("_HLS_msn=7")), Ok(Some((7, None))));
+        assert_eq!(
+            blocking_params(Some("token=x&_HLS_msn=7&_HLS_part=2")),
+            Ok(Some((7, Some(2))))
+        );
+        for bad in [
+            "_HLS_part=1",
+            "_HLS_msn=x",
+            "_HLS_msn=1&_HLS_part=-1",
+            "_HLS_msn=",
+        ] {
+            assert!(blocking_params(Some(bad)).is_err(), "{bad}");
         }
     }
 
