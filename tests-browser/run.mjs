@@ -128,6 +128,33 @@ test('hls', async (t) => {
   return { note: r.note };
 });
 
+test('ll-hls', async (t) => {
+  // Low-Latency HLS: a server with `--ll-hls` (fMP4 segments of 200 ms parts, blocking
+  // playlist reload, preload hints); hls.js in the page loads the parts. The same checks as
+  // the plain HLS test (planes = ffmpeg's decode of the fMP4 window, geometry = the server's
+  // decode), and the latency is measured (not asserted) against the plain HLS test's.
+  const srv = await startServer({ bin: BIN, loopFrames: 4, extra: ['--ll-hls'] });
+  t.cleanup(() => srv.stop());
+  const b = await launch();
+  t.cleanup(() => b.close());
+  const { page } = await openPage(b.ctx, `${srv.url}/?mode=hls`, { fresh: true });
+  await waitFor(page, () => window.fringecast && window.fringecast.initText, null, 60000, 'the init message');
+  const initText = await page.evaluate(() => window.fringecast.initText);
+  const init = JSON.parse(initText);
+  assert(init.hls_format === 'fmp4' && init.ll_hls && init.ll_hls.part_target === 0.2, `init: ${init.hls_format} ${JSON.stringify(init.ll_hls)}`);
+  const list = await (await fetch(new URL(init.hls, srv.url))).text();
+  assert(/#EXT-X-PART:/.test(list) && /#EXT-X-PRELOAD-HINT/.test(list), `no parts in the playlist:\n${list}`);
+  const r = await hlsCheck(page, srv, init, rawMember(initText, 'calibration'), rawMember(initText, 'encoding'), 'll-hls');
+  const st = await stats(page);
+  assert(st.hlsFormat === 'fmp4+ll', `stats name ${st.hlsFormat}`);
+  const m = await metrics(srv.url);
+  const parts = Object.entries(m).find(([k]) => k.startsWith('fringecast_hls_requests_total') && k.includes('kind="part"'));
+  assert(parts && Number(parts[1]) > 0, `hls.js fetched no parts: ${JSON.stringify(parts)}`);
+  report.measurements.llHls = { ...r.measured, partRequests: Number(parts[1]) };
+  report.measurements.geometryLlHls = r.geometry;
+  return { note: `${r.note}; ${parts[1]} part requests` };
+});
+
 /** A picture of the view: Playwright's clipped page screenshot, or WebKit's element screenshot. */
 async function viewPicture(page, file) {
   if (page.locator) return screenshotStats(page, file);

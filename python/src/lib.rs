@@ -1546,7 +1546,7 @@ mod video {
 
     use fringecast_codec::{Decoder as FrameDecoder, EncodedImage, FrameHeader, Limits};
     use fringecast_geometry::Frame3d;
-    use fringecast_video::hls::{find_frame_header, parse_playlist, HlsSource};
+    use fringecast_video::hls::{find_frame_header, parse_media_playlist, HlsSource};
     use fringecast_video::{Mp4Reader, VideoError, VideoReader};
     use pyo3::prelude::*;
 
@@ -1734,7 +1734,7 @@ mod video {
             "m3u8" => {
                 let text = String::from_utf8(read(path)?)
                     .map_err(|_| Error::Input(format!("{name} is not UTF-8 text")))?;
-                let entries = parse_playlist(&text, MAX_SEGMENTS)
+                let playlist = parse_media_playlist(&text, MAX_SEGMENTS)
                     .map_err(|e| Error::Input(format!("{name}: {e}")))?;
                 let dir = path.parent().unwrap_or(Path::new(".")).to_path_buf();
                 let side = params.map_or_else(|| dir.join("init.json"), Path::to_path_buf);
@@ -1755,8 +1755,12 @@ mod video {
                     .params
                     .layout
                     .geometry(header.params.width, header.params.height);
-                let reader =
-                    VideoReader::new(HlsSource::new(&dir, &entries), &g).map_err(video_err)?;
+                // MPEG-TS segments, or fMP4 after their init segment (H.264 or HEVC)
+                let src =
+                    HlsSource::with_map(&dir, &playlist, &fringecast_video::Fmp4Limits::default())
+                        .map_err(|e| Error::Input(format!("{name}: {e}")))?;
+                let codec = src.codec();
+                let reader = VideoReader::with_codec(src, &g, codec).map_err(video_err)?;
                 (header, None, None, Source::Hls(reader))
             }
             _ => {

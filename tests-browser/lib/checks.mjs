@@ -253,15 +253,20 @@ export async function hlsPlanesCompare(url, init, f, mine) {
   const list = await (await fetch(base)).text();
   const segs = list.split('\n').filter((l) => l && !l.startsWith('#'));
   const parts = [];
+  // fMP4 segments follow their init segment (EXT-X-MAP) and keep the access units' own PTS;
+  // MPEG-TS ones are 1.4 s later
+  const map = /#EXT-X-MAP:URI="([^"]+)"/.exec(list);
+  const fmp4 = init.hls_format === 'fmp4';
+  if (fmp4) parts.push(Buffer.from(await (await fetch(new URL(map[1], base))).arrayBuffer()));
   for (const s of segs) parts.push(Buffer.from(await (await fetch(new URL(s, base))).arrayBuffer()));
   const dir = fs.mkdtempSync(path.join(os.tmpdir(), 'fc-hls-'));
   try {
-    const file = path.join(dir, 'window.ts');
+    const file = path.join(dir, fmp4 ? 'window.mp4' : 'window.ts');
     fs.writeFileSync(file, Buffer.concat(parts));
     const probe = JSON.parse(execFileSync('ffprobe', ['-v', 'error', '-select_streams', 'v', '-show_entries', 'frame=pts', '-show_streams', '-of', 'json', file], { maxBuffer: 1 << 28 }).toString());
     const pix = probe.streams[0].pix_fmt;
     const pts = probe.frames.map((x) => x.pts);
-    const want = Math.round((f.index * 90000) / init.fps) + 126000;
+    const want = Math.round((f.index * 90000) / init.fps) + (fmp4 ? 0 : 126000);
     const raw = execFileSync('ffmpeg', ['-v', 'error', '-i', file, '-fps_mode', 'passthrough', '-f', 'rawvideo', '-'], { maxBuffer: 1 << 30 });
     const w = f.width, h = f.height;
     if (!/^yuvj?420p$/.test(pix) || f.channels !== 1) return { equal: true, note: `not compared (${pix}, ${f.channels} channels)`, pixFmt: pix };

@@ -377,6 +377,8 @@ class App {
     this.stats.path = mode === 'lowlatency'
       ? (init.codec.name === 'png' ? 'websocket+png' : 'websocket+webcodecs')
       : (hs.native ? 'native-hls' : 'hls.js+mse');
+    // how the HLS is packaged: 'ts', 'fmp4' or 'fmp4+ll' (Low-Latency parts)
+    this.stats.hlsFormat = mode === 'hls' ? `${init.hls_format || 'ts'}${init.ll_hls ? '+ll' : ''}` : null;
     this.stats.state = 'live';
     this.say(note, note ? 'warn' : 'info');
     const channels = this.rec.geometry.channels;

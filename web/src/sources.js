@@ -79,6 +79,49 @@ export function firstVideoPts(buf) {
   return null;
 }
 
+/**
+ * PTS (90 kHz) of the first sample of an fMP4 fragment (`moof`: `tfdt` plus the first
+ * sample's composition offset), or null. fringecast's fMP4 keeps the access units' own times,
+ * with no offset (crates/video fmp4.rs).
+ */
+export function firstFmp4Pts(buf) {
+  const v = new DataView(buf instanceof ArrayBuffer ? buf : buf.buffer, buf.byteOffset || 0, buf.byteLength);
+  const boxes = (from, to) => {
+    const out = [];
+    for (let o = from; o + 8 <= to;) {
+      let size = v.getUint32(o);
+      const type = String.fromCharCode(v.getUint8(o + 4), v.getUint8(o + 5), v.getUint8(o + 6), v.getUint8(o + 7));
+      let head = 8;
+      if (size === 1 && o + 16 <= to) { size = Number(v.getBigUint64(o + 8)); head = 16; }
+      if (size < head || o + size > to) break;
+      out.push({ type, body: o + head, end: o + size });
+      o += size;
+    }
+    return out;
+  };
+  const moof = boxes(0, v.byteLength).find((b) => b.type === 'moof');
+  const traf = moof && boxes(moof.body, moof.end).find((b) => b.type === 'traf');
+  if (!traf) return null;
+  const inner = boxes(traf.body, traf.end);
+  const tfdt = inner.find((b) => b.type === 'tfdt');
+  if (!tfdt) return null;
+  const dts = v.getUint8(tfdt.body) === 1 ? Number(v.getBigUint64(tfdt.body + 4)) : v.getUint32(tfdt.body + 4);
+  let cto = 0;
+  const trun = inner.find((b) => b.type === 'trun');
+  if (trun) {
+    const version = v.getUint8(trun.body);
+    const flags = v.getUint32(trun.body) & 0xffffff;
+    let at = trun.body + 8;
+    if (flags & 0x1) at += 4; // data offset
+    if (flags & 0x4) at += 4; // first sample flags
+    if (flags & 0x100) at += 4;
+    if (flags & 0x200) at += 4;
+    if (flags & 0x400) at += 4;
+    if (flags & 0x800 && at + 4 <= trun.end) cto = version === 1 ? v.getInt32(at) : v.getUint32(at);
+  }
+  return dts + cto;
+}
+
 export class HlsSource {
   /**
    * `anchor()` returns the latest {index, captureUs} of a low-latency unit (or null): with the
@@ -100,6 +143,9 @@ export class HlsSource {
     this.hls = null;
     this.anchor = anchor || (() => null);
     this.frags = new Map(); // sn → {pts: first PTS (90 kHz), start, end: media time (s)}
+    // fMP4 segments (and LL-HLS parts) carry the access units' own PTS; MPEG-TS ones 1.4 s more
+    this.fmp4 = init.hls_format === 'fmp4';
+    this.ptsOffset = this.fmp4 ? 0 : TS_OFFSET_TICKS;
   }
 
   start(channels, native) {
@@ -111,7 +157,8 @@ export class HlsSource {
     if (!native) {
       const token = this.token;
       this.hls = new this.Hls({
-        // Stay close to the live edge: fringecast's segments are one GOP (about a second).
+        // Stay close to the live edge: fringecast's segments are one GOP (about a second);
+        // with Low-Latency HLS (init.ll_hls) hls.js loads the parts and blocks on reloads.
         lowLatencyMode: true,
         liveSyncDuration: 1.0,
         liveMaxLatencyDuration: 4.0,
@@ -124,16 +171,31 @@ export class HlsSource {
         const n = d.frag && d.frag.stats ? d.frag.stats.total || d.frag.stats.loaded : 0;
         if (n) this.events.bytes(n);
         // The segment's first PTS, to map media time back to stream PTS (hls.js re-bases the
-        // timeline and closes gaps between segments, so one global offset drifts).
-        const pts = d.payload ? firstVideoPts(d.payload) : null;
+        // timeline and closes gaps between segments, so one global offset drifts). With parts,
+        // the segment's first part gives it; later parts only extend its media range.
+        if (d.part && d.part.index > 0) return;
+        const pts = d.payload ? (this.fmp4 ? firstFmp4Pts(d.payload) : firstVideoPts(d.payload)) : null;
         if (pts !== null && d.frag) {
           this.frags.set(d.frag.sn, { pts, start: null, end: null });
           while (this.frags.size > 32) this.frags.delete(this.frags.keys().next().value);
         }
       });
+      // fMP4: hls.js keeps the samples' own times and shifts them by an initPTS it may remap
+      // at a segment's start (when the playlist's times drift from the media's, e.g. after
+      // dropped captures); each segment's media start is its first PTS less the initPTS in
+      // force when it was parsed.
+      this.hls.on(this.Hls.Events.INIT_PTS_FOUND, (_, d) => {
+        if (Number.isFinite(d.initPTS) && d.timescale > 0) this.initPts = d.initPTS / d.timescale;
+      });
       this.hls.on(this.Hls.Events.FRAG_PARSED, (_, d) => {
         const e = d.frag && this.frags.get(d.frag.sn);
-        if (e && Number.isFinite(d.frag.startPTS)) {
+        if (!e) return;
+        if (this.fmp4) {
+          if (e.start === null && Number.isFinite(this.initPts)) {
+            e.start = e.pts / 90000 - this.initPts;
+            e.end = e.start + d.frag.duration;
+          }
+        } else if (Number.isFinite(d.frag.startPTS)) {
           e.start = d.frag.startPTS;
           e.end = d.frag.endPTS;
         }
@@ -176,7 +238,7 @@ export class HlsSource {
     }
     if (seg && a && Number.isFinite(mediaTime)) {
       const pts = seg.pts + Math.round((mediaTime - seg.start) * 90000);
-      const index = Math.round(((pts - TS_OFFSET_TICKS) * fps) / 90000);
+      const index = Math.round(((pts - this.ptsOffset) * fps) / 90000);
       return { us: a.captureUs + ((index - a.index) * 1e6) / fps, how: 'pts', index };
     }
     if (h && h.playingDate) return { us: h.playingDate.getTime() * 1000, how: 'program-date-time' };

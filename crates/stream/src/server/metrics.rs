@@ -98,6 +98,7 @@ pub(super) async fn metrics(State(st): State<Shared>) -> Response {
                 [
                     ("playlist", ld(&h.metrics.hls_playlist_requests)),
                     ("segment", ld(&h.metrics.hls_segment_requests)),
+                    ("part", ld(&h.metrics.hls_part_requests)),
                     ("init", ld(&h.metrics.init_requests)),
                 ]
                 .map(|(kind, v)| (format!("stream=\"{}\",kind=\"{kind}\"", h.id), v))
@@ -109,6 +110,18 @@ pub(super) async fn metrics(State(st): State<Shared>) -> Response {
         "counter",
         "segments that entered the live HLS window",
         per(&|h| ld(&h.metrics.hls_segments)),
+    );
+    metric(
+        "fringecast_hls_parts_total",
+        "counter",
+        "Low-Latency HLS parts that entered the live window",
+        per(&|h| ld(&h.metrics.hls_parts)),
+    );
+    metric(
+        "fringecast_hls_blocking_requests_total",
+        "counter",
+        "blocking playlist reloads and preload-hinted part requests that waited for their part",
+        per(&|h| ld(&h.metrics.hls_blocking_requests)),
     );
     let publishers: Vec<(String, Arc<crate::publish::PublishStats>)> = st
         .hubs
