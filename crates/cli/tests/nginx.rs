@@ -623,3 +623,59 @@ fn a_stalled_push_target_never_stalls_the_stream() {
         0
     );
 }
+
+#[test]
+fn fmp4_hls_dir_publishes_an_init_segment_and_m4s_segments_that_decode() {
+    let tmp = tempfile::tempdir().unwrap();
+    let published = tmp.path().join("published");
+    // LL-HLS on the origin; a directory gets the plain fMP4 playlist (a file server cannot
+    // hold blocking reloads)
+    let (_origin, o) = serve(&[
+        "--ll-hls",
+        "--hls-dir",
+        published.to_str().unwrap(),
+    ]);
+    let live = playlist(&o, "/hls/sphere/index.m3u8", 2);
+    assert!(live.contains("#EXT-X-PART:"), "{live}");
+    let dir = published.join("sphere");
+    let mut text = String::new();
+    for _ in 0..300 {
+        text = std::fs::read_to_string(dir.join("index.m3u8")).unwrap_or_default();
+        if text.matches("#EXTINF").count() >= 3 {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    assert!(text.contains("#EXT-X-VERSION:7\n"), "{text}");
+    assert!(!text.contains("#EXT-X-PART") && !text.contains("PRELOAD-HINT"), "{text}");
+    let p = fringecast_video::hls::parse_media_playlist(&text, 100).unwrap();
+    let map = p.map.clone().expect("EXT-X-MAP");
+    assert!(map.starts_with("init_") && map.ends_with(".mp4"), "{map}");
+    // a snapshot of what the playlist names (the publisher goes on removing old segments)
+    let copy = tmp.path().join("copy");
+    std::fs::create_dir_all(&copy).unwrap();
+    std::fs::write(copy.join("index.m3u8"), &text).unwrap();
+    for f in p
+        .entries
+        .iter()
+        .map(|e| e.uri.clone())
+        .chain([map, "init.json".to_string()])
+    {
+        assert!(f.ends_with(".m4s") || f.ends_with(".mp4") || f == "init.json", "{f}");
+        std::fs::copy(dir.join(&f), copy.join(&f)).unwrap();
+    }
+    let out = tmp.path().join("out");
+    let st = Command::new(assert_cmd::cargo::cargo_bin("fringecast"))
+        .args(["decode"])
+        .arg(copy.join("index.m3u8"))
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
+    let frames = std::fs::read_dir(&out)
+        .unwrap()
+        .filter(|e| e.as_ref().unwrap().file_name().to_string_lossy().ends_with(".ply"))
+        .count();
+    assert!(frames >= 2 * 25, "{frames} frames decoded from {} segments", p.entries.len());
+}
