@@ -532,6 +532,24 @@ test('webkit-lowlatency-tls', async (t) => {
   return { note: `${features.userAgent.match(/AppleWebKit\/\S+/)[0]}: https+wss ${st.path} (${st.codec} ${st.pixelFormat}), ${w.renderedPerSecond.toFixed(1)} frames/s, geometry max |Δ| ${r.maxErrMm.toExponential(1)} mm, planes = ffmpeg's; WebCodecs H.264 ${features.webcodecsH264}, MSE H.264 ${features.mseH264}, native HLS ${features.nativeHls}` };
 });
 
+test('webkit-hls', async (t) => {
+  // WebKit on HLS, as iOS Safari plays it: fMP4 segments (what Safari's own player and MSE
+  // take without transmuxing) through hls.js on MSE, or the native player where MSE is
+  // missing. The same checks as the Chromium HLS tests.
+  const why = webkitAvailable();
+  if (why) return { note: `skipped: ${why}`, skipped: true };
+  const srv = await startServer({ bin: BIN, loopFrames: 4, extra: ['--hls-format', 'fmp4'] });
+  t.cleanup(() => srv.stop());
+  const { page } = await webkitFixture(t, srv);
+  await page.goto(`${srv.url}/?mode=hls`);
+  await waitFor(page, () => window.fringecast && window.fringecast.initText, null, 60000, 'the init message in WebKit');
+  const initText = await page.evaluate(() => window.fringecast.initText);
+  const init = JSON.parse(initText);
+  const r = await hlsCheck(page, srv, init, rawMember(initText, 'calibration'), rawMember(initText, 'encoding'), 'webkit-hls');
+  report.measurements.webkitHls = { ...r.measured, geometry: r.geometry };
+  return { note: `WebKit ${r.note}` };
+});
+
 test('webkit-touch', async (t) => {
   // WebKitWebDriver (WebKitGTK 2.50) takes W3C pointer actions of pointerType "touch" but
   // delivers them as mouse pointer events (pointerType "mouse", one pointer id for every

@@ -26,6 +26,7 @@ export function planeStructure(format) {
  */
 export async function frameToImage(frame, channels, scratch = {}, limited = false) {
   const fmt = frame.format;
+  if (/^(RGB|BGR)[XA]$/.test(fmt) && channels === 1 && !limited) return rgbxToGrey(frame, scratch);
   const st = planeStructure(fmt);
   if (!st) throw new Error(`decoded pixel format ${fmt} is not one fringecast writes (8/10-bit 4:2:0 or 4:4:4)`);
   const rect = frame.visibleRect;
@@ -71,6 +72,41 @@ export async function frameToImage(frame, channels, scratch = {}, limited = fals
   }
   const data = planesToImage({ structure: st.s, hi: st.hi, width: w, height: h, Y, U, V, limited }, channels);
   return { width: w, height: h, channels, data, format: fmt };
+}
+
+/**
+ * A grey (one-channel) picture from an engine that hands video frames over as RGB only
+ * (WebKitGTK's `new VideoFrame(video)`: BGRX): with neutral chroma, full range, every matrix
+ * gives R = G = B = Y, so Y is G exactly. A frame whose channels differ is not grey: refused,
+ * never read as a lossy guess.
+ */
+async function rgbxToGrey(frame, scratch) {
+  const rect = frame.visibleRect;
+  const w = rect.width, h = rect.height;
+  const size = 4 * w * h;
+  if (!scratch.rgb || scratch.rgb.byteLength < size) scratch.rgb = new Uint8Array(size);
+  let px = scratch.rgb.subarray(0, size);
+  try {
+    await frame.copyTo(px, { rect: { x: rect.x, y: rect.y, width: w, height: h }, layout: [{ offset: 0, stride: 4 * w }] });
+  } catch (_) {
+    // (WebKitGTK cannot copy a video element's frame out: draw it, unscaled, and read it back)
+    if (!scratch.canvas) scratch.canvas = new OffscreenCanvas(w, h);
+    const c = scratch.canvas;
+    if (c.width !== w || c.height !== h) { c.width = w; c.height = h; }
+    const g = c.getContext('2d', { willReadFrequently: true, colorSpace: 'srgb' });
+    g.drawImage(frame, 0, 0);
+    px = g.getImageData(0, 0, w, h).data;
+  }
+  const data = new Uint8Array(w * h);
+  let off = 0;
+  for (let i = 0; i < w * h; i++) {
+    const r = px[4 * i], g = px[4 * i + 1], b = px[4 * i + 2];
+    data[i] = g;
+    if (r !== g || b !== g) off++;
+  }
+  // (a few off-by-one samples from the engine's own rounding are tolerated, not counted as grey)
+  if (off > (w * h) / 100) throw new Error(`decoded pixel format ${frame.format}: ${off} of ${w * h} pixels are not grey; fringecast cannot read exact samples from RGB`);
+  return { width: w, height: h, channels: 1, data, format: frame.format };
 }
 
 /**

@@ -221,7 +221,15 @@ export class HlsSource {
     if (this.closed) return;
     const v = this.video;
     if (typeof v.requestVideoFrameCallback === 'function') {
-      v.requestVideoFrameCallback((now, md) => { this._grab(md); this._tick(); });
+      v.requestVideoFrameCallback((now, md) => { this.lastRvfc = performance.now(); this._grab(md); this._tick(); });
+      // Some engines (WebKitGTK with the element off screen) play without calling back:
+      // then poll once per animation frame, with the frame's own timestamp.
+      if (!this.watchdog) {
+        this.watchdog = setInterval(() => {
+          if (this.closed) { clearInterval(this.watchdog); return; }
+          if (!v.paused && performance.now() - (this.lastRvfc || 0) > 1000) this._grab(null);
+        }, 1000 / (this.init.fps || 30));
+      }
     } else {
       requestAnimationFrame(() => { this._grab(null); this._tick(); });
     }
@@ -252,8 +260,10 @@ export class HlsSource {
     this.busy = true;
     let frame = null;
     try {
-      const mediaTime = md ? md.mediaTime : v.currentTime;
       frame = new VideoFrame(v);
+      // (without a frame callback: the frame's own timestamp, else the element's clock)
+      const mediaTime = md ? md.mediaTime
+        : (Number.isFinite(frame.timestamp) && frame.timestamp > 0 ? frame.timestamp / 1e6 : v.currentTime);
       const cap = this._captureUs(mediaTime);
       const t0 = performance.timeOrigin + performance.now();
       const image = await frameToImage(frame, this.channels, this.scratch, this.init.codec.range === 'limited');
@@ -275,6 +285,7 @@ export class HlsSource {
 
   close() {
     this.closed = true;
+    if (this.watchdog) clearInterval(this.watchdog);
     if (this.hls) this.hls.destroy();
     this.video.removeAttribute('src');
     try { this.video.load(); } catch (_) { /* ignore */ }
