@@ -44,14 +44,13 @@ fn simulate_then_reconstruct_matches_the_truth() {
         assert!(cap.join(f).is_file(), "{f} missing");
     }
     let out = tmp.path().join("rec");
-    // the foundation's bounds (gross > 1 mm below 10⁻⁴) hold at its 15 DN amplitude limit; the
-    // default is 8 DN since issue #20, which keeps dim pixels whose own noise passes 1 mm at
-    // about 1.1·10⁻⁴ of the points here
+    // the default thresholds (Thresholds::SENSING): the foundation's bounds (gross > 1 mm
+    // below 10⁻⁴) hold without a per-test amplitude limit
     fc().args(["reconstruct"])
         .arg(&cap)
         .arg("--out")
         .arg(&out)
-        .args(["--xyz", "--min-amplitude", "15"])
+        .arg("--xyz")
         .assert()
         .success();
     for i in 0..2 {

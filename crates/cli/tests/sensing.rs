@@ -169,7 +169,7 @@ fn equal_thresholds_give_equal_valid_pixels_through_every_sensing_command() {
         &o("r_explicit"),
         &[
             "--min-amplitude",
-            "8",
+            "13",
             "--min-modulation",
             "0.15",
             "--min-contrast",
@@ -186,9 +186,9 @@ fn equal_thresholds_give_equal_valid_pixels_through_every_sensing_command() {
 #[test]
 fn help_shows_every_sensing_default() {
     for (cmd, amplitude, modulation) in [
-        ("reconstruct", "8", "0.15"),
-        ("encode", "8", "0.15"),
-        ("eval", "8", "0.15"),
+        ("reconstruct", "13", "0.15"),
+        ("encode", "13", "0.15"),
+        ("eval", "13", "0.15"),
         ("decode-correspondence", "5", "0.05"),
     ] {
         let o = fc().args([cmd, "--help"]).output().unwrap();

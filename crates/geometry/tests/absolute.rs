@@ -786,27 +786,28 @@ fn a_calibrated_phase_table_from_a_flat_board_removes_the_ripple() {
     }
 }
 
-/// The sensing defaults on a dim surface: fringe amplitude about 14 DN (a real sphere's dim
-/// top is 12.5 DN). The old 15 DN limit dropped most of it; the 8 DN default keeps it, and
-/// with noise of σ = 2 DN no pixel the projector does not light becomes a point.
+/// The sensing defaults on a dim but good surface: projector gain 48 (fringe amplitude
+/// `I''` about 19 DN on a surface facing it, a fifth of the rig's usual), sensor noise
+/// σ = 1 DN. The default limit (13 DN) keeps 85 % of the sphere and 96 % of the steps, with no point on a pixel the projector does
+/// not light and none more than 10 mm off; a 25 DN limit drops most of it (the test fails if
+/// the default grows to reject dim surfaces).
 #[test]
-fn the_sensing_defaults_keep_a_dim_surface_without_admitting_noise() {
+fn the_sensing_defaults_keep_a_dim_surface() {
     use fringecast_phase::Thresholds;
     let set = with_refs(vec![PatternGroup::GrayCode(gc(5, 36.0)), ps(36.0)]);
     let rig = default_rig();
     let dim = RenderOptions {
-        gain: 36.0,
-        noise: 2.0,
+        gain: 48.0,
         ..RenderOptions::default()
     };
-    let old = Thresholds {
-        min_amplitude: 15.0,
+    let strict = Thresholds {
+        min_amplitude: 25.0,
         ..Thresholds::SENSING
     };
     let (w, h) = (640, 480);
     let r = Renderer::new(&rig, &set, dim).unwrap();
     let mut results = Vec::new();
-    for (name, t) in [("old 15 DN", old), ("default", Thresholds::SENSING)] {
+    for (name, t) in [("25 DN", strict), ("default", Thresholds::SENSING)] {
         let mut kept = [0usize; 2];
         let mut lit = [0usize; 2];
         let mut unlit_points = 0;
@@ -843,9 +844,9 @@ fn the_sensing_defaults_keep_a_dim_surface_without_admitting_noise() {
             kept[1] as f64 / lit[1] as f64,
         ];
         eprintln!(
-            "dim surface (I'' ≈ 14 DN, σ = 2 DN), {name} thresholds: kept {:.1} % (sphere), \
-             {:.1} % (steps) of the lit pixels; {unlit_points} points on unlit pixels; {far} \
-             points more than 10 mm off",
+            "dim surface (gain 48: I'' ≈ 19 DN, σ = 1 DN), {name} thresholds: kept {:.1} % \
+             (sphere), {:.1} % (steps) of the lit pixels; {unlit_points} points on unlit \
+             pixels; {far} points more than 10 mm off",
             100.0 * share[0],
             100.0 * share[1]
         );
@@ -853,12 +854,92 @@ fn the_sensing_defaults_keep_a_dim_surface_without_admitting_noise() {
         assert_eq!(far, 0, "{name}: whole-period errors");
         results.push(share);
     }
-    assert!(results[0][0] < 0.5, "the old limit dropped the dim surface");
-    // (the sphere's grazing rim, cos θ < 0.55, stays below 8 DN: 85 % of its lit pixels
-    // remain)
+    assert!(
+        results[0][0] < 0.5,
+        "a 25 DN limit drops the dim surface: {results:?}"
+    );
     assert!(
         results[1][0] > 0.8 && results[1][1] > 0.9,
         "the default keeps it: {:?}",
         results[1]
+    );
+}
+
+/// The sensing defaults admit no noise: the projector off (ambient light only) and
+/// sensor noise σ = 3 DN, three times the rig's. The amplitude limit alone (erosion and the
+/// jump fix off) must leave no valid pixel, on the two-frequency and the Gray-code sets, on
+/// the fast path and the scalar oracle. At 8 DN the same capture gives points (a three-step
+/// amplitude of pure noise passes 8 DN with probability `exp(−0.75 · 8²/σ²)` = 0.5 % per
+/// group), so the test fails if the default falls back there.
+#[test]
+fn the_sensing_defaults_admit_no_noise() {
+    use fringecast_phase::Thresholds;
+    let rig = default_rig();
+    let (w, h) = (640, 480);
+    let dark = RenderOptions {
+        // (the renderer takes a positive gain: 10⁻⁶ DN is no light at 8 bits)
+        gain: 1e-6,
+        noise: 3.0,
+        ..RenderOptions::default()
+    };
+    let low = Thresholds {
+        min_amplitude: 8.0,
+        ..Thresholds::SENSING
+    };
+    let sets = [
+        (
+            "two-frequency",
+            PatternSet::two_frequency(1140, 912, FringeAxis::X, 36.0, 380.0),
+        ),
+        (
+            "Gray code + 3-step, no references",
+            PatternSet {
+                projector_width: 1140,
+                projector_height: 912,
+                projector_pixels: Default::default(),
+                groups: vec![PatternGroup::GrayCode(gc(5, 36.0)), ps(36.0)],
+            },
+        ),
+    ];
+    let mut low_points = 0;
+    for (set_name, set) in &sets {
+        let r = Renderer::new(&rig, set, dark.clone()).unwrap();
+        for scene in [SceneKind::Sphere, SceneKind::Bust] {
+            let f = r.render(&scene.build(0.0), 0);
+            let imgs: Vec<&[u8]> = f.images.iter().map(|p| p.as_slice()).collect();
+            for (name, t) in [("default", Thresholds::SENSING), ("8 DN", low)] {
+                for fast in [true, false] {
+                    let cfg = SensorConfig {
+                        erode: 0,
+                        jump_fix: false,
+                        fast,
+                        ..SensorConfig::for_capture(t, 8)
+                    };
+                    let mut sensor = Sensor::new(&rig, set, w, h, None, cfg).unwrap();
+                    let mut out = Frame3d::new(w, h);
+                    sensor.process(&imgs, &mut out).unwrap();
+                    let points = out.xyz.chunks_exact(3).filter(|p| p[2].is_finite()).count();
+                    eprintln!(
+                        "projector off, σ = 3 DN, {set_name}, {}, fast {fast}, {name}: {points} \
+                         points",
+                        scene.name()
+                    );
+                    if name == "default" {
+                        assert_eq!(
+                            points,
+                            0,
+                            "{set_name}, {}: noise became points",
+                            scene.name()
+                        );
+                    } else {
+                        low_points += points;
+                    }
+                }
+            }
+        }
+    }
+    assert!(
+        low_points > 0,
+        "at 8 DN this noise passes: the test can fail"
     );
 }

@@ -9,9 +9,6 @@
 
 use fringecast_core::{FringeAxis, PatternSet};
 use fringecast_geometry::{Frame3d, Reconstructor, SensorConfig};
-
-/// The amplitude limit (DN) under which the foundation's bounds were set.
-const FOUNDATION_MIN_AMPLITUDE: f32 = 15.0;
 use fringecast_sim::render::Renderer;
 use fringecast_sim::{default_rig, RenderOptions, SceneKind};
 
@@ -23,7 +20,9 @@ struct Score {
     coverage: f64,
 }
 
-fn score(scene: SceneKind, frames: &[f64], fast: bool) -> Score {
+/// The score of `scene` over `frames` with the sensing defaults, or with the amplitude limit
+/// `min_amplitude` (DN) when given.
+fn score(scene: SceneKind, frames: &[f64], fast: bool, min_amplitude: Option<f32>) -> Score {
     let rig = default_rig();
     let set = PatternSet::two_frequency(1140, 912, FringeAxis::X, 36.0, 380.0);
     let (w, h) = (640, 480);
@@ -37,14 +36,12 @@ fn score(scene: SceneKind, frames: &[f64], fast: bool) -> Score {
         },
     )
     .unwrap();
-    // The foundation's bounds (gross > 1 mm below 10⁻⁴) were set on pixels with I'' ≥ 15 DN,
-    // the sensing default until issue #20; the default is now 8 DN (dim real surfaces), which
-    // adds dark bust pixels whose own noise passes 1 mm (gross 0.038 %, RMS still at the
-    // bound: ratio 0.98). The test keeps the foundation's 15 DN.
+    let base = SensorConfig::default();
+    let min_amplitude = min_amplitude.unwrap_or(base.min_amplitude);
     let cfg = SensorConfig {
         fast,
-        min_amplitude: FOUNDATION_MIN_AMPLITUDE,
-        ..Default::default()
+        min_amplitude,
+        ..base
     };
     let mut rec = Reconstructor::new(&rig, &set, w, h, None, cfg).unwrap();
     assert_eq!(rec.uses_fast_path(), fast);
@@ -56,7 +53,7 @@ fn score(scene: SceneKind, frames: &[f64], fast: bool) -> Score {
         None,
         SensorConfig {
             fast: false,
-            min_amplitude: FOUNDATION_MIN_AMPLITUDE,
+            min_amplitude,
             ..Default::default()
         },
     )
@@ -117,7 +114,7 @@ fn check(scene: SceneKind, frames: &[f64]) {
 }
 
 fn check_one(scene: SceneKind, frames: &[f64], fast: bool) {
-    let s = score(scene, frames, fast);
+    let s = score(scene, frames, fast, None);
     eprintln!(
         "{} ({}): RMS {:.4} mm, bound {:.4} mm, ratio {:.3}, gross {} of {} ({:.5} %), coverage {:.3} %",
         scene.name(),
@@ -165,4 +162,65 @@ fn steps_meet_the_noise_bound() {
 #[test]
 fn bust_meets_the_noise_bound() {
     check(SceneKind::Bust, &[0.0, 0.9]);
+}
+
+/// The sample noise σ (DN) estimated from a capture's unlit pixels: there the three-step
+/// amplitude `B = √(3(I₁−I₃)² + (2I₂−I₁−I₃)²) / 3` of the first group is noise only, Rayleigh
+/// with scale `√(2/3) σ`, whose median is `√(2 ln 2) · √(2/3) σ = 0.961 σ`.
+fn sigma_from_unlit(scene: SceneKind) -> f64 {
+    let rig = default_rig();
+    let set = PatternSet::two_frequency(1140, 912, FringeAxis::X, 36.0, 380.0);
+    let r = Renderer::new(&rig, &set, RenderOptions::default()).unwrap();
+    let f = r.render(&scene.build(0.0), 0);
+    let [a, b, c] = [0, 1, 2].map(|k| f.images[k].as_slice());
+    let mut amps: Vec<f64> = (0..a.len())
+        .filter(|&i| f.lit[i] != 255)
+        .map(|i| {
+            let (i1, i2, i3) = (a[i] as f64, b[i] as f64, c[i] as f64);
+            (3.0 * (i1 - i3).powi(2) + (2.0 * i2 - i1 - i3).powi(2)).sqrt() / 3.0
+        })
+        .collect();
+    amps.sort_by(f64::total_cmp);
+    eprintln!(
+        "{}: {} pixels the projector does not light",
+        scene.name(),
+        amps.len()
+    );
+    amps.get(amps.len() / 2).map_or(f64::NAN, |m| m / 0.961)
+}
+
+/// The measurement behind the sensing default (BENCHMARKS.md, "Sensing defaults"): valid and
+/// gross-error fractions at amplitude limits of 8, 10, 12, 13, 14 and 15 DN and the unlit pixels' noise.
+/// `cargo test --workspace --locked --test accuracy -- --ignored --nocapture`
+#[test]
+#[ignore = "a measurement, not a check"]
+fn amplitude_limit_sweep() {
+    for scene in [SceneKind::Sphere, SceneKind::Steps, SceneKind::Bust] {
+        eprintln!(
+            "{}: σ from the unlit pixels {:.3} DN",
+            scene.name(),
+            sigma_from_unlit(scene)
+        );
+    }
+    let scenes: [(SceneKind, &[f64]); 3] = [
+        (SceneKind::Sphere, &[0.0, 0.7]),
+        (SceneKind::Steps, &[0.0]),
+        (SceneKind::Bust, &[0.0, 0.9]),
+    ];
+    for limit in [8.0f32, 10.0, 12.0, 13.0, 14.0, 15.0] {
+        for (scene, frames) in scenes {
+            let s = score(scene, frames, true, Some(limit));
+            eprintln!(
+                "| {limit} DN | {} | {:.3} % | {} of {} = {:.2e} | {:.4} | {:.4} | {:.3} |",
+                scene.name(),
+                100.0 * s.coverage,
+                s.gross,
+                s.compared,
+                s.gross as f64 / s.compared as f64,
+                s.rms,
+                s.bound,
+                s.rms / s.bound
+            );
+        }
+    }
 }

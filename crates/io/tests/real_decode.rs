@@ -92,7 +92,7 @@ fn kamino410_decodes_without_warnings_and_a_wrong_offset_is_named() {
     }
 }
 
-/// The sensing defaults on the real capture: the 8 DN amplitude limit (it was 15) keeps more
+/// The sensing defaults on the real capture: the 13 DN amplitude limit (it was 15) keeps more
 /// of the real surface, and what it adds is as smooth as the rest (it admits no noise). The
 /// roughness measure: decoded pixels whose `x` differs from the median of its 3×3 decoded
 /// neighbours by more than 2 projector pixels.
@@ -169,4 +169,125 @@ fn kamino410_sensing_defaults_keep_more_surface_without_noise() {
     // what it adds is not noise: no rougher than the old limit's result (to 0.05 points)
     assert!(new.1 <= old.1 + 5e-4, "{rows:?}");
     assert!(new.0 <= corr.0, "{rows:?}");
+}
+
+/// The measurement behind the sensing default (BENCHMARKS.md, "Sensing defaults"): at amplitude
+/// limits of 8, 10, 12, 13, 14 and 15 DN, the decoded fraction along x, the rough fraction (as above)
+/// and the disagreement with the capture's own reference, the tool's `vizualized.png`
+/// (B = its projector x mod 256 where R = 128), by more than 3 projector pixels; and the
+/// capture's sample noise from the pixels that carry no fringe (white − black < 10 DN: there
+/// the first group's three-step amplitude is noise only, Rayleigh with median 0.961 σ).
+/// `cargo test --workspace --locked --test real_decode -- --ignored --nocapture`
+#[test]
+#[ignore = "a measurement, not a check"]
+fn kamino410_amplitude_limit_sweep() {
+    use fringecast_phase::Thresholds;
+    let Some(dir) = data_dir() else {
+        eprintln!("SKIPPED: shared/data/real/kamino410-object1 is absent");
+        return;
+    };
+    let manifest = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../cli/tests/data/kamino410-object1.capture.json");
+    let cap = CaptureFolder::open_with(&dir, &manifest).unwrap();
+    let m = cap.manifest.clone();
+    let mut bufs = cap.frame_buffers();
+    cap.read_frame(0, &mut bufs).unwrap();
+    let FrameSlices::U8(imgs) = bufs.as_slices() else {
+        panic!("8-bit capture expected")
+    };
+    let (w, h) = (m.width, m.height);
+    let viz_path = dir.join("vizualized.png");
+    let viz = fringecast_io::image::decode_png(
+        &viz_path,
+        &std::fs::read(&viz_path).unwrap(),
+        fringecast_io::limits::MAX_IMAGE_BYTES,
+    )
+    .unwrap();
+    assert_eq!((viz.width, viz.height, viz.bit_depth), (w, h, 8));
+    let ch = viz.channels;
+    // noise from the pixels without projector light
+    let (white, black) = (imgs[30], imgs[31]);
+    let mut amps: Vec<f64> = (0..w * h)
+        .filter(|&i| (white[i] as f64 - black[i] as f64) < 10.0)
+        .map(|i| {
+            let (i1, i2, i3) = (imgs[0][i] as f64, imgs[1][i] as f64, imgs[2][i] as f64);
+            (3.0 * (i1 - i3).powi(2) + (2.0 * i2 - i1 - i3).powi(2)).sqrt() / 3.0
+        })
+        .collect();
+    amps.sort_by(f64::total_cmp);
+    let sigma = amps[amps.len() / 2] / 0.961;
+    eprintln!(
+        "{} pixels carry no fringe; their amplitude: median {:.3} DN, 99.9th percentile {:.3} DN \
+         → σ {sigma:.3} DN",
+        amps.len(),
+        amps[amps.len() / 2],
+        amps[amps.len() * 999 / 1000]
+    );
+    // the same, on the unlit pixels that are not black (mean ≥ 8 DN): clipping at 0 DN
+    // hides the noise of the black ones
+    let mut lifted: Vec<f64> = (0..w * h)
+        .filter(|&i| {
+            let mean = (imgs[0][i] as f64 + imgs[1][i] as f64 + imgs[2][i] as f64) / 3.0;
+            (white[i] as f64 - black[i] as f64) < 10.0 && mean >= 8.0
+        })
+        .map(|i| {
+            let (i1, i2, i3) = (imgs[0][i] as f64, imgs[1][i] as f64, imgs[2][i] as f64);
+            (3.0 * (i1 - i3).powi(2) + (2.0 * i2 - i1 - i3).powi(2)).sqrt() / 3.0
+        })
+        .collect();
+    lifted.sort_by(f64::total_cmp);
+    if let Some(med) = lifted.get(lifted.len() / 2) {
+        eprintln!(
+            "{} of them have a mean ≥ 8 DN: amplitude median {med:.3} DN → σ {:.3} DN",
+            lifted.len(),
+            med / 0.961
+        );
+    }
+    for limit in [8.0f32, 10.0, 12.0, 13.0, 14.0, 15.0] {
+        let t = Thresholds {
+            min_amplitude: limit,
+            ..Thresholds::SENSING
+        };
+        let cfg = DecodeConfig {
+            manifest_check: ManifestCheck::Warn,
+            ..DecodeConfig::with_thresholds(t, 8)
+        };
+        let mut d = Decoder::new(&m.patterns, w, h, cfg).unwrap();
+        let mut out = Correspondence::default();
+        d.decode(&imgs, &mut out).unwrap();
+        let x = out.x.as_ref().unwrap();
+        let (mut decoded, mut rough, mut both, mut off) = (0usize, 0usize, 0usize, 0usize);
+        let mut nb = Vec::with_capacity(9);
+        for v in 1..h - 1 {
+            for u in 1..w - 1 {
+                let i = v * w + u;
+                if !x[i].is_finite() {
+                    continue;
+                }
+                decoded += 1;
+                nb.clear();
+                for dv in [-1isize, 0, 1] {
+                    for du in [-1isize, 0, 1] {
+                        let j = (i as isize + dv * w as isize + du) as usize;
+                        if x[j].is_finite() {
+                            nb.push(x[j]);
+                        }
+                    }
+                }
+                nb.sort_by(f32::total_cmp);
+                rough += usize::from((x[i] - nb[nb.len() / 2]).abs() > 2.0);
+                if viz.data[ch * i] == 128 {
+                    both += 1;
+                    let d = (x[i] - viz.data[ch * i + 2] as f32).rem_euclid(256.0);
+                    off += usize::from(d.min(256.0 - d) > 3.0);
+                }
+            }
+        }
+        eprintln!(
+            "| {limit} DN | {decoded} ({:.2} %) | {:.3} % | {:.3} % of {both} |",
+            100.0 * decoded as f64 / (w * h) as f64,
+            100.0 * rough as f64 / decoded as f64,
+            100.0 * off as f64 / both as f64
+        );
+    }
 }

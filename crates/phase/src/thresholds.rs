@@ -37,15 +37,22 @@ pub struct Thresholds {
 impl Thresholds {
     /// 3D sensing: reconstruct, encode, eval, the server.
     ///
-    /// The amplitude limit is 8 DN (it was 15): a dim real surface (a sphere's top at
-    /// `I'' ≈ 12.5 DN`, modulation 0.62) is kept, while sensor noise alone — a three-step
-    /// amplitude of `0.82 σ · Rayleigh`, above 8 DN with probability `exp(−48/σ²)`
-    /// (10⁻²¹ at σ = 1 DN, 6·10⁻⁶ at σ = 2 DN, per group) — is not; the modulation limit
-    /// (0.15) still removes ambient-lit pixels. Justified on the real capture
-    /// (`crates/io/tests/real_decode.rs`) and the virtual rig
-    /// (`crates/geometry/tests/absolute.rs`, dim-surface test).
+    /// The amplitude limit is 13 DN (15 until issue #20, briefly 8). It is the lowest limit
+    /// of 8, 10, 12, 13, 14 and 15 DN at which every virtual-rig accuracy test stays inside
+    /// its bound (gross errors > 1 mm below 10⁻⁴: the bust reaches 3.8·10⁻⁴ at 8 DN,
+    /// 1.07·10⁻⁴ at 12 DN and 6.2·10⁻⁵ at 13 DN, from dark pixels whose own phase noise
+    /// `σ_φ = √(2/3) σ / I''` passes 1 mm at a grazing angle), and it keeps most of what 8 DN
+    /// added on the real capture kamino410-object1 (52.1 % of the image decoded against
+    /// 49.1 % at 15 DN and 55.0 % at 8 DN; fewer pixels than either off the capture's own
+    /// decode). Noise alone — a three-step amplitude of `0.82 σ · Rayleigh`, above 13 DN with
+    /// probability `exp(−127/σ²)` per group — is not admitted at any plausible σ; the
+    /// modulation limit (0.15) still removes ambient-lit pixels. A noise-relative limit
+    /// (`k · σ̂`, σ̂ from the pixels that carry no fringe) was measured and not adopted: on the
+    /// real capture those pixels are clipped black (σ̂ = 0). Figures: BENCHMARKS.md,
+    /// "Sensing defaults"; the measurements are the ignored `amplitude_limit_sweep` tests of
+    /// `crates/geometry/tests/accuracy.rs` and `crates/io/tests/real_decode.rs`.
     pub const SENSING: Self = Self {
-        min_amplitude: 8.0,
+        min_amplitude: 13.0,
         min_modulation: 0.15,
         min_contrast: 10.0,
         min_code_contrast: 3.0,
@@ -104,7 +111,7 @@ mod tests {
     #[test]
     fn sixteen_bit_scales_the_dn_thresholds_only() {
         let t = Thresholds::SENSING.for_bit_depth(16);
-        assert_eq!(t.min_amplitude, 8.0 * 257.0);
+        assert_eq!(t.min_amplitude, 13.0 * 257.0);
         assert_eq!(t.min_contrast, 10.0 * 257.0);
         assert_eq!(t.min_code_contrast, 3.0 * 257.0);
         assert_eq!(t.min_modulation, 0.15);
