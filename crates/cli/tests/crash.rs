@@ -6,7 +6,6 @@
 #![cfg(feature = "video")]
 
 use std::collections::BTreeMap;
-use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -18,23 +17,12 @@ use fringecast_video::{Fmp4File, Fmp4Limits, H264Decoder, VideoReader};
 fn a_recording_killed_mid_way_decodes_to_all_but_its_last_second_bit_exact() {
     let tmp = tempfile::tempdir().unwrap();
     let rec = tmp.path().join("rec.mp4");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_fringecast"))
-        .args(["serve", "--listen", "127.0.0.1:0", "--source", "sim:sphere"])
-        .args(["--loop-frames", "2", "--record", rec.to_str().unwrap()])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut out = BufReader::new(child.stdout.take().unwrap());
-    let mut line = String::new();
-    out.read_line(&mut line).unwrap();
-    std::thread::spawn(move || std::io::copy(&mut out, &mut std::io::sink()));
-    let addr = line
-        .split("http://")
-        .nth(1)
-        .and_then(|r| r.split('/').next())
-        .unwrap_or_else(|| panic!("no address in {line:?}"))
-        .to_string();
+    let (mut child, addr) = fringecast_testkit::serve::spawn(
+        Command::new(env!("CARGO_BIN_EXE_fringecast"))
+            .args(["serve", "--listen", "127.0.0.1:0", "--source", "sim:sphere"])
+            .args(["--loop-frames", "2", "--record", rec.to_str().unwrap()])
+            .stderr(Stdio::null()),
+    );
 
     // a low-latency client records what the server sends
     let (mut ws, _) = tungstenite::connect(format!("ws://{addr}/ws/sphere")).unwrap();

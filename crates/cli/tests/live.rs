@@ -349,8 +349,8 @@ impl Drop for Server {
 
 /// `serve --video png --source live:RIG` on a free loopback port: the process and its address.
 fn serve_live(rig: &Path) -> (Server, String) {
-    let mut child = fc()
-        .args([
+    let (child, addr) = fringecast_testkit::serve::spawn(
+        fc().args([
             "serve",
             "--listen",
             "127.0.0.1:0",
@@ -359,22 +359,9 @@ fn serve_live(rig: &Path) -> (Server, String) {
             "--source",
         ])
         .arg(format!("live:{}", rig.display()))
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut out = std::io::BufReader::new(child.stdout.take().unwrap());
-    let server = Server(child);
-    let mut line = String::new();
-    std::io::BufRead::read_line(&mut out, &mut line).unwrap();
-    std::thread::spawn(move || std::io::copy(&mut out, &mut std::io::sink()));
-    let addr = line
-        .split("http://")
-        .nth(1)
-        .and_then(|r| r.split('/').next())
-        .unwrap_or_else(|| panic!("no address in {line:?}"))
-        .to_string();
-    (server, addr)
+        .stderr(Stdio::null()),
+    );
+    (Server(child), addr)
 }
 
 #[test]

@@ -74,33 +74,21 @@ fn header<'a>(head: &'a str, name: &str) -> Option<&'a str> {
 
 /// `fringecast serve --source sim:sphere` on a free loopback port, with extra arguments.
 fn serve(extra: &[&str]) -> (Proc, String) {
-    let mut child = Command::new(assert_cmd::cargo::cargo_bin("fringecast"))
-        .args([
-            "serve",
-            "--listen",
-            "127.0.0.1:0",
-            "--source",
-            "sim:sphere",
-            "--loop-frames",
-            "4",
-        ])
-        .args(extra)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut out = std::io::BufReader::new(child.stdout.take().unwrap());
-    let p = Proc(child);
-    let mut line = String::new();
-    out.read_line(&mut line).unwrap();
-    std::thread::spawn(move || std::io::copy(&mut out, &mut std::io::sink()));
-    let addr = line
-        .split("http://")
-        .nth(1)
-        .and_then(|r| r.split('/').next())
-        .unwrap_or_else(|| panic!("no address in {line:?}"))
-        .to_string();
-    (p, addr)
+    let (child, addr) = fringecast_testkit::serve::spawn(
+        Command::new(assert_cmd::cargo::cargo_bin("fringecast"))
+            .args([
+                "serve",
+                "--listen",
+                "127.0.0.1:0",
+                "--source",
+                "sim:sphere",
+                "--loop-frames",
+                "4",
+            ])
+            .args(extra)
+            .stderr(Stdio::null()),
+    );
+    (Proc(child), addr)
 }
 
 /// The playlist at `path` once it lists `n` segments.

@@ -2,7 +2,6 @@
 //! finish the recording (readable by ffprobe, every frame decodable, no temporary left); the
 //! recording then serves as `--source rec.mp4`.
 
-use std::io::{BufRead, BufReader};
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -14,26 +13,13 @@ fn serve(args: &[&str]) -> (Child, String) {
 
 /// [`serve`], its log to `log`.
 fn serve_logging(args: &[&str], log: Stdio) -> (Child, String) {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_fringecast"))
-        .arg("serve")
-        .args(["--listen", "127.0.0.1:0"])
-        .args(args)
-        .stdout(Stdio::piped())
-        .stderr(log)
-        .spawn()
-        .unwrap();
-    let mut out = BufReader::new(child.stdout.take().unwrap());
-    let mut line = String::new();
-    out.read_line(&mut line).unwrap();
-    // keep draining, so that the pipe never closes under the server
-    std::thread::spawn(move || std::io::copy(&mut out, &mut std::io::sink()));
-    let addr = line
-        .split("http://")
-        .nth(1)
-        .and_then(|r| r.split('/').next())
-        .unwrap_or_else(|| panic!("no address in {line:?}"))
-        .to_string();
-    (child, addr)
+    fringecast_testkit::serve::spawn(
+        Command::new(env!("CARGO_BIN_EXE_fringecast"))
+            .arg("serve")
+            .args(["--listen", "127.0.0.1:0"])
+            .args(args)
+            .stderr(log),
+    )
 }
 
 fn signal(child: &Child, sig: &str) {
