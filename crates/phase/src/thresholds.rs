@@ -41,16 +41,17 @@ impl Thresholds {
     /// of 8, 10, 12, 13, 14 and 15 DN at which every virtual-rig accuracy test stays inside
     /// its bound (gross errors > 1 mm below 10⁻⁴: the bust reaches 3.8·10⁻⁴ at 8 DN,
     /// 1.07·10⁻⁴ at 12 DN and 6.2·10⁻⁵ at 13 DN, from dark pixels whose own phase noise
-    /// `σ_φ = √(2/3) σ / I''` passes 1 mm at a grazing angle), and it keeps most of what 8 DN
-    /// added on the real capture kamino410-object1 (52.1 % of the image decoded against
-    /// 49.1 % at 15 DN and 55.0 % at 8 DN; fewer pixels than either off the capture's own
-    /// decode). Noise alone — a three-step amplitude of `0.82 σ · Rayleigh`, above 13 DN with
-    /// probability `exp(−127/σ²)` per group — is not admitted at any plausible σ; the
-    /// modulation limit (0.15) still removes ambient-lit pixels. A noise-relative limit
-    /// (`k · σ̂`, σ̂ from the pixels that carry no fringe) was measured and not adopted: on the
-    /// real capture those pixels are clipped black (σ̂ = 0). Figures: BENCHMARKS.md,
-    /// "Sensing defaults"; the measurements are the ignored `amplitude_limit_sweep` tests of
-    /// `crates/geometry/tests/accuracy.rs` and `crates/io/tests/real_decode.rs`.
+    /// `σ_φ = √(2/3) σ / I''` passes 1 mm at a grazing angle), and it keeps about half of what
+    /// 8 DN added on the real capture kamino410-object1 (52.1 % of the image decoded against
+    /// 49.1 % at 15 DN and 55.0 % at 8 DN) with the fewest jump pixels (0.197 %) of any limit
+    /// from 8 to 15 DN. Noise alone — a three-step amplitude of `0.82 σ · Rayleigh`, above
+    /// 13 DN with probability `exp(−127/σ²)` per group (8·10⁻⁷ at σ = 3 DN) — is not
+    /// admitted; the modulation limit (0.15) still removes ambient-lit pixels. A
+    /// noise-relative limit (`k · σ̂`, σ̂ from the pixels that carry no fringe) was measured
+    /// and not adopted: on the real capture those pixels are clipped black (σ̂ = 0).
+    /// Figures: BENCHMARKS.md, "Sensing defaults"; the measurements are the ignored sweep
+    /// tests `amplitude_limit_sweep` (`crates/geometry/tests/accuracy.rs`) and
+    /// `kamino410_amplitude_limit_sweep` (`crates/io/tests/real_decode.rs`).
     pub const SENSING: Self = Self {
         min_amplitude: 13.0,
         min_modulation: 0.15,
