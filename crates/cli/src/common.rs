@@ -446,6 +446,9 @@ pub fn encoder_config_for(base: &EncoderConfig, spec: Option<&VideoSpec>) -> Enc
         if let Some(k) = s.fine_factor {
             c.fine_factor = k;
         }
+        if let Some(p) = s.pixel {
+            c.sample_bits = p.sample_bits();
+        }
     }
     c
 }

@@ -30,6 +30,20 @@ pub const EDGE_GUARD: f32 = 0.0112;
 /// `1e-4` rad).
 pub const QUANTISATION_BOUND: f64 = 0.005_577_5;
 
+/// [`QUANTISATION_BOUND`] for 10-bit sin/cos samples (`sample_bits` 10):
+/// `asin((√½ + e) / (511.5 − √½ − e))` with `e = 511.5·√2·4·10⁻⁷` DN, four times tighter.
+pub const QUANTISATION_BOUND_10: f64 = 0.001_385_0;
+
+/// The quantisation bound of `bits`-bit samples ([`QUANTISATION_BOUND`] or
+/// [`QUANTISATION_BOUND_10`]).
+pub fn quantisation_bound(bits: u8) -> f64 {
+    if bits > 8 {
+        QUANTISATION_BOUND_10
+    } else {
+        QUANTISATION_BOUND
+    }
+}
+
 /// What the encoder needs besides the calibration.
 #[derive(Clone, Debug, PartialEq)]
 pub struct EncoderConfig {
@@ -54,6 +68,9 @@ pub struct EncoderConfig {
     /// Write pixels outside (or within [`EDGE_GUARD`] of the edges of) the decodable range as
     /// invalid rather than as a phase that would decode to a wrong fringe order (default true).
     pub drop_out_of_range: bool,
+    /// Bits per sample of the encoded image: 8 (default) or 10 (grey layouts; see
+    /// [`CodecParams::sample_bits`]).
+    pub sample_bits: u8,
 }
 
 impl EncoderConfig {
@@ -73,6 +90,7 @@ impl EncoderConfig {
             fine_factor: DEFAULT_FINE_FACTOR,
             jump_fix: true,
             drop_out_of_range: true,
+            sample_bits: 8,
         }
     }
 }
@@ -158,6 +176,7 @@ impl Encoder {
             texture: cfg.texture,
             fine_factor: cfg.fine_factor,
             jump_fix: cfg.jump_fix,
+            sample_bits: cfg.sample_bits,
             calibration: calibration_fingerprint(calib),
         };
         params.validate()?;
@@ -194,7 +213,12 @@ impl Encoder {
         let n = g.width * g.height;
         check_len("phase map length", n, phase.len())?;
         texture.check(n)?;
-        out.reshape(g.image_width, g.image_height, g.channels);
+        out.reshape_bits(
+            g.image_width,
+            g.image_height,
+            g.channels,
+            self.params.sample_bits,
+        );
         let k = EncodeKernel {
             geometry: g,
             inv_scale: (1.0 / self.params.scale) as f32,
@@ -206,7 +230,11 @@ impl Encoder {
             texture_mode: self.params.texture,
             fine_factor: self.params.fine_factor as f32,
         };
-        Ok(encode_image(&k, phase, texture, &mut out.data))
+        Ok(if self.params.sample_bits > 8 {
+            encode_image(&k, phase, texture, &mut out.data16)
+        } else {
+            encode_image(&k, phase, texture, &mut out.data)
+        })
     }
 
     /// Encode a reconstructed frame (its phase and RGB texture).
@@ -307,8 +335,27 @@ impl Decoder {
 
     fn check_image(&self, img: &EncodedImage) -> Result<(), CodecError> {
         let g = &self.geometry;
+        let bits = self.params.sample_bits;
+        if img.bit_depth != bits {
+            return Err(CodecError::Mismatch {
+                what: "encoded image bit depth",
+                expected: format!("{bits}-bit samples (the frame header's sample_bits)"),
+                actual: format!("{}-bit samples", img.bit_depth),
+            });
+        }
+        if bits > 8 {
+            let max = (1u32 << bits) - 1;
+            if let Some(v) = img.data16.iter().find(|&&v| v as u32 > max) {
+                return Err(CodecError::Mismatch {
+                    what: "encoded image sample",
+                    expected: format!("0 to {max} ({bits}-bit samples)"),
+                    actual: v.to_string(),
+                });
+            }
+        }
         if (img.width, img.height, img.channels) != (g.image_width, g.image_height, g.channels)
-            || img.data.len() != g.image_bytes()
+            || img.samples() != g.image_bytes()
+            || (bits > 8 && !img.data.is_empty())
         {
             return Err(CodecError::Mismatch {
                 what: "encoded image",
@@ -326,7 +373,7 @@ impl Decoder {
                     img.width,
                     img.height,
                     img.channels,
-                    img.data.len()
+                    img.samples()
                 ),
             });
         }
@@ -350,13 +397,23 @@ impl Decoder {
             direction: self.direction,
             min_radius_sq: r * r,
         };
-        let valid = decode_image(
-            &k,
-            &img.data,
-            &mut self.encoded,
-            &mut self.fine,
-            &mut self.texture,
-        );
+        let valid = if img.bit_depth > 8 {
+            decode_image(
+                &k,
+                &img.data16,
+                &mut self.encoded,
+                &mut self.fine,
+                &mut self.texture,
+            )
+        } else {
+            decode_image(
+                &k,
+                &img.data,
+                &mut self.encoded,
+                &mut self.fine,
+                &mut self.texture,
+            )
+        };
         // The jump fix works on the coarse encoded phase (whole 2π steps of Φ/s); `phase` holds
         // the fixed coarse phase until `combine` turns it into Φ in place.
         let jump_fixed = if self.params.jump_fix {

@@ -112,8 +112,29 @@ pub fn sniff(bytes: &[u8]) -> Option<&'static str> {
     }
 }
 
+/// PNG and JPEG frames hold 8-bit samples only: 10-bit ones (`sample_bits` 10) travel in
+/// 10-bit video.
+fn check_eight_bits(header: &FrameHeader) -> Result<(), CodecError> {
+    if header.params.sample_bits != 8 {
+        return Err(CodecError::Mismatch {
+            what: "sample bits of a PNG/JPEG frame",
+            expected: "8 (10-bit samples travel in 10-bit video: pix=gray10s or yuv420p10s)".into(),
+            actual: header.params.sample_bits.to_string(),
+        });
+    }
+    Ok(())
+}
+
 fn check_image(header: &FrameHeader, img: &EncodedImage) -> Result<(), CodecError> {
     header.params.validate()?;
+    check_eight_bits(header)?;
+    if img.bit_depth != 8 {
+        return Err(CodecError::Mismatch {
+            what: "bit depth of the image to store",
+            expected: "8-bit samples (PNG/JPEG frames)".into(),
+            actual: format!("{}-bit samples", img.bit_depth),
+        });
+    }
     let g = header
         .params
         .layout
@@ -285,13 +306,15 @@ pub fn read_into(
     limits: &Limits,
     img: &mut EncodedImage,
 ) -> Result<FrameHeader, CodecError> {
-    match sniff(bytes) {
+    let header = match sniff(bytes) {
         Some("png") => read_png_into(bytes, limits, img),
         Some(_) => read_jpeg_into(bytes, limits, img),
         None => Err(CodecError::UnknownContainer {
             head: bytes.iter().take(8).copied().collect(),
         }),
-    }
+    }?;
+    check_eight_bits(&header)?;
+    Ok(header)
 }
 
 fn check_pixels(w: u64, h: u64, limits: &Limits) -> Result<(), CodecError> {

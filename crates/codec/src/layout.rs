@@ -275,24 +275,146 @@ impl LayoutGeometry {
     }
 }
 
-/// An 8-bit image buffer: `channels` interleaved samples per pixel, rows tightly packed.
-#[derive(Clone, Debug, Default, PartialEq, Eq)]
+/// An image buffer: `channels` interleaved samples per pixel, rows tightly packed. 8-bit
+/// images (`bit_depth` 8, every layout) keep their samples in `data`; deeper ones (`bit_depth`
+/// 10, grey layouts with [`CodecParams::sample_bits`](crate::CodecParams) 10) in `data16`
+/// (values `0 ..= 2^bit_depth − 1`), `data` then empty.
+#[derive(Clone, Debug, PartialEq, Eq)]
 pub struct EncodedImage {
     pub width: usize,
     pub height: usize,
     /// 1 (grey) or 3 (RGB).
     pub channels: usize,
     pub data: Vec<u8>,
+    /// Bits per sample: 8 (samples in `data`) or 10 (samples in `data16`).
+    pub bit_depth: u8,
+    /// The samples of a deeper-than-8-bit image (empty for 8-bit ones).
+    pub data16: Vec<u16>,
+}
+
+impl Default for EncodedImage {
+    fn default() -> Self {
+        Self {
+            width: 0,
+            height: 0,
+            channels: 0,
+            data: Vec::new(),
+            bit_depth: 8,
+            data16: Vec::new(),
+        }
+    }
 }
 
 impl EncodedImage {
-    /// Resize (reusing the allocation) to hold a `width × height × channels` image.
+    /// Resize (reusing the allocation) to hold an 8-bit `width × height × channels` image.
     pub fn reshape(&mut self, width: usize, height: usize, channels: usize) {
         self.width = width;
         self.height = height;
         self.channels = channels;
+        self.bit_depth = 8;
+        self.data16.clear();
         self.data.resize(width * height * channels, 0);
     }
+
+    /// Resize (reusing the allocation) to hold a `bits`-bit `width × height × channels` image
+    /// (`bits` 8 is [`reshape`](Self::reshape)).
+    pub fn reshape_bits(&mut self, width: usize, height: usize, channels: usize, bits: u8) {
+        if bits <= 8 {
+            return self.reshape(width, height, channels);
+        }
+        self.width = width;
+        self.height = height;
+        self.channels = channels;
+        self.bit_depth = bits;
+        self.data.clear();
+        self.data16.resize(width * height * channels, 0);
+    }
+
+    /// The number of samples the image holds (in `data` or `data16`).
+    pub fn samples(&self) -> usize {
+        if self.bit_depth > 8 {
+            self.data16.len()
+        } else {
+            self.data.len()
+        }
+    }
+}
+
+/// A sample type of the kernels: `u8` (8-bit samples) or `u16` (10-bit samples, `0 ..= 1023`).
+/// The 10-bit forms of the quantities are the 8-bit ones times [`SCALE`](Self::SCALE) = 4:
+/// sin/cos `round(511.5 + 511.5·v)`, texture and constants `4·v`, the centre 511.5.
+pub trait Sample: Copy + Default + PartialEq + Send + Sync + 'static {
+    /// Bits per sample.
+    const BITS: u8;
+    /// The centre of the sin/cos circle, `(2^BITS − 1)/2`.
+    const CENTRE: f32;
+    /// `2^(BITS − 8)`: one 8-bit DN in sample units.
+    const SCALE: f32;
+    /// `round(CENTRE + CENTRE·v)`, clamped (NaN gives 0).
+    fn quantise(v: f32) -> Self;
+    /// [`quantise`](Self::quantise) by the vectorising 2²³ trick (ties to even).
+    fn quantise_fast(v: f32) -> Self;
+    /// An 8-bit value (texture, sentinel, constant) in this depth: `v·SCALE`.
+    fn from_u8(v: u8) -> Self;
+    fn to_u32(self) -> u32;
+}
+
+impl Sample for u8 {
+    const BITS: u8 = 8;
+    const CENTRE: f32 = 127.5;
+    const SCALE: f32 = 1.0;
+    #[inline(always)]
+    fn quantise(v: f32) -> Self {
+        quantise(v)
+    }
+    #[inline(always)]
+    fn quantise_fast(v: f32) -> Self {
+        quantise_fast(v)
+    }
+    #[inline(always)]
+    fn from_u8(v: u8) -> Self {
+        v
+    }
+    #[inline(always)]
+    fn to_u32(self) -> u32 {
+        self as u32
+    }
+}
+
+impl Sample for u16 {
+    const BITS: u8 = 10;
+    const CENTRE: f32 = 511.5;
+    const SCALE: f32 = 4.0;
+    #[inline(always)]
+    fn quantise(v: f32) -> Self {
+        quantise10(v)
+    }
+    #[inline(always)]
+    fn quantise_fast(v: f32) -> Self {
+        quantise10_fast(v)
+    }
+    #[inline(always)]
+    fn from_u8(v: u8) -> Self {
+        4 * v as u16
+    }
+    #[inline(always)]
+    fn to_u32(self) -> u32 {
+        self as u32
+    }
+}
+
+/// Quantise `sin` or `cos` to 10 bits: `round(511.5 + 511.5·v)`.
+#[inline(always)]
+pub fn quantise10(v: f32) -> u16 {
+    (511.5 + 511.5 * v).round().clamp(0.0, 1023.0) as u16
+}
+
+/// [`quantise10`] in the vectorising form of [`quantise_fast`] (ties to even, NaN gives 0).
+#[inline(always)]
+#[allow(clippy::manual_clamp)] // clamp keeps NaN; max/min turns it into 0, as documented
+pub fn quantise10_fast(v: f32) -> u16 {
+    let x = (511.5 + 511.5 * v).max(0.0).min(1023.0);
+    (x + 8_388_608.0).to_bits() as u16
 }
 
 /// The texture given to the encoder.
@@ -406,18 +528,19 @@ impl std::ops::Add for EncodeStats {
 
 /// Scalar oracle: encode camera rows `y0 .. y0 + out.len()/row_bytes` into `out` (those rows of
 /// the encoded image). `phase` and `texture` cover the whole camera image.
-pub fn encode_rows(
+pub fn encode_rows<S: Sample>(
     k: &EncodeKernel<'_>,
     phase: &[f32],
     texture: Texture<'_>,
     y0: usize,
-    out: &mut [u8],
+    out: &mut [S],
 ) -> EncodeStats {
     let g = k.geometry;
     let w = g.width;
     let rows = out.len() / g.row_bytes();
     let sign = k.sign();
     let hi = TWO_PI - k.guard;
+    let sentinel = S::from_u8(k.sentinel);
     let mut st = EncodeStats::default();
     for r in 0..rows {
         let y = y0 + r;
@@ -436,28 +559,28 @@ pub fn encode_rows(
                     let (sn, cs) = t.sin_cos();
                     if let Some((fs, fc)) = g.fine {
                         let (sn, cs) = (t * k.fine_factor).sin_cos();
-                        out[fs.at(x, r)] = quantise(sn);
-                        out[fc.at(x, r)] = quantise(cs);
+                        out[fs.at(x, r)] = S::quantise(sn);
+                        out[fc.at(x, r)] = S::quantise(cs);
                     }
-                    (quantise(sn), quantise(cs))
+                    (S::quantise(sn), S::quantise(cs))
                 } else {
-                    (k.sentinel, k.sentinel)
+                    (sentinel, sentinel)
                 }
             } else {
-                (k.sentinel, k.sentinel)
+                (sentinel, sentinel)
             };
             out[g.sin.at(x, r)] = s;
             out[g.cos.at(x, r)] = c;
-            if let (Some((fs, fc)), true) = (g.fine, s == k.sentinel && c == k.sentinel) {
-                out[fs.at(x, r)] = k.sentinel;
-                out[fc.at(x, r)] = k.sentinel;
+            if let (Some((fs, fc)), true) = (g.fine, s == sentinel && c == sentinel) {
+                out[fs.at(x, r)] = sentinel;
+                out[fc.at(x, r)] = sentinel;
             }
-            let tv = texture.value(k.texture_mode, i, x, y);
+            let tv = S::from_u8(texture.value(k.texture_mode, i, x, y));
             for v in &g.texture {
                 out[v.at(x, r)] = tv;
             }
             for (v, c) in &g.constant {
-                out[v.at(x, r)] = *c;
+                out[v.at(x, r)] = S::from_u8(*c);
             }
         }
         repeat_padding(g, r, out);
@@ -467,7 +590,7 @@ pub fn encode_rows(
 
 /// Padding columns (`width .. tile_width`) of encoded row `r` repeat the last column of their
 /// tile.
-fn repeat_padding(g: &LayoutGeometry, r: usize, out: &mut [u8]) {
+fn repeat_padding<S: Sample>(g: &LayoutGeometry, r: usize, out: &mut [S]) {
     let w = g.width;
     let fine = g.fine.map(|(a, b)| [a, b]);
     for x in w..g.tile_width {
@@ -530,12 +653,12 @@ impl EncodeIsa {
 /// boundaries, see the module docs): per chunk of a row, the phase → sin/cos → 8-bit math in
 /// branch-free loops over stack buffers (compiled for AVX-512 or AVX2 + FMA when the CPU has
 /// them), then the layout's stores.
-pub fn encode_rows_fast(
+pub fn encode_rows_fast<S: Sample>(
     k: &EncodeKernel<'_>,
     phase: &[f32],
     texture: Texture<'_>,
     y0: usize,
-    out: &mut [u8],
+    out: &mut [S],
 ) -> EncodeStats {
     // (`best` is always supported)
     encode_rows_isa(EncodeIsa::best(), k, phase, texture, y0, out).unwrap_or_default()
@@ -543,13 +666,13 @@ pub fn encode_rows_fast(
 
 /// [`encode_rows_fast`] compiled for `isa`; `None` when this CPU cannot run it (the tests
 /// compare every supported form with the oracle).
-pub fn encode_rows_isa(
+pub fn encode_rows_isa<S: Sample>(
     isa: EncodeIsa,
     k: &EncodeKernel<'_>,
     phase: &[f32],
     texture: Texture<'_>,
     y0: usize,
-    out: &mut [u8],
+    out: &mut [S],
 ) -> Option<EncodeStats> {
     if !isa.supported() {
         return None;
@@ -577,12 +700,12 @@ pub fn encode_rows_isa(
 #[cfg(target_arch = "x86_64")]
 #[allow(unsafe_code)]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn encode_rows_avx2(
+unsafe fn encode_rows_avx2<S: Sample>(
     k: &EncodeKernel<'_>,
     phase: &[f32],
     texture: Texture<'_>,
     y0: usize,
-    out: &mut [u8],
+    out: &mut [S],
 ) -> EncodeStats {
     encode_rows_portable(k, phase, texture, y0, out)
 }
@@ -591,36 +714,38 @@ unsafe fn encode_rows_avx2(
 #[cfg(target_arch = "x86_64")]
 #[allow(unsafe_code)]
 #[target_feature(enable = "avx512f,avx512bw,avx2,fma")]
-unsafe fn encode_rows_avx512(
+unsafe fn encode_rows_avx512<S: Sample>(
     k: &EncodeKernel<'_>,
     phase: &[f32],
     texture: Texture<'_>,
     y0: usize,
-    out: &mut [u8],
+    out: &mut [S],
 ) -> EncodeStats {
     encode_rows_portable(k, phase, texture, y0, out)
 }
 
 #[inline(always)]
-fn encode_rows_portable(
+fn encode_rows_portable<S: Sample>(
     k: &EncodeKernel<'_>,
     phase: &[f32],
     texture: Texture<'_>,
     y0: usize,
-    out: &mut [u8],
+    out: &mut [S],
 ) -> EncodeStats {
     let g = k.geometry;
     let w = g.width;
     let rows = out.len() / g.row_bytes();
     let sign = k.sign();
     let hi = TWO_PI - k.guard;
+    let sentinel = S::from_u8(k.sentinel);
     let mut st = EncodeStats::default();
-    let (mut qs, mut qc, mut qfs, mut qfc, mut tv) = (
+    let (mut qs, mut qc, mut qfs, mut qfc, mut tv8, mut tv) = (
+        [S::default(); CHUNK],
+        [S::default(); CHUNK],
+        [S::default(); CHUNK],
+        [S::default(); CHUNK],
         [0u8; CHUNK],
-        [0u8; CHUNK],
-        [0u8; CHUNK],
-        [0u8; CHUNK],
-        [0u8; CHUNK],
+        [S::default(); CHUNK],
     );
     for r in 0..rows {
         let y = y0 + r;
@@ -640,52 +765,55 @@ fn encode_rows_portable(
                 oor += (finite && !inside) as u32;
                 valid += keep as u32;
                 let (sn, cs) = sin_cos_fast(t);
-                qs[j] = if keep { quantise_fast(sn) } else { k.sentinel };
-                qc[j] = if keep { quantise_fast(cs) } else { k.sentinel };
+                qs[j] = if keep { S::quantise_fast(sn) } else { sentinel };
+                qc[j] = if keep { S::quantise_fast(cs) } else { sentinel };
             }
             st.valid += valid as usize;
             st.out_of_range += oor as usize;
             if g.fine.is_some() {
                 for j in 0..n {
                     let (sn, cs) = sin_cos_fast(ph[j] * k.inv_scale * k.fine_factor);
-                    let invalid = qs[j] == k.sentinel && qc[j] == k.sentinel;
+                    let invalid = qs[j] == sentinel && qc[j] == sentinel;
                     qfs[j] = if invalid {
-                        k.sentinel
+                        sentinel
                     } else {
-                        quantise_fast(sn)
+                        S::quantise_fast(sn)
                     };
                     qfc[j] = if invalid {
-                        k.sentinel
+                        sentinel
                     } else {
-                        quantise_fast(cs)
+                        S::quantise_fast(cs)
                     };
                 }
             }
             // the texture: one match per chunk, plain loops inside
             match (texture, k.texture_mode) {
-                (Texture::Plane(t), _) => tv[..n].copy_from_slice(&t[i0..i0 + n]),
+                (Texture::Plane(t), _) => tv8[..n].copy_from_slice(&t[i0..i0 + n]),
                 (Texture::Rgb(t), TextureMode::Grey) => {
                     let rgb = &t[3 * i0..3 * (i0 + n)];
-                    for (v, p) in tv[..n].iter_mut().zip(rgb.chunks_exact(3)) {
+                    for (v, p) in tv8[..n].iter_mut().zip(rgb.chunks_exact(3)) {
                         let (r, g, b) = (p[0] as u32, p[1] as u32, p[2] as u32);
                         *v = ((77 * r + 150 * g + 29 * b + 128) >> 8) as u8;
                     }
                 }
                 (Texture::PlaneF32(t), _) => {
                     #[allow(clippy::manual_clamp)] // NaN → 0: clamp would keep NaN
-                    for (v, &f) in tv[..n].iter_mut().zip(&t[i0..i0 + n]) {
+                    for (v, &f) in tv8[..n].iter_mut().zip(&t[i0..i0 + n]) {
                         // (the 2²³ rounding of `quantise_fast`; NaN → 0 as the cast does)
                         *v = (f.max(0.0).min(255.0) + 8_388_608.0).to_bits() as u8;
                     }
                 }
                 _ => {
-                    for (j, v) in tv[..n].iter_mut().enumerate() {
+                    for (j, v) in tv8[..n].iter_mut().enumerate() {
                         *v = texture.value(k.texture_mode, i0 + j, x0 + j, y);
                     }
                 }
             }
+            for (d, &v) in tv[..n].iter_mut().zip(&tv8[..n]) {
+                *d = S::from_u8(v);
+            }
             // the layout's stores: tiles are contiguous runs, interleaved views strided loops
-            let mut put = |v: &View, src: &[u8]| {
+            let mut put = |v: &View, src: &[S]| {
                 let start = r * v.row + v.offset + x0 * v.step;
                 if v.step == 1 {
                     out[start..start + n].copy_from_slice(&src[..n]);
@@ -706,8 +834,9 @@ fn encode_rows_portable(
             }
             for (v, c) in &g.constant {
                 let start = r * v.row + v.offset + x0 * v.step;
+                let c = S::from_u8(*c);
                 for d in out[start..].iter_mut().step_by(v.step).take(n) {
-                    *d = *c;
+                    *d = c;
                 }
             }
         }
@@ -718,11 +847,11 @@ fn encode_rows_portable(
 
 /// [`encode_rows_fast`] over the whole image in parallel row strips. `out` must hold
 /// [`LayoutGeometry::image_bytes`].
-pub fn encode_image(
+pub fn encode_image<S: Sample>(
     k: &EncodeKernel<'_>,
     phase: &[f32],
     texture: Texture<'_>,
-    out: &mut [u8],
+    out: &mut [S],
 ) -> EncodeStats {
     let rb = k.geometry.row_bytes();
     out.par_chunks_mut(rb * STRIP_ROWS)
@@ -737,7 +866,8 @@ pub struct DecodeKernel<'a> {
     pub geometry: &'a LayoutGeometry,
     pub reference: &'a [f32],
     pub direction: Direction,
-    /// Squared minimum sin/cos radius (DN²).
+    /// Squared minimum sin/cos radius (8-bit DN²; the kernels scale it by
+    /// [`Sample::SCALE`]² for deeper samples).
     pub min_radius_sq: f32,
 }
 
@@ -745,9 +875,9 @@ pub struct DecodeKernel<'a> {
 /// encoded image) into the encoded-phase units `Φ̃ = Φ/s` (NaN where invalid), the wrapped
 /// fine phase `k·Φ/s` (layouts with a fine pair; NaN otherwise) and the texture sample (DN).
 /// Returns the number of valid pixels.
-pub fn decode_rows(
+pub fn decode_rows<S: Sample>(
     k: &DecodeKernel<'_>,
-    image: &[u8],
+    image: &[S],
     y0: usize,
     phase: &mut [f32],
     fine: &mut [f32],
@@ -758,21 +888,22 @@ pub fn decode_rows(
     let rows = phase.len() / w;
     let base = y0 * g.row_bytes();
     let img = &image[base..];
-    let inv_tex = 1.0 / g.texture.len() as f32;
+    let inv_tex = 1.0 / (g.texture.len() as f32 * S::SCALE);
+    let min_radius_sq = k.min_radius_sq * (S::SCALE * S::SCALE);
     let mut valid = 0;
     for r in 0..rows {
         let y = y0 + r;
         for x in 0..w {
             let i = y * w + x;
-            let a = img[g.sin.at(x, r)] as f32 - 127.5;
-            let b = img[g.cos.at(x, r)] as f32 - 127.5;
+            let a = img[g.sin.at(x, r)].to_u32() as f32 - S::CENTRE;
+            let b = img[g.cos.at(x, r)].to_u32() as f32 - S::CENTRE;
             let o = r * w + x;
-            let mut ok = a * a + b * b >= k.min_radius_sq;
+            let mut ok = a * a + b * b >= min_radius_sq;
             fine[o] = f32::NAN;
             if let Some((fs, fc)) = g.fine {
-                let fa = img[fs.at(x, r)] as f32 - 127.5;
-                let fb = img[fc.at(x, r)] as f32 - 127.5;
-                ok &= fa * fa + fb * fb >= k.min_radius_sq;
+                let fa = img[fs.at(x, r)].to_u32() as f32 - S::CENTRE;
+                let fb = img[fc.at(x, r)].to_u32() as f32 - S::CENTRE;
+                ok &= fa * fa + fb * fb >= min_radius_sq;
                 if ok {
                     fine[o] = fa.atan2(fb);
                 }
@@ -785,7 +916,7 @@ pub fn decode_rows(
             };
             let mut t = 0u32;
             for v in &g.texture {
-                t += img[v.at(x, r)] as u32;
+                t += img[v.at(x, r)].to_u32();
             }
             texture[o] = t as f32 * inv_tex;
         }
@@ -794,9 +925,9 @@ pub fn decode_rows(
 }
 
 /// [`decode_rows`] over the whole image in parallel row strips.
-pub fn decode_image(
+pub fn decode_image<S: Sample>(
     k: &DecodeKernel<'_>,
-    image: &[u8],
+    image: &[S],
     phase: &mut [f32],
     fine: &mut [f32],
     texture: &mut [f32],

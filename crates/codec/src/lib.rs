@@ -135,10 +135,13 @@ pub mod metrics;
 pub mod obj;
 pub mod params;
 
-pub use codec::{DecodeStats, Decoder, Encoder, EncoderConfig, EDGE_GUARD, QUANTISATION_BOUND};
+pub use codec::{
+    quantisation_bound, DecodeStats, Decoder, Encoder, EncoderConfig, EDGE_GUARD,
+    QUANTISATION_BOUND, QUANTISATION_BOUND_10,
+};
 pub use container::{read, read_into, write, ChromaSubsampling, Container, PngCompression};
 pub use error::CodecError;
-pub use layout::{EncodeStats, EncodedImage, FrameLayout, LayoutGeometry, Texture};
+pub use layout::{EncodeStats, EncodedImage, FrameLayout, LayoutGeometry, Sample, Texture};
 pub use metrics::{compare, compare_with, CompareOptions, ErrorStats, FrameEval, RateStats};
 pub use obj::{mtl_bytes, obj_bytes, texture_png, ObjCounts};
 pub use params::{

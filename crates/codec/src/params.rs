@@ -22,6 +22,14 @@ fn default_fine_factor() -> f64 {
     DEFAULT_FINE_FACTOR
 }
 
+fn default_sample_bits() -> u8 {
+    8
+}
+
+fn is_eight(b: &u8) -> bool {
+    *b == 8
+}
+
 /// Default validity threshold on the sin/cos radius (DN): half the 127.5 DN amplitude.
 pub const DEFAULT_VALID_RADIUS: f64 = 63.75;
 /// The value written into both the sin and the cos sample of an invalid pixel.
@@ -97,6 +105,11 @@ pub struct CodecParams {
     pub fine_factor: f64,
     /// Whether the decoder applies the 3×3 median fringe-order fix to the decoded phase.
     pub jump_fix: bool,
+    /// Bits per sample of the encoded image: 8 (every layout; absent from the JSON) or 10
+    /// (grey layouts only: sin/cos `round(511.5 + 511.5·v)`, texture `4·t`, for 10-bit video
+    /// that carries the samples as they are).
+    #[serde(default = "default_sample_bits", skip_serializing_if = "is_eight")]
+    pub sample_bits: u8,
     /// [`calibration_fingerprint`] of the calibration used to encode.
     pub calibration: String,
 }
@@ -181,6 +194,15 @@ impl CodecParams {
             self.fine_factor.is_finite() && (1.0..=64.0).contains(&self.fine_factor),
             "1 ≤ k ≤ 64",
         )?;
+        if self.sample_bits != 8
+            && !(self.sample_bits == 10 && self.layout.geometry(16, 16).channels == 1)
+        {
+            return Err(CodecError::Mismatch {
+                what: "sample_bits",
+                expected: "8, or 10 with a grey layout (luma_tiles, luma_tiles_dual)".into(),
+                actual: format!("{} with layout {}", self.sample_bits, self.layout.name()),
+            });
+        }
         p(
             "z_min (mm)",
             self.z_min,

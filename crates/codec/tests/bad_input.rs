@@ -276,6 +276,7 @@ fn mismatched_calibrations_are_refused() {
         height: 48,
         channels: 1,
         data: vec![0; 64 * 48],
+        ..EncodedImage::default()
     };
     assert!(dec.decode(&grey, &mut out).is_err());
 }

@@ -4,7 +4,7 @@ use ffmpeg_next::codec::{self, threading};
 use ffmpeg_next::util::frame;
 use ffmpeg_next::{Dictionary, Packet};
 
-use super::planes::read_frame;
+use super::planes::{read_frame, read_samples10};
 use super::{ff, init, Codec};
 use crate::error::VideoError;
 use fringecast_codec::layout::{EncodedImage, LayoutGeometry};
@@ -26,6 +26,7 @@ pub struct VideoDecoder {
     width: usize,
     height: usize,
     channels: usize,
+    sample_bits: u8,
 }
 
 impl std::fmt::Debug for VideoDecoder {
@@ -123,7 +124,23 @@ impl VideoDecoder {
             width,
             height,
             channels,
+            sample_bits: 8,
         })
+    }
+
+    /// Bits of the encoded image's samples the stream carries (the frame header's
+    /// `sample_bits`): 8 (default; 10-bit pictures of `yuv420p10`/`gray10` are divided by 4) or
+    /// 10 (`yuv420p10s`/`gray10s`: the 10-bit luma as it is, grey layouts only).
+    pub fn set_sample_bits(&mut self, bits: u8) -> Result<(), VideoError> {
+        if bits != 8 && !(bits == 10 && self.channels == 1) {
+            return Err(VideoError::Mismatch {
+                what: "sample bits of the decoded images",
+                expected: "8, or 10 for a grey layout".into(),
+                actual: format!("{bits} with {} channels", self.channels),
+            });
+        }
+        self.sample_bits = bits;
+        Ok(())
     }
 
     /// Give the decoder one access unit (or MP4 sample) with its presentation time.
@@ -187,7 +204,11 @@ impl VideoDecoder {
                 actual: format!("{w}×{h}"),
             });
         }
-        read_frame(&self.frame, self.channels, out)?;
+        if self.sample_bits > 8 {
+            read_samples10(&self.frame, out)?;
+        } else {
+            read_frame(&self.frame, self.channels, out)?;
+        }
         Ok(Some(
             self.frame.timestamp().or(self.frame.pts()).unwrap_or(0),
         ))

@@ -265,8 +265,19 @@ impl VideoEncoder {
             return Err(VideoError::Video("encode after flush".into()));
         }
         let c = &self.cfg;
+        if image.bit_depth != c.pixel.sample_bits() {
+            return Err(VideoError::Mismatch {
+                what: "bit depth of the image to encode",
+                expected: format!(
+                    "{}-bit samples (pixel mode {}; 10-bit samples take yuv420p10s or gray10s)",
+                    c.pixel.sample_bits(),
+                    c.pixel.name()
+                ),
+                actual: format!("{}-bit samples", image.bit_depth),
+            });
+        }
         if (image.width, image.height, image.channels) != (c.width, c.height, c.channels)
-            || image.data.len() != c.width * c.height * c.channels
+            || image.samples() != c.width * c.height * c.channels
         {
             return Err(VideoError::Mismatch {
                 what: "image to encode",
@@ -276,7 +287,7 @@ impl VideoEncoder {
                     image.width,
                     image.height,
                     image.channels,
-                    image.data.len()
+                    image.samples()
                 ),
             });
         }

@@ -96,9 +96,12 @@ impl VideoCodec for H264Codec {
             self.bytes_by_pts.insert(au.pts, au.data.len());
         }
         let src = VecSource(std::mem::take(&mut self.aus).into());
-        self.reader = Some(
-            VideoReader::with_codec(src, &self.geometry, self.venc.config().codec).map_err(cv)?,
-        );
+        let mut reader =
+            VideoReader::with_codec(src, &self.geometry, self.venc.config().codec).map_err(cv)?;
+        reader
+            .set_sample_bits(self.venc.config().pixel.sample_bits())
+            .map_err(cv)?;
+        self.reader = Some(reader);
         Ok(())
     }
 

@@ -20,10 +20,15 @@
 //! | `yuv420p` | grey layouts (`luma_tiles`, `luma_tiles_dual`) | Y = the samples, U = V = 128 | BT.601, full range |
 //! | `gray` | grey layouts | 4:0:0, Y = the samples | full range |
 //! | `yuv420p10`, `gray10` | as their 8-bit forms | 10-bit: every 8-bit sample `v` becomes `4v` (matrix outputs are rounded in 10 bits); decoded as `⌊(y + 2)/4⌋` | as their 8-bit forms |
+//! | `yuv420p10s`, `gray10s` | grey layouts with 10-bit samples (frame header `sample_bits` 10) | 10-bit: Y = the 10-bit samples as they are (sin/cos `round(511.5 + 511.5·v)`, so the phase has 10-bit precision), U = V = 512 for `yuv420p10s`; decoded as they are | as `yuv420p10` / `gray10` |
 //!
 //! The decoder does not need the pixel mode: it follows from the decoded picture's format
 //! (4:4:4 with matrix 0 → GBR; 4:2:0 → BT.601 for RGB layouts, luma for grey ones; 4:0:0 →
-//! luma; 10-bit by the format) and the layout's channel count.
+//! luma; 10-bit by the format) and the layout's channel count — except that a stream of 10-bit
+//! samples (`*10s`) is told to the decoder by the frame header's `sample_bits`
+//! ([`VideoDecoder::set_sample_bits`], [`VideoReader::set_sample_bits`]); the `*10s` modes are
+//! told apart from `*10` in the bitstream by nothing, so a 10-bit-sample stream read as a ×4
+//! one gives 8-bit images, which the frame decoder refuses (its header says 10 bits).
 //!
 //! [`VideoMode::Lossless`] is x264 at QP 0 (transform bypass, High 4:4:4 Predictive): with `gbr`
 //! for RGB layouts and any luma mode for grey layouts it returns exactly the encoded images
@@ -182,16 +187,22 @@ pub enum PixelMode {
     Gray,
     /// 4:0:0 at 10 bits per sample.
     Gray10,
+    /// 4:2:0 at 10 bits, the 10-bit samples of a `sample_bits` 10 grey layout as they are.
+    Yuv420p10s,
+    /// 4:0:0 at 10 bits, the 10-bit samples as they are.
+    Gray10s,
 }
 
 impl PixelMode {
     /// Every pixel mode.
-    pub const ALL: [PixelMode; 5] = [
+    pub const ALL: [PixelMode; 7] = [
         PixelMode::Gbr,
         PixelMode::Yuv420p,
         PixelMode::Yuv420p10,
         PixelMode::Gray,
         PixelMode::Gray10,
+        PixelMode::Yuv420p10s,
+        PixelMode::Gray10s,
     ];
 
     /// The name used in JSON and on command lines.
@@ -202,6 +213,8 @@ impl PixelMode {
             PixelMode::Yuv420p10 => "yuv420p10",
             PixelMode::Gray => "gray",
             PixelMode::Gray10 => "gray10",
+            PixelMode::Yuv420p10s => "yuv420p10s",
+            PixelMode::Gray10s => "gray10s",
         }
     }
 
@@ -212,7 +225,7 @@ impl PixelMode {
             .find(|p| p.name() == s)
             .ok_or_else(|| VideoError::Mismatch {
                 what: "pixel mode",
-                expected: "gbr, yuv420p, yuv420p10, gray or gray10".into(),
+                expected: "gbr, yuv420p, yuv420p10, gray, gray10, yuv420p10s or gray10s".into(),
                 actual: format!("{s:?}"),
             })
     }
@@ -220,7 +233,19 @@ impl PixelMode {
     /// Bits per sample in the H.264 stream.
     pub fn bit_depth(self) -> u32 {
         match self {
-            PixelMode::Yuv420p10 | PixelMode::Gray10 => 10,
+            PixelMode::Yuv420p10
+            | PixelMode::Gray10
+            | PixelMode::Yuv420p10s
+            | PixelMode::Gray10s => 10,
+            _ => 8,
+        }
+    }
+
+    /// Bits of the encoded image's samples this mode carries: 10 for `yuv420p10s` and
+    /// `gray10s` (the frame codec's `sample_bits` must match), 8 otherwise.
+    pub fn sample_bits(self) -> u8 {
+        match self {
+            PixelMode::Yuv420p10s | PixelMode::Gray10s => 10,
             _ => 8,
         }
     }
@@ -335,7 +360,17 @@ impl VideoConfig {
                 actual: format!("{}×{}", self.width, self.height),
             });
         }
-        let subsampled = matches!(self.pixel, PixelMode::Yuv420p | PixelMode::Yuv420p10);
+        let subsampled = matches!(
+            self.pixel,
+            PixelMode::Yuv420p | PixelMode::Yuv420p10 | PixelMode::Yuv420p10s
+        );
+        if self.pixel.sample_bits() > 8 && self.channels != 1 {
+            return Err(VideoError::Mismatch {
+                what: "pixel mode for an RGB layout",
+                expected: "gbr, yuv420p or yuv420p10 (10-bit samples are for grey layouts)".into(),
+                actual: self.pixel.name().into(),
+            });
+        }
         if subsampled && (!self.width.is_multiple_of(2) || !self.height.is_multiple_of(2)) {
             return Err(VideoError::Mismatch {
                 what: "4:2:0 image size",
@@ -347,8 +382,8 @@ impl VideoConfig {
             if !subsampled {
                 return Err(VideoError::Mismatch {
                     what: "pixel mode for HEVC/AV1",
-                    expected: "yuv420p or yuv420p10 (Main / Main 10, what phones and browsers \
-                               decode)"
+                    expected: "yuv420p, yuv420p10 or yuv420p10s (Main / Main 10, what phones \
+                               and browsers decode)"
                         .into(),
                     actual: self.pixel.name().into(),
                 });
@@ -415,7 +450,8 @@ pub struct AccessUnit {
 ///
 /// Grammar: a codec prefix, `h264:`, `hevc:` (Main), `hevc10:` (Main 10), `av1:` (8-bit) or
 /// `av110:` (10-bit), then `lossless` or `crf=N`, then optional `:key=value` options —
-/// `pix=gbr|yuv420p|yuv420p10|gray|gray10`, `preset=P`, `tune=T`, `keyint=K`, `zerolatency`,
+/// `pix=gbr|yuv420p|yuv420p10|gray|gray10|yuv420p10s|gray10s` (the `…10s` modes carry 10-bit
+/// samples, see [`PixelMode`]), `preset=P`, `tune=T`, `keyint=K`, `zerolatency`,
 /// `layout=L` (overrides the command's `--layout`), `fine=K` (fine factor of
 /// `luma_tiles_dual`), and last the encoder's own options (the rest of the string, `k=v:k=v`):
 /// `x264=…`, `x265=…` or `svtav1=…`. `hevc10` and `av110` default to `pix=yuv420p10`, `hevc`

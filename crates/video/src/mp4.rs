@@ -466,6 +466,11 @@ impl<S: AccessUnitSource> VideoReader<S> {
         })
     }
 
+    /// Bits of the encoded image's samples (see [`H264Decoder::set_sample_bits`]).
+    pub fn set_sample_bits(&mut self, bits: u8) -> Result<(), VideoError> {
+        self.decoder.set_sample_bits(bits)
+    }
+
     /// The source.
     pub fn source(&self) -> &S {
         &self.source

@@ -13,9 +13,9 @@ pub(crate) fn pixel_format(p: PixelMode) -> Pixel {
     match p {
         PixelMode::Gbr => Pixel::YUV444P,
         PixelMode::Yuv420p => Pixel::YUV420P,
-        PixelMode::Yuv420p10 => Pixel::YUV420P10LE,
+        PixelMode::Yuv420p10 | PixelMode::Yuv420p10s => Pixel::YUV420P10LE,
         PixelMode::Gray => Pixel::GRAY8,
-        PixelMode::Gray10 => Pixel::GRAY10LE,
+        PixelMode::Gray10 | PixelMode::Gray10s => Pixel::GRAY10LE,
     }
 }
 
@@ -50,9 +50,15 @@ fn q(v: f32, hi: bool) -> u16 {
 }
 
 /// Write `img` into `frame` (allocated with [`pixel_format`]`(pixel)` and the image size).
+/// With a `…10s` mode `img` holds 10-bit grey samples (checked by the caller), written as they
+/// are.
 pub(crate) fn fill_frame(img: &EncodedImage, pixel: PixelMode, frame: &mut frame::Video) {
     let (w, h) = (img.width, img.height);
     let hi = pixel.bit_depth() == 10;
+    if pixel.sample_bits() > 8 {
+        fill_samples10(img, pixel, frame);
+        return;
+    }
     let d = &img.data;
     let c = img.channels;
     match (c, pixel) {
@@ -149,6 +155,66 @@ pub(crate) fn fill_frame(img: &EncodedImage, pixel: PixelMode, frame: &mut frame
             }
         }
     }
+}
+
+/// The `…10s` modes: Y = the 10-bit samples (clamped to 1023), U = V = 512 for 4:2:0.
+fn fill_samples10(img: &EncodedImage, pixel: PixelMode, frame: &mut frame::Video) {
+    let (w, h) = (img.width, img.height);
+    {
+        let stride = frame.stride(0);
+        let plane = frame.data_mut(0);
+        for y in 0..h {
+            let row = &img.data16[y * w..(y + 1) * w];
+            for (x, &v) in row.iter().enumerate() {
+                put(plane, stride, x, y, v.min(1023), true);
+            }
+        }
+    }
+    if pixel == PixelMode::Yuv420p10s {
+        for p in 1..3 {
+            let stride = frame.stride(p);
+            let plane = frame.data_mut(p);
+            for y in 0..h / 2 {
+                for x in 0..w / 2 {
+                    put(plane, stride, x, y, 512, true);
+                }
+            }
+        }
+    }
+}
+
+/// Read a decoded 10-bit grey picture's luma into `out` as 10-bit samples, as they are.
+pub(crate) fn read_samples10(
+    frame: &frame::Video,
+    out: &mut EncodedImage,
+) -> Result<(), VideoError> {
+    let (w, h) = (frame.width() as usize, frame.height() as usize);
+    match structure(frame.format()) {
+        Some((Structure::S420 | Structure::Gray, true)) => {}
+        _ => {
+            return Err(VideoError::Mismatch {
+                what: "decoded picture of 10-bit samples",
+                expected: "a 10-bit 4:2:0 or 4:0:0 picture (pix=yuv420p10s or gray10s)".into(),
+                actual: format!("{:?}", frame.format()),
+            })
+        }
+    }
+    if frame.color_range() == color::Range::MPEG {
+        return Err(VideoError::Mismatch {
+            what: "range of a picture of 10-bit samples",
+            expected: "full range".into(),
+            actual: "limited (MPEG) range".into(),
+        });
+    }
+    out.reshape_bits(w, h, 1, 10);
+    let (s0, p0) = (frame.stride(0), frame.data(0));
+    for y in 0..h {
+        for x in 0..w {
+            // (FFmpeg's 10-bit formats hold 0 ..= 1023; mask stray high bits all the same)
+            out.data16[y * w + x] = get(p0, s0, x, y, true) & 0x3ff;
+        }
+    }
+    Ok(())
 }
 
 /// Plane structure of a decoded picture.

@@ -213,6 +213,7 @@ fn decode_frames<S: AccessUnitSource>(
     let mut dec = Decoder::new(c, p)?;
     let g = p.layout.geometry(p.width, p.height);
     let mut reader = VideoReader::new(source, &g)?;
+    reader.set_sample_bits(p.sample_bits)?;
     let mut img = EncodedImage::default();
     let mut frame = Frame3d::new(p.width, p.height);
     let mut i = 0;
