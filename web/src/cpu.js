@@ -17,12 +17,15 @@ function coarse(ctx, data, x, y) {
   const { g, maps, enc } = ctx;
   const rb = rowBytes(g);
   const at = (view) => data[view.offset + y * rb + x * view.step];
-  const a = at(g.sin) - 127.5, b = at(g.cos) - 127.5;
-  const r2 = f32(enc.sentinel.min_radius) ** 2;
+  // 10-bit samples (`sample_bits` 10): centre 511.5, radius ×4 (crates/codec `decode_rows`)
+  const ten = enc.sample_bits === 10;
+  const C = ten ? 511.5 : 127.5;
+  const a = at(g.sin) - C, b = at(g.cos) - C;
+  const r2 = f32(f32(enc.sentinel.min_radius) ** 2 * (ten ? 16 : 1));
   let ok = a * a + b * b >= r2;
   let fine = NaN;
   if (g.fine) {
-    const fa = at(g.fine[0]) - 127.5, fb = at(g.fine[1]) - 127.5;
+    const fa = at(g.fine[0]) - C, fb = at(g.fine[1]) - C;
     ok = ok && fa * fa + fb * fb >= r2;
     if (ok) fine = f32(Math.atan2(fa, fb));
   }

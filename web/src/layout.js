@@ -44,10 +44,15 @@ export function rowBytes(g) {
   return g.imageWidth * g.channels;
 }
 
-/** Count the pixels whose sin/cos radius (and fine radius) passes the validity test. */
-export function countValid(g, data, minRadius) {
+/**
+ * Count the pixels whose sin/cos radius (and fine radius) passes the validity test. `bits`: the
+ * samples' depth (10: centre 511.5, the radius (8-bit DN) ×4, as crates/codec `decode_rows`).
+ */
+export function countValid(g, data, minRadius, bits = 8) {
   const rb = rowBytes(g);
-  const r2 = minRadius * minRadius;
+  const scale = bits > 8 ? 4 : 1;
+  const r2 = minRadius * minRadius * scale * scale;
+  const C = bits > 8 ? 511.5 : 127.5;
   let n = 0;
   for (let y = 0; y < g.height; y++) {
     const base = y * rb;
@@ -58,13 +63,13 @@ export function countValid(g, data, minRadius) {
       let fs = base + g.fine[0].offset;
       let fc = base + g.fine[1].offset;
       for (let x = 0; x < g.width; x++, s += st, c += st, fs += st, fc += st) {
-        const a = data[s] - 127.5, b = data[c] - 127.5;
-        const fa = data[fs] - 127.5, fb = data[fc] - 127.5;
+        const a = data[s] - C, b = data[c] - C;
+        const fa = data[fs] - C, fb = data[fc] - C;
         if (a * a + b * b >= r2 && fa * fa + fb * fb >= r2) n++;
       }
     } else {
       for (let x = 0; x < g.width; x++, s += st, c += st) {
-        const a = data[s] - 127.5, b = data[c] - 127.5;
+        const a = data[s] - C, b = data[c] - C;
         if (a * a + b * b >= r2) n++;
       }
     }

@@ -461,7 +461,7 @@ class App {
         this.current = { meta, image };
         this.stats.frameIndex = meta.index;
         this.stats.pixelFormat = meta.format || 'png';
-        this.stats.vertices = countValid(this.rec.geometry, image.data, this.init.encoding.sentinel.min_radius);
+        this.stats.vertices = countValid(this.rec.geometry, image.data, this.init.encoding.sentinel.min_radius, image.bits || 8);
         this.view.dirty = true;
         fresh = meta;
       } catch (e) {
@@ -563,7 +563,7 @@ class App {
       b = performance.now(); t.surface += b - a; a = b;
       this.view.render(); sync(null);
       b = performance.now(); t.draw += b - a; a = b;
-      countValid(rec.geometry, img.data, this.init.encoding.sentinel.min_radius);
+      countValid(rec.geometry, img.data, this.init.encoding.sentinel.min_radius, img.bits || 8);
       b = performance.now(); t.countValid += b - a;
     }
     for (const k in t) t[k] = round1(t[k] / n);

@@ -4,6 +4,9 @@
 // (bit-exact in Chromium), never from a canvas draw (which applies its own colour conversion).
 //
 // * grey layouts: the Y plane is the image (10-bit: ⌊(y + 2)/4⌋; limited range expanded);
+// * grey layouts with 10-bit samples (frame header `sample_bits` 10, pix=gray10s/yuv420p10s):
+//   the 10-bit Y plane as it is (a Uint16Array, `bits` 10; crates/video planes.rs
+//   `read_samples10`);
 // * RGB layouts, 4:4:4: Y = G, U = B, V = R (fringecast writes 4:4:4 only as GBR, matrix 0);
 // * RGB layouts, 4:2:0: BT.601 Y′CbCr → RGB, chroma bilinearly upsampled (centre-sited).
 
@@ -24,10 +27,13 @@ export function planeStructure(format) {
  * per pixel. Returns {width, height, channels, data, format}. `scratch` keeps buffers between
  * calls; `limited`: the stream is limited range (16–235).
  */
-export async function frameToImage(frame, channels, scratch = {}, limited = false) {
+export async function frameToImage(frame, channels, scratch = {}, limited = false, sampleBits = 8) {
   const fmt = frame.format;
   const st = planeStructure(fmt);
   if (!st) throw new Error(`decoded pixel format ${fmt} is not one fringecast writes (8/10-bit 4:2:0 or 4:4:4)`);
+  if (sampleBits > 8 && !(st.hi && !st.nv12 && channels === 1 && !limited)) {
+    throw new Error(`a stream of ${sampleBits}-bit samples needs full-range 10-bit 4:2:0 or 4:0:0 pictures of a grey layout, got ${fmt}${limited ? ' (limited range)' : ''} with ${channels} channels`);
+  }
   const rect = frame.visibleRect;
   const w = rect.width, h = rect.height;
   const bps = st.hi ? 2 : 1;
@@ -69,8 +75,18 @@ export async function frameToImage(frame, channels, scratch = {}, limited = fals
     U = buf.subarray(layout[1].offset, layout[1].offset + cw * ch);
     V = buf.subarray(layout[2].offset, layout[2].offset + cw * ch);
   }
+  if (sampleBits > 8) {
+    return { width: w, height: h, channels, data: samples10(Y), format: fmt, bits: 10 };
+  }
   const data = planesToImage({ structure: st.s, hi: st.hi, width: w, height: h, Y, U, V, limited }, channels);
-  return { width: w, height: h, channels, data, format: fmt };
+  return { width: w, height: h, channels, data, format: fmt, bits: 8 };
+}
+
+/** The 10-bit samples of a 10-bit luma plane as they are (a copy, masked to 10 bits). */
+export function samples10(Y) {
+  const out = new Uint16Array(Y.length);
+  for (let i = 0; i < Y.length; i++) out[i] = Y[i] & 0x3ff;
+  return out;
 }
 
 /**

@@ -36,26 +36,38 @@ uniform vec2 uSin, uCos, uFineS, uFineC; // (offset, step) in bytes of each view
 uniform vec2 uTex0, uTex1, uTex2;
 uniform float uMinR2;
 uniform float uDir;
+// SAMPLE10: 10-bit samples (frame header sample_bits 10) in an R32F texture of their values;
+// centre 511.5, uMinR2 already ×16, texture ÷4 back to 8-bit DN (crates/codec decode_rows).
+#ifdef SAMPLE10
+const float CENTRE = 511.5;
+const float TEX_SCALE = 0.25;
+float samp(vec2 v, ivec2 p) {
+  return floor(texelFetch(uImg, ivec2(int(v.x) + p.x * int(v.y), p.y), 0).r + 0.5);
+}
+#else
+const float CENTRE = 127.5;
+const float TEX_SCALE = 1.0;
 float samp(vec2 v, ivec2 p) {
   return floor(texelFetch(uImg, ivec2(int(v.x) + p.x * int(v.y), p.y), 0).r * 255.0 + 0.5);
 }
+#endif
 void main() {
   ivec2 p = ivec2(gl_FragCoord.xy);
   vec4 r = texelFetch(uRays, p, 0);
-  float a = samp(uSin, p) - 127.5;
-  float b = samp(uCos, p) - 127.5;
+  float a = samp(uSin, p) - CENTRE;
+  float b = samp(uCos, p) - CENTRE;
   bool ok = a * a + b * b >= uMinR2 && r.w > 0.5;
   float fine = 0.0;
 #ifdef HAS_FINE
-  float fa = samp(uFineS, p) - 127.5;
-  float fb = samp(uFineC, p) - 127.5;
+  float fa = samp(uFineS, p) - CENTRE;
+  float fb = samp(uFineC, p) - CENTRE;
   ok = ok && fa * fa + fb * fb >= uMinR2;
   fine = atan(fa, fb);
 #endif
 #if TEX_N == 3
-  float t = (samp(uTex0, p) + samp(uTex1, p) + samp(uTex2, p)) / 3.0;
+  float t = (samp(uTex0, p) + samp(uTex1, p) + samp(uTex2, p)) / 3.0 * TEX_SCALE;
 #else
-  float t = samp(uTex0, p);
+  float t = samp(uTex0, p) * TEX_SCALE;
 #endif
   float phi = atan(a, b);
   float k = (r.z - phi) * INV_TWO_PI;
@@ -292,6 +304,11 @@ export class Reconstructor {
     this.bayer = !!cfa;
     this.rtColour = this.bayer ? target(W, H, THREE.UnsignedByteType) : null;
     this.imgTex = null;
+    // 10-bit samples (grey layouts, pix=gray10s / yuv420p10s): uploaded as R32F values
+    this.sampleBits = enc.sample_bits || 8;
+    if (this.sampleBits !== 8 && !(this.sampleBits === 10 && g.channels === 1)) {
+      throw new Error(`sample_bits ${this.sampleBits} with the ${g.layout} layout (this viewer knows 8, and 10 for grey layouts)`);
+    }
     const view = (v) => new THREE.Vector2(v.offset, v.step);
     const tex = g.texture;
     const pass = (fragmentShader, uniforms, defines = {}) => new THREE.RawShaderMaterial({
@@ -303,9 +320,9 @@ export class Reconstructor {
       uSin: { value: view(g.sin) }, uCos: { value: view(g.cos) },
       uFineS: { value: view(g.fine ? g.fine[0] : g.sin) }, uFineC: { value: view(g.fine ? g.fine[1] : g.cos) },
       uTex0: { value: view(tex[0]) }, uTex1: { value: view(tex[1] || tex[0]) }, uTex2: { value: view(tex[2] || tex[0]) },
-      uMinR2: { value: Math.fround(enc.sentinel.min_radius) ** 2 },
+      uMinR2: { value: Math.fround(Math.fround(enc.sentinel.min_radius) ** 2 * (this.sampleBits > 8 ? 16 : 1)) },
       uDir: { value: this.maps.direction },
-    }, g.fine ? { HAS_FINE: 1, TEX_N: tex.length } : { TEX_N: tex.length });
+    }, { ...(g.fine ? { HAS_FINE: 1 } : {}), ...(this.sampleBits > 8 ? { SAMPLE10: 1 } : {}), TEX_N: tex.length });
     if (tex.length !== 1 && tex.length !== 3) throw new Error(`a layout with ${tex.length} texture copies`);
     const R = calib.extrinsics.rotation;
     const pd = { k1: 0, k2: 0, p1: 0, p2: 0, k3: 0, ...(calib.projector.distortion || {}) };
@@ -402,14 +419,26 @@ export class Reconstructor {
       throw new Error(`decoded image is ${image.width}×${image.height}×${image.channels}, the ${g.layout} layout needs ${g.imageWidth}×${g.imageHeight}×${g.channels}`);
     }
     const rb = rowBytes(g);
+    const ten = this.sampleBits > 8;
+    if ((image.bits || 8) !== this.sampleBits) {
+      throw new Error(`decoded image has ${image.bits || 8}-bit samples, the stream's header says ${this.sampleBits}`);
+    }
+    let data = image.data;
+    if (ten) {
+      if (!this.f32 || this.f32.length !== data.length) this.f32 = new Float32Array(data.length);
+      this.f32.set(data);
+      data = this.f32;
+    }
     if (!this.imgTex) {
-      this.imgTex = new THREE.DataTexture(image.data, rb, g.height, THREE.RedFormat, THREE.UnsignedByteType);
+      this.imgTex = ten
+        ? new THREE.DataTexture(data, rb, g.height, THREE.RedFormat, THREE.FloatType)
+        : new THREE.DataTexture(data, rb, g.height, THREE.RedFormat, THREE.UnsignedByteType);
       this.imgTex.minFilter = this.imgTex.magFilter = THREE.NearestFilter;
       this.imgTex.generateMipmaps = false;
       this.imgTex.unpackAlignment = 1;
       this.decodeMat.uniforms.uImg.value = this.imgTex;
     } else {
-      this.imgTex.image.data = image.data;
+      this.imgTex.image.data = data;
     }
     this.imgTex.needsUpdate = true;
     const prev = this.renderer.getRenderTarget();

@@ -194,7 +194,8 @@ export class HlsSource {
       frame = new VideoFrame(v);
       const cap = this._captureUs(mediaTime);
       const t0 = performance.timeOrigin + performance.now();
-      const image = await frameToImage(frame, this.channels, this.scratch, this.init.codec.range === 'limited');
+      const image = await frameToImage(frame, this.channels, this.scratch, this.init.codec.range === 'limited',
+        (this.init.encoding && this.init.encoding.sample_bits) || 8);
       this.lastGrab = { mediaTime, currentTime: v.currentTime, frameTime: frame.timestamp / 1e6, cap, buffered: v.buffered.length ? [v.buffered.start(0), v.buffered.end(v.buffered.length - 1)] : null };
       const meta = {
         index: cap.index !== undefined ? cap.index : Math.round(mediaTime * (this.init.fps || 30)),

@@ -71,7 +71,8 @@ function makeDecoder() {
       const meta = metaByTs.get(frame.timestamp) || { index: -1, captureUs: 0 };
       metaByTs.delete(frame.timestamp);
       try {
-        const image = await frameToImage(frame, channels, scratch, init.codec.range === 'limited');
+        const image = await frameToImage(frame, channels, scratch, init.codec.range === 'limited',
+          (init.encoding && init.encoding.sample_bits) || 8);
         meta.format = image.format;
         meta.decodedAt = performance.timeOrigin + performance.now();
         if (subscribed) deliver(image, meta);

@@ -61,6 +61,17 @@
 //! trip has none. For `luma_tiles_dual` the fine pair divides both by `k`: `(s/k)·5.577·10⁻³`
 //! = 0.0163 rad (0.093 px) worst case for `k = 4`.
 //!
+//! # 10-bit samples (`sample_bits` 10)
+//!
+//! With [`CodecParams::sample_bits`] 10 (grey layouts only: `luma_tiles`, `luma_tiles_dual`)
+//! every sample is 10-bit, in [`EncodedImage::data16`]: sin/cos `round(511.5 + 511.5·v)`
+//! ([`layout::quantise10`]), texture, sentinel and constants the 8-bit value ×4, the decoder's
+//! centre 511.5 and radius threshold `4·min_radius`. The bound becomes
+//! `asin((√½ + e)/(511.5 − √½ − e))` = 1.385·10⁻³ rad ([`QUANTISATION_BOUND_10`]), four times
+//! tighter. The layouts' geometry (views, tiles) is unchanged; an absent `sample_bits` means 8, so
+//! 8-bit headers and files are what they were. 10-bit samples travel in 10-bit video
+//! (`fringecast-video`'s `pix=gray10s` / `yuv420p10s`); PNG and JPEG frames refuse them.
+//!
 //! # Layouts (wire formats)
 //!
 //! Camera image `W × H`; `W' = ⌈W/16⌉·16` (tiles of multi-tile layouts start on 16-column
@@ -101,7 +112,7 @@
 //! Every frame carries a [`FrameHeader`] as compact JSON: [`CodecParams`] (`format`
 //! `"fringecast-frame"`, `version` 1, `layout`, camera `width`/`height`, `axis`, `t1`, `t2`,
 //! `scale`, `margin_periods`, `z_min`, `sentinel {value, min_radius}`, `texture`,
-//! `fine_factor`, `jump_fix`,
+//! `fine_factor`, `jump_fix`, `sample_bits` (only when 10),
 //! and the `calibration` fingerprint) and, optionally, the whole
 //! [`Calibration`] (`calibration`, about 0.6 KB) so the frame
 //! decodes stand-alone. The decoder needs from the calibration: the camera model (rays), the

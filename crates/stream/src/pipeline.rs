@@ -94,7 +94,7 @@ pub const DEFAULT_VIDEO: &str = "h264:crf=12:pix=yuv420p:preset=ultrafast:zerola
 /// low latency (no B-frames, no look-ahead), 1 s GOPs, 4:2:0 that browsers and phones decode;
 /// the HEVC/AV1 rows use the dual-pair layout at the settings BENCHMARKS.md measured
 /// ("Codecs").
-pub const CODEC_PRESETS: [(&str, &str); 5] = [
+pub const CODEC_PRESETS: [(&str, &str); 7] = [
     ("h264", DEFAULT_VIDEO),
     (
         "hevc",
@@ -111,6 +111,15 @@ pub const CODEC_PRESETS: [(&str, &str); 5] = [
     (
         "av110",
         "av110:crf=34:preset=10:zerolatency:layout=luma_tiles_dual:fine=16",
+    ),
+    // 10 bits of phase: the 10-bit video carries 10-bit samples as they are
+    (
+        "hevc10s",
+        "hevc10:crf=24:preset=ultrafast:zerolatency:layout=luma_tiles_dual:fine=16:pix=yuv420p10s",
+    ),
+    (
+        "av110s",
+        "av110:crf=34:preset=10:zerolatency:layout=luma_tiles_dual:fine=16:pix=yuv420p10s",
     ),
 ];
 
@@ -283,6 +292,10 @@ impl Stream {
         let mut ecfg = EncoderConfig::new(layout, axis, t1, t2);
         if let Some(k) = spec.as_ref().and_then(|s| s.fine_factor) {
             ecfg.fine_factor = k;
+        }
+        // (pix=gray10s / yuv420p10s: the frame codec writes 10-bit samples)
+        if let Some(p) = spec.as_ref().and_then(|s| s.pixel) {
+            ecfg.sample_bits = p.sample_bits();
         }
         if let Some(cfa) = info.bayer {
             ecfg.texture = TextureMode::Bayer { cfa };

@@ -346,6 +346,7 @@ pub fn describe_codec(
         "name": cfg.codec.name(),
         "codec_string": codec_string,
         "bit_depth": cfg.pixel.bit_depth(),
+        "sample_bits": cfg.pixel.sample_bits(),
         "range": "full",
         "video": cfg,
     })

@@ -324,6 +324,7 @@ async fn hevc_and_av1_streams_send_decodable_units_on_the_lowlatency_channel_and
             "hvc1.2.",
         ),
         ("av110:crf=36:zerolatency", "av1", "av01.0."),
+        ("av110:crf=36:zerolatency:pix=yuv420p10s", "av1", "av01.0."),
         (
             "av1:crf=36:zerolatency:layout=luma_tiles_dual",
             "av1",
@@ -348,6 +349,14 @@ async fn hevc_and_av1_streams_send_decodable_units_on_the_lowlatency_channel_and
             "{spec}: {cs}"
         );
         assert_eq!(init.codec["bit_depth"], bits, "{spec}");
+        // 10 bits of phase: the init message and the frame header say so
+        let sample_bits = if spec.contains("pix=yuv420p10s") {
+            10
+        } else {
+            8
+        };
+        assert_eq!(init.codec["sample_bits"], sample_bits, "{spec}");
+        assert_eq!(init.encoding.sample_bits, sample_bits, "{spec}");
         assert_eq!(init.hls, None, "{spec}: MPEG-TS HLS carries H.264 only");
         // a spec's layout= is the stream's
         let layout = if spec.contains("layout=luma_tiles_dual") {
@@ -368,6 +377,7 @@ async fn hevc_and_av1_streams_send_decodable_units_on_the_lowlatency_channel_and
             .geometry(init.encoding.width, init.encoding.height);
         let codec = fringecast_video::VideoSpec::parse(spec).unwrap().codec;
         let mut dec = fringecast_video::VideoDecoder::for_codec(codec, &g).unwrap();
+        dec.set_sample_bits(init.encoding.sample_bits).unwrap();
         let (mut got, mut sent, mut started) = (0, 0, false);
         let mut img = fringecast_codec::EncodedImage::default();
         while sent < 6 {
@@ -387,6 +397,7 @@ async fn hevc_and_av1_streams_send_decodable_units_on_the_lowlatency_channel_and
             while dec.receive(&mut img).unwrap().is_some() {
                 got += 1;
                 assert_eq!((img.width, img.height), (g.image_width, g.image_height));
+                assert_eq!(img.bit_depth, init.encoding.sample_bits, "{spec}");
             }
         }
         dec.send_eof().unwrap();
@@ -405,10 +416,22 @@ fn every_codec_preset_opens_its_encoder() {
     for (name, spec) in CODEC_PRESETS {
         assert_eq!(codec_preset(name).unwrap(), spec);
         let vs = fringecast_video::VideoSpec::parse(spec).unwrap();
-        assert_eq!(vs.codec.name(), name.trim_end_matches("10"), "{spec}");
+        assert_eq!(
+            vs.codec.name(),
+            name.trim_end_matches('s').trim_end_matches("10"),
+            "{spec}"
+        );
+        assert_eq!(
+            vs.pixel.map_or(8, |p| p.sample_bits()),
+            if name.ends_with('s') { 10 } else { 8 },
+            "{spec}"
+        );
         let cfg = vs.config(&g, 30.0);
         fringecast_video::VideoEncoder::new(&cfg).unwrap();
     }
     let e = codec_preset("vp9").unwrap_err().to_string();
-    assert!(e.contains("h264, hevc, hevc10, av1, av110"), "{e}");
+    assert!(
+        e.contains("h264, hevc, hevc10, av1, av110, hevc10s, av110s"),
+        "{e}"
+    );
 }
