@@ -220,7 +220,7 @@ test('codecs', async (t) => {
   // rebuilt geometry matches the server's decode of that image. What it cannot decode must end
   // in the clear "cannot decode" message, naming the codec.
   const configs = [
-    'av1:crf=30:zerolatency', 'av110:crf=30:zerolatency',
+    'av1:crf=30:zerolatency', 'av110:crf=30:zerolatency', 'av110:crf=30:zerolatency:pix=yuv420p10s',
     'hevc:crf=20:preset=ultrafast:zerolatency', 'hevc10:crf=20:preset=ultrafast:zerolatency',
   ];
   const out = {};
@@ -228,15 +228,18 @@ test('codecs', async (t) => {
   const b = await launch();
   t.cleanup(() => b.close());
   for (const video of configs) {
-    const key = video.split(':')[0];
+    // (`…s`: 10-bit samples, 10 bits of phase, pix=yuv420p10s)
+    const tenSamples = video.includes('pix=yuv420p10s');
+    const key = video.split(':')[0] + (tenSamples ? 's' : '');
     const srv = await startServer({ bin: BIN, sources: ['sim:sphere'], loopFrames: 2, extra: ['--layout', 'luma_tiles', '--video', video] });
     try {
       const { page: p } = await openPage(b.ctx, `${srv.url}/?mode=lowlatency`);
       await p.waitForFunction(() => window.fringecast && window.fringecast.initText, null, { timeout: 60000, polling: 250 });
       const it = await p.evaluate(() => window.fringecast.initText);
       const pi = JSON.parse(it);
-      assert(pi.codec.name === key.replace(/10$/, ''), `${key}: init names ${pi.codec.name}`);
-      const bits = /10$/.test(key) ? 10 : 8;
+      assert(pi.codec.name === key.replace(/10s?$/, ''), `${key}: init names ${pi.codec.name}`);
+      const bits = /10s?$/.test(key) ? 10 : 8;
+      assert(pi.codec.sample_bits === (tenSamples ? 10 : 8) && (pi.encoding.sample_bits || 8) === (tenSamples ? 10 : 8), `${key}: init sample bits ${pi.codec.sample_bits} / ${pi.encoding.sample_bits}`);
       assert(pi.codec.bit_depth === bits, `${key}: init bit depth ${pi.codec.bit_depth}`);
       const cs = pi.codec.codec_string;
       assert(key.startsWith('av1') ? new RegExp(`^av01\\.0\\.\\d\\d[MH]\\.${bits === 10 ? '10' : '08'}$`).test(cs) : new RegExp(`^hvc1\\.${bits === 10 ? 2 : 1}\\.`).test(cs), `${key}: codec string ${cs}`);

@@ -234,7 +234,7 @@ export async function checkFrame(bin, page, init, calibText, encodingText, tag) 
       const mine = Buffer.from(await page.evaluate(() => window.fringecast.imageBase64()), 'base64');
       planesExact = ffmpegCompare(units, f, mine, init);
       assert(planesExact.equal, `decoded planes differ from ffmpeg's: ${JSON.stringify(planesExact)}`);
-      pngBytes = writePng(f.width, f.height, f.channels, mine, `{"params":${encodingText}}`);
+      pngBytes = writePng(f.width, f.height, f.channels, mine, `{"params":${encodingText}}`, init.encoding.sample_bits || 8);
     }
     const ref = await serverDecode(bin, pngBytes, calibText, tag);
     const r = await compareGeometry(page, ref, init.width, init.height, 0.05);
@@ -325,7 +325,12 @@ export function ffmpegCompare(units, f, mine, init) {
     const U = structure ? A(w * h * bps, cw * ch) : null;
     const V = structure ? A((w * h + cw * ch) * bps, cw * ch) : null;
     let ref;
-    if (f.channels === 1) {
+    if (f.channels === 1 && (init.encoding.sample_bits || 8) > 8) {
+      // 10-bit samples: the 10-bit luma as it is (little-endian u16 bytes, as the page's)
+      const s = new Uint16Array(w * h);
+      for (let i = 0; i < w * h; i++) s[i] = Y[i] & 0x3ff;
+      ref = new Uint8Array(s.buffer);
+    } else if (f.channels === 1) {
       // Grey layouts: the luma plane is the image (independent of the page's code).
       ref = new Uint8Array(w * h);
       for (let i = 0; i < w * h; i++) ref[i] = hi ? Math.min(255, (Y[i] + 2) >> 2) : Y[i];

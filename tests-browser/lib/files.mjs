@@ -51,13 +51,19 @@ function chunk(type, body) {
 }
 
 /** An 8-bit grey (channels 1) or RGB (3) PNG, with an uncompressed iTXt `fringecast` header. */
-export function writePng(width, height, channels, data, headerJson) {
+export function writePng(width, height, channels, data, headerJson, bits = 8) {
   const ihdr = Buffer.alloc(13);
   ihdr.writeUInt32BE(width, 0);
   ihdr.writeUInt32BE(height, 4);
-  ihdr[8] = 8;
+  // 10-bit samples (`data`: their little-endian u16 bytes) → 16-bit grey, big-endian
+  ihdr[8] = bits > 8 ? 16 : 8;
   ihdr[9] = channels === 1 ? 0 : 2;
-  const stride = width * channels;
+  if (bits > 8) {
+    const be = Buffer.alloc(data.length);
+    for (let i = 0; i + 1 < data.length; i += 2) { be[i] = data[i + 1]; be[i + 1] = data[i]; }
+    data = be;
+  }
+  const stride = width * channels * (bits > 8 ? 2 : 1);
   const raw = Buffer.alloc(height * (stride + 1));
   for (let y = 0; y < height; y++) Buffer.from(data.buffer, data.byteOffset + y * stride, stride).copy(raw, y * (stride + 1) + 1);
   const parts = [Buffer.from([137, 80, 78, 71, 13, 10, 26, 10]), chunk('IHDR', ihdr)];

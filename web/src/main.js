@@ -32,7 +32,9 @@ function wsUrl(path) {
   return u.href;
 }
 
-function b64(bytes) {
+function b64(data) {
+  // (10-bit samples are a Uint16Array: their little-endian bytes)
+  const bytes = data instanceof Uint8Array ? data : new Uint8Array(data.buffer, data.byteOffset, data.byteLength);
   let s = '';
   for (let i = 0; i < bytes.length; i += 0x8000) s += String.fromCharCode.apply(null, bytes.subarray(i, i + 0x8000));
   return btoa(s);

@@ -112,13 +112,15 @@ pub fn sniff(bytes: &[u8]) -> Option<&'static str> {
     }
 }
 
-/// PNG and JPEG frames hold 8-bit samples only: 10-bit ones (`sample_bits` 10) travel in
-/// 10-bit video.
+/// JPEG frames hold 8-bit samples only (10-bit ones, `sample_bits` 10, go in 16-bit grey PNG
+/// or 10-bit video).
 fn check_eight_bits(header: &FrameHeader) -> Result<(), CodecError> {
     if header.params.sample_bits != 8 {
         return Err(CodecError::Mismatch {
-            what: "sample bits of a PNG/JPEG frame",
-            expected: "8 (10-bit samples travel in 10-bit video: pix=gray10s or yuv420p10s)".into(),
+            what: "sample bits of a JPEG frame",
+            expected: "8 (10-bit samples: PNG (16-bit grey) or 10-bit video, pix=gray10s or \
+                       yuv420p10s)"
+                .into(),
             actual: header.params.sample_bits.to_string(),
         });
     }
@@ -127,11 +129,13 @@ fn check_eight_bits(header: &FrameHeader) -> Result<(), CodecError> {
 
 fn check_image(header: &FrameHeader, img: &EncodedImage) -> Result<(), CodecError> {
     header.params.validate()?;
-    check_eight_bits(header)?;
-    if img.bit_depth != 8 {
+    if img.bit_depth != header.params.sample_bits {
         return Err(CodecError::Mismatch {
             what: "bit depth of the image to store",
-            expected: "8-bit samples (PNG/JPEG frames)".into(),
+            expected: format!(
+                "{}-bit samples (the header's sample_bits)",
+                header.params.sample_bits
+            ),
             actual: format!("{}-bit samples", img.bit_depth),
         });
     }
@@ -140,7 +144,7 @@ fn check_image(header: &FrameHeader, img: &EncodedImage) -> Result<(), CodecErro
         .layout
         .geometry(header.params.width, header.params.height);
     if (img.width, img.height, img.channels) != (g.image_width, g.image_height, g.channels)
-        || img.data.len() != g.image_bytes()
+        || img.samples() != g.image_bytes()
     {
         return Err(CodecError::Mismatch {
             what: "image to store",
@@ -175,7 +179,8 @@ pub fn write(
     }
 }
 
-/// Write a frame as PNG (8-bit grey or RGB, adaptive filtering).
+/// Write a frame as PNG (8-bit grey or RGB, adaptive filtering; 16-bit grey, the 10-bit samples'
+/// values, for `sample_bits` 10).
 pub fn write_png(
     header: &FrameHeader,
     img: &EncodedImage,
@@ -191,7 +196,12 @@ pub fn write_png(
         } else {
             png::ColorType::Rgb
         });
-        enc.set_depth(png::BitDepth::Eight);
+        let ten = img.bit_depth > 8;
+        enc.set_depth(if ten {
+            png::BitDepth::Sixteen
+        } else {
+            png::BitDepth::Eight
+        });
         enc.set_compression(match compression {
             PngCompression::Fast => png::Compression::Fast,
             PngCompression::Balanced => png::Compression::Balanced,
@@ -203,8 +213,13 @@ pub fn write_png(
         let mut w = enc
             .write_header()
             .map_err(|e| CodecError::Png(e.to_string()))?;
-        w.write_image_data(&img.data)
-            .map_err(|e| CodecError::Png(e.to_string()))?;
+        if ten {
+            let be: Vec<u8> = img.data16.iter().flat_map(|v| v.to_be_bytes()).collect();
+            w.write_image_data(&be)
+        } else {
+            w.write_image_data(&img.data)
+        }
+        .map_err(|e| CodecError::Png(e.to_string()))?;
         w.finish().map_err(|e| CodecError::Png(e.to_string()))?;
     }
     Ok(out)
@@ -217,6 +232,7 @@ pub fn write_jpeg(
     quality: u8,
     subsampling: ChromaSubsampling,
 ) -> Result<Vec<u8>, CodecError> {
+    check_eight_bits(header)?;
     check_image(header, img)?;
     if !(1..=100).contains(&quality) {
         return Err(CodecError::Parameter {
@@ -306,15 +322,17 @@ pub fn read_into(
     limits: &Limits,
     img: &mut EncodedImage,
 ) -> Result<FrameHeader, CodecError> {
-    let header = match sniff(bytes) {
+    match sniff(bytes) {
         Some("png") => read_png_into(bytes, limits, img),
-        Some(_) => read_jpeg_into(bytes, limits, img),
+        Some(_) => {
+            let header = read_jpeg_into(bytes, limits, img)?;
+            check_eight_bits(&header)?;
+            Ok(header)
+        }
         None => Err(CodecError::UnknownContainer {
             head: bytes.iter().take(8).copied().collect(),
         }),
-    }?;
-    check_eight_bits(&header)?;
-    Ok(header)
+    }
 }
 
 fn check_pixels(w: u64, h: u64, limits: &Limits) -> Result<(), CodecError> {
@@ -390,13 +408,14 @@ pub fn read_png_into(
     let mut reader = dec.read_info().map_err(perr)?;
     let info = reader.info();
     let (w, h) = (info.width as usize, info.height as usize);
-    let channels = match (info.color_type, info.bit_depth) {
-        (png::ColorType::Grayscale, png::BitDepth::Eight) => 1,
-        (png::ColorType::Rgb, png::BitDepth::Eight) => 3,
+    let (channels, sixteen) = match (info.color_type, info.bit_depth) {
+        (png::ColorType::Grayscale, png::BitDepth::Eight) => (1, false),
+        (png::ColorType::Rgb, png::BitDepth::Eight) => (3, false),
+        (png::ColorType::Grayscale, png::BitDepth::Sixteen) => (1, true),
         (c, d) => {
             return Err(CodecError::Mismatch {
                 what: "PNG colour type",
-                expected: "8-bit grey or 8-bit RGB".into(),
+                expected: "8-bit grey, 8-bit RGB or 16-bit grey (10-bit samples)".into(),
                 actual: format!("{c:?} {d:?}"),
             })
         }
@@ -418,15 +437,46 @@ pub fn read_png_into(
     };
     let header = FrameHeader::from_json(text.as_bytes(), limits.max_header_bytes)?;
     check_header_image(&header, w, h, channels)?;
-    img.reshape(w, h, channels);
+    let bits = header.params.sample_bits;
+    if sixteen != (bits > 8) {
+        return Err(CodecError::Mismatch {
+            what: "PNG bit depth",
+            expected: format!(
+                "{} (the header's sample_bits is {bits})",
+                if bits > 8 { "16-bit grey" } else { "8-bit" }
+            ),
+            actual: if sixteen { "16-bit" } else { "8-bit" }.into(),
+        });
+    }
     let need = reader
         .output_buffer_size()
         .ok_or_else(|| CodecError::Png("image too large for this platform".into()))?;
-    if need != img.data.len() {
+    let want = w * h * channels * if sixteen { 2 } else { 1 };
+    if need != want {
         return Err(CodecError::Png(format!(
             "decoder wants {need} bytes for a {w}×{h}×{channels} image"
         )));
     }
+    if sixteen {
+        let mut raw = vec![0u8; need];
+        reader.next_frame(&mut raw).map_err(perr)?;
+        reader.finish().map_err(perr)?;
+        let max = (1u32 << bits) - 1;
+        img.reshape_bits(w, h, channels, bits);
+        for (d, b) in img.data16.iter_mut().zip(raw.chunks_exact(2)) {
+            let v = u16::from_be_bytes([b[0], b[1]]);
+            if v as u32 > max {
+                return Err(CodecError::Mismatch {
+                    what: "PNG sample",
+                    expected: format!("0 to {max} ({bits}-bit samples)"),
+                    actual: v.to_string(),
+                });
+            }
+            *d = v;
+        }
+        return Ok(header);
+    }
+    img.reshape(w, h, channels);
     reader.next_frame(&mut img.data).map_err(perr)?;
     reader.finish().map_err(perr)?;
     Ok(header)

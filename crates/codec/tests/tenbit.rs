@@ -230,21 +230,34 @@ fn mismatched_depths_and_out_of_range_samples_fail_clearly() {
     short.data16.pop();
     assert!(d10.decode(&short, &mut out).is_err());
     d10.decode(&i10, &mut out).unwrap();
-    // PNG/JPEG frames hold 8-bit samples: a 10-bit header or image is refused
+    // PNG holds 10-bit samples as 16-bit grey (exact round trip); JPEG refuses them; depth
+    // mismatches between header and image are errors, and so are samples above 1023
     let h10 = FrameHeader {
         params: e10.params().clone(),
         calibration: None,
     };
-    let e = write(&h10, &i10, Container::parse("png").unwrap())
+    let png = Container::parse("png").unwrap();
+    let bytes = write(&h10, &i10, png).unwrap();
+    let (hb, ib) = read(&bytes, &Limits::default()).unwrap();
+    assert_eq!(hb, h10);
+    assert_eq!(ib, i10);
+    let e = write(&h10, &i10, Container::parse("jpeg:90").unwrap())
         .unwrap_err()
         .to_string();
-    assert!(e.contains("sample bits") || e.contains("bit depth"), "{e}");
+    assert!(e.contains("sample bits") && e.contains("JPEG"), "{e}");
     let h8 = FrameHeader {
         params: e8.params().clone(),
         calibration: None,
     };
-    let e = write(&h8, &i10, Container::parse("png").unwrap())
-        .unwrap_err()
-        .to_string();
+    let e = write(&h8, &i10, png).unwrap_err().to_string();
     assert!(e.contains("bit depth"), "{e}");
+    let e = write(&h10, &i8_, png).unwrap_err().to_string();
+    assert!(e.contains("bit depth"), "{e}");
+    let mut bad = i10.clone();
+    bad.data16[3] = 2000;
+    bad.data16[4] = 65535;
+    // (the writer stores what it is given; the reader refuses it)
+    let badpng = write(&h10, &bad, png).unwrap();
+    let e = read(&badpng, &Limits::default()).unwrap_err().to_string();
+    assert!(e.contains("0 to 1023") && e.contains("2000"), "{e}");
 }
