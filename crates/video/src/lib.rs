@@ -95,8 +95,8 @@ pub const CLOCK_HZ: i64 = 90_000;
 /// | codec | encoder (FFmpeg) | decoder (FFmpeg) | pixel modes | CRF | lossless |
 /// | --- | --- | --- | --- | --- | --- |
 /// | `h264` | `libx264` | `h264` | all | 0–51 | QP 0 |
-/// | `hevc` | `libx265` | `hevc` | `yuv420p` (Main), `yuv420p10` (Main 10) | 0–51 | `lossless=1` |
-/// | `av1` | `libsvtav1` | `libdav1d`, else `av1` | `yuv420p` (Main 8-bit), `yuv420p10` (Main 10-bit) | 0–63 | no |
+/// | `hevc` | `libx265` | `hevc` | `yuv420p` (Main), `yuv420p10`, `yuv420p10s` (Main 10) | 0–51 | `lossless=1` |
+/// | `av1` | `libsvtav1` | `libdav1d`, else `av1` | `yuv420p` (Main 8-bit), `yuv420p10`, `yuv420p10s` (Main 10-bit) | 0–63 | no |
 ///
 /// Encoders and decoders are looked up by name in the linked FFmpeg; one it lacks is an error
 /// that names it.
@@ -382,8 +382,8 @@ impl VideoConfig {
             if !subsampled {
                 return Err(VideoError::Mismatch {
                     what: "pixel mode for HEVC/AV1",
-                    expected: "yuv420p, yuv420p10 or yuv420p10s (Main / Main 10, what phones \
-                               and browsers decode)"
+                    expected: "yuv420p or yuv420p10 (Main / Main 10, what phones and browsers \
+                               decode), or yuv420p10s (10-bit samples)"
                         .into(),
                     actual: self.pixel.name().into(),
                 });
