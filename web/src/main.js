@@ -32,7 +32,9 @@ function wsUrl(path) {
   return u.href;
 }
 
-function b64(bytes) {
+function b64(data) {
+  // (10-bit samples are a Uint16Array: their little-endian bytes)
+  const bytes = data instanceof Uint8Array ? data : new Uint8Array(data.buffer, data.byteOffset, data.byteLength);
   let s = '';
   for (let i = 0; i < bytes.length; i += 0x8000) s += String.fromCharCode.apply(null, bytes.subarray(i, i + 0x8000));
   return btoa(s);
@@ -463,7 +465,7 @@ class App {
         this.current = { meta, image };
         this.stats.frameIndex = meta.index;
         this.stats.pixelFormat = meta.format || 'png';
-        this.stats.vertices = countValid(this.rec.geometry, image.data, this.init.encoding.sentinel.min_radius);
+        this.stats.vertices = countValid(this.rec.geometry, image.data, this.init.encoding.sentinel.min_radius, image.bits || 8);
         this.view.dirty = true;
         fresh = meta;
       } catch (e) {
@@ -565,7 +567,7 @@ class App {
       b = performance.now(); t.surface += b - a; a = b;
       this.view.render(); sync(null);
       b = performance.now(); t.draw += b - a; a = b;
-      countValid(rec.geometry, img.data, this.init.encoding.sentinel.min_radius);
+      countValid(rec.geometry, img.data, this.init.encoding.sentinel.min_radius, img.bits || 8);
       b = performance.now(); t.countValid += b - a;
     }
     for (const k in t) t[k] = round1(t[k] / n);
