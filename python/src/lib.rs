@@ -1728,7 +1728,10 @@ mod video {
                     .params
                     .layout
                     .geometry(header.params.width, header.params.height);
-                let reader = VideoReader::new(r, &g).map_err(video_err)?;
+                let mut reader = VideoReader::new(r, &g).map_err(video_err)?;
+                reader
+                    .set_sample_bits(header.params.sample_bits)
+                    .map_err(video_err)?;
                 (header, frames, Some(fps), Source::Mp4(reader))
             }
             "m3u8" => {
@@ -1760,7 +1763,10 @@ mod video {
                     HlsSource::with_map(&dir, &playlist, &fringecast_video::Fmp4Limits::default())
                         .map_err(|e| Error::Input(format!("{name}: {e}")))?;
                 let codec = src.codec();
-                let reader = VideoReader::with_codec(src, &g, codec).map_err(video_err)?;
+                let mut reader = VideoReader::with_codec(src, &g, codec).map_err(video_err)?;
+                reader
+                    .set_sample_bits(header.params.sample_bits)
+                    .map_err(video_err)?;
                 (header, None, None, Source::Hls(reader))
             }
             _ => {

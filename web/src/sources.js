@@ -160,15 +160,16 @@ export class HlsSource {
         // Stay close to the live edge: fringecast's segments are one GOP (about a second);
         // with Low-Latency HLS (init.ll_hls) hls.js loads the parts and blocks on reloads.
         lowLatencyMode: true,
-        liveSyncDuration: 1.0,
-        liveMaxLatencyDuration: 4.0,
+        // (LL-HLS: hls.js keeps PART-HOLD-BACK, three parts, behind the live edge)
+        ...(this.init.ll_hls ? {} : { liveSyncDuration: 1.0, liveMaxLatencyDuration: 4.0 }),
         maxLiveSyncPlaybackRate: 1.5,
         backBufferLength: 4,
         enableWorker: true,
         xhrSetup: token ? (xhr) => xhr.setRequestHeader('Authorization', `Bearer ${token}`) : undefined,
       });
       this.hls.on(this.Hls.Events.FRAG_LOADED, (_, d) => {
-        const n = d.frag && d.frag.stats ? d.frag.stats.total || d.frag.stats.loaded : 0;
+        const st = d.part ? d.part.stats : d.frag && d.frag.stats; // (a part's own bytes)
+        const n = st ? st.total || st.loaded : 0;
         if (n) this.events.bytes(n);
         // The segment's first PTS, to map media time back to stream PTS (hls.js re-bases the
         // timeline and closes gaps between segments, so one global offset drifts). With parts,
