@@ -618,11 +618,7 @@ fn fmp4_hls_dir_publishes_an_init_segment_and_m4s_segments_that_decode() {
     let published = tmp.path().join("published");
     // LL-HLS on the origin; a directory gets the plain fMP4 playlist (a file server cannot
     // hold blocking reloads)
-    let (_origin, o) = serve(&[
-        "--ll-hls",
-        "--hls-dir",
-        published.to_str().unwrap(),
-    ]);
+    let (_origin, o) = serve(&["--ll-hls", "--hls-dir", published.to_str().unwrap()]);
     let live = playlist(&o, "/hls/sphere/index.m3u8", 2);
     assert!(live.contains("#EXT-X-PART:"), "{live}");
     let dir = published.join("sphere");
@@ -635,7 +631,10 @@ fn fmp4_hls_dir_publishes_an_init_segment_and_m4s_segments_that_decode() {
         std::thread::sleep(Duration::from_millis(200));
     }
     assert!(text.contains("#EXT-X-VERSION:7\n"), "{text}");
-    assert!(!text.contains("#EXT-X-PART") && !text.contains("PRELOAD-HINT"), "{text}");
+    assert!(
+        !text.contains("#EXT-X-PART") && !text.contains("PRELOAD-HINT"),
+        "{text}"
+    );
     let p = fringecast_video::hls::parse_media_playlist(&text, 100).unwrap();
     let map = p.map.clone().expect("EXT-X-MAP");
     assert!(map.starts_with("init_") && map.ends_with(".mp4"), "{map}");
@@ -649,7 +648,10 @@ fn fmp4_hls_dir_publishes_an_init_segment_and_m4s_segments_that_decode() {
         .map(|e| e.uri.clone())
         .chain([map, "init.json".to_string()])
     {
-        assert!(f.ends_with(".m4s") || f.ends_with(".mp4") || f == "init.json", "{f}");
+        assert!(
+            f.ends_with(".m4s") || f.ends_with(".mp4") || f == "init.json",
+            "{f}"
+        );
         std::fs::copy(dir.join(&f), copy.join(&f)).unwrap();
     }
     let out = tmp.path().join("out");
@@ -660,10 +662,114 @@ fn fmp4_hls_dir_publishes_an_init_segment_and_m4s_segments_that_decode() {
         .arg(&out)
         .output()
         .unwrap();
-    assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
     let frames = std::fs::read_dir(&out)
         .unwrap()
-        .filter(|e| e.as_ref().unwrap().file_name().to_string_lossy().ends_with(".ply"))
+        .filter(|e| {
+            e.as_ref()
+                .unwrap()
+                .file_name()
+                .to_string_lossy()
+                .ends_with(".ply")
+        })
         .count();
-    assert!(frames >= 2 * 25, "{frames} frames decoded from {} segments", p.entries.len());
+    assert!(
+        frames >= 2 * 25,
+        "{frames} frames decoded from {} segments",
+        p.entries.len()
+    );
+}
+
+/// The preload hint of an LL-HLS playlist: (segment, part).
+fn hint(text: &str) -> (u64, u32) {
+    text.lines()
+        .find_map(|l| l.strip_prefix("#EXT-X-PRELOAD-HINT:TYPE=PART,URI=\"part_"))
+        .and_then(|r| r.strip_suffix(".m4s\""))
+        .and_then(|r| r.split_once('_'))
+        .map(|(a, b)| (a.parse().unwrap(), b.parse().unwrap()))
+        .unwrap_or_else(|| panic!("no preload hint in\n{text}"))
+}
+
+#[test]
+fn ll_hls_behind_nginx_blocking_reloads_collapse_to_one_origin_request_per_part() {
+    let Some(bin) = nginx() else {
+        eprintln!("SKIPPED: nginx is not installed (scripts/install-deps.sh installs nginx-light)");
+        return;
+    };
+    let tmp = tempfile::tempdir().unwrap();
+    let (_origin, o) = serve(&["--ll-hls"]);
+    let prefix = tmp.path().join("nginx");
+    std::fs::create_dir_all(&prefix).unwrap();
+    let (_nginx, n) = start_nginx(&bin, &prefix, &o, tmp.path());
+    playlist(&n, "/hls/sphere/index.m3u8", 2);
+    let part0 = metric(&o, "fringecast_hls_requests_total", "kind=\"part\"");
+    let pl0 = metric(&o, "fringecast_hls_requests_total", "kind=\"playlist\"");
+    // Clients as hls.js plays LL-HLS: ask for the hinted part with a blocking reload, then
+    // fetch the part, and again; 20 parts each (about 4 s).
+    const CLIENTS: usize = 10;
+    const STEPS: usize = 20;
+    let threads: Vec<_> = (0..CLIENTS)
+        .map(|_| {
+            let n = n.clone();
+            std::thread::spawn(move || {
+                let (_, _, body) = get(&n, "/hls/sphere/index.m3u8");
+                let (mut msn, mut k) = hint(&String::from_utf8(body).unwrap());
+                let mut got = Vec::new();
+                for _ in 0..STEPS {
+                    let (st, h, body) = get(
+                        &n,
+                        &format!("/hls/sphere/index.m3u8?_HLS_msn={msn}&_HLS_part={k}"),
+                    );
+                    assert_eq!(st, 200, "{h}");
+                    let text = String::from_utf8(body).unwrap();
+                    let uri = format!("part_{msn}_{k}.m4s");
+                    assert!(
+                        text.contains(&format!("URI=\"{uri}\"")),
+                        "{uri} not in\n{text}"
+                    );
+                    let (st, h, part) = get(&n, &format!("/hls/sphere/{uri}"));
+                    assert!(st == 200 && !part.is_empty(), "{uri}: {h}");
+                    got.push((msn, k, part.len()));
+                    (msn, k) = hint(&text);
+                }
+                got
+            })
+        })
+        .collect();
+    let results: Vec<_> = threads.into_iter().map(|t| t.join().unwrap()).collect();
+    let parts = metric(&o, "fringecast_hls_requests_total", "kind=\"part\"") - part0;
+    let playlists = metric(&o, "fringecast_hls_requests_total", "kind=\"playlist\"") - pl0;
+    let mut distinct = BTreeMap::new();
+    for r in &results {
+        // in order, none skipped: each step is the part after the one before
+        assert!(
+            r.windows(2).all(|w| (w[1].0, w[1].1) > (w[0].0, w[0].1)),
+            "{r:?}"
+        );
+        for (m, k, len) in r {
+            // every client got the same bytes for the same part
+            assert_eq!(*distinct.entry((*m, *k)).or_insert(*len), *len);
+        }
+    }
+    eprintln!(
+        "{CLIENTS} LL-HLS clients × {STEPS} parts through nginx: the origin saw {parts} part and \
+         {playlists} playlist requests for {} distinct parts",
+        distinct.len()
+    );
+    // one origin request per part (and per blocking playlist URL), however many clients:
+    // the cache lock collapses the simultaneous misses
+    assert!(
+        parts as usize <= distinct.len() + 2,
+        "{parts} for {} parts",
+        distinct.len()
+    );
+    assert!(
+        (playlists as usize) < CLIENTS * STEPS / 3,
+        "{playlists} origin playlist requests for {} client reloads",
+        CLIENTS * STEPS
+    );
 }

@@ -628,10 +628,13 @@ pub struct MuxOptions {
     /// Start every fragment with an `styp` box (brands `msdh`, `msix`, `cmfs`), as for
     /// separate HLS/DASH segment files.
     pub styp: bool,
-    /// Parts never span more than [`part_ticks`](Self::part_ticks) (LL-HLS `PART-TARGET`):
-    /// when a gap in the decoding times (dropped frames) would stretch the part being built
-    /// past it, that part ends with a nominal last frame and the timeline has a hole. Without
-    /// it the gap lengthens the last sample (a continuous timeline, as recordings want).
+    /// Parts never span more than [`part_ticks`](Self::part_ticks) (LL-HLS `PART-TARGET`), and
+    /// close when the next unit does not fit (or is a key frame) rather than as soon as they
+    /// are full: a part comes out one frame later, but the last part of a GOP comes out with
+    /// the key frame that ends it. When a gap in the decoding times (dropped frames) would
+    /// stretch the part being built past the target, that part ends with a nominal last frame
+    /// and the timeline has a hole. Without it the gap lengthens the last sample (a continuous
+    /// timeline, as recordings want).
     pub bounded_parts: bool,
 }
 
@@ -949,7 +952,10 @@ impl Fmp4Muxer {
             key: au.key,
             leading,
         });
-        if let Some(part) = self.opts.part_ticks {
+        // (bounded parts close only when the next unit does not fit, above: so the last part of
+        // a GOP closes with it when the next key frame comes, and a player told to wait for
+        // "the next part" is never pointed at one past the GOP's end)
+        if let (Some(part), false) = (self.opts.part_ticks, self.opts.bounded_parts) {
             let first = self.pending[0].dts;
             if au.dts + self.track.frame_ticks - first >= part {
                 let f = self.close(None)?;
