@@ -308,6 +308,7 @@ fn bad_recordings_are_refused_and_unfinished_ones_stay_readable() {
             fringecast_stream::pipeline::DEFAULT_VIDEO,
             enc.geometry(),
             30.0,
+            Default::default(),
         )
         .unwrap();
         st.record(
