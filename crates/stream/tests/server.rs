@@ -316,7 +316,7 @@ async fn h264_stream_serves_a_live_hls_playlist_that_ffprobe_reads() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn hevc_and_av1_streams_send_decodable_units_on_the_lowlatency_channel_and_no_hls() {
+async fn hevc_and_av1_streams_send_decodable_units_on_the_lowlatency_channel_and_hevc_fmp4_hls() {
     for (spec, name, prefix) in [
         (
             "hevc10:crf=24:preset=ultrafast:zerolatency",
@@ -357,7 +357,21 @@ async fn hevc_and_av1_streams_send_decodable_units_on_the_lowlatency_channel_and
         };
         assert_eq!(init.codec["sample_bits"], sample_bits, "{spec}");
         assert_eq!(init.encoding.sample_bits, sample_bits, "{spec}");
-        assert_eq!(init.hls, None, "{spec}: MPEG-TS HLS carries H.264 only");
+        // HLS: HEVC in fMP4 segments; AV1 none (no av01 track in the muxer yet)
+        if name == "hevc" {
+            assert_eq!(
+                init.hls_format,
+                Some(fringecast_stream::HlsFormat::Fmp4),
+                "{spec}"
+            );
+            assert!(init.hls.is_some(), "{spec}");
+        } else {
+            assert_eq!(
+                (init.hls.as_deref(), init.hls_format),
+                (None, None),
+                "{spec}"
+            );
+        }
         // a spec's layout= is the stream's
         let layout = if spec.contains("layout=luma_tiles_dual") {
             "luma_tiles_dual"
