@@ -93,7 +93,7 @@ pub struct HlsOptions {
 enum Segmenter {
     None,
     Ts(TsSegmenter),
-    Cmaf(CmafSegmenter),
+    Cmaf(Box<CmafSegmenter>),
 }
 
 /// Every frame as a PNG with its fringecast header.
@@ -337,7 +337,7 @@ impl H264Stage {
                     let part = hls
                         .part_target
                         .map(|s| (s * fringecast_video::CLOCK_HZ as f64).round() as i64);
-                    Segmenter::Cmaf(CmafSegmenter::new(track, part)?)
+                    Segmenter::Cmaf(Box::new(CmafSegmenter::new(track, part)?))
                 }
                 // (AV1 tracks are not written yet: the stream goes on without HLS)
                 Err(e) if hls.format.is_none() && hls.part_target.is_none() => {

@@ -611,10 +611,10 @@ async fn hevc_streams_carry_fmp4_hls_with_an_hvc1_track() {
             hls,
             ..Default::default()
         };
-        let e = Stream::start(&sphere(), &cfg)
-            .err()
-            .expect("refused")
-            .to_string();
+        let Err(e) = Stream::start(&sphere(), &cfg) else {
+            panic!("{video} with {hls:?} was not refused");
+        };
+        let e = e.to_string();
         assert!(e.contains(want), "{e}");
     }
 }

@@ -1199,7 +1199,7 @@ fn cmaf_segments_are_their_parts_concatenated_and_start_at_key_frames() {
             let mut at = 0;
             while at < g.data.len() {
                 let info = r.read_fragment(&g.data[at..], &mut aus).unwrap();
-                at += info.bytes as usize;
+                at += info.bytes;
             }
             assert!(aus[0].key && aus[1..].iter().all(|a| !a.key));
             back.extend(aus);
