@@ -7,7 +7,7 @@
 //!                               └► MediaSegment = its parts, concatenated   #EXTINF
 //! ```
 //!
-//! Every part is one [`Fragment`](super::fmp4::Fragment) of an [`Fmp4Muxer`]: cut when its
+//! Every part is one [`Fragment`] of an [`Fmp4Muxer`]: cut when its
 //! samples span the part target, and at every key frame. A media segment is the bytes of its
 //! parts in order, so a client that fetched the parts holds the segment, and a cache may serve
 //! either. The first part of every segment starts with a key frame (`INDEPENDENT=YES`); a
