@@ -54,7 +54,10 @@ export function hlsSupport(init, Hls) {
     return { ok: true, native: false };
   }
   const v = document.createElement('video');
-  if (v.canPlayType('application/vnd.apple.mpegurl')) return { ok: true, native: true };
+  // native HLS (Safari, and Chromium's own player where it has one) plays only codecs the
+  // element decodes: fMP4 segments are asked about as MP4
+  const decodes = init.hls_format !== 'fmp4' || v.canPlayType(`video/mp4; codecs="${codec}"`) !== '';
+  if (v.canPlayType('application/vnd.apple.mpegurl') && decodes) return { ok: true, native: true };
   return { ok: false, reason: `this browser cannot play HLS with ${codec} (no MSE support and no native HLS)` };
 }
 
@@ -263,8 +266,9 @@ export class HlsSource {
     try {
       frame = new VideoFrame(v);
       // (without a frame callback: the frame's own timestamp, else the element's clock)
+      const ts = frame.timestamp / 1e6;
       const mediaTime = md ? md.mediaTime
-        : (Number.isFinite(frame.timestamp) && frame.timestamp > 0 ? frame.timestamp / 1e6 : v.currentTime);
+        : (Number.isFinite(ts) && Math.abs(ts - v.currentTime) < 0.5 ? ts : v.currentTime);
       const cap = this._captureUs(mediaTime);
       const t0 = performance.timeOrigin + performance.now();
       const image = await frameToImage(frame, this.channels, this.scratch, this.init.codec.range === 'limited',
