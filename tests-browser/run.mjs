@@ -18,7 +18,7 @@ import os from 'node:os';
 import path from 'node:path';
 import { launch, openPage } from './lib/browser.mjs';
 import { launchWebKit, webkitAvailable } from './lib/webkit.mjs';
-import { startServer, metrics } from './lib/server.mjs';
+import { startServer, startNginx, metrics } from './lib/server.mjs';
 import { writePng } from './lib/files.mjs';
 import { startReplay } from './lib/replay.mjs';
 import { Suite } from './lib/harness.mjs';
@@ -155,6 +155,30 @@ test('ll-hls', async (t) => {
   return { note: `${r.note}; ${parts[1]} part requests` };
 });
 
+test('hls-through-nginx', async (t) => {
+  // A viewer pointed at a cache only: nginx (deploy/nginx/) in front of `serve`; the page is
+  // nginx's, the playlist and the init message come through it over HTTP (`?hls=`), and the
+  // page has no connection to fringecast. The checks of `hls`.
+  const srv = await startServer({ bin: BIN, loopFrames: 4 });
+  t.cleanup(() => srv.stop());
+  const ngx = await startNginx(srv);
+  if (!ngx) return { note: 'skipped: nginx is not installed (scripts/install-deps.sh installs nginx-light)', skipped: true };
+  t.cleanup(() => ngx.stop());
+  const initText = await (await fetch(`${ngx.url}/streams/bust/init.json`)).text();
+  const init = JSON.parse(initText);
+  const b = await launch();
+  t.cleanup(() => b.close());
+  const { page } = await openPage(b.ctx, 'about:blank', { fresh: true });
+  const hosts = new Set();
+  page.on('request', (r) => hosts.add(new URL(r.url()).host));
+  const r = await hlsCheck(page, ngx, init, rawMember(initText, 'calibration'), rawMember(initText, 'encoding'), 'nginx',
+    `/?hls=${encodeURIComponent(`${ngx.url}/hls/bust/index.m3u8`)}`);
+  const origin = new URL(srv.url).host;
+  assert(!hosts.has(origin), `the page reached the origin ${origin} directly: ${[...hosts].join(', ')}`);
+  report.measurements.hlsThroughNginx = { ...r.measured, hosts: [...hosts] };
+  return { note: `through nginx only (${[...hosts].join(', ')}): ${r.note}` };
+});
+
 /** A picture of the view: Playwright's clipped page screenshot, or WebKit's element screenshot. */
 async function viewPicture(page, file) {
   if (page.locator) return screenshotStats(page, file);
@@ -168,8 +192,8 @@ async function viewPicture(page, file) {
  * ffmpeg's decode of the server's segments at its PTS; its geometry matches `fringecast decode`;
  * the view shows the object.
  */
-async function hlsCheck(page, server, init, calibText, encodingText, tag) {
-  await page.goto(`${server.url}/?mode=hls`);
+async function hlsCheck(page, server, init, calibText, encodingText, tag, pagePath = '/?mode=hls') {
+  await page.goto(`${server.url}${pagePath}`);
   await waitFor(page, () => window.fringecast && window.fringecast.stats.mode === 'hls' && window.fringecast.stats.framesRendered >= 3, null, 90000, 'three HLS frames');
   await page.waitForTimeout(3000); // past hls.js's start-up (buffering, catching up to live)
   const w = await watch(page, SECONDS);

@@ -1,6 +1,7 @@
 // Starts and stops `fringecast serve` for the tests.
 import { spawn } from 'node:child_process';
 import fs from 'node:fs';
+import os from 'node:os';
 import path from 'node:path';
 import { fileURLToPath } from 'node:url';
 
@@ -59,4 +60,36 @@ export async function metrics(url) {
     if (x) m[`${x[1]}{${x[2]}}`] = Number(x[3]);
   }
   return m;
+}
+
+/**
+ * Debian's nginx as the caching front of deploy/nginx/fringecast-cache.conf.template, in front
+ * of `origin` (a startServer result), on a free loopback port; null when nginx is not
+ * installed. Resolves {url, stop}.
+ */
+export async function startNginx(origin) {
+  const bin = ['/usr/sbin/nginx', '/usr/bin/nginx'].find((b) => fs.existsSync(b));
+  if (!bin) return null;
+  const root = path.resolve(path.dirname(fileURLToPath(import.meta.url)), '../..');
+  const prefix = fs.mkdtempSync(path.join(os.tmpdir(), 'fc-nginx-'));
+  const net = await import('node:net');
+  const port = await new Promise((res) => { const s = net.createServer(); s.listen(0, '127.0.0.1', () => { const p = s.address().port; s.close(() => res(p)); }); });
+  const listen = `127.0.0.1:${port}`;
+  let conf = fs.readFileSync(path.join(root, 'deploy/nginx/fringecast-cache.conf.template'), 'utf8')
+    .replaceAll('@PREFIX@', prefix).replaceAll('@LISTEN@', listen)
+    .replaceAll('@ORIGIN@', new URL(origin.url).host).replaceAll('@HLS_DIR@', prefix);
+  if (process.getuid && process.getuid() === 0) conf = `user root;\n${conf}`;
+  fs.writeFileSync(path.join(prefix, 'nginx.conf'), conf);
+  const proc = spawn(bin, ['-p', prefix, '-c', path.join(prefix, 'nginx.conf'), '-g', 'daemon off;'], { stdio: 'ignore' });
+  const url = `http://${listen}`;
+  for (let i = 0; i < 100; i++) {
+    try { if ((await fetch(`${url}/streams`)).ok) break; } catch (_) { /* not yet */ }
+    await new Promise((r) => setTimeout(r, 100));
+  }
+  const stop = () => new Promise((res) => {
+    if (proc.exitCode !== null) { res(); return; }
+    proc.once('exit', () => { fs.rmSync(prefix, { recursive: true, force: true }); res(); });
+    proc.kill('SIGTERM');
+  });
+  return { url, stop };
 }
