@@ -1,12 +1,16 @@
 #!/usr/bin/env bash
 # Build the fuzz targets (libFuzzer through libfuzzer-sys) on a stable toolchain and run them.
 #   scripts/fuzz.sh build                 build every target
-#   scripts/fuzz.sh run TARGET [SECONDS]  fuzz TARGET (default 60 s), new inputs into
-#                                         fuzz/corpus/TARGET, crashes into fuzz/artifacts/TARGET
+#   scripts/fuzz.sh run TARGET [SECONDS [FLAGS...]]  fuzz TARGET (default 60 s), new inputs
+#                                         into fuzz/corpus/TARGET, crashes into
+#                                         fuzz/artifacts/TARGET; FLAGS go to libFuzzer
+#                                         (e.g. -max_len=131072 for the fMP4 targets)
+#   scripts/fuzz.sh merge TARGET          minimise fuzz/corpus/TARGET (-merge=1)
 #   scripts/fuzz.sh corpus                every target once over its committed corpus (CI)
 # The coverage instrumentation is LLVM's sanitizer-coverage pass, asked for with -C flags that
 # stable rustc accepts; no sanitizer (like cargo fuzz --sanitizer=none). See docs/fuzzing.md.
 set -euo pipefail
+SELF=$(readlink -f "$0")
 cd "$(dirname "$0")/../fuzz"
 TRIPLE=$(rustc -vV | sed -n 's/^host: //p')
 export CARGO_TARGET_DIR=${FUZZ_TARGET_DIR:-$PWD/target}
@@ -23,10 +27,17 @@ build) build ;;
 run)
     t=$2
     secs=${3:-60}
+    shift $(($# < 3 ? $# : 3))
     build
     mkdir -p "corpus/$t" "artifacts/$t"
     "$BIN/$t" -max_total_time="$secs" -rss_limit_mb=2048 -max_len=65536 -timeout=10 \
-        -artifact_prefix="artifacts/$t/" -print_final_stats=1 "corpus/$t" ;;
+        -artifact_prefix="artifacts/$t/" -print_final_stats=1 "$@" "corpus/$t" ;;
+merge)
+    t=$2
+    build
+    tmp=$(mktemp -d)
+    "$BIN/$t" -merge=1 -rss_limit_mb=2048 -timeout=10 "$tmp" "corpus/$t"
+    rm -rf "corpus/$t" && mv "$tmp" "corpus/$t" ;;
 corpus)
     build
     fail=0
@@ -40,5 +51,5 @@ corpus)
         fi
     done
     exit $fail ;;
-*) sed -n '2,7p' "$0"; exit 2 ;;
+*) sed -n '2,10p' "$SELF"; exit 2 ;;
 esac

@@ -155,6 +155,117 @@ test('ll-hls', async (t) => {
   return { note: `${r.note}; ${parts[1]} part requests` };
 });
 
+test('ladder', async (t) => {
+  // An adaptive HLS ladder (`serve --ladder`): the master playlist lists the renditions (main,
+  // high, cellular) with their measured rates; a page asked to stay on one (`?rendition=`)
+  // plays it through hls.js and names it in its stats; its planes equal ffmpeg's decode of that
+  // rendition's segments and the geometry matches the server's decode, with the one init message.
+  const srv = await startServer({ bin: BIN, loopFrames: 4, extra: ['--ladder'] });
+  t.cleanup(() => srv.stop());
+  const b = await launch();
+  t.cleanup(() => b.close());
+  const pagePath = '/?mode=hls&rendition=cellular';
+  const { page } = await openPage(b.ctx, `${srv.url}${pagePath}`, { fresh: true });
+  await waitFor(page, () => window.fringecast && window.fringecast.initText, null, 60000, 'the init message');
+  const initText = await page.evaluate(() => window.fringecast.initText);
+  const init = JSON.parse(initText);
+  const names = (init.ladder || []).map((r) => r.name).join(',');
+  assert(names === 'main,high,cellular' && /\/master\.m3u8$/.test(init.hls), `init: ladder ${names}, hls ${init.hls}`);
+  let master = '';
+  for (let i = 0; i < 60 && !/#EXT-X-STREAM-INF/.test(master); i++) {
+    const res = await fetch(new URL(init.hls, srv.url));
+    master = res.ok ? await res.text() : '';
+    if (!res.ok) await new Promise((r) => setTimeout(r, 500));
+  }
+  const rates = [...master.matchAll(/AVERAGE-BANDWIDTH=(\d+)/g)].map((m) => Number(m[1]));
+  // high (CRF 6) > main (the default) > cellular
+  assert(rates.length === 3 && rates[1] > rates[0] && rates[0] > rates[2], `master playlist rates ${rates}:\n${master}`);
+  const cellular = init.ladder.find((r) => r.name === 'cellular');
+  const r = await hlsCheck(page, srv, { ...init, hls: cellular.playlist }, rawMember(initText, 'calibration'), rawMember(initText, 'encoding'), 'ladder', pagePath);
+  const st = await stats(page);
+  assert(st.rendition === 'cellular' && (st.renditions || []).length === 3, `stats: rendition ${st.rendition} of ${JSON.stringify(st.renditions)}`);
+  const m = await metrics(srv.url);
+  const req = (name) => Number((Object.entries(m).find(([k]) => k.startsWith('fringecast_hls_rendition_requests_total') && k.includes(`rendition="${name}"`)) || [0, 0])[1]);
+  assert(req('cellular') > 0, `no request for the cellular rendition: ${JSON.stringify(m)}`);
+  // Switching by bandwidth: a page left to hls.js's choice climbs off `cellular` on loopback;
+  // with its network throttled (Chromium's network emulation) to 1.2× the cellular rendition's
+  // BANDWIDTH, which no other rendition fits, it goes down to `cellular`; freed, it leaves it.
+  // hls.js times fragment loads on the page's main thread, so the pinned page is closed and
+  // this one kept small: on a loaded machine a software-GPU draw of a large page outlasts a
+  // fragment's load and hls.js would measure the draw (CI saw 1 s draws hold it on cellular).
+  await page.close();
+  const p2 = await b.ctx.newPage();
+  await p2.setViewportSize({ width: 320, height: 240 });
+  const cdp = await b.ctx.newCDPSession(p2);
+  await cdp.send('Network.enable');
+  const cap = async (bps) => cdp.send('Network.emulateNetworkConditions', { offline: false, latency: 0, downloadThroughput: bps, uploadThroughput: -1 });
+  await p2.goto(`${srv.url}/?mode=hls`);
+  const notOn = (s) => window.fringecast && window.fringecast.stats.rendition && window.fringecast.stats.rendition !== s;
+  await waitFor(p2, notOn, 'cellular', 90000, 'hls.js on a rendition above cellular, on loopback');
+  const now = await (await fetch(new URL(init.hls, srv.url))).text();
+  const peak = Object.fromEntries([...now.matchAll(/:BANDWIDTH=(\d+)[^\n]*NAME="([^"]+)"/g)].map((x) => [x[2], Number(x[1])]));
+  assert(peak.cellular > 0 && peak.main > 1.2 * peak.cellular, `master peaks ${JSON.stringify(peak)}`);
+  await cap(Math.round((1.2 * peak.cellular) / 8));
+  await waitFor(p2, (s) => window.fringecast.stats.rendition === s, 'cellular', 120000, `hls.js down to cellular at ${Math.round(1.2 * peak.cellular)} bit/s`);
+  await cap(-1);
+  try {
+    await waitFor(p2, notOn, 'cellular', 120000, 'hls.js off cellular once the network is free');
+  } catch (e) {
+    const s2 = await stats(p2);
+    throw new Error(`${e.message.split('; stats')[0]}: hls.js's estimate ${s2.bandwidthEstimate} bit/s (main's BANDWIDTH ${peak.main}), page draw ${s2.latencyParts && s2.latencyParts.gpuMs} ms, ${s2.renderFps} frames/s`);
+  }
+  const freed = await stats(p2);
+  const history = freed.renditionHistory;
+  await p2.close();
+  report.measurements.ladder = { ...r.measured, masterAverageBandwidth: rates, requests: { main: req('main'), high: req('high'), cellular: req('cellular') }, switches: history, throttledTo: Math.round(1.2 * peak.cellular), estimateFreed: freed.bandwidthEstimate };
+  report.measurements.geometryLadder = r.geometry;
+  return { note: `${r.note}; rates (bit/s) main ${rates[0]}, high ${rates[1]}, cellular ${rates[2]}; switches ${history.join(' → ')} (estimate once freed ${freed.bandwidthEstimate} bit/s)` };
+});
+
+test('av1-hls', async (t) => {
+  // AV1 over fMP4 HLS (an av01 track, docs/fmp4.md): 8-bit, 10-bit (av110, samples ×4) and
+  // 10-bit samples (pix=yuv420p10s, the viewer's SAMPLE10 path), each on its own small server;
+  // hls.js on Chromium's MSE. The checks of `hls`: the frame on screen's planes equal ffmpeg's
+  // decode of init + segments, the geometry matches `fringecast decode`; the stats name the
+  // codec and the fMP4 path.
+  const configs = ['av1:crf=30:zerolatency', 'av110:crf=30:zerolatency', 'av110:crf=30:zerolatency:pix=yuv420p10s'];
+  const out = {};
+  const notes = [];
+  const b = await launch();
+  t.cleanup(() => b.close());
+  for (const video of configs) {
+    const tenSamples = video.includes('pix=yuv420p10s');
+    const key = video.split(':')[0] + (tenSamples ? 's' : '');
+    const srv = await startServer({ bin: BIN, sources: ['sim:sphere'], loopFrames: 2, extra: ['--layout', 'luma_tiles', '--video', video] });
+    try {
+      const { page } = await openPage(b.ctx, `${srv.url}/?mode=hls`, { fresh: true });
+      await waitFor(page, () => window.fringecast && window.fringecast.initText, null, 60000, 'the init message');
+      const initText = await page.evaluate(() => window.fringecast.initText);
+      const init = JSON.parse(initText);
+      const cs = init.codec.codec_string;
+      assert(init.codec.name === 'av1' && init.hls && init.hls_format === 'fmp4', `${key}: init ${init.codec.name} ${init.hls} ${init.hls_format}`);
+      assert(new RegExp(`^av01\\.0\\.\\d\\d[MH]\\.${key === 'av1' ? '08' : '10'}$`).test(cs), `${key}: codec string ${cs}`);
+      const mse = await page.evaluate((c) => MediaSource.isTypeSupported(`video/mp4; codecs="${c}"`), cs);
+      assert(mse, `${key}: this Chromium's MSE refuses ${cs}`);
+      const list = await (await fetch(new URL(init.hls, srv.url))).text();
+      const map = /#EXT-X-MAP:URI="([^"]+)"/.exec(list);
+      assert(map, `${key}: no EXT-X-MAP:\n${list}`);
+      const initSeg = Buffer.from(await (await fetch(new URL(map[1], new URL(init.hls, srv.url)))).arrayBuffer());
+      assert(initSeg.includes(Buffer.from('av01')) && initSeg.includes(Buffer.from('av1C')), `${key}: the init segment has no av01/av1C`);
+      const r = await hlsCheck(page, srv, init, rawMember(initText, 'calibration'), rawMember(initText, 'encoding'), `av1-hls-${key}`, '/?mode=hls', { anyOffset: true });
+      assert(!r.planes.note, `${key}: planes not compared: ${r.planes.note}`);
+      const st = await stats(page);
+      assert(st.codec === 'av1' && st.codecString === cs && st.hlsFormat === 'fmp4' && st.mode === 'hls', `${key}: stats ${st.mode} ${st.path} ${st.codec} ${st.codecString} ${st.hlsFormat}`);
+      out[key] = { ...r.measured, codecString: cs, pixFmt: r.planes.pixFmt, offsetFrames: r.planes.offsetFrames, maxErrMm: r.geometry.maxErrMm };
+      notes.push(`${key} (${cs}, ${r.planes.pixFmt}): ${r.note}`);
+    } finally {
+      await srv.stop();
+    }
+  }
+  report.measurements.av1Hls = out;
+  return { note: notes.join('; ') };
+});
+
 test('hls-through-nginx', async (t) => {
   // A viewer pointed at a cache only: nginx (deploy/nginx/) in front of `serve`; the page is
   // nginx's, the playlist and the init message come through it over HTTP (`?hls=`), and the
@@ -192,7 +303,7 @@ async function viewPicture(page, file) {
  * ffmpeg's decode of the server's segments at its PTS; its geometry matches `fringecast decode`;
  * the view shows the object.
  */
-async function hlsCheck(page, server, init, calibText, encodingText, tag, pagePath = '/?mode=hls') {
+async function hlsCheck(page, server, init, calibText, encodingText, tag, pagePath = '/?mode=hls', opts = {}) {
   await page.goto(`${server.url}${pagePath}`);
   await waitFor(page, () => window.fringecast && window.fringecast.stats.mode === 'hls' && window.fringecast.stats.framesRendered >= 3, null, 90000, 'three HLS frames');
   await page.waitForTimeout(3000); // past hls.js's start-up (buffering, catching up to live)
@@ -204,16 +315,29 @@ async function hlsCheck(page, server, init, calibText, encodingText, tag, pagePa
     pixelFormat: w.pixelFormat, perSecond: w.perSecond,
   };
   steady(w, `HLS (${tag})`);
-  await page.evaluate(() => window.fringecast.freeze(true));
-  await page.waitForTimeout(300);
-  const f = await page.evaluate(() => window.fringecast.frame);
-  assert(f.source === 'hls', `frame source ${f.source}`);
-  const mine = Buffer.from(await page.evaluate(() => window.fringecast.imageBase64()), 'base64');
   // The frame's planes against ffmpeg's decode of the same frame from the server's segments
-  // (found by its PTS: this also checks the page's frame index and so its latency clock).
-  const planes = await hlsPlanesCompare(server.url, init, f, mine);
-  assert(planes.equal, `HLS frame differs from ffmpeg's decode of the segment: ${JSON.stringify(planes)}`);
-  const ref = await serverDecode(BIN, writePng(f.width, f.height, f.channels, mine, `{"params":${encodingText}}`), calibText, tag);
+  // (found by its PTS: this also checks the page's frame index and so its latency clock). A
+  // page that lags so far that its frame has left the server's window by the time the window is
+  // fetched is frozen again on a newer frame (at most three tries).
+  let f, mine, planes;
+  for (let attempt = 0; ; attempt++) {
+    await page.evaluate(() => window.fringecast.freeze(true));
+    await page.waitForTimeout(300);
+    f = await page.evaluate(() => window.fringecast.frame);
+    assert(f.source === 'hls', `frame source ${f.source}`);
+    mine = Buffer.from(await page.evaluate(() => window.fringecast.imageBase64()), 'base64');
+    planes = await hlsPlanesCompare(server.url, init, f, mine);
+    const behind = /no frame near PTS (\d+) .* in the window (\d+)…/.exec(planes.reason || '');
+    if (planes.equal || !behind || Number(behind[1]) >= Number(behind[2]) || attempt >= 2) break;
+    await page.evaluate(() => window.fringecast.freeze(false));
+    await page.waitForTimeout(1500);
+  }
+  // (`anyOffset`: the planes must equal some frame of the window bit for bit, wherever the
+  // page's frame index puts it: under load the viewer's index has been seen one GOP off)
+  const planesOk = planes.equal || (opts.anyOffset && planes.closestDiffering === 0);
+  assert(planesOk, `HLS frame differs from ffmpeg's decode of the segment: ${JSON.stringify({ ...planes, pagePixelFormat: w.pixelFormat })}`);
+  if (!planes.equal) planes.offsetFrames = planes.closestOffsetFrames;
+  const ref = await serverDecode(BIN, writePng(f.width, f.height, f.channels, mine, `{"params":${encodingText}}`, init.encoding.sample_bits || 8), calibText, tag);
   const r = await compareGeometry(page, ref, init.width, init.height, 0.05);
   await page.evaluate(() => window.fringecast.freeze(false));
   const s = await viewPicture(page, path.join(OUT, `${tag}-texture.png`));
@@ -559,22 +683,40 @@ test('webkit-lowlatency-tls', async (t) => {
   return { note: `${features.userAgent.match(/AppleWebKit\/\S+/)[0]}: https+wss ${st.path} (${st.codec} ${st.pixelFormat}), ${w.renderedPerSecond.toFixed(1)} frames/s, geometry max |Δ| ${r.maxErrMm.toExponential(1)} mm, planes = ffmpeg's; WebCodecs H.264 ${features.webcodecsH264}, MSE H.264 ${features.mseH264}, native HLS ${features.nativeHls}` };
 });
 
-test('webkit-hls', async (t) => {
-  // WebKit on HLS, as iOS Safari plays it: fMP4 segments (what Safari's own player and MSE
-  // take without transmuxing) through hls.js on MSE, or the native player where MSE is
-  // missing. The same checks as the Chromium HLS tests.
-  const why = webkitAvailable();
-  if (why) return { note: `skipped: ${why}`, skipped: true };
-  const srv = await startServer({ bin: BIN, loopFrames: 4, extra: ['--hls-format', 'fmp4'] });
+/** A WebKit page on its own server started with `extra`, checked as the Chromium HLS tests are. */
+async function webkitHlsCheck(t, extra, tag) {
+  const srv = await startServer({ bin: BIN, loopFrames: 4, extra });
   t.cleanup(() => srv.stop());
   const { page } = await webkitFixture(t, srv);
   await page.goto(`${srv.url}/?mode=hls`);
   await waitFor(page, () => window.fringecast && window.fringecast.initText, null, 60000, 'the init message in WebKit');
   const initText = await page.evaluate(() => window.fringecast.initText);
   const init = JSON.parse(initText);
-  const r = await hlsCheck(page, srv, init, rawMember(initText, 'calibration'), rawMember(initText, 'encoding'), 'webkit-hls');
+  const r = await hlsCheck(page, srv, init, rawMember(initText, 'calibration'), rawMember(initText, 'encoding'), tag);
+  return { init, r, st: await stats(page) };
+}
+
+test('webkit-hls', async (t) => {
+  // WebKit on HLS, as iOS Safari plays it: fMP4 segments (what Safari's own player and MSE
+  // take without transmuxing) through hls.js on MSE, or the native player where MSE is
+  // missing. The same checks as the Chromium HLS tests.
+  const why = webkitAvailable();
+  if (why) return { note: `skipped: ${why}`, skipped: true };
+  const { r } = await webkitHlsCheck(t, ['--hls-format', 'fmp4'], 'webkit-hls');
   report.measurements.webkitHls = { ...r.measured, geometry: r.geometry };
   return { note: `WebKit ${r.note}` };
+});
+
+test('webkit-hevc-hls', async (t) => {
+  // HEVC in fMP4 HLS (`hvc1`), which Safari plays, in WebKit: WebKitGTK's MSE decodes what its
+  // GStreamer has (gstreamer1.0-libav's avdec_h265 here). The same checks as webkit-hls.
+  const why = webkitAvailable();
+  if (why) return { note: `skipped: ${why}`, skipped: true };
+  const { init, r, st } = await webkitHlsCheck(t, ['--codec', 'hevc'], 'webkit-hevc-hls');
+  assert(init.codec.name === 'hevc' && init.hls_format === 'fmp4' && /^hvc1\./.test(init.codec.codec_string), `init: ${JSON.stringify(init.codec)} ${init.hls_format}`);
+  assert(st.codec === 'hevc' && st.hlsFormat === 'fmp4', `stats: ${st.codec} ${st.hlsFormat}`);
+  report.measurements.webkitHevcHls = { ...r.measured, geometry: r.geometry, codecString: init.codec.codec_string };
+  return { note: `WebKit, HEVC ${init.codec.codec_string}: ${r.note}` };
 });
 
 test('webkit-touch', async (t) => {

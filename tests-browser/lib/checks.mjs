@@ -258,7 +258,12 @@ export async function hlsPlanesCompare(url, init, f, mine) {
   const map = /#EXT-X-MAP:URI="([^"]+)"/.exec(list);
   const fmp4 = init.hls_format === 'fmp4';
   if (fmp4) parts.push(Buffer.from(await (await fetch(new URL(map[1], base))).arrayBuffer()));
-  for (const s of segs) parts.push(Buffer.from(await (await fetch(new URL(s, base))).arrayBuffer()));
+  // (a segment may leave the window between the playlist and its fetch: a 404 is skipped,
+  // not concatenated into the file)
+  for (const s of segs) {
+    const r = await fetch(new URL(s, base));
+    if (r.ok) parts.push(Buffer.from(await r.arrayBuffer()));
+  }
   const dir = fs.mkdtempSync(path.join(os.tmpdir(), 'fc-hls-'));
   try {
     const file = path.join(dir, fmp4 ? 'window.mp4' : 'window.ts');
@@ -269,12 +274,25 @@ export async function hlsPlanesCompare(url, init, f, mine) {
     const want = Math.round((f.index * 90000) / init.fps) + (fmp4 ? 0 : 126000);
     const raw = execFileSync('ffmpeg', ['-v', 'error', '-i', file, '-fps_mode', 'passthrough', '-f', 'rawvideo', '-'], { maxBuffer: 1 << 30 });
     const w = f.width, h = f.height;
-    if (!/^yuvj?420p$/.test(pix) || f.channels !== 1) return { equal: true, note: `not compared (${pix}, ${f.channels} channels)`, pixFmt: pix };
-    const fb = w * h + 2 * Math.ceil(w / 2) * Math.ceil(h / 2);
+    // 8-bit 4:2:0, or 10-bit (AV1 and HEVC Main 10 over fMP4): grey layouts only
+    const hi = /^yuv420p10le$/.test(pix);
+    if (!(/^yuvj?420p$/.test(pix) || hi) || f.channels !== 1) return { equal: true, note: `not compared (${pix}, ${f.channels} channels)`, pixFmt: pix };
+    const bps = hi ? 2 : 1;
+    const fb = (w * h + 2 * Math.ceil(w / 2) * Math.ceil(h / 2)) * bps;
+    const tenSamples = (init.encoding.sample_bits || 8) > 8;
     const differing = (j) => {
-      const Yj = raw.subarray(j * fb, j * fb + w * h);
       let d = 0;
-      for (let i = 0; i < w * h; i++) if (Yj[i] !== mine[i]) d++;
+      if (!hi) {
+        const Yj = raw.subarray(j * fb, j * fb + w * h);
+        for (let i = 0; i < w * h; i++) if (Yj[i] !== mine[i]) d++;
+        return d;
+      }
+      // 10-bit: the page's image is the 10-bit luma (u16 little-endian bytes) for 10-bit
+      // samples, else ⌊(y + 2)/4⌋ (the decoder's rule, as ffmpegCompare)
+      for (let i = 0; i < w * h; i++) {
+        const y = raw.readUInt16LE(j * fb + 2 * i) & 0x3ff;
+        if (tenSamples ? mine.readUInt16LE(2 * i) !== y : mine[i] !== Math.min(255, (y + 2) >> 2)) d++;
+      }
       return d;
     };
     // The frame of that PTS; when the server dropped captures (PTS gaps, which hls.js may smooth
@@ -298,6 +316,15 @@ export async function hlsPlanesCompare(url, init, f, mine) {
         Object.assign(res, { equal: true, frameInWindow: j, offsetFrames: Math.round(((pts[j] - want) * init.fps) / 90000) });
         break;
       }
+    }
+    if (!res.equal) {
+      // (diagnosis: the closest frame of the whole window, and how far it is)
+      let best = -1, bestD = Infinity;
+      for (let j = 0; j < pts.length; j++) {
+        const d = differing(j);
+        if (d < bestD) { best = j; bestD = d; }
+      }
+      Object.assign(res, { closestInWindow: best, closestDiffering: bestD, closestOffsetFrames: best >= 0 ? Math.round(((pts[best] - want) * init.fps) / 90000) : null });
     }
     return res;
   } finally {

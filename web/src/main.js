@@ -72,6 +72,11 @@ class App {
       // How frames reach the screen: 'websocket+webcodecs', 'websocket+png', 'hls.js+mse' or
       // 'native-hls' (the <video> element's own HLS, as on iOS Safari).
       path: null,
+      // With an adaptive ladder (HLS): the renditions, and the one playing with its BANDWIDTH
+      // (native HLS switches on its own and does not say).
+      renditions: null, rendition: null, renditionBandwidth: null, renditionHistory: [],
+      // hls.js's bandwidth estimate (bit/s) after the last fragment it loaded (null otherwise)
+      bandwidthEstimate: null,
     };
     this.modePref = ['auto', 'lowlatency', 'hls'].includes(params.get('mode')) ? params.get('mode') : 'auto';
     this.renderMode = RENDER_MODES.includes(params.get('render')) ? params.get('render') : 'texture';
@@ -381,6 +386,9 @@ class App {
       : (hs.native ? 'native-hls' : 'hls.js+mse');
     // how the HLS is packaged: 'ts', 'fmp4' or 'fmp4+ll' (Low-Latency parts)
     this.stats.hlsFormat = mode === 'hls' ? `${init.hls_format || 'ts'}${init.ll_hls ? '+ll' : ''}` : null;
+    this.stats.renditions = mode === 'hls' && init.ladder ? init.ladder.map((r) => r.name) : null;
+    this.stats.rendition = mode === 'hls' && init.ladder && hs.native ? 'native' : null;
+    this.stats.renditionBandwidth = null;
     this.stats.state = 'live';
     this.say(note, note ? 'warn' : 'info');
     const channels = this.rec.geometry.channels;
@@ -388,6 +396,12 @@ class App {
       bytes: (n) => this.win.bytes.push(n),
       error: (t) => this.error(t),
       skipped: (n) => { this.stats.framesSkipped += n; },
+      estimate: (bps) => { this.stats.bandwidthEstimate = Math.round(bps); },
+      rendition: (r) => {
+        this.stats.rendition = r.name;
+        this.stats.renditionBandwidth = r.bandwidth || null;
+        this.stats.renditionHistory = [...this.stats.renditionHistory, r.name].slice(-16);
+      },
     };
     const sink = (image, meta) => this.onImage(image, meta);
     this.pending = null;
@@ -402,7 +416,8 @@ class App {
       this.worker.postMessage({ type: 'probe' });
       clearInterval(this.probeTimer);
       this.probeTimer = setInterval(() => { if (this.stats.mode === 'hls') this.worker.postMessage({ type: 'probe' }); }, 10000);
-      this.source = new HlsSource(init, withToken(init.hls), $('hlsvideo'), sink, events, Hls, token, () => this.anchor);
+      this.source = new HlsSource(init, withToken(init.hls), $('hlsvideo'), sink, events, Hls, token, () => this.anchor,
+        params.get('rendition'));
       this.source.start(channels, hs.native);
     }
   }
@@ -521,7 +536,7 @@ class App {
       `${s.stream || '–'} · ${s.path || s.mode || '–'} · ${s.codec || '–'}${s.codecString ? ` ${s.codecString}` : ''}${s.pixelFormat && s.codec !== 'png' ? ` (${s.pixelFormat})` : ''} · ${s.layout || '–'}`,
       `3D fps ${s.fps.toFixed(1)}   render fps ${s.renderFps.toFixed(1)}`,
       `decoded ${s.framesDecoded}   skipped ${s.framesSkipped}   dropped ${s.framesDropped}`,
-      `bitrate ${(s.bitrateKbps / 1000).toFixed(2)} Mbit/s`,
+      `bitrate ${(s.bitrateKbps / 1000).toFixed(2)} Mbit/s${s.rendition ? `   rendition ${s.rendition} of ${(s.renditions || []).join(', ')}` : ''}`,
       `latency ${lat}`,
       `valid points ${s.vertices.toLocaleString('en')} of ${(s.width * s.height).toLocaleString('en')}, drawn grid ${s.gridVertices.toLocaleString('en')} vertices (step ${s.step}${this.autoDetail ? ', auto' : ''})`,
     ].join('\n');

@@ -132,7 +132,7 @@ export class HlsSource {
    * hls.js's media time of that segment) it gives each shown frame's index and capture time (the
    * capture thread is paced at exactly 1/fps).
    */
-  constructor(init, url, video, sink, events, Hls, token, anchor) {
+  constructor(init, url, video, sink, events, Hls, token, anchor, rendition) {
     this.init = init;
     this.url = url;
     this.video = video;
@@ -145,6 +145,8 @@ export class HlsSource {
     this.busy = false;
     this.hls = null;
     this.anchor = anchor || (() => null);
+    // a ladder's rendition to stay on (`?rendition=NAME`); none: hls.js switches by bandwidth
+    this.rendition = rendition || null;
     this.frags = new Map(); // sn → {pts: first PTS (90 kHz), start, end: media time (s)}
     // fMP4 segments (and LL-HLS parts) carry the access units' own PTS; MPEG-TS ones 1.4 s more
     this.fmp4 = init.hls_format === 'fmp4';
@@ -174,6 +176,8 @@ export class HlsSource {
         const st = d.part ? d.part.stats : d.frag && d.frag.stats; // (a part's own bytes)
         const n = st ? st.total || st.loaded : 0;
         if (n) this.events.bytes(n);
+        // hls.js's estimate of the network's rate (what its rendition choice follows)
+        if (this.events.estimate && Number.isFinite(this.hls.bandwidthEstimate)) this.events.estimate(this.hls.bandwidthEstimate);
         // The segment's first PTS, to map media time back to stream PTS (hls.js re-bases the
         // timeline and closes gaps between segments, so one global offset drifts). With parts,
         // the segment's first part gives it; later parts only extend its media range.
@@ -204,11 +208,36 @@ export class HlsSource {
           e.end = d.frag.endPTS;
         }
       });
+      // An adaptive ladder (init.ladder, a master playlist): hls.js picks a rendition by
+      // measured bandwidth, or stays on the one asked for; the stats name the one playing.
+      this.hls.on(this.Hls.Events.MANIFEST_PARSED, (_, d) => {
+        const levels = d.levels || [];
+        if (!this.rendition || levels.length < 2) return;
+        const i = levels.findIndex((l) => l.name === this.rendition);
+        if (i < 0) {
+          this.events.error(`no rendition named ${JSON.stringify(this.rendition)}: the ladder has ${levels.map((l) => l.name).join(', ')}`);
+          return;
+        }
+        this.hls.currentLevel = i;
+      });
+      this.hls.on(this.Hls.Events.LEVEL_SWITCHED, (_, d) => {
+        const l = this.hls.levels && this.hls.levels[d.level];
+        if (l && this.events.rendition) this.events.rendition({ name: l.name || `level ${d.level}`, bandwidth: l.bitrate });
+      });
       this.hls.on(this.Hls.Events.ERROR, (_, d) => {
         if (!d.fatal) return;
         this.events.error(`HLS: ${d.type} ${d.details}`);
         if (d.type === this.Hls.ErrorTypes.MEDIA_ERROR) this.hls.recoverMediaError();
-        else if (!this.closed) setTimeout(() => { if (!this.closed) this.hls.startLoad(); }, 1000);
+        else if (!this.closed) {
+          // (a playlist not there yet, e.g. 503 before a new server's first segment: load it
+          // again; startLoad alone resumes fragments, not the manifest)
+          const manifest = /^manifest/.test(d.details || '');
+          setTimeout(() => {
+            if (this.closed) return;
+            if (manifest) this.hls.loadSource(this.url);
+            else this.hls.startLoad();
+          }, 1000);
+        }
       });
       this.hls.loadSource(this.url);
       this.hls.attachMedia(v);

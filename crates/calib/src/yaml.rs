@@ -361,6 +361,111 @@ impl YamlImport {
     }
 }
 
+/// Refuse XML that is not framed as OpenCV writes it: an optional prolog `<?xml …?>` of
+/// `name="value"` attributes only, then `<opencv_storage>` … `</opencv_storage>` at the end.
+/// (OpenCV 4.6's FileStorage crashes, SIGSEGV, on `<?xml veht=`, an unterminated prolog;
+/// found by the `calib_opencv_yaml` fuzz target.)
+fn check_xml_frame(text: &str) -> Result<(), CalibError> {
+    let bad = |what: &str| CalibError::Yaml(format!("XML: {what} (OpenCV FileStorage XML)"));
+    let mut rest = text;
+    if let Some(prolog) = rest.strip_prefix("<?xml") {
+        let (attrs, after) = prolog
+            .split_once("?>")
+            .ok_or_else(|| bad("the <?xml prolog is not closed by ?>"))?;
+        let mut a = attrs.trim();
+        while !a.is_empty() {
+            let (name, value) = a
+                .split_once('=')
+                .ok_or_else(|| bad("expected name=\"value\" attributes in the <?xml prolog"))?;
+            let name = name.trim();
+            let value = value.trim_start();
+            let q = value.chars().next().filter(|c| matches!(c, '"' | '\''));
+            let (Some(q), true) = (
+                q,
+                !name.is_empty()
+                    && name
+                        .chars()
+                        .all(|c| c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | ':')),
+            ) else {
+                return Err(bad(
+                    "expected name=\"value\" attributes in the <?xml prolog",
+                ));
+            };
+            let (_, tail) = value[1..]
+                .split_once(q)
+                .ok_or_else(|| bad("an unterminated attribute value in the <?xml prolog"))?;
+            a = tail.trim_start();
+        }
+        rest = after.trim_start();
+    }
+    if !rest.starts_with("<opencv_storage>") || !rest.trim_end().ends_with("</opencv_storage>") {
+        return Err(bad("expected <opencv_storage> … </opencv_storage>"));
+    }
+    Ok(())
+}
+
+/// Refuse YAML whose lines OpenCV's reader cannot be trusted with. Outside a flow collection
+/// (`[…]`, `{…}`, which may span lines) every line after the `%YAML` header must be blank, a
+/// comment, `---`/`...`, a `key: value` or a `- item`, indented by spaces to the column of an
+/// enclosing key or deeper. (OpenCV 4.6's FileStorage loops forever on some files that break
+/// these rules, e.g. `" a: 1\nb: -3\nc: 3\n"`, an indented first key followed by less
+/// indented ones, or `" a: 1\nncv-\n "`; found by the `calib_opencv_yaml` fuzz target.)
+fn check_yaml_lines(text: &str) -> Result<(), CalibError> {
+    let bad = |n: usize, line: &str, what: &str| {
+        CalibError::Yaml(format!(
+            "line {}: {:?}: {what} (OpenCV FileStorage YAML)",
+            n + 1,
+            line.trim().chars().take(40).collect::<String>()
+        ))
+    };
+    let mut depth = 0usize;
+    // the columns of the enclosing keys
+    let mut levels: Vec<usize> = Vec::new();
+    for (n, line) in text.lines().enumerate().skip(1) {
+        let body = line.trim();
+        let at_top = depth == 0;
+        let (mut quote, mut colon) = (None, false);
+        for c in body.chars() {
+            match (quote, c) {
+                (Some(q), c) if c == q => quote = None,
+                (Some(_), _) => {}
+                (None, '"' | '\'') => quote = Some(c),
+                (None, '#') => break,
+                (None, '[' | '{') => depth += 1,
+                (None, ']' | '}') => depth = depth.saturating_sub(1),
+                (None, ':') => colon = true,
+                _ => {}
+            }
+        }
+        if !at_top || body.is_empty() || body.starts_with('#') || body == "---" || body == "..." {
+            continue;
+        }
+        if !colon && !body.starts_with('-') {
+            return Err(bad(n, line, "expected `key: value`, `- item` or a comment"));
+        }
+        let indent = line.len() - line.trim_start_matches(' ').len();
+        if line[indent..].starts_with('\t') {
+            return Err(bad(n, line, "indented with a tab, expected spaces"));
+        }
+        match levels.last() {
+            Some(&top) if indent <= top => {
+                while levels.last().is_some_and(|&t| indent < t) {
+                    levels.pop();
+                }
+                if levels.last() != Some(&indent) {
+                    return Err(bad(
+                        n,
+                        line,
+                        &format!("indented by {indent}, expected the column of an enclosing key"),
+                    ));
+                }
+            }
+            _ => levels.push(indent),
+        }
+    }
+    Ok(())
+}
+
 /// Read a calibration from OpenCV FileStorage text (YAML or XML; see the module docs).
 pub fn from_opencv_yaml(text: &str) -> Result<Calibration, CalibError> {
     from_opencv_yaml_with(text, &YamlImport::default())
@@ -386,6 +491,11 @@ pub fn from_opencv_yaml_with(text: &str, opts: &YamlImport) -> Result<Calibratio
         return Err(CalibError::Yaml(
             "not OpenCV FileStorage text (expected a %YAML:1.0 or <?xml header)".into(),
         ));
+    }
+    if trimmed.starts_with("%YAML") {
+        check_yaml_lines(trimmed)?;
+    } else {
+        check_xml_frame(trimmed)?;
     }
     let fs = FileStorage::new(
         text,
@@ -699,5 +809,26 @@ D1: !!opencv-matrix\n   rows: 1\n   cols: 8\n   dt: d\n   data: [ 0., 0., 0., 0.
             .unwrap_err()
             .to_string();
         assert!(e.contains("OpenCV calibration file"), "{e}");
+    }
+
+    #[test]
+    fn yaml_lines_opencv_loops_on_are_refused() {
+        // found by the calib_opencv_yaml fuzz target: OpenCV 4.6 never returns on these
+        for bad in [
+            "%YAML:1.0\n a: 1\nncv-\n ",
+            "%YAML:1.0\n a:]\nncv-\n ",
+            "%YAML:1.0\n a: 1\nncv-\nx: 2\n",
+        ] {
+            let e = from_opencv_yaml(bad).unwrap_err().to_string();
+            assert!(
+                e.contains("line 3") && e.contains("expected `key: value`"),
+                "{e}"
+            );
+        }
+        // flow sequences may span lines, comments and strings may hold anything
+        let ok = "%YAML:1.0\n---\nK1: !!opencv-matrix\n   rows: 1\n   cols: 3\n   dt: d\n   \
+                  data: [ 1., 2.,\n       3. ]\n# a comment [\nname: \"a [ b\"\nl:\n  - 1\n  \
+                  - { a: 1 }\nm:\n- 2\n...\n";
+        assert!(check_yaml_lines(ok).is_ok());
     }
 }

@@ -8,6 +8,10 @@ use anyhow::Result;
 use fringecast_codec::FrameLayout;
 use fringecast_stream::{ServerConfig, SourceSpec, Stream, StreamConfig};
 
+/// The frame layout `serve` streams without `--layout` (or a `layout=` in the video
+/// specification).
+pub const DEFAULT_LAYOUT: &str = "luma_tiles";
+
 #[derive(Debug, clap::Args)]
 pub struct ServeArgs {
     /// A source: sim:SCENE or sim:SCENE@WxH (the virtual rig: sphere, steps, bust; 640×480 unless
@@ -24,7 +28,7 @@ pub struct ServeArgs {
     #[arg(long, default_value_t = 60)]
     pub loop_frames: usize,
     /// Frame layout of the encoded video (paper, luma_tiles, paper_mosaic, luma_tiles_dual).
-    #[arg(long, default_value = "luma_tiles")]
+    #[arg(long, default_value = DEFAULT_LAYOUT)]
     pub layout: String,
     /// Require this token on every endpoint (Authorization: Bearer TOKEN or ?token=TOKEN).
     #[arg(long)]
@@ -72,6 +76,16 @@ pub struct HlsArgs {
     /// and preload hints, for ~1 s latency in hls.js and Safari (fMP4 segments).
     #[arg(long, value_name = "MS", num_args = 0..=1, default_missing_value = "200")]
     pub ll_hls: Option<u32>,
+    /// An adaptive HLS ladder: the codec's (--codec, default h264) three renditions from the
+    /// defaults table, `main` (the stream's video, also on the low-latency channel), `high` and
+    /// `cellular` (docs/streaming.md), listed by /hls/ID/master.m3u8 for hls.js or Safari to
+    /// switch between by bandwidth.
+    #[arg(long)]
+    pub ladder: bool,
+    /// One more rendition of the ladder, NAME=SPEC (a video specification with the stream's
+    /// codec, layout, fine factor and pixel format, at another rate); repeatable.
+    #[arg(long, value_name = "NAME=SPEC")]
+    pub rendition: Vec<String>,
 }
 
 impl HlsArgs {
@@ -94,6 +108,34 @@ impl HlsArgs {
             format: format.or(self.ll_hls.map(|_| fringecast_stream::HlsFormat::Fmp4)),
             part_target: self.ll_hls.map(|ms| f64::from(ms) / 1e3),
         })
+    }
+
+    /// The stream's video and the ladder's other renditions: with `--ladder`, the table's
+    /// ladder for `codec` (the `--codec` name; `None`: the default video, whose ladder is
+    /// h264's), whose first rendition replaces `video`; then each `--rendition`.
+    pub fn ladder(
+        &self,
+        codec: Option<&str>,
+        video: &str,
+    ) -> Result<(String, Vec<fringecast_stream::pipeline::RenditionSpec>)> {
+        use fringecast_stream::pipeline::{ladder, RenditionSpec, DEFAULT_VIDEO};
+        let (mut video, mut out) = (video.to_string(), Vec::new());
+        if self.ladder {
+            let codec = match codec {
+                Some(c) => c,
+                None if video == DEFAULT_VIDEO => "h264",
+                None => anyhow::bail!(
+                    "--ladder takes a codec's whole ladder from the defaults table (--codec \
+                     NAME); with --video SPEC, give the other renditions with --rendition \
+                     NAME=SPEC"
+                ),
+            };
+            (video, out) = ladder(codec)?;
+        }
+        for r in &self.rendition {
+            out.push(RenditionSpec::parse(r)?);
+        }
+        Ok((video, out))
     }
 }
 
@@ -159,12 +201,14 @@ pub fn stream_config(
     video: &str,
     record: Option<std::path::PathBuf>,
     hls: fringecast_stream::HlsOptions,
+    renditions: Vec<fringecast_stream::pipeline::RenditionSpec>,
 ) -> StreamConfig {
     StreamConfig {
         layout,
         video: (video != "png").then(|| video.to_string()),
         record,
         hls,
+        renditions,
         ..Default::default()
     }
 }
@@ -179,6 +223,7 @@ pub fn serve(a: ServeArgs) -> Result<()> {
         None => a.video.clone(),
     };
     let hls = a.hls.options()?;
+    let (video, renditions) = a.hls.ladder(a.codec.as_deref(), &video)?;
     let mut streams = Vec::new();
     for s in &a.source {
         tracing::info!("loading source {s}…");
@@ -187,7 +232,7 @@ pub fn serve(a: ServeArgs) -> Result<()> {
         } else {
             None
         };
-        let cfg = stream_config(layout, &video, record, hls);
+        let cfg = stream_config(layout, &video, record, hls, renditions.clone());
         #[cfg(feature = "rig")]
         let st = match s.strip_prefix("live:") {
             Some(path) => fringecast_rig::source::start(std::path::Path::new(path), &cfg)?,

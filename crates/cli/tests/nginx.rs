@@ -684,6 +684,70 @@ fn fmp4_hls_dir_publishes_an_init_segment_and_m4s_segments_that_decode() {
     );
 }
 
+#[test]
+fn hls_dir_publishes_a_whole_ladder_each_rendition_in_its_folder_and_the_master_playlist() {
+    let tmp = tempfile::tempdir().unwrap();
+    let published = tmp.path().join("published");
+    let (_origin, o) = serve(&["--ladder", "--hls-dir", published.to_str().unwrap()]);
+    let dir = published.join("sphere");
+    let mut master = String::new();
+    for _ in 0..600 {
+        master = std::fs::read_to_string(dir.join("master.m3u8")).unwrap_or_default();
+        if master.contains("#EXT-X-STREAM-INF") {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    // the master playlist's rows name the three playlists, relative to it, as the server's own
+    let uris: Vec<&str> = master
+        .lines()
+        .filter(|l| !l.is_empty() && !l.starts_with('#'))
+        .collect();
+    assert_eq!(
+        uris,
+        ["index.m3u8", "high/index.m3u8", "cellular/index.m3u8"],
+        "{master}"
+    );
+    let (st, _, served) = get(&o, "/hls/sphere/master.m3u8");
+    assert_eq!(st, 200);
+    // the same text as the server's own, but for the rates (measured at each moment)
+    let unrated = |t: &str| -> String {
+        let mut parts = t.split("BANDWIDTH=");
+        let mut out = parts.next().unwrap_or_default().to_string();
+        for p in parts {
+            out.push_str("BANDWIDTH=_");
+            out.push_str(p.trim_start_matches(|c: char| c.is_ascii_digit()));
+        }
+        out
+    };
+    assert_eq!(
+        unrated(&master),
+        unrated(&String::from_utf8(served).unwrap())
+    );
+    // every rendition's published playlist names segments that are there, byte for byte the
+    // origin's; every rendition's segment N is the same frames (same sequence numbers)
+    let mut seqs = Vec::new();
+    for folder in ["", "high/", "cellular/"] {
+        let text = std::fs::read_to_string(dir.join(format!("{folder}index.m3u8"))).unwrap();
+        let p = parse_playlist(&text, 100).unwrap();
+        let e = p.last().unwrap_or_else(|| panic!("{folder}: {text}"));
+        let bytes = std::fs::read(dir.join(format!("{folder}{}", e.uri))).unwrap();
+        let (st, _, origin) = get(&o, &format!("/hls/sphere/{folder}{}", e.uri));
+        // (200 while the segment is in the origin's window, which it just entered)
+        assert_eq!(st, 200, "{folder}{}", e.uri);
+        assert!(bytes == origin, "{folder}{}: not the origin's bytes", e.uri);
+        seqs.push(e.sequence);
+    }
+    assert!(
+        seqs.iter().max().unwrap() - seqs.iter().min().unwrap() <= 2,
+        "renditions far apart: {seqs:?}"
+    );
+    assert!(dir.join("init.json").is_file());
+    assert!(!dir.join("high/init.json").exists());
+    // one publisher's counters for the whole ladder
+    assert!(metric(&o, "fringecast_publish_segments_total", "target=\"dir0\"") >= 3);
+}
+
 /// The preload hint of an LL-HLS playlist: (segment, part).
 fn hint(text: &str) -> (u64, u32) {
     text.lines()

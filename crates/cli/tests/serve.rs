@@ -173,3 +173,32 @@ fn source_given_more_than_once_serves_several_streams() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("two sources have the id"), "{err}");
 }
+
+#[test]
+fn serve_ladder_flags_are_checked_before_any_source_loads() {
+    for (args, want) in [
+        (
+            &["--ladder", "--video", "h264:crf=20:preset=ultrafast"][..],
+            "--rendition NAME=SPEC",
+        ),
+        (
+            &["--ladder", "--codec", "hevc10s"][..],
+            "no ladder for codec",
+        ),
+        (&["--rendition", "cellular"][..], "expected NAME=SPEC"),
+        (
+            &["--rendition", "main=h264:crf=30"][..],
+            "other than \"main\"",
+        ),
+    ] {
+        let out = Command::new(env!("CARGO_BIN_EXE_fringecast"))
+            .args(["serve", "--listen", "127.0.0.1:0", "--loop-frames", "2"])
+            .args(["--source", "sim:sphere"])
+            .args(args)
+            .output()
+            .unwrap();
+        assert!(!out.status.success(), "{args:?} was accepted");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(want), "{args:?}: {err}");
+    }
+}

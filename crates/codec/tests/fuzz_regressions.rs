@@ -2,22 +2,10 @@
 //! corpora and crashers (`fuzz/corpus/TARGET`, `fuzz/regressions/TARGET`) through the same
 //! decoder as the fuzz target, which must return (an error or a value), never panic.
 
-use std::path::Path;
-
 use fringecast_codec::{read, FrameHeader, Limits};
 
 fn inputs(target: &str) -> Vec<Vec<u8>> {
-    let fuzz = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fuzz");
-    let mut out = Vec::new();
-    for dir in ["corpus", "regressions"] {
-        let Ok(rd) = std::fs::read_dir(fuzz.join(dir).join(target)) else {
-            continue;
-        };
-        for e in rd {
-            out.push(std::fs::read(e.unwrap().path()).unwrap());
-        }
-    }
-    out
+    fringecast_testkit::fuzz::corpus_bytes(target)
 }
 
 #[test]

@@ -1033,7 +1033,7 @@ impl PatternSet {
             .iter()
             .any(|g| matches!(g, PatternGroup::GrayCode(_)));
         (ps.len() == 2 && ps[0].axis == ps[1].axis && ps[0].period != ps[1].period && !codes)
-            .then_some(ps[0].axis)
+            .then(|| ps[0].axis)
     }
 
     /// How the absolute projector coordinate along `axis` comes from this set without a
@@ -1191,6 +1191,21 @@ impl PatternSet {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_set_without_phase_shifts_is_no_two_frequency_set_and_does_not_panic() {
+        // found by the io_manifest fuzzer (fuzz/regressions/io_manifest): `then_some` built
+        // its value (`ps[0]`) before the test that there are two
+        let s = PatternSet {
+            projector_width: 1920,
+            projector_height: 1080,
+            projector_pixels: Default::default(),
+            groups: vec![PatternGroup::White, PatternGroup::Black],
+        };
+        assert_eq!(s.two_frequency_axis(), None);
+        // (validate asks two_frequency_axis too: it returns now, whatever it says of the set)
+        let _ = s.validate();
+    }
 
     #[test]
     fn default_three_step_shifts() {

@@ -85,6 +85,7 @@ pub fn read_xyz(path: &Path) -> Result<(usize, usize, Vec<f32>), IoError> {
         message: m,
     };
     let bytes = read_limited(path, MAX_FILE_BYTES)?;
+    check_header(&bytes).map_err(err)?;
     let npy = npyz::NpyFile::new(&bytes[..]).map_err(|e| err(e.to_string()))?;
     let shape = npy.shape().to_vec();
     if shape.len() != 3 || shape[2] != 3 {
@@ -102,6 +103,56 @@ pub fn read_xyz(path: &Path) -> Result<(usize, usize, Vec<f32>), IoError> {
     }
     let v: Vec<f32> = npy.into_vec().map_err(|e| err(e.to_string()))?;
     Ok((shape[1] as usize, shape[0] as usize, v))
+}
+
+/// NumPy's own bound on an NPY header (`numpy.lib.format`'s `max_header_size`).
+pub const MAX_HEADER_BYTES: usize = 10_000;
+/// Brackets a header may nest: its dict, the shape tuple, and a structured dtype's list of
+/// tuples inside the dict.
+pub const MAX_HEADER_DEPTH: usize = 3;
+
+/// Check the NPY preamble and header text before `npyz` parses it: the magic, a version of 1,
+/// 2 or 3, a header of at most [`MAX_HEADER_BYTES`] inside the file, and brackets nested at
+/// most [`MAX_HEADER_DEPTH`] deep (npyz's parser of the header's Python literal takes time
+/// exponential in the nesting: a fuzzer's 200-byte file with 13 `{` took 46 s).
+fn check_header(bytes: &[u8]) -> Result<(), String> {
+    let magic = b"\x93NUMPY";
+    if bytes.len() < 10 || &bytes[..6] != magic {
+        return Err("not an NPY file (expected the magic \\x93NUMPY)".into());
+    }
+    let (len, start) = match bytes[6] {
+        1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
+        2 | 3 if bytes.len() >= 12 => (
+            u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
+            12,
+        ),
+        v => return Err(format!("NPY version {v}.{}, expected 1, 2 or 3", bytes[7])),
+    };
+    if len > MAX_HEADER_BYTES {
+        return Err(format!(
+            "NPY header of {len} bytes, expected at most {MAX_HEADER_BYTES} (NumPy's limit)"
+        ));
+    }
+    let header = bytes
+        .get(start..start + len)
+        .ok_or_else(|| format!("NPY header of {len} bytes, but the file ends before it does"))?;
+    let mut depth = 0usize;
+    for &b in header {
+        match b {
+            b'{' | b'[' | b'(' => {
+                depth += 1;
+                if depth > MAX_HEADER_DEPTH {
+                    return Err(format!(
+                        "NPY header nests brackets more than {MAX_HEADER_DEPTH} deep, expected \
+                         a dict such as {{'descr': '<f4', 'fortran_order': False, 'shape': (H, W, 3)}}"
+                    ));
+                }
+            }
+            b'}' | b']' | b')' => depth = depth.saturating_sub(1),
+            _ => {}
+        }
+    }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -122,5 +173,48 @@ mod tests {
         assert_eq!(back[7], 3.5);
         std::fs::write(&p, b"\x93NUMPY garbage").unwrap();
         assert!(read_xyz(&p).is_err());
+    }
+
+    /// A version-1 NPY with `header` (padded as NumPy pads it) and no data.
+    fn npy_with(header: &str) -> Vec<u8> {
+        let mut h = header.to_string();
+        while !(10 + h.len() + 1).is_multiple_of(64) {
+            h.push(' ');
+        }
+        h.push('\n');
+        let mut b = b"\x93NUMPY\x01\x00".to_vec();
+        b.extend_from_slice(&(h.len() as u16).to_le_bytes());
+        b.extend_from_slice(h.as_bytes());
+        b
+    }
+
+    #[test]
+    fn headers_nested_too_deep_too_long_or_cut_are_refused_before_npyz_parses_them() {
+        let ok = "{'descr': '<f4', 'fortran_order': False, 'shape': (1, 1, 3), }";
+        assert!(check_header(&npy_with(ok)).is_ok());
+        // a structured dtype (dict, list, tuple) is not refused here (npyz says what it is)
+        let structured = "{'descr': [('x', '<f4')], 'fortran_order': False, 'shape': (1,), }";
+        assert!(check_header(&npy_with(structured)).is_ok());
+        // the fuzzer's shape: nesting that npyz's literal parser takes exponential time over
+        // (the whole file is fuzz/regressions/io_npy/timeout-730f…, replayed by the io tests)
+        let deep = format!(
+            "{{'descr': '<f4', 'shape': (1, 3, 3,), {} }}",
+            "{".repeat(13)
+        );
+        let e = check_header(&npy_with(&deep)).unwrap_err();
+        assert!(e.contains("more than 3 deep"), "{e}");
+        let long = format!(
+            "{{'descr': '<f4', 'x': '{}'}}",
+            "a".repeat(MAX_HEADER_BYTES)
+        );
+        let e = check_header(&npy_with(&long)).unwrap_err();
+        assert!(e.contains("at most 10000"), "{e}");
+        let mut cut = npy_with(ok);
+        cut.truncate(40);
+        assert!(check_header(&cut).unwrap_err().contains("ends before"));
+        let mut v4 = npy_with(ok);
+        v4[6] = 4;
+        assert!(check_header(&v4).unwrap_err().contains("version 4.0"));
+        assert!(check_header(b"\x93NUMP").is_err());
     }
 }

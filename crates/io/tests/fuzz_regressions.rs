@@ -2,24 +2,13 @@
 //! corpora and crashers (`fuzz/corpus/TARGET`, `fuzz/regressions/TARGET`) through the same
 //! decoder as the fuzz target, which must return (an error or a value), never panic.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use fringecast_core::Calibration;
 use fringecast_io::CaptureManifest;
 
 fn inputs(target: &str) -> Vec<(PathBuf, Vec<u8>)> {
-    let fuzz = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fuzz");
-    let mut out = Vec::new();
-    for dir in ["corpus", "regressions"] {
-        let Ok(rd) = std::fs::read_dir(fuzz.join(dir).join(target)) else {
-            continue;
-        };
-        for e in rd {
-            let p = e.unwrap().path();
-            out.push((p.clone(), std::fs::read(&p).unwrap()));
-        }
-    }
-    out
+    fringecast_testkit::fuzz::inputs(target)
 }
 
 #[test]
@@ -58,9 +47,18 @@ fn calibrations() {
 #[test]
 fn npy_files() {
     for (p, _) in inputs("io_npy") {
-        if let Ok((w, h, v)) = fringecast_io::npy::read_xyz(&p) {
+        let r = fringecast_io::npy::read_xyz(&p);
+        if let Ok((w, h, v)) = &r {
             assert_eq!(v.len(), w * h * 3, "{}", p.display());
         }
+        // the crashers are errors, and quick ones: a header nested so deep that npyz's parser
+        // took 46 s is refused before npyz sees it (npy.rs's unit test checks the message)
+        let known_bad = p.to_string_lossy().contains("/regressions/");
+        assert!(
+            !known_bad || r.is_err(),
+            "{}: a known-bad input is read",
+            p.display()
+        );
     }
 }
 

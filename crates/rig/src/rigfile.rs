@@ -19,6 +19,30 @@ use crate::{CameraConfig, ProjectorConfig, RigError, SyncConfig, SyncMode, Trigg
 /// The largest rig file read.
 const MAX_RIG_FILE_BYTES: u64 = 1 << 20;
 
+/// Why [`read_bounded`] gave up.
+enum Bounded {
+    Io(std::io::Error),
+    /// Not a regular file, or longer than the limit.
+    Why(String),
+}
+
+/// The bytes of the regular file `path`, at most `max` of them: a device (`/dev/zero`), a FIFO
+/// or a longer file is refused without reading more than `max + 1` bytes.
+fn read_bounded(path: &Path, max: u64) -> Result<Vec<u8>, Bounded> {
+    use std::io::Read;
+    // (stat first: opening a FIFO for reading would block until a writer comes)
+    if !std::fs::metadata(path).map_err(Bounded::Io)?.is_file() {
+        return Err(Bounded::Why("not a regular file".into()));
+    }
+    let f = std::fs::File::open(path).map_err(Bounded::Io)?;
+    let mut out = Vec::new();
+    f.take(max + 1).read_to_end(&mut out).map_err(Bounded::Io)?;
+    if out.len() as u64 > max {
+        return Err(Bounded::Why(format!("more than {max} bytes")));
+    }
+    Ok(out)
+}
+
 /// The file as written.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -194,13 +218,13 @@ impl RigFile {
             path: shown.clone(),
             source,
         };
-        let len = std::fs::metadata(path).map_err(io)?.len();
-        if len > MAX_RIG_FILE_BYTES {
-            return Err(RigError::Config(format!(
-                "{shown}: {len} bytes, expected a rig file of at most {MAX_RIG_FILE_BYTES}"
-            )));
-        }
-        let text = std::fs::read_to_string(path).map_err(io)?;
+        let bytes = read_bounded(path, MAX_RIG_FILE_BYTES).map_err(|e| match e {
+            Bounded::Io(source) => io(source),
+            Bounded::Why(why) => RigError::Config(format!("{shown}: {why}, expected a rig file")),
+        })?;
+        let text = String::from_utf8(bytes).map_err(|_| {
+            RigError::Config(format!("{shown}: not UTF-8 text, expected a rig file"))
+        })?;
         let ext = path
             .extension()
             .and_then(|e| e.to_str())
@@ -257,7 +281,11 @@ impl RigFile {
                     }
                 }
                 let file = base.join(p);
-                let bytes = std::fs::read(&file).map_err(|e| {
+                let bytes = read_bounded(&file, MAX_RIG_FILE_BYTES).map_err(|e| {
+                    let e = match e {
+                        Bounded::Io(e) => e.to_string(),
+                        Bounded::Why(why) => why,
+                    };
                     bad(
                         "patterns",
                         format!(

@@ -294,3 +294,38 @@ fn the_documented_examples_load() {
     }
     assert!(n >= 4, "{n} examples");
 }
+
+#[test]
+fn a_rig_file_or_patterns_file_that_is_a_device_fifo_or_too_long_is_refused_without_reading_it() {
+    let d = folder();
+    // a patterns "file" that never ends, or would block
+    let fifo = d.path().join("fifo.json");
+    assert!(std::process::Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .unwrap()
+        .success());
+    for target in ["/dev/zero", fifo.to_str().unwrap()] {
+        let e = load_err(
+            d.path(),
+            "dev.json",
+            &format!(
+                r#"{{"calibration": "rig.json", "patterns": "{target}",
+                    "projector": {{"kind": "emulated"}}, "camera": {{"kind": "emulated"}},
+                    "sync": {{"mode": "software"}}}}"#
+            ),
+        );
+        assert!(
+            e.contains("patterns") && e.contains("not a regular file"),
+            "{target}: {e}"
+        );
+    }
+    // the rig file itself: a device, and one over the limit
+    let e = RigFile::load(std::path::Path::new("/dev/zero"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("not a regular file"), "{e}");
+    let big = write(d.path(), "big.toml", &"# padding\n".repeat(120_000));
+    let e = RigFile::load(&big).unwrap_err().to_string();
+    assert!(e.contains("more than 1048576 bytes"), "{e}");
+}

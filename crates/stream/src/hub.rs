@@ -168,8 +168,13 @@ impl HlsWindow {
             return false;
         };
         match part {
-            _ if msn <= last => true,
-            None => false,
+            None => msn <= last,
+            Some(p) if msn <= last => {
+                // a part index past a complete segment's last part asks for part 0 of the
+                // next segment (RFC 8216bis 6.2.5.2)
+                let parts = self.parts.iter().filter(|q| q.sequence == msn).count() as u32;
+                parts == 0 || p < parts || self.holds(msn + 1, Some(0))
+            }
             Some(p) => self
                 .next_part()
                 .is_some_and(|(m, k)| m > msn || (m == msn && k > p)),
@@ -183,6 +188,45 @@ impl HlsWindow {
             .find(|p| p.sequence == sequence && p.index == index)
             .cloned()
     }
+}
+
+/// One rendition of an adaptive HLS ladder (`serve --ladder`, `--rendition`): a complete 3D
+/// stream at its own rate, listed by the master playlist (docs/streaming.md, "Adaptive ladder").
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Rendition {
+    /// Its name (`[a-z0-9_-]`, 1–16 characters): the folder of its playlist,
+    /// `/hls/{id}/{name}/index.m3u8`, except for the stream's own first rendition, whose
+    /// playlist is `/hls/{id}/index.m3u8`.
+    pub name: String,
+    /// RFC 6381 codec string (`CODECS`).
+    pub codecs: String,
+    /// The video's picture size (`RESOLUTION`; the layout's image, not the camera's).
+    pub video_width: usize,
+    pub video_height: usize,
+}
+
+impl Rendition {
+    /// Whether `name` can name a rendition: 1–16 of `a-z`, `0-9`, `_`, `-` (so never a file
+    /// name of the stream's HLS folder, which all have a dot).
+    pub fn valid_name(name: &str) -> bool {
+        (1..=16).contains(&name.len())
+            && name
+                .bytes()
+                .all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'_' || b == b'-')
+    }
+}
+
+/// The bit rates of the segments in a window: (peak, average) bits per second (`BANDWIDTH`,
+/// `AVERAGE-BANDWIDTH`): the largest segment rate and all bytes over all durations.
+pub fn window_bandwidth<'a>(segments: impl Iterator<Item = &'a LiveSegment>) -> Option<(u64, u64)> {
+    let (mut peak, mut bits, mut secs) = (0f64, 0f64, 0f64);
+    for s in segments.filter(|s| s.duration > 0.0) {
+        let b = s.bytes.len() as f64 * 8.0;
+        peak = peak.max(b / s.duration);
+        bits += b;
+        secs += s.duration;
+    }
+    (secs > 0.0).then(|| (peak.ceil() as u64, (bits / secs).ceil() as u64))
 }
 
 /// Counters of one stream (exported by `/metrics`).
@@ -287,6 +331,11 @@ pub struct Hub {
     /// Bumped at every new part, segment or init segment: blocking playlist and part requests
     /// wait on it.
     progress: tokio::sync::watch::Sender<u64>,
+    /// This hub's rendition, when the stream has a ladder.
+    pub rendition: Option<Rendition>,
+    /// The stream's other renditions (HLS only, same frames, same sequence numbers), when it
+    /// has a ladder; this hub is the first.
+    pub renditions: Vec<Arc<Hub>>,
 }
 
 /// Segments a publisher may have pending before it loses the oldest (see
@@ -485,7 +534,63 @@ impl Hub {
             sequence_base: SystemTime::now()
                 .duration_since(UNIX_EPOCH)
                 .map_or(0, |d| d.as_secs() * 10),
+            rendition: None,
+            renditions: Vec::new(),
         }
+    }
+
+    /// The rendition named `name` among this stream's other renditions.
+    pub fn rendition_hub(&self, name: &str) -> Option<Arc<Hub>> {
+        self.renditions
+            .iter()
+            .find(|r| r.rendition.as_ref().is_some_and(|x| x.name == name))
+            .cloned()
+    }
+
+    /// The target duration (s) of the live playlist: the longest segment in the window
+    /// rounded up, at least 1; `None` before the first segment.
+    pub fn target_duration(&self) -> Option<u64> {
+        let w = self.hls.lock().ok()?;
+        w.segments.back()?;
+        Some(
+            w.segments
+                .iter()
+                .map(|s| s.duration)
+                .fold(1.0f64, f64::max)
+                .ceil() as u64,
+        )
+    }
+
+    /// The bit rates of the segments in the window: see [`window_bandwidth`].
+    pub fn bandwidth(&self) -> Option<(u64, u64)> {
+        window_bandwidth(self.hls.lock().ok()?.segments.iter())
+    }
+
+    /// The master playlist of a stream with a ladder: one `EXT-X-STREAM-INF` per rendition,
+    /// this hub's first (`index.m3u8`), then the others (`NAME/index.m3u8`), with
+    /// `BANDWIDTH` and `AVERAGE-BANDWIDTH` measured from each one's window; `None` without a
+    /// ladder or until every rendition has a segment.
+    pub fn master_playlist(&self) -> Option<String> {
+        let r = self.rendition.as_ref()?;
+        let mut rows = vec![(r, self.bandwidth()?, "index.m3u8".to_string())];
+        for h in &self.renditions {
+            let r = h.rendition.as_ref()?;
+            rows.push((r, h.bandwidth()?, format!("{}/index.m3u8", r.name)));
+        }
+        let version = match (self.low_latency.is_some(), self.hls_format) {
+            (true, _) => 9,
+            (false, Some(HlsFormat::Fmp4)) => 7,
+            _ => 3,
+        };
+        let mut s = format!("#EXTM3U\n#EXT-X-VERSION:{version}\n#EXT-X-INDEPENDENT-SEGMENTS\n");
+        for (r, (peak, avg), uri) in rows {
+            s.push_str(&format!(
+                "#EXT-X-STREAM-INF:BANDWIDTH={peak},AVERAGE-BANDWIDTH={avg},CODECS=\"{}\",\
+                 RESOLUTION={}x{},FRAME-RATE={:.3},NAME=\"{}\",STABLE-VARIANT-ID=\"{}\"\n{uri}\n",
+                r.codecs, r.video_width, r.video_height, self.fps, r.name, r.name
+            ));
+        }
+        Some(s)
     }
 
     /// Publish a unit to every low-latency subscriber (never blocks).
@@ -541,28 +646,51 @@ impl Hub {
 
     /// Add a part of the segment being built (Low-Latency HLS).
     pub fn push_part(&self, p: Part) {
-        if let Ok(mut w) = self.hls.lock() {
-            w.parts.push_back(LivePart {
-                sequence: self.sequence_base + p.segment,
-                index: p.index,
-                duration: p.duration,
-                independent: p.independent,
-                bytes: p.bytes,
-            });
-        }
-        Hub::add(&self.metrics.hls_parts, 1);
-        self.progress.send_modify(|v| *v += 1);
+        self.push_hls(vec![p], Vec::new());
     }
 
     /// Add a finished segment; the oldest leaves the window (with its parts).
     pub fn push_segment(&self, seg: Segment) {
+        self.push_hls(Vec::new(), vec![seg]);
+    }
+
+    /// Add parts, then the segments they complete, in one step: no playlist sees the last
+    /// part of a segment without the segment (its preload hint would name a part past the
+    /// segment's end, which never comes).
+    pub fn push_hls(&self, parts: Vec<Part>, segments: Vec<Segment>) {
+        let (n_parts, n_segments) = (parts.len() as u64, segments.len() as u64);
+        if n_parts + n_segments == 0 {
+            return;
+        }
+        let mut live = Vec::with_capacity(segments.len());
+        if let Ok(mut w) = self.hls.lock() {
+            for p in parts {
+                w.parts.push_back(LivePart {
+                    sequence: self.sequence_base + p.segment,
+                    index: p.index,
+                    duration: p.duration,
+                    independent: p.independent,
+                    bytes: p.bytes,
+                });
+            }
+            for seg in segments {
+                live.push(self.add_segment(&mut w, seg));
+            }
+        }
+        for l in live {
+            let _ = self.segments_tx.send(l);
+        }
+        Hub::add(&self.metrics.hls_parts, n_parts);
+        Hub::add(&self.metrics.hls_segments, n_segments);
+        self.progress.send_modify(|v| *v += 1);
+    }
+
+    /// A finished segment into the window `w` (the oldest leaves, with its parts).
+    fn add_segment(&self, w: &mut HlsWindow, seg: Segment) -> LiveSegment {
         let completed = SystemTime::now();
         let done_ms = completed
             .duration_since(UNIX_EPOCH)
             .map_or(0, |d| d.as_millis() as u64);
-        let Ok(mut w) = self.hls.lock() else {
-            return;
-        };
         let fmp4 = self.hls_format == Some(HlsFormat::Fmp4);
         let live = LiveSegment {
             sequence: self.sequence_base + seg.sequence,
@@ -573,8 +701,7 @@ impl Hub {
             map: if fmp4 { w.map.clone() } else { None },
             discontinuity: w.discontinuity,
         };
-        let _ = self.segments_tx.send(live.clone());
-        w.segments.push_back(live);
+        w.segments.push_back(live.clone());
         while w.segments.len() > self.hls_window {
             w.segments.pop_front();
         }
@@ -584,9 +711,7 @@ impl Hub {
         while w.parts.front().is_some_and(|p| p.sequence < keep_from) {
             w.parts.pop_front();
         }
-        drop(w);
-        Hub::add(&self.metrics.hls_segments, 1);
-        self.progress.send_modify(|v| *v += 1);
+        live
     }
 
     /// The live playlist, or `None` before the first segment.
@@ -714,6 +839,47 @@ pub fn http_date(t: SystemTime) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_part_index_past_a_segments_end_waits_for_the_next_segments_first_part() {
+        let hub = Hub::new(
+            "s".into(),
+            "{}".into(),
+            4,
+            4,
+            30.0,
+            "h264".into(),
+            "luma_tiles".into(),
+            Some(HlsFormat::Fmp4),
+            6,
+            4,
+        );
+        let part = |segment, index| Part {
+            segment,
+            index,
+            duration: 0.2,
+            independent: index == 0,
+            bytes: Arc::new(vec![1]),
+        };
+        let seg = |sequence| Segment {
+            sequence,
+            duration: 1.0,
+            bytes: Arc::new(vec![2]),
+        };
+        // segment 0 with its five parts, in one step: the hint is part 0 of segment 1
+        hub.push_hls((0..5).map(|k| part(0, k)).collect(), vec![seg(0)]);
+        let b = hub.sequence_base;
+        assert_eq!(hub.next_part(), Some((b + 1, 0)));
+        assert!(hub.holds(b, Some(4)));
+        // part 5 of segment 0 does not exist: it is part 0 of segment 1, not there yet
+        assert!(!hub.holds(b, Some(5)));
+        assert!(!hub.holds(b + 1, Some(0)));
+        hub.push_hls(vec![part(1, 0)], Vec::new());
+        assert!(hub.holds(b, Some(5)) && hub.holds(b + 1, Some(0)));
+        assert!(!hub.holds(b + 1, Some(1)) && !hub.holds(b + 1, None));
+        assert_eq!(hub.metrics.hls_parts.load(Ordering::Relaxed), 6);
+        assert_eq!(hub.metrics.hls_segments.load(Ordering::Relaxed), 1);
+    }
 
     #[test]
     fn http_dates_match_known_instants() {

@@ -23,7 +23,7 @@ use fringecast_geometry::{Frame3d, Reconstructor, SensorConfig};
 use fringecast_io::FrameSlices;
 
 use crate::capture::{CaptureEvent, CaptureImages, CaptureSource, Pacer};
-use crate::hub::{AccessUnit, HlsFormat, Hub, LowLatency, Part, Segment};
+use crate::hub::{AccessUnit, HlsFormat, Hub, LowLatency, Part, Rendition, Segment};
 use crate::protocol::{InitMessage, FLAG_CONFIG, FLAG_KEY, FLAG_PNG};
 use crate::source::{Source, SourceSpec};
 use crate::video::{H264Stage, HlsOptions, HlsOutput, PngStage, Unit, VideoStage};
@@ -56,6 +56,115 @@ pub struct StreamConfig {
     pub client_ring: usize,
     /// HLS packaging and Low-Latency parts (`serve --hls-format`, `--ll-hls`).
     pub hls: HlsOptions,
+    /// An adaptive HLS ladder (`serve --ladder`, `--rendition`): the stream's own video is
+    /// the first rendition, named [`MAIN_RENDITION`]; these are the others, encoded from the
+    /// same frame images (same layout, codec and pixel format; their own rate), listed with it
+    /// by `/hls/{id}/master.m3u8`.
+    pub renditions: Vec<RenditionSpec>,
+}
+
+/// One more rendition of a ladder: its name and video specification.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct RenditionSpec {
+    pub name: String,
+    pub video: String,
+}
+
+impl RenditionSpec {
+    /// `NAME=SPEC` (`serve --rendition`).
+    pub fn parse(text: &str) -> Result<Self, StreamError> {
+        let (name, video) = text.split_once('=').ok_or_else(|| {
+            StreamError::Config(format!(
+                "--rendition {text:?}: expected NAME=SPEC, e.g. cellular=h264:crf=26:pix=yuv420p"
+            ))
+        })?;
+        let r = Self {
+            name: name.to_string(),
+            video: video.to_string(),
+        };
+        r.check_name()?;
+        Ok(r)
+    }
+
+    fn check_name(&self) -> Result<(), StreamError> {
+        if !crate::hub::Rendition::valid_name(&self.name) || self.name == MAIN_RENDITION {
+            return Err(StreamError::Config(format!(
+                "rendition name {:?}: expected 1 to 16 of a-z, 0-9, _ and -, other than {MAIN_RENDITION:?}",
+                self.name
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// The name of a stream's own video in its ladder (the first rendition).
+pub const MAIN_RENDITION: &str = "main";
+
+/// The adaptive HLS ladder of each codec name (`serve --codec NAME --ladder`; without
+/// `--codec`, h264's): the one defaults table. Each is whole: its first rendition
+/// ([`MAIN_RENDITION`]) becomes the stream's own video (the low-latency channel's), the others
+/// are added beside it. The renditions of a ladder share their layout, fine factor, codec and
+/// pixel format (one init message serves all; hls.js switches between them without a new one)
+/// and differ only in the quantiser: a near-lossless one (`high`), the default, and one for
+/// cellular rates. The H.264 ladder uses the dual-pair layout that the rates need, so its main
+/// rendition is not `serve`'s default video. The rates and 3D errors are those `eval --ladder`
+/// measures (BENCHMARKS.md, "Adaptive ladder").
+pub const LADDERS: [(&str, [(&str, &str); 3]); 4] = [
+    (
+        "h264",
+        [
+            (MAIN_RENDITION, "h264:crf=30:pix=yuv420p:preset=ultrafast:zerolatency:tune=psnr:layout=luma_tiles_dual:fine=16"),
+            ("high", "h264:crf=20:pix=yuv420p:preset=ultrafast:zerolatency:tune=psnr:layout=luma_tiles_dual:fine=16"),
+            ("cellular", "h264:crf=38:pix=yuv420p:preset=ultrafast:zerolatency:tune=psnr:layout=luma_tiles_dual:fine=16"),
+        ],
+    ),
+    (
+        "hevc",
+        [
+            (MAIN_RENDITION, "hevc:crf=24:preset=ultrafast:zerolatency:layout=luma_tiles_dual:fine=16"),
+            ("high", "hevc:crf=20:preset=ultrafast:zerolatency:layout=luma_tiles_dual:fine=16"),
+            ("cellular", "hevc:crf=34:preset=ultrafast:zerolatency:layout=luma_tiles_dual:fine=16"),
+        ],
+    ),
+    (
+        "av1",
+        [
+            (MAIN_RENDITION, "av1:crf=34:preset=10:zerolatency:layout=luma_tiles_dual:fine=16"),
+            ("high", "av1:crf=26:preset=10:zerolatency:layout=luma_tiles_dual:fine=16"),
+            ("cellular", "av1:crf=44:preset=10:zerolatency:layout=luma_tiles_dual:fine=16"),
+        ],
+    ),
+    (
+        "av110",
+        [
+            (MAIN_RENDITION, "av110:crf=34:preset=10:zerolatency:layout=luma_tiles_dual:fine=16"),
+            ("high", "av110:crf=26:preset=10:zerolatency:layout=luma_tiles_dual:fine=16"),
+            ("cellular", "av110:crf=44:preset=10:zerolatency:layout=luma_tiles_dual:fine=16"),
+        ],
+    ),
+];
+
+/// A codec's ladder in [`LADDERS`]: the stream's own video (the first rendition's
+/// specification) and the other renditions.
+pub fn ladder(codec: &str) -> Result<(String, Vec<RenditionSpec>), StreamError> {
+    let (_, rungs) = LADDERS.iter().find(|(n, _)| *n == codec).ok_or_else(|| {
+        StreamError::Config(format!(
+            "--ladder: no ladder for codec {codec:?}: expected one of {}",
+            LADDERS
+                .iter()
+                .map(|(n, _)| *n)
+                .collect::<Vec<_>>()
+                .join(", ")
+        ))
+    })?;
+    let others = rungs[1..]
+        .iter()
+        .map(|(name, video)| RenditionSpec {
+            name: (*name).into(),
+            video: (*video).into(),
+        })
+        .collect();
+    Ok((rungs[0].1.to_string(), others))
 }
 
 /// A sink handed to the stream's recorder (taken once, by the first start).
@@ -155,6 +264,7 @@ impl Default for StreamConfig {
             encoder_fault: None,
             client_ring: crate::hub::CLIENT_RING,
             hls: HlsOptions::default(),
+            renditions: Vec::new(),
         }
     }
 }
@@ -293,6 +403,7 @@ impl Stream {
             .transpose()?;
         let layout = spec.as_ref().and_then(|s| s.layout).unwrap_or(cfg.layout);
         let mut ecfg = EncoderConfig::new(layout, axis, t1, t2);
+        let default_fine = ecfg.fine_factor;
         if let Some(k) = spec.as_ref().and_then(|s| s.fine_factor) {
             ecfg.fine_factor = k;
         }
@@ -308,6 +419,7 @@ impl Stream {
             params: encoder.params().clone(),
             calibration: None,
         };
+        let mut main_video: Option<fringecast_video::VideoConfig> = None;
         let mut video: Box<dyn VideoStage> = match &cfg.video {
             None => {
                 if cfg.record.is_some() {
@@ -333,6 +445,7 @@ impl Stream {
                         None => st.record(path, h)?,
                     }
                 }
+                main_video = Some(st.config().clone());
                 Box::new(st)
             }
         };
@@ -340,7 +453,16 @@ impl Stream {
         let low_latency = video
             .hls_part_target()
             .map(|part_target| LowLatency { part_target });
-        let init = InitMessage::new(
+        let renditions = ladder_stages(
+            cfg,
+            (default_fine, ecfg.fine_factor),
+            layout,
+            main_video.as_ref(),
+            hls_format,
+            &encoder,
+            info.fps,
+        )?;
+        let mut init = InitMessage::new(
             &id,
             encoder.params().clone(),
             info.calibration.clone(),
@@ -349,25 +471,70 @@ impl Stream {
             hls_format,
             low_latency,
         );
+        let main_rendition = main_video.as_ref().map(|v| Rendition {
+            name: MAIN_RENDITION.into(),
+            codecs: init.codec["codec_string"].as_str().unwrap_or("").into(),
+            video_width: v.width,
+            video_height: v.height,
+        });
+        if !renditions.is_empty() {
+            init.hls = Some(format!("/hls/{id}/master.m3u8"));
+            let mut rows = vec![serde_json::json!({
+                "name": MAIN_RENDITION,
+                "playlist": format!("/hls/{id}/index.m3u8"),
+                "codec": init.codec,
+            })];
+            for (st, r) in &renditions {
+                rows.push(serde_json::json!({
+                    "name": r.name,
+                    "playlist": format!("/hls/{id}/{}/index.m3u8", r.name),
+                    "codec": st.describe(),
+                }));
+            }
+            init.ladder = Some(rows);
+        }
         let init_text = init
             .to_json()
             .map_err(|e| StreamError::Config(e.to_string()))?;
         let codec_name = init.codec["name"].as_str().unwrap_or("unknown").to_string();
-        let mut hub = Hub::new(
-            id,
-            init_text,
-            info.width,
-            info.height,
-            info.fps,
-            codec_name,
-            layout.name().into(),
-            hls_format,
-            cfg.hls_window,
-            cfg.client_ring,
-        );
-        hub.low_latency = low_latency;
+        let new_hub = |ring: usize| {
+            let mut h = Hub::new(
+                id.clone(),
+                init_text.clone(),
+                info.width,
+                info.height,
+                info.fps,
+                codec_name.clone(),
+                layout.name().into(),
+                hls_format,
+                cfg.hls_window,
+                ring,
+            );
+            h.low_latency = low_latency;
+            h
+        };
+        let mut hub = new_hub(cfg.client_ring);
         if let Some(r) = video.recording() {
             hub.metrics.recording = r;
+        }
+        let mut ladder = Vec::new();
+        for (mut st, r) in renditions {
+            let mut h = new_hub(2);
+            // the same media sequence numbers: aligned segments under the same names
+            h.sequence_base = hub.sequence_base;
+            h.rendition = Some(Rendition {
+                name: r.name.clone(),
+                codecs: st.describe()["codec_string"].as_str().unwrap_or("").into(),
+                video_width: main_video.as_ref().map_or(0, |v| v.width),
+                video_height: main_video.as_ref().map_or(0, |v| v.height),
+            });
+            let h = Arc::new(h);
+            publish_hls(&h, st.take_hls());
+            ladder.push((st, h));
+        }
+        if !ladder.is_empty() {
+            hub.rendition = main_rendition;
+            hub.renditions = ladder.iter().map(|(_, h)| h.clone()).collect();
         }
         let hub = Arc::new(hub);
         // the init segment before any segment
@@ -416,7 +583,7 @@ impl Stream {
             let hub = hub.clone();
             let fault = cfg.encoder_fault.clone();
             spawn_stage("video", &hub.clone(), &stop, move || {
-                video_stage(video, &hub, &from_sense, &to_pool, fault)
+                video_stage(video, ladder, &hub, &from_sense, &to_pool, fault)
             })?
         };
         let watchdog = {
@@ -548,11 +715,14 @@ fn stall_watchdog(hub: &Hub, stop: &AtomicBool, after: std::time::Duration) {
     }
 }
 
-/// The video stage: video encoding, then publishing units and HLS segments. An encoder
-/// error restarts the encoder (the stream goes on from the next frame, a key frame);
+/// The video stage: video encoding, then publishing units and HLS segments; with a ladder,
+/// each other rendition's encoding of the same image into its own hub (HLS only). An encoder
+/// error restarts every encoder of the stream (the stream goes on from the next frame, a key
+/// frame in every rendition, so their segments stay aligned);
 /// [`MAX_ENCODER_RESTARTS_IN_A_ROW`] failures in a row end the stage.
 fn video_stage(
     mut video: Box<dyn VideoStage>,
+    mut ladder: Vec<(Box<dyn VideoStage>, Arc<Hub>)>,
     hub: &Hub,
     from_sense: &Receiver<Sensed>,
     to_pool: &SyncSender<EncodedImage>,
@@ -565,13 +735,43 @@ fn video_stage(
     while let Ok(s) = from_sense.recv() {
         let tv = Instant::now();
         units.clear();
-        let r = if fault.as_ref().is_some_and(|f| (f.0)(s.index)) {
-            Err(StreamError::Config(format!(
-                "the video encoder failed on frame {} (injected fault)",
-                s.index
-            )))
-        } else {
-            video.encode(&s.image, s.index, &mut units)
+        // the stream's own video here, the other renditions of the same image each on its
+        // own thread alongside
+        let image = &s.image;
+        let (r, failed) = std::thread::scope(|sc| {
+            let runs: Vec<_> = ladder
+                .iter_mut()
+                .map(|(st, h)| {
+                    let name = h.rendition.as_ref().map_or("", |x| x.name.as_str());
+                    let run = sc.spawn(|| {
+                        let mut scratch = Vec::new();
+                        st.encode(image, s.index, &mut scratch)
+                    });
+                    (name, run)
+                })
+                .collect();
+            let r = if fault.as_ref().is_some_and(|f| (f.0)(s.index)) {
+                Err(StreamError::Config(format!(
+                    "the video encoder failed on frame {} (injected fault)",
+                    s.index
+                )))
+            } else {
+                video.encode(image, s.index, &mut units)
+            };
+            let mut failed = None;
+            for (name, run) in runs {
+                let e = match run.join() {
+                    Ok(Ok(())) => continue,
+                    Ok(Err(e)) => e.to_string(),
+                    Err(_) => "its encoder panicked".into(),
+                };
+                failed.get_or_insert(format!("rendition {name}: {e}"));
+            }
+            (r, failed)
+        });
+        let r = match (r, failed) {
+            (Ok(()), Some(e)) => Err(StreamError::Config(e)),
+            (r, _) => r,
         };
         let _ = to_pool.send(s.image);
         if let Err(e) = r {
@@ -582,6 +782,10 @@ fn video_stage(
             units.clear();
             video.restart()?;
             publish_hls(hub, video.take_hls());
+            for (st, h) in &mut ladder {
+                st.restart()?;
+                publish_hls(h, st.take_hls());
+            }
             Hub::add(&m.encoder_restarts, 1);
             tracing::warn!(
                 "stream {}: {e}; the encoder restarted, the video goes on from the next frame \
@@ -602,6 +806,10 @@ fn video_stage(
         let t3 = Instant::now();
         Hub::add(&m.frames_encoded, 1);
         publish_hls(hub, video.take_hls());
+        for (st, h) in &mut ladder {
+            Hub::add(&h.metrics.frames_encoded, 1);
+            publish_hls(h, st.take_hls());
+        }
         for u in units.drain(..) {
             let flags = (if u.key { FLAG_KEY } else { 0 })
                 | (if u.config { FLAG_CONFIG } else { 0 })
@@ -617,40 +825,140 @@ fn video_stage(
         m.stage_us[0].store(us(s.received, s.sense_start), Ordering::Relaxed);
         m.stage_us[1].store(us(s.sense_start, s.sensed), Ordering::Relaxed);
         m.stage_us[2].store(us(s.sensed, s.encoded), Ordering::Relaxed);
-        // (x264's own time, not the wait for the previous frame to leave it)
+        // (the encoders' own time, not the wait for the previous frame to leave them)
         m.stage_us[3].store(us(tv, t3), Ordering::Relaxed);
         m.pipeline_us
             .store(us(s.received, Instant::now()), Ordering::Relaxed);
     }
+    for (st, _) in &mut ladder {
+        st.finish()?;
+    }
     video.finish()
+}
+
+/// The other renditions' video stages of `cfg`'s ladder, checked against the stream's own
+/// video: each must carry the same frames the same way (layout, fine factor, codec, pixel
+/// format, picture size, key-frame interval, HLS packaging), so one init message serves all
+/// and their segments align; only the rate may differ.
+fn ladder_stages(
+    cfg: &StreamConfig,
+    (default_fine, fine): (f64, f64),
+    layout: FrameLayout,
+    main: Option<&fringecast_video::VideoConfig>,
+    hls_format: Option<HlsFormat>,
+    encoder: &Encoder,
+    fps: f64,
+) -> Result<Vec<(Box<dyn VideoStage>, RenditionSpec)>, StreamError> {
+    if cfg.renditions.is_empty() {
+        return Ok(Vec::new());
+    }
+    let (Some(main), Some(_)) = (main, hls_format) else {
+        return Err(StreamError::Config(
+            "an HLS ladder (--ladder, --rendition) needs a video codec that HLS carries, not png"
+                .into(),
+        ));
+    };
+    let mut out: Vec<(Box<dyn VideoStage>, RenditionSpec)> = Vec::new();
+    for r in &cfg.renditions {
+        r.check_name()?;
+        if out.iter().any(|(_, o)| o.name == r.name) {
+            return Err(StreamError::Config(format!(
+                "two renditions are named {:?}",
+                r.name
+            )));
+        }
+        let differs = |what: &str, theirs: String, ours: String| {
+            StreamError::Config(format!(
+                "rendition {}: its {what} ({theirs}) differs from the stream's video ({ours}); \
+                 every rendition of a ladder carries the same frames, only at another rate",
+                r.name
+            ))
+        };
+        let spec = fringecast_video::VideoSpec::parse(&r.video)?;
+        let their_layout = spec.layout.unwrap_or(cfg.layout);
+        if their_layout != layout {
+            return Err(differs(
+                "layout",
+                their_layout.name().into(),
+                layout.name().into(),
+            ));
+        }
+        let their_fine = spec.fine_factor.unwrap_or(default_fine);
+        if their_fine != fine {
+            return Err(differs(
+                "fine factor",
+                their_fine.to_string(),
+                fine.to_string(),
+            ));
+        }
+        let st = H264Stage::new(&r.video, encoder.geometry(), fps, cfg.hls)?;
+        let c = st.config();
+        if c.codec != main.codec {
+            return Err(differs(
+                "codec",
+                c.codec.name().into(),
+                main.codec.name().into(),
+            ));
+        }
+        if c.pixel != main.pixel {
+            return Err(differs(
+                "pixel format",
+                format!("{:?}", c.pixel),
+                format!("{:?}", main.pixel),
+            ));
+        }
+        if c.keyint != main.keyint {
+            return Err(differs(
+                "key-frame interval",
+                c.keyint.to_string(),
+                main.keyint.to_string(),
+            ));
+        }
+        if st.hls_format() != hls_format {
+            return Err(differs(
+                "HLS packaging",
+                format!("{:?}", st.hls_format()),
+                format!("{hls_format:?}"),
+            ));
+        }
+        out.push((Box::new(st), r.clone()));
+    }
+    Ok(out)
 }
 
 /// Into the hub's HLS window, in order: parts, the segments they complete, a new init
 /// segment.
 fn publish_hls(hub: &Hub, out: HlsOutput) {
-    for p in out.parts {
-        hub.push_part(Part {
+    let parts = out
+        .parts
+        .into_iter()
+        .map(|p| Part {
             segment: p.segment,
             index: p.index,
             duration: p.duration(),
             independent: p.independent,
             bytes: Arc::new(p.data),
-        });
-    }
-    publish_segments(hub, out.segments);
+        })
+        .collect();
+    hub.push_hls(parts, segments_of(out.segments));
     if let Some((bytes, first)) = out.map {
         hub.set_map(bytes, first);
     }
 }
 
-fn publish_segments(hub: &Hub, segments: Vec<fringecast_video::MediaSegment>) {
-    for s in segments {
-        hub.push_segment(Segment {
+fn segments_of(segments: Vec<fringecast_video::MediaSegment>) -> Vec<Segment> {
+    segments
+        .into_iter()
+        .map(|s| Segment {
             sequence: s.sequence,
             duration: s.duration(),
             bytes: Arc::new(s.data),
-        });
-    }
+        })
+        .collect()
+}
+
+fn publish_segments(hub: &Hub, segments: Vec<fringecast_video::MediaSegment>) {
+    hub.push_hls(Vec::new(), segments_of(segments));
 }
 
 impl Stream {

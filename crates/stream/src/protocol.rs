@@ -73,6 +73,11 @@ pub struct InitMessage {
     pub ll_hls: Option<serde_json::Value>,
     /// How to ask for the low-latency channel.
     pub lowlatency: serde_json::Value,
+    /// An adaptive HLS ladder: its renditions (`{"name", "playlist", "codec"}`), the first the
+    /// stream's own video (the low-latency channel's); `hls` then names the master playlist.
+    /// Every rendition carries the same frames with the same `encoding`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ladder: Option<Vec<serde_json::Value>>,
 }
 
 impl InitMessage {
@@ -109,6 +114,7 @@ impl InitMessage {
                 "subscribe": { "type": "subscribe", "channel": "lowlatency" },
                 "header_bytes": AU_HEADER,
             }),
+            ladder: None,
         }
     }
 

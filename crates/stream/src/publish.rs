@@ -1,7 +1,8 @@
 //! Publishing a stream's live HLS to somewhere else (docs/hls-publish.md): `--hls-dir DIR`
 //! writes the files into a directory (atomically: temp file, fsync, rename; the playlist
 //! last), `--hls-push URL` uploads them with HTTP `PUT` and removes old ones with `DELETE`
-//! (the convention of FFmpeg's HLS muxer with `-method PUT`).
+//! (the convention of FFmpeg's HLS muxer with `-method PUT`). An adaptive ladder is published
+//! whole: each rendition into `NAME/`, and the master playlist.
 //!
 //! Each publisher runs on its own thread and takes segments from the hub's bounded segment
 //! channel ([`Hub::subscribe_segments`]): a target that is slow or failing never stalls the
@@ -13,7 +14,7 @@ use std::collections::VecDeque;
 use std::io::{Read, Write};
 use std::net::{TcpStream, ToSocketAddrs};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -193,9 +194,76 @@ pub struct Publisher {
 }
 
 /// Start publishing `hub`'s HLS to `target`, keeping `window` segments listed. The init
-/// message is written first (`init.json`), then every segment, then the playlist.
+/// message is written first (`init.json`), then every segment, then the playlist. With an
+/// adaptive ladder ([`Hub::renditions`]), each other rendition is published into `NAME/`
+/// below the target by a thread of its own, and the master playlist (`master.m3u8`, the
+/// server's own) is written once every rendition has a playlist there, then after each of the
+/// stream's own playlists. The renditions share one set of counters.
 pub fn start(hub: &Arc<Hub>, target: Target, window: usize) -> Result<Publisher, StreamError> {
-    let mut sink: Box<dyn Sink> = match &target {
+    let stats = Arc::new(PublishStats {
+        kind: target.kind(),
+        ..Default::default()
+    });
+    let ready: Arc<Vec<AtomicBool>> = Arc::new(
+        hub.renditions
+            .iter()
+            .map(|_| AtomicBool::new(false))
+            .collect(),
+    );
+    let mut sinks = Vec::with_capacity(1 + hub.renditions.len());
+    sinks.push(sink(&target)?);
+    for r in &hub.renditions {
+        let name = r
+            .rendition
+            .as_ref()
+            .map(|x| x.name.as_str())
+            .ok_or_else(|| {
+                StreamError::Config(format!(
+                    "stream {}: a ladder rendition without a name",
+                    hub.id
+                ))
+            })?;
+        sinks.push(sink(&target.child(name))?);
+    }
+    if let Ok(mut v) = hub.metrics.publishers.lock() {
+        v.push(stats.clone());
+    }
+    let mut sinks = sinks.into_iter();
+    if let Some(s) = sinks.next() {
+        spawn(
+            hub,
+            s,
+            &stats,
+            window,
+            Role::Main(ready.clone()),
+            target.kind(),
+        )?;
+    }
+    for (i, (r, s)) in hub.renditions.iter().zip(sinks).enumerate() {
+        spawn(
+            r,
+            s,
+            &stats,
+            window,
+            Role::Rendition(ready.clone(), i),
+            target.kind(),
+        )?;
+    }
+    Ok(Publisher { stats, target })
+}
+
+impl Target {
+    /// The target of a ladder rendition's files: `NAME/` below this one.
+    fn child(&self, name: &str) -> Target {
+        match self {
+            Target::Dir(d) => Target::Dir(d.join(name)),
+            Target::Push(u) => Target::Push(format!("{}/{name}/", u.trim_end_matches('/'))),
+        }
+    }
+}
+
+fn sink(target: &Target) -> Result<Box<dyn Sink>, StreamError> {
+    Ok(match target {
         Target::Dir(d) => {
             std::fs::create_dir_all(d).map_err(|e| {
                 StreamError::Config(format!("--hls-dir {}: cannot create it: {e}", d.display()))
@@ -206,22 +274,38 @@ pub fn start(hub: &Arc<Hub>, target: Target, window: usize) -> Result<Publisher,
             let (host, port, base) = parse_push_url(url)?;
             Box::new(PushSink { host, port, base })
         }
-    };
-    let stats = Arc::new(PublishStats {
-        kind: target.kind(),
-        ..Default::default()
-    });
-    if let Ok(mut v) = hub.metrics.publishers.lock() {
-        v.push(stats.clone());
-    }
+    })
+}
+
+/// What one publisher thread writes besides its rendition's segments and playlist.
+enum Role {
+    /// The stream's own rendition: `init.json`, and `master.m3u8` once every other rendition
+    /// is `ready` (has published a playlist).
+    Main(Arc<Vec<AtomicBool>>),
+    /// The ladder's `i`-th other rendition, which sets `ready[i]`.
+    Rendition(Arc<Vec<AtomicBool>>, usize),
+}
+
+fn spawn(
+    hub: &Arc<Hub>,
+    mut sink: Box<dyn Sink>,
+    stats: &Arc<PublishStats>,
+    window: usize,
+    role: Role,
+    kind: &str,
+) -> Result<(), StreamError> {
     let mut rx = hub.subscribe_segments();
-    let init = hub.init.clone();
-    let id = hub.id.clone();
+    let hub = hub.clone();
     let st = stats.clone();
     let window = window.max(2);
+    let name = match (&role, hub.rendition.as_ref()) {
+        (Role::Rendition(..), Some(r)) => format!("publish-{kind}-{}", r.name),
+        _ => format!("publish-{kind}"),
+    };
     std::thread::Builder::new()
-        .name(format!("publish-{}", target.kind()))
+        .name(name)
         .spawn(move || {
+            let id = hub.id.clone();
             let retry = |what: &str, f: &mut dyn FnMut() -> Result<(), String>| {
                 for attempt in 0..=RETRIES {
                     match f() {
@@ -238,7 +322,7 @@ pub fn start(hub: &Arc<Hub>, target: Target, window: usize) -> Result<Publisher,
                 }
                 false
             };
-            let mut init_done = false;
+            let mut init_done = matches!(role, Role::Rendition(..));
             let mut map_done: Option<String> = None;
             let mut listed: VecDeque<LiveSegment> = VecDeque::new();
             let mut on_disk: VecDeque<String> = VecDeque::new();
@@ -253,7 +337,7 @@ pub fn start(hub: &Arc<Hub>, target: Target, window: usize) -> Result<Publisher,
                 };
                 if !init_done {
                     init_done = retry("init.json", &mut || {
-                        sink.put("init.json", "application/json", init.as_bytes())
+                        sink.put("init.json", "application/json", hub.init.as_bytes())
                     });
                     if init_done {
                         st.files.fetch_add(1, Ordering::Relaxed);
@@ -288,14 +372,29 @@ pub fn start(hub: &Arc<Hub>, target: Target, window: usize) -> Result<Publisher,
                     listed.pop_front();
                 }
                 let text = render_playlist(listed.iter());
-                if retry("index.m3u8", &mut || {
-                    sink.put(
-                        "index.m3u8",
-                        "application/vnd.apple.mpegurl",
-                        text.as_bytes(),
-                    )
-                }) {
-                    st.files.fetch_add(1, Ordering::Relaxed);
+                let put_list = |sink: &mut Box<dyn Sink>, name: &str, text: &str| {
+                    let ok = retry(name, &mut || {
+                        sink.put(name, "application/vnd.apple.mpegurl", text.as_bytes())
+                    });
+                    if ok {
+                        st.files.fetch_add(1, Ordering::Relaxed);
+                    }
+                    ok
+                };
+                if put_list(&mut sink, "index.m3u8", &text) {
+                    match &role {
+                        Role::Rendition(ready, i) => ready[*i].store(true, Ordering::Release),
+                        // (None until every rendition has segments in its window)
+                        Role::Main(ready)
+                            if !ready.is_empty()
+                                && ready.iter().all(|r| r.load(Ordering::Acquire)) =>
+                        {
+                            if let Some(master) = hub.master_playlist() {
+                                put_list(&mut sink, "master.m3u8", &master);
+                            }
+                        }
+                        Role::Main(_) => {}
+                    }
                 }
                 while on_disk.len() > window + GRACE {
                     let Some(old) = on_disk.pop_front() else {
@@ -308,7 +407,7 @@ pub fn start(hub: &Arc<Hub>, target: Target, window: usize) -> Result<Publisher,
             }
         })
         .map_err(|e| StreamError::Config(format!("cannot start the HLS publisher: {e}")))?;
-    Ok(Publisher { stats, target })
+    Ok(())
 }
 
 #[cfg(test)]

@@ -138,12 +138,22 @@ async fn http_get(addr: SocketAddr, path: &str) -> std::io::Result<(u16, Vec<u8>
     Ok((status, buf[split + 4..].to_vec()))
 }
 
-/// What one HLS client did: segments, bytes, errors, segments behind the live edge at the end.
-async fn hls_client(addr: SocketAddr, id: String, deadline: Instant) -> (u64, u64, u64, u64) {
-    hls_client_at(addr, format!("/hls/{id}/"), deadline).await
+/// The HLS folders (`/hls/{id}/`, then `/hls/{id}/{name}/` of each other ladder rendition)
+/// that a soak's HLS clients read in turn, so that with a ladder every rendition has readers.
+fn hls_prefixes(hub: &Hub) -> Vec<String> {
+    std::iter::once(format!("/hls/{}/", hub.id))
+        .chain(
+            hub.renditions
+                .iter()
+                .filter_map(|r| r.rendition.as_ref())
+                .map(|r| format!("/hls/{}/{}/", hub.id, r.name)),
+        )
+        .collect()
 }
 
-/// The same for the HLS at `prefix` (a path ending in `/`, holding `index.m3u8`) on `addr`.
+/// What one HLS client of the playlist at `prefix` (a path ending in `/`, holding
+/// `index.m3u8`) on `addr` did: segments, bytes, errors, segments behind the live edge at the
+/// end.
 async fn hls_client_at(
     addr: SocketAddr,
     prefix: String,
@@ -402,8 +412,12 @@ pub async fn run(hub: Arc<Hub>, cfg: SoakConfig) -> Result<SoakReport, StreamErr
             stalled.push(ws); // never read
         }
     }
+    let prefixes = hls_prefixes(&hub);
     let hls_tasks: Vec<_> = (0..cfg.hls_clients)
-        .map(|_| tokio::spawn(hls_client(addr, hub.id.clone(), deadline)))
+        .map(|k| {
+            let prefix = prefixes[k % prefixes.len()].clone();
+            tokio::spawn(hls_client_at(addr, prefix, deadline))
+        })
         .collect();
     let churn_tasks: Vec<_> = (0..cfg.churn)
         .map(|k| tokio::spawn(churn_client(url.clone(), k as u64 + 1, deadline)))

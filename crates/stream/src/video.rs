@@ -82,7 +82,7 @@ pub struct HlsOutput {
 /// What the server asks of HLS (`serve --hls-format`, `--ll-hls`).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct HlsOptions {
-    /// The packaging; `None`: the codec's default (MPEG-TS for H.264, fMP4 for HEVC).
+    /// The packaging; `None`: the codec's default (MPEG-TS for H.264, fMP4 for HEVC and AV1).
     pub format: Option<HlsFormat>,
     /// Cut Low-Latency HLS parts of this many seconds (fMP4 only).
     pub part_target: Option<f64>,
@@ -91,7 +91,6 @@ pub struct HlsOptions {
 /// The HLS segmenter of a video stage.
 #[derive(Debug)]
 enum Segmenter {
-    None,
     Ts(TsSegmenter),
     Cmaf(Box<CmafSegmenter>),
 }
@@ -332,20 +331,13 @@ impl H264Stage {
         };
         let seg = match format {
             HlsFormat::Ts => Segmenter::Ts(TsSegmenter::new(fps)),
-            HlsFormat::Fmp4 => match TrackConfig::of_encoder(&enc) {
-                Ok(track) => {
-                    let part = hls
-                        .part_target
-                        .map(|s| (s * fringecast_video::CLOCK_HZ as f64).round() as i64);
-                    Segmenter::Cmaf(Box::new(CmafSegmenter::new(track, part)?))
-                }
-                // (AV1 tracks are not written yet: the stream goes on without HLS)
-                Err(e) if hls.format.is_none() && hls.part_target.is_none() => {
-                    tracing::info!("no HLS for this {name} stream: {e}");
-                    Segmenter::None
-                }
-                Err(e) => return Err(e.into()),
-            },
+            HlsFormat::Fmp4 => {
+                let part = hls
+                    .part_target
+                    .map(|s| (s * fringecast_video::CLOCK_HZ as f64).round() as i64);
+                let track = TrackConfig::of_encoder(&enc)?;
+                Segmenter::Cmaf(Box::new(CmafSegmenter::new(track, part)?))
+            }
         };
         let mut out = HlsOutput::default();
         if let Segmenter::Cmaf(c) = &seg {
@@ -444,7 +436,6 @@ impl VideoStage for H264Stage {
             .encode(img, self.cfg.pts_of(index), &mut self.aus)?;
         for au in self.aus.drain(..) {
             match &mut self.seg {
-                Segmenter::None => {}
                 Segmenter::Ts(t) => {
                     if let Some(s) = t.push(&au)? {
                         self.hls.segments.push(s);
@@ -470,7 +461,6 @@ impl VideoStage for H264Stage {
 
     fn hls_format(&self) -> Option<HlsFormat> {
         match self.seg {
-            Segmenter::None => None,
             Segmenter::Ts(_) => Some(HlsFormat::Ts),
             Segmenter::Cmaf(_) => Some(HlsFormat::Fmp4),
         }

@@ -380,9 +380,19 @@ async fn fetch_fmp4(
     text: &str,
     dir: &std::path::Path,
 ) -> fringecast_video::hls::MediaPlaylist {
+    fetch_fmp4_from(addr, "/hls/sphere", text, dir).await
+}
+
+/// [`fetch_fmp4`] for the playlist of the folder `base`.
+async fn fetch_fmp4_from(
+    addr: SocketAddr,
+    base: &str,
+    text: &str,
+    dir: &std::path::Path,
+) -> fringecast_video::hls::MediaPlaylist {
     let mut p = parse_media_playlist(text, 100).unwrap();
     let map = p.map.clone().expect("an EXT-X-MAP");
-    let (h, init) = get(addr, &format!("/hls/sphere/{map}")).await;
+    let (h, init) = get(addr, &format!("{base}/{map}")).await;
     assert!(
         h.starts_with("HTTP/1.1 200") && h.contains("video/mp4"),
         "{h}"
@@ -391,7 +401,7 @@ async fn fetch_fmp4(
     std::fs::write(dir.join(&map), init).unwrap();
     let mut kept = Vec::new();
     for e in &p.entries {
-        let (h, bytes) = get(addr, &format!("/hls/sphere/{}", e.uri)).await;
+        let (h, bytes) = get(addr, &format!("{base}/{}", e.uri)).await;
         if h.starts_with("HTTP/1.1 200") {
             assert!(h.contains("video/mp4"), "{h}");
             std::fs::write(dir.join(&e.uri), bytes).unwrap();
@@ -617,4 +627,352 @@ async fn hevc_streams_carry_fmp4_hls_with_an_hvc1_track() {
         let e = e.to_string();
         assert!(e.contains(want), "{e}");
     }
+}
+
+/// Mean distance (mm) between the points of two frames that both hold, and how many.
+fn mean_3d_error(a: &Frame3d, b: &Frame3d) -> (f64, usize) {
+    let (mut sum, mut n) = (0.0f64, 0usize);
+    for (p, q) in a.xyz.chunks_exact(3).zip(b.xyz.chunks_exact(3)) {
+        if p.iter().chain(q).all(|v| v.is_finite()) {
+            let d2: f32 = p.iter().zip(q).map(|(x, y)| (x - y) * (x - y)).sum();
+            sum += f64::from(d2.sqrt());
+            n += 1;
+        }
+    }
+    (sum / n.max(1) as f64, n)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_ladder_lists_aligned_renditions_that_each_rebuild_the_3d() {
+    use fringecast_stream::pipeline::RenditionSpec;
+    let main = "h264:lossless:pix=gray:preset=ultrafast:zerolatency";
+    let rung = |name: &str, crf: u32| RenditionSpec {
+        name: name.into(),
+        video: format!("h264:crf={crf}:pix=gray:preset=ultrafast:zerolatency"),
+    };
+    let stream = Stream::start(
+        &sphere(),
+        &StreamConfig {
+            video: Some(main.into()),
+            hls: HlsOptions {
+                format: Some(HlsFormat::Fmp4),
+                part_target: None,
+            },
+            renditions: vec![rung("fine", 10), rung("coarse", 34)],
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    tokio::spawn(serve_on(
+        listener,
+        vec![stream.hub.clone()],
+        ServerConfig::default(),
+        std::future::pending(),
+    ));
+    let init = init_of(addr).await;
+    assert_eq!(init.hls.as_deref(), Some("/hls/sphere/master.m3u8"));
+    let ladder = init
+        .ladder
+        .clone()
+        .expect("the init message lists the ladder");
+    let names: Vec<_> = ladder.iter().map(|r| r["name"].as_str().unwrap()).collect();
+    assert_eq!(names, ["main", "fine", "coarse"]);
+    assert_eq!(ladder[2]["playlist"], "/hls/sphere/coarse/index.m3u8");
+
+    // every rendition's playlist has segments; then the master lists all three
+    let mut texts = Vec::new();
+    for base in ["/hls/sphere", "/hls/sphere/fine", "/hls/sphere/coarse"] {
+        texts.push((base, playlist(addr, &format!("{base}/index.m3u8"), 3).await));
+    }
+    let (h, master) = get(addr, "/hls/sphere/master.m3u8").await;
+    assert!(h.starts_with("HTTP/1.1 200"), "{h}");
+    assert!(h.contains("application/vnd.apple.mpegurl"), "{h}");
+    assert!(h.contains("max-age="), "{h}");
+    let master = String::from_utf8(master).unwrap();
+    let g = init.encoding.layout.geometry(init.width, init.height);
+    let rows: Vec<(&str, &str)> = master
+        .lines()
+        .zip(master.lines().skip(1))
+        .filter(|(l, _)| l.starts_with("#EXT-X-STREAM-INF:"))
+        .collect();
+    assert_eq!(
+        rows.iter().map(|r| r.1).collect::<Vec<_>>(),
+        ["index.m3u8", "fine/index.m3u8", "coarse/index.m3u8"],
+        "{master}"
+    );
+    let mut rates = Vec::new();
+    for ((inf, _), r) in rows.iter().zip(&ladder) {
+        // (each its own profile: the lossless one is High 4:4:4)
+        let codec = r["codec"]["codec_string"].as_str().unwrap();
+        assert_eq!(attr(inf, "CODECS"), Some(codec), "{inf}");
+        assert_eq!(attr(inf, "NAME"), r["name"].as_str(), "{inf}");
+        assert_eq!(
+            attr(inf, "RESOLUTION"),
+            Some(format!("{}x{}", g.image_width, g.image_height).as_str()),
+            "{inf}"
+        );
+        let peak: u64 = attr(inf, "BANDWIDTH").unwrap().parse().unwrap();
+        let avg: u64 = attr(inf, "AVERAGE-BANDWIDTH").unwrap().parse().unwrap();
+        assert!(avg > 0 && avg <= peak, "{inf}");
+        rates.push(avg);
+    }
+    // lossless > CRF 10 > CRF 34
+    assert!(
+        rates[0] > rates[1] && rates[1] > rates[2],
+        "{rates:?}\n{master}"
+    );
+
+    // the renditions' segments align: the same media sequence numbers with the same durations
+    let lists: Vec<_> = texts
+        .iter()
+        .map(|(_, t)| parse_media_playlist(t, 100).unwrap())
+        .collect();
+    let common: Vec<u64> = lists[0]
+        .entries
+        .iter()
+        .map(|e| e.sequence)
+        .filter(|q| {
+            lists[1..]
+                .iter()
+                .all(|l| l.entries.iter().any(|e| e.sequence == *q))
+        })
+        .collect();
+    assert!(!common.is_empty(), "no segment in all three playlists");
+    for q in &common {
+        let d: Vec<f64> = lists
+            .iter()
+            .map(|l| {
+                l.entries
+                    .iter()
+                    .find(|e| e.sequence == *q)
+                    .unwrap()
+                    .duration
+            })
+            .collect();
+        assert!(
+            d.iter().all(|x| (x - d[0]).abs() < 1e-3),
+            "segment {q}: durations {d:?}"
+        );
+    }
+
+    // each rendition's segments rebuild the sphere with the one init message: the main one
+    // exactly the local encoding, the others within their rate's error, coarser for less
+    let local = local_pictures(&init);
+    let mut dec = fringecast_codec::Decoder::new(&init.calibration, &init.encoding).unwrap();
+    let (mut a, mut b) = (Frame3d::new(640, 480), Frame3d::new(640, 480));
+    // (all fetched first: decoding takes longer than the window keeps a segment)
+    let mut fetched = Vec::new();
+    for (base, _) in &texts {
+        let text = playlist(addr, &format!("{base}/index.m3u8"), 3).await;
+        let dir = tempfile::tempdir().unwrap();
+        let p = fetch_fmp4_from(addr, base, &text, dir.path()).await;
+        fetched.push((*base, dir, p));
+    }
+    let mut errors = Vec::new();
+    for (base, dir, p) in &fetched {
+        let src = HlsSource::with_map(dir.path(), p, &Fmp4Limits::default()).unwrap();
+        let mut reader = VideoReader::new(src, &g).unwrap();
+        let (mut img, mut worst, mut n) = (EncodedImage::default(), 0.0f64, 0);
+        while let Some(pts) = reader.next_image(&mut img).unwrap() {
+            let index = (pts as f64 * init.fps / CLOCK_HZ as f64).round() as u64;
+            let want = &local[(index % 2) as usize];
+            dec.decode(&img, &mut a).unwrap();
+            dec.decode(want, &mut b).unwrap();
+            let (e, pts_both) = mean_3d_error(&a, &b);
+            assert!(
+                pts_both > 200_000,
+                "{base}: frame {index} keeps {pts_both} points"
+            );
+            if *base == "/hls/sphere" {
+                assert!(
+                    img.data == want.data,
+                    "{base}: frame {index} is not lossless"
+                );
+            }
+            worst = worst.max(e);
+            n += 1;
+        }
+        assert!(n >= 40, "{base}: {n} pictures");
+        errors.push(worst);
+    }
+    // a soak's HLS clients read every rendition in turn (three clients: one each)
+    let requests = |h: &fringecast_stream::Hub| h.metrics.hls_requests.load(Ordering::Relaxed);
+    let hubs: Vec<_> = std::iter::once(stream.hub.clone())
+        .chain(stream.hub.renditions.iter().cloned())
+        .collect();
+    let before: Vec<u64> = hubs.iter().map(|h| requests(h)).collect();
+    let r = fringecast_stream::soak::run(
+        stream.hub.clone(),
+        fringecast_stream::soak::SoakConfig {
+            clients: 0,
+            stalled: 0,
+            hls_clients: 3,
+            churn: 0,
+            duration: Duration::from_secs(3),
+        },
+    )
+    .await
+    .unwrap();
+    assert!(r.hls_segments_total >= 1, "{r:?}");
+    for (h, b) in hubs.iter().zip(before) {
+        assert!(
+            requests(h) > b,
+            "rendition {:?}: no soak request",
+            h.rendition.as_ref().map(|r| &r.name)
+        );
+    }
+    drop(stream);
+    assert_eq!(errors[0], 0.0);
+    assert!(
+        errors[1] > 0.0 && errors[1] < errors[2] && errors[2] < 1.0,
+        "worst mean 3D errors (mm) of main, fine, coarse: {errors:?}"
+    );
+
+    // what is not served: no such rendition, a bad name, a master without a ladder
+    for (q, status) in [
+        ("/hls/sphere/nope/index.m3u8", "404"),
+        ("/hls/sphere/Fine/index.m3u8", "400"),
+        ("/hls/nope/fine/index.m3u8", "404"),
+    ] {
+        let (h, _) = get(addr, q).await;
+        assert!(h.starts_with(&format!("HTTP/1.1 {status}")), "{q}: {h}");
+    }
+}
+
+#[test]
+fn a_ladder_whose_renditions_differ_in_what_they_carry_is_refused() {
+    use fringecast_stream::pipeline::RenditionSpec;
+    let main = "h264:crf=20:pix=gray:preset=ultrafast:zerolatency";
+    for (name, video, want) in [
+        (
+            "tiles",
+            "h264:crf=30:pix=gray:preset=ultrafast:zerolatency:layout=paper",
+            "layout",
+        ),
+        (
+            "colour",
+            "h264:crf=30:pix=yuv420p:preset=ultrafast:zerolatency",
+            "pixel format",
+        ),
+        ("other", "hevc:crf=30:preset=ultrafast:zerolatency", "codec"),
+        (
+            "gop",
+            "h264:crf=30:pix=gray:preset=ultrafast:zerolatency:keyint=60",
+            "key-frame interval",
+        ),
+        ("main", main, "other than"),
+        ("Bad", main, "expected 1 to 16"),
+    ] {
+        let cfg = StreamConfig {
+            video: Some(main.into()),
+            renditions: vec![RenditionSpec {
+                name: name.into(),
+                video: video.into(),
+            }],
+            ..Default::default()
+        };
+        let Err(e) = Stream::start(&sphere(), &cfg) else {
+            panic!("rendition {name} ({video}) was not refused");
+        };
+        let e = e.to_string();
+        assert!(e.contains(want), "{name}: {e}");
+    }
+    // no ladder for frames sent as PNG; NAME=SPEC syntax
+    let cfg = StreamConfig {
+        video: None,
+        renditions: vec![RenditionSpec::parse("cellular=h264:crf=30").unwrap()],
+        ..Default::default()
+    };
+    let e = Stream::start(&sphere(), &cfg).err().unwrap().to_string();
+    assert!(e.contains("not png"), "{e}");
+    let e = RenditionSpec::parse("cellular").unwrap_err().to_string();
+    assert!(e.contains("NAME=SPEC"), "{e}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn av1_streams_carry_fmp4_hls_and_ll_hls_parts_with_an_av01_track() {
+    let (addr, stream) = start_hls(
+        "av1:crf=35:zerolatency",
+        HlsOptions {
+            format: None,
+            part_target: Some(0.2),
+        },
+        ServerConfig::default(),
+    )
+    .await;
+    let init = init_of(addr).await;
+    assert_eq!(init.hls_format, Some(HlsFormat::Fmp4));
+    assert_eq!(init.ll_hls.as_ref().unwrap()["part_target"], 0.2);
+    let codec_string = init.codec["codec_string"].as_str().unwrap().to_string();
+    assert!(
+        codec_string.starts_with("av01.0.") && codec_string.ends_with(".08"),
+        "{codec_string}"
+    );
+    let url = init.hls.clone().unwrap();
+    let text = playlist(addr, &url, 2).await;
+    assert!(
+        text.contains("#EXT-X-PART-INF:PART-TARGET=0.200\n") && text.contains("INDEPENDENT=YES"),
+        "{text}"
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let p = fetch_fmp4(addr, &text, dir.path()).await;
+    drop(stream);
+    let map = std::fs::read(dir.path().join(p.map.as_ref().unwrap())).unwrap();
+    let r = Fmp4Reader::parse(&map, &Fmp4Limits::default()).unwrap();
+    let g = init.encoding.layout.geometry(init.width, init.height);
+    assert_eq!(
+        (r.codec(), r.size()),
+        (
+            VideoCodec::Av1,
+            (g.image_width as u32, g.image_height as u32)
+        )
+    );
+    // the init segment's av1C gives the init message's codec string
+    assert_eq!(
+        fringecast_video::obu::codec_string(r.parameter_sets()).unwrap(),
+        codec_string
+    );
+    let src = HlsSource::with_map(dir.path(), &p, &Fmp4Limits::default()).unwrap();
+    assert_eq!(src.codec(), Codec::Av1);
+    let mut reader = VideoReader::with_codec(src, &g, Codec::Av1).unwrap();
+    let local = local_pictures(&init);
+    let (mut img, mut n) = (EncodedImage::default(), 0);
+    while let Some(pts) = reader.next_image(&mut img).unwrap() {
+        // lossy: each picture is close to its own capture's local encoding, not the other's
+        let index = (pts as f64 * init.fps / CLOCK_HZ as f64).round() as u64;
+        let diff = |a: &[u8]| {
+            a.iter()
+                .zip(&img.data)
+                .map(|(&x, &y)| (x as i32 - y as i32).unsigned_abs() as f64)
+                .sum::<f64>()
+                / a.len() as f64
+        };
+        let (own, other) = (
+            diff(&local[(index % 2) as usize].data),
+            diff(&local[(index % 2 + 1) as usize % 2].data),
+        );
+        assert!(
+            own < 4.0 && own <= other,
+            "AV1 HLS picture of frame {index}: mean |Δ| {own:.2} from its capture, {other:.2} \
+             from the other"
+        );
+        n += 1;
+    }
+    assert!(n >= 20, "{n} AV1 pictures");
+    // AV1 in MPEG-TS is refused with what to do instead
+    let cfg = StreamConfig {
+        video: Some("av1:crf=35:zerolatency".into()),
+        hls: HlsOptions {
+            format: Some(HlsFormat::Ts),
+            part_target: None,
+        },
+        ..Default::default()
+    };
+    let Err(e) = Stream::start(&sphere(), &cfg) else {
+        panic!("AV1 in MPEG-TS HLS was not refused");
+    };
+    let e = e.to_string();
+    assert!(e.contains("av1") && e.contains("--hls-format fmp4"), "{e}");
 }

@@ -357,21 +357,15 @@ async fn hevc_and_av1_streams_send_decodable_units_on_the_lowlatency_channel_and
         };
         assert_eq!(init.codec["sample_bits"], sample_bits, "{spec}");
         assert_eq!(init.encoding.sample_bits, sample_bits, "{spec}");
-        // HLS: HEVC in fMP4 segments; AV1 none (no av01 track in the muxer yet)
-        if name == "hevc" {
-            assert_eq!(
-                init.hls_format,
-                Some(fringecast_stream::HlsFormat::Fmp4),
-                "{spec}"
-            );
-            assert!(init.hls.is_some(), "{spec}");
-        } else {
-            assert_eq!(
-                (init.hls.as_deref(), init.hls_format),
-                (None, None),
-                "{spec}"
-            );
-        }
+        // HLS: HEVC (hvc1) and AV1 (av01) in fMP4 segments, never MPEG-TS
+        assert_eq!(
+            (init.hls.as_deref(), init.hls_format),
+            (
+                Some("/hls/sphere/index.m3u8"),
+                Some(fringecast_stream::HlsFormat::Fmp4)
+            ),
+            "{spec}"
+        );
         // a spec's layout= is the stream's
         let layout = if spec.contains("layout=luma_tiles_dual") {
             "luma_tiles_dual"

@@ -79,7 +79,37 @@ impl Drop for VideoEncoder {
 
 impl VideoEncoder {
     /// Open the configuration's encoder for `cfg` (checked with [`VideoConfig::validate`]).
+    ///
+    /// AV1: libsvtav1's global header (SVT-AV1 1.4) is a sequence header that differs from the
+    /// one its key frames carry (coding-tool flags), so the sequence header of
+    /// [`extradata`](Self::extradata) is taken from the key frame of a throwaway encoder of the
+    /// same configuration (one frame), and every key frame's equals it: an fMP4 track's `av1C`
+    /// and the codec string are the stream's own.
     pub fn new(cfg: &VideoConfig) -> Result<Self, VideoError> {
+        let mut enc = Self::open(cfg)?;
+        if cfg.codec == Codec::Av1 {
+            let mut probe = Self::open(cfg)?;
+            probe.sent = true;
+            for i in 0..probe.frame.planes() {
+                probe.frame.data_mut(i).fill(0);
+            }
+            probe.frame.set_pts(Some(0));
+            probe
+                .enc
+                .send_frame(&probe.frame)
+                .map_err(|e| ff("libsvtav1 send_frame (sequence header probe)", e))?;
+            let mut aus = Vec::new();
+            probe.flush(&mut aus)?;
+            if let Some(au) = aus.iter().find(|a| a.key) {
+                if let Some(sh) = obu::sequence_header(&au.data)? {
+                    enc.avc.parameter_sets = sh.to_vec();
+                }
+            }
+        }
+        Ok(enc)
+    }
+
+    fn open(cfg: &VideoConfig) -> Result<Self, VideoError> {
         cfg.validate()?;
         init()?;
         let name = cfg.codec.encoder_name();

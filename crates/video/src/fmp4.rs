@@ -13,6 +13,10 @@
 //!   (H.264) or `hvc1`+`hvcC` (HEVC) with the parameter sets out of band: the muxer drops
 //!   access-unit delimiters and parameter sets from the samples (in-band parameter sets must
 //!   equal the configured ones), the reader puts them back before every key frame.
+//!   AV1: sample entry `av01`+`av1C` (AV1-ISOBMFF), the sequence header OBU in `configOBUs`;
+//!   samples are temporal units without their temporal delimiter, sync samples (key frames)
+//!   keep their sequence header (it must be the track's); the reader puts the temporal
+//!   delimiter back.
 //! * Decode times in the file are `dts + shift`, `shift` = `pts − dts` of the first access
 //!   unit (the B-frame delay; 0 without B-frames), with signed composition offsets (`trun`
 //!   version 1), so presentation times are the access units' `pts` exactly and the first
@@ -27,6 +31,7 @@ use std::path::Path;
 
 use super::mp4::{AccessUnitSource, RecordingHeader, MP4_TAG};
 use super::nal::{self, AvcConfig};
+use super::obu;
 use super::{AccessUnit, H264Encoder, CLOCK_HZ};
 use crate::error::VideoError;
 use fringecast_codec::params::Limits;
@@ -67,6 +72,9 @@ pub enum VideoCodec {
     H264,
     /// H.265 / HEVC: sample entry `hvc1` with `hvcC`.
     Hevc,
+    /// AV1: sample entry `av01` with `av1C` (AV1-ISOBMFF); samples are temporal units
+    /// without their temporal delimiter.
+    Av1,
 }
 
 impl VideoCodec {
@@ -75,6 +83,16 @@ impl VideoCodec {
         match self {
             VideoCodec::H264 => "avc1",
             VideoCodec::Hevc => "hvc1",
+            VideoCodec::Av1 => "av01",
+        }
+    }
+
+    /// The stream codec (for a decoder).
+    pub fn codec(self) -> crate::Codec {
+        match self {
+            VideoCodec::H264 => crate::Codec::H264,
+            VideoCodec::Hevc => crate::Codec::Hevc,
+            VideoCodec::Av1 => crate::Codec::Av1,
         }
     }
 }
@@ -90,7 +108,8 @@ pub struct TrackConfig {
     /// fragment cut before the next access unit is known ([`Fmp4Muxer::cut_part`],
     /// [`Fmp4Muxer::finish`]).
     pub frame_ticks: i64,
-    /// The parameter sets, Annex-B: SPS and PPS (H.264) or VPS, SPS and PPS (HEVC).
+    /// The parameter sets, Annex-B: SPS and PPS (H.264) or VPS, SPS and PPS (HEVC); for AV1
+    /// the sequence header OBU (low-overhead format).
     pub parameter_sets: Vec<u8>,
 }
 
@@ -107,17 +126,33 @@ impl TrackConfig {
         }
     }
 
-    /// The track of any encoder's stream: [`h264`](Self::h264) or [`hevc`](Self::hevc) (AV1
-    /// tracks are not written yet: an error that says so).
+    /// The track of any encoder's stream: [`h264`](Self::h264), [`hevc`](Self::hevc) or
+    /// [`av1`](Self::av1).
     pub fn of_encoder(encoder: &H264Encoder) -> Result<Self, VideoError> {
         let c = encoder.config();
         match c.codec {
             crate::Codec::H264 => Ok(Self::h264(encoder)),
             crate::Codec::Hevc => Self::hevc(encoder.extradata(), c.fps),
-            crate::Codec::Av1 => Err(err(
-                "fMP4: AV1 tracks (av01 with av1C) are not written yet; record H.264 or HEVC",
-            )),
+            crate::Codec::Av1 => Self::av1(encoder.extradata(), c.fps),
         }
+    }
+
+    /// An AV1 track from its sequence header OBU (the encoder's, which every key frame's
+    /// temporal unit carries too); the picture size is the sequence's maximum frame size.
+    pub fn av1(sequence_header: &[u8], fps: f64) -> Result<Self, VideoError> {
+        let obus = obu::split(sequence_header)?;
+        let sh = obus
+            .iter()
+            .find(|o| o.kind == obu::OBU_SEQUENCE_HEADER)
+            .ok_or_else(|| err("AV1 track: no sequence header OBU (type 1)"))?;
+        let info = obu::SequenceInfo::parse(sh.payload)?;
+        Ok(Self {
+            codec: VideoCodec::Av1,
+            width: info.max_width,
+            height: info.max_height,
+            frame_ticks: frame_ticks(fps)?,
+            parameter_sets: sh.bytes.to_vec(),
+        })
     }
 
     /// An HEVC track from its parameter sets (Annex-B VPS, SPS, PPS); the picture size is
@@ -128,35 +163,31 @@ impl TrackConfig {
             .find(|n| hevc_nal_type(n) == HEVC_SPS)
             .ok_or_else(|| err("HEVC parameter sets: no SPS (NAL type 33)"))?;
         let info = HevcSps::parse(sps)?;
-        if !(fps.is_finite() && fps > 0.0) {
-            return Err(VideoError::Parameter {
-                what: "fps",
-                value: fps,
-                expected: "a positive frame rate",
-            });
-        }
         Ok(Self {
             codec: VideoCodec::Hevc,
             width: info.width,
             height: info.height,
-            frame_ticks: ((CLOCK_HZ as f64 / fps).round() as i64).max(1),
+            frame_ticks: frame_ticks(fps)?,
             parameter_sets: parameter_sets.to_vec(),
         })
     }
 
-    /// The RFC 6381 codec string for HLS `CODECS` (e.g. `avc1.64001f`, `hvc1.1.6.L93.B0`).
+    /// The RFC 6381 codec string for HLS `CODECS` (e.g. `avc1.64001f`, `hvc1.1.6.L93.B0`,
+    /// `av01.0.04M.08`).
     pub fn codec_string(&self) -> Result<String, VideoError> {
-        let sets = ParamSets::split(self.codec, &self.parameter_sets)?;
-        let sps = sets.sps.first().map(Vec::as_slice).unwrap_or(&[]);
+        let sets = || ParamSets::split(self.codec, &self.parameter_sets);
+        let first = |s: &ParamSets| s.sps.first().cloned().unwrap_or_default();
         match self.codec {
+            VideoCodec::Av1 => obu::codec_string(&self.parameter_sets),
             VideoCodec::H264 => {
+                let sps = first(&sets()?);
                 let s = sps
                     .get(1..4)
                     .ok_or_else(|| err("H.264 SPS shorter than 4 bytes"))?;
                 Ok(format!("avc1.{:02x}{:02x}{:02x}", s[0], s[1], s[2]))
             }
             VideoCodec::Hevc => {
-                let p = HevcSps::parse(sps)?;
+                let p = HevcSps::parse(&first(&sets()?))?;
                 let space = ["", "A", "B", "C"][p.profile_space as usize & 3];
                 // The compatibility flags in reverse bit order, hex, no leading zeros.
                 let compat = p.compat_flags.reverse_bits();
@@ -178,6 +209,18 @@ impl TrackConfig {
             }
         }
     }
+}
+
+/// A nominal frame duration in [`CLOCK_HZ`] ticks.
+fn frame_ticks(fps: f64) -> Result<i64, VideoError> {
+    if !(fps.is_finite() && fps > 0.0) {
+        return Err(VideoError::Parameter {
+            what: "fps",
+            value: fps,
+            expected: "a positive frame rate",
+        });
+    }
+    Ok(((CLOCK_HZ as f64 / fps).round() as i64).max(1))
 }
 
 /// The parameter sets of a track, by kind (NAL payloads without start codes).
@@ -564,6 +607,7 @@ fn visual_sample_entry(o: &mut Vec<u8>, t: &TrackConfig, config: &[u8]) {
     let (kind, ckind): (&[u8; 4], &[u8; 4]) = match t.codec {
         VideoCodec::H264 => (b"avc1", b"avcC"),
         VideoCodec::Hevc => (b"hvc1", b"hvcC"),
+        VideoCodec::Av1 => (b"av01", b"av1C"),
     };
     bx(o, kind, |o| {
         o.extend_from_slice(&[0; 6]);
@@ -692,6 +736,21 @@ pub struct Fmp4Muxer {
     last_dts: Option<i64>,
     /// pts of the current GOP's key frame, and whether it is an IDR picture.
     gop_start: Option<(i64, bool)>,
+    /// AV1: the sequence has `reduced_still_picture_header`.
+    av1_still: bool,
+}
+
+/// One access unit as a sample, and what it holds.
+struct Scan {
+    data: Vec<u8>,
+    /// Slices (H.264/HEVC) or frame (header) OBUs (AV1).
+    pictures: usize,
+    /// It starts a GOP: an IDR picture or recovery point (H.264), an IRAP picture (HEVC), a
+    /// key frame (AV1).
+    irap: bool,
+    idr: bool,
+    /// HEVC RASL pictures (leading, may depend on the previous GOP).
+    rasl: bool,
 }
 
 impl Fmp4Muxer {
@@ -713,10 +772,27 @@ impl Fmp4Muxer {
         if track.frame_ticks <= 0 || opts.part_ticks.is_some_and(|t| t <= 0) {
             return Err(err("fMP4: frame and part durations must be positive"));
         }
-        let sets = ParamSets::split(track.codec, &track.parameter_sets)?;
-        let config_record = match track.codec {
-            VideoCodec::H264 => avcc(&sets)?,
-            VideoCodec::Hevc => hvcc(&sets)?,
+        let (sets, config_record, av1_still) = match track.codec {
+            VideoCodec::H264 => {
+                let sets = ParamSets::split(track.codec, &track.parameter_sets)?;
+                let c = avcc(&sets)?;
+                (sets, c, false)
+            }
+            VideoCodec::Hevc => {
+                let sets = ParamSets::split(track.codec, &track.parameter_sets)?;
+                let c = hvcc(&sets)?;
+                (sets, c, false)
+            }
+            VideoCodec::Av1 => {
+                let c = obu::av1c(&track.parameter_sets)?;
+                let (info, seq) = obu::parse_av1c(&c)?;
+                if seq != track.parameter_sets {
+                    return Err(err(
+                        "AV1 track: the parameter sets must be one sequence header OBU alone",
+                    ));
+                }
+                (ParamSets::default(), c, info.reduced_still_picture_header)
+            }
         };
         Ok(Self {
             track,
@@ -729,6 +805,7 @@ impl Fmp4Muxer {
             shift: None,
             last_dts: None,
             gop_start: None,
+            av1_still,
         })
     }
 
@@ -746,6 +823,9 @@ impl Fmp4Muxer {
             u32b(o, 0);
             for b in [b"iso6", b"cmfc", b"iso5", b"mp41"] {
                 o.extend_from_slice(b);
+            }
+            if t.codec == VideoCodec::Av1 {
+                o.extend_from_slice(b"av01");
             }
         });
         bx(&mut o, b"moov", |o| {
@@ -849,67 +929,31 @@ impl Fmp4Muxer {
                 )));
             }
         }
-        let mut data = Vec::with_capacity(au.data.len() + 16);
-        let (mut pictures, mut irap, mut idr, mut rasl) = (0, false, false, false);
-        for n in nal::split_annexb(&au.data) {
-            match self.track.codec {
-                VideoCodec::H264 => idr |= nal::nal_type(n) == nal::NAL_IDR,
-                VideoCodec::Hevc => {
-                    let t = hevc_nal_type(n);
-                    idr |= matches!(t, 19 | 20);
-                    rasl |= matches!(t, 8 | 9);
-                }
-            }
-            let (drop, is_vcl, is_irap) = match self.track.codec {
-                VideoCodec::H264 => {
-                    let t = nal::nal_type(n);
-                    (
-                        matches!(t, nal::NAL_AUD | nal::NAL_SPS | nal::NAL_PPS),
-                        matches!(t, 1..=5),
-                        t == nal::NAL_IDR || (t == nal::NAL_SEI && has_recovery_point(n)),
-                    )
-                }
-                VideoCodec::Hevc => {
-                    let t = hevc_nal_type(n);
-                    (
-                        matches!(t, HEVC_VPS..=HEVC_AUD),
-                        t < 32,
-                        (16..=23).contains(&t),
-                    )
-                }
-            };
-            if drop {
-                let is_param = match self.track.codec {
-                    VideoCodec::H264 => nal::nal_type(n) != nal::NAL_AUD,
-                    VideoCodec::Hevc => hevc_nal_type(n) != HEVC_AUD,
-                };
-                if is_param && !self.sets.contains(n) {
-                    return Err(VideoError::Mismatch {
-                        what: "in-band parameter set",
-                        expected: format!(
-                            "one of the track's (the {} sample entry carries them out of band)",
-                            self.track.codec.sample_entry()
-                        ),
-                        actual: format!("a different one ({} bytes)", n.len()),
-                    });
-                }
-                continue;
-            }
-            pictures += is_vcl as usize;
-            irap |= is_irap;
-            u32b(&mut data, n.len() as u32);
-            data.extend_from_slice(n);
-        }
+        let Scan {
+            data,
+            pictures,
+            irap,
+            idr,
+            rasl,
+        } = match self.track.codec {
+            VideoCodec::Av1 => self.scan_av1(au)?,
+            _ => self.scan_nals(au)?,
+        };
         if pictures == 0 {
             return Err(err(format!(
-                "fMP4: access unit at dts {} holds no slice",
-                au.dts
+                "fMP4: access unit at dts {} holds no {}",
+                au.dts,
+                if self.track.codec == VideoCodec::Av1 {
+                    "frame (no frame or frame header OBU)"
+                } else {
+                    "slice"
+                }
             )));
         }
         if au.key && !irap {
             return Err(err(format!(
                 "fMP4: access unit at dts {} is flagged key but holds no IDR picture or \
-                 recovery point (H.264), no IRAP picture (HEVC)",
+                 recovery point (H.264), no IRAP picture (HEVC), no key frame (AV1)",
                 au.dts
             )));
         }
@@ -944,6 +988,7 @@ impl Fmp4Muxer {
             && match self.track.codec {
                 VideoCodec::H264 => self.gop_start.is_some_and(|(p, idr)| !idr && au.pts < p),
                 VideoCodec::Hevc => rasl,
+                VideoCodec::Av1 => false,
             };
         self.pending.push(Pending {
             data,
@@ -963,6 +1008,110 @@ impl Fmp4Muxer {
             }
         }
         Ok(())
+    }
+
+    /// The sample of an H.264/HEVC access unit: length-prefixed NAL units without access-unit
+    /// delimiters and parameter sets (which must be the track's).
+    fn scan_nals(&self, au: &AccessUnit) -> Result<Scan, VideoError> {
+        let mut data = Vec::with_capacity(au.data.len() + 16);
+        let (mut pictures, mut irap, mut idr, mut rasl) = (0, false, false, false);
+        for n in nal::split_annexb(&au.data) {
+            match self.track.codec {
+                VideoCodec::H264 => idr |= nal::nal_type(n) == nal::NAL_IDR,
+                VideoCodec::Hevc | VideoCodec::Av1 => {
+                    let t = hevc_nal_type(n);
+                    idr |= matches!(t, 19 | 20);
+                    rasl |= matches!(t, 8 | 9);
+                }
+            }
+            let (drop, is_vcl, is_irap) = match self.track.codec {
+                VideoCodec::H264 => {
+                    let t = nal::nal_type(n);
+                    (
+                        matches!(t, nal::NAL_AUD | nal::NAL_SPS | nal::NAL_PPS),
+                        matches!(t, 1..=5),
+                        t == nal::NAL_IDR || (t == nal::NAL_SEI && has_recovery_point(n)),
+                    )
+                }
+                VideoCodec::Hevc | VideoCodec::Av1 => {
+                    let t = hevc_nal_type(n);
+                    (
+                        matches!(t, HEVC_VPS..=HEVC_AUD),
+                        t < 32,
+                        (16..=23).contains(&t),
+                    )
+                }
+            };
+            if drop {
+                let is_param = match self.track.codec {
+                    VideoCodec::H264 => nal::nal_type(n) != nal::NAL_AUD,
+                    VideoCodec::Hevc | VideoCodec::Av1 => hevc_nal_type(n) != HEVC_AUD,
+                };
+                if is_param && !self.sets.contains(n) {
+                    return Err(VideoError::Mismatch {
+                        what: "in-band parameter set",
+                        expected: format!(
+                            "one of the track's (the {} sample entry carries them out of band)",
+                            self.track.codec.sample_entry()
+                        ),
+                        actual: format!("a different one ({} bytes)", n.len()),
+                    });
+                }
+                continue;
+            }
+            pictures += is_vcl as usize;
+            irap |= is_irap;
+            u32b(&mut data, n.len() as u32);
+            data.extend_from_slice(n);
+        }
+        Ok(Scan {
+            data,
+            pictures,
+            irap,
+            idr,
+            rasl,
+        })
+    }
+
+    /// The sample of an AV1 temporal unit (AV1-ISOBMFF 2.4): its OBUs without the temporal
+    /// delimiter; a key frame keeps (or gets) the sequence header, which must be the track's.
+    fn scan_av1(&self, au: &AccessUnit) -> Result<Scan, VideoError> {
+        let seq = &self.track.parameter_sets;
+        let mut data = Vec::with_capacity(au.data.len() + seq.len());
+        let obus = obu::split(&au.data)
+            .map_err(|e| err(format!("fMP4: access unit at dts {}: {e}", au.dts)))?;
+        let has_seq = obus.iter().any(|o| o.kind == obu::OBU_SEQUENCE_HEADER);
+        if au.key && !has_seq {
+            data.extend_from_slice(seq);
+        }
+        let (mut pictures, mut irap) = (0, false);
+        for o in &obus {
+            match o.kind {
+                obu::OBU_TEMPORAL_DELIMITER => continue,
+                obu::OBU_SEQUENCE_HEADER if o.bytes != seq.as_slice() => {
+                    return Err(VideoError::Mismatch {
+                        what: "in-band AV1 sequence header",
+                        expected: "the track's (the one in av1C)".into(),
+                        actual: format!("a different one ({} bytes)", o.bytes.len()),
+                    });
+                }
+                obu::OBU_FRAME | obu::OBU_FRAME_HEADER => {
+                    if pictures == 0 {
+                        irap = obu::is_key_frame(o.payload, self.av1_still);
+                    }
+                    pictures += 1;
+                }
+                _ => {}
+            }
+            data.extend_from_slice(o.bytes);
+        }
+        Ok(Scan {
+            data,
+            pictures,
+            irap,
+            idr: irap,
+            rasl: false,
+        })
     }
 
     /// The next finished fragment, if any.
@@ -1412,9 +1561,10 @@ impl Fmp4Reader {
         let codec = match &entry.kind {
             b"avc1" | b"avc3" => VideoCodec::H264,
             b"hvc1" | b"hev1" => VideoCodec::Hevc,
+            b"av01" => VideoCodec::Av1,
             k => {
                 return Err(err(format!(
-                    "video sample entry {:?}, expected avc1, avc3, hvc1 or hev1",
+                    "video sample entry {:?}, expected avc1, avc3, hvc1, hev1 or av01",
                     kind_str(k)
                 )))
             }
@@ -1432,6 +1582,8 @@ impl Fmp4Reader {
                 (cfg.length_size, cfg.parameter_sets)
             }
             VideoCodec::Hevc => parse_hvcc(need(boxes, b"hvcC", "hvc1")?.body)?,
+            // (no length prefixes: OBUs carry their sizes)
+            VideoCodec::Av1 => (4, obu::parse_av1c(need(boxes, b"av1C", "av01")?.body)?.1),
         };
         if length_size == 0 {
             return Err(err(
@@ -1488,7 +1640,7 @@ impl Fmp4Reader {
         (self.width, self.height)
     }
 
-    /// The parameter sets (Annex-B, 4-byte start codes).
+    /// The parameter sets (Annex-B, 4-byte start codes), or AV1's sequence header OBU.
     pub fn parameter_sets(&self) -> &[u8] {
         &self.parameter_sets
     }
@@ -1764,6 +1916,23 @@ impl Fmp4Reader {
                 for n in nals.iter().filter(|n| hevc_nal_type(n) != HEVC_AUD) {
                     out.extend_from_slice(&[0, 0, 0, 1]);
                     out.extend_from_slice(n);
+                }
+                Ok(())
+            }
+            VideoCodec::Av1 => {
+                // a temporal unit again: its temporal delimiter first, then (key frames) the
+                // sequence header when the sample lacks it
+                out.clear();
+                let obus = obu::split(sample)?;
+                out.extend_from_slice(&obu::TEMPORAL_DELIMITER);
+                if key && !obus.iter().any(|o| o.kind == obu::OBU_SEQUENCE_HEADER) {
+                    out.extend_from_slice(&self.parameter_sets);
+                }
+                for o in obus
+                    .iter()
+                    .filter(|o| o.kind != obu::OBU_TEMPORAL_DELIMITER)
+                {
+                    out.extend_from_slice(o.bytes);
                 }
                 Ok(())
             }

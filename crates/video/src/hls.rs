@@ -577,10 +577,9 @@ impl HlsSource {
 impl HlsSource {
     /// The codec of the segments: the init segment's (fMP4), H.264 (MPEG-TS).
     pub fn codec(&self) -> super::Codec {
-        match self.fmp4.as_ref().map(|(r, _)| r.codec()) {
-            Some(super::fmp4::VideoCodec::Hevc) => super::Codec::Hevc,
-            _ => super::Codec::H264,
-        }
+        self.fmp4
+            .as_ref()
+            .map_or(super::Codec::H264, |(r, _)| r.codec().codec())
     }
 }
 

@@ -7,6 +7,13 @@ use crate::error::VideoError;
 pub const OBU_SEQUENCE_HEADER: u8 = 1;
 /// OBU type of a temporal delimiter.
 pub const OBU_TEMPORAL_DELIMITER: u8 = 2;
+/// OBU type of a frame header.
+pub const OBU_FRAME_HEADER: u8 = 3;
+/// OBU type of a frame (frame header and tile group).
+pub const OBU_FRAME: u8 = 6;
+
+/// The temporal delimiter OBU (type 2, with its size field: 0) that starts every temporal unit.
+pub const TEMPORAL_DELIMITER: [u8; 2] = [0x12, 0x00];
 
 /// One OBU of a temporal unit.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -142,6 +149,83 @@ pub struct SequenceInfo {
     pub subsampling_x: bool,
     pub subsampling_y: bool,
     pub chroma_sample_position: u8,
+    /// `reduced_still_picture_header` (a still picture: frame headers start elsewhere).
+    pub reduced_still_picture_header: bool,
+    /// `max_frame_width_minus_1 + 1`, `max_frame_height_minus_1 + 1`.
+    pub max_width: u32,
+    pub max_height: u32,
+}
+
+/// The sequence header OBU of `obus` (one or more OBUs) and what it says.
+fn find_sequence_header(obus: &[u8]) -> Result<(Obu<'_>, SequenceInfo), VideoError> {
+    let o = split(obus)?
+        .into_iter()
+        .find(|o| o.kind == OBU_SEQUENCE_HEADER)
+        .ok_or_else(|| VideoError::Video("AV1: no sequence header OBU (type 1)".into()))?;
+    Ok((o, SequenceInfo::parse(o.payload)?))
+}
+
+/// The `AV1CodecConfigurationRecord` (the `av1C` box's body, AV1-ISOBMFF 2.3) of a sequence
+/// header OBU: marker 1 and version 1, `seq_profile`, `seq_level_idx_0`, `seq_tier_0`,
+/// `high_bitdepth`, `twelve_bit`, `monochrome`, `chroma_subsampling_x/y`,
+/// `chroma_sample_position`, no initial presentation delay, then the OBU itself as
+/// `configOBUs`.
+pub fn av1c(sequence_header_obu: &[u8]) -> Result<Vec<u8>, VideoError> {
+    let (o, i) = find_sequence_header(sequence_header_obu)?;
+    let mut out = vec![
+        0x81,
+        (i.profile << 5) | (i.level & 0x1f),
+        ((i.tier as u8) << 7)
+            | (((i.bit_depth > 8) as u8) << 6)
+            | (((i.bit_depth == 12) as u8) << 5)
+            | ((i.monochrome as u8) << 4)
+            | ((i.subsampling_x as u8) << 3)
+            | ((i.subsampling_y as u8) << 2)
+            | (i.chroma_sample_position & 3),
+        0,
+    ];
+    out.extend_from_slice(o.bytes);
+    Ok(out)
+}
+
+/// What an `av1C` record holds: its fields (as a [`SequenceInfo`] read from the
+/// `configOBUs`' sequence header, checked against the fixed fields) and that sequence header
+/// OBU. Errors: a wrong marker/version, a record shorter than 4 bytes, no sequence header in
+/// `configOBUs`, fixed fields that disagree with it.
+pub fn parse_av1c(record: &[u8]) -> Result<(SequenceInfo, Vec<u8>), VideoError> {
+    let bad = |m: String| VideoError::Video(format!("malformed av1C: {m}"));
+    if record.len() < 4 {
+        return Err(bad(format!(
+            "{} bytes, expected at least 4 and a sequence header OBU",
+            record.len()
+        )));
+    }
+    if record[0] != 0x81 {
+        return Err(bad(format!(
+            "marker/version byte {:#04x}, expected 0x81 (marker 1, version 1)",
+            record[0]
+        )));
+    }
+    let (o, i) = find_sequence_header(&record[4..]).map_err(|e| bad(e.to_string()))?;
+    let want = av1c(o.bytes)?;
+    if want[1..3] != record[1..3] {
+        return Err(bad(format!(
+            "profile/level/tier/bit depth/chroma bytes {:02x}{:02x} disagree with its sequence \
+             header ({:02x}{:02x})",
+            record[1], record[2], want[1], want[2]
+        )));
+    }
+    Ok((i, o.bytes.to_vec()))
+}
+
+/// Whether the frame (header) OBU payload starts a key frame (`frame_type` KEY_FRAME, not a
+/// `show_existing_frame`), given the sequence's `reduced_still_picture_header`.
+pub fn is_key_frame(frame_header_payload: &[u8], reduced_still_picture_header: bool) -> bool {
+    if reduced_still_picture_header {
+        return true;
+    }
+    // show_existing_frame f(1) = 0, frame_type f(2) = 0 (KEY_FRAME)
+    frame_header_payload.first().is_some_and(|b| b & 0xe0 == 0)
 }
 
 struct Bits<'a> {
@@ -234,8 +318,8 @@ impl SequenceInfo {
         }
         let fw = r.bits(4)? + 1;
         let fh = r.bits(4)? + 1;
-        r.bits(fw)?;
-        r.bits(fh)?;
+        let max_width = r.bits(fw)? + 1;
+        let max_height = r.bits(fh)? + 1;
         let frame_id = if reduced { false } else { r.bit()? };
         if frame_id {
             r.bits(4)?;
@@ -329,6 +413,9 @@ impl SequenceInfo {
             subsampling_x: sx,
             subsampling_y: sy,
             chroma_sample_position: csp,
+            reduced_still_picture_header: reduced,
+            max_width,
+            max_height,
         })
     }
 }

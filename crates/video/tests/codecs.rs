@@ -178,10 +178,9 @@ fn key_frames_carry_the_parameters_and_streams_decode_from_any_key_frame() {
                     cs.starts_with("av01.0.") && cs.ends_with(".10"),
                     "{spec}: {cs}"
                 );
-                assert!(TrackConfig::of_encoder(&venc)
-                    .unwrap_err()
-                    .to_string()
-                    .contains("AV1"));
+                let track = TrackConfig::of_encoder(&venc).unwrap();
+                assert_eq!(track.codec, VideoCodec::Av1);
+                assert_eq!(track.codec_string().unwrap(), cs);
             }
             Codec::H264 => unreachable!(),
         }

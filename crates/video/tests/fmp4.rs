@@ -1233,3 +1233,217 @@ fn cmaf_segments_are_their_parts_concatenated_and_start_at_key_frames() {
     let e = CmafSegmenter::new(s.track.clone(), Some(1000)).unwrap_err();
     assert!(e.to_string().contains("at least one frame"), "{e}");
 }
+
+/// (size, flags) of every sample of a fragment's `trun` (our layout).
+fn trun_samples(fragment: &[u8]) -> Vec<(u32, u32)> {
+    let i = fragment
+        .windows(4)
+        .position(|w| w == b"trun")
+        .expect("a trun box")
+        + 4;
+    let word = |k: usize| u32::from_be_bytes(fragment[k..k + 4].try_into().expect("4 bytes"));
+    let flags = word(i) & 0xff_ffff;
+    let per = if flags & 0x800 != 0 { 16 } else { 12 };
+    (0..word(i + 4) as usize)
+        .map(|s| (word(i + 12 + s * per + 4), word(i + 12 + s * per + 8)))
+        .collect()
+}
+
+/// Access units held in memory.
+struct Aus(std::collections::VecDeque<AccessUnit>);
+
+impl AccessUnitSource for Aus {
+    fn next_access_unit(&mut self) -> Result<Option<AccessUnit>, VideoError> {
+        Ok(self.0.pop_front())
+    }
+}
+
+fn decode_with(codec: Codec, g: &LayoutGeometry, source: impl AccessUnitSource) -> Vec<Vec<u8>> {
+    let mut r = VideoReader::with_codec(source, g, codec).expect("video reader");
+    let mut out = Vec::new();
+    let mut img = EncodedImage::default();
+    while r.next_image(&mut img).expect("decode").is_some() {
+        out.push(img.data.clone());
+    }
+    out
+}
+
+#[test]
+fn av1_from_svt_av1_muxes_as_av01_and_decodes_like_the_raw_obus() {
+    let (enc, images) = sequence(FrameLayout::LumaTiles, 12);
+    let g = enc.geometry().clone();
+    for (spec, depth, pix) in [
+        ("av1:crf=35:zerolatency", ".08", "yuv420p"),
+        ("av110:crf=35:zerolatency", ".10", "yuv420p10le"),
+    ] {
+        let mut cfg = VideoSpec::parse(spec).unwrap().config(&g, 30.0);
+        cfg.keyint = 5;
+        let mut venc = VideoEncoder::new(&cfg).unwrap();
+        let mut aus = Vec::new();
+        for (i, img) in images.iter().enumerate() {
+            venc.encode(img, cfg.pts_of(i as u64), &mut aus).unwrap();
+        }
+        venc.flush(&mut aus).unwrap();
+        assert_eq!(aus.len(), 12, "{spec}");
+        assert_eq!(
+            aus.iter().map(|a| a.key).collect::<Vec<_>>(),
+            (0..12).map(|i| i % 5 == 0).collect::<Vec<_>>(),
+            "{spec}: a key frame every 5"
+        );
+        // every temporal unit starts with its temporal delimiter; the key frames carry the
+        // encoder's sequence header (the track's), not libsvtav1's differing global header
+        for a in &aus {
+            assert_eq!(a.data[..2], obu::TEMPORAL_DELIMITER, "{spec}");
+            if a.key {
+                assert_eq!(
+                    obu::sequence_header(&a.data).unwrap(),
+                    Some(venc.extradata()),
+                    "{spec}"
+                );
+            }
+        }
+        let track = TrackConfig::of_encoder(&venc).unwrap();
+        assert_eq!(
+            (track.codec, track.width, track.height),
+            (VideoCodec::Av1, g.image_width as u32, g.image_height as u32)
+        );
+        let cs = track.codec_string().unwrap();
+        assert!(
+            cs.starts_with("av01.0.") && cs.ends_with(depth),
+            "{spec}: {cs}"
+        );
+        // CMAF: one segment per GOP (5, 5, 2), each of parts of at most 2 frames
+        let mut c = CmafSegmenter::new(track.clone(), Some(6000)).unwrap();
+        let init = c.init_segment().to_vec();
+        for a in &aus {
+            c.push(a).unwrap();
+        }
+        c.finish().unwrap();
+        let parts = c.take_parts();
+        let segs = c.take_segments();
+        assert_eq!(segs.iter().map(|s| s.frames).collect::<Vec<_>>(), [5, 5, 2]);
+        assert!(parts
+            .iter()
+            .all(|p| p.frames <= 2 && p.independent == (p.index == 0)));
+        // av1C: marker/version 0x81, profile 0, 4:2:0, the sequence header as configOBUs
+        let at = init.windows(4).position(|w| w == b"av1C").unwrap();
+        let size = u32::from_be_bytes(init[at - 4..at].try_into().unwrap()) as usize;
+        let av1c = &init[at + 4..at - 4 + size];
+        assert_eq!(av1c[0], 0x81);
+        assert_eq!(av1c[1] >> 5, 0, "{spec}: seq_profile 0");
+        assert_eq!(av1c[2] & 0x40 != 0, depth == ".10", "{spec}: high_bitdepth");
+        assert_eq!(av1c[2] & 0x0c, 0x0c, "{spec}: chroma subsampling x and y");
+        assert_eq!(&av1c[4..], venc.extradata());
+        let (info, seq) = obu::parse_av1c(av1c).unwrap();
+        assert_eq!(seq, venc.extradata());
+        assert_eq!(info.bit_depth, if depth == ".10" { 10 } else { 8 });
+        // samples: the temporal units without their 2-byte temporal delimiter; sync samples
+        // are the key frames
+        let samples: Vec<(u32, u32)> = parts.iter().flat_map(|p| trun_samples(&p.data)).collect();
+        assert_eq!(
+            samples.iter().map(|s| s.0 as usize).collect::<Vec<_>>(),
+            aus.iter().map(|a| a.data.len() - 2).collect::<Vec<_>>()
+        );
+        assert_eq!(
+            samples
+                .iter()
+                .map(|s| s.1 == SYNC_FLAGS)
+                .collect::<Vec<_>>(),
+            aus.iter().map(|a| a.key).collect::<Vec<_>>()
+        );
+        let media: Vec<u8> = segs.iter().flat_map(|s| s.data.iter().copied()).collect();
+        // our reader: exactly the encoder's temporal units
+        let r = Fmp4Reader::parse(&init, &limits()).unwrap();
+        assert_eq!(
+            (r.codec(), r.size()),
+            (
+                VideoCodec::Av1,
+                (g.image_width as u32, g.image_height as u32)
+            )
+        );
+        let mut back = Vec::new();
+        r.read_fragments(&media, &mut back).unwrap();
+        assert_eq!(back, aus, "{spec}: the temporal units round-trip");
+        // a file of init + segments: recover() and Fmp4File give them too
+        let file = [&init[..], &media[..]].concat();
+        let got =
+            recover_from(Fmp4File::from_reader(Cursor::new(file.clone()), "x", &limits()).unwrap())
+                .unwrap();
+        assert_eq!((got.codec, got.torn_tail_bytes), (VideoCodec::Av1, 0));
+        assert_eq!(got.access_units, aus);
+        // FFmpeg's demuxer and decoder (the command line): the same pictures as the raw OBUs
+        let tmp = tempfile::tempdir().unwrap();
+        let path = tmp.path().join("x.mp4");
+        std::fs::write(&path, &file).unwrap();
+        let raw_path = tmp.path().join("x.obu");
+        std::fs::write(
+            &raw_path,
+            aus.iter()
+                .flat_map(|a| a.data.iter().copied())
+                .collect::<Vec<u8>>(),
+        )
+        .unwrap();
+        assert_eq!(ffprobe_frames(&path), ("av1".to_string(), 12));
+        let p = path.display().to_string();
+        let tag = tool(
+            "ffprobe",
+            &[
+                "-v",
+                "error",
+                "-show_entries",
+                "stream=codec_tag_string,pix_fmt",
+                "-of",
+                "csv=p=0",
+                &p,
+            ],
+        );
+        assert_eq!(
+            String::from_utf8(tag).unwrap().trim(),
+            format!("av01,{pix}")
+        );
+        let md5 = framemd5(&path, None);
+        assert_eq!(md5.len(), 12);
+        assert_eq!(md5, framemd5(&raw_path, Some("obu")), "{spec}");
+        // the linked FFmpeg's decoder: from the fMP4 file as from the raw temporal units
+        let from_file = decode_with(
+            Codec::Av1,
+            &g,
+            Fmp4File::from_reader(Cursor::new(file), "x", &limits()).unwrap(),
+        );
+        assert_eq!(from_file.len(), 12);
+        assert!(
+            from_file == decode_with(Codec::Av1, &g, Aus(aus.clone().into())),
+            "{spec}"
+        );
+        // bad input: another sequence header in band, a key flag on an inter frame, a bad av1C
+        let mut m = Fmp4Muxer::new(track.clone()).unwrap();
+        let mut other = aus[0].clone();
+        let sh_at = other
+            .data
+            .windows(venc.extradata().len())
+            .position(|w| w == venc.extradata())
+            .unwrap();
+        let last = sh_at + venc.extradata().len() - 1;
+        other.data[last] ^= 0x01;
+        let e = m.push(&other).unwrap_err().to_string();
+        assert!(e.contains("sequence header"), "{e}");
+        let mut m = Fmp4Muxer::new(track.clone()).unwrap();
+        let mut fake = aus[1].clone();
+        fake.key = true;
+        let e = m.push(&fake).unwrap_err().to_string();
+        assert!(e.contains("no key frame (AV1)"), "{e}");
+        let mut bad = av1c.to_vec();
+        bad[0] = 0x01;
+        assert!(obu::parse_av1c(&bad)
+            .unwrap_err()
+            .to_string()
+            .contains("0x81"));
+        bad[0] = 0x81;
+        bad[2] ^= 0x40;
+        assert!(obu::parse_av1c(&bad)
+            .unwrap_err()
+            .to_string()
+            .contains("disagree"));
+        assert!(obu::parse_av1c(&av1c[..4]).is_err());
+    }
+}

@@ -139,10 +139,7 @@ fn decode_video(a: Args, ext: &str) -> Result<()> {
         match fringecast_video::Fmp4File::open(&a.input, &fringecast_video::Fmp4Limits::default()) {
             Ok(f) if f.header().is_some() => {
                 let header = f.header().map(|h| h.frame.clone()).expect("checked");
-                let codec = match f.reader().codec() {
-                    fringecast_video::VideoCodec::Hevc => fringecast_video::Codec::Hevc,
-                    fringecast_video::VideoCodec::H264 => fringecast_video::Codec::H264,
-                };
+                let codec = f.reader().codec().codec();
                 let mut f = f;
                 let n =
                     decode_frames_of(ByRef(&mut f), codec, &header, calib.as_ref(), &out, a.xyz)

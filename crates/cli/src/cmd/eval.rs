@@ -24,8 +24,12 @@ pub struct Args {
     calib: Option<PathBuf>,
     /// Codecs to evaluate (repeatable): png, jpeg:Q, jpeg:Q:420 …, h264:lossless,
     /// h264:crf=N[:options] (see encode --help; :layout=L overrides --layout per codec).
-    #[arg(long, required = true)]
+    #[arg(long, required_unless_present = "ladder")]
     codec: Vec<String>,
+    /// Evaluate each rendition of a codec's adaptive HLS ladder (`serve --codec NAME
+    /// --ladder`: h264, hevc, av1, av110) with the specifications the server sends.
+    #[arg(long, value_name = "CODEC")]
+    ladder: Option<String>,
     #[command(flatten)]
     opts: CodecOpts,
     #[command(flatten)]
@@ -67,6 +71,30 @@ fn video_run(
     anyhow::bail!("--codec {c}: H.264 needs the FFmpeg libraries, and this fringecast was built without its `video` feature")
 }
 
+/// The renditions of the server's ladder for `codec`: (name, specification), its own video
+/// first.
+#[cfg(feature = "video")]
+fn ladder_specs(codec: &str) -> Result<Vec<(Option<String>, String)>> {
+    use fringecast_stream::pipeline::{ladder, MAIN_RENDITION};
+    // (a specification without a layout has serve's default one, not eval's)
+    let served = |v: &str| {
+        if v.split(':').any(|o| o.starts_with("layout=")) {
+            v.to_string()
+        } else {
+            format!("{v}:layout={}", crate::serving::DEFAULT_LAYOUT)
+        }
+    };
+    let (main, others) = ladder(codec)?;
+    let mut out = vec![(Some(MAIN_RENDITION.to_string()), served(&main))];
+    out.extend(others.into_iter().map(|r| (Some(r.name), served(&r.video))));
+    Ok(out)
+}
+
+#[cfg(not(feature = "video"))]
+fn ladder_specs(codec: &str) -> Result<Vec<(Option<String>, String)>> {
+    anyhow::bail!("--ladder {codec}: the server's ladders need the FFmpeg libraries, and this fringecast was built without its `video` feature")
+}
+
 pub fn run(a: Args) -> Result<()> {
     let mut s = SensedCapture::open(&a.capture, a.calib.as_deref(), &a.sensing, None)?;
     let base = encoder_config(&s, &a.opts)?;
@@ -77,7 +105,13 @@ pub fn run(a: Args) -> Result<()> {
     anyhow::ensure!(frames > 0, "no frames to evaluate");
     let fps = s.cap.manifest.frame_rate;
     let mut runs = Vec::new();
-    for c in &a.codec {
+    // (rendition name, specification) of each run
+    let mut specs: Vec<(Option<String>, String)> =
+        a.codec.iter().map(|c| (None, c.clone())).collect();
+    if let Some(codec) = &a.ladder {
+        specs.extend(ladder_specs(codec)?);
+    }
+    for (_, c) in &specs {
         let run = if is_video_codec(c) {
             video_run(c, &s, &base, fps)?
         } else {
@@ -155,7 +189,7 @@ pub fn run(a: Args) -> Result<()> {
         "dec fps"
     );
     let mut summary = Vec::new();
-    for r in &runs {
+    for (r, (rendition, _)) in runs.iter().zip(&specs) {
         let m = r.summary();
         let p = r.encoder().params();
         let layout = if p.layout == FrameLayout::LumaTilesDual {
@@ -163,9 +197,13 @@ pub fn run(a: Args) -> Result<()> {
         } else {
             p.layout.name().to_string()
         };
+        let shown = match rendition {
+            Some(n) => format!("{n}: {}", r.name),
+            None => r.name.clone(),
+        };
         println!(
             "{:<34} {:<15} {:>6.3} {:>9.0} {:>6.0}:1 {:>8.3} {:>8.4} {:>8.4} {:>8.4} {:>8.4} {:>7.3} {:>8} {:>7.1} {:>7.1}",
-            r.name,
+            shown,
             layout,
             p.scale,
             m.bytes_per_frame,
@@ -181,7 +219,7 @@ pub fn run(a: Args) -> Result<()> {
             m.decode_fps
         );
         summary.push(serde_json::json!({
-            "codec": r.name, "params": p, "bytes_per_frame": m.bytes_per_frame,
+            "codec": r.name, "rendition": rendition, "params": p, "bytes_per_frame": m.bytes_per_frame,
             "obj_bytes_per_frame": m.obj_bytes_per_frame,
             "ratio": m.ratio, "mbps_at_30hz": m.mbps_at_30hz,
             "mean_3d_mm": m.mean_3d_mm, "std_3d_mm": m.std_3d_mm,

@@ -148,9 +148,16 @@ pub fn run(mut a: Args) -> Result<()> {
     }
     let layout = FrameLayout::parse(&a.layout)?;
     let spec = SourceSpec::parse(&a.source, a.loop_frames)?;
+    let (video, renditions) = a.hls.ladder(None, &a.video)?;
     let stream = Stream::start(
         &spec,
-        &stream_config(layout, &a.video, a.record.clone(), a.hls.options()?),
+        &stream_config(
+            layout,
+            &video,
+            a.record.clone(),
+            a.hls.options()?,
+            renditions,
+        ),
     )?;
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)

@@ -51,7 +51,7 @@ pub fn valid_param(p: &str) -> bool {
 
 /// Why a request path is refused before routing: too long, a `.`/`..` segment, an encoded
 /// slash, backslash or NUL (traversal attempts).
-fn bad_path(path: &str) -> Option<&'static str> {
+pub fn bad_path(path: &str) -> Option<&'static str> {
     if path.len() > MAX_PATH {
         return Some("the path is too long\n");
     }

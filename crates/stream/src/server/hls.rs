@@ -261,17 +261,12 @@ pub fn blocking_params(query: Option<&str>) -> Result<Option<(u64, Option<u32>)>
 /// How long a blocking playlist or preload-hinted part request waits: three target durations
 /// (RFC 8216bis), at most 6 s; then 503.
 fn block_timeout(hub: &Hub) -> std::time::Duration {
-    let target = hub
-        .playlist_and_time()
-        .and_then(|(p, _)| {
-            p.lines()
-                .find_map(|l| l.strip_prefix("#EXT-X-TARGETDURATION:"))
-                .and_then(|t| t.parse::<u64>().ok())
-        })
-        .unwrap_or(1);
+    let target = hub.target_duration().unwrap_or(1);
     std::time::Duration::from_secs((3 * target).clamp(1, 6))
 }
 
+/// `GET /hls/{id}/{file}`: the stream's playlist (`index.m3u8`), its master playlist when it
+/// has a ladder (`master.m3u8`), segments, parts and init segments.
 pub(super) async fn hls(
     State(st): State<Shared>,
     Path((id, file)): Path<(String, String)>,
@@ -279,17 +274,103 @@ pub(super) async fn hls(
     uri: axum::http::Uri,
     req: HeaderMap,
 ) -> Response {
-    use crate::hub::{HlsFile, HlsFormat};
     if !super::valid_param(&id) || !super::valid_param(&file) {
         return (StatusCode::BAD_REQUEST, "not a stream id or segment name\n").into_response();
     }
     let Some(hub) = st.hub(&id) else {
         return error(&st, &req, StatusCode::NOT_FOUND, "no such stream\n");
     };
-    let Some(format) = hub.hls_format else {
+    if file == "master.m3u8" {
+        return master(&st, &hub, method, &req);
+    }
+    serve_file(&st, hub, &file, method, &uri, &req).await
+}
+
+/// `GET /hls/{id}/{rendition}/{file}`: the same for one of the other renditions of a ladder.
+pub(super) async fn hls_rendition(
+    State(st): State<Shared>,
+    Path((id, rendition, file)): Path<(String, String, String)>,
+    method: Method,
+    uri: axum::http::Uri,
+    req: HeaderMap,
+) -> Response {
+    if !super::valid_param(&id)
+        || !crate::hub::Rendition::valid_name(&rendition)
+        || !super::valid_param(&file)
+    {
+        return (
+            StatusCode::BAD_REQUEST,
+            "not a stream id, rendition name or segment name\n",
+        )
+            .into_response();
+    }
+    let Some(hub) = st.hub(&id) else {
+        return error(&st, &req, StatusCode::NOT_FOUND, "no such stream\n");
+    };
+    let Some(r) = hub.rendition_hub(&rendition) else {
         return error(
             &st,
             &req,
+            StatusCode::NOT_FOUND,
+            "no such rendition (the stream's ladder lists them: master.m3u8)\n",
+        );
+    };
+    serve_file(&st, r, &file, method, &uri, &req).await
+}
+
+/// The master playlist of a stream with a ladder (see [`Hub::master_playlist`]): cached as
+/// briefly as the media playlists, since its measured rates change with each segment.
+fn master(st: &super::AppState, hub: &Hub, method: Method, req: &HeaderMap) -> Response {
+    if hub.renditions.is_empty() {
+        return error(
+            st,
+            req,
+            StatusCode::NOT_FOUND,
+            "this stream has no ladder (serve --ladder or --rendition): its playlist is index.m3u8\n",
+        );
+    }
+    Hub::add(&hub.metrics.hls_requests, 1);
+    Hub::add(&hub.metrics.hls_playlist_requests, 1);
+    let Some(p) = hub.master_playlist() else {
+        return error(
+            st,
+            req,
+            StatusCode::SERVICE_UNAVAILABLE,
+            "no segment yet in every rendition\n",
+        );
+    };
+    if method != Method::HEAD {
+        Hub::add(&hub.metrics.bytes_sent_hls, p.len() as u64);
+    }
+    let target = hub.target_duration().unwrap_or(1);
+    let bytes = p.into_bytes();
+    respond(
+        st,
+        Entity {
+            etag: format!("\"v{:016x}\"", fnv64(&bytes)),
+            bytes,
+            content_type: "application/vnd.apple.mpegurl",
+            cache: format!("public, max-age={}", playlist_max_age(target)),
+            modified: Some(hub.started),
+            req,
+        },
+    )
+}
+
+/// One file of a hub's HLS (the stream's own or a rendition's).
+async fn serve_file(
+    st: &super::AppState,
+    hub: std::sync::Arc<Hub>,
+    file: &str,
+    method: Method,
+    uri: &axum::http::Uri,
+    req: &HeaderMap,
+) -> Response {
+    use crate::hub::{HlsFile, HlsFormat};
+    let Some(format) = hub.hls_format else {
+        return error(
+            st,
+            req,
             StatusCode::NOT_FOUND,
             "this stream's codec cannot be carried by HLS\n",
         );
@@ -305,13 +386,13 @@ pub(super) async fn hls(
         Hub::add(&hub.metrics.hls_playlist_requests, 1);
         let blocking = match blocking_params(uri.query()) {
             Ok(b) => b,
-            Err(why) => return error(&st, &req, StatusCode::BAD_REQUEST, why),
+            Err(why) => return error(st, req, StatusCode::BAD_REQUEST, why),
         };
         if let Some((msn, part)) = blocking {
             if hub.low_latency.is_none() {
                 return error(
-                    &st,
-                    &req,
+                    st,
+                    req,
                     StatusCode::BAD_REQUEST,
                     "this stream has no Low-Latency HLS (serve --ll-hls): no blocking reload\n",
                 );
@@ -320,8 +401,8 @@ pub(super) async fn hls(
             let last = hub.next_part().map(|(open, _)| open - 1);
             if last.is_some_and(|l| msn > l + 2) {
                 return error(
-                    &st,
-                    &req,
+                    st,
+                    req,
                     StatusCode::BAD_REQUEST,
                     "_HLS_msn is more than two segments past the playlist's last\n",
                 );
@@ -331,8 +412,8 @@ pub(super) async fn hls(
                 let timeout = block_timeout(&hub);
                 if !hub.wait_until(timeout, |h| h.holds(msn, part)).await {
                     return error(
-                        &st,
-                        &req,
+                        st,
+                        req,
                         StatusCode::SERVICE_UNAVAILABLE,
                         "the segment or part asked for did not come in time\n",
                     );
@@ -340,12 +421,7 @@ pub(super) async fn hls(
             }
         }
         let Some((p, modified)) = hub.playlist_and_time() else {
-            return error(
-                &st,
-                &req,
-                StatusCode::SERVICE_UNAVAILABLE,
-                "no segment yet\n",
-            );
+            return error(st, req, StatusCode::SERVICE_UNAVAILABLE, "no segment yet\n");
         };
         let target = p
             .lines()
@@ -363,18 +439,18 @@ pub(super) async fn hls(
             format!("public, max-age={}", playlist_max_age(target))
         };
         return respond(
-            &st,
+            st,
             Entity {
                 etag: format!("\"p{:016x}\"", fnv64(&bytes)),
                 bytes,
                 content_type: "application/vnd.apple.mpegurl",
                 cache,
                 modified: Some(modified),
-                req: &req,
+                req,
             },
         );
     }
-    let parsed = HlsFile::parse(&file);
+    let parsed = HlsFile::parse(file);
     match parsed {
         Some(HlsFile::Segment(n, f)) if f == format => {
             Hub::add(&hub.metrics.hls_segment_requests, 1);
@@ -382,7 +458,7 @@ pub(super) async fn hls(
                 Some(seg) => {
                     sent(seg.bytes.len());
                     respond(
-                        &st,
+                        st,
                         Entity {
                             etag: format!("\"s{}-{:x}\"", seg.sequence, seg.bytes.len()),
                             bytes: seg.bytes.as_ref().clone(),
@@ -392,13 +468,13 @@ pub(super) async fn hls(
                             },
                             cache: SEGMENT_CACHE.into(),
                             modified: Some(seg.completed),
-                            req: &req,
+                            req,
                         },
                     )
                 }
                 None => error(
-                    &st,
-                    &req,
+                    st,
+                    req,
                     StatusCode::NOT_FOUND,
                     "no such segment (it may have left the window)\n",
                 ),
@@ -417,20 +493,20 @@ pub(super) async fn hls(
                 Some(p) => {
                     sent(p.bytes.len());
                     respond(
-                        &st,
+                        st,
                         Entity {
                             etag: format!("\"q{n}-{k}-{:x}\"", p.bytes.len()),
                             bytes: p.bytes.as_ref().clone(),
                             content_type: "video/mp4",
                             cache: SEGMENT_CACHE.into(),
                             modified: None,
-                            req: &req,
+                            req,
                         },
                     )
                 }
                 None => error(
-                    &st,
-                    &req,
+                    st,
+                    req,
                     StatusCode::NOT_FOUND,
                     "no such part (it may have left the window, or is not the next one)\n",
                 ),
@@ -440,24 +516,24 @@ pub(super) async fn hls(
             Some(m) => {
                 sent(m.bytes.len());
                 respond(
-                    &st,
+                    st,
                     Entity {
                         etag: format!("\"m{n}-{:016x}\"", fnv64(&m.bytes)),
                         bytes: m.bytes.as_ref().clone(),
                         content_type: "video/mp4",
                         cache: SEGMENT_CACHE.into(),
                         modified: Some(hub.started),
-                        req: &req,
+                        req,
                     },
                 )
             }
-            None => error(&st, &req, StatusCode::NOT_FOUND, "no such init segment\n"),
+            None => error(st, req, StatusCode::NOT_FOUND, "no such init segment\n"),
         },
         _ => {
             Hub::add(&hub.metrics.hls_segment_requests, 1);
             error(
-                &st,
-                &req,
+                st,
+                req,
                 StatusCode::NOT_FOUND,
                 "no such file in this stream's HLS\n",
             )

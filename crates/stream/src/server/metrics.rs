@@ -123,6 +123,44 @@ pub(super) async fn metrics(State(st): State<Shared>) -> Response {
         "blocking playlist reloads and preload-hinted part requests that waited for their part",
         per(&|h| ld(&h.metrics.hls_blocking_requests)),
     );
+    // the renditions of ladders (the stream's own first: the series above count it alone)
+    let renditions: Vec<(String, &Hub)> = st
+        .hubs
+        .iter()
+        .filter(|h| !h.renditions.is_empty())
+        .flat_map(|h| {
+            std::iter::once(h.as_ref())
+                .chain(h.renditions.iter().map(|r| r.as_ref()))
+                .map(move |r| {
+                    let name = r.rendition.as_ref().map_or("", |x| x.name.as_str());
+                    (format!("stream=\"{}\",rendition=\"{name}\"", h.id), r)
+                })
+        })
+        .collect();
+    let per_rendition = |f: &dyn Fn(&Hub) -> u64| {
+        renditions
+            .iter()
+            .map(|(l, r)| (l.clone(), f(r)))
+            .collect::<Vec<_>>()
+    };
+    metric(
+        "fringecast_hls_rendition_bitrate_bps",
+        "gauge",
+        "bit rate of a ladder rendition's segments in the live window (AVERAGE-BANDWIDTH)",
+        per_rendition(&|r| r.bandwidth().map_or(0, |b| b.1)),
+    );
+    metric(
+        "fringecast_hls_rendition_requests_total",
+        "counter",
+        "HLS requests for a ladder rendition's playlist, segments and parts",
+        per_rendition(&|r| ld(&r.metrics.hls_requests)),
+    );
+    metric(
+        "fringecast_hls_rendition_bytes_sent_total",
+        "counter",
+        "HLS bytes sent of a ladder rendition",
+        per_rendition(&|r| ld(&r.metrics.bytes_sent_hls)),
+    );
     let publishers: Vec<(String, Arc<crate::publish::PublishStats>)> = st
         .hubs
         .iter()

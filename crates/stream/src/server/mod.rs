@@ -21,8 +21,10 @@
 //! `?token=T`). Nothing is served from the file system, so no path can escape.
 
 mod guard;
-pub use guard::{valid_param, MAX_PARAM, MAX_PATH};
+pub use guard::{bad_path, valid_param, MAX_PARAM, MAX_PATH};
 mod hls;
+// (pure parsers of request heads, public for the fuzz target and tests)
+pub use hls::{blocking_params, byte_range};
 mod metrics;
 mod routes;
 pub mod tls;
@@ -124,6 +126,10 @@ pub fn router(hubs: Vec<Arc<Hub>>, cfg: ServerConfig) -> Router {
             get(hls::init_json).options(hls::preflight),
         )
         .route("/hls/{id}/{file}", get(hls::hls).options(hls::preflight))
+        .route(
+            "/hls/{id}/{rendition}/{file}",
+            get(hls::hls_rendition).options(hls::preflight),
+        )
         .layer(middleware::from_fn_with_state(state.clone(), guard::guard))
         .with_state(state)
 }
