@@ -3,7 +3,8 @@
 #   scripts/fuzz.sh build                 build every target
 #   scripts/fuzz.sh run TARGET [SECONDS [FLAGS...]]  fuzz TARGET (default 60 s), new inputs
 #                                         into fuzz/corpus/TARGET, crashes into
-#                                         fuzz/artifacts/TARGET; FLAGS go to libFuzzer
+#                                         fuzz/artifacts/TARGET, with fuzz/dicts/TARGET.dict
+#                                         when there is one; FLAGS go to libFuzzer
 #                                         (e.g. -max_len=131072 for the fMP4 targets)
 #   scripts/fuzz.sh merge TARGET          minimise fuzz/corpus/TARGET (-merge=1)
 #   scripts/fuzz.sh corpus                every target once over its committed corpus (CI)
@@ -30,6 +31,8 @@ run)
     shift $(($# < 3 ? $# : 3))
     build
     mkdir -p "corpus/$t" "artifacts/$t"
+    # a libFuzzer dictionary of the format's keys, where the target has one (fuzz/dicts/)
+    [ -f "dicts/$t.dict" ] && set -- -dict="dicts/$t.dict" "$@"
     "$BIN/$t" -max_total_time="$secs" -rss_limit_mb=2048 -max_len=65536 -timeout=10 \
         -artifact_prefix="artifacts/$t/" -print_final_stats=1 "$@" "corpus/$t" ;;
 merge)

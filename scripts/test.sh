@@ -34,10 +34,9 @@ for crate in fringecast-codec "fringecast --no-default-features"; do
     exit 1
   fi
 done
-# The benches must compile; this check needs no optimised code (the bench profile's own
-# settings apply when they are run with `cargo bench`), which saves minutes of CI.
-CARGO_PROFILE_BENCH_OPT_LEVEL=0 CARGO_PROFILE_BENCH_DEBUG=false \
-  cargo bench --workspace --locked --no-run
+# The benches must compile: the clippy run above with --benches type-checks every bench
+# target (a `cargo bench --no-run` would build the whole dependency tree again in the bench
+# profile, minutes of CI for nothing more than linking).
 
 # Fuzzing (docs/fuzzing.md): the crashers the fuzzers found are regression tests in
 # `cargo test` above (crates/*/tests/fuzz_regressions.rs). Building the instrumented fuzzers

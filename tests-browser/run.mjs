@@ -223,12 +223,14 @@ test('ladder', async (t) => {
 });
 
 test('av1-hls', async (t) => {
-  // AV1 over fMP4 HLS (an av01 track, docs/fmp4.md): 8-bit, 10-bit (av110, samples ×4) and
-  // 10-bit samples (pix=yuv420p10s, the viewer's SAMPLE10 path), each on its own small server;
-  // hls.js on Chromium's MSE. The checks of `hls`: the frame on screen's planes equal ffmpeg's
-  // decode of init + segments, the geometry matches `fringecast decode`; the stats name the
-  // codec and the fMP4 path.
-  const configs = ['av1:crf=30:zerolatency', 'av110:crf=30:zerolatency', 'av110:crf=30:zerolatency:pix=yuv420p10s'];
+  // AV1 over fMP4 HLS (an av01 track, docs/fmp4.md): 8-bit and 10-bit (pix=yuv420p10s, the
+  // viewer's SAMPLE10 path), so both bit depths of av1C, each on its own small server; hls.js
+  // on Chromium's MSE. The checks of `hls`: the frame on screen's planes equal ffmpeg's decode
+  // of init + segments, the geometry matches `fringecast decode`; the stats name the codec and
+  // the fMP4 path. (av110, 8-bit phase ×4 in 10-bit samples, differs from av110s only in the
+  // viewer's reading of the samples, which `codecs` checks for both; it is not run here too,
+  // to keep CI short.)
+  const configs = ['av1:crf=30:zerolatency', 'av110:crf=30:zerolatency:pix=yuv420p10s'];
   const out = {};
   const notes = [];
   const b = await launch();

@@ -34,7 +34,8 @@ pub type H264Encoder = VideoEncoder;
 /// VPS/SPS/PPS (HEVC) in Annex-B, or the sequence header OBU (AV1, low-overhead OBU format).
 pub struct VideoEncoder {
     cfg: VideoConfig,
-    enc: ffmpeg_next::encoder::video::Encoder,
+    /// `Some` from `open` until `Drop`, which closes it (AV1: under [`SVT_LIFECYCLE`]).
+    enc: Option<ffmpeg_next::encoder::video::Encoder>,
     frame: frame::Video,
     packet: Packet,
     avc: AvcConfig,
@@ -64,16 +65,37 @@ pub(crate) fn fps_rational(fps: f64) -> Rational {
     }
 }
 
+/// Held while a libsvtav1 encoder is opened or closed, so that no two SVT-AV1 instances of
+/// this process start or end at the same moment. SVT-AV1 1.4 sets process-wide state when an
+/// instance starts (its run-time CPU dispatch tables, rewritten by every
+/// `svt_av1_enc_init`); CI once saw a test binary that opened AV1 encoders on two threads
+/// die of SIGSEGV while one started (not reproduced in 100 runs since). Encoding itself is
+/// not serialised.
+static SVT_LIFECYCLE: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// The error of an encoder used after `Drop` began closing it (cannot happen from outside).
+fn closed() -> VideoError {
+    VideoError::Video("the encoder is closed".into())
+}
+
+fn svt_lifecycle(codec: Codec) -> Option<std::sync::MutexGuard<'static, ()>> {
+    // a poisoned lock guards no data: take it anyway
+    (codec == Codec::Av1).then(|| SVT_LIFECYCLE.lock().unwrap_or_else(|e| e.into_inner()))
+}
+
 impl Drop for VideoEncoder {
     /// An encoder dropped before [`flush`](Self::flush) is flushed first (its access units
     /// discarded): libsvtav1 (SVT-AV1 1.4, FFmpeg 5.1) hangs when closed without its end of
     /// stream, and also when the end of stream comes before any frame, so an AV1 encoder that
-    /// encoded nothing first encodes one throwaway frame.
+    /// encoded nothing first encodes one throwaway frame. Then it is closed (an AV1 encoder
+    /// one at a time with every other libsvtav1 encoder of the process).
     fn drop(&mut self) {
         if !self.flushed {
             self.flushed = true;
             self.end_discarding();
         }
+        let _svt = svt_lifecycle(self.cfg.codec);
+        drop(self.enc.take());
     }
 }
 
@@ -96,6 +118,8 @@ impl VideoEncoder {
             probe.frame.set_pts(Some(0));
             probe
                 .enc
+                .as_mut()
+                .ok_or_else(closed)?
                 .send_frame(&probe.frame)
                 .map_err(|e| ff("libsvtav1 send_frame (sequence header probe)", e))?;
             let mut aus = Vec::new();
@@ -224,7 +248,10 @@ impl VideoEncoder {
             params.push_str(&cfg.x264_params);
         }
         opts.set(key, &params);
-        let enc = v.open_as_with(codec, opts).map_err(|e| {
+        let svt = svt_lifecycle(cfg.codec);
+        let enc = v.open_as_with(codec, opts);
+        drop(svt);
+        let enc = enc.map_err(|e| {
             ff(
                 &format!(
                     "cannot open {name} ({}×{} {}, preset {:?}, tune {:?}, {key} {params:?})",
@@ -257,7 +284,7 @@ impl VideoEncoder {
         let frame = frame::Video::new(pixel_format(cfg.pixel), cfg.width as u32, cfg.height as u32);
         Ok(Self {
             cfg: cfg.clone(),
-            enc,
+            enc: Some(enc),
             frame,
             packet: Packet::empty(),
             avc,
@@ -280,7 +307,9 @@ impl VideoEncoder {
 
     /// Stream parameters for a muxer (with the global header).
     pub(crate) fn parameters(&self) -> codec::Parameters {
-        codec::Parameters::from(&self.enc)
+        self.enc
+            .as_ref()
+            .map_or_else(codec::Parameters::new, codec::Parameters::from)
     }
 
     /// Encode one image with timestamp `pts` ([`CLOCK_HZ`] ticks; strictly increasing). The
@@ -326,6 +355,8 @@ impl VideoEncoder {
         self.frame.set_kind(picture::Type::None);
         self.sent = true;
         self.enc
+            .as_mut()
+            .ok_or_else(closed)?
             .send_frame(&self.frame)
             .map_err(|e| ff(&format!("{} send_frame", self.cfg.codec.encoder_name()), e))?;
         self.drain(out)
@@ -342,6 +373,8 @@ impl VideoEncoder {
         if !self.flushed {
             self.flushed = true;
             self.enc
+                .as_mut()
+                .ok_or_else(closed)?
                 .send_eof()
                 .map_err(|e| ff(&format!("{} send_eof", self.cfg.codec.encoder_name()), e))?;
         }
@@ -350,18 +383,22 @@ impl VideoEncoder {
 
     /// End the stream and throw its last access units away (see `Drop`).
     fn end_discarding(&mut self) {
+        let Some(enc) = self.enc.as_mut() else {
+            return;
+        };
         if self.cfg.codec == Codec::Av1 && !self.sent {
             self.frame.set_pts(Some(0));
-            self.sent = self.enc.send_frame(&self.frame).is_ok();
+            self.sent = enc.send_frame(&self.frame).is_ok();
         }
-        if self.enc.send_eof().is_ok() {
-            while self.enc.receive_packet(&mut self.packet).is_ok() {}
+        if enc.send_eof().is_ok() {
+            while enc.receive_packet(&mut self.packet).is_ok() {}
         }
     }
 
     fn drain(&mut self, out: &mut Vec<AccessUnit>) -> Result<(), VideoError> {
+        let enc = self.enc.as_mut().ok_or_else(closed)?;
         loop {
-            match self.enc.receive_packet(&mut self.packet) {
+            match enc.receive_packet(&mut self.packet) {
                 Ok(()) => {
                     let key = self.packet.is_key();
                     let pts = self.packet.pts().unwrap_or(0);
