@@ -32,6 +32,22 @@ const { bin: BIN, out: OUT, seconds: SECONDS } = suite;
 const report = suite.report;
 const test = (name, fn) => suite.test(name, fn);
 
+/**
+ * The server's playlist at `url` once it lists something (`want`, a pattern): the server
+ * answers 503 "no segment yet" until its first segment (a GOP) is out, which on a loaded
+ * machine can be seconds after the init message (60 s at most).
+ */
+async function playlistWhen(url, want) {
+  let text = '';
+  for (let i = 0; i < 120; i++) {
+    const res = await fetch(url);
+    text = await res.text();
+    if (res.ok && want.test(text)) return text;
+    await new Promise((r) => setTimeout(r, 500));
+  }
+  return text;
+}
+
 test('lowlatency-steady', async (t) => {
   // (The `live` fixture has waited for three rendered frames and two seconds more.)
   const { page, server, init } = await t.use('live');
@@ -142,7 +158,7 @@ test('ll-hls', async (t) => {
   const initText = await page.evaluate(() => window.fringecast.initText);
   const init = JSON.parse(initText);
   assert(init.hls_format === 'fmp4' && init.ll_hls && init.ll_hls.part_target === 0.2, `init: ${init.hls_format} ${JSON.stringify(init.ll_hls)}`);
-  const list = await (await fetch(new URL(init.hls, srv.url))).text();
+  const list = await playlistWhen(new URL(init.hls, srv.url), /#EXT-X-PART:/);
   assert(/#EXT-X-PART:/.test(list) && /#EXT-X-PRELOAD-HINT/.test(list), `no parts in the playlist:\n${list}`);
   // (`anyOffset`: in CI on 2026-12-25 the page's frame index was once 7 frames, about one
   // 200 ms part, off the frame it showed, whose planes equalled ffmpeg's decode of a frame of
@@ -175,12 +191,7 @@ test('ladder', async (t) => {
   const init = JSON.parse(initText);
   const names = (init.ladder || []).map((r) => r.name).join(',');
   assert(names === 'main,high,cellular' && /\/master\.m3u8$/.test(init.hls), `init: ladder ${names}, hls ${init.hls}`);
-  let master = '';
-  for (let i = 0; i < 60 && !/#EXT-X-STREAM-INF/.test(master); i++) {
-    const res = await fetch(new URL(init.hls, srv.url));
-    master = res.ok ? await res.text() : '';
-    if (!res.ok) await new Promise((r) => setTimeout(r, 500));
-  }
+  const master = await playlistWhen(new URL(init.hls, srv.url), /#EXT-X-STREAM-INF/);
   const rates = [...master.matchAll(/AVERAGE-BANDWIDTH=(\d+)/g)].map((m) => Number(m[1]));
   // high (CRF 6) > main (the default) > cellular
   assert(rates.length === 3 && rates[1] > rates[0] && rates[0] > rates[2], `master playlist rates ${rates}:\n${master}`);
@@ -253,7 +264,7 @@ test('av1-hls', async (t) => {
       assert(new RegExp(`^av01\\.0\\.\\d\\d[MH]\\.${key === 'av1' ? '08' : '10'}$`).test(cs), `${key}: codec string ${cs}`);
       const mse = await page.evaluate((c) => MediaSource.isTypeSupported(`video/mp4; codecs="${c}"`), cs);
       assert(mse, `${key}: this Chromium's MSE refuses ${cs}`);
-      const list = await (await fetch(new URL(init.hls, srv.url))).text();
+      const list = await playlistWhen(new URL(init.hls, srv.url), /#EXT-X-MAP:URI=/);
       const map = /#EXT-X-MAP:URI="([^"]+)"/.exec(list);
       assert(map, `${key}: no EXT-X-MAP:\n${list}`);
       const initSeg = Buffer.from(await (await fetch(new URL(map[1], new URL(init.hls, srv.url)))).arrayBuffer());
