@@ -78,31 +78,57 @@ pub fn write_xyz(path: &Path, width: usize, height: usize, xyz: &[f32]) -> Resul
     write_file(path, &bytes)
 }
 
-/// Read an `H×W×3` float32 NPY: `(width, height, values)`.
+/// Read an `H×W×3` float32 NPY file: `(width, height, values)`, at most
+/// [`MAX_FILE_BYTES`] (see [`decode_xyz`]).
 pub fn read_xyz(path: &Path) -> Result<(usize, usize, Vec<f32>), IoError> {
-    let err = |m: String| IoError::Npy {
-        path: path.to_path_buf(),
-        message: m,
-    };
     let bytes = read_limited(path, MAX_FILE_BYTES)?;
-    check_header(&bytes).map_err(err)?;
-    let npy = npyz::NpyFile::new(&bytes[..]).map_err(|e| err(e.to_string()))?;
+    decode_xyz(&bytes).map_err(|message| IoError::Npy {
+        path: path.to_path_buf(),
+        message,
+    })
+}
+
+/// Decode the bytes of an `H×W×3` float32 NPY (`<f4` or `>f4`, C or Fortran order):
+/// `(width, height, values)` with the values interleaved XYZ in row-major order, as
+/// [`encode_xyz`] takes them. The header is checked before `npyz` parses it (see
+/// [`MAX_HEADER_BYTES`], [`MAX_HEADER_DEPTH`]), and a shape whose data the bytes do not hold
+/// is refused before anything is allocated for it.
+pub fn decode_xyz(bytes: &[u8]) -> Result<(usize, usize, Vec<f32>), String> {
+    check_header(bytes)?;
+    let npy = npyz::NpyFile::new(bytes).map_err(|e| e.to_string())?;
     let shape = npy.shape().to_vec();
     if shape.len() != 3 || shape[2] != 3 {
-        return Err(err(format!("shape {shape:?}, expected (H, W, 3)")));
+        return Err(format!("shape {shape:?}, expected (H, W, 3)"));
     }
-    let n = shape.iter().product::<u64>();
-    if n * 4 > bytes.len() as u64 {
-        return Err(err(format!(
-            "shape {shape:?} needs more data than the file holds"
-        )));
-    }
+    let n = shape
+        .iter()
+        .try_fold(1u64, |a, &d| a.checked_mul(d))
+        .filter(|&n| n <= bytes.len() as u64 / 4)
+        .ok_or_else(|| format!("shape {shape:?} needs more data than the file holds"))?;
     match npy.dtype() {
         npyz::DType::Plain(t) if t.type_char() == npyz::TypeChar::Float && t.size_field() == 4 => {}
-        d => return Err(err(format!("dtype {d:?}, expected float32"))),
+        d => return Err(format!("dtype {d:?}, expected float32")),
     }
-    let v: Vec<f32> = npy.into_vec().map_err(|e| err(e.to_string()))?;
-    Ok((shape[1] as usize, shape[0] as usize, v))
+    let (h, w) = (shape[0] as usize, shape[1] as usize);
+    let fortran = npy.order() == npyz::Order::Fortran;
+    let v: Vec<f32> = npy.into_vec().map_err(|e| e.to_string())?;
+    if v.len() as u64 != n {
+        return Err(format!(
+            "{} values for shape {shape:?}, expected {n}",
+            v.len()
+        ));
+    }
+    if !fortran {
+        return Ok((w, h, v));
+    }
+    // Fortran order (what `np.save` writes for a transposed array): element (y, x, c) lies at
+    // y + h·(x + w·c); reorder it to the row-major interleaved layout every reader here expects
+    let mut c_order = vec![0f32; v.len()];
+    for (i, out) in c_order.iter_mut().enumerate() {
+        let (y, x, c) = (i / (3 * w), (i / 3) % w, i % 3);
+        *out = v[y + h * (x + w * c)];
+    }
+    Ok((w, h, c_order))
 }
 
 /// NumPy's own bound on an NPY header (`numpy.lib.format`'s `max_header_size`).
@@ -114,7 +140,9 @@ pub const MAX_HEADER_DEPTH: usize = 3;
 /// Check the NPY preamble and header text before `npyz` parses it: the magic, a version of 1,
 /// 2 or 3, a header of at most [`MAX_HEADER_BYTES`] inside the file, and brackets nested at
 /// most [`MAX_HEADER_DEPTH`] deep (npyz's parser of the header's Python literal takes time
-/// exponential in the nesting: a fuzzer's 200-byte file with 13 `{` took 46 s).
+/// exponential in the nesting: a fuzzer's 200-byte file with 13 `{` took 46 s); then a
+/// `descr` of float32 and a `shape` whose data the file can hold (npyz multiplies the shape
+/// unchecked: a shape of 2³² × 2³² overflowed in it).
 fn check_header(bytes: &[u8]) -> Result<(), String> {
     let magic = b"\x93NUMPY";
     if bytes.len() < 10 || &bytes[..6] != magic {
@@ -152,7 +180,53 @@ fn check_header(bytes: &[u8]) -> Result<(), String> {
             _ => {}
         }
     }
+    let header = std::str::from_utf8(header)
+        .map_err(|_| "NPY header is not text (expected a Python dict literal)".to_string())?;
+    let descr = header_value(header, "descr")
+        .ok_or("NPY header has no 'descr' (expected 'descr': '<f4')")?;
+    descr
+        .strip_prefix(['\'', '"'])
+        .and_then(|d| d.split(['\'', '"']).next())
+        .filter(|d| matches!(*d, "<f4" | ">f4" | "=f4"))
+        .ok_or_else(|| {
+            format!(
+                "NPY dtype {}, expected float32 ('<f4' or '>f4')",
+                cut(descr)
+            )
+        })?;
+    let shape = header_value(header, "shape")
+        .and_then(|v| v.strip_prefix('('))
+        .and_then(|v| v.split(')').next())
+        .ok_or("NPY header has no 'shape' tuple (expected 'shape': (H, W, 3))")?;
+    let mut n = 1u64;
+    for d in shape.split(',').map(str::trim).filter(|d| !d.is_empty()) {
+        let d: u64 = d
+            .parse()
+            .map_err(|_| format!("NPY shape ({shape}), expected whole numbers (H, W, 3)"))?;
+        n = n.saturating_mul(d);
+    }
+    if n > bytes.len() as u64 / 4 {
+        return Err(format!(
+            "shape ({shape}) needs more data than the file holds"
+        ));
+    }
     Ok(())
+}
+
+/// The text after `'key':` (or `"key":`) in an NPY header, spaces trimmed.
+fn header_value<'a>(header: &'a str, key: &str) -> Option<&'a str> {
+    ["'", "\""].iter().find_map(|q| {
+        let at = header.find(&format!("{q}{key}{q}"))? + key.len() + 2;
+        header[at..]
+            .trim_start()
+            .strip_prefix(':')
+            .map(str::trim_start)
+    })
+}
+
+/// At most 40 characters of `s`, for an error message.
+fn cut(s: &str) -> String {
+    s.chars().take(40).collect()
 }
 
 #[cfg(test)]
@@ -189,12 +263,68 @@ mod tests {
     }
 
     #[test]
+    fn fortran_order_and_big_endian_files_read_as_the_same_row_major_xyz() {
+        use npyz::WriterBuilder;
+        let (w, h) = (4usize, 2usize);
+        let v: Vec<f32> = (0..w * h * 3).map(|i| i as f32 * 0.25 - 1.0).collect();
+        let c = encode_xyz(w, h, &v).unwrap();
+        assert_eq!(decode_xyz(&c).unwrap(), (w, h, v.clone()));
+        // the same array written column-major, as NumPy saves `a.T.copy().T`
+        let mut f_values = vec![0f32; v.len()];
+        for y in 0..h {
+            for x in 0..w {
+                for k in 0..3 {
+                    f_values[y + h * (x + w * k)] = v[(y * w + x) * 3 + k];
+                }
+            }
+        }
+        for big in [false, true] {
+            let mut f = Vec::new();
+            let opts = npyz::WriteOptions::<f32>::new()
+                .dtype(npyz::DType::new_scalar(
+                    if big { ">f4" } else { "<f4" }.parse().unwrap(),
+                ))
+                .shape(&[h as u64, w as u64, 3])
+                .order(npyz::Order::Fortran)
+                .writer(&mut f);
+            let mut wr = opts.begin_nd().unwrap();
+            wr.extend(f_values.iter().copied()).unwrap();
+            wr.finish().unwrap();
+            assert_eq!(
+                decode_xyz(&f).unwrap(),
+                (w, h, v.clone()),
+                "big-endian {big}"
+            );
+        }
+        // a shape the data does not hold, and one whose product overflows, are refused
+        let mut short = c.clone();
+        short.truncate(c.len() - 8);
+        assert!(decode_xyz(&short).is_err());
+        let huge = npy_with(
+            "{'descr': '<f4', 'fortran_order': False, 'shape': (4294967296, 4294967296, 3), }",
+        );
+        assert!(decode_xyz(&huge).unwrap_err().contains("more data than"));
+    }
+
+    #[test]
     fn headers_nested_too_deep_too_long_or_cut_are_refused_before_npyz_parses_them() {
         let ok = "{'descr': '<f4', 'fortran_order': False, 'shape': (1, 1, 3), }";
         assert!(check_header(&npy_with(ok)).is_ok());
-        // a structured dtype (dict, list, tuple) is not refused here (npyz says what it is)
+        // what is not an (H, W, 3) float32 array is refused before npyz sees it
         let structured = "{'descr': [('x', '<f4')], 'fortran_order': False, 'shape': (1,), }";
-        assert!(check_header(&npy_with(structured)).is_ok());
+        let e = check_header(&npy_with(structured)).unwrap_err();
+        assert!(e.contains("expected float32"), "{e}");
+        let int = "{'descr': '<i4', 'fortran_order': False, 'shape': (1, 1, 3), }";
+        assert!(check_header(&npy_with(int))
+            .unwrap_err()
+            .contains("NPY dtype '<i4"));
+        let text = "{'descr': '<f4', 'fortran_order': False, 'shape': (1, x, 3), }";
+        assert!(check_header(&npy_with(text))
+            .unwrap_err()
+            .contains("whole numbers"));
+        assert!(check_header(&npy_with("{'descr': '<f4'}"))
+            .unwrap_err()
+            .contains("no 'shape'"));
         // the fuzzer's shape: nesting that npyz's literal parser takes exponential time over
         // (the whole file is fuzz/regressions/io_npy/timeout-730f…, replayed by the io tests)
         let deep = format!(

@@ -46,8 +46,8 @@ fn calibrations() {
 
 #[test]
 fn npy_files() {
-    for (p, _) in inputs("io_npy") {
-        let r = fringecast_io::npy::read_xyz(&p);
+    for (p, b) in inputs("io_npy") {
+        let r = fringecast_io::npy::decode_xyz(&b);
         if let Ok((w, h, v)) = &r {
             assert_eq!(v.len(), w * h * 3, "{}", p.display());
         }
