@@ -39,7 +39,8 @@ done
 # profile, minutes of CI for nothing more than linking).
 
 # Fuzzing (docs/fuzzing.md): the crashers the fuzzers found are regression tests in
-# `cargo test` above (crates/*/tests/fuzz_regressions.rs). Building the instrumented fuzzers
+# `cargo test` above (crates/fuzzing/tests/replay.rs, every committed corpus and crasher
+# through the targets' own functions). Building the instrumented fuzzers
 # takes well over 3 minutes, so replaying every target over its committed corpus is opt-in:
 # FRINGECAST_FUZZ_CORPUS=1.
 if [ "${FRINGECAST_FUZZ_CORPUS:-0}" = 1 ]; then

@@ -1,5 +1,5 @@
 //! The fuzzers' committed inputs (`fuzz/corpus/TARGET`, `fuzz/regressions/TARGET`), for the
-//! replay tests of `crates/*/tests/fuzz_regressions.rs` (docs/fuzzing.md).
+//! replay test of `crates/fuzzing` (docs/fuzzing.md).
 
 use std::path::{Path, PathBuf};
 
@@ -32,19 +32,6 @@ pub fn corpus(target: &str) -> Vec<(PathBuf, Vec<u8>)> {
     let v = inputs(target);
     assert!(!v.is_empty(), "no committed corpus for {target}");
     v
-}
-
-/// The bytes of [`corpus`].
-pub fn corpus_bytes(target: &str) -> Vec<Vec<u8>> {
-    corpus(target).into_iter().map(|(_, b)| b).collect()
-}
-
-/// The inputs of [`corpus`] that are UTF-8 text (targets that read text skip the others too).
-pub fn corpus_texts(target: &str) -> Vec<String> {
-    corpus(target)
-        .into_iter()
-        .filter_map(|(_, b)| String::from_utf8(b).ok())
-        .collect()
 }
 
 #[cfg(test)]

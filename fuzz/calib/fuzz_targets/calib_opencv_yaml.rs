@@ -1,9 +1,8 @@
-//! OpenCV FileStorage calibrations (YAML/XML text, read in memory by OpenCV).
+//! The `calib_opencv_yaml` target: `fringecast_fuzzing::calib_opencv_yaml` (crates/fuzzing) on every input; the replay
+//! test of that crate runs the same function over the committed corpus.
 #![no_main]
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {
-    if let Ok(text) = std::str::from_utf8(data) {
-        let _ = fringecast_calib::from_opencv_yaml(text);
-    }
+    fringecast_fuzzing::calib_opencv_yaml(data);
 });

@@ -1,12 +1,8 @@
-//! The frame header / codec parameters JSON (`FrameHeader::from_json`).
+//! The `codec_header` target: `fringecast_fuzzing::codec_header` (crates/fuzzing) on every input; the replay
+//! test of that crate runs the same function over the committed corpus.
 #![no_main]
-use fringecast_codec::FrameHeader;
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {
-    if let Ok(h) = FrameHeader::from_json(data, 64 << 10) {
-        // what was accepted writes back and reads back
-        let again = FrameHeader::from_json(&h.to_json(), 1 << 20);
-        assert!(again.is_ok(), "{again:?}");
-    }
+    fringecast_fuzzing::codec_header(data);
 });

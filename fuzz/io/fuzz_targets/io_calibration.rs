@@ -1,11 +1,8 @@
-//! Calibration JSON (`rig.json`, `calibration.json`): parsed and validated as
-//! `fringecast_io::read_calibration` does.
+//! The `io_calibration` target: `fringecast_fuzzing::io_calibration` (crates/fuzzing) on every input; the replay
+//! test of that crate runs the same function over the committed corpus.
 #![no_main]
-use fringecast_core::Calibration;
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {
-    if let Ok(c) = serde_json::from_slice::<Calibration>(data) {
-        let _ = c.validate();
-    }
+    fringecast_fuzzing::io_calibration(data);
 });

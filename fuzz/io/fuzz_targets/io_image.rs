@@ -1,8 +1,8 @@
-//! Captured images: PNG, BMP and TIFF bytes (`image::decode_any`) under a 4 MiB sample limit.
+//! The `io_image` target: `fringecast_fuzzing::io_image` (crates/fuzzing) on every input; the replay
+//! test of that crate runs the same function over the committed corpus.
 #![no_main]
 use libfuzzer_sys::fuzz_target;
-use std::path::Path;
 
 fuzz_target!(|data: &[u8]| {
-    let _ = fringecast_io::image::decode_any(Path::new("fuzz.img"), data, 4 << 20);
+    fringecast_fuzzing::io_image(data);
 });

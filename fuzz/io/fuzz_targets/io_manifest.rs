@@ -1,17 +1,8 @@
-//! `capture.json` manifests: parsed and validated as `CaptureFolder::open` does, then every
-//! image path the manifest names is formed.
+//! The `io_manifest` target: `fringecast_fuzzing::io_manifest` (crates/fuzzing) on every input; the replay
+//! test of that crate runs the same function over the committed corpus.
 #![no_main]
-use fringecast_io::CaptureManifest;
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {
-    if data.len() > 1 << 20 {
-        return;
-    }
-    let Ok(m) = serde_json::from_slice::<CaptureManifest>(data) else {
-        return;
-    };
-    if m.validate().is_ok() {
-        let _ = m.images_per_frame();
-    }
+    fringecast_fuzzing::io_manifest(data);
 });

@@ -1,9 +1,8 @@
-//! `H×W×3` float32 NPY bytes (`npy::decode_xyz`, what `npy::read_xyz` reads a file with).
+//! The `io_npy` target: `fringecast_fuzzing::io_npy` (crates/fuzzing) on every input; the replay
+//! test of that crate runs the same function over the committed corpus.
 #![no_main]
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {
-    if let Ok((w, h, v)) = fringecast_io::npy::decode_xyz(data) {
-        assert_eq!(v.len(), w * h * 3);
-    }
+    fringecast_fuzzing::io_npy(data);
 });

@@ -1,9 +1,8 @@
-//! PLY point clouds (`ply::decode_ply`).
+//! The `io_ply` target: `fringecast_fuzzing::io_ply` (crates/fuzzing) on every input; the replay
+//! test of that crate runs the same function over the committed corpus.
 #![no_main]
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {
-    if let Ok((xyz, rgb)) = fringecast_io::ply::decode_ply(data) {
-        assert!(rgb.is_empty() || rgb.len() == xyz.len());
-    }
+    fringecast_fuzzing::io_ply(data);
 });

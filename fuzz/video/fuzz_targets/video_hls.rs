@@ -1,12 +1,8 @@
-//! HLS media playlists read by `decode` (`hls::parse_playlist`).
+//! The `video_hls` target: `fringecast_fuzzing::video_hls` (crates/fuzzing) on every input; the replay
+//! test of that crate runs the same function over the committed corpus.
 #![no_main]
-use fringecast_video::hls;
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {
-    if let Ok(text) = std::str::from_utf8(data) {
-        if let Ok(entries) = hls::parse_playlist(text, 64) {
-            assert!(entries.len() <= 64);
-        }
-    }
+    fringecast_fuzzing::video_hls(data);
 });

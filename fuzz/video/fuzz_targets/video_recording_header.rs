@@ -1,9 +1,8 @@
-//! The MP4 recording header (`RecordingHeader::from_json`, the JSON in the MP4 metadata).
+//! The `video_recording_header` target: `fringecast_fuzzing::video_recording_header` (crates/fuzzing) on every input; the replay
+//! test of that crate runs the same function over the committed corpus.
 #![no_main]
-use fringecast_codec::Limits;
-use fringecast_video::RecordingHeader;
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {
-    let _ = RecordingHeader::from_json(data, &Limits::default());
+    fringecast_fuzzing::video_recording_header(data);
 });

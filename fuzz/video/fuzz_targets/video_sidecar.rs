@@ -1,8 +1,8 @@
-//! The frame-header sidecar JSON next to HLS playlists (`hls::find_frame_header`).
+//! The `video_sidecar` target: `fringecast_fuzzing::video_sidecar` (crates/fuzzing) on every input; the replay
+//! test of that crate runs the same function over the committed corpus.
 #![no_main]
-use fringecast_video::hls;
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {
-    let _ = hls::find_frame_header(data, 64 << 10);
+    fringecast_fuzzing::video_sidecar(data);
 });
