@@ -15,28 +15,35 @@ fi
 bash scripts/build-web.sh
 
 cargo fmt --all -- --check
-cargo test --workspace --locked
-# Lints and docs with warnings denied (clippy.toml; the lints are in Cargo.toml's
-# [workspace.lints]). Clippy checks the dependencies once in check mode; the check below reuses
-# them.
-# Test code may unwrap (a failed unwrap is a failed test): clippy.toml allows it in #[test]
-# functions, the second run also in the helpers of the test crates.
-cargo clippy --workspace --lib --bins --examples --locked -- -D warnings
-cargo clippy --workspace --tests --benches --locked -- -D warnings \
-  -A clippy::unwrap_used -A clippy::expect_used
-RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps --lib --locked
-# The core path (capture → 3D → PNG/JPEG frames) builds without FFmpeg or OpenCV.
-cargo check -p fringecast --no-default-features --locked
-for crate in fringecast-codec "fringecast --no-default-features"; do
-  # shellcheck disable=SC2086
-  if cargo tree --locked -e normal -p $crate | grep -E "ffmpeg|opencv"; then
-    echo "test.sh: $crate must not depend on FFmpeg or OpenCV" >&2
-    exit 1
-  fi
-done
-# The benches must compile: the clippy run above with --benches type-checks every bench
-# target (a `cargo bench --no-run` would build the whole dependency tree again in the bench
-# profile, minutes of CI for nothing more than linking).
+# The tests' build, then the tests, and beside them the lints and docs (scripts/lint.sh) at
+# the lowest priority: they take the CPU the tests leave idle (servers, cameras and browsers
+# waiting). They start once cargo runs its first test binary, when it holds no build lock
+# (before, the two would queue on it). Their output comes after the tests'.
+cargo test --workspace --locked --no-run
+test_log=target/test-sh-tests.log
+lint_log=target/test-sh-lint.log
+: >"$test_log"
+(cargo test --workspace --locked 2>&1 | tee "$test_log") &
+test_pid=$!
+(
+  until grep -q ' Running ' "$test_log" || ! kill -0 "$test_pid" 2>/dev/null; do sleep 1; done
+  exec nice -n 19 bash scripts/lint.sh
+) >"$lint_log" 2>&1 &
+lint_pid=$!
+test_ok=0
+wait "$test_pid" || test_ok=$?
+if [ "$test_ok" != 0 ]; then
+  pkill -P "$lint_pid" 2>/dev/null || true
+  echo "test.sh: cargo test failed (above)" >&2
+  exit 1
+fi
+lint_ok=0
+wait "$lint_pid" || lint_ok=$?
+cat "$lint_log"
+if [ "$lint_ok" != 0 ]; then
+  echo "test.sh: the lint and doc checks failed (above)" >&2
+  exit 1
+fi
 
 # Fuzzing (docs/fuzzing.md): the crashers the fuzzers found are regression tests in
 # `cargo test` above (crates/fuzzing/tests/replay.rs, every committed corpus and crasher
