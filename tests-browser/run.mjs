@@ -160,11 +160,12 @@ test('ll-hls', async (t) => {
   assert(init.hls_format === 'fmp4' && init.ll_hls && init.ll_hls.part_target === 0.2, `init: ${init.hls_format} ${JSON.stringify(init.ll_hls)}`);
   const list = await playlistWhen(new URL(init.hls, srv.url), /#EXT-X-PART:/);
   assert(/#EXT-X-PART:/.test(list) && /#EXT-X-PRELOAD-HINT/.test(list), `no parts in the playlist:\n${list}`);
-  // (`anyOffset`: in CI on 2026-12-25 the page's frame index was once 7 frames, about one
-  // 200 ms part, off the frame it showed, whose planes equalled ffmpeg's decode of a frame of
-  // the window bit for bit; session 9 saw the same once. The offset is reported in the note;
-  // the cause in the viewer's LL-HLS timestamp mapping is not found yet.)
-  const r = await hlsCheck(page, srv, init, rawMember(initText, 'calibration'), rawMember(initText, 'encoding'), 'll-hls', '/?mode=hls', { anyOffset: true });
+  // (`allPts`: every frame of the watch found its index and capture time by its PTS. Until
+  // 2026-12-25 the frames of a segment's later parts fell outside the media range the viewer
+  // had noted from its first part and took the program-date-time fallback, whose frame index
+  // is the media time's, not the stream's: 17 % of the frames here, and CI twice froze one of
+  // them, 7 frames off the frame it showed.)
+  const r = await hlsCheck(page, srv, init, rawMember(initText, 'calibration'), rawMember(initText, 'encoding'), 'll-hls', '/?mode=hls', { allPts: true });
   const st = await stats(page);
   assert(st.hlsFormat === 'fmp4+ll', `stats name ${st.hlsFormat}`);
   const m = await metrics(srv.url);
@@ -328,10 +329,14 @@ async function hlsCheck(page, server, init, calibText, encodingText, tag, pagePa
   const st = w.samples[w.samples.length - 1];
   const measured = {
     path: st.path, framesPerSecond: w.renderedPerSecond, decodedPerSecond: w.decodedPerSecond, latencyP50Ms: w.latencyP50Ms,
-    latencyP95Ms: w.latencyP95Ms, latencyMeanMs: w.latencyMeanMs, latencyHow: w.latencyHow, latencyParts: w.latencyParts, bitrateKbps: w.bitrateKbps,
+    latencyP95Ms: w.latencyP95Ms, latencyMeanMs: w.latencyMeanMs, latencyHow: w.latencyHow, latencyHowCounts: w.latencyHowCounts, latencyParts: w.latencyParts, bitrateKbps: w.bitrateKbps,
     pixelFormat: w.pixelFormat, perSecond: w.perSecond,
   };
   steady(w, `HLS (${tag})`);
+  if (opts.allPts) {
+    const other = Object.keys(w.latencyHowCounts).filter((k) => k !== 'pts');
+    assert(other.length === 0 && w.latencyHowCounts.pts > 0, `HLS (${tag}): frames not mapped by their PTS in ${SECONDS} s: ${JSON.stringify(w.latencyHowCounts)}`);
+  }
   // The frame's planes against ffmpeg's decode of the same frame from the server's segments
   // (found by its PTS: this also checks the page's frame index and so its latency clock). A
   // page that lags so far that its frame has left the server's window by the time the window is
@@ -361,7 +366,7 @@ async function hlsCheck(page, server, init, calibText, encodingText, tag, pagePa
   assertPicture(s, `HLS view (${tag})`);
   return {
     measured, planes, geometry: r,
-    note: `${st.path}: ${w.renderedPerSecond.toFixed(1)} frames/s, latency p50 ${w.latencyP50Ms} ms (${w.latencyHow}), planes = ffmpeg's (frame offset ${planes.offsetFrames}), geometry max |Δ| ${r.maxErrMm.toExponential(2)} mm`,
+    note: `${st.path}: ${w.renderedPerSecond.toFixed(1)} frames/s, latency p50 ${w.latencyP50Ms} ms (${w.latencyHow}; frames ${JSON.stringify(w.latencyHowCounts)}), planes = ffmpeg's (frame offset ${planes.offsetFrames}), geometry max |Δ| ${r.maxErrMm.toExponential(2)} mm`,
   };
 }
 

@@ -40,9 +40,16 @@ export async function watch(page, seconds) {
     skipped: d('framesSkipped'), dropped: d('framesDropped'), errors: d('errors'),
     latencyP50Ms: last.latencyP50Ms, latencyP95Ms: last.latencyP95Ms,
     latencyMeanMs: mean(samples.map((s) => s.latencyMs).filter((v) => v !== null)),
-    latencyHow: last.latencyHow, latencyParts: last.latencyParts, bitrateKbps: last.bitrateKbps, vertices: last.vertices,
+    latencyHow: last.latencyHow, latencyHowCounts: countsDelta(samples[0].latencyHowCounts, last.latencyHowCounts), latencyParts: last.latencyParts, bitrateKbps: last.bitrateKbps, vertices: last.vertices,
     renderer: last.renderer, pixelFormat: last.pixelFormat, renderFps: last.renderFps, step: last.step,
   };
+}
+
+/** Per key, how much a count of `b` rose over `a` (the keys that rose). */
+function countsDelta(a = {}, b = {}) {
+  const out = {};
+  for (const [k, v] of Object.entries(b || {})) if (v - ((a || {})[k] || 0) > 0) out[k] = v - ((a || {})[k] || 0);
+  return out;
 }
 
 export function mean(v) {

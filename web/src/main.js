@@ -66,7 +66,7 @@ class App {
       state: 'starting', message: '', mode: null, codec: null, stream: null, layout: null,
       framesReceived: 0, framesDecoded: 0, framesRendered: 0, framesSkipped: 0, framesDropped: 0,
       fps: 0, renderFps: 0, bitrateKbps: 0, latencyMs: null, latencyLastMs: null,
-      latencyP50Ms: null, latencyP95Ms: null, latencyHow: null, latencyParts: null, vertices: 0, gridVertices: 0,
+      latencyP50Ms: null, latencyP95Ms: null, latencyHow: null, latencyHowCounts: {}, latencyParts: null, vertices: 0, gridVertices: 0,
       frameIndex: null, pixelFormat: null, width: 0, height: 0, errors: 0, lastError: null,
       reconnects: 0, mapsMs: null, renderer: null, connected: false, step: 1,
       // How frames reach the screen: 'websocket+webcodecs', 'websocket+png', 'hls.js+mse' or
@@ -460,6 +460,10 @@ class App {
         if (m.appliedAt) this.adaptDetail(t - m.appliedAt, now);
         this.stats.latencyLastMs = round1(lat);
         this.stats.latencyHow = m.latencyHow || 'capture-time';
+        // (how many frames each way found its capture time: an HLS frame that is not mapped
+        // by its PTS has an approximate clock and frame index)
+        const counts = this.stats.latencyHowCounts;
+        counts[this.stats.latencyHow] = (counts[this.stats.latencyHow] || 0) + 1;
         this.win.lat.push(lat, now);
         this.win.latLong.push(lat, now);
       }

@@ -273,13 +273,27 @@ export class HlsSource {
     const h = this.hls;
     const fps = this.init.fps || 30;
     const a = this.anchor();
+    // The segment whose media holds `mediaTime`. fMP4 (and so every LL-HLS part): the latest
+    // segment started by then, whatever its end: a segment's `end` is set when its first part
+    // is parsed, from hls.js's duration of the segment at that time, which for a segment still
+    // being written is the parts listed so far (one part, 200 ms): the frames of its later
+    // parts fell outside every segment and took the fallbacks below, whose frame index is not
+    // the stream's. MPEG-TS: the segment whose [startPTS, endPTS) holds it.
     let seg = null;
     for (const e of this.frags.values()) {
-      if (e.start !== null && mediaTime >= e.start - 0.002 && mediaTime < e.end - 0.002) seg = e;
+      if (e.start === null || mediaTime < e.start - 0.002) continue;
+      if (!this.fmp4 && mediaTime >= e.end - 0.002) continue;
+      if (!seg || e.start > seg.start) seg = e;
     }
     if (seg && a && Number.isFinite(mediaTime)) {
       const pts = seg.pts + Math.round((mediaTime - seg.start) * 90000);
       const index = Math.round(((pts - this.ptsOffset) * fps) / 90000);
+      return { us: a.captureUs + ((index - a.index) * 1e6) / fps, how: 'pts', index };
+    }
+    // (fMP4 before any segment's first part was seen: hls.js's initPTS alone maps media time
+    // back to the samples' PTS, as long as it has not been remapped since)
+    if (this.fmp4 && a && Number.isFinite(this.initPts) && Number.isFinite(mediaTime)) {
+      const index = Math.round((mediaTime + this.initPts) * fps);
       return { us: a.captureUs + ((index - a.index) * 1e6) / fps, how: 'pts', index };
     }
     if (h && h.playingDate) return { us: h.playingDate.getTime() * 1000, how: 'program-date-time' };
