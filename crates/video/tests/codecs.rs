@@ -4,30 +4,13 @@
 //! codec strings follow the parameters, HEVC lossless is bit-exact, HEVC records into fMP4,
 //! and bad specifications fail clearly.
 
+mod common;
 use fringecast_codec::*;
-use fringecast_core::FringeAxis;
 use fringecast_testkit::*;
 use fringecast_video::fmp4::*;
 use fringecast_video::*;
 
-fn sequence(layout: FrameLayout, n: usize) -> (Encoder, Vec<EncodedImage>) {
-    let calib = rig_scaled(4);
-    let cfg = EncoderConfig::new(layout, FringeAxis::X, T1, T2);
-    let enc = Encoder::new(&calib, &cfg).unwrap();
-    let (w, h) = (calib.camera.width, calib.camera.height);
-    let tex = texture(w, h);
-    let images = (0..n)
-        .map(|i| {
-            let scene =
-                sphere_on_plane([-30.0 + 6.0 * i as f64, 5.0, 700.0], 60.0, 780.0, 0.1, 0.05);
-            let (phase, _) = phase_map(&calib, &scene);
-            let mut img = EncodedImage::default();
-            enc.encode(&phase, Texture::Plane(&tex), &mut img).unwrap();
-            img
-        })
-        .collect();
-    (enc, images)
-}
+use common::sequence;
 
 fn encode_all(cfg: &VideoConfig, images: &[EncodedImage]) -> (VideoEncoder, Vec<AccessUnit>) {
     let mut enc = VideoEncoder::new(cfg).unwrap();

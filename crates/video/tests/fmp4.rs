@@ -3,6 +3,7 @@
 //! stream; our reader round-trips the access units; recordings cut at any byte recover
 //! exactly their complete fragments; bad boxes and write errors fail clearly.
 
+mod common;
 use std::io::Cursor;
 use std::path::Path;
 use std::process::Command;
@@ -10,31 +11,12 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
 
 use fringecast_codec::*;
-use fringecast_core::FringeAxis;
 use fringecast_testkit::*;
 use fringecast_video::fmp4::*;
 use fringecast_video::nal::split_annexb;
 use fringecast_video::*;
 
-fn sequence(layout: FrameLayout, n: usize) -> (Encoder, Vec<EncodedImage>) {
-    let calib = rig_scaled(4);
-    let cfg = EncoderConfig::new(layout, FringeAxis::X, T1, T2);
-    let enc = Encoder::new(&calib, &cfg).expect("frame encoder");
-    let (w, h) = (calib.camera.width, calib.camera.height);
-    let tex = texture(w, h);
-    let images = (0..n)
-        .map(|i| {
-            let scene =
-                sphere_on_plane([-30.0 + 6.0 * i as f64, 5.0, 700.0], 60.0, 780.0, 0.1, 0.05);
-            let (phase, _) = phase_map(&calib, &scene);
-            let mut img = EncodedImage::default();
-            enc.encode(&phase, Texture::Plane(&tex), &mut img)
-                .expect("frame encode");
-            img
-        })
-        .collect();
-    (enc, images)
-}
+use common::sequence;
 
 struct Stream {
     images: Vec<EncodedImage>,

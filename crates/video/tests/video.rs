@@ -3,35 +3,16 @@
 //! fringe-order errors, MP4 recordings and MPEG-TS/HLS segments round-trip, bad input fails
 //! clearly.
 
+mod common;
 use std::path::Path;
 
 use fringecast_codec::*;
-use fringecast_core::FringeAxis;
 use fringecast_testkit::*;
 use fringecast_video::hls::{find_frame_header, parse_playlist, segment_name, HlsSource};
 use fringecast_video::nal::{nal_type, split_annexb, NAL_AUD, NAL_IDR, NAL_PPS, NAL_SPS};
 use fringecast_video::*;
 
-/// `n` frames of a sphere moving across a tilted plane (camera 160×120), encoded with
-/// `layout`; returns the encoder and the images.
-fn sequence(layout: FrameLayout, n: usize) -> (Encoder, Vec<EncodedImage>) {
-    let calib = rig_scaled(4);
-    let cfg = EncoderConfig::new(layout, FringeAxis::X, T1, T2);
-    let enc = Encoder::new(&calib, &cfg).unwrap();
-    let (w, h) = (calib.camera.width, calib.camera.height);
-    let tex = texture(w, h);
-    let images = (0..n)
-        .map(|i| {
-            let scene =
-                sphere_on_plane([-30.0 + 6.0 * i as f64, 5.0, 700.0], 60.0, 780.0, 0.1, 0.05);
-            let (phase, _) = phase_map(&calib, &scene);
-            let mut img = EncodedImage::default();
-            enc.encode(&phase, Texture::Plane(&tex), &mut img).unwrap();
-            img
-        })
-        .collect();
-    (enc, images)
-}
+use common::sequence;
 
 fn fnv(images: &[EncodedImage]) -> u64 {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
