@@ -76,6 +76,24 @@ fn encode_decode_eval_round_trip() {
             .unwrap()
             > 50.0
     );
+    // a ground truth of the wrong shape (the same values as W×H×3, so as many of them) is
+    // refused, naming both shapes, rather than compared as it is
+    let truth = cap.join("frame_000000/truth_xyz.npy");
+    let (w, h, t) = fringecast_io::npy::read_xyz(&truth).unwrap();
+    fringecast_io::npy::write_xyz(&truth, h, w, &t).unwrap();
+    let r = fc()
+        .arg("eval")
+        .arg(&cap)
+        .args(["--codec", "png"])
+        .assert()
+        .failure();
+    let err = String::from_utf8(r.get_output().stderr.clone()).unwrap();
+    assert!(
+        err.contains(&format!(
+            "ground truth of {w}×{h}×3, expected the camera's {h}×{w}×3"
+        )),
+        "{err}"
+    );
 }
 
 #[test]

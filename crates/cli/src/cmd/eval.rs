@@ -142,7 +142,15 @@ pub fn run(a: Args) -> Result<()> {
         let (obj, _) = obj_bytes(&s.frame, None)?;
         let truth_path = s.cap.frame_dir(i).join("truth_xyz.npy");
         let truth = if truth_path.is_file() {
-            Some(npy::read_xyz(&truth_path)?.2)
+            let (tw, th, t) = npy::read_xyz(&truth_path)?;
+            // (a transposed truth has as many values: compared as it is, its errors would be
+            // plausible and wrong)
+            anyhow::ensure!(
+                (tw, th) == (w, h),
+                "{}: ground truth of {th}×{tw}×3, expected the camera's {h}×{w}×3",
+                truth_path.display()
+            );
+            Some(t)
         } else {
             None
         };
