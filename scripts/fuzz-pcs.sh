@@ -13,6 +13,6 @@ pcs=$(grep NEW_PC "$log" | awk '{print $2}' | while read -r a; do printf '0x%x\n
 # shellcheck disable=SC2086
 fns=$(addr2line -f -C -e "$bin" $pcs | awk 'NR % 2 == 1')
 echo "new PCs: $(printf '%s\n' "$fns" | wc -l)"
-printf '%s\n' "$fns" | sed -E 's/^<//; s/^(\w+)::.*/\1/; s/^(\w+)( as |\[|<).*/\1/' | sort | uniq -c | sort -rn
+printf '%s\n' "$fns" | sed -E 's/^<//; s/^&mut //; s/^(\w+)::.*/\1/; s/^(\w+)( as |\[|<).*/\1/' | sort | uniq -c | sort -rn
 echo "-- in fringecast's own functions (or generics over its types):"
 printf '%s\n' "$fns" | grep fringecast | sort | uniq -c | sort -rn
