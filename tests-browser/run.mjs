@@ -329,10 +329,13 @@ async function hlsCheck(page, server, init, calibText, encodingText, tag, pagePa
   const st = w.samples[w.samples.length - 1];
   const measured = {
     path: st.path, framesPerSecond: w.renderedPerSecond, decodedPerSecond: w.decodedPerSecond, latencyP50Ms: w.latencyP50Ms,
-    latencyP95Ms: w.latencyP95Ms, latencyMeanMs: w.latencyMeanMs, latencyHow: w.latencyHow, latencyHowCounts: w.latencyHowCounts, latencyParts: w.latencyParts, bitrateKbps: w.bitrateKbps,
+    latencyP95Ms: w.latencyP95Ms, latencyMeanMs: w.latencyMeanMs, latencyHow: w.latencyHow, latencyHowCounts: w.latencyHowCounts, timeHowCounts: w.timeHowCounts, latencyParts: w.latencyParts, bitrateKbps: w.bitrateKbps,
     pixelFormat: w.pixelFormat, perSecond: w.perSecond,
   };
   steady(w, `HLS (${tag})`);
+  // (the element's clock is the last resort for a frame's media time, and a poor one:
+  // WebKitGTK's moves in steps of seconds; both engines here give the frame's own time)
+  assert(!w.timeHowCounts['element-clock'], `HLS (${tag}): frames timed by the element's clock, not their own: ${JSON.stringify(w.timeHowCounts)}`);
   if (opts.allPts) {
     const other = Object.keys(w.latencyHowCounts).filter((k) => k !== 'pts');
     assert(other.length === 0 && w.latencyHowCounts.pts > 0, `HLS (${tag}): frames not mapped by their PTS in ${SECONDS} s: ${JSON.stringify(w.latencyHowCounts)}`);
@@ -357,7 +360,7 @@ async function hlsCheck(page, server, init, calibText, encodingText, tag, pagePa
   // (`anyOffset`: the planes must equal some frame of the window bit for bit, wherever the
   // page's frame index puts it: under load the viewer's index has been seen one GOP off)
   const planesOk = planes.equal || (opts.anyOffset && planes.closestDiffering === 0);
-  assert(planesOk, `HLS frame differs from ffmpeg's decode of the segment: ${JSON.stringify({ ...planes, pagePixelFormat: w.pixelFormat })}`);
+  assert(planesOk, `HLS frame differs from ffmpeg's decode of the segment: ${JSON.stringify({ ...planes, pagePixelFormat: w.pixelFormat, index: f.index, grab: f.grab, timeHowCounts: w.timeHowCounts, latencyHowCounts: w.latencyHowCounts })}`);
   if (!planes.equal) planes.offsetFrames = planes.closestOffsetFrames;
   const ref = await serverDecode(BIN, writePng(f.width, f.height, f.channels, mine, `{"params":${encodingText}}`, init.encoding.sample_bits || 8), calibText, tag);
   const r = await compareGeometry(page, ref, init.width, init.height, 0.05);
@@ -366,7 +369,7 @@ async function hlsCheck(page, server, init, calibText, encodingText, tag, pagePa
   assertPicture(s, `HLS view (${tag})`);
   return {
     measured, planes, geometry: r,
-    note: `${st.path}: ${w.renderedPerSecond.toFixed(1)} frames/s, latency p50 ${w.latencyP50Ms} ms (${w.latencyHow}; frames ${JSON.stringify(w.latencyHowCounts)}), planes = ffmpeg's (frame offset ${planes.offsetFrames}), geometry max |Δ| ${r.maxErrMm.toExponential(2)} mm`,
+    note: `${st.path}: ${w.renderedPerSecond.toFixed(1)} frames/s, latency p50 ${w.latencyP50Ms} ms (${w.latencyHow}; frames ${JSON.stringify(w.latencyHowCounts)}, media time ${JSON.stringify(w.timeHowCounts)}), planes = ffmpeg's (frame offset ${planes.offsetFrames}), geometry max |Δ| ${r.maxErrMm.toExponential(2)} mm`,
   };
 }
 

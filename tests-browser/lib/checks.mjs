@@ -40,7 +40,7 @@ export async function watch(page, seconds) {
     skipped: d('framesSkipped'), dropped: d('framesDropped'), errors: d('errors'),
     latencyP50Ms: last.latencyP50Ms, latencyP95Ms: last.latencyP95Ms,
     latencyMeanMs: mean(samples.map((s) => s.latencyMs).filter((v) => v !== null)),
-    latencyHow: last.latencyHow, latencyHowCounts: countsDelta(samples[0].latencyHowCounts, last.latencyHowCounts), latencyParts: last.latencyParts, bitrateKbps: last.bitrateKbps, vertices: last.vertices,
+    latencyHow: last.latencyHow, latencyHowCounts: countsDelta(samples[0].latencyHowCounts, last.latencyHowCounts), timeHowCounts: countsDelta(samples[0].timeHowCounts, last.timeHowCounts), latencyParts: last.latencyParts, bitrateKbps: last.bitrateKbps, vertices: last.vertices,
     renderer: last.renderer, pixelFormat: last.pixelFormat, renderFps: last.renderFps, step: last.step,
   };
 }

@@ -66,7 +66,7 @@ class App {
       state: 'starting', message: '', mode: null, codec: null, stream: null, layout: null,
       framesReceived: 0, framesDecoded: 0, framesRendered: 0, framesSkipped: 0, framesDropped: 0,
       fps: 0, renderFps: 0, bitrateKbps: 0, latencyMs: null, latencyLastMs: null,
-      latencyP50Ms: null, latencyP95Ms: null, latencyHow: null, latencyHowCounts: {}, latencyParts: null, vertices: 0, gridVertices: 0,
+      latencyP50Ms: null, latencyP95Ms: null, latencyHow: null, latencyHowCounts: {}, timeHowCounts: {}, latencyParts: null, vertices: 0, gridVertices: 0,
       frameIndex: null, pixelFormat: null, width: 0, height: 0, errors: 0, lastError: null,
       reconnects: 0, mapsMs: null, renderer: null, connected: false, step: 1,
       // How frames reach the screen: 'websocket+webcodecs', 'websocket+png', 'hls.js+mse' or
@@ -464,6 +464,8 @@ class App {
         // by its PTS has an approximate clock and frame index)
         const counts = this.stats.latencyHowCounts;
         counts[this.stats.latencyHow] = (counts[this.stats.latencyHow] || 0) + 1;
+        // (HLS: how each frame's media time was read, which its index follows)
+        if (m.timeHow) this.stats.timeHowCounts[m.timeHow] = (this.stats.timeHowCounts[m.timeHow] || 0) + 1;
         this.win.lat.push(lat, now);
         this.win.latLong.push(lat, now);
       }
@@ -650,11 +652,12 @@ window.fringecast = {
   sampleColour: (x, y) => (app.rec && app.current ? app.rec.sampleColour(x, y) : null),
   /** Stop (true) or resume (false) applying new frames; decoding and stats go on. */
   freeze: (on = true) => { app.frozen = !!on; return app.current ? app.current.meta.index : null; },
-  /** The frame on screen: {index, captureUs, width, height, channels, source, format}. */
+  /** The frame on screen: {index, captureUs, width, height, channels, source, format}, and for
+   * HLS `grab`: {mediaTime, timeHow, currentTime, frameTime} (how its index was found). */
   get frame() {
     if (!app.current) return null;
     const { meta, image } = app.current;
-    return { index: meta.index, captureUs: meta.captureUs, width: image.width, height: image.height, channels: image.channels, source: meta.source, format: meta.format || 'png' };
+    return { index: meta.index, captureUs: meta.captureUs, width: image.width, height: image.height, channels: image.channels, source: meta.source, format: meta.format || 'png', ...(meta.grab ? { grab: meta.grab } : {}) };
   },
   /** The encoded-image bytes of the frame on screen, base64. */
   imageBase64: () => (app.current ? b64(app.current.image.data) : null),

@@ -308,16 +308,21 @@ export class HlsSource {
     let frame = null;
     try {
       frame = new VideoFrame(v);
-      // (without a frame callback: the frame's own timestamp, else the element's clock)
+      // Without a frame callback: the frame's own timestamp where it is a media time (inside
+      // the buffered media), else the element's clock. (WebKitGTK's currentTime moves in steps
+      // of about 3 s while its frames' timestamps move frame by frame: the clock put the index
+      // up to 2.8 s off, and CI saw a frame 15 frames from its index.)
       const ts = frame.timestamp / 1e6;
-      const mediaTime = md ? md.mediaTime
-        : (Number.isFinite(ts) && Math.abs(ts - v.currentTime) < 0.5 ? ts : v.currentTime);
+      const timeHow = md ? 'frame-callback' : (inBuffered(v.buffered, ts, 0.1) ? 'frame-timestamp' : 'element-clock');
+      const mediaTime = { 'frame-callback': md && md.mediaTime, 'frame-timestamp': ts, 'element-clock': v.currentTime }[timeHow];
       const cap = this._captureUs(mediaTime);
       const t0 = performance.timeOrigin + performance.now();
       const image = await frameToImage(frame, this.channels, this.scratch, this.init.codec.range === 'limited',
         (this.init.encoding && this.init.encoding.sample_bits) || 8);
-      this.lastGrab = { mediaTime, currentTime: v.currentTime, frameTime: frame.timestamp / 1e6, cap, buffered: v.buffered.length ? [v.buffered.start(0), v.buffered.end(v.buffered.length - 1)] : null };
+      const grab = { mediaTime, timeHow, currentTime: v.currentTime, frameTime: ts };
+      this.lastGrab = { ...grab, cap, buffered: v.buffered.length ? [v.buffered.start(0), v.buffered.end(v.buffered.length - 1)] : null };
       const meta = {
+        grab, timeHow,
         index: cap.index !== undefined ? cap.index : Math.round(mediaTime * (this.init.fps || 30)),
         captureUs: cap.us, latencyHow: cap.how,
         decodedAt: performance.timeOrigin + performance.now(), grabbedAt: t0,
@@ -339,4 +344,13 @@ export class HlsSource {
     this.video.removeAttribute('src');
     try { this.video.load(); } catch (_) { /* ignore */ }
   }
+}
+
+/** Whether media time `t` (s) lies in one of the element's buffered ranges, `slack` s either side. */
+export function inBuffered(ranges, t, slack) {
+  if (!Number.isFinite(t) || !ranges) return false;
+  for (let i = 0; i < ranges.length; i++) {
+    if (t >= ranges.start(i) - slack && t <= ranges.end(i) + slack) return true;
+  }
+  return false;
 }
