@@ -72,7 +72,17 @@ export async function launchWebKit({ width = 960, height = 720, acceptInsecureCe
   driver.stderr.on('data', (d) => { log += d; });
   const base = `http://127.0.0.1:${port}`;
   const wd = async (method, p, body) => {
-    const r = await fetch(base + p, { method, headers: { 'content-type': 'application/json' }, body: body === undefined ? undefined : JSON.stringify(body) });
+    const t0 = Date.now();
+    let r;
+    try {
+      r = await fetch(base + p, { method, headers: { 'content-type': 'application/json' }, body: body === undefined ? undefined : JSON.stringify(body) });
+    } catch (e) {
+      // (undici's "fetch failed" names nothing: say what failed, after how long, whether the
+      // driver is still running, and what it last logged)
+      const cause = e.cause ? `${e.cause.code || ''} ${e.cause.message || e.cause}`.trim() : 'no cause given';
+      const alive = driver.exitCode === null && driver.signalCode === null ? 'still running' : `exited (${driver.exitCode ?? driver.signalCode})`;
+      throw new Error(`WebDriver ${method} ${p} failed after ${Date.now() - t0} ms: ${cause}; WebKitWebDriver ${alive}; its log ends:\n${log.slice(-2000)}`);
+    }
     const j = await r.json();
     if (!r.ok || (j.value && j.value.error)) throw new WebDriverError(`WebDriver ${method} ${p}: ${JSON.stringify(j.value).slice(0, 500)}`);
     return j.value;
