@@ -189,5 +189,19 @@ fn video_containers() {
     let d = tempfile::tempdir().unwrap();
     let mp4 = d.path().join("fuzz.mp4");
     assert!(replay("video_mp4", |b| f::video_mp4(b, &mp4)) > 0);
+    // the 2 KB file whose `keys` table declared 2^25 entries (FFmpeg allocated and zeroed
+    // 256 MiB for it) is refused by the box walk, before FFmpeg sees it (for a box that
+    // overruns the one holding it: FFmpeg clips such boxes and reads on; the `keys` count
+    // alone is `a_table_whose_count_its_box_cannot_hold_…` in crates/video/src/mp4.rs)
+    let big_tables = crashers("video_mp4");
+    assert!(!big_tables.is_empty());
+    for p in big_tables {
+        let err = fringecast_video::mp4::Mp4Reader::open(&p, &Default::default()).unwrap_err();
+        assert!(
+            err.to_string().contains("is truncated or corrupt: box"),
+            "{}: {err}",
+            p.display()
+        );
+    }
     assert!(replay("video_ts", |b| f::video_ts(b, d.path())) > 0);
 }

@@ -1,5 +1,5 @@
-//! The two reads that `ffmpeg-next` has no safe accessor for: the codec extradata (SPS/PPS)
-//! of an opened encoder and of a demuxed stream's parameters.
+//! What `ffmpeg-next` has no safe accessor for: the codec extradata (SPS/PPS) of an opened
+//! encoder and of a demuxed stream's parameters, and libavutil's allocation cap.
 #![allow(unsafe_code)]
 
 use ffmpeg_next::codec;
@@ -33,5 +33,28 @@ pub(crate) fn parameters_extradata(par: &codec::Parameters) -> Vec<u8> {
     unsafe {
         let p = par.as_ptr();
         copy((*p).extradata, (*p).extradata_size)
+    }
+}
+
+/// Cap every later FFmpeg allocation at `bytes` (`av_max_alloc`; it applies process-wide).
+pub(crate) fn limit_block_size(bytes: usize) {
+    // SAFETY: av_max_alloc only stores the value in a libavutil global that its allocators
+    // read; it takes no pointers.
+    unsafe { ffmpeg_next::ffi::av_max_alloc(bytes) }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn after_init_ffmpeg_refuses_blocks_over_the_cap() {
+        crate::init().expect("FFmpeg");
+        // SAFETY: av_malloc returns null or a block of the size asked for, freed with av_free.
+        unsafe {
+            let over = ffmpeg_next::ffi::av_malloc(crate::MAX_FFMPEG_BLOCK + 1);
+            assert!(over.is_null(), "FFmpeg gave a block over MAX_FFMPEG_BLOCK");
+            let under = ffmpeg_next::ffi::av_malloc(1 << 20);
+            assert!(!under.is_null());
+            ffmpeg_next::ffi::av_free(under);
+        }
     }
 }

@@ -593,12 +593,21 @@ pub(crate) fn ff(context: &str, e: ffmpeg_next::Error) -> VideoError {
     VideoError::Video(format!("{context}: {e}"))
 }
 
-/// Initialise FFmpeg once (quiet logging: errors come back as [`VideoError`]s).
+/// The largest block FFmpeg may allocate at once in this process (`av_max_alloc`; FFmpeg's own
+/// default is 2 GiB). Above every block fringecast needs: a 32 Mpx 16-bit plane is 64 MiB,
+/// the demuxer's index of a 96-hour 30 fps recording about 250 MiB. It bounds what a demuxer
+/// allocates for a table whose declared count no box check caught (a 2 KB MP4 once made FFmpeg
+/// allocate 256 MiB for its `keys` table; [`mp4`] now refuses that file first).
+pub const MAX_FFMPEG_BLOCK: usize = 256 << 20;
+
+/// Initialise FFmpeg once (quiet logging: errors come back as [`VideoError`]s; single
+/// allocations capped at [`MAX_FFMPEG_BLOCK`]).
 pub(crate) fn init() -> Result<(), VideoError> {
     static INIT: std::sync::OnceLock<Result<(), String>> = std::sync::OnceLock::new();
     INIT.get_or_init(|| {
         ffmpeg_next::init().map_err(|e| e.to_string())?;
         ffmpeg_next::util::log::set_level(ffmpeg_next::util::log::Level::Fatal);
+        ffi::limit_block_size(MAX_FFMPEG_BLOCK);
         Ok(())
     })
     .clone()

@@ -380,50 +380,222 @@ impl AccessUnitSource for Mp4Reader {
     }
 }
 
-/// Walk the top-level boxes of an MP4: the first must be `ftyp`, and every box must end
-/// within the file (a truncated file has its last box running past the end; FFmpeg reads
-/// such files partly without complaint).
+/// Walk the boxes of an MP4 before FFmpeg sees it: the first must be `ftyp`; every box must
+/// end within the file and within the box that holds it (a truncated file has its last box
+/// running past the end; FFmpeg reads such files partly without complaint); and every sample
+/// table must hold the entries its count declares. FFmpeg's MP4 demuxer allocates some tables
+/// by their declared count before reading them: a 2 KB file whose `keys` box declared 2²⁵
+/// entries made it allocate (and zero) 256 MiB. With this walk, what FFmpeg allocates for a
+/// table is bounded by the bytes of the file.
 fn check_boxes(path: &Path) -> Result<(), VideoError> {
-    use std::io::{Read, Seek, SeekFrom};
-    let name = path.display();
+    let name = path.display().to_string();
     let io = |e: std::io::Error| VideoError::Video(format!("cannot read {name}: {e}"));
     let mut f = std::fs::File::open(path).map_err(io)?;
     let len = f.metadata().map_err(io)?.len();
-    let mut at = 0u64;
-    let mut count = 0;
-    while at < len {
-        let mut head = [0u8; 16];
-        let n = (len - at).min(16) as usize;
-        f.seek(SeekFrom::Start(at)).map_err(io)?;
-        f.read_exact(&mut head[..n]).map_err(io)?;
-        if n < 8 {
-            return Err(VideoError::Video(format!(
-                "{name} is truncated: {n} stray bytes at offset {at} where a box header should be"
-            )));
-        }
-        let kind = String::from_utf8_lossy(&head[4..8]).into_owned();
-        if count == 0 && kind != "ftyp" {
-            return Err(VideoError::Video(format!(
-                "{name} is not a readable video file: it does not start with an MP4 ftyp box"
-            )));
-        }
-        let size = match u32::from_be_bytes([head[0], head[1], head[2], head[3]]) as u64 {
-            0 => len - at,
-            1 if n >= 16 => u64::from_be_bytes([
-                head[8], head[9], head[10], head[11], head[12], head[13], head[14], head[15],
-            ]),
-            s => s,
-        };
-        if size < 8 || at.checked_add(size).is_none_or(|end| end > len) {
-            return Err(VideoError::Video(format!(
-                "{name} is truncated or corrupt: box {kind:?} at offset {at} declares {size} \
-                 bytes, the file ends at {len}"
-            )));
-        }
-        at += size;
-        count += 1;
+    let mut walk = BoxWalk {
+        file: &mut f,
+        len,
+        name: &name,
+    };
+    walk.children(0, len, 0, true)
+}
+
+/// Boxes whose payload is a sequence of boxes that FFmpeg's demuxer parses by type (`meta`
+/// after its version and flags, when it has them). FFmpeg also reads the boxes after a
+/// sample entry's fixed fields this way; no sample table belongs there, and what FFmpeg
+/// allocates for one is capped by `av_max_alloc` (`crate::init`).
+const CONTAINERS: [&[u8; 4]; 19] = [
+    b"moov", b"trak", b"mdia", b"minf", b"stbl", b"edts", b"dinf", b"udta", b"meta", b"ilst",
+    b"moof", b"traf", b"mvex", b"mfra", b"tref", b"wave", b"sinf", b"schi", b"hoov",
+];
+
+/// Boxes nested deeper than this are refused (ours nest 6 deep).
+const MAX_BOX_DEPTH: u32 = 16;
+
+struct BoxWalk<'a> {
+    file: &'a mut std::fs::File,
+    len: u64,
+    name: &'a str,
+}
+
+impl BoxWalk<'_> {
+    /// Up to `buf.len()` bytes at `at`, no further than `end`; returns how many were read.
+    fn read_at(&mut self, at: u64, end: u64, buf: &mut [u8]) -> Result<usize, VideoError> {
+        use std::io::{Read, Seek, SeekFrom};
+        let n = (end.saturating_sub(at)).min(buf.len() as u64) as usize;
+        let io = |e: std::io::Error| VideoError::Video(format!("cannot read {}: {e}", self.name));
+        self.file.seek(SeekFrom::Start(at)).map_err(io)?;
+        self.file.read_exact(&mut buf[..n]).map_err(io)?;
+        Ok(n)
     }
-    Ok(())
+
+    fn corrupt(&self, what: String) -> VideoError {
+        VideoError::Video(format!("{} is truncated or corrupt: {what}", self.name))
+    }
+
+    /// The boxes from `start` to `end` (the file, or a container's payload).
+    fn children(&mut self, start: u64, end: u64, depth: u32, top: bool) -> Result<(), VideoError> {
+        let mut at = start;
+        let mut count = 0u64;
+        while at < end {
+            let mut head = [0u8; 16];
+            let n = self.read_at(at, end, &mut head)?;
+            if n < 8 {
+                return Err(if top {
+                    VideoError::Video(format!(
+                        "{} is truncated: {n} stray bytes at offset {at} where a box header \
+                         should be",
+                        self.name
+                    ))
+                } else {
+                    self.corrupt(format!(
+                        "{n} stray bytes at offset {at} where a box header should be, inside \
+                         a box that ends at {end}"
+                    ))
+                });
+            }
+            let kind = [head[4], head[5], head[6], head[7]];
+            let label = String::from_utf8_lossy(&kind).into_owned();
+            if top && count == 0 && &kind != b"ftyp" {
+                return Err(VideoError::Video(format!(
+                    "{} is not a readable video file: it does not start with an MP4 ftyp box",
+                    self.name
+                )));
+            }
+            let (size, header) = match u32::from_be_bytes([head[0], head[1], head[2], head[3]]) {
+                0 => (end - at, 8),
+                1 if n >= 16 => (
+                    u64::from_be_bytes(head[8..16].try_into().expect("8 bytes")),
+                    16,
+                ),
+                s => (u64::from(s), 8),
+            };
+            if size < header || at.checked_add(size).is_none_or(|e| e > end) {
+                let within = if top {
+                    format!("the file ends at {}", self.len)
+                } else {
+                    format!("the box holding it ends at {end}")
+                };
+                return Err(self.corrupt(format!(
+                    "box {label:?} at offset {at} declares {size} bytes, {within}"
+                )));
+            }
+            if &kind == b"cmov" {
+                return Err(VideoError::Video(format!(
+                    "{}: box \"cmov\" at offset {at} is a compressed movie header, which is \
+                     not read (expected a recording's plain moov)",
+                    self.name
+                )));
+            }
+            let payload = at + header;
+            let box_end = at + size;
+            // (FFmpeg reads a `free` box that holds an `mvhd` or `cmov` as the moov)
+            let mut moov_in_free = false;
+            if &kind == b"free" {
+                let mut peek = [0u8; 8];
+                moov_in_free = self.read_at(payload, box_end, &mut peek)? == 8
+                    && matches!(&peek[4..8], b"mvhd" | b"cmov");
+            }
+            if CONTAINERS.contains(&&kind) || moov_in_free {
+                if depth + 1 > MAX_BOX_DEPTH {
+                    return Err(self.corrupt(format!(
+                        "box {label:?} at offset {at} is nested more than {MAX_BOX_DEPTH} deep"
+                    )));
+                }
+                let mut first = payload;
+                if &kind == b"meta" {
+                    // ISO `meta` is a full box (version and flags first); QuickTime's may not be
+                    let mut peek = [0u8; 8];
+                    if self.read_at(payload, box_end, &mut peek)? == 8 && &peek[4..8] != b"hdlr" {
+                        first += 4;
+                    }
+                }
+                self.children(first.min(box_end), box_end, depth + 1, false)?;
+            } else {
+                self.table(&kind, at, payload, box_end)?;
+            }
+            at = box_end;
+            count += 1;
+        }
+        Ok(())
+    }
+
+    /// A sample table (or `keys`) must hold the entries its count declares.
+    fn table(&mut self, kind: &[u8; 4], at: u64, payload: u64, end: u64) -> Result<(), VideoError> {
+        // (bytes before the count, after version and flags; bytes per entry, 0: none in the box)
+        let mut b = [0u8; 24];
+        let n = self.read_at(payload, end, &mut b)?;
+        let word = |i: usize| -> Option<u64> {
+            (i + 4 <= n)
+                .then(|| u64::from(u32::from_be_bytes([b[i], b[i + 1], b[i + 2], b[i + 3]])))
+        };
+        let version = b[0];
+        let flags = word(0).map_or(0, |w| w & 0x00ff_ffff);
+        // (where the count is from the payload's start, the bytes between the count and the
+        // entries, the bytes of each entry in the box; and, for entries whose data is
+        // elsewhere, the file's bytes each stands for at least)
+        let (count_at, gap, per_entry, in_file): (usize, u64, u64, u64) = match kind {
+            b"stts" | b"ctts" | b"co64" | b"keys" => (4, 0, 8, 0),
+            b"stsc" => (4, 0, 12, 0),
+            b"stco" | b"stss" | b"stps" => (4, 0, 4, 0),
+            b"elst" => (4, 0, if version == 1 { 20 } else { 12 }, 0),
+            b"sbgp" => (if version == 1 { 12 } else { 8 }, 0, 8, 0),
+            b"stsz" => match word(4) {
+                Some(0) | None => (8, 0, 4, 0),
+                Some(sample_size) => (8, 0, 0, sample_size),
+            },
+            b"trun" => {
+                // data offset and first-sample flags, then per sample: duration, size, flags,
+                // composition offset, each when its flag is set; every sample has a byte
+                let fields = [0x100, 0x200, 0x400, 0x800]
+                    .iter()
+                    .filter(|&&f| flags & f != 0)
+                    .count();
+                let gap = 4 * u64::from(flags & 1 != 0) + 4 * u64::from(flags & 4 != 0);
+                (4, gap, 4 * fields as u64, 1)
+            }
+            b"tfra" => {
+                let sizes = word(8).unwrap_or(0);
+                let time_and_offset = if version == 1 { 16 } else { 8 };
+                let per =
+                    time_and_offset + ((sizes >> 4) & 3) + ((sizes >> 2) & 3) + (sizes & 3) + 3;
+                (12, 0, per, 0)
+            }
+            b"saiz" => {
+                let skip = if flags & 1 != 0 { 8 } else { 0 };
+                let default_size = u64::from(b[4 + skip]);
+                (5 + skip, 0, u64::from(default_size == 0), default_size)
+            }
+            b"saio" => (
+                4 + if flags & 1 != 0 { 8 } else { 0 },
+                0,
+                if version == 1 { 8 } else { 4 },
+                0,
+            ),
+            _ => return Ok(()),
+        };
+        let label = String::from_utf8_lossy(kind).into_owned();
+        let Some(count) = word(count_at) else {
+            return Err(self.corrupt(format!(
+                "box {label:?} at offset {at} ends before its entry count"
+            )));
+        };
+        let room = (end - (payload + count_at as u64 + 4)).saturating_sub(gap);
+        if count.saturating_mul(per_entry) > room {
+            return Err(self.corrupt(format!(
+                "box {label:?} at offset {at} declares {count} entries of {per_entry} bytes, \
+                 but holds {room} bytes after its count (expected a count its box can hold)"
+            )));
+        }
+        if count.saturating_mul(in_file) > self.len {
+            return Err(self.corrupt(format!(
+                "box {label:?} at offset {at} declares {count} samples of at least {in_file} \
+                 bytes each, more than the whole file holds ({} bytes)",
+                self.len
+            )));
+        }
+        Ok(())
+    }
 }
 
 /// Decodes the access units of a source into encoded images of one layout geometry, in
@@ -537,5 +709,136 @@ mod tests {
             e.contains("\"mdat\"") && e.contains("truncated or corrupt"),
             "{e}"
         );
+    }
+
+    /// A box of `kind` around `body`.
+    fn bx(kind: &[u8; 4], body: &[u8]) -> Vec<u8> {
+        let mut b = ((body.len() + 8) as u32).to_be_bytes().to_vec();
+        b.extend_from_slice(kind);
+        b.extend_from_slice(body);
+        b
+    }
+
+    /// A full box (version 0, `flags`) of `kind`: `words`, then `rest`.
+    fn full(kind: &[u8; 4], flags: u32, words: &[u32], rest: &[u8]) -> Vec<u8> {
+        let mut body = flags.to_be_bytes().to_vec();
+        for w in words {
+            body.extend_from_slice(&w.to_be_bytes());
+        }
+        body.extend_from_slice(rest);
+        bx(kind, &body)
+    }
+
+    /// `ftyp`, then `moov` holding `moov_body`, then 64 bytes of `mdat`; checked.
+    fn check(moov_body: &[u8]) -> Result<(), String> {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let path = dir.path().join("t.mp4");
+        let mut bytes = bx(b"ftyp", b"isom\0\0\0\0");
+        bytes.extend(bx(b"moov", moov_body));
+        bytes.extend(bx(b"mdat", &[0u8; 64]));
+        std::fs::write(&path, &bytes).expect("write");
+        check_boxes(&path).map_err(|e| e.to_string())
+    }
+
+    fn stbl(tables: &[Vec<u8>]) -> Vec<u8> {
+        let stbl = bx(b"stbl", &tables.concat());
+        bx(b"trak", &bx(b"mdia", &bx(b"minf", &stbl)))
+    }
+
+    #[test]
+    fn sample_tables_that_hold_their_counts_pass() {
+        let tables = [
+            full(b"stts", 0, &[1, 3, 512], &[]),
+            full(b"stsc", 0, &[1, 1, 3, 1], &[]),
+            full(b"stsz", 0, &[0, 3, 10, 10, 10], &[]),
+            full(b"stsz", 0, &[20, 3], &[]), // 3 samples of 20 bytes: in the file's 64
+            full(b"stco", 0, &[1, 40], &[]),
+            full(b"stss", 0, &[1, 1], &[]),
+        ];
+        let keys = full(b"keys", 0, &[1], &bx(b"mdta", b"fringecast"));
+        let meta = full(b"meta", 0, &[], &[bx(b"hdlr", &[0; 25]), keys].concat());
+        let trun = full(b"trun", 0x301, &[2, 8, 100, 10, 100, 10], &[]);
+        let moof = bx(b"moof", &bx(b"traf", &trun));
+        assert_eq!(
+            check(&[stbl(&tables), bx(b"udta", &meta), moof].concat()),
+            Ok(())
+        );
+    }
+
+    #[test]
+    fn a_table_whose_count_its_box_cannot_hold_is_refused_before_ffmpeg_allocates_it() {
+        // The fuzzer's input (fuzz/regressions/video_mp4/): `keys` declaring 2^25 entries in a
+        // 49-byte box made FFmpeg allocate and zero 256 MiB.
+        let keys = full(b"keys", 0, &[1 << 25], &bx(b"mdta", b"fringecast"));
+        let meta = full(b"meta", 0, &[], &[bx(b"hdlr", &[0; 25]), keys].concat());
+        let e = check(&bx(b"udta", &meta)).unwrap_err();
+        assert!(
+            e.contains("box \"keys\"")
+                && e.contains("declares 33554432 entries of 8 bytes")
+                && e.contains("expected a count its box can hold"),
+            "{e}"
+        );
+        for (table, name) in [
+            (full(b"stsc", 0, &[2, 1, 1, 1], &[]), "stsc"),
+            (full(b"stco", 0, &[u32::MAX], &[]), "stco"),
+            (full(b"ctts", 0, &[1 << 28], &[]), "ctts"),
+            (full(b"elst", 0, &[2, 0, 0, 0], &[]), "elst"),
+        ] {
+            let e = check(&stbl(&[table])).unwrap_err();
+            assert!(
+                e.contains(&format!("box \"{name}\"")) && e.contains("entries"),
+                "{e}"
+            );
+        }
+        // Per-sample fields of a fragment's run: sizes and flags (8 bytes each), 3 declared, 2 held.
+        let trun = full(b"trun", 0x600, &[3, 100, 10, 100, 10], &[]);
+        let e = check(&bx(b"moof", &bx(b"traf", &trun))).unwrap_err();
+        assert!(
+            e.contains("\"trun\"") && e.contains("declares 3 entries of 8 bytes"),
+            "{e}"
+        );
+        // Samples of a constant size whose data cannot be in the file.
+        let e = check(&stbl(&[full(b"stsz", 0, &[1000, 1000], &[])])).unwrap_err();
+        assert!(
+            e.contains("declares 1000 samples of at least 1000 bytes"),
+            "{e}"
+        );
+        // A count with no room for it.
+        let e = check(&stbl(&[full(b"stts", 0, &[], &[])])).unwrap_err();
+        assert!(e.contains("ends before its entry count"), "{e}");
+    }
+
+    #[test]
+    fn a_box_that_runs_past_the_box_holding_it_is_refused() {
+        let mut trak = bx(b"trak", &bx(b"mdia", &[0; 16]));
+        trak[8..12].copy_from_slice(&100u32.to_be_bytes()); // mdia claims 100 bytes in a 32-byte trak
+        let e = check(&trak).unwrap_err();
+        assert!(
+            e.contains("box \"mdia\" at offset") && e.contains("the box holding it ends at"),
+            "{e}"
+        );
+        // and a moov hidden in a `free` box, which FFmpeg reads as the moov, is walked too
+        let keys = full(b"keys", 0, &[1 << 25], &[]);
+        let free = bx(
+            b"free",
+            &[
+                full(b"mvhd", 0, &[0; 24], &[]),
+                bx(b"udta", &full(b"meta", 0, &[], &keys)),
+            ]
+            .concat(),
+        );
+        assert!(check(&free).unwrap_err().contains("\"keys\""));
+    }
+
+    #[test]
+    fn boxes_nested_too_deep_or_compressed_movie_headers_are_refused() {
+        let mut b = bx(b"trak", &[]);
+        for _ in 0..20 {
+            b = bx(b"trak", &b);
+        }
+        assert!(check(&b).unwrap_err().contains("nested more than 16 deep"));
+        assert!(check(&bx(b"cmov", &[0; 8]))
+            .unwrap_err()
+            .contains("compressed movie header"));
     }
 }
