@@ -263,6 +263,59 @@ fn h264_fragments_are_read_by_ffmpeg_and_round_trip_bit_exactly() {
 }
 
 #[test]
+fn our_recordings_remuxed_by_ffmpeg_in_every_mp4_layout_still_open_and_round_trip() {
+    // Mp4Reader walks every box and table before FFmpeg sees the file: the layouts the ffmpeg
+    // command line writes (moov first or last, fragmented with and without an empty moov,
+    // with a movie fragment index `mfra`/`tfra`, one moof per track) must all pass it.
+    let s = stream(FrameLayout::Paper, 10, |_| {});
+    let (init, frags) = mux(&s, MuxOptions::default());
+    let tmp = tempfile::tempdir().unwrap();
+    let ours = tmp.path().join("rec.mp4");
+    std::fs::write(&ours, file_of(&init, &frags)).unwrap();
+    let src = ours.display().to_string();
+    let mut walked_mfra = false;
+    for flags in [
+        "use_metadata_tags",
+        "use_metadata_tags+faststart",
+        "use_metadata_tags+frag_keyframe+empty_moov",
+        "use_metadata_tags+frag_keyframe+empty_moov+default_base_moof",
+        "use_metadata_tags+frag_keyframe+separate_moof+omit_tfhd_offset",
+        "use_metadata_tags+frag_keyframe+global_sidx",
+    ] {
+        let out = tmp
+            .path()
+            .join(format!("remux-{}.mp4", flags.replace('+', "-")));
+        let o = out.display().to_string();
+        tool(
+            "ffmpeg",
+            &[
+                "-v",
+                "error",
+                "-i",
+                &src,
+                "-c",
+                "copy",
+                "-map_metadata",
+                "0",
+                "-movflags",
+                flags,
+                "-y",
+                &o,
+            ],
+        );
+        walked_mfra |= std::fs::read(&out)
+            .unwrap()
+            .windows(4)
+            .any(|w| w == b"tfra");
+        let m = Mp4Reader::open(&out, &Limits::default())
+            .unwrap_or_else(|e| panic!("-movflags {flags}: {e}"));
+        assert_eq!(m.header(), &s.header, "-movflags {flags}");
+        assert_eq!(read_all(m, &s.geometry), s.images, "-movflags {flags}");
+    }
+    assert!(walked_mfra, "no layout wrote a movie fragment index (tfra)");
+}
+
+#[test]
 fn b_frames_keep_their_presentation_times() {
     let s = stream(FrameLayout::LumaTilesDual, 14, |c| {
         c.mode = VideoMode::Crf(20);
