@@ -285,10 +285,13 @@ export class HlsSource {
       if (!this.fmp4 && mediaTime >= e.end - 0.002) continue;
       if (!seg || e.start > seg.start) seg = e;
     }
-    if (seg && a && Number.isFinite(mediaTime)) {
+    // (the frame index follows from the PTS alone; its capture time needs the low-latency
+    // channel's anchor, else the playlist's program date time stands in: a page fed by a CDN)
+    let ptsIndex;
+    if (seg && Number.isFinite(mediaTime)) {
       const pts = seg.pts + Math.round((mediaTime - seg.start) * 90000);
-      const index = Math.round(((pts - this.ptsOffset) * fps) / 90000);
-      return { us: a.captureUs + ((index - a.index) * 1e6) / fps, how: 'pts', index };
+      ptsIndex = Math.round(((pts - this.ptsOffset) * fps) / 90000);
+      if (a) return { us: a.captureUs + ((ptsIndex - a.index) * 1e6) / fps, how: 'pts', index: ptsIndex };
     }
     // (fMP4 before any segment's first part was seen: hls.js's initPTS alone maps media time
     // back to the samples' PTS, as long as it has not been remapped since)
@@ -296,9 +299,10 @@ export class HlsSource {
       const index = Math.round((mediaTime + this.initPts) * fps);
       return { us: a.captureUs + ((index - a.index) * 1e6) / fps, how: 'pts', index };
     }
-    if (h && h.playingDate) return { us: h.playingDate.getTime() * 1000, how: 'program-date-time' };
-    if (h && Number.isFinite(h.latency) && h.latency > 0) return { us: nowUs() - h.latency * 1e6, how: 'live-edge' };
-    return { us: 0, how: 'unknown' };
+    const at = (r) => (ptsIndex === undefined ? r : { ...r, index: ptsIndex });
+    if (h && h.playingDate) return at({ us: h.playingDate.getTime() * 1000, how: 'program-date-time' });
+    if (h && Number.isFinite(h.latency) && h.latency > 0) return at({ us: nowUs() - h.latency * 1e6, how: 'live-edge' });
+    return at({ us: 0, how: 'unknown' });
   }
 
   async _grab(md) {
