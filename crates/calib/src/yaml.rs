@@ -411,6 +411,9 @@ fn check_xml_frame(text: &str) -> Result<(), CalibError> {
 /// these rules, e.g. `" a: 1\nb: -3\nc: 3\n"`, an indented first key followed by less
 /// indented ones, or `" a: 1\nncv-\n "`; found by the `calib_opencv_yaml` fuzz target.)
 fn check_yaml_lines(text: &str) -> Result<(), CalibError> {
+    // (OpenCV writes one level, a matrix's `data: [ … ]`; 328 bytes nesting `{` some 80 deep
+    // kept OpenCV 4.6's reader busy for over 30 s: found by the fuzz target in session 14)
+    const MAX_FLOW_DEPTH: usize = 8;
     let bad = |n: usize, line: &str, what: &str| {
         CalibError::Yaml(format!(
             "line {}: {:?}: {what} (OpenCV FileStorage YAML)",
@@ -431,7 +434,16 @@ fn check_yaml_lines(text: &str) -> Result<(), CalibError> {
                 (Some(_), _) => {}
                 (None, '"' | '\'') => quote = Some(c),
                 (None, '#') => break,
-                (None, '[' | '{') => depth += 1,
+                (None, '[' | '{') => {
+                    depth += 1;
+                    if depth > MAX_FLOW_DEPTH {
+                        return Err(bad(
+                            n,
+                            line,
+                            &format!("flow collections ([…], {{…}}) nested more than {MAX_FLOW_DEPTH} deep"),
+                        ));
+                    }
+                }
                 (None, ']' | '}') => depth = depth.saturating_sub(1),
                 (None, ':') => colon = true,
                 _ => {}
@@ -809,6 +821,18 @@ D1: !!opencv-matrix\n   rows: 1\n   cols: 8\n   dt: d\n   data: [ 0., 0., 0., 0.
             .unwrap_err()
             .to_string();
         assert!(e.contains("OpenCV calibration file"), "{e}");
+    }
+
+    #[test]
+    fn flow_collections_nested_deeper_than_eight_are_refused() {
+        let ok = format!("%YAML:1.0\n---\nK1: {}1{}\n", "[".repeat(8), "]".repeat(8));
+        assert!(check_yaml_lines(&ok).is_ok());
+        let deep = format!("%YAML:1.0\n---\nK1: {}1{}\n", "{".repeat(9), "}".repeat(9));
+        let e = check_yaml_lines(&deep).unwrap_err().to_string();
+        assert!(
+            e.contains("line 3") && e.contains("nested more than 8 deep"),
+            "{e}"
+        );
     }
 
     #[test]
