@@ -318,7 +318,7 @@ export class HlsSource {
       // up to 2.8 s off, and CI saw a frame 15 frames from its index.)
       const ts = frame.timestamp / 1e6;
       const timeHow = md ? 'frame-callback' : (inBuffered(v.buffered, ts, 0.1) ? 'frame-timestamp' : 'element-clock');
-      const mediaTime = { 'frame-callback': md && md.mediaTime, 'frame-timestamp': ts, 'element-clock': v.currentTime }[timeHow];
+      const mediaTime = md ? md.mediaTime : timeHow === 'frame-timestamp' ? ts : v.currentTime;
       const cap = this._captureUs(mediaTime);
       const t0 = performance.timeOrigin + performance.now();
       const image = await frameToImage(frame, this.channels, this.scratch, this.init.codec.range === 'limited',

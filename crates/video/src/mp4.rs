@@ -455,7 +455,7 @@ impl BoxWalk<'_> {
                 });
             }
             let kind = [head[4], head[5], head[6], head[7]];
-            let label = String::from_utf8_lossy(&kind).into_owned();
+            let label = || String::from_utf8_lossy(&kind).into_owned();
             if top && count == 0 && &kind != b"ftyp" {
                 return Err(VideoError::Video(format!(
                     "{} is not a readable video file: it does not start with an MP4 ftyp box",
@@ -477,7 +477,8 @@ impl BoxWalk<'_> {
                     format!("the box holding it ends at {end}")
                 };
                 return Err(self.corrupt(format!(
-                    "box {label:?} at offset {at} declares {size} bytes, {within}"
+                    "box {:?} at offset {at} declares {size} bytes, {within}",
+                    label()
                 )));
             }
             if &kind == b"cmov" {
@@ -499,7 +500,8 @@ impl BoxWalk<'_> {
             if CONTAINERS.contains(&&kind) || moov_in_free {
                 if depth + 1 > MAX_BOX_DEPTH {
                     return Err(self.corrupt(format!(
-                        "box {label:?} at offset {at} is nested more than {MAX_BOX_DEPTH} deep"
+                        "box {:?} at offset {at} is nested more than {MAX_BOX_DEPTH} deep",
+                        label()
                     )));
                 }
                 let mut first = payload;
@@ -522,7 +524,6 @@ impl BoxWalk<'_> {
 
     /// A sample table (or `keys`) must hold the entries its count declares.
     fn table(&mut self, kind: &[u8; 4], at: u64, payload: u64, end: u64) -> Result<(), VideoError> {
-        // (bytes before the count, after version and flags; bytes per entry, 0: none in the box)
         let mut b = [0u8; 24];
         let n = self.read_at(payload, end, &mut b)?;
         let word = |i: usize| -> Option<u64> {
