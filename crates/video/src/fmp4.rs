@@ -961,8 +961,15 @@ impl Fmp4Muxer {
         if au.dts.checked_add(shift).is_none_or(|d| d < 0) {
             return Err(err(format!("fMP4: dts {} before the stream start", au.dts)));
         }
-        if au.key && !self.pending.is_empty() {
-            let f = self.close(Some(au.dts))?;
+        if let Some(first) = self.pending.first().map(|p| p.dts).filter(|_| au.key) {
+            // the GOP ends at the key frame's dts, unless a gap (dropped frames) would stretch
+            // a bounded part past its target: then after a nominal last frame (a hole)
+            let stretched = self.opts.bounded_parts
+                && self
+                    .opts
+                    .part_ticks
+                    .is_some_and(|part| au.dts - first > part);
+            let f = self.close((!stretched).then_some(au.dts))?;
             self.ready.push_back(f);
         }
         if let (Some(part), true, Some(first)) = (

@@ -1256,14 +1256,26 @@ fn cmaf_segments_are_their_parts_concatenated_and_start_at_key_frames() {
         header: s.header.clone(),
         geometry: s.geometry.clone(),
     };
-    gappy.aus.drain(2..4); // frames 2 and 3 of the first GOP
+    // frames 2 and 3 of the first GOP (inside a part), 7, 8 and 9 of the second (the gap ends
+    // at the next key frame: the GOP's last part must not run up to it)
+    gappy.aus.drain(7..10);
+    gappy.aus.drain(2..4);
     let (_, parts, segs) = cmaf(&gappy, Some(9000));
     assert!(
         parts.iter().all(|p| p.duration_ticks <= 9000),
         "{:?}",
         parts.iter().map(|p| p.duration_ticks).collect::<Vec<_>>()
     );
-    assert_eq!(segs.iter().map(|g| g.frames).collect::<Vec<_>>(), [3, 5, 3]);
+    assert_eq!(segs.iter().map(|g| g.frames).collect::<Vec<_>>(), [3, 2, 3]);
+    // every access unit is still there, at its own times
+    let mut back = Vec::new();
+    for g in &segs {
+        let mut at = 0;
+        while at < g.data.len() {
+            at += r.read_fragment(&g.data[at..], &mut back).unwrap().bytes;
+        }
+    }
+    assert_eq!(back, gappy.aus);
     // a part target under one frame is refused
     let e = CmafSegmenter::new(s.track.clone(), Some(1000)).unwrap_err();
     assert!(e.to_string().contains("at least one frame"), "{e}");
