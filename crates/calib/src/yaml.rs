@@ -406,8 +406,8 @@ fn check_xml_frame(text: &str) -> Result<(), CalibError> {
 
 /// Refuse YAML whose lines OpenCV's reader cannot be trusted with. Outside a flow collection
 /// (`[…]`, `{…}`, which may span lines) every line after the `%YAML` header must be blank, a
-/// comment, `---`/`...`, a `key: value` or a `- item`, indented by spaces to the column of an
-/// enclosing key or deeper. (OpenCV 4.6's FileStorage loops forever on some files that break
+/// comment, `---`/`...` alone on their line, a `key: value` or a `- item`, indented by spaces
+/// to the column of an enclosing key or deeper. (OpenCV 4.6's FileStorage loops forever on some files that break
 /// these rules, e.g. `" a: 1\nb: -3\nc: 3\n"`, an indented first key followed by less
 /// indented ones, or `" a: 1\nncv-\n "`; found by the `calib_opencv_yaml` fuzz target.)
 fn check_yaml_lines(text: &str) -> Result<(), CalibError> {
@@ -427,6 +427,23 @@ fn check_yaml_lines(text: &str) -> Result<(), CalibError> {
     for (n, line) in text.lines().enumerate().skip(1) {
         let body = line.trim();
         let at_top = depth == 0;
+        // OpenCV reads `--- a: 1` as a key in column 4: the keys after it in column 1 are the
+        // indented-first-key loop again (70 bytes found by the fuzz target in session 14)
+        if let Some(rest) = ["---", "..."]
+            .iter()
+            .find_map(|m| line.strip_prefix(m).map(|r| (m, r.trim())))
+            .filter(|(_, r)| !r.is_empty() && !r.starts_with('#'))
+        {
+            return Err(bad(
+                n,
+                line,
+                &format!(
+                    "{:?} after the document marker `{}`, expected the marker on a line of its own",
+                    rest.1.chars().take(20).collect::<String>(),
+                    rest.0
+                ),
+            ));
+        }
         let (mut quote, mut colon) = (None, false);
         for c in body.chars() {
             match (quote, c) {
@@ -849,6 +866,19 @@ D1: !!opencv-matrix\n   rows: 1\n   cols: 8\n   dt: d\n   data: [ 0., 0., 0., 0.
                 "{e}"
             );
         }
+        // a key on the document marker's line (OpenCV reads it in column 4)
+        for (bad, marker) in [
+            ("%YAML:1.\n---t:]\nT:\n-", "---"),
+            ("%YAML:1.0\n--- t: 1\nT:\n- 1\n", "---"),
+            ("%YAML:1.0\n---\nt: 1\n... x\n", "..."),
+        ] {
+            let e = from_opencv_yaml(bad).unwrap_err().to_string();
+            assert!(
+                e.contains("after the document marker") && e.contains(&format!("`{marker}`")),
+                "{e}"
+            );
+        }
+        assert!(check_yaml_lines("%YAML:1.0\n--- # c\nt: 1\n...  \n").is_ok());
         // flow sequences may span lines, comments and strings may hold anything
         let ok = "%YAML:1.0\n---\nK1: !!opencv-matrix\n   rows: 1\n   cols: 3\n   dt: d\n   \
                   data: [ 1., 2.,\n       3. ]\n# a comment [\nname: \"a [ b\"\nl:\n  - 1\n  \
