@@ -463,9 +463,26 @@ fn behind_nginx_the_origin_sees_each_segment_once_and_a_playlist_per_max_age() {
     );
     let (st, _, dir_init) = get(&n, "/published/sphere/init.json");
     assert_eq!((st, dir_init), (200, init));
-    // the window is bounded on disk: the playlist's segments and a few more
-    let files = std::fs::read_dir(published.join("sphere")).unwrap().count();
-    assert!(files <= entries.len() + 2 + 2 + 1, "{files} files");
+    // the window is bounded on disk: the playlist's segments, GRACE more, and the one just
+    // written before the oldest is removed; besides them init.json, index.m3u8 and at most one
+    // temp file being renamed into place (CI once counted 12 files here, which is that peak)
+    let names: Vec<String> = std::fs::read_dir(published.join("sphere"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    let segments = names
+        .iter()
+        .filter(|n| n.ends_with(".ts") && !n.starts_with('.'))
+        .count();
+    let window = fringecast_stream::StreamConfig::default().hls_window;
+    assert!(
+        segments <= window + fringecast_stream::publish::GRACE + 1,
+        "{segments} segments on disk for a window of {window}: {names:?}"
+    );
+    assert!(
+        names.len() - segments <= 3 && names.iter().any(|n| n == "index.m3u8"),
+        "{names:?}"
+    );
 }
 
 /// A PUT/DELETE target on loopback that refuses every third request with a 500.
