@@ -407,7 +407,7 @@ fn check_xml_frame(text: &str) -> Result<(), CalibError> {
 /// Refuse YAML whose lines OpenCV's reader cannot be trusted with. Outside a flow collection
 /// (`[…]`, `{…}`, which may span lines) every line after the `%YAML` header must be blank, a
 /// comment, `---`/`...` alone on their line, a `key: value` or a `- item`, indented by spaces
-/// to the column of an enclosing key or deeper. (OpenCV 4.6's FileStorage loops forever on some files that break
+/// to the column of an enclosing key or deeper; after a `...` only another `---`. (OpenCV 4.6's FileStorage loops forever on some files that break
 /// these rules, e.g. `" a: 1\nb: -3\nc: 3\n"`, an indented first key followed by less
 /// indented ones, or `" a: 1\nncv-\n "`; found by the `calib_opencv_yaml` fuzz target.)
 fn check_yaml_lines(text: &str) -> Result<(), CalibError> {
@@ -424,6 +424,9 @@ fn check_yaml_lines(text: &str) -> Result<(), CalibError> {
     let mut depth = 0usize;
     // the columns of the enclosing keys
     let mut levels: Vec<usize> = Vec::new();
+    // after a `...` (document end) line: OpenCV's reader loops forever on a `-` that does not
+    // start another document (`---`), e.g. `"-A\n...\n-"` (found by the fuzz target, session 15)
+    let mut ended = false;
     for (n, line) in text.lines().enumerate().skip(1) {
         let body = line.trim();
         let at_top = depth == 0;
@@ -466,7 +469,28 @@ fn check_yaml_lines(text: &str) -> Result<(), CalibError> {
                 _ => {}
             }
         }
-        if !at_top || body.is_empty() || body.starts_with('#') || body == "---" || body == "..." {
+        if at_top && !body.is_empty() && !body.starts_with('#') {
+            let start = line.starts_with("---");
+            if ended && !start {
+                return Err(bad(
+                    n,
+                    line,
+                    "expected `---` (another document) or nothing after the document end `...`",
+                ));
+            }
+            if start {
+                ended = false;
+                levels.clear();
+            } else if line.starts_with("...") {
+                ended = true;
+            }
+        }
+        if !at_top
+            || body.is_empty()
+            || body.starts_with('#')
+            || line.starts_with("---")
+            || line.starts_with("...")
+        {
             continue;
         }
         if !colon && !body.starts_with('-') {
@@ -879,6 +903,17 @@ D1: !!opencv-matrix\n   rows: 1\n   cols: 8\n   dt: d\n   data: [ 0., 0., 0., 0.
             );
         }
         assert!(check_yaml_lines("%YAML:1.0\n--- # c\nt: 1\n...  \n").is_ok());
+        // after the document end, only another document (session 15's fuzzer: a 691-byte
+        // calibration with `...` and `--` lines in it, minimised to the first of these)
+        for bad in [
+            "%YAML:1.\n-A\n...\n-",
+            "%YAML:1.0\n---\na: 1\n...\n\n--\nb: 2\n",
+            "%YAML:1.0\na: 1\n...\nb: 2\n",
+        ] {
+            let e = from_opencv_yaml(bad).unwrap_err().to_string();
+            assert!(e.contains("after the document end `...`"), "{bad:?}: {e}");
+        }
+        assert!(check_yaml_lines("%YAML:1.0\n---\na: 1\n...\n# c\n\n---\nb: 2\n...\n").is_ok());
         // flow sequences may span lines, comments and strings may hold anything
         let ok = "%YAML:1.0\n---\nK1: !!opencv-matrix\n   rows: 1\n   cols: 3\n   dt: d\n   \
                   data: [ 1., 2.,\n       3. ]\n# a comment [\nname: \"a [ b\"\nl:\n  - 1\n  \
