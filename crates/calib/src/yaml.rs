@@ -405,15 +405,22 @@ fn check_xml_frame(text: &str) -> Result<(), CalibError> {
 }
 
 /// Refuse YAML whose lines OpenCV's reader cannot be trusted with. Outside a flow collection
-/// (`[…]`, `{…}`, which may span lines) every line after the `%YAML` header must be blank, a
-/// comment, `---`/`...` alone on their line, a `key: value` or a `- item`, indented by spaces
-/// to the column of an enclosing key or deeper; after a `...` only another `---`. (OpenCV 4.6's FileStorage loops forever on some files that break
-/// these rules, e.g. `" a: 1\nb: -3\nc: 3\n"`, an indented first key followed by less
-/// indented ones, or `" a: 1\nncv-\n "`; found by the `calib_opencv_yaml` fuzz target.)
+/// (`[…]`, `{…}` opened where a value begins, which may span lines) every line after the
+/// `%YAML` header must be blank, a comment, `---`/`...` alone on their line, a `key: value` or
+/// a `- item`, indented by spaces to the column of an enclosing key or deeper; after a `...`
+/// only another `---`. Flow collections must close in order, at most 8 deep, with nothing but
+/// a comment after them; quoted strings must end on their line.
+///
+/// Why: OpenCV 4.6's `YAMLParser::parse` (modules/core/src/persistence_yml.cpp), once its
+/// first document has ended, steps over three characters and from then on loops forever on a
+/// `-` that does not begin `---`. A document ends at a `...` in column 1 or at a line less
+/// indented than its first key, so each shape that gets there is refused: an indented first
+/// key followed by a less indented one (`" a: 1\nb: -3\n"`), a key on the marker's line
+/// (`"---t: 1\nT:\n-"`), anything but `---` after `...` (`"-A\n...\n-"`). All were found by the
+/// `calib_opencv_yaml` fuzz target (sessions 12–15). To know which lines are block lines this
+/// follows OpenCV in opening a flow collection only where a value begins (`a: x[` is the
+/// string `x[`, `a: [` a sequence).
 fn check_yaml_lines(text: &str) -> Result<(), CalibError> {
-    // (OpenCV writes one level, a matrix's `data: [ … ]`; 328 bytes nesting `{` some 80 deep
-    // kept OpenCV 4.6's reader busy for over 30 s: found by the fuzz target in session 14)
-    const MAX_FLOW_DEPTH: usize = 8;
     let bad = |n: usize, line: &str, what: &str| {
         CalibError::Yaml(format!(
             "line {}: {:?}: {what} (OpenCV FileStorage YAML)",
@@ -421,80 +428,52 @@ fn check_yaml_lines(text: &str) -> Result<(), CalibError> {
             line.trim().chars().take(40).collect::<String>()
         ))
     };
-    let mut depth = 0usize;
+    let mut flow = Flow::default();
     // the columns of the enclosing keys
     let mut levels: Vec<usize> = Vec::new();
-    // after a `...` (document end) line: OpenCV's reader loops forever on a `-` that does not
-    // start another document (`---`), e.g. `"-A\n...\n-"` (found by the fuzz target, session 15)
+    // after a `...` (document end) line
     let mut ended = false;
     for (n, line) in text.lines().enumerate().skip(1) {
+        if !flow.closers.is_empty() {
+            flow.scan(line).map_err(|e| bad(n, line, &e))?;
+            continue;
+        }
         let body = line.trim();
-        let at_top = depth == 0;
-        // OpenCV reads `--- a: 1` as a key in column 4: the keys after it in column 1 are the
-        // indented-first-key loop again (70 bytes found by the fuzz target in session 14)
-        if let Some(rest) = ["---", "..."]
+        if body.is_empty() || body.starts_with('#') {
+            continue;
+        }
+        if let Some((marker, rest)) = ["---", "..."]
             .iter()
             .find_map(|m| line.strip_prefix(m).map(|r| (m, r.trim())))
-            .filter(|(_, r)| !r.is_empty() && !r.starts_with('#'))
         {
-            return Err(bad(
-                n,
-                line,
-                &format!(
-                    "{:?} after the document marker `{}`, expected the marker on a line of its own",
-                    rest.1.chars().take(20).collect::<String>(),
-                    rest.0
-                ),
-            ));
-        }
-        let (mut quote, mut colon) = (None, false);
-        for c in body.chars() {
-            match (quote, c) {
-                (Some(q), c) if c == q => quote = None,
-                (Some(_), _) => {}
-                (None, '"' | '\'') => quote = Some(c),
-                (None, '#') => break,
-                (None, '[' | '{') => {
-                    depth += 1;
-                    if depth > MAX_FLOW_DEPTH {
-                        return Err(bad(
-                            n,
-                            line,
-                            &format!("flow collections ([…], {{…}}) nested more than {MAX_FLOW_DEPTH} deep"),
-                        ));
-                    }
-                }
-                (None, ']' | '}') => depth = depth.saturating_sub(1),
-                (None, ':') => colon = true,
-                _ => {}
-            }
-        }
-        if at_top && !body.is_empty() && !body.starts_with('#') {
-            let start = line.starts_with("---");
-            if ended && !start {
+            if !rest.is_empty() && !rest.starts_with('#') {
                 return Err(bad(
                     n,
                     line,
-                    "expected `---` (another document) or nothing after the document end `...`",
+                    &format!(
+                        "{:?} after the document marker `{marker}`, expected the marker on a \
+                         line of its own",
+                        rest.chars().take(20).collect::<String>()
+                    ),
                 ));
             }
-            if start {
-                ended = false;
-                levels.clear();
-            } else if line.starts_with("...") {
-                ended = true;
-            }
         }
-        if !at_top
-            || body.is_empty()
-            || body.starts_with('#')
-            || line.starts_with("---")
-            || line.starts_with("...")
-        {
+        let start = line.starts_with("---");
+        if ended && !start {
+            return Err(bad(
+                n,
+                line,
+                "expected `---` (another document) or nothing after the document end `...`",
+            ));
+        }
+        if start {
+            ended = false;
+            levels.clear();
             continue;
         }
-        if !colon && !body.starts_with('-') {
-            return Err(bad(n, line, "expected `key: value`, `- item` or a comment"));
+        if line.starts_with("...") {
+            ended = true;
+            continue;
         }
         let indent = line.len() - line.trim_start_matches(' ').len();
         if line[indent..].starts_with('\t') {
@@ -515,8 +494,204 @@ fn check_yaml_lines(text: &str) -> Result<(), CalibError> {
             }
             _ => levels.push(indent),
         }
+        let rest = line[indent..].trim_end();
+        let value = if rest == "-" || rest.starts_with("- ") {
+            rest[1..].trim_start()
+        } else if rest.starts_with('-') {
+            return Err(bad(n, line, "expected `- item` (a space after the dash)"));
+        } else {
+            match rest.split_once(':') {
+                Some((key, v)) if v.is_empty() || v.starts_with(' ') => {
+                    if key.trim().is_empty() {
+                        return Err(bad(n, line, "an empty key, expected `key: value`"));
+                    }
+                    v.trim_start()
+                }
+                Some(_) => return Err(bad(n, line, "expected a space after `key:`")),
+                None => {
+                    return Err(bad(n, line, "expected `key: value`, `- item` or a comment"));
+                }
+            }
+        };
+        block_value(value, &mut flow).map_err(|e| bad(n, line, &e))?;
+    }
+    if !flow.closers.is_empty() {
+        return Err(CalibError::Yaml(format!(
+            "a flow collection not closed at the end (expected {:?}) (OpenCV FileStorage YAML)",
+            flow.closers
+                .iter()
+                .rev()
+                .map(|&c| c as char)
+                .collect::<String>()
+        )));
     }
     Ok(())
+}
+
+/// Flow collections (`[…]`, `{…}`) open across lines, as OpenCV's reader follows them.
+#[derive(Default)]
+struct Flow {
+    /// The closing bracket of each open collection, innermost last.
+    closers: Vec<u8>,
+    /// At the start of an element (after `[`, `{`, `,` or a flow map's `key:`): a bracket or
+    /// a quote here opens a collection or a string.
+    at_start: bool,
+    /// In a flow map, before an element's `key:`.
+    at_key: bool,
+}
+
+impl Flow {
+    /// (OpenCV writes one level, a matrix's `data: [ … ]`; 328 bytes nesting `{` some 80 deep
+    /// kept OpenCV 4.6's reader busy for over 30 s: found by the fuzz target in session 14)
+    const MAX_DEPTH: usize = 8;
+
+    fn open(&mut self, c: u8) -> Result<(), String> {
+        self.closers.push(if c == b'[' { b']' } else { b'}' });
+        if self.closers.len() > Self::MAX_DEPTH {
+            return Err(format!(
+                "flow collections ([…], {{…}}) nested more than {} deep",
+                Self::MAX_DEPTH
+            ));
+        }
+        self.at_start = true;
+        self.at_key = c == b'{';
+        Ok(())
+    }
+
+    /// Follow `s` (a value starting with `[`/`{`, or a line inside a collection) to its end
+    /// or to where the outermost collection closes, after which only a comment may follow.
+    fn scan(&mut self, s: &str) -> Result<(), String> {
+        let b = s.as_bytes();
+        let mut i = 0;
+        while i < b.len() {
+            let c = b[i];
+            if c == b' ' {
+                i += 1;
+                continue;
+            }
+            if c == b'#' && (self.at_start || i == 0 || b[i - 1] == b' ') {
+                return Ok(()); // a comment to the end of the line
+            }
+            if self.at_key && !matches!(c, b'}' | b',') {
+                // OpenCV's key: everything up to the `:`
+                let colon = s[i..]
+                    .find(':')
+                    .ok_or_else(|| "expected `key: value` in a flow map `{…}`".to_string())?;
+                i += colon + 1;
+                self.at_key = false;
+                self.at_start = true;
+                continue;
+            }
+            match c {
+                b'[' | b'{' if self.at_start => self.open(c)?,
+                b'"' | b'\'' if self.at_start => {
+                    i = quoted_end(s, i).ok_or("a quoted string that does not end on its line")?;
+                    self.at_start = false;
+                    continue;
+                }
+                b'!' if self.at_start => {
+                    // a tag (`!!str`): the element's value follows it
+                    i += s[i..].find(' ').unwrap_or(s.len() - i);
+                    continue;
+                }
+                b']' | b'}' => {
+                    if self.closers.pop() != Some(c) {
+                        return Err(format!(
+                            "a `{}` that closes nothing or the wrong bracket",
+                            c as char
+                        ));
+                    }
+                    self.at_start = false;
+                    self.at_key = false;
+                    if self.closers.is_empty() {
+                        let rest = s[i + 1..].trim();
+                        if !rest.is_empty() && !rest.starts_with('#') {
+                            return Err(format!(
+                                "{:?} after the closing `{}`, expected the end of the line",
+                                rest.chars().take(20).collect::<String>(),
+                                c as char
+                            ));
+                        }
+                        return Ok(());
+                    }
+                }
+                b',' => {
+                    self.at_start = true;
+                    self.at_key = self.closers.last() == Some(&b'}');
+                }
+                _ => self.at_start = false,
+            }
+            i += 1;
+        }
+        Ok(())
+    }
+}
+
+/// The value after a block `key:` or `- `: empty, a comment, a tag, a quoted string, a flow
+/// collection (which `flow` then follows across lines), or a plain scalar, in which a `:`
+/// makes the rest a nested `key: value` (as OpenCV reads `a: b: 1`).
+fn block_value(mut v: &str, flow: &mut Flow) -> Result<(), String> {
+    loop {
+        if let Some(t) = v.strip_prefix('!') {
+            v = t.split_once(' ').map_or("", |(_, r)| r.trim_start());
+            continue;
+        }
+        let Some(&c) = v.as_bytes().first() else {
+            return Ok(());
+        };
+        match c {
+            b'#' => return Ok(()),
+            b'[' | b'{' => {
+                flow.open(c)?;
+                return flow.scan(&v[1..]);
+            }
+            b'"' | b'\'' => {
+                let end =
+                    quoted_end(v, 0).ok_or("a quoted string that does not end on its line")?;
+                let rest = v[end..].trim();
+                if !rest.is_empty() && !rest.starts_with('#') {
+                    return Err(format!(
+                        "{:?} after a quoted string, expected the end of the line",
+                        rest.chars().take(20).collect::<String>()
+                    ));
+                }
+                return Ok(());
+            }
+            b'-' if v == "-" || v.starts_with("- ") => v = v[1..].trim_start(),
+            _ => match v.split_once(':') {
+                Some((key, rest)) => {
+                    if key.trim().is_empty() {
+                        return Err("an empty key, expected `key: value`".into());
+                    }
+                    v = rest.trim_start();
+                }
+                None => return Ok(()),
+            },
+        }
+    }
+}
+
+/// The index after the quoted string starting at `s[at]` (`'…'` with `''` for a quote, `"…"`
+/// with backslash escapes), or `None` when it does not end in `s`.
+fn quoted_end(s: &str, at: usize) -> Option<usize> {
+    let b = s.as_bytes();
+    let q = b[at];
+    let mut i = at + 1;
+    while i < b.len() {
+        match b[i] {
+            b'\\' if q == b'"' => i += 1,
+            c if c == q => {
+                if q == b'\'' && b.get(i + 1) == Some(&b'\'') {
+                    i += 1;
+                } else {
+                    return Some(i + 1);
+                }
+            }
+            _ => {}
+        }
+        i += 1;
+    }
+    None
 }
 
 /// Read a calibration from OpenCV FileStorage text (YAML or XML; see the module docs).
@@ -868,27 +1043,108 @@ D1: !!opencv-matrix\n   rows: 1\n   cols: 8\n   dt: d\n   data: [ 0., 0., 0., 0.
     fn flow_collections_nested_deeper_than_eight_are_refused() {
         let ok = format!("%YAML:1.0\n---\nK1: {}1{}\n", "[".repeat(8), "]".repeat(8));
         assert!(check_yaml_lines(&ok).is_ok());
-        let deep = format!("%YAML:1.0\n---\nK1: {}1{}\n", "{".repeat(9), "}".repeat(9));
-        let e = check_yaml_lines(&deep).unwrap_err().to_string();
-        assert!(
-            e.contains("line 3") && e.contains("nested more than 8 deep"),
-            "{e}"
-        );
+        for deep in [
+            format!("%YAML:1.0\n---\nK1: {}1{}\n", "[".repeat(9), "]".repeat(9)),
+            format!(
+                "%YAML:1.0\n---\nK1: {}1{}\n",
+                "{a: ".repeat(9),
+                "}".repeat(9)
+            ),
+            format!(
+                "%YAML:1.0\n---\nK1: [\n{}1{}\n",
+                "[".repeat(8),
+                "]".repeat(9)
+            ),
+        ] {
+            let e = check_yaml_lines(&deep).unwrap_err().to_string();
+            assert!(
+                (e.contains("line 3") || e.contains("line 4"))
+                    && e.contains("nested more than 8 deep"),
+                "{e}"
+            );
+        }
+        // a bracket inside a plain string opens nothing (OpenCV reads `x[[` as a string), nor
+        // one inside a flow map's key
+        assert!(check_yaml_lines(&format!(
+            "%YAML:1.0\nK1: x{}\nK2: {{ {}: 1 }}\n",
+            "[".repeat(9),
+            "{".repeat(9)
+        ))
+        .is_ok());
     }
 
     #[test]
     fn yaml_lines_opencv_loops_on_are_refused() {
         // found by the calib_opencv_yaml fuzz target: OpenCV 4.6 never returns on these
-        for bad in [
-            "%YAML:1.0\n a: 1\nncv-\n ",
-            "%YAML:1.0\n a:]\nncv-\n ",
-            "%YAML:1.0\n a: 1\nncv-\nx: 2\n",
+        for (bad, want) in [
+            (
+                "%YAML:1.0\n a: 1\nncv-\n ",
+                "line 3: \"ncv-\": indented by 0",
+            ),
+            (
+                "%YAML:1.0\n a:]\nncv-\n ",
+                "line 2: \"a:]\": expected a space after `key:`",
+            ),
+            (
+                "%YAML:1.0\na: 1\nncv-\nx: 2\n",
+                "line 3: \"ncv-\": expected `key: value`",
+            ),
+            (
+                "%YAML:1.0\n a: 1\nb: -3\n",
+                "line 3: \"b: -3\": indented by 0",
+            ),
+            ("%YAML:1.0\na: 1\n: 2\n", "line 3: \": 2\": an empty key"),
+            (
+                "%YAML:1.0\na: 1\n-x\n",
+                "expected `- item` (a space after the dash)",
+            ),
         ] {
             let e = from_opencv_yaml(bad).unwrap_err().to_string();
-            assert!(
-                e.contains("line 3") && e.contains("expected `key: value`"),
-                "{e}"
-            );
+            assert!(e.contains(want), "{bad:?}: {e}");
+        }
+        // session 15: `-,oc[` is the string `,oc[`, not a sequence, so the `...#ag` after it
+        // ends the document and the `-` after that would loop OpenCV
+        let e = from_opencv_yaml("%YAML:1.0\n- ,oc[\n...#ag\n-#a.:\n")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("line 4") && e.contains("after the document end"),
+            "{e}"
+        );
+        let e = from_opencv_yaml("%YAML:1.0\n-,oc[\n...#ag\n-#a.:\n")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("line 2") && e.contains("a space after the dash"),
+            "{e}"
+        );
+        // a comment at the start of a flow's continuation line
+        assert!(check_yaml_lines("%YAML:1.0\nK1: [ 1\n# c\n, 2 ]\n").is_ok());
+        // flow collections: closed in order, nothing after them, strings ended on their line
+        for (bad, want) in [
+            (
+                "%YAML:1.0\nK1: [ 1, 2 }\n",
+                "closes nothing or the wrong bracket",
+            ),
+            ("%YAML:1.0\nK1: [ 1, 2 ]1\n", "after the closing `]`"),
+            (
+                "%YAML:1.0\nK1: [ 1,\n 2 ]] \n",
+                "\"]\" after the closing `]`",
+            ),
+            (
+                "%YAML:1.0\nK1: [ 1,\n 2 } \n",
+                "closes nothing or the wrong bracket",
+            ),
+            ("%YAML:1.0\nK1: [ \"a, 2 ]\n", "does not end on its line"),
+            ("%YAML:1.0\nK1: 'a'b\n", "after a quoted string"),
+            (
+                "%YAML:1.0\nK1: { a }\n",
+                "expected `key: value` in a flow map",
+            ),
+            ("%YAML:1.0\nK1: [ 1,\n", "not closed at the end"),
+        ] {
+            let e = check_yaml_lines(bad).unwrap_err().to_string();
+            assert!(e.contains(want), "{bad:?}: {e}");
         }
         // a key on the document marker's line (OpenCV reads it in column 4)
         for (bad, marker) in [
@@ -906,7 +1162,7 @@ D1: !!opencv-matrix\n   rows: 1\n   cols: 8\n   dt: d\n   data: [ 0., 0., 0., 0.
         // after the document end, only another document (session 15's fuzzer: a 691-byte
         // calibration with `...` and `--` lines in it, minimised to the first of these)
         for bad in [
-            "%YAML:1.\n-A\n...\n-",
+            "%YAML:1.\n- A\n...\n-",
             "%YAML:1.0\n---\na: 1\n...\n\n--\nb: 2\n",
             "%YAML:1.0\na: 1\n...\nb: 2\n",
         ] {

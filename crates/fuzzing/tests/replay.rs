@@ -105,7 +105,7 @@ fn calib() {
     // the inputs on which OpenCV 4.6's reader looped forever or crashed are refused before
     // OpenCV sees them, with that reason
     let hangs = crashers("calib_opencv_yaml");
-    assert!(hangs.len() >= 9);
+    assert!(hangs.len() >= 10);
     for p in hangs {
         let text = std::fs::read_to_string(&p).unwrap();
         let err = fringecast_calib::from_opencv_yaml(&text)
