@@ -428,6 +428,21 @@ fn check_yaml_lines(text: &str) -> Result<(), CalibError> {
             line.trim().chars().take(40).collect::<String>()
         ))
     };
+    // OpenCV ends a line at `\0` and `\r` and refuses other control characters: `\r` alone
+    // would hide the rest of a line from OpenCV but not from this check
+    if let Some((n, c)) = text
+        .replace("\r\n", "\n")
+        .lines()
+        .enumerate()
+        .find_map(|(n, l)| l.chars().find(|c| c.is_control()).map(|c| (n, c)))
+    {
+        return Err(CalibError::Yaml(format!(
+            "line {}: the control character {c:?}, expected printable text{} (OpenCV FileStorage \
+             YAML)",
+            n + 1,
+            if c == '\t' { " indented by spaces" } else { "" }
+        )));
+    }
     let mut flow = Flow::default();
     // the columns of the enclosing keys
     let mut levels: Vec<usize> = Vec::new();
@@ -438,13 +453,13 @@ fn check_yaml_lines(text: &str) -> Result<(), CalibError> {
             flow.scan(line).map_err(|e| bad(n, line, &e))?;
             continue;
         }
-        let body = line.trim();
+        let body = line.trim_matches(' ');
         if body.is_empty() || body.starts_with('#') {
             continue;
         }
         if let Some((marker, rest)) = ["---", "..."]
             .iter()
-            .find_map(|m| line.strip_prefix(m).map(|r| (m, r.trim())))
+            .find_map(|m| line.strip_prefix(m).map(|r| (m, r.trim_matches(' '))))
         {
             if !rest.is_empty() && !rest.starts_with('#') {
                 return Err(bad(
@@ -476,9 +491,6 @@ fn check_yaml_lines(text: &str) -> Result<(), CalibError> {
             continue;
         }
         let indent = line.len() - line.trim_start_matches(' ').len();
-        if line[indent..].starts_with('\t') {
-            return Err(bad(n, line, "indented with a tab, expected spaces"));
-        }
         match levels.last() {
             Some(&top) if indent <= top => {
                 while levels.last().is_some_and(|&t| indent < t) {
@@ -494,18 +506,18 @@ fn check_yaml_lines(text: &str) -> Result<(), CalibError> {
             }
             _ => levels.push(indent),
         }
-        let rest = line[indent..].trim_end();
+        let rest = line[indent..].trim_end_matches(' ');
         let value = if rest == "-" || rest.starts_with("- ") {
-            rest[1..].trim_start()
+            rest[1..].trim_start_matches(' ')
         } else if rest.starts_with('-') {
             return Err(bad(n, line, "expected `- item` (a space after the dash)"));
         } else {
             match rest.split_once(':') {
                 Some((key, v)) if v.is_empty() || v.starts_with(' ') => {
-                    if key.trim().is_empty() {
+                    if key.trim_matches(' ').is_empty() {
                         return Err(bad(n, line, "an empty key, expected `key: value`"));
                     }
-                    v.trim_start()
+                    v.trim_start_matches(' ')
                 }
                 Some(_) => return Err(bad(n, line, "expected a space after `key:`")),
                 None => {
@@ -604,7 +616,7 @@ impl Flow {
                     self.at_start = false;
                     self.at_key = false;
                     if self.closers.is_empty() {
-                        let rest = s[i + 1..].trim();
+                        let rest = s[i + 1..].trim_matches(' ');
                         if !rest.is_empty() && !rest.starts_with('#') {
                             return Err(format!(
                                 "{:?} after the closing `{}`, expected the end of the line",
@@ -633,7 +645,9 @@ impl Flow {
 fn block_value(mut v: &str, flow: &mut Flow) -> Result<(), String> {
     loop {
         if let Some(t) = v.strip_prefix('!') {
-            v = t.split_once(' ').map_or("", |(_, r)| r.trim_start());
+            v = t
+                .split_once(' ')
+                .map_or("", |(_, r)| r.trim_start_matches(' '));
             continue;
         }
         let Some(&c) = v.as_bytes().first() else {
@@ -648,7 +662,7 @@ fn block_value(mut v: &str, flow: &mut Flow) -> Result<(), String> {
             b'"' | b'\'' => {
                 let end =
                     quoted_end(v, 0).ok_or("a quoted string that does not end on its line")?;
-                let rest = v[end..].trim();
+                let rest = v[end..].trim_matches(' ');
                 if !rest.is_empty() && !rest.starts_with('#') {
                     return Err(format!(
                         "{:?} after a quoted string, expected the end of the line",
@@ -657,13 +671,13 @@ fn block_value(mut v: &str, flow: &mut Flow) -> Result<(), String> {
                 }
                 return Ok(());
             }
-            b'-' if v == "-" || v.starts_with("- ") => v = v[1..].trim_start(),
+            b'-' if v == "-" || v.starts_with("- ") => v = v[1..].trim_start_matches(' '),
             _ => match v.split_once(':') {
                 Some((key, rest)) => {
-                    if key.trim().is_empty() {
+                    if key.trim_matches(' ').is_empty() {
                         return Err("an empty key, expected `key: value`".into());
                     }
-                    v = rest.trim_start();
+                    v = rest.trim_start_matches(' ');
                 }
                 None => return Ok(()),
             },
@@ -1118,6 +1132,27 @@ D1: !!opencv-matrix\n   rows: 1\n   cols: 8\n   dt: d\n   data: [ 0., 0., 0., 0.
             e.contains("line 2") && e.contains("a space after the dash"),
             "{e}"
         );
+        // control characters (OpenCV ends a line at a lone `\r`, which would hide `[` from it)
+        for (bad, want) in [
+            (
+                "%YAML:1.0\n a: \r[\n...\n-\n",
+                "line 2: the control character '\\r'",
+            ),
+            (
+                "%YAML:1.0\na: 1\n\tb: 2\n",
+                "line 3: the control character '\\t', expected printable text indented by spaces",
+            ),
+            ("%YAML:1.0\na: 1\0\n", "'\\0'"),
+        ] {
+            let e = check_yaml_lines(bad).unwrap_err().to_string();
+            assert!(e.contains(want), "{bad:?}: {e}");
+        }
+        assert!(check_yaml_lines("%YAML:1.0\r\na: 1\r\nb: [ 1,\r\n 2 ]\r\n").is_ok());
+        // only spaces are spaces: OpenCV reads U+3000 as text in column 1
+        let e = check_yaml_lines("%YAML:1.0\n  a: 1\n\u{3000}\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("line 3") && e.contains("indented by 0"), "{e}");
         // a comment at the start of a flow's continuation line
         assert!(check_yaml_lines("%YAML:1.0\nK1: [ 1\n# c\n, 2 ]\n").is_ok());
         // flow collections: closed in order, nothing after them, strings ended on their line
