@@ -1112,26 +1112,20 @@ D1: !!opencv-matrix\n   rows: 1\n   cols: 8\n   dt: d\n   data: [ 0., 0., 0., 0.
                 "%YAML:1.0\na: 1\n-x\n",
                 "expected `- item` (a space after the dash)",
             ),
+            // session 15: `,oc[` is a string, not a sequence, so `...#ag` ends the document
+            // and the `-` after it would loop OpenCV
+            (
+                "%YAML:1.0\n- ,oc[\n...#ag\n-#a.:\n",
+                "line 4: \"-#a.:\": expected `---` (another document)",
+            ),
+            (
+                "%YAML:1.0\n-,oc[\n...#ag\n-#a.:\n",
+                "line 2: \"-,oc[\": expected `- item` (a space after the dash)",
+            ),
         ] {
             let e = from_opencv_yaml(bad).unwrap_err().to_string();
             assert!(e.contains(want), "{bad:?}: {e}");
         }
-        // session 15: `-,oc[` is the string `,oc[`, not a sequence, so the `...#ag` after it
-        // ends the document and the `-` after that would loop OpenCV
-        let e = from_opencv_yaml("%YAML:1.0\n- ,oc[\n...#ag\n-#a.:\n")
-            .unwrap_err()
-            .to_string();
-        assert!(
-            e.contains("line 4") && e.contains("after the document end"),
-            "{e}"
-        );
-        let e = from_opencv_yaml("%YAML:1.0\n-,oc[\n...#ag\n-#a.:\n")
-            .unwrap_err()
-            .to_string();
-        assert!(
-            e.contains("line 2") && e.contains("a space after the dash"),
-            "{e}"
-        );
         // control characters (OpenCV ends a line at a lone `\r`, which would hide `[` from it)
         for (bad, want) in [
             (
